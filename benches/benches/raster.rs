@@ -1,0 +1,2 @@
+//! Rasterizer benchmark (under construction).
+fn main() {}

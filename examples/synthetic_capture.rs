@@ -1,0 +1,2 @@
+//! Writes a synthetic capture dataset (under construction).
+fn main() {}

@@ -1,0 +1,2 @@
+//! faceblend — under construction (see the workspace README).
+#![deny(missing_docs)]

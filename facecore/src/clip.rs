@@ -1,0 +1,345 @@
+//! Expression labels, clip annotations and texture clips stored as image sequences.
+//!
+//! A [`ClipSpan`] names a stretch of source frames (`first..=last`, inclusive) with a [`Label`];
+//! `clips.txt` holds one `label first last` line per clip (`#` starts a comment). A
+//! [`TextureClip`] is the dynamic texture of one span, stored on disk as `000000.png`,
+//! `000001.png`, … beside a `clip.json` manifest and read back frame by frame, so no stage ever
+//! holds a whole clip in memory.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CoreError, Result};
+use crate::image::{BitDepth, Image, check_size, load_image, save_png, write_atomic};
+
+/// An expression label (`neutral`, `smile`, `talk`, …): non-empty, no white space or `:`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Label(String);
+
+impl Label {
+    /// Validates and wraps a label.
+    ///
+    /// # Errors
+    /// [`CoreError::Clip`] when it is empty or holds white space, `:` or `#`.
+    pub fn new(s: impl Into<String>) -> Result<Self> {
+        let s = s.into();
+        if s.is_empty() {
+            return Err(CoreError::Clip {
+                message: "a label must not be empty".into(),
+            });
+        }
+        if s.chars().any(|c| c.is_whitespace() || c == ':' || c == '#') {
+            return Err(CoreError::Clip {
+                message: format!("label '{s}' must not contain white space, ':' or '#'"),
+            });
+        }
+        Ok(Label(s))
+    }
+
+    /// The label's text.
+    #[must_use]
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for Label {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl TryFrom<String> for Label {
+    type Error = CoreError;
+    fn try_from(s: String) -> Result<Self> {
+        Label::new(s)
+    }
+}
+
+impl From<Label> for String {
+    fn from(l: Label) -> String {
+        l.0
+    }
+}
+
+/// A labelled span of source frames, `first..=last`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClipSpan {
+    /// The expression label.
+    pub label: Label,
+    /// First source frame (inclusive).
+    pub first: usize,
+    /// Last source frame (inclusive).
+    pub last: usize,
+}
+
+impl ClipSpan {
+    /// A span; `first ≤ last` is checked.
+    ///
+    /// # Errors
+    /// [`CoreError::Clip`] when the span is reversed.
+    pub fn new(label: Label, first: usize, last: usize) -> Result<Self> {
+        if first > last {
+            return Err(CoreError::Clip {
+                message: format!("clip '{label}' is reversed: first {first} > last {last}"),
+            });
+        }
+        Ok(ClipSpan { label, first, last })
+    }
+
+    /// Number of frames in the span.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.last - self.first + 1
+    }
+
+    /// Always false: a span holds at least one frame.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Whether the span contains source frame `f`.
+    #[must_use]
+    pub fn contains(&self, f: usize) -> bool {
+        (self.first..=self.last).contains(&f)
+    }
+}
+
+/// One annotation line of `clips.txt`, with its 1-based line number.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ClipAnnotation {
+    /// The span.
+    pub span: ClipSpan,
+    /// 1-based line number in the file.
+    pub line: usize,
+}
+
+/// Parses the text of `clips.txt`: `label first last` per line, frames inclusive, `#` comments,
+/// blank lines ignored. Only the syntax of each line is checked here (see `facegraph` for
+/// overlaps and footage bounds).
+///
+/// # Errors
+/// [`CoreError::Clip`] with the line number for a missing field, a non-integer frame, an extra
+/// field, a bad label or a reversed span.
+pub fn parse_clip_annotations(text: &str) -> Result<Vec<ClipAnnotation>> {
+    let mut out = Vec::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = i + 1;
+        let content = raw.split('#').next().unwrap_or("").trim();
+        if content.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = content.split_whitespace().collect();
+        let err = |m: String| CoreError::Clip {
+            message: format!("clips.txt line {line}: {m} (expected `label first last`)"),
+        };
+        if fields.len() != 3 {
+            return Err(err(format!("{} fields", fields.len())));
+        }
+        let label = Label::new(fields[0]).map_err(|e| err(e.to_string()))?;
+        let first: usize = fields[1].parse().map_err(|_| {
+            err(format!(
+                "first frame '{}' is not a non-negative integer",
+                fields[1]
+            ))
+        })?;
+        let last: usize = fields[2].parse().map_err(|_| {
+            err(format!(
+                "last frame '{}' is not a non-negative integer",
+                fields[2]
+            ))
+        })?;
+        let span = ClipSpan::new(label, first, last).map_err(|e| err(e.to_string()))?;
+        out.push(ClipAnnotation { span, line });
+    }
+    Ok(out)
+}
+
+/// Writes annotations in the `clips.txt` form.
+#[must_use]
+pub fn format_clip_annotations(spans: &[ClipSpan]) -> String {
+    let mut s = String::from("# label first last (frames inclusive)\n");
+    for c in spans {
+        s.push_str(&format!("{} {} {}\n", c.label, c.first, c.last));
+    }
+    s
+}
+
+/// Anything that hands out texture frames one at a time.
+pub trait FrameSource {
+    /// Number of frames.
+    fn len(&self) -> usize;
+    /// Whether there are no frames.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Reads frame `i` (0-based within the clip).
+    ///
+    /// # Errors
+    /// Out of range, or whatever reading the frame fails with.
+    fn frame(&self, i: usize) -> Result<Image>;
+}
+
+impl FrameSource for Vec<Image> {
+    fn len(&self) -> usize {
+        self.as_slice().len()
+    }
+    fn frame(&self, i: usize) -> Result<Image> {
+        self.get(i).cloned().ok_or_else(|| CoreError::Clip {
+            message: format!(
+                "frame {i} out of range (clip has {} frames)",
+                self.as_slice().len()
+            ),
+        })
+    }
+}
+
+/// The manifest `clip.json` of a texture clip on disk.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClipManifest {
+    /// The clip's label.
+    pub label: Label,
+    /// The source span it was built from.
+    pub first: usize,
+    /// Last source frame (inclusive).
+    pub last: usize,
+    /// Number of texture frames written.
+    pub frames: usize,
+    /// Texture width.
+    pub width: usize,
+    /// Texture height.
+    pub height: usize,
+}
+
+/// A dynamic texture clip stored as a PNG sequence in a folder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TextureClip {
+    /// The folder holding `clip.json` and `NNNNNN.png`.
+    pub dir: PathBuf,
+    /// The manifest.
+    pub manifest: ClipManifest,
+}
+
+/// File name of texture frame `i`.
+#[must_use]
+pub fn frame_file_name(i: usize) -> String {
+    format!("{i:06}.png")
+}
+
+impl TextureClip {
+    /// Creates (or empties the manifest of) a clip folder for writing frames of `width×height`.
+    ///
+    /// # Errors
+    /// [`CoreError::Io`] when the folder cannot be created; [`CoreError::InvalidParameter`] for
+    /// a zero size.
+    pub fn create(
+        dir: impl AsRef<Path>,
+        span: &ClipSpan,
+        width: usize,
+        height: usize,
+    ) -> Result<Self> {
+        if width == 0 || height == 0 {
+            return Err(CoreError::InvalidParameter {
+                name: "texture size",
+                message: "width and height must be positive".into(),
+            });
+        }
+        let dir = dir.as_ref().to_path_buf();
+        std::fs::create_dir_all(&dir).map_err(|e| CoreError::io(&dir, e))?;
+        let clip = TextureClip {
+            dir,
+            manifest: ClipManifest {
+                label: span.label.clone(),
+                first: span.first,
+                last: span.last,
+                frames: 0,
+                width,
+                height,
+            },
+        };
+        clip.write_manifest()?;
+        Ok(clip)
+    }
+
+    /// Opens a clip folder written by [`TextureClip::create`].
+    ///
+    /// # Errors
+    /// [`CoreError::Io`] / [`CoreError::Json`] when `clip.json` is missing or malformed.
+    pub fn open(dir: impl AsRef<Path>) -> Result<Self> {
+        let dir = dir.as_ref().to_path_buf();
+        let path = dir.join("clip.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| CoreError::io(&path, e))?;
+        let manifest =
+            serde_json::from_str(&text).map_err(|source| CoreError::Json { path, source })?;
+        Ok(TextureClip { dir, manifest })
+    }
+
+    fn write_manifest(&self) -> Result<()> {
+        let path = self.dir.join("clip.json");
+        let text =
+            serde_json::to_string_pretty(&self.manifest).map_err(|source| CoreError::Json {
+                path: path.clone(),
+                source,
+            })?;
+        write_atomic(path, text.as_bytes())
+    }
+
+    /// Appends the next frame (atomic per file; the manifest is updated after the frame).
+    ///
+    /// # Errors
+    /// [`CoreError::ImageSize`] for a frame of another size; I/O errors.
+    pub fn push_frame(&mut self, img: &Image, depth: BitDepth) -> Result<()> {
+        check_size(
+            &img.view(),
+            self.manifest.width,
+            self.manifest.height,
+            "texture frame",
+        )?;
+        let path = self.dir.join(frame_file_name(self.manifest.frames));
+        save_png(path, img, depth)?;
+        self.manifest.frames += 1;
+        self.write_manifest()
+    }
+
+    /// The clip's label.
+    #[must_use]
+    pub fn label(&self) -> &Label {
+        &self.manifest.label
+    }
+
+    /// Path of frame `i`.
+    #[must_use]
+    pub fn frame_path(&self, i: usize) -> PathBuf {
+        self.dir.join(frame_file_name(i))
+    }
+}
+
+impl FrameSource for TextureClip {
+    fn len(&self) -> usize {
+        self.manifest.frames
+    }
+    fn frame(&self, i: usize) -> Result<Image> {
+        if i >= self.manifest.frames {
+            return Err(CoreError::Clip {
+                message: format!(
+                    "frame {i} out of range: clip '{}' in {} has {} frames",
+                    self.manifest.label,
+                    self.dir.display(),
+                    self.manifest.frames
+                ),
+            });
+        }
+        let img = load_image(self.frame_path(i))?;
+        check_size(
+            &img.view(),
+            self.manifest.width,
+            self.manifest.height,
+            "texture frame",
+        )?;
+        Ok(img)
+    }
+}

@@ -1,0 +1,126 @@
+//! The error type of `facecore`.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in `facecore`: each variant says what to fix.
+#[non_exhaustive]
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    /// A file could not be read or written.
+    #[error("I/O error on {path}: {source}")]
+    Io {
+        /// The file concerned.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An image file could not be decoded or encoded.
+    #[error("image error on {path}: {source}")]
+    Image {
+        /// The file concerned.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: image::ImageError,
+    },
+    /// A JSON file is malformed or misses fields.
+    #[error(
+        "JSON error in {path}: {source} (check the field names against the dataset format in docs/dataset.md)"
+    )]
+    Json {
+        /// The file concerned.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// An OBJ file is malformed.
+    #[error("OBJ {path}, line {line}: {message}")]
+    Obj {
+        /// The file (or `<memory>`).
+        path: PathBuf,
+        /// 1-based line number, 0 when the problem concerns the whole file.
+        line: usize,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+    /// A mesh is not usable as given.
+    #[error("invalid mesh: {message}")]
+    InvalidMesh {
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+    /// A blendshape does not have the topology of the base mesh.
+    #[error("blendshape '{name}' does not match the base mesh: {message}")]
+    BlendshapeTopology {
+        /// The blendshape's name.
+        name: String,
+        /// What differs.
+        message: String,
+    },
+    /// A camera or rig description is invalid.
+    #[error("invalid camera '{camera}': {message}")]
+    InvalidCamera {
+        /// The camera's name.
+        camera: String,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+    /// A pose holds non-finite numbers or the wrong number of blendshape weights.
+    #[error("invalid pose: {message}")]
+    InvalidPose {
+        /// What is wrong.
+        message: String,
+    },
+    /// An image has another size than expected.
+    #[error(
+        "{what}: expected {expected_width}×{expected_height}, found {found_width}×{found_height}"
+    )]
+    ImageSize {
+        /// Which image.
+        what: String,
+        /// Expected width in pixels.
+        expected_width: usize,
+        /// Expected height in pixels.
+        expected_height: usize,
+        /// Actual width in pixels.
+        found_width: usize,
+        /// Actual height in pixels.
+        found_height: usize,
+    },
+    /// A parameter is out of its valid range.
+    #[error("invalid parameter {name}: {message}")]
+    InvalidParameter {
+        /// The parameter's name.
+        name: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// A dataset folder is incomplete or inconsistent.
+    #[error("dataset {path}: {message}")]
+    Dataset {
+        /// The dataset folder or file.
+        path: PathBuf,
+        /// What is missing or wrong.
+        message: String,
+    },
+    /// A clip annotation or clip on disk is invalid.
+    #[error("clip error: {message}")]
+    Clip {
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// `Result` with [`CoreError`].
+pub type Result<T> = std::result::Result<T, CoreError>;
+
+impl CoreError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        CoreError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

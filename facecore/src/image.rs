@@ -1,0 +1,440 @@
+//! Images as `ndarray` arrays of `f32`, their file I/O and the filters every stage needs.
+//!
+//! An [`Image`] is an `Array3<f32>` of shape `(rows, columns, channels)`, values in `[0, 1]` as
+//! stored in the file (sRGB-encoded; no stage here converts to linear light unless it says so).
+//! Pixel `(row, col)` has its centre at the continuous coordinates `x = col`, `y = row`: the
+//! OpenCV convention, origin at the centre of the top-left pixel (see the crate docs).
+//!
+//! File I/O goes through the `image` crate (PNG 8/16 bit, JPEG). Writes are atomic: the file is
+//! written beside its destination under a temporary name and renamed, so a failed write never
+//! leaves a partial file.
+
+use std::path::Path;
+
+use ndarray::{Array2, Array3, ArrayView3, Axis};
+
+use crate::error::{CoreError, Result};
+
+/// An image: rows × columns × channels, `f32` in `[0, 1]`.
+pub type Image = Array3<f32>;
+
+/// Bit depth of a written PNG.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BitDepth {
+    /// 8 bits per channel.
+    #[default]
+    Eight,
+    /// 16 bits per channel.
+    Sixteen,
+}
+
+/// Width (columns) of an image.
+#[must_use]
+pub fn width(img: &ArrayView3<'_, f32>) -> usize {
+    img.shape()[1]
+}
+
+/// Height (rows) of an image.
+#[must_use]
+pub fn height(img: &ArrayView3<'_, f32>) -> usize {
+    img.shape()[0]
+}
+
+/// Reads a PNG or JPEG (8 or 16 bit) into an [`Image`] with 1 channel (grey) or 3 (colour);
+/// an alpha channel is dropped.
+///
+/// # Errors
+/// [`CoreError::Io`] or [`CoreError::Image`] when the file is missing or cannot be decoded.
+pub fn load_image(path: impl AsRef<Path>) -> Result<Image> {
+    let path = path.as_ref();
+    let reader = image::ImageReader::open(path)
+        .map_err(|e| CoreError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| CoreError::io(path, e))?;
+    let dynimg = reader.decode().map_err(|source| CoreError::Image {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let grey = !dynimg.color().has_color();
+    let (w, h) = (dynimg.width() as usize, dynimg.height() as usize);
+    if grey {
+        let buf = dynimg.into_luma16();
+        let data: Vec<f32> = buf
+            .into_raw()
+            .into_iter()
+            .map(|v| f32::from(v) / 65535.0)
+            .collect();
+        Ok(Array3::from_shape_vec((h, w, 1), data).expect("shape matches decoded buffer"))
+    } else {
+        let buf = dynimg.into_rgb16();
+        let data: Vec<f32> = buf
+            .into_raw()
+            .into_iter()
+            .map(|v| f32::from(v) / 65535.0)
+            .collect();
+        Ok(Array3::from_shape_vec((h, w, 3), data).expect("shape matches decoded buffer"))
+    }
+}
+
+/// Reads an image and converts it to 3 channels (grey is replicated).
+///
+/// # Errors
+/// As [`load_image`].
+pub fn load_rgb(path: impl AsRef<Path>) -> Result<Image> {
+    let img = load_image(path)?;
+    if img.shape()[2] == 3 {
+        return Ok(img);
+    }
+    let (h, w) = (img.shape()[0], img.shape()[1]);
+    Ok(Array3::from_shape_fn((h, w, 3), |(r, c, _)| img[[r, c, 0]]))
+}
+
+/// Writes `bytes` to `path` atomically: to a temporary file beside it, then renamed.
+///
+/// # Errors
+/// [`CoreError::Io`] when the folder is not writable.
+pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
+    let path = path.as_ref();
+    let tmp = temp_path(path);
+    std::fs::write(&tmp, bytes).map_err(|e| CoreError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        CoreError::io(path, e)
+    })
+}
+
+/// The temporary name used by atomic writes: `.<name>.tmp` in the same folder.
+#[must_use]
+pub fn temp_path(path: &Path) -> std::path::PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp"))
+}
+
+/// Encodes an image as PNG bytes (1, 3 or 4 channels; values clamped to `[0, 1]`).
+///
+/// # Errors
+/// [`CoreError::InvalidParameter`] for another channel count.
+pub fn encode_png(img: &Image, depth: BitDepth) -> Result<Vec<u8>> {
+    use image::{ExtendedColorType, ImageEncoder, codecs::png::PngEncoder};
+    let (h, w, ch) = img.dim();
+    let color = match (ch, depth) {
+        (1, BitDepth::Eight) => ExtendedColorType::L8,
+        (3, BitDepth::Eight) => ExtendedColorType::Rgb8,
+        (4, BitDepth::Eight) => ExtendedColorType::Rgba8,
+        (1, BitDepth::Sixteen) => ExtendedColorType::L16,
+        (3, BitDepth::Sixteen) => ExtendedColorType::Rgb16,
+        (4, BitDepth::Sixteen) => ExtendedColorType::Rgba16,
+        _ => {
+            return Err(CoreError::InvalidParameter {
+                name: "channels",
+                message: format!("a PNG holds 1, 3 or 4 channels, the image has {ch}"),
+            });
+        }
+    };
+    let raw: Vec<u8> = match depth {
+        BitDepth::Eight => img.iter().map(|&v| to_u8(v)).collect(),
+        BitDepth::Sixteen => img
+            .iter()
+            .flat_map(|&v| ((v.clamp(0.0, 1.0) * 65535.0).round() as u16).to_be_bytes())
+            .collect(),
+    };
+    let mut out = Vec::new();
+    PngEncoder::new(&mut out)
+        .write_image(&raw, w as u32, h as u32, color)
+        .map_err(|source| CoreError::Image {
+            path: "<png encoder>".into(),
+            source,
+        })?;
+    Ok(out)
+}
+
+/// Writes an image as PNG, atomically.
+///
+/// # Errors
+/// [`CoreError::Io`] when the file cannot be written; see [`encode_png`].
+pub fn save_png(path: impl AsRef<Path>, img: &Image, depth: BitDepth) -> Result<()> {
+    let bytes = encode_png(img, depth)?;
+    write_atomic(path, &bytes)
+}
+
+/// Quantises a value in `[0, 1]` to 8 bits (rounding, clamped).
+#[must_use]
+pub fn to_u8(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+/// Bilinear sample of all channels at continuous pixel coordinates `(x, y)` (pixel centres at
+/// integers) into `out`. Returns `false` and leaves `out` untouched when the point lies outside
+/// `[0, w−1] × [0, h−1]`.
+///
+/// # Panics
+/// When `out` is shorter than the channel count (a broken contract).
+#[inline]
+pub fn sample_bilinear(img: &ArrayView3<'_, f32>, x: f64, y: f64, out: &mut [f32]) -> bool {
+    let (h, w, ch) = img.dim();
+    if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64) {
+        return false;
+    }
+    let x0 = (x.floor() as usize).min(w.saturating_sub(2));
+    let y0 = (y.floor() as usize).min(h.saturating_sub(2));
+    let x1 = (x0 + 1).min(w - 1);
+    let y1 = (y0 + 1).min(h - 1);
+    let fx = (x - x0 as f64) as f32;
+    let fy = (y - y0 as f64) as f32;
+    for k in 0..ch {
+        let a = img[[y0, x0, k]];
+        let b = img[[y0, x1, k]];
+        let c = img[[y1, x0, k]];
+        let d = img[[y1, x1, k]];
+        let top = a + (b - a) * fx;
+        let bot = c + (d - c) * fx;
+        out[k] = top + (bot - top) * fy;
+    }
+    true
+}
+
+/// Bilinear sample with the coordinates clamped into the image (never fails).
+#[inline]
+pub fn sample_bilinear_clamped(img: &ArrayView3<'_, f32>, x: f64, y: f64, out: &mut [f32]) {
+    let (h, w, _) = img.dim();
+    let xc = x.clamp(0.0, (w - 1) as f64);
+    let yc = y.clamp(0.0, (h - 1) as f64);
+    let inside = sample_bilinear(img, xc, yc, out);
+    debug_assert!(inside);
+}
+
+/// Image gradients by central differences (one-sided at the border), per channel:
+/// returns `(∂I/∂x, ∂I/∂y)`.
+#[must_use]
+pub fn gradients(img: &ArrayView3<'_, f32>) -> (Image, Image) {
+    let (h, w, ch) = img.dim();
+    let mut gx = Array3::<f32>::zeros((h, w, ch));
+    let mut gy = Array3::<f32>::zeros((h, w, ch));
+    gradients_into(img, &mut gx, &mut gy);
+    (gx, gy)
+}
+
+/// [`gradients`] into caller-owned buffers of the image's shape.
+///
+/// # Panics
+/// When the buffers' shapes differ from the image's.
+pub fn gradients_into(img: &ArrayView3<'_, f32>, gx: &mut Image, gy: &mut Image) {
+    let (h, w, ch) = img.dim();
+    assert_eq!(gx.dim(), (h, w, ch), "gradient buffer shape");
+    assert_eq!(gy.dim(), (h, w, ch), "gradient buffer shape");
+    for r in 0..h {
+        let (ru, rd, sy) = match (r, h) {
+            (_, 1) => (0, 0, 0.0),
+            (0, _) => (0, 1, 1.0),
+            (r, h) if r == h - 1 => (r - 1, r, 1.0),
+            (r, _) => (r - 1, r + 1, 0.5),
+        };
+        for c in 0..w {
+            let (cl, cr, sx) = match (c, w) {
+                (_, 1) => (0, 0, 0.0),
+                (0, _) => (0, 1, 1.0),
+                (c, w) if c == w - 1 => (c - 1, c, 1.0),
+                (c, _) => (c - 1, c + 1, 0.5),
+            };
+            for k in 0..ch {
+                gx[[r, c, k]] = (img[[r, cr, k]] - img[[r, cl, k]]) * sx;
+                gy[[r, c, k]] = (img[[rd, c, k]] - img[[ru, c, k]]) * sy;
+            }
+        }
+    }
+}
+
+/// Normalised 1-D Gaussian kernel of standard deviation `sigma`, radius `ceil(3σ)`.
+#[must_use]
+pub fn gaussian_kernel(sigma: f64) -> Vec<f32> {
+    if sigma <= 0.0 || !sigma.is_finite() {
+        return vec![1.0];
+    }
+    let radius = (3.0 * sigma).ceil() as i64;
+    let mut k: Vec<f64> = (-radius..=radius)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let s: f64 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= s);
+    k.into_iter().map(|v| v as f32).collect()
+}
+
+/// Separable Gaussian blur with replicated borders.
+#[must_use]
+pub fn gaussian_blur(img: &ArrayView3<'_, f32>, sigma: f64) -> Image {
+    let mut out = Array3::<f32>::zeros(img.dim());
+    let mut tmp = Array3::<f32>::zeros(img.dim());
+    gaussian_blur_into(img, sigma, &mut tmp, &mut out);
+    out
+}
+
+/// [`gaussian_blur`] into caller-owned buffers (`tmp` and `out` of the image's shape).
+///
+/// # Panics
+/// When a buffer's shape differs from the image's.
+pub fn gaussian_blur_into(img: &ArrayView3<'_, f32>, sigma: f64, tmp: &mut Image, out: &mut Image) {
+    let (h, w, ch) = img.dim();
+    assert_eq!(tmp.dim(), (h, w, ch), "blur buffer shape");
+    assert_eq!(out.dim(), (h, w, ch), "blur buffer shape");
+    let k = gaussian_kernel(sigma);
+    let r = (k.len() / 2) as isize;
+    // Horizontal pass.
+    for y in 0..h {
+        for x in 0..w {
+            for c in 0..ch {
+                let mut acc = 0.0f32;
+                for (i, &kv) in k.iter().enumerate() {
+                    let xx = (x as isize + i as isize - r).clamp(0, w as isize - 1) as usize;
+                    acc += kv * img[[y, xx, c]];
+                }
+                tmp[[y, x, c]] = acc;
+            }
+        }
+    }
+    // Vertical pass.
+    for y in 0..h {
+        for x in 0..w {
+            for c in 0..ch {
+                let mut acc = 0.0f32;
+                for (i, &kv) in k.iter().enumerate() {
+                    let yy = (y as isize + i as isize - r).clamp(0, h as isize - 1) as usize;
+                    acc += kv * tmp[[yy, x, c]];
+                }
+                out[[y, x, c]] = acc;
+            }
+        }
+    }
+}
+
+/// Halves an image (each output pixel the mean of a 2×2 block after a σ = 1 blur); an odd last
+/// row or column is dropped. Pixel `(r, c)` of the result sits at `(2r + 0.5, 2c + 0.5)` of the
+/// input.
+#[must_use]
+pub fn downsample2(img: &ArrayView3<'_, f32>) -> Image {
+    let blurred = gaussian_blur(img, 1.0);
+    let (h, w, ch) = img.dim();
+    let (h2, w2) = ((h / 2).max(1), (w / 2).max(1));
+    Array3::from_shape_fn((h2, w2, ch), |(r, c, k)| {
+        let r0 = (2 * r).min(h - 1);
+        let r1 = (2 * r + 1).min(h - 1);
+        let c0 = (2 * c).min(w - 1);
+        let c1 = (2 * c + 1).min(w - 1);
+        0.25 * (blurred[[r0, c0, k]]
+            + blurred[[r0, c1, k]]
+            + blurred[[r1, c0, k]]
+            + blurred[[r1, c1, k]])
+    })
+}
+
+/// A Gaussian image pyramid: level 0 is the input, each further level half the size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pyramid {
+    /// The levels, finest first.
+    pub levels: Vec<Image>,
+}
+
+impl Pyramid {
+    /// Builds `levels` levels (at least 1; fewer when the image gets smaller than 8 pixels).
+    #[must_use]
+    pub fn new(img: &ArrayView3<'_, f32>, levels: usize) -> Self {
+        let mut out = vec![img.to_owned()];
+        while out.len() < levels.max(1) {
+            let last = out.last().expect("pyramid has a level");
+            if last.shape()[0] < 16 || last.shape()[1] < 16 {
+                break;
+            }
+            let next = downsample2(&last.view());
+            out.push(next);
+        }
+        Pyramid { levels: out }
+    }
+
+    /// The scale of level `l` relative to level 0 (`2^-l`).
+    #[must_use]
+    pub fn scale(level: usize) -> f64 {
+        0.5f64.powi(level as i32)
+    }
+
+    /// Maps a level-0 pixel coordinate to level `l` (pixel centres at integers).
+    #[must_use]
+    pub fn to_level(coord: f64, level: usize) -> f64 {
+        (coord + 0.5) * Self::scale(level) - 0.5
+    }
+}
+
+/// Converts to one grey channel (Rec. 601 weights for 3 channels; the mean otherwise).
+#[must_use]
+pub fn to_grey(img: &ArrayView3<'_, f32>) -> Image {
+    let (h, w, ch) = img.dim();
+    if ch == 1 {
+        return img.to_owned();
+    }
+    Array3::from_shape_fn((h, w, 1), |(r, c, _)| {
+        if ch == 3 {
+            0.299 * img[[r, c, 0]] + 0.587 * img[[r, c, 1]] + 0.114 * img[[r, c, 2]]
+        } else {
+            (0..ch).map(|k| img[[r, c, k]]).sum::<f32>() / ch as f32
+        }
+    })
+}
+
+/// Peak signal-to-noise ratio in dB of `a` against `b` (peak 1), over the pixels where `mask`
+/// is true (all pixels without a mask). `f64::INFINITY` for identical images; `NaN` when the mask
+/// is empty.
+///
+/// # Panics
+/// When the shapes differ.
+#[must_use]
+pub fn psnr(a: &ArrayView3<'_, f32>, b: &ArrayView3<'_, f32>, mask: Option<&Array2<bool>>) -> f64 {
+    assert_eq!(a.dim(), b.dim(), "psnr of images of different shapes");
+    let mut se = 0.0f64;
+    let mut n = 0usize;
+    for ((r, c, k), &va) in a.indexed_iter() {
+        if mask.is_some_and(|m| !m[[r, c]]) {
+            continue;
+        }
+        let d = f64::from(va) - f64::from(b[[r, c, k]]);
+        se += d * d;
+        n += 1;
+    }
+    if n == 0 {
+        return f64::NAN;
+    }
+    let mse = se / n as f64;
+    if mse <= 0.0 {
+        f64::INFINITY
+    } else {
+        10.0 * (1.0 / mse).log10()
+    }
+}
+
+/// Checks an image's size and returns a typed error naming `what` otherwise.
+///
+/// # Errors
+/// [`CoreError::ImageSize`] when the size differs.
+pub fn check_size(
+    img: &ArrayView3<'_, f32>,
+    width: usize,
+    height: usize,
+    what: &str,
+) -> Result<()> {
+    if img.shape()[1] != width || img.shape()[0] != height {
+        return Err(CoreError::ImageSize {
+            what: what.to_string(),
+            expected_width: width,
+            expected_height: height,
+            found_width: img.shape()[1],
+            found_height: img.shape()[0],
+        });
+    }
+    Ok(())
+}
+
+/// Splits an image into its channel planes (convenience for per-channel processing).
+#[must_use]
+pub fn channel(img: &ArrayView3<'_, f32>, k: usize) -> Array2<f32> {
+    img.index_axis(Axis(2), k).to_owned()
+}

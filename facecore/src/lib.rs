@@ -1,0 +1,54 @@
+//! Shared data types of the face re-animation crates.
+//!
+//! `facecore` holds what every stage of video-based facial re-animation (Paier et al. 2015)
+//! shares: triangle meshes with UV seams and blendshapes (eq. 3), calibrated cameras with the
+//! projection of eq. (1)–(2) and its Jacobian (eq. 9), head poses, `f32` images with their
+//! filters and file I/O, one perspective-correct rasterizer, UV texel maps, clips and playback
+//! schedules. The algorithm crates (`facetrack`, `facetex`, `faceblend`, `facegraph`) depend on it
+//! and never on each other.
+//!
+//! # Conventions (written once, here)
+//! - **Geometry** is `f64` (nalgebra), **pixels** `f32` (ndarray, rows × columns × channels,
+//!   values in `[0, 1]` as stored in the file, not linearised).
+//! - **Pixel centres** sit at integer coordinates: pixel `(row r, column c)` is the point
+//!   `(x = c, y = r)`; the top-left pixel's centre is the origin (as in OpenCV and `rig.json`).
+//! - **Cameras** follow eq. (1)–(2): camera coordinates `R_cᵀ (X − t_c)`, `z > 0` in front,
+//!   `u = c − diag(f) [x/z, y/z]`. See [`camera`] for the conversion from OpenCV's `K [R|t]`.
+//! - **Poses** map model coordinates to world: `X = R (v + Σ λ_k b_k) + t`; rotations in radians.
+//! - **Triangles** wind counter-clockwise seen from outside.
+//! - **UVs** have their origin at the bottom-left of the texture, `v` up (OBJ); texel
+//!   `(row r, column c)` of a `W×H` texture has its centre at `u = (c + ½)/W`, `v = 1 − (r + ½)/H`.
+//!
+//! # Example
+//! ```
+//! use facecore::{Camera, nalgebra::{Point3, Vector3}};
+//! let cam = Camera::look_at("cam0", 640, 480, Point3::new(0.0, 0.0, 1.0), Point3::origin(),
+//!                           Vector3::y(), 0.8)?;
+//! let u = cam.project(&Point3::origin()).expect("in front");
+//! assert!((u.x - 319.5).abs() < 1e-9 && (u.y - 239.5).abs() < 1e-9);
+//! # Ok::<(), facecore::CoreError>(())
+//! ```
+//!
+//! # Features
+//! - `rayon` (default): parallel rasterization of several views.
+//! - `synthetic`: the synthetic test actor ([`synthetic`]) used by tests, benches and examples.
+#![deny(missing_docs)]
+
+pub mod camera;
+pub mod clip;
+pub mod error;
+pub mod image;
+pub mod mesh;
+pub mod pose;
+pub mod schedule;
+
+pub use camera::{Camera, CameraId};
+pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
+pub use error::{CoreError, Result};
+pub use image::Image;
+pub use mesh::{Blendshape, TriMesh, TriangleId};
+pub use pose::Pose;
+pub use schedule::{FrameRecipe, FrameRef, Schedule, Transition, TransitionStep};
+
+pub use nalgebra;
+pub use ndarray;

@@ -1,0 +1,2 @@
+//! facegraph — under construction (see the workspace README).
+#![deny(missing_docs)]

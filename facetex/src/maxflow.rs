@@ -1,0 +1,857 @@
+//! Boykov–Kolmogorov s-t max-flow / min-cut on a reusable graph with `f64`
+//! capacities.
+//!
+//! This is the augmenting-path algorithm of Y. Boykov and V. Kolmogorov, *An
+//! experimental comparison of min-cut/max-flow algorithms for energy
+//! minimization in vision*, IEEE PAMI 26(9), 2004, written from the paper. It
+//! grows two search trees, `S` from the source and `T` from the sink, and
+//! repeats three stages until the trees can no longer grow:
+//!
+//! 1. **growth** — active nodes acquire free neighbours through non-saturated
+//!    arcs (`S`: arcs out of the tree node, `T`: arcs into it) until an arc
+//!    joins the two trees, which closes an augmenting path
+//!    `source → … → p → q → … → sink`;
+//! 2. **augmentation** — the bottleneck capacity `Δ` is pushed along the path;
+//!    the arcs it saturates cut their children off the trees, which become
+//!    *orphans*;
+//! 3. **adoption** — every orphan looks for a new parent in its own tree whose
+//!    path to the terminal does not pass through an orphan (checked with the
+//!    paper's time-stamp / distance marks, preferring the parent closest to the
+//!    terminal); an orphan that finds none becomes free, its children become
+//!    orphans and its tree neighbours become active again.
+//!
+//! When no active node remains, the nodes in `S` are exactly those reachable
+//! from the source in the residual graph, so `S` is the source side of a
+//! minimum cut and the pushed flow is its capacity.
+//!
+//! # Layout and reuse
+//!
+//! Edges are recorded as they are added and turned into a compressed
+//! (CSR) arc array by [`Graph::maxflow`]: each node's arcs are contiguous and
+//! each arc stores its head, the index of its reverse ("sister") arc and its
+//! residual capacity side by side, so the inner loops walk memory in order.
+//! [`Graph::reset`] empties the graph but keeps every buffer, so a caller that
+//! solves many cuts of similar size (one per expansion move in
+//! [`crate::expansion`]) allocates only on the first.
+//!
+//! # Capacities
+//!
+//! Capacities are non-negative finite `f64`. Saturation is detected as exact
+//! zero: the bottleneck arc receives `c − c = 0`, every other arc on the path
+//! stays `≥ 0` because `Δ ≤ c`, so each augmentation saturates at least one arc
+//! and the algorithm terminates without an epsilon.
+
+use std::collections::VecDeque;
+
+/// Parent mark of a node that is in no tree.
+const NO_PARENT: u32 = u32::MAX;
+/// Parent mark of a tree root, attached directly to its terminal.
+const TERMINAL: u32 = u32::MAX - 1;
+/// Parent mark of an orphan awaiting adoption.
+const ORPHAN: u32 = u32::MAX - 2;
+
+/// Tree membership of a node.
+const FREE: u8 = 0;
+/// Node of the source tree `S`.
+const SOURCE: u8 = 1;
+/// Node of the sink tree `T`.
+const SINK: u8 = 2;
+
+/// One directed residual arc of the CSR layout.
+#[derive(Debug, Clone, Copy)]
+struct Arc {
+    /// Node the arc points to.
+    head: u32,
+    /// Index of the reverse arc `head → tail`.
+    sister: u32,
+    /// Residual capacity.
+    cap: f64,
+}
+
+/// An edge as added by the caller, before the CSR layout is built.
+#[derive(Debug, Clone, Copy)]
+struct PendingEdge {
+    from: u32,
+    to: u32,
+    cap: f64,
+    rev_cap: f64,
+}
+
+/// A directed graph with a source and a sink terminal, solved by the
+/// Boykov–Kolmogorov max-flow algorithm (see the [module docs](self)).
+///
+/// ```
+/// use facetex::maxflow::Graph;
+/// let mut g = Graph::new();
+/// let a = g.add_node();
+/// let b = g.add_node();
+/// g.add_tedge(a, 3.0, 0.0); // source → a
+/// g.add_tedge(b, 0.0, 2.0); // b → sink
+/// g.add_edge(a, b, 1.5, 0.0); // a → b
+/// assert!((g.maxflow() - 1.5).abs() < 1e-12);
+/// assert!(g.is_source_side(a) && !g.is_source_side(b));
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct Graph {
+    /// Residual terminal capacity: `> 0` source → node, `< 0` node → sink.
+    tr_cap: Vec<f64>,
+    edges: Vec<PendingEdge>,
+    /// CSR offsets: arcs of node `i` are `arcs[first[i]..first[i + 1]]`.
+    first: Vec<u32>,
+    arcs: Vec<Arc>,
+    /// Arc from a node to its tree parent, or one of the parent marks.
+    parent: Vec<u32>,
+    tree: Vec<u8>,
+    /// Time stamp of the last check of the node's distance to its terminal.
+    stamp: Vec<u32>,
+    /// Distance (in arcs) to the terminal, valid at time `stamp`.
+    dist: Vec<u32>,
+    in_queue: Vec<bool>,
+    active: VecDeque<u32>,
+    orphans: VecDeque<u32>,
+    /// Flow already committed: terminal capacity cancelled in `add_tedge`.
+    flow: f64,
+    solved: bool,
+}
+
+impl Graph {
+    /// An empty graph.
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// An empty graph with room for `nodes` nodes and `edges` edges.
+    #[must_use]
+    pub fn with_capacity(nodes: usize, edges: usize) -> Self {
+        let mut g = Self::new();
+        g.tr_cap.reserve(nodes);
+        g.edges.reserve(edges);
+        g
+    }
+
+    /// Removes all nodes and edges, keeping the allocated storage.
+    pub fn reset(&mut self) {
+        self.tr_cap.clear();
+        self.edges.clear();
+        self.flow = 0.0;
+        self.solved = false;
+    }
+
+    /// Number of nodes.
+    #[must_use]
+    pub fn num_nodes(&self) -> usize {
+        self.tr_cap.len()
+    }
+
+    /// Number of (bidirectional) edges added with [`Graph::add_edge`].
+    #[must_use]
+    pub fn num_edges(&self) -> usize {
+        self.edges.len()
+    }
+
+    /// Adds a node with no terminal capacity and returns its index.
+    ///
+    /// # Panics
+    /// If the graph already has `u32::MAX - 2` nodes.
+    pub fn add_node(&mut self) -> u32 {
+        let id = self.tr_cap.len();
+        assert!(id < ORPHAN as usize, "maxflow::Graph: too many nodes");
+        self.tr_cap.push(0.0);
+        self.solved = false;
+        id as u32
+    }
+
+    /// Adds `n` nodes and returns the index of the first.
+    ///
+    /// # Panics
+    /// If the total would reach `u32::MAX - 2` nodes.
+    pub fn add_nodes(&mut self, n: usize) -> u32 {
+        let id = self.tr_cap.len();
+        assert!(id + n < ORPHAN as usize, "maxflow::Graph: too many nodes");
+        self.tr_cap.resize(id + n, 0.0);
+        self.solved = false;
+        id as u32
+    }
+
+    /// Adds terminal capacities `source → node` (`cap_source`) and
+    /// `node → sink` (`cap_sink`); repeated calls accumulate.
+    ///
+    /// The common part `min(cap_source, cap_sink)` is saturated at once and
+    /// counted in the flow, so only the difference is stored.
+    ///
+    /// # Panics
+    /// If `node` is out of range. Capacities must be finite and non-negative
+    /// (checked in debug builds).
+    pub fn add_tedge(&mut self, node: u32, cap_source: f64, cap_sink: f64) {
+        debug_assert!(cap_source >= 0.0 && cap_source.is_finite());
+        debug_assert!(cap_sink >= 0.0 && cap_sink.is_finite());
+        let t = &mut self.tr_cap[node as usize];
+        // Fold the stored residual back into the two capacities, then cancel.
+        let (mut s, mut k) = (cap_source, cap_sink);
+        if *t > 0.0 {
+            s += *t;
+        } else {
+            k -= *t;
+        }
+        self.flow += s.min(k);
+        *t = s - k;
+        self.solved = false;
+    }
+
+    /// Adds the arcs `from → to` with capacity `cap` and `to → from` with
+    /// capacity `rev_cap`.
+    ///
+    /// # Panics
+    /// If `from == to` or either is out of range. Capacities must be finite
+    /// and non-negative (checked in debug builds).
+    pub fn add_edge(&mut self, from: u32, to: u32, cap: f64, rev_cap: f64) {
+        let n = self.tr_cap.len();
+        assert!(
+            (from as usize) < n && (to as usize) < n && from != to,
+            "maxflow::Graph::add_edge: bad nodes {from} → {to} (graph has {n} nodes, no self-loops)"
+        );
+        debug_assert!(cap >= 0.0 && cap.is_finite());
+        debug_assert!(rev_cap >= 0.0 && rev_cap.is_finite());
+        self.edges.push(PendingEdge {
+            from,
+            to,
+            cap,
+            rev_cap,
+        });
+        self.solved = false;
+    }
+
+    /// Computes the maximum flow from source to sink (the minimum cut
+    /// capacity) and returns it. Afterwards [`Graph::is_source_side`] tells
+    /// each node's side of a minimum cut.
+    ///
+    /// Calling it again without changing the graph returns the same value.
+    pub fn maxflow(&mut self) -> f64 {
+        if self.solved {
+            return self.flow;
+        }
+        self.build_arcs();
+        self.init_trees();
+        self.run();
+        self.solved = true;
+        self.flow
+    }
+
+    /// Whether `node` is on the source side of the minimum cut found by the
+    /// last [`Graph::maxflow`]. Nodes that are in neither search tree (free
+    /// nodes, whose side does not change the cut) are reported on the sink
+    /// side.
+    ///
+    /// # Panics
+    /// If `node` is out of range, or if the graph changed since the last
+    /// [`Graph::maxflow`] (the answer would be stale).
+    #[must_use]
+    pub fn is_source_side(&self, node: u32) -> bool {
+        assert!(
+            self.solved,
+            "maxflow::Graph::is_source_side called before maxflow()"
+        );
+        self.tree[node as usize] == SOURCE
+    }
+
+    /// Builds the CSR arc array from the pending edges (counting sort by tail).
+    fn build_arcs(&mut self) {
+        let n = self.tr_cap.len();
+        self.first.clear();
+        self.first.resize(n + 1, 0);
+        for e in &self.edges {
+            self.first[e.from as usize + 1] += 1;
+            self.first[e.to as usize + 1] += 1;
+        }
+        for i in 0..n {
+            self.first[i + 1] += self.first[i];
+        }
+        let m = self.edges.len() * 2;
+        assert!(m < u32::MAX as usize, "maxflow::Graph: too many edges");
+        self.arcs.clear();
+        self.arcs.resize(
+            m,
+            Arc {
+                head: 0,
+                sister: 0,
+                cap: 0.0,
+            },
+        );
+        // `dist` doubles as the fill cursor here; it is re-initialised below.
+        self.dist.clear();
+        self.dist.extend_from_slice(&self.first[..n]);
+        for e in &self.edges {
+            let ia = self.dist[e.from as usize];
+            self.dist[e.from as usize] += 1;
+            let ib = self.dist[e.to as usize];
+            self.dist[e.to as usize] += 1;
+            self.arcs[ia as usize] = Arc {
+                head: e.to,
+                sister: ib,
+                cap: e.cap,
+            };
+            self.arcs[ib as usize] = Arc {
+                head: e.from,
+                sister: ia,
+                cap: e.rev_cap,
+            };
+        }
+    }
+
+    /// Roots the two trees at the nodes with terminal capacity.
+    fn init_trees(&mut self) {
+        let n = self.tr_cap.len();
+        self.parent.clear();
+        self.parent.resize(n, NO_PARENT);
+        self.tree.clear();
+        self.tree.resize(n, FREE);
+        self.stamp.clear();
+        self.stamp.resize(n, 0);
+        self.dist.clear();
+        self.dist.resize(n, 0);
+        self.in_queue.clear();
+        self.in_queue.resize(n, false);
+        self.active.clear();
+        self.orphans.clear();
+        for i in 0..n {
+            let t = self.tr_cap[i];
+            if t != 0.0 {
+                self.tree[i] = if t > 0.0 { SOURCE } else { SINK };
+                self.parent[i] = TERMINAL;
+                self.dist[i] = 1;
+                self.in_queue[i] = true;
+                self.active.push_back(i as u32);
+            }
+        }
+    }
+
+    #[inline]
+    fn activate(&mut self, node: u32) {
+        if !self.in_queue[node as usize] {
+            self.in_queue[node as usize] = true;
+            self.active.push_back(node);
+        }
+    }
+
+    /// Next active node that is still in a tree.
+    fn next_active(&mut self) -> Option<u32> {
+        while let Some(p) = self.active.pop_front() {
+            self.in_queue[p as usize] = false;
+            if self.tree[p as usize] != FREE {
+                return Some(p);
+            }
+        }
+        None
+    }
+
+    /// The main loop: growth, augmentation, adoption.
+    fn run(&mut self) {
+        let mut time: u32 = 0;
+        let mut current: Option<u32> = None;
+        loop {
+            // Keep expanding the node that found the last path while it is
+            // still in a tree (it may have more paths to offer).
+            let p = match current.take() {
+                Some(p) if self.tree[p as usize] != FREE => p,
+                _ => match self.next_active() {
+                    Some(p) => p,
+                    None => break,
+                },
+            };
+            let Some(bridge) = self.grow(p) else {
+                continue;
+            };
+            current = Some(p);
+            time = time.wrapping_add(1);
+            if time == 0 {
+                // Stamps wrapped: invalidate them all so that no stale stamp
+                // passes for current.
+                self.stamp.iter_mut().for_each(|s| *s = 0);
+                time = 1;
+            }
+            self.augment(bridge);
+            self.adopt(time);
+        }
+    }
+
+    /// Growth stage from active node `p`. Returns the arc `s → t` that joins a
+    /// source-tree node `s` to a sink-tree node `t`, if one is found.
+    fn grow(&mut self, p: u32) -> Option<u32> {
+        let tp = self.tree[p as usize];
+        let (lo, hi) = (
+            self.first[p as usize] as usize,
+            self.first[p as usize + 1] as usize,
+        );
+        let dp = self.dist[p as usize];
+        let sp = self.stamp[p as usize];
+        for a in lo..hi {
+            let arc = self.arcs[a];
+            // Residual capacity in the direction of the tree's flow.
+            let cap = if tp == SOURCE {
+                arc.cap
+            } else {
+                self.arcs[arc.sister as usize].cap
+            };
+            if cap <= 0.0 {
+                continue;
+            }
+            let q = arc.head as usize;
+            let tq = self.tree[q];
+            if tq == FREE {
+                self.tree[q] = tp;
+                self.parent[q] = arc.sister;
+                self.stamp[q] = sp;
+                self.dist[q] = dp + 1;
+                self.activate(arc.head);
+            } else if tq != tp {
+                return Some(if tp == SOURCE { a as u32 } else { arc.sister });
+            }
+        }
+        None
+    }
+
+    /// Pushes the bottleneck flow along the path through `bridge` and
+    /// records the orphans it creates.
+    fn augment(&mut self, bridge: u32) {
+        let b = self.arcs[bridge as usize];
+        let s_start = self.arcs[b.sister as usize].head;
+        let t_start = b.head;
+        // Bottleneck.
+        let mut delta = b.cap;
+        let mut x = s_start as usize;
+        loop {
+            let pa = self.parent[x];
+            if pa == TERMINAL {
+                delta = delta.min(self.tr_cap[x]);
+                break;
+            }
+            let up = self.arcs[pa as usize];
+            delta = delta.min(self.arcs[up.sister as usize].cap);
+            x = up.head as usize;
+        }
+        let mut x = t_start as usize;
+        loop {
+            let pa = self.parent[x];
+            if pa == TERMINAL {
+                delta = delta.min(-self.tr_cap[x]);
+                break;
+            }
+            let up = self.arcs[pa as usize];
+            delta = delta.min(up.cap);
+            x = up.head as usize;
+        }
+        debug_assert!(delta > 0.0);
+        // Push.
+        self.arcs[bridge as usize].cap -= delta;
+        self.arcs[b.sister as usize].cap += delta;
+        let mut x = s_start as usize;
+        loop {
+            let pa = self.parent[x];
+            if pa == TERMINAL {
+                self.tr_cap[x] -= delta;
+                if self.tr_cap[x] == 0.0 {
+                    self.make_orphan(x);
+                }
+                break;
+            }
+            let up = self.arcs[pa as usize];
+            // Flow runs parent → x, i.e. along the sister of the parent arc.
+            self.arcs[pa as usize].cap += delta;
+            let down = &mut self.arcs[up.sister as usize];
+            down.cap -= delta;
+            if down.cap == 0.0 {
+                self.make_orphan(x);
+            }
+            x = up.head as usize;
+        }
+        let mut x = t_start as usize;
+        loop {
+            let pa = self.parent[x];
+            if pa == TERMINAL {
+                self.tr_cap[x] += delta;
+                if self.tr_cap[x] == 0.0 {
+                    self.make_orphan(x);
+                }
+                break;
+            }
+            let up = self.arcs[pa as usize];
+            self.arcs[up.sister as usize].cap += delta;
+            let a = &mut self.arcs[pa as usize];
+            a.cap -= delta;
+            if a.cap == 0.0 {
+                self.make_orphan(x);
+            }
+            x = up.head as usize;
+        }
+        self.flow += delta;
+    }
+
+    #[inline]
+    fn make_orphan(&mut self, x: usize) {
+        self.parent[x] = ORPHAN;
+        self.orphans.push_back(x as u32);
+    }
+
+    /// Adoption stage: re-attach or free every orphan.
+    fn adopt(&mut self, time: u32) {
+        while let Some(p) = self.orphans.pop_front() {
+            let p = p as usize;
+            let tp = self.tree[p];
+            let (lo, hi) = (self.first[p] as usize, self.first[p + 1] as usize);
+            let mut best = NO_PARENT;
+            let mut best_d = u32::MAX;
+            for a in lo..hi {
+                let arc = self.arcs[a];
+                let q = arc.head as usize;
+                if self.tree[q] != tp {
+                    continue;
+                }
+                // The arc q → p (source tree) or p → q (sink tree) must carry
+                // residual capacity for q to be a valid parent.
+                let cap = if tp == SOURCE {
+                    self.arcs[arc.sister as usize].cap
+                } else {
+                    arc.cap
+                };
+                if cap <= 0.0 {
+                    continue;
+                }
+                if let Some(d) = self.origin_distance(q, time) {
+                    if d < best_d {
+                        best = a as u32;
+                        best_d = d;
+                    }
+                }
+            }
+            if best != NO_PARENT {
+                self.parent[p] = best;
+                self.stamp[p] = time;
+                self.dist[p] = best_d + 1;
+                continue;
+            }
+            // No valid parent: p leaves its tree.
+            self.tree[p] = FREE;
+            self.parent[p] = NO_PARENT;
+            for a in lo..hi {
+                let arc = self.arcs[a];
+                let q = arc.head as usize;
+                if self.tree[q] != tp {
+                    continue;
+                }
+                let cap = if tp == SOURCE {
+                    self.arcs[arc.sister as usize].cap
+                } else {
+                    arc.cap
+                };
+                if cap > 0.0 {
+                    self.activate(arc.head);
+                }
+                let pq = self.parent[q];
+                if pq < ORPHAN && self.arcs[pq as usize].head as usize == p {
+                    self.make_orphan(q);
+                }
+            }
+        }
+    }
+
+    /// Distance from `q` to its terminal if its tree path is intact (reaches
+    /// the terminal without meeting an orphan); marks the path with `time`.
+    fn origin_distance(&mut self, q: usize, time: u32) -> Option<u32> {
+        let mut d: u32 = 0;
+        let mut x = q;
+        loop {
+            if self.stamp[x] == time {
+                d += self.dist[x];
+                break;
+            }
+            let px = self.parent[x];
+            d += 1;
+            if px == TERMINAL {
+                self.stamp[x] = time;
+                self.dist[x] = 1;
+                break;
+            }
+            if px >= ORPHAN {
+                return None;
+            }
+            x = self.arcs[px as usize].head as usize;
+        }
+        // Mark the verified path so later checks stop early.
+        let total = d;
+        let mut x = q;
+        let mut dx = total;
+        while self.stamp[x] != time {
+            self.stamp[x] = time;
+            self.dist[x] = dx;
+            dx -= 1;
+            x = self.arcs[self.parent[x] as usize].head as usize;
+        }
+        Some(total)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Tiny deterministic generator (SplitMix64) so tests need no crate.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n
+        }
+        fn unit(&mut self) -> f64 {
+            (self.next() >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// A random instance: terminal capacities and edges (possibly with
+    /// parallel edges, zero capacities).
+    struct Instance {
+        n: usize,
+        tedges: Vec<(u32, f64, f64)>,
+        edges: Vec<(u32, u32, f64, f64)>,
+    }
+
+    fn random_instance(rng: &mut Rng, n: usize, m: usize, integer: bool) -> Instance {
+        let mut cap = |rng: &mut Rng| {
+            if rng.below(4) == 0 {
+                0.0
+            } else if integer {
+                rng.below(10) as f64
+            } else {
+                rng.unit() * 5.0
+            }
+        };
+        let mut tedges = Vec::new();
+        for i in 0..n {
+            let s = cap(rng);
+            let t = cap(rng);
+            tedges.push((i as u32, s, t));
+        }
+        let mut edges = Vec::new();
+        while edges.len() < m && n > 1 {
+            let a = rng.below(n as u64) as u32;
+            let b = rng.below(n as u64) as u32;
+            if a != b {
+                let c = cap(rng);
+                let r = cap(rng);
+                edges.push((a, b, c, r));
+            }
+        }
+        Instance { n, tedges, edges }
+    }
+
+    fn build(inst: &Instance, g: &mut Graph) {
+        g.reset();
+        g.add_nodes(inst.n);
+        for &(i, s, t) in &inst.tedges {
+            g.add_tedge(i, s, t);
+        }
+        for &(a, b, c, r) in &inst.edges {
+            g.add_edge(a, b, c, r);
+        }
+    }
+
+    /// Edmonds–Karp on a dense capacity matrix (node n = source, n+1 = sink).
+    fn edmonds_karp(inst: &Instance) -> f64 {
+        let n = inst.n + 2;
+        let (s, t) = (inst.n, inst.n + 1);
+        let mut c = vec![vec![0.0f64; n]; n];
+        for &(i, cs, ct) in &inst.tedges {
+            c[s][i as usize] += cs;
+            c[i as usize][t] += ct;
+        }
+        for &(a, b, ca, cb) in &inst.edges {
+            c[a as usize][b as usize] += ca;
+            c[b as usize][a as usize] += cb;
+        }
+        let mut flow = 0.0;
+        loop {
+            let mut prev = vec![usize::MAX; n];
+            prev[s] = s;
+            let mut queue = VecDeque::from([s]);
+            while let Some(u) = queue.pop_front() {
+                for v in 0..n {
+                    if prev[v] == usize::MAX && c[u][v] > 1e-12 {
+                        prev[v] = u;
+                        queue.push_back(v);
+                    }
+                }
+            }
+            if prev[t] == usize::MAX {
+                return flow;
+            }
+            let mut d = f64::INFINITY;
+            let mut v = t;
+            while v != s {
+                d = d.min(c[prev[v]][v]);
+                v = prev[v];
+            }
+            let mut v = t;
+            while v != s {
+                c[prev[v]][v] -= d;
+                c[v][prev[v]] += d;
+                v = prev[v];
+            }
+            flow += d;
+        }
+    }
+
+    /// Capacity of the cut whose source side is `side`.
+    fn cut_capacity(inst: &Instance, side: &[bool]) -> f64 {
+        let mut cut = 0.0;
+        for &(i, cs, ct) in &inst.tedges {
+            cut += if side[i as usize] { ct } else { cs };
+        }
+        for &(a, b, ca, cb) in &inst.edges {
+            let (sa, sb) = (side[a as usize], side[b as usize]);
+            if sa && !sb {
+                cut += ca;
+            }
+            if sb && !sa {
+                cut += cb;
+            }
+        }
+        cut
+    }
+
+    /// Brute-force minimum cut over all 2^n assignments.
+    fn brute_min_cut(inst: &Instance) -> f64 {
+        let mut best = f64::INFINITY;
+        for mask in 0u32..(1 << inst.n) {
+            let side: Vec<bool> = (0..inst.n).map(|i| mask >> i & 1 == 1).collect();
+            best = best.min(cut_capacity(inst, &side));
+        }
+        best
+    }
+
+    #[test]
+    fn doc_example_and_empty_graph() {
+        let mut g = Graph::new();
+        assert_eq!(g.maxflow(), 0.0);
+        let a = g.add_node();
+        let b = g.add_node();
+        g.add_tedge(a, 3.0, 0.0);
+        g.add_tedge(b, 0.0, 2.0);
+        g.add_edge(a, b, 1.5, 0.0);
+        assert!((g.maxflow() - 1.5).abs() < 1e-12);
+        assert!(g.is_source_side(a));
+        assert!(!g.is_source_side(b));
+    }
+
+    #[test]
+    fn tedge_accumulates_and_cancels() {
+        let mut g = Graph::new();
+        let a = g.add_node();
+        g.add_tedge(a, 2.0, 5.0);
+        g.add_tedge(a, 4.0, 0.0);
+        // source 6, sink 5: flow 5 through the node.
+        assert!((g.maxflow() - 5.0).abs() < 1e-12);
+        assert!(g.is_source_side(a));
+    }
+
+    #[test]
+    fn maxflow_equals_min_cut_brute_force() {
+        let mut rng = Rng(7);
+        let mut g = Graph::new();
+        for trial in 0..300 {
+            let n = 1 + rng.below(10) as usize;
+            let m = rng.below(3 * n as u64 + 1) as usize;
+            let inst = random_instance(&mut rng, n, m, trial % 2 == 0);
+            build(&inst, &mut g);
+            let flow = g.maxflow();
+            let side: Vec<bool> = (0..n as u32).map(|i| g.is_source_side(i)).collect();
+            let cut = cut_capacity(&inst, &side);
+            let best = brute_min_cut(&inst);
+            assert!(
+                (flow - best).abs() <= 1e-9 * (1.0 + best),
+                "trial {trial}: flow {flow} vs min cut {best}"
+            );
+            assert!(
+                (cut - best).abs() <= 1e-9 * (1.0 + best),
+                "trial {trial}: cut of returned side {cut} vs min cut {best}"
+            );
+        }
+    }
+
+    #[test]
+    fn maxflow_matches_edmonds_karp_on_larger_graphs() {
+        let mut rng = Rng(11);
+        let mut g = Graph::new();
+        for trial in 0..40 {
+            let n = 20 + rng.below(60) as usize;
+            let m = n * (1 + rng.below(4) as usize);
+            let inst = random_instance(&mut rng, n, m, trial % 3 == 0);
+            build(&inst, &mut g);
+            let flow = g.maxflow();
+            let reference = edmonds_karp(&inst);
+            let side: Vec<bool> = (0..n as u32).map(|i| g.is_source_side(i)).collect();
+            let cut = cut_capacity(&inst, &side);
+            assert!(
+                (flow - reference).abs() <= 1e-9 * (1.0 + reference),
+                "trial {trial}: BK {flow} vs Edmonds–Karp {reference}"
+            );
+            assert!(
+                (cut - reference).abs() <= 1e-9 * (1.0 + reference),
+                "trial {trial}: cut {cut} vs flow {reference}"
+            );
+        }
+    }
+
+    #[test]
+    fn grid_graph_matches_edmonds_karp() {
+        // A 4-connected grid like the expansion graphs, with many terminals.
+        let mut rng = Rng(3);
+        let (w, h) = (12usize, 9usize);
+        let n = w * h;
+        let mut inst = Instance {
+            n,
+            tedges: Vec::new(),
+            edges: Vec::new(),
+        };
+        for i in 0..n {
+            let x = rng.unit() * 2.0 - 1.0;
+            inst.tedges.push((i as u32, x.max(0.0), (-x).max(0.0)));
+        }
+        for y in 0..h {
+            for x in 0..w {
+                let i = (y * w + x) as u32;
+                let c = rng.unit() * 0.6;
+                if x + 1 < w {
+                    inst.edges.push((i, i + 1, c, c));
+                }
+                if y + 1 < h {
+                    inst.edges.push((i, i + w as u32, c, 0.5 * c));
+                }
+            }
+        }
+        let mut g = Graph::new();
+        build(&inst, &mut g);
+        let flow = g.maxflow();
+        let reference = edmonds_karp(&inst);
+        assert!((flow - reference).abs() <= 1e-9 * (1.0 + reference));
+    }
+
+    #[test]
+    fn reset_reuses_storage() {
+        let mut rng = Rng(5);
+        let inst = random_instance(&mut rng, 50, 150, false);
+        let mut g = Graph::new();
+        build(&inst, &mut g);
+        let f1 = g.maxflow();
+        let arcs_ptr = g.arcs.as_ptr();
+        build(&inst, &mut g);
+        let f2 = g.maxflow();
+        assert!((f1 - f2).abs() < 1e-12);
+        assert_eq!(arcs_ptr, g.arcs.as_ptr(), "arc storage was reallocated");
+    }
+}

@@ -1,0 +1,2 @@
+//! facetrack — under construction (see the workspace README).
+#![deny(missing_docs)]
