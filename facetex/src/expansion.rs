@@ -375,7 +375,7 @@ pub fn alpha_expansion(
     init: Option<&[u16]>,
     cfg: &ExpansionConfig,
 ) -> Result<Labelling> {
-    if !(cfg.tolerance >= 0.0) {
+    if cfg.tolerance.is_nan() || cfg.tolerance < 0.0 {
         return Err(TexError::InvalidParameter {
             name: "ExpansionConfig::tolerance",
             message: format!("is {}, must be a non-negative number", cfg.tolerance),
@@ -824,9 +824,11 @@ mod tests {
     #[test]
     fn energy_parts_and_infeasible_energy() {
         let mrf = Mrf::new(2, 2, vec![1.0, INF, 2.0, 3.0], vec![(0, 1, 0.5)]).expect("valid");
-        assert_eq!(mrf.energy_parts(&[0, 1]), (4.0, 0.5));
-        assert_eq!(mrf.energy(&[0, 0]), 3.0);
-        assert_eq!(mrf.energy(&[1, 0]), INF);
+        let (u, p) = mrf.energy_parts(&[0, 1]);
+        approx::assert_abs_diff_eq!(u, 4.0);
+        approx::assert_abs_diff_eq!(p, 0.5);
+        approx::assert_abs_diff_eq!(mrf.energy(&[0, 0]), 3.0);
+        assert!(mrf.energy(&[1, 0]).is_infinite());
     }
 
     #[test]
@@ -961,6 +963,6 @@ mod tests {
         let empty = Mrf::new(0, 3, vec![], vec![]).expect("valid");
         let out = alpha_expansion(&empty, None, &ExpansionConfig::default()).expect("runs");
         assert!(out.labels.is_empty());
-        assert_eq!(out.energy, 0.0);
+        approx::assert_abs_diff_eq!(out.energy, 0.0);
     }
 }

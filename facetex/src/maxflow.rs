@@ -622,7 +622,7 @@ mod tests {
     }
 
     fn random_instance(rng: &mut Rng, n: usize, m: usize, integer: bool) -> Instance {
-        let mut cap = |rng: &mut Rng| {
+        let cap = |rng: &mut Rng| {
             if rng.below(4) == 0 {
                 0.0
             } else if integer {
@@ -737,7 +737,7 @@ mod tests {
     #[test]
     fn doc_example_and_empty_graph() {
         let mut g = Graph::new();
-        assert_eq!(g.maxflow(), 0.0);
+        approx::assert_abs_diff_eq!(g.maxflow(), 0.0);
         let a = g.add_node();
         let b = g.add_node();
         g.add_tedge(a, 3.0, 0.0);
