@@ -40,7 +40,9 @@ pub mod error;
 pub mod image;
 pub mod mesh;
 pub mod pose;
+pub mod raster;
 pub mod schedule;
+pub mod texel_map;
 
 pub use camera::{Camera, CameraId};
 pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
@@ -48,7 +50,9 @@ pub use error::{CoreError, Result};
 pub use image::Image;
 pub use mesh::{Blendshape, TriMesh, TriangleId};
 pub use pose::Pose;
+pub use raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex};
 pub use schedule::{FrameRecipe, FrameRef, Schedule, Transition, TransitionStep};
+pub use texel_map::TexelMap;
 
 pub use nalgebra;
 pub use ndarray;

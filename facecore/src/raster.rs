@@ -1,0 +1,323 @@
+//! One triangle rasterizer with a z-buffer for every stage.
+//!
+//! It returns, per pixel, the id of the nearest triangle, its perspective-correct barycentric
+//! coordinates and its camera depth. It serves visibility (`facetex`), rendering the keyframe at
+//! a pose (`facetrack`), UV-space texel maps ([`crate::texel_map`]) and free-viewpoint rendering
+//! ([`render_textured`]).
+//!
+//! Pixels are sampled at their centres, which sit at integer coordinates. A pixel is covered when
+//! its centre lies inside the triangle or on an edge; the z-test (nearest wins, the first drawn on
+//! ties) resolves shared edges. Triangles with a vertex at depth ≤ [`MIN_DEPTH`] are skipped
+//! (no near-plane clipping: the head is always well in front of the cameras). Back faces — the
+//! side from which a counter-clockwise-from-outside triangle appears clockwise — can be culled.
+
+use nalgebra::Point3;
+
+use crate::camera::{Camera, MIN_DEPTH};
+use crate::image::{Image, sample_bilinear_clamped};
+use crate::mesh::TriMesh;
+use crate::texel_map::uv_to_texel;
+
+/// The triangle id of a pixel that no triangle covers.
+pub const NO_TRIANGLE: u32 = u32::MAX;
+
+/// A projected vertex: pixel coordinates and camera depth.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ScreenVertex {
+    /// Column coordinate (pixel centres at integers).
+    pub x: f64,
+    /// Row coordinate (pixel centres at integers).
+    pub y: f64,
+    /// Camera depth `z > 0` (eq. 1), or a constant for orthographic use.
+    pub z: f64,
+}
+
+/// Per-pixel output of the rasterizer, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RasterBuffer {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Nearest triangle per pixel, or [`NO_TRIANGLE`].
+    pub tri: Vec<u32>,
+    /// Perspective-correct barycentric coordinates of the pixel centre in its triangle.
+    pub bary: Vec<[f32; 3]>,
+    /// Camera depth of the surface at the pixel (`f32::INFINITY` where empty).
+    pub depth: Vec<f32>,
+}
+
+impl RasterBuffer {
+    /// An empty buffer of `width × height` pixels.
+    #[must_use]
+    pub fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        RasterBuffer {
+            width,
+            height,
+            tri: vec![NO_TRIANGLE; n],
+            bary: vec![[0.0; 3]; n],
+            depth: vec![f32::INFINITY; n],
+        }
+    }
+
+    /// Resets every pixel to empty (keeps the allocation).
+    pub fn clear(&mut self) {
+        self.tri.fill(NO_TRIANGLE);
+        self.depth.fill(f32::INFINITY);
+    }
+
+    /// Resizes (and clears) the buffer.
+    pub fn resize(&mut self, width: usize, height: usize) {
+        let n = width * height;
+        self.width = width;
+        self.height = height;
+        self.tri.resize(n, NO_TRIANGLE);
+        self.bary.resize(n, [0.0; 3]);
+        self.depth.resize(n, f32::INFINITY);
+        self.clear();
+    }
+
+    /// Index of pixel `(row, col)`.
+    #[inline]
+    #[must_use]
+    pub fn index(&self, row: usize, col: usize) -> usize {
+        row * self.width + col
+    }
+
+    /// Rasterizes `tris` (indices into `verts`) into the buffer, keeping the nearest surface.
+    /// Triangle ids are the indices into `tris`. With `cull_back`, triangles that appear
+    /// clockwise on screen (their back side, for counter-clockwise-from-outside winding) are
+    /// skipped.
+    pub fn rasterize(&mut self, verts: &[ScreenVertex], tris: &[[u32; 3]], cull_back: bool) {
+        for (id, t) in tris.iter().enumerate() {
+            let a = verts[t[0] as usize];
+            let b = verts[t[1] as usize];
+            let c = verts[t[2] as usize];
+            self.rasterize_triangle(id as u32, a, b, c, cull_back);
+        }
+    }
+
+    /// Rasterizes one triangle with id `id`.
+    #[inline]
+    pub fn rasterize_triangle(
+        &mut self,
+        id: u32,
+        a: ScreenVertex,
+        b: ScreenVertex,
+        c: ScreenVertex,
+        cull_back: bool,
+    ) {
+        if a.z <= MIN_DEPTH || b.z <= MIN_DEPTH || c.z <= MIN_DEPTH {
+            return;
+        }
+        // Twice the signed area, y down: front faces (CCW from outside, seen from the camera)
+        // come out negative.
+        let area2 = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
+        if !area2.is_finite() || area2 == 0.0 || (cull_back && area2 > 0.0) {
+            return;
+        }
+        let (w, h) = (self.width as f64, self.height as f64);
+        let xmin = a.x.min(b.x).min(c.x).ceil().max(0.0);
+        let xmax = a.x.max(b.x).max(c.x).floor().min(w - 1.0);
+        let ymin = a.y.min(b.y).min(c.y).ceil().max(0.0);
+        let ymax = a.y.max(b.y).max(c.y).floor().min(h - 1.0);
+        if xmin > xmax || ymin > ymax {
+            return;
+        }
+        let inv_area = 1.0 / area2;
+        // Edge functions e_i(p) with e_0 + e_1 + e_2 = 1 after normalisation: barycentric λ_i.
+        // λ_0 is opposite a: edge (b, c).
+        let e = |p: &ScreenVertex, q: &ScreenVertex, x: f64, y: f64| {
+            (q.x - p.x) * (y - p.y) - (q.y - p.y) * (x - p.x)
+        };
+        let (iza, izb, izc) = (1.0 / a.z, 1.0 / b.z, 1.0 / c.z);
+        let (x0, x1, y0, y1) = (xmin as usize, xmax as usize, ymin as usize, ymax as usize);
+        // Per-column increments of the normalised edge functions.
+        let d0 = -(c.y - b.y) * inv_area;
+        let d1 = -(a.y - c.y) * inv_area;
+        let d2 = -(b.y - a.y) * inv_area;
+        const EPS: f64 = -1e-9;
+        for row in y0..=y1 {
+            let y = row as f64;
+            let mut l0 = e(&b, &c, x0 as f64, y) * inv_area;
+            let mut l1 = e(&c, &a, x0 as f64, y) * inv_area;
+            let mut l2 = e(&a, &b, x0 as f64, y) * inv_area;
+            let base = row * self.width;
+            for col in x0..=x1 {
+                if l0 >= EPS && l1 >= EPS && l2 >= EPS {
+                    let q0 = l0 * iza;
+                    let q1 = l1 * izb;
+                    let q2 = l2 * izc;
+                    let s = q0 + q1 + q2;
+                    let z = (1.0 / s) as f32;
+                    let idx = base + col;
+                    if z < self.depth[idx] {
+                        self.depth[idx] = z;
+                        self.tri[idx] = id;
+                        let is = 1.0 / s;
+                        self.bary[idx] = [(q0 * is) as f32, (q1 * is) as f32, (q2 * is) as f32];
+                    }
+                }
+                l0 += d0;
+                l1 += d1;
+                l2 += d2;
+            }
+        }
+    }
+
+    /// Number of covered pixels.
+    #[must_use]
+    pub fn covered(&self) -> usize {
+        self.tri.iter().filter(|&&t| t != NO_TRIANGLE).count()
+    }
+}
+
+/// Projects world points into a camera's pixel coordinates with their depth (eq. 1–2), into
+/// `out` (resized). Points behind the camera get `z ≤ 0` and are skipped by the rasterizer.
+pub fn project_vertices(cam: &Camera, world: &[Point3<f64>], out: &mut Vec<ScreenVertex>) {
+    out.clear();
+    out.extend(world.iter().map(|p| {
+        let q = cam.to_camera(p);
+        if q.z > MIN_DEPTH {
+            let u = cam.project_camera(&q);
+            ScreenVertex {
+                x: u.x,
+                y: u.y,
+                z: q.z,
+            }
+        } else {
+            ScreenVertex {
+                x: 0.0,
+                y: 0.0,
+                z: q.z,
+            }
+        }
+    }));
+}
+
+/// Rasterizes world-space positions (the posed, deformed mesh) into one camera, culling back
+/// faces: the visibility buffer of that view.
+pub fn rasterize_view(
+    cam: &Camera,
+    world: &[Point3<f64>],
+    tris: &[[u32; 3]],
+    buf: &mut RasterBuffer,
+    scratch: &mut Vec<ScreenVertex>,
+) {
+    if buf.width != cam.width || buf.height != cam.height {
+        buf.resize(cam.width, cam.height);
+    } else {
+        buf.clear();
+    }
+    project_vertices(cam, world, scratch);
+    buf.rasterize(scratch, tris, true);
+}
+
+/// Rasterizes the same world-space mesh into several cameras, in parallel with the `rayon`
+/// feature (the result does not depend on the thread count).
+///
+/// # Panics
+/// When `bufs` and `cams` differ in length.
+pub fn rasterize_views(
+    cams: &[Camera],
+    world: &[Point3<f64>],
+    tris: &[[u32; 3]],
+    bufs: &mut [RasterBuffer],
+) {
+    assert_eq!(cams.len(), bufs.len(), "one buffer per camera");
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        bufs.par_iter_mut()
+            .zip(cams.par_iter())
+            .for_each(|(buf, cam)| {
+                let mut scratch = Vec::with_capacity(world.len());
+                rasterize_view(cam, world, tris, buf, &mut scratch);
+            });
+    }
+    #[cfg(not(feature = "rayon"))]
+    {
+        let mut scratch = Vec::with_capacity(world.len());
+        for (buf, cam) in bufs.iter_mut().zip(cams) {
+            rasterize_view(cam, world, tris, buf, &mut scratch);
+        }
+    }
+}
+
+/// Interpolated texture coordinate `(u, v)` of a rasterized pixel of `mesh`.
+#[inline]
+#[must_use]
+pub fn pixel_uv(mesh: &TriMesh, tri: u32, bary: &[f32; 3]) -> (f64, f64) {
+    let t = mesh.uv_triangles[tri as usize];
+    let (a, b, c) = (
+        mesh.uvs[t[0] as usize],
+        mesh.uvs[t[1] as usize],
+        mesh.uvs[t[2] as usize],
+    );
+    let (w0, w1, w2) = (f64::from(bary[0]), f64::from(bary[1]), f64::from(bary[2]));
+    (
+        w0 * a.x + w1 * b.x + w2 * c.x,
+        w0 * a.y + w1 * b.y + w2 * c.y,
+    )
+}
+
+/// Shades a rasterized view by sampling `texture` (bilinear, perspective-correct UVs) into
+/// `out` (of the buffer's size and the texture's channel count); uncovered pixels take
+/// `background`.
+///
+/// # Panics
+/// When `out`'s shape is not `(buf.height, buf.width, channels)` or `background` is shorter
+/// than the channel count.
+pub fn shade_textured_into(
+    mesh: &TriMesh,
+    buf: &RasterBuffer,
+    texture: &Image,
+    background: &[f32],
+    out: &mut Image,
+) {
+    let ch = texture.shape()[2];
+    assert_eq!(out.dim(), (buf.height, buf.width, ch), "output image shape");
+    let (tw, th) = (texture.shape()[1], texture.shape()[0]);
+    let tv = texture.view();
+    let mut px = vec![0.0f32; ch];
+    for row in 0..buf.height {
+        for col in 0..buf.width {
+            let i = buf.index(row, col);
+            let t = buf.tri[i];
+            if t == NO_TRIANGLE {
+                for k in 0..ch {
+                    out[[row, col, k]] = background[k];
+                }
+                continue;
+            }
+            let (u, v) = pixel_uv(mesh, t, &buf.bary[i]);
+            let (x, y) = uv_to_texel(u, v, tw, th);
+            sample_bilinear_clamped(&tv, x, y, &mut px);
+            for k in 0..ch {
+                out[[row, col, k]] = px[k];
+            }
+        }
+    }
+}
+
+/// Renders a textured mesh whose world-space vertex positions are `world` from `cam`:
+/// perspective-correct texture sampling, back faces culled, `background` elsewhere.
+///
+/// # Panics
+/// When `background` is shorter than the texture's channel count.
+#[must_use]
+pub fn render_textured(
+    cam: &Camera,
+    mesh: &TriMesh,
+    world: &[Point3<f64>],
+    texture: &Image,
+    background: &[f32],
+) -> Image {
+    let mut buf = RasterBuffer::new(cam.width, cam.height);
+    let mut scratch = Vec::new();
+    rasterize_view(cam, world, &mesh.triangles, &mut buf, &mut scratch);
+    let mut out = Image::zeros((cam.height, cam.width, texture.shape()[2]));
+    shade_textured_into(mesh, &buf, texture, background, &mut out);
+    out
+}
