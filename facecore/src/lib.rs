@@ -31,26 +31,31 @@
 //!
 //! # Features
 //! - `rayon` (default): parallel rasterization of several views.
-//! - `synthetic`: the synthetic test actor ([`synthetic`]) used by tests, benches and examples.
+//! - `synthetic`: the synthetic test actor (module `synthetic`) used by tests, benches and examples.
 #![deny(missing_docs)]
 
 pub mod camera;
 pub mod clip;
+pub mod dataset;
 pub mod error;
 pub mod image;
 pub mod mesh;
+pub mod obj;
 pub mod pose;
 pub mod raster;
+pub mod rig;
 pub mod schedule;
 pub mod texel_map;
 
 pub use camera::{Camera, CameraId};
 pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
+pub use dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
 pub use error::{CoreError, Result};
 pub use image::Image;
 pub use mesh::{Blendshape, TriMesh, TriangleId};
 pub use pose::Pose;
 pub use raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex};
+pub use rig::Rig;
 pub use schedule::{FrameRecipe, FrameRef, Schedule, Transition, TransitionStep};
 pub use texel_map::TexelMap;
 

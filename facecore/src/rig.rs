@@ -1,0 +1,205 @@
+//! A calibrated camera rig and its `rig.json` form (OpenCV convention).
+//!
+//! ```json
+//! {"cameras": [{"name": "cam0", "width": 1280, "height": 720,
+//!               "K": [[f, 0, cx], [0, f, cy], [0, 0, 1]],
+//!               "R": [[...], [...], [...]], "t": [x, y, z],
+//!               "distortion": [0, 0, 0, 0, 0]}]}
+//! ```
+//! `x_cam = R·X + t`, `pixel = K·x_cam / z`, pixel centres at integer coordinates, world units
+//! those of `mesh.obj`. `distortion` (OpenCV's `k1 k2 p1 p2 [k3 …]`) is optional and must be
+//! zero: undistort the frames before using them. Internally every camera is converted to the
+//! paper's form (eq. 1–2, see [`crate::camera`]).
+
+use std::path::Path;
+
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, CameraId};
+use crate::error::{CoreError, Result};
+use crate::image::write_atomic;
+
+/// The calibrated cameras of a capture.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rig {
+    /// The cameras, in file order ([`CameraId`] indexes them).
+    pub cameras: Vec<Camera>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct CameraJson {
+    name: String,
+    width: usize,
+    height: usize,
+    #[serde(rename = "K")]
+    k: [[f64; 3]; 3],
+    #[serde(rename = "R")]
+    r: [[f64; 3]; 3],
+    t: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    distortion: Option<Vec<f64>>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RigJson {
+    cameras: Vec<CameraJson>,
+}
+
+fn mat(m: &[[f64; 3]; 3]) -> Matrix3<f64> {
+    Matrix3::new(
+        m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
+    )
+}
+
+fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    [
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+    ]
+}
+
+impl Rig {
+    /// A rig of validated cameras with distinct names.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidCamera`] for an empty rig, duplicate names or an invalid camera.
+    pub fn new(cameras: Vec<Camera>) -> Result<Self> {
+        if cameras.is_empty() {
+            return Err(CoreError::InvalidCamera {
+                camera: String::new(),
+                message: "the rig has no cameras".into(),
+            });
+        }
+        for (i, c) in cameras.iter().enumerate() {
+            c.validate()?;
+            if cameras[..i].iter().any(|o| o.name == c.name) {
+                return Err(CoreError::InvalidCamera {
+                    camera: c.name.clone(),
+                    message: "two cameras share this name; names must be unique (they name frame folders)".into(),
+                });
+            }
+            if c.name.is_empty() || c.name.contains(['/', '\\']) {
+                return Err(CoreError::InvalidCamera {
+                    camera: c.name.clone(),
+                    message: "a camera name must be non-empty and free of path separators".into(),
+                });
+            }
+        }
+        Ok(Rig { cameras })
+    }
+
+    /// Number of cameras.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.cameras.len()
+    }
+
+    /// Whether the rig has no cameras (never true for a validated rig).
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.cameras.is_empty()
+    }
+
+    /// The camera with id `id`.
+    #[must_use]
+    pub fn camera(&self, id: CameraId) -> Option<&Camera> {
+        self.cameras.get(id.0)
+    }
+
+    /// The id of the camera named `name`.
+    #[must_use]
+    pub fn find(&self, name: &str) -> Option<CameraId> {
+        self.cameras
+            .iter()
+            .position(|c| c.name == name)
+            .map(CameraId)
+    }
+
+    /// Parses `rig.json` text (`path` only names the source in errors).
+    ///
+    /// # Errors
+    /// [`CoreError::Json`] for malformed JSON or missing fields; [`CoreError::InvalidCamera`]
+    /// for non-finite values, non-positive focal lengths, a non-rotation `R`, non-zero
+    /// distortion.
+    pub fn from_json_str(text: &str, path: &Path) -> Result<Self> {
+        let doc: RigJson = serde_json::from_str(text).map_err(|source| CoreError::Json {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut cams = Vec::with_capacity(doc.cameras.len());
+        for c in &doc.cameras {
+            if let Some(d) = &c.distortion {
+                if d.iter().any(|v| !v.is_finite() || v.abs() > 1e-12) {
+                    return Err(CoreError::InvalidCamera {
+                        camera: c.name.clone(),
+                        message: "non-zero lens distortion: undistort the frames first and give \"distortion\": [0, 0, 0, 0, 0] or leave it out".into(),
+                    });
+                }
+            }
+            let vals =
+                c.k.iter()
+                    .flatten()
+                    .chain(c.r.iter().flatten())
+                    .chain(c.t.iter());
+            if vals.clone().any(|v| !v.is_finite()) {
+                return Err(CoreError::InvalidCamera {
+                    camera: c.name.clone(),
+                    message: "K, R or t holds a non-finite number".into(),
+                });
+            }
+            cams.push(Camera::from_opencv(
+                c.name.clone(),
+                c.width,
+                c.height,
+                &mat(&c.k),
+                &mat(&c.r),
+                &Vector3::new(c.t[0], c.t[1], c.t[2]),
+            )?);
+        }
+        Rig::new(cams)
+    }
+
+    /// Reads `rig.json`.
+    ///
+    /// # Errors
+    /// [`CoreError::Io`], and as [`Rig::from_json_str`].
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
+        Rig::from_json_str(&text, path)
+    }
+
+    /// The `rig.json` text of this rig.
+    #[must_use]
+    pub fn to_json_string(&self) -> String {
+        let doc = RigJson {
+            cameras: self
+                .cameras
+                .iter()
+                .map(|c| {
+                    let (k, r, t) = c.to_opencv();
+                    CameraJson {
+                        name: c.name.clone(),
+                        width: c.width,
+                        height: c.height,
+                        k: rows(&k),
+                        r: rows(&r),
+                        t: [t.x, t.y, t.z],
+                        distortion: None,
+                    }
+                })
+                .collect(),
+        };
+        serde_json::to_string_pretty(&doc).unwrap_or_default()
+    }
+
+    /// Writes `rig.json`, atomically.
+    ///
+    /// # Errors
+    /// [`CoreError::Io`] when the file cannot be written.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        write_atomic(path, self.to_json_string().as_bytes())
+    }
+}
