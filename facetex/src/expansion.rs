@@ -397,22 +397,23 @@ pub fn alpha_expansion(
 struct Expansion<'a> {
     mrf: &'a Mrf,
     labels: Vec<u16>,
+    /// Energy of `labels`, tracked through the gains of accepted moves.
     energy: f64,
+    /// The move graph: one graph node per MRF node and one graph edge per MRF
+    /// edge in every move, so that its arc layout is built once (fixed nodes
+    /// get no capacity at all and never leave the free set).
     graph: Graph,
-    /// Graph node of each MRF node in the current move, `NOT_VARIABLE` if the
-    /// node is fixed.
-    var: Vec<u32>,
-    /// Keep (`x = 0`) and switch (`x = 1`) costs of each graph node.
+    /// Whether each node is a variable of the current move.
+    variable: Vec<bool>,
+    /// Keep (`x = 0`) and switch (`x = 1`) costs of each node in the move.
     keep: Vec<f64>,
     switch: Vec<f64>,
-    /// MRF node of each graph node.
-    node_of: Vec<u32>,
-    /// Nodes switched by the current move with their previous labels.
-    undo: Vec<(u32, u16)>,
 }
 
-/// `Expansion::var` mark of a node without a variable.
-const NOT_VARIABLE: u32 = u32::MAX;
+/// A move counts as a decrease only above this fraction of the current
+/// energy: the predicted gain is a difference of two sums of `T` terms, so
+/// anything smaller may be rounding.
+const MIN_RELATIVE_GAIN: f64 = 1e-12;
 
 impl<'a> Expansion<'a> {
     fn new(mrf: &'a Mrf, labels: Vec<u16>) -> Self {
@@ -422,11 +423,9 @@ impl<'a> Expansion<'a> {
             labels,
             energy,
             graph: Graph::with_capacity(mrf.num_nodes, mrf.edges.len()),
-            var: vec![NOT_VARIABLE; mrf.num_nodes],
-            keep: Vec::with_capacity(mrf.num_nodes),
-            switch: Vec::with_capacity(mrf.num_nodes),
-            node_of: Vec::with_capacity(mrf.num_nodes),
-            undo: Vec::new(),
+            variable: vec![false; mrf.num_nodes],
+            keep: vec![0.0; mrf.num_nodes],
+            switch: vec![0.0; mrf.num_nodes],
         }
     }
 
@@ -456,10 +455,13 @@ impl<'a> Expansion<'a> {
                 break;
             }
         }
-        if cfg.max_cycles == 0 {
-            converged = false;
-        }
         let (unary, pairwise) = self.mrf.energy_parts(&self.labels);
+        debug_assert!(
+            (unary + pairwise - self.energy).abs() <= 1e-9 * (1.0 + self.energy.abs()),
+            "tracked energy {} drifted from {}",
+            self.energy,
+            unary + pairwise
+        );
         Labelling {
             labels: std::mem::take(&mut self.labels),
             energy: unary + pairwise,
@@ -471,99 +473,90 @@ impl<'a> Expansion<'a> {
     }
 
     /// One α-expansion move; returns whether it lowered the energy (and was
-    /// kept).
+    /// applied).
     fn expand(&mut self, alpha: u16) -> bool {
         let mrf = self.mrf;
         let l = mrf.num_labels;
         let a_idx = alpha as usize;
-        self.keep.clear();
-        self.switch.clear();
-        self.node_of.clear();
+        let mut any_variable = false;
         for t in 0..mrf.num_nodes {
             let lt = self.labels[t];
             let cost_alpha = mrf.unary[t * l + a_idx];
-            if lt != alpha && cost_alpha.is_finite() {
-                self.var[t] = self.node_of.len() as u32;
-                self.node_of.push(t as u32);
-                self.keep.push(mrf.unary[t * l + lt as usize]);
-                self.switch.push(cost_alpha);
-            } else {
-                self.var[t] = NOT_VARIABLE;
+            let var = lt != alpha && cost_alpha.is_finite();
+            self.variable[t] = var;
+            any_variable |= var;
+            if var {
+                self.keep[t] = mrf.unary[t * l + lt as usize];
+                self.switch[t] = cost_alpha;
             }
         }
-        if self.node_of.is_empty() {
+        if !any_variable {
             return false;
         }
         let g = &mut self.graph;
         g.reset();
-        g.add_nodes(self.node_of.len());
+        g.add_nodes(mrf.num_nodes);
         for &(a, b, w) in &mrf.edges {
-            if w == 0.0 {
-                continue;
-            }
-            let (a, b) = (a as usize, b as usize);
-            let (la, lb) = (self.labels[a], self.labels[b]);
-            let (va, vb) = (self.var[a], self.var[b]);
-            match (va != NOT_VARIABLE, vb != NOT_VARIABLE) {
+            let (au, bu) = (a as usize, b as usize);
+            let (la, lb) = (self.labels[au], self.labels[bu]);
+            let (cap_ab, cap_ba) = match (self.variable[au], self.variable[bu]) {
+                (true, true) if la == lb => (w, w),
                 (true, true) => {
-                    if la == lb {
-                        g.add_edge(va, vb, w, w);
-                    } else {
-                        // w·(1 − x_b) + w·x_b·(1 − x_a): arc b → a.
-                        self.keep[vb as usize] += w;
-                        g.add_edge(vb, va, w, 0.0);
-                    }
+                    // w·(1 − x_b) + w·x_b·(1 − x_a): arc b → a.
+                    self.keep[bu] += w;
+                    (0.0, w)
                 }
                 (true, false) => {
                     Self::fixed_neighbour(
-                        &mut self.keep[va as usize],
-                        &mut self.switch[va as usize],
+                        &mut self.keep[au],
+                        &mut self.switch[au],
                         la,
                         lb,
                         alpha,
                         w,
                     );
+                    (0.0, 0.0)
                 }
                 (false, true) => {
                     Self::fixed_neighbour(
-                        &mut self.keep[vb as usize],
-                        &mut self.switch[vb as usize],
+                        &mut self.keep[bu],
+                        &mut self.switch[bu],
                         lb,
                         la,
                         alpha,
                         w,
                     );
+                    (0.0, 0.0)
                 }
-                (false, false) => {}
+                (false, false) => (0.0, 0.0),
+            };
+            // Every edge is added, even without capacity, so that the graph
+            // keeps one arc layout across moves.
+            g.add_edge(a, b, cap_ab, cap_ba);
+        }
+        // Source side = switch: keeping cuts source → t, switching t → sink.
+        // With every node kept the move energy is `Σ keep` (plus the terms
+        // of fixed nodes, which no move changes), so the gain of the best
+        // move is `Σ keep − min cut`.
+        let mut keep_total = 0.0;
+        for t in 0..mrf.num_nodes {
+            if self.variable[t] {
+                keep_total += self.keep[t];
+                g.add_tedge(t as u32, self.keep[t], self.switch[t]);
             }
         }
-        // Source side = switch: keeping cuts source → v, switching v → sink.
-        for v in 0..self.node_of.len() {
-            g.add_tedge(v as u32, self.keep[v], self.switch[v]);
-        }
-        g.maxflow();
-        // Apply, measure, and undo unless the energy strictly dropped (the
-        // cut guarantees no increase; rounding could still make it equal).
-        self.undo.clear();
-        for (v, &t) in self.node_of.iter().enumerate() {
-            if g.is_source_side(v as u32) {
-                self.undo.push((t, self.labels[t as usize]));
-                self.labels[t as usize] = alpha;
-            }
-        }
-        if self.undo.is_empty() {
+        let gain = keep_total - g.maxflow();
+        if gain <= MIN_RELATIVE_GAIN * self.energy.abs().max(keep_total.abs()) {
             return false;
         }
-        let energy = mrf.energy(&self.labels);
-        if energy < self.energy {
-            self.energy = energy;
-            true
-        } else {
-            for &(t, old) in &self.undo {
-                self.labels[t as usize] = old;
+        for t in 0..mrf.num_nodes {
+            if g.is_source_side(t as u32) {
+                debug_assert!(self.variable[t]);
+                self.labels[t] = alpha;
             }
-            false
         }
+        self.energy -= gain;
+        true
     }
 
     /// Adds to a variable node `v` (current label `lv`) the pairwise term with

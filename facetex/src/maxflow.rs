@@ -77,6 +77,17 @@ struct PendingEdge {
     rev_cap: f64,
 }
 
+/// An edge of the built CSR layout and the positions of its two arcs.
+#[derive(Debug, Clone, Copy)]
+struct LayoutEdge {
+    from: u32,
+    to: u32,
+    /// Arc `from → to`.
+    fwd: u32,
+    /// Arc `to → from`.
+    rev: u32,
+}
+
 /// A directed graph with a source and a sink terminal, solved by the
 /// Boykov–Kolmogorov max-flow algorithm (see the [module docs](self)).
 ///
@@ -95,7 +106,18 @@ struct PendingEdge {
 pub struct Graph {
     /// Residual terminal capacity: `> 0` source → node, `< 0` node → sink.
     tr_cap: Vec<f64>,
-    edges: Vec<PendingEdge>,
+    /// Edges not (yet) in the CSR layout, used once the added edges stop
+    /// matching the layout.
+    pending: Vec<PendingEdge>,
+    /// The edges of the CSR layout, in the order they were added.
+    layout: Vec<LayoutEdge>,
+    /// Number of nodes the CSR layout was built for.
+    layout_nodes: usize,
+    /// Edges added since the last [`Graph::reset`].
+    num_edges: usize,
+    /// Whether every edge added since the last reset matched the layout, in
+    /// which case its capacities were written straight into `arcs`.
+    fast: bool,
     /// CSR offsets: arcs of node `i` are `arcs[first[i]..first[i + 1]]`.
     first: Vec<u32>,
     arcs: Vec<Arc>,
@@ -126,14 +148,23 @@ impl Graph {
     pub fn with_capacity(nodes: usize, edges: usize) -> Self {
         let mut g = Self::new();
         g.tr_cap.reserve(nodes);
-        g.edges.reserve(edges);
+        g.pending.reserve(edges);
         g
     }
 
     /// Removes all nodes and edges, keeping the allocated storage.
+    ///
+    /// If the next graph is built with the same number of nodes and the
+    /// same edges (endpoints, in the same order) as the last one solved, its
+    /// arc layout is reused as is: [`Graph::add_edge`] then only writes the
+    /// two capacities, and [`Graph::maxflow`] skips the layout build. This is
+    /// the case of the expansion moves of [`crate::expansion`], whose
+    /// graphs differ in capacities only.
     pub fn reset(&mut self) {
         self.tr_cap.clear();
-        self.edges.clear();
+        self.pending.clear();
+        self.num_edges = 0;
+        self.fast = true;
         self.flow = 0.0;
         self.solved = false;
     }
@@ -147,7 +178,7 @@ impl Graph {
     /// Number of (bidirectional) edges added with [`Graph::add_edge`].
     #[must_use]
     pub fn num_edges(&self) -> usize {
-        self.edges.len()
+        self.num_edges
     }
 
     /// Adds a node with no terminal capacity and returns its index.
@@ -213,13 +244,40 @@ impl Graph {
         );
         debug_assert!(cap >= 0.0 && cap.is_finite());
         debug_assert!(rev_cap >= 0.0 && rev_cap.is_finite());
-        self.edges.push(PendingEdge {
+        self.solved = false;
+        let i = self.num_edges;
+        self.num_edges += 1;
+        if self.fast {
+            if let Some(e) = self.layout.get(i) {
+                if e.from == from && e.to == to {
+                    self.arcs[e.fwd as usize].cap = cap;
+                    self.arcs[e.rev as usize].cap = rev_cap;
+                    return;
+                }
+            }
+            self.leave_layout(i);
+        }
+        self.pending.push(PendingEdge {
             from,
             to,
             cap,
             rev_cap,
         });
-        self.solved = false;
+    }
+
+    /// Stops writing into the layout: copies the first `count` layout edges,
+    /// with their current (residual) capacities, to the pending list.
+    fn leave_layout(&mut self, count: usize) {
+        self.fast = false;
+        self.pending.clear();
+        for e in &self.layout[..count] {
+            self.pending.push(PendingEdge {
+                from: e.from,
+                to: e.to,
+                cap: self.arcs[e.fwd as usize].cap,
+                rev_cap: self.arcs[e.rev as usize].cap,
+            });
+        }
     }
 
     /// Computes the maximum flow from source to sink (the minimum cut
@@ -227,11 +285,20 @@ impl Graph {
     /// each node's side of a minimum cut.
     ///
     /// Calling it again without changing the graph returns the same value.
+    /// Adding nodes, edges or terminal capacities after a solve (without
+    /// [`Graph::reset`]) continues from the residual graph, so the next call
+    /// returns the maximum flow of the enlarged graph.
     pub fn maxflow(&mut self) -> f64 {
         if self.solved {
             return self.flow;
         }
-        self.build_arcs();
+        let n = self.tr_cap.len();
+        if !(self.fast && self.num_edges == self.layout.len() && n == self.layout_nodes) {
+            if self.fast {
+                self.leave_layout(self.num_edges);
+            }
+            self.build_arcs();
+        }
         self.init_trees();
         self.run();
         self.solved = true;
@@ -260,14 +327,14 @@ impl Graph {
         let n = self.tr_cap.len();
         self.first.clear();
         self.first.resize(n + 1, 0);
-        for e in &self.edges {
+        for e in &self.pending {
             self.first[e.from as usize + 1] += 1;
             self.first[e.to as usize + 1] += 1;
         }
         for i in 0..n {
             self.first[i + 1] += self.first[i];
         }
-        let m = self.edges.len() * 2;
+        let m = self.pending.len() * 2;
         assert!(m < u32::MAX as usize, "maxflow::Graph: too many edges");
         self.arcs.clear();
         self.arcs.resize(
@@ -281,7 +348,8 @@ impl Graph {
         // `dist` doubles as the fill cursor here; it is re-initialised below.
         self.dist.clear();
         self.dist.extend_from_slice(&self.first[..n]);
-        for e in &self.edges {
+        self.layout.clear();
+        for e in &self.pending {
             let ia = self.dist[e.from as usize];
             self.dist[e.from as usize] += 1;
             let ib = self.dist[e.to as usize];
@@ -296,7 +364,16 @@ impl Graph {
                 sister: ia,
                 cap: e.rev_cap,
             };
+            self.layout.push(LayoutEdge {
+                from: e.from,
+                to: e.to,
+                fwd: ia,
+                rev: ib,
+            });
         }
+        self.pending.clear();
+        self.layout_nodes = n;
+        self.fast = true;
     }
 
     /// Roots the two trees at the nodes with terminal capacity.
@@ -842,16 +919,91 @@ mod tests {
     }
 
     #[test]
-    fn reset_reuses_storage() {
+    fn reset_reuses_storage_and_layout() {
         let mut rng = Rng(5);
         let inst = random_instance(&mut rng, 50, 150, false);
         let mut g = Graph::new();
         build(&inst, &mut g);
         let f1 = g.maxflow();
         let arcs_ptr = g.arcs.as_ptr();
+        // Same topology, new capacities: the layout is reused and the flow
+        // matches a reference solve of the new capacities.
+        for trial in 0..20 {
+            let mut other = random_instance(&mut rng, 50, 0, trial % 2 == 0);
+            other.edges = inst
+                .edges
+                .iter()
+                .map(|&(a, b, _, _)| (a, b, rng.unit() * 3.0, rng.unit()))
+                .collect();
+            build(&other, &mut g);
+            assert!(g.fast, "layout not reused");
+            let f = g.maxflow();
+            let reference = edmonds_karp(&other);
+            assert!((f - reference).abs() <= 1e-9 * (1.0 + reference));
+        }
         build(&inst, &mut g);
-        let f2 = g.maxflow();
-        assert!((f1 - f2).abs() < 1e-12);
+        assert!((g.maxflow() - f1).abs() < 1e-12);
         assert_eq!(arcs_ptr, g.arcs.as_ptr(), "arc storage was reallocated");
+    }
+
+    #[test]
+    fn changed_topology_after_reset_is_rebuilt() {
+        let mut rng = Rng(8);
+        let mut g = Graph::new();
+        for trial in 0..30 {
+            let mut inst = random_instance(&mut rng, 30, 90, false);
+            if trial % 3 == 1 {
+                // Same prefix of edges as before but a different tail.
+                inst.edges.truncate(40 + trial);
+            }
+            build(&inst, &mut g);
+            let f = g.maxflow();
+            let reference = edmonds_karp(&inst);
+            assert!(
+                (f - reference).abs() <= 1e-9 * (1.0 + reference),
+                "trial {trial}: {f} vs {reference}"
+            );
+        }
+    }
+
+    #[test]
+    fn adding_after_a_solve_continues_from_the_residual_graph() {
+        let mut rng = Rng(13);
+        let mut g = Graph::new();
+        for trial in 0..30 {
+            let whole = random_instance(&mut rng, 25, 80, trial % 2 == 0);
+            let split = whole.edges.len() / 2;
+            g.reset();
+            g.add_nodes(whole.n - 3);
+            for &(i, s, t) in &whole.tedges[..whole.n - 3] {
+                g.add_tedge(i, s, t);
+            }
+            for &(a, b, c, r) in &whole.edges[..split] {
+                if (a as usize) < whole.n - 3 && (b as usize) < whole.n - 3 {
+                    g.add_edge(a, b, c, r);
+                }
+            }
+            let _ = g.maxflow();
+            g.add_nodes(3);
+            for &(i, s, t) in &whole.tedges[whole.n - 3..] {
+                g.add_tedge(i, s, t);
+            }
+            for &(a, b, c, r) in &whole.edges[..split] {
+                if (a as usize) >= whole.n - 3 || (b as usize) >= whole.n - 3 {
+                    g.add_edge(a, b, c, r);
+                }
+            }
+            for &(a, b, c, r) in &whole.edges[split..] {
+                g.add_edge(a, b, c, r);
+            }
+            let f = g.maxflow();
+            let reference = edmonds_karp(&whole);
+            assert!(
+                (f - reference).abs() <= 1e-9 * (1.0 + reference),
+                "trial {trial}: incremental {f} vs {reference}"
+            );
+            let side: Vec<bool> = (0..whole.n as u32).map(|i| g.is_source_side(i)).collect();
+            assert!((cut_capacity(&whole, &side) - reference).abs() <= 1e-9 * (1.0 + reference));
+        }
     }
 }
