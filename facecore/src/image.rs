@@ -138,7 +138,7 @@ pub fn encode_png(img: &Image, depth: BitDepth) -> Result<Vec<u8>> {
         BitDepth::Eight => img.iter().map(|&v| to_u8(v)).collect(),
         BitDepth::Sixteen => img
             .iter()
-            .flat_map(|&v| ((v.clamp(0.0, 1.0) * 65535.0).round() as u16).to_be_bytes())
+            .flat_map(|&v| ((v.clamp(0.0, 1.0) * 65535.0).round() as u16).to_ne_bytes())
             .collect(),
     };
     let mut out = Vec::new();

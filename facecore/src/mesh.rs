@@ -5,7 +5,6 @@
 //! (right-handed). UV origin is the bottom-left of the texture, `v` up (OBJ convention).
 
 use nalgebra::{Point2, Point3, Vector3};
-use std::collections::HashMap;
 
 use crate::error::{CoreError, Result};
 
@@ -250,26 +249,39 @@ impl TriMesh {
     /// Boundary and non-manifold edges are left out.
     #[must_use]
     pub fn shared_edges(&self) -> Vec<SharedEdge> {
-        let mut map: HashMap<(u32, u32), Vec<(u32, [u32; 2])>> = HashMap::new();
+        // (edge key, triangle, UV indices of the key's two vertices), sorted by key: a
+        // deterministic, allocation-light alternative to a hash map.
+        let mut half: Vec<((u32, u32), u32, [u32; 2])> =
+            Vec::with_capacity(3 * self.triangles.len());
         for (f, (t, u)) in self.triangles.iter().zip(&self.uv_triangles).enumerate() {
             for k in 0..3 {
                 let (a, b) = (t[k], t[(k + 1) % 3]);
                 let (ua, ub) = (u[k], u[(k + 1) % 3]);
                 let key = (a.min(b), a.max(b));
                 let uvs = if a < b { [ua, ub] } else { [ub, ua] };
-                map.entry(key).or_default().push((f as u32, uvs));
+                half.push((key, f as u32, uvs));
             }
         }
-        let mut edges: Vec<SharedEdge> = map
-            .into_iter()
-            .filter(|(_, v)| v.len() == 2)
-            .map(|(k, v)| SharedEdge {
-                vertices: [k.0, k.1],
-                triangles: [v[0].0, v[1].0],
-                uv_a: v[0].1,
-                uv_b: v[1].1,
-            })
-            .collect();
+        half.sort_unstable();
+        let mut edges = Vec::new();
+        let mut i = 0;
+        while i < half.len() {
+            let mut j = i + 1;
+            while j < half.len() && half[j].0 == half[i].0 {
+                j += 1;
+            }
+            if j - i == 2 {
+                let (k, fa, ua) = half[i];
+                let (_, fb, ub) = half[i + 1];
+                edges.push(SharedEdge {
+                    vertices: [k.0, k.1],
+                    triangles: [fa, fb],
+                    uv_a: ua,
+                    uv_b: ub,
+                });
+            }
+            i = j;
+        }
         edges.sort_by_key(|e| (e.triangles, e.vertices));
         edges
     }
