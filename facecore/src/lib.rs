@@ -38,6 +38,7 @@ pub mod camera;
 pub mod clip;
 pub mod dataset;
 pub mod error;
+pub mod export;
 pub mod image;
 pub mod mesh;
 pub mod obj;
@@ -45,6 +46,8 @@ pub mod pose;
 pub mod raster;
 pub mod rig;
 pub mod schedule;
+#[cfg(feature = "synthetic")]
+pub mod synthetic;
 pub mod texel_map;
 
 pub use camera::{Camera, CameraId};
