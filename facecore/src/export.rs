@@ -129,7 +129,6 @@ pub fn glb_bytes(mesh: &TriMesh, texture_png: Option<&[u8]>, name: &str) -> Resu
         let acc = add_vec3(&mut bin, d, &mut views, true);
         targets.push(json!({"POSITION": acc}));
     }
-    drop(add_vec3);
     // UVs (v flipped: glTF's origin is top-left).
     let offset = bin.len();
     push_f32s(
