@@ -1,0 +1,862 @@
+//! The planner: from a [`Request`] to a frame-exact [`Schedule`].
+//!
+//! # Segments and windows
+//! A plan is a list of *segments*, each playing frames `entry..entry+len` of one clip, joined by
+//! transition windows. The window of `L` output frames between segments `P` and `Q` overlaps the
+//! last `L` frames of `P` with the first `L` of `Q`: at step `k` the recipe's `primary` is
+//! `P`'s frame `entry_P + len_P − L + k` and the incoming frame is `Q`'s `entry_Q + k`. After the
+//! window `Q` continues from its frame `entry_Q + L`. [`facecore::Transition::from`] is `P`'s
+//! last frame in the window (`entry_P + len_P − 1`) and `to` is `Q`'s first (`entry_Q`): the
+//! registration pair of eq. (21). A loop of a clip onto itself is such a window too.
+//!
+//! Progress at step `k` of a window of length `L`, with `τ = (k + 1)/(L + 1)`:
+//! - dissolve progress `τ` (linear, strictly inside (0, 1));
+//! - warp progress `3τ² − 2τ³` (smoothstep of `τ`).
+//!
+//! # Window length
+//! The default `n = round(window_frames · fps / window_reference_fps)` (60 frames at 59 fps,
+//! paper §5.1). A window between clips of `N_out` and `N_in` frames has length
+//! `L = min(n, ⌊N_out/2⌋, ⌊N_in/2⌋, T_out, T_in)`, where `T` is the frame target of a duration
+//! item on that side (no term for items played once or repeated): halving keeps a clip's two
+//! windows apart, and the `T` terms let a short duration hold its windows. Two further
+//! shortenings exist: a loop window inside a duration item is reduced one frame at a time when
+//! the item's clips cannot otherwise hold the duration ([`WindowRule::LoopFit`]), and
+//! re-planning while playing ([`crate::live`]) caps a window by the frames left in the current
+//! clip ([`WindowRule::LiveCut`]). `Transition::shortened` is `L < n`. A window of length 0 is a
+//! hard cut (one clip of one frame): it appears in no recipe and is not listed in
+//! [`Schedule::transitions`].
+//!
+//! # Which frames belong to a label
+//! Output frame `t` belongs to the label of its primary clip, except inside a window from step
+//! `⌊L/2⌋` on (where the dissolve progress reaches ½), where it belongs to the incoming clip's
+//! label ([`frame_label_clip`]). So an item's frames run from the middle of its incoming window
+//! to the middle of its outgoing one. A duration item `label:D` owns exactly `round(D · fps)`
+//! output frames; an item played once shows every frame of its clip once, in order.
+//!
+//! # Durations, loops and chains
+//! A duration item plays clips of its label one after another until the duration is filled and
+//! leaves the last one early (a mid-clip exit) where the duration ends. For a loopable label
+//! ([`PlannerConfig::loopable`]) the next clip may be the same clip again (a loop, end to start);
+//! for other labels each clip is used at most once per item (a chain), and when all of them
+//! together are too short the plan fails with [`GraphError::DurationTooLong`]. Among the clips of
+//! a label the planner takes the cheapest transition ([`crate::cost`]), ties by database order;
+//! the first item starts with its label's first clip.
+
+use facecore::clip::Label;
+use facecore::schedule::{FrameRecipe, FrameRef, Schedule, Transition, TransitionStep};
+use serde::{Deserialize, Serialize};
+
+use crate::clips::ClipDatabase;
+use crate::cost::{TransitionCost, ZeroCost, rank};
+use crate::error::{GraphError, Result};
+use crate::graph::MotionGraph;
+use crate::request::{Amount, Request};
+
+/// The paper's window: 60 frames…
+pub const PAPER_WINDOW_FRAMES: usize = 60;
+/// …at 59 fps (§6).
+pub const PAPER_FPS: f64 = 59.0;
+
+/// Planner settings; the defaults are the paper's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlannerConfig {
+    /// Output frame rate (59 fps in the paper).
+    pub fps: f64,
+    /// Transition window at [`PlannerConfig::window_reference_fps`] (60 frames).
+    pub window_frames: usize,
+    /// Frame rate at which `window_frames` holds (59 fps); the window scales with `fps`.
+    pub window_reference_fps: f64,
+    /// Labels whose clips may loop onto themselves to fill a duration (`neutral`, `idle`).
+    pub loopable: Vec<Label>,
+    /// Label transitions that are not allowed (`(from, to)`); everything else is.
+    pub forbidden: Vec<(Label, Label)>,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            fps: PAPER_FPS,
+            window_frames: PAPER_WINDOW_FRAMES,
+            window_reference_fps: PAPER_FPS,
+            loopable: ["neutral", "idle"]
+                .into_iter()
+                .filter_map(|s| Label::new(s).ok())
+                .collect(),
+            forbidden: Vec::new(),
+        }
+    }
+}
+
+impl PlannerConfig {
+    /// The window length `n = round(window_frames · fps / window_reference_fps)`.
+    #[must_use]
+    pub fn window_len(&self) -> usize {
+        (self.window_frames as f64 * self.fps / self.window_reference_fps).round() as usize
+    }
+
+    fn validate(&self) -> Result<()> {
+        if !(self.fps.is_finite() && self.fps > 0.0) {
+            return Err(GraphError::InvalidConfig {
+                name: "fps",
+                message: format!("{} is not a positive frame rate", self.fps),
+            });
+        }
+        if !(self.window_reference_fps.is_finite() && self.window_reference_fps > 0.0) {
+            return Err(GraphError::InvalidConfig {
+                name: "window_reference_fps",
+                message: format!("{} is not a positive frame rate", self.window_reference_fps),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Why a window has the length it has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum WindowRule {
+    /// The full `n`.
+    Full,
+    /// `⌊N/2⌋` of one of the clips is below `n`.
+    ClipTooShort,
+    /// The frame target of an adjacent duration item is below the other bounds.
+    DurationTooShort,
+    /// A loop window inside a duration item, reduced further to fit the duration.
+    LoopFit,
+    /// Capped by the frames left in the current clip when re-planning while playing.
+    LiveCut,
+}
+
+/// One stretch of a clip in a plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Segment {
+    /// Clip index in the database.
+    pub clip: usize,
+    /// First clip frame played.
+    pub entry: usize,
+    /// Number of clip frames played (windows included).
+    pub len: usize,
+    /// Index of the plan item it belongs to.
+    pub item: usize,
+    /// Output frame at which its first frame plays.
+    pub start: usize,
+}
+
+/// The window between segment `i` and `i + 1` of a plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Window {
+    /// Length in output frames (0 for a hard cut).
+    pub len: usize,
+    /// Why it has this length.
+    pub rule: WindowRule,
+    /// Its index in [`Schedule::transitions`], `None` for a cut.
+    pub transition: Option<usize>,
+}
+
+/// One item as planned: a requested one, or a label inserted on a graph path.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlannedItem {
+    /// The label.
+    pub label: Label,
+    /// The amount played.
+    pub amount: Amount,
+    /// Index in the request, `None` for a label inserted by the graph path.
+    pub request_index: Option<usize>,
+    /// Frame target of a duration item (`round(D · fps)`).
+    pub target: Option<usize>,
+    /// First output frame it owns (see the module docs).
+    pub start: usize,
+    /// Number of output frames it owns.
+    pub frames: usize,
+    /// Whether re-planning cut it short.
+    pub interrupted: bool,
+}
+
+/// A plan: the schedule and how it was built.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// The schedule for faceblend or a game engine.
+    pub schedule: Schedule,
+    /// The items in playing order.
+    pub items: Vec<PlannedItem>,
+    /// The segments in playing order.
+    pub segments: Vec<Segment>,
+    /// `windows[i]` joins `segments[i]` and `segments[i + 1]`.
+    pub windows: Vec<Window>,
+    /// The default window `n` used.
+    pub window_len: usize,
+}
+
+/// The label clip owning output frame `recipe` (see the module docs): the incoming clip from
+/// step `⌊L/2⌋` of a window on, the primary clip otherwise.
+#[must_use]
+pub fn frame_label_clip(recipe: &FrameRecipe) -> usize {
+    match &recipe.transition {
+        // τ = (k+1)/(L+1) ≥ ½  ⇔  2(k+1) ≥ L+1  ⇔  2(k+1) > L.
+        Some(t) if 2 * (t.step + 1) > t.len => t.incoming.clip,
+        _ => recipe.primary.clip,
+    }
+}
+
+/// Dissolve progress `τ = (k + 1)/(L + 1)` at step `k` of a window of `L` frames.
+#[must_use]
+pub fn dissolve_progress(step: usize, len: usize) -> f64 {
+    (step + 1) as f64 / (len + 1) as f64
+}
+
+/// Warp progress `3τ² − 2τ³` (smoothstep of the dissolve progress).
+#[must_use]
+pub fn warp_progress(step: usize, len: usize) -> f64 {
+    let t = dissolve_progress(step, len);
+    t * t * (3.0 - 2.0 * t)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Kind {
+    Once,
+    Repeat(u32),
+    Hold(usize),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Spec {
+    pub label: usize,
+    pub kind: Kind,
+    pub amount: Amount,
+    pub request_index: Option<usize>,
+}
+
+impl Spec {
+    pub(crate) fn cap(&self) -> Option<usize> {
+        match self.kind {
+            Kind::Hold(t) => Some(t),
+            _ => None,
+        }
+    }
+}
+
+/// A laid-out item: its segments `(clip, entry, len)` and the windows between them.
+struct Layout {
+    segs: Vec<(usize, usize, usize)>,
+    internal: Vec<(usize, WindowRule)>,
+    out: (usize, WindowRule),
+}
+
+impl Layout {
+    fn exit(&self) -> FrameRef {
+        let &(clip, entry, len) = self.segs.last().expect("a layout has a segment");
+        FrameRef {
+            clip,
+            frame: entry + len - 1,
+        }
+    }
+}
+
+/// Turns requests into schedules over one clip database.
+pub struct Planner<'a> {
+    db: &'a ClipDatabase,
+    config: PlannerConfig,
+    graph: MotionGraph,
+    loopable: Vec<bool>,
+    cost: Box<dyn TransitionCost + 'a>,
+}
+
+impl std::fmt::Debug for Planner<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Planner")
+            .field("config", &self.config)
+            .field("graph", &self.graph)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a> Planner<'a> {
+    /// A planner over `db` with zero transition costs.
+    #[must_use]
+    pub fn new(db: &'a ClipDatabase, config: PlannerConfig) -> Self {
+        let graph = MotionGraph::new(db, &config.forbidden);
+        let loopable = graph
+            .labels()
+            .iter()
+            .map(|l| config.loopable.contains(l))
+            .collect();
+        Self {
+            db,
+            config,
+            graph,
+            loopable,
+            cost: Box::new(ZeroCost),
+        }
+    }
+
+    /// Uses `cost` to rank transitions (a closure `Fn(FrameRef, FrameRef) -> f64` works).
+    #[must_use]
+    pub fn with_cost(mut self, cost: impl TransitionCost + 'a) -> Self {
+        self.cost = Box::new(cost);
+        self
+    }
+
+    /// The motion graph.
+    #[must_use]
+    pub fn graph(&self) -> &MotionGraph {
+        &self.graph
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &PlannerConfig {
+        &self.config
+    }
+
+    /// The database.
+    #[must_use]
+    pub fn database(&self) -> &ClipDatabase {
+        self.db
+    }
+
+    /// Plans `request` and returns its schedule.
+    ///
+    /// # Errors
+    /// See [`Planner::plan_detailed`].
+    pub fn plan(&self, request: &Request) -> Result<Schedule> {
+        Ok(self.plan_detailed(request)?.schedule)
+    }
+
+    /// Plans `request` and returns the schedule with its segments, windows and items.
+    ///
+    /// # Errors
+    /// [`GraphError::EmptyRequest`], [`GraphError::UnknownLabel`], [`GraphError::Unreachable`],
+    /// [`GraphError::DurationTooShort`], [`GraphError::DurationTooLong`],
+    /// [`GraphError::CannotFit`], [`GraphError::InvalidConfig`].
+    pub fn plan_detailed(&self, request: &Request) -> Result<Plan> {
+        let b = self.build(request)?;
+        Ok(self.render(&b))
+    }
+
+    pub(crate) fn build(&self, request: &Request) -> Result<Builder> {
+        self.config.validate()?;
+        let specs = self.expand(request, None)?;
+        let mut b = Builder::default();
+        let first = self.graph.clips_of(specs[0].label)[0];
+        self.lay_out(&mut b, &specs, (first, 0), 0, 0)?;
+        Ok(b)
+    }
+
+    pub(crate) fn rank_cost(&self, from: FrameRef, to: FrameRef) -> f64 {
+        rank(self.cost.as_ref(), from, to)
+    }
+
+    pub(crate) fn window_n(&self) -> usize {
+        self.config.window_len()
+    }
+
+    /// Resolves labels, durations and graph paths. `prev` is the label playing before.
+    pub(crate) fn expand(&self, request: &Request, prev: Option<usize>) -> Result<Vec<Spec>> {
+        if request.is_empty() {
+            return Err(GraphError::EmptyRequest);
+        }
+        let mut specs: Vec<Spec> = Vec::new();
+        let mut prev = prev;
+        for (i, item) in request.items.iter().enumerate() {
+            let Some(label) = self.graph.index(&item.label) else {
+                return Err(GraphError::UnknownLabel {
+                    item: i,
+                    label: item.label.clone(),
+                    known: self
+                        .graph
+                        .labels()
+                        .iter()
+                        .map(Label::as_str)
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                });
+            };
+            if !self.graph.is_kept(label) {
+                return Err(GraphError::Unreachable {
+                    item: i,
+                    from: prev
+                        .map_or_else(|| item.label.clone(), |p| self.graph.labels()[p].clone()),
+                    to: item.label.clone(),
+                    reason: format!(
+                        "'{}' is a dead end of the motion graph (outside its largest strongly connected part: {}); allow transitions into and out of it",
+                        item.label,
+                        self.graph.kept_names()
+                    ),
+                });
+            }
+            let kind = match item.amount {
+                Amount::Once => Kind::Once,
+                Amount::Repeat(n) => Kind::Repeat(n.max(1)),
+                Amount::Frames(_) | Amount::Seconds(_) => {
+                    let frames = match item.amount {
+                        Amount::Frames(n) => n,
+                        Amount::Seconds(s) if s.is_finite() && s > 0.0 => {
+                            (s * self.config.fps).round() as usize
+                        }
+                        _ => 0,
+                    };
+                    if frames == 0 {
+                        let seconds = match item.amount {
+                            Amount::Seconds(s) => s,
+                            _ => 0.0,
+                        };
+                        return Err(GraphError::DurationTooShort {
+                            item: i,
+                            label: item.label.clone(),
+                            seconds,
+                            frames,
+                            fps: self.config.fps,
+                        });
+                    }
+                    Kind::Hold(frames)
+                }
+            };
+            if let Some(p) = prev {
+                let Some(path) = self.graph.path(p, label) else {
+                    return Err(GraphError::Unreachable {
+                        item: i,
+                        from: self.graph.labels()[p].clone(),
+                        to: item.label.clone(),
+                        reason: "no chain of allowed transitions leads there; remove entries from PlannerConfig::forbidden".into(),
+                    });
+                };
+                for l in path {
+                    specs.push(Spec {
+                        label: l,
+                        kind: Kind::Once,
+                        amount: Amount::Once,
+                        request_index: None,
+                    });
+                }
+            }
+            specs.push(Spec {
+                label,
+                kind,
+                amount: item.amount,
+                request_index: Some(i),
+            });
+            prev = Some(label);
+        }
+        Ok(specs)
+    }
+
+    fn clip_len(&self, clip: usize) -> usize {
+        self.db.clips()[clip].len()
+    }
+
+    /// `L = min(n, ⌊N_out/2⌋, ⌊N_in/2⌋, T_out, T_in)` and why.
+    pub(crate) fn window(
+        &self,
+        clip_out: usize,
+        clip_in: usize,
+        cap_out: Option<usize>,
+        cap_in: Option<usize>,
+    ) -> (usize, WindowRule) {
+        let n = self.window_n();
+        let base = n
+            .min(self.clip_len(clip_out) / 2)
+            .min(self.clip_len(clip_in) / 2);
+        let capped = base
+            .min(cap_out.unwrap_or(usize::MAX))
+            .min(cap_in.unwrap_or(usize::MAX));
+        let rule = if capped < base {
+            WindowRule::DurationTooShort
+        } else if base < n {
+            WindowRule::ClipTooShort
+        } else {
+            WindowRule::Full
+        };
+        (capped, rule)
+    }
+
+    fn cost(&self, from: FrameRef, to_clip: usize, to_frame: usize) -> f64 {
+        rank(
+            self.cost.as_ref(),
+            from,
+            FrameRef {
+                clip: to_clip,
+                frame: to_frame,
+            },
+        )
+    }
+
+    /// The cheapest clip among `candidates` to follow `from` (ties: first in order).
+    fn best_next(&self, from: FrameRef, candidates: impl Iterator<Item = usize>) -> Option<usize> {
+        let mut best: Option<(f64, usize)> = None;
+        for c in candidates {
+            let v = self.cost(from, c, 0);
+            if best.is_none_or(|(bv, _)| v < bv) {
+                best = Some((v, c));
+            }
+        }
+        best.map(|b| b.1)
+    }
+
+    /// The next play of an item's label after clip `x` (`used`: clips already played).
+    fn next_play(&self, spec: &Spec, x: usize, used: &[usize]) -> Option<usize> {
+        if !self.graph.allowed(spec.label, spec.label) {
+            return None;
+        }
+        let last = FrameRef {
+            clip: x,
+            frame: self.clip_len(x) - 1,
+        };
+        let may_reuse = match spec.kind {
+            Kind::Hold(_) => self.loopable[spec.label],
+            _ => true,
+        };
+        let cands = self.graph.clips_of(spec.label).iter().copied();
+        if may_reuse {
+            self.best_next(last, cands)
+        } else {
+            self.best_next(last, cands.filter(|c| !used.contains(c)))
+        }
+    }
+
+    /// Lays out `specs`, the first starting with clip `first.0` at frame `first.1` after an
+    /// incoming window of `l_in` frames, and appends them to `b`.
+    pub(crate) fn lay_out(
+        &self,
+        b: &mut Builder,
+        specs: &[Spec],
+        first: (usize, usize),
+        l_in: usize,
+        item_offset: usize,
+    ) -> Result<()> {
+        let (mut clip, mut entry, mut l_in) = (first.0, first.1, l_in);
+        for (i, spec) in specs.iter().enumerate() {
+            let item = item_offset + i;
+            let next = specs.get(i + 1);
+            // The plays of this item, generated lazily (they do not depend on what follows).
+            let mut plays = vec![clip];
+            let layout = match next {
+                None => self.layout_item(spec, item, &mut plays, entry, l_in, None)?,
+                Some(nspec) => {
+                    let mut best: Option<(f64, usize, Layout)> = None;
+                    for &y in self.graph.clips_of(nspec.label) {
+                        let lay = self.layout_item(
+                            spec,
+                            item,
+                            &mut plays,
+                            entry,
+                            l_in,
+                            Some((y, nspec)),
+                        )?;
+                        let v = self.cost(lay.exit(), y, 0);
+                        if best.as_ref().is_none_or(|(bv, _, _)| v < *bv) {
+                            best = Some((v, y, lay));
+                        }
+                    }
+                    let (_, y, lay) = best.expect("a kept label has clips");
+                    clip = y;
+                    lay
+                }
+            };
+            b.push_item(self.graph.labels()[spec.label].clone(), spec);
+            for (k, &(c, e, len)) in layout.segs.iter().enumerate() {
+                b.segs.push((c, e, len, item));
+                if k + 1 < layout.segs.len() {
+                    b.wins.push(layout.internal[k]);
+                }
+            }
+            if next.is_some() {
+                b.wins.push(layout.out);
+            }
+            entry = 0;
+            l_in = layout.out.0;
+        }
+        Ok(())
+    }
+
+    /// Lays out one item; `next` is the following item's first clip.
+    fn layout_item(
+        &self,
+        spec: &Spec,
+        item: usize,
+        plays: &mut Vec<usize>,
+        entry: usize,
+        l_in: usize,
+        next: Option<(usize, &Spec)>,
+    ) -> Result<Layout> {
+        let cap = spec.cap();
+        let out_for = |x: usize| match next {
+            Some((y, ns)) => self.window(x, y, cap, ns.cap()),
+            None => (0, WindowRule::Full),
+        };
+        let label = || self.graph.labels()[spec.label].clone();
+        match spec.kind {
+            Kind::Once | Kind::Repeat(_) => {
+                let n = match spec.kind {
+                    Kind::Repeat(n) => n as usize,
+                    _ => 1,
+                };
+                while plays.len() < n {
+                    let x = *plays.last().expect("non-empty");
+                    let Some(z) = self.next_play(spec, x, plays) else {
+                        return Err(GraphError::Unreachable {
+                            item,
+                            from: label(),
+                            to: label(),
+                            reason: "transitions of the label onto itself are forbidden, so it cannot repeat".into(),
+                        });
+                    };
+                    plays.push(z);
+                }
+                let mut segs = Vec::with_capacity(n);
+                let mut internal = Vec::with_capacity(n.saturating_sub(1));
+                for k in 0..n {
+                    let e = if k == 0 { entry } else { 0 };
+                    segs.push((plays[k], e, self.clip_len(plays[k]) - e));
+                    if k + 1 < n {
+                        internal.push(self.window(plays[k], plays[k + 1], None, None));
+                    }
+                }
+                let mut out = out_for(plays[n - 1]);
+                // A late entry (re-planning) can leave the last segment short of its windows.
+                let w_in = if n == 1 { l_in } else { internal[n - 2].0 };
+                let room = segs[n - 1].2.saturating_sub(w_in);
+                if out.0 > room {
+                    out = (room, WindowRule::LiveCut);
+                }
+                Ok(Layout {
+                    segs,
+                    internal,
+                    out,
+                })
+            }
+            Kind::Hold(t) => self.layout_hold(spec, item, t, plays, entry, l_in, &out_for),
+        }
+    }
+
+    fn layout_hold(
+        &self,
+        spec: &Spec,
+        item: usize,
+        t: usize,
+        plays: &mut Vec<usize>,
+        entry: usize,
+        l_in: usize,
+        out_for: &dyn Fn(usize) -> (usize, WindowRule),
+    ) -> Result<Layout> {
+        let cap = Some(t);
+        // Find the fewest plays m whose frames can hold the target.
+        let mut internal: Vec<(usize, WindowRule)> = Vec::new();
+        let mut hi_sum = self.clip_len(plays[0]) - entry;
+        let mut w_sum = 0usize;
+        let mut m = 1;
+        let (out, target) = loop {
+            let out = out_for(plays[m - 1]);
+            let target = t + l_in / 2 + out.0.div_ceil(2) + w_sum;
+            if hi_sum >= target {
+                break (out, target);
+            }
+            if plays.len() <= m {
+                let x = plays[m - 1];
+                match self.next_play(spec, x, plays) {
+                    Some(z) => plays.push(z),
+                    None => {
+                        let available = hi_sum.saturating_sub(w_sum + l_in / 2 + out.0.div_ceil(2));
+                        return Err(GraphError::DurationTooLong {
+                            item,
+                            label: self.graph.labels()[spec.label].clone(),
+                            requested: t,
+                            available,
+                        });
+                    }
+                }
+            }
+            let w = self.window(plays[m - 1], plays[m], cap, cap);
+            internal.push(w);
+            w_sum += w.0;
+            hi_sum += self.clip_len(plays[m]);
+            m += 1;
+        };
+        let hi = |k: usize| self.clip_len(plays[k]) - if k == 0 { entry } else { 0 };
+        let mut target = target;
+        loop {
+            // Lengths: all plays full except the last, which takes the rest.
+            let mut lens: Vec<usize> = (0..m).map(hi).collect();
+            let before: usize = lens[..m - 1].iter().sum();
+            lens[m - 1] = target - before;
+            let lo = |k: usize, internal: &[(usize, WindowRule)]| {
+                let w_in = if k == 0 { l_in } else { internal[k - 1].0 };
+                let w_out = if k + 1 == m { out.0 } else { internal[k].0 };
+                w_in + w_out
+            };
+            let mut deficit = lo(m - 1, &internal).saturating_sub(lens[m - 1]);
+            lens[m - 1] += deficit;
+            for k in (0..m - 1).rev() {
+                if deficit == 0 {
+                    break;
+                }
+                let give = deficit.min(lens[k].saturating_sub(lo(k, &internal)));
+                lens[k] -= give;
+                deficit -= give;
+            }
+            if deficit == 0 {
+                if (0..m).any(|k| lens[k] > hi(k)) {
+                    // Only a late entry (re-planning) can leave a clip too short here.
+                    return Err(GraphError::CannotFit {
+                        item,
+                        label: self.graph.labels()[spec.label].clone(),
+                        frames: t,
+                    });
+                }
+                let segs = (0..m)
+                    .map(|k| (plays[k], if k == 0 { entry } else { 0 }, lens[k]))
+                    .collect();
+                return Ok(Layout {
+                    segs,
+                    internal,
+                    out,
+                });
+            }
+            // Shorten the last loop window that is not yet zero, one frame at a time.
+            let Some(w) = internal.iter_mut().rev().find(|w| w.0 > 0) else {
+                return Err(GraphError::CannotFit {
+                    item,
+                    label: self.graph.labels()[spec.label].clone(),
+                    frames: t,
+                });
+            };
+            w.0 -= 1;
+            w.1 = WindowRule::LoopFit;
+            target -= 1;
+        }
+    }
+
+    /// Builds the schedule from segments and windows.
+    pub(crate) fn render(&self, b: &Builder) -> Plan {
+        let n = self.window_n();
+        let mut segments = Vec::with_capacity(b.segs.len());
+        let mut t = 0usize;
+        for (k, &(clip, entry, len, item)) in b.segs.iter().enumerate() {
+            segments.push(Segment {
+                clip,
+                entry,
+                len,
+                item,
+                start: t,
+            });
+            let w_out = b.wins.get(k).map_or(0, |w| w.0);
+            t += len - w_out;
+        }
+        let total = t;
+        let mut frames = Vec::with_capacity(total);
+        let mut transitions = Vec::new();
+        let mut windows = Vec::with_capacity(b.wins.len());
+        for (k, s) in segments.iter().enumerate() {
+            let w_in = if k == 0 { 0 } else { b.wins[k - 1].0 };
+            let w_out = b.wins.get(k).map_or(0, |w| w.0);
+            debug_assert!(w_in + w_out <= s.len, "windows of a segment overlap");
+            for o in w_in..s.len - w_out {
+                frames.push(FrameRecipe {
+                    primary: FrameRef {
+                        clip: s.clip,
+                        frame: s.entry + o,
+                    },
+                    transition: None,
+                });
+            }
+            if let Some(&(len, rule)) = b.wins.get(k) {
+                let next = &segments[k + 1];
+                let index = if len > 0 {
+                    let index = transitions.len();
+                    transitions.push(Transition {
+                        from: FrameRef {
+                            clip: s.clip,
+                            frame: s.entry + s.len - 1,
+                        },
+                        to: FrameRef {
+                            clip: next.clip,
+                            frame: next.entry,
+                        },
+                        start: s.start + s.len - len,
+                        len,
+                        shortened: len < n,
+                    });
+                    for step in 0..len {
+                        frames.push(FrameRecipe {
+                            primary: FrameRef {
+                                clip: s.clip,
+                                frame: s.entry + s.len - len + step,
+                            },
+                            transition: Some(TransitionStep {
+                                transition: index,
+                                incoming: FrameRef {
+                                    clip: next.clip,
+                                    frame: next.entry + step,
+                                },
+                                step,
+                                len,
+                                warp_progress: warp_progress(step, len),
+                                dissolve_progress: dissolve_progress(step, len),
+                            }),
+                        });
+                    }
+                    Some(index)
+                } else {
+                    None
+                };
+                windows.push(Window {
+                    len,
+                    rule,
+                    transition: index,
+                });
+            }
+        }
+        // Items: from the middle of the incoming window to the middle of the outgoing one.
+        let mut items = b.items.clone();
+        for it in items.iter_mut() {
+            let s = &segments[it.start];
+            let w_in = if it.start == 0 {
+                0
+            } else {
+                b.wins[it.start - 1].0
+            };
+            it.start = s.start + w_in / 2;
+        }
+        for i in 0..items.len() {
+            let end = items.get(i + 1).map_or(total, |n| n.start);
+            items[i].frames = end - items[i].start;
+        }
+        Plan {
+            schedule: Schedule {
+                fps: self.config.fps,
+                clips: self.db.scheduled_clips(),
+                frames,
+                transitions,
+            },
+            items,
+            segments,
+            windows,
+            window_len: n,
+        }
+    }
+}
+
+/// Segments `(clip, entry, len, item)`, windows and items under construction. Item `start`
+/// holds the index of its first segment until [`Planner::render`] turns it into a frame.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Builder {
+    pub segs: Vec<(usize, usize, usize, usize)>,
+    pub wins: Vec<(usize, WindowRule)>,
+    pub items: Vec<PlannedItem>,
+}
+
+impl Builder {
+    fn push_item(&mut self, label: Label, spec: &Spec) {
+        let target = match spec.kind {
+            Kind::Hold(t) => Some(t),
+            _ => None,
+        };
+        self.items.push(PlannedItem {
+            label,
+            amount: spec.amount,
+            request_index: spec.request_index,
+            target,
+            start: self.segs.len(),
+            frames: 0,
+            interrupted: false,
+        });
+    }
+}
