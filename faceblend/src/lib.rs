@@ -1,2 +1,79 @@
-//! faceblend — under construction (see the workspace README).
+//! Seamless transitions between dynamic texture clips (Paier et al. 2015, §5).
+//!
+//! `faceblend` joins two texture clips inside a transition window: it registers the outgoing
+//! clip's reference texture `T_last` onto the incoming clip's `T_first` with a
+//! Laplacian-regularised control-mesh warp (eq. 21, [`registration`]), spreads that warp over
+//! the window so that both clips meet at the same geometry with the least added motion per
+//! frame ([`spread`]), and cross-dissolves them anisotropically — fast where the speed map is 1
+//! (eyes, mouth), slow where it is 0 (skin) ([`dissolve`], [`speed_map`]). In the pipeline it
+//! sits after `facegraph`, whose [`facecore::Schedule`] says for every output frame which frames
+//! to blend and how far the warp and the dissolve have progressed, and before rendering.
+//!
+//! # Example
+//! One transition, the way the end-to-end example drives it: build the blender once from the
+//! two reference textures, the validity mask and the speed map, then blend each recipe of the
+//! window, reading one frame of each clip at a time.
+//! ```
+//! use faceblend::{SpeedMap, TransitionBlender, TransitionConfig, WarpRamp, test_pair, window_steps};
+//!
+//! // Two 128² textures related by a smooth 3-texel warp (stand-ins for T_last and T_first).
+//! let pair = test_pair::warped_pair(128, 3.0, 3, 7);
+//! let mut cfg = TransitionConfig::default();
+//! cfg.registration.spacing = 4.0; // 16 at 1024²
+//! // Fast dissolve in a "mouth" box, slow elsewhere.
+//! let fast = ndarray::Array2::from_shape_fn((128, 128), |(r, c)| (80..100).contains(&r) && (40..88).contains(&c));
+//! let speed = SpeedMap::from_mask(&fast, 3.0)?;
+//! let blender = TransitionBlender::new(&pair.last, &pair.first, &pair.mask, &speed, &cfg)?;
+//! let report = blender.report().expect("registered");
+//! assert!(report.rms_after < 0.5 * report.rms_before);
+//!
+//! // A window of 12 frames; the clips here are the reference frames repeated.
+//! let steps = window_steps(0, 1, 0, 12, WarpRamp::Linear);
+//! let mut out = ndarray::Array3::zeros(pair.last.dim());
+//! for step in &steps {
+//!     blender.blend_into(&pair.last, &pair.first, step, &mut out)?;
+//! }
+//! // The last output frame is the incoming frame itself.
+//! assert!(out.iter().zip(pair.first.iter()).all(|(a, b)| (a - b).abs() < 1e-6));
+//! # Ok::<(), faceblend::BlendError>(())
+//! ```
+//!
+//! # Conventions
+//! - Images are [`facecore::Image`]s (rows × columns × channels, `f32` in `[0, 1]`), texel
+//!   centres at integer coordinates (facecore's convention).
+//! - A warp is `W(T, Φ)(x) = T(x + d(x))` where `d` interpolates the control-vertex
+//!   displacements `Φ` barycentrically over a regular triangulated [`ControlMesh`]; a dense
+//!   *field* is an `Array3<f32>` of shape `(height, width, 2)` holding `[dx, dy]` in texels.
+//!   Samples outside the texture are clamped to its border.
+//! - The registration field `d` maps the outgoing reference onto the incoming one:
+//!   `T_first(x) ≈ T_last(x + d(x))`.
+//! - A validity mask is an `Array2<bool>` (rows × columns), true where the texture holds data.
+//!
+//! # Features
+//! - `rayon` (default): rows of the registration, the fields and the blend in parallel. The
+//!   results do not depend on it (tests check serial = parallel).
 #![deny(missing_docs)]
+
+pub mod control_mesh;
+pub mod dissolve;
+pub mod error;
+pub mod filters;
+pub mod registration;
+pub mod speed_map;
+pub mod spread;
+pub mod test_pair;
+pub mod transition;
+pub mod warp;
+
+pub use control_mesh::ControlMesh;
+pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
+pub use error::{BlendError, Result};
+pub use registration::{
+    Registration, RegistrationConfig, RegistrationReport, StopReason, register,
+};
+pub use speed_map::{AutoSpeedConfig, SpeedMap};
+pub use spread::{WarpRamp, check_window, window_steps};
+pub use transition::{TransitionBlender, TransitionConfig};
+
+pub use facecore;
+pub use ndarray;

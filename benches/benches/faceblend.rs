@@ -1,0 +1,133 @@
+//! faceblend: registration (eq. 21) at 1024² and the warp + anisotropic dissolve of one output
+//! frame, one `BenchmarkId` per texture size; throughput in texels.
+//!
+//! Targets on the 2-core machine at 1024²: registration < 200 ms, warp + dissolve of one frame
+//! < 5 ms. Peers in the same sitting (`shared/peers/`): `flow.py 1024` (OpenCV DIS medium:
+//! about 60 ms, end-point error 0.187 px on a ≤ 5 px smooth warp) and `dissolve.py 1024` (NumPy
+//! anisotropic dissolve: about 5.3 ms a frame). The test pair is the same kind as flow.py's:
+//! a smooth sum-of-sines field of at most 5 px (here on a procedural texture); the bench prints
+//! its end-point error and residuals once per size before timing.
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use faceblend::test_pair::{mean_endpoint_error, warped_pair};
+use faceblend::{
+    DissolveConfig, RegistrationConfig, SpeedMap, TransitionBlender, TransitionConfig, WarpRamp,
+    dissolve_into, register, window_steps,
+};
+
+const SIZES: [usize; 2] = [512, 1024];
+
+fn registration(c: &mut Criterion) {
+    let mut group = c.benchmark_group("faceblend_registration");
+    group.sample_size(10);
+    let cfg = RegistrationConfig::default();
+    for n in SIZES {
+        let pair = warped_pair(n, 5.0, 3, 1);
+        let truth = pair.field.dense(n, n);
+        match register(&pair.last, &pair.first, &pair.mask, &cfg) {
+            Ok(reg) => {
+                let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+                let r = &reg.report;
+                eprintln!(
+                    "registration {n}²: EPE {epe:.4} px, rms {:.4} -> {:.4}, {} GN iterations, per level (level, GN, CG): {:?}",
+                    r.rms_before,
+                    r.rms_after,
+                    r.iterations,
+                    r.levels
+                        .iter()
+                        .map(|l| (l.level, l.iterations, l.cg_iterations))
+                        .collect::<Vec<_>>()
+                );
+            }
+            Err(e) => eprintln!("registration {n}² failed: {e}"),
+        }
+        group.throughput(Throughput::Elements((n * n) as u64));
+        group.bench_with_input(BenchmarkId::from_parameter(n), &pair, |b, pair| {
+            b.iter(|| register(&pair.last, &pair.first, &pair.mask, &cfg));
+        });
+    }
+    group.finish();
+}
+
+fn blend_frame(c: &mut Criterion) {
+    let mut group = c.benchmark_group("faceblend_warp_dissolve_frame");
+    for n in SIZES {
+        let pair = warped_pair(n, 5.0, 3, 1);
+        let fast = faceblend::test_pair::blob_mask(n, n, 0.2);
+        let Ok(speed) = SpeedMap::from_mask(&fast, 15.0) else {
+            continue;
+        };
+        let cfg = TransitionConfig::default();
+        let Ok(blender) = TransitionBlender::new(&pair.last, &pair.first, &pair.mask, &speed, &cfg)
+        else {
+            continue;
+        };
+        let steps = window_steps(0, 1, 0, 60, WarpRamp::Linear);
+        let mut out = ndarray::Array3::zeros(pair.last.dim());
+        group.throughput(Throughput::Elements((n * n) as u64));
+        // The middle of the window: both frames are sampled at most texels.
+        group.bench_with_input(BenchmarkId::new("mid_window", n), &steps[30], |b, step| {
+            b.iter(|| blender.blend_into(&pair.last, &pair.first, step, &mut out));
+        });
+        // All 60 frames of a window, per frame (as dissolve.py reports it).
+        group.bench_with_input(
+            BenchmarkId::new("window_60_frames", n),
+            &steps,
+            |b, steps| {
+                b.iter(|| {
+                    for s in steps {
+                        let _ = blender.blend_into(&pair.last, &pair.first, s, &mut out);
+                    }
+                });
+            },
+        );
+        // The dissolve alone (no warp), the job NumPy does in dissolve.py.
+        let dcfg = DissolveConfig::default();
+        group.bench_with_input(
+            BenchmarkId::new("dissolve_only", n),
+            &steps[30],
+            |b, step| {
+                b.iter(|| {
+                    dissolve_into(
+                        &pair.last,
+                        &pair.first,
+                        &speed,
+                        step.dissolve_progress,
+                        60,
+                        &dcfg,
+                        &mut out,
+                    )
+                });
+            },
+        );
+    }
+    group.finish();
+}
+
+fn setup(c: &mut Criterion) {
+    let mut group = c.benchmark_group("faceblend_setup");
+    group.sample_size(10);
+    for n in SIZES {
+        let pair = warped_pair(n, 5.0, 3, 1);
+        let fast = faceblend::test_pair::blob_mask(n, n, 0.2);
+        group.throughput(Throughput::Elements((n * n) as u64));
+        group.bench_with_input(
+            BenchmarkId::new("speed_map_sigma15", n),
+            &fast,
+            |b, fast| {
+                b.iter(|| SpeedMap::from_mask(fast, 15.0));
+            },
+        );
+        let Ok(speed) = SpeedMap::from_mask(&fast, 15.0) else {
+            continue;
+        };
+        let cfg = TransitionConfig::default();
+        group.bench_with_input(BenchmarkId::new("transition_new", n), &pair, |b, pair| {
+            b.iter(|| TransitionBlender::new(&pair.last, &pair.first, &pair.mask, &speed, &cfg));
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, registration, blend_frame, setup);
+criterion_main!(benches);

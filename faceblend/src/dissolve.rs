@@ -1,0 +1,208 @@
+//! The anisotropic cross-dissolve of §5.2: per-texel blend weights from the speed map.
+//!
+//! A texel of speed `s ∈ [0, 1]` dissolves over
+//!
+//! ```text
+//! D(s) = min(slow + s · (fast − slow), n − 1)      frames      (defaults fast 4, slow 40)
+//! ```
+//!
+//! centred in the window of `n` frames. With window time `t = τ · (n − 1)` (`τ` the global
+//! dissolve progress, linear in time) and centre `c = (n − 1)/2`, the weight of the incoming
+//! frame is
+//!
+//! ```text
+//! α(s, τ) = clamp(½ + (t − c) / D(s), 0, 1).
+//! ```
+//!
+//! So `α` is monotone in `τ`, `α = 0` at `τ = 0` and `α = 1` at `τ = 1` for every speed (the
+//! clamp of `D` to `n − 1` keeps this true for windows shorter than the slow duration), and a
+//! texel switches completely within `D(s)` frames: from `t = c − D/2` to `t = c + D/2`. A linear
+//! ramp has the smallest largest per-frame change (`|B − A| / D`) of all monotone ramps of the
+//! same duration. For a one-frame window (`n ≤ 1`), `α = τ`.
+
+use ndarray::Array3;
+
+use crate::error::{BlendError, Result, check_positive};
+use crate::speed_map::SpeedMap;
+
+/// Durations of the anisotropic cross-dissolve, in frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DissolveConfig {
+    /// Duration where the speed map is 1 (eyes, mouth). Paper: 4 frames.
+    pub fast_frames: f64,
+    /// Duration where the speed map is 0 (skin). Paper: 40 frames.
+    pub slow_frames: f64,
+}
+
+impl Default for DissolveConfig {
+    fn default() -> Self {
+        DissolveConfig {
+            fast_frames: 4.0,
+            slow_frames: 40.0,
+        }
+    }
+}
+
+impl DissolveConfig {
+    /// Checks both durations are finite and positive.
+    ///
+    /// # Errors
+    /// [`BlendError::InvalidParameter`].
+    pub fn validate(&self) -> Result<()> {
+        check_positive("fast_frames", self.fast_frames, false)?;
+        check_positive("slow_frames", self.slow_frames, false)
+    }
+
+    /// `D(s)` before the clamp to the window.
+    #[must_use]
+    pub fn duration(&self, speed: f64) -> f64 {
+        let s = speed.clamp(0.0, 1.0);
+        self.slow_frames + s * (self.fast_frames - self.slow_frames)
+    }
+}
+
+/// Per-frame constants of the weight formula.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct WeightParams {
+    /// `t − c`.
+    pub offset: f32,
+    /// Window span `n − 1`.
+    pub span: f32,
+    pub fast: f32,
+    pub slow: f32,
+    /// `τ`, used for one-frame windows.
+    pub tau: f32,
+}
+
+impl WeightParams {
+    pub(crate) fn new(tau: f64, len: usize, cfg: &DissolveConfig) -> Self {
+        let span = len.saturating_sub(1) as f64;
+        WeightParams {
+            offset: (tau * span - span / 2.0) as f32,
+            span: span as f32,
+            fast: cfg.fast_frames as f32,
+            slow: cfg.slow_frames as f32,
+            tau: tau as f32,
+        }
+    }
+
+    #[inline(always)]
+    pub(crate) fn alpha(&self, speed: f32) -> f32 {
+        if self.span <= 0.0 {
+            return self.tau.clamp(0.0, 1.0);
+        }
+        let s = speed.clamp(0.0, 1.0);
+        let d = (self.slow + s * (self.fast - self.slow)).min(self.span);
+        (0.5 + self.offset / d).clamp(0.0, 1.0)
+    }
+}
+
+/// The incoming frame's weight `α(s, τ)` for a texel of speed `speed` at dissolve progress
+/// `tau` in a window of `len` frames (see the module docs).
+#[must_use]
+pub fn dissolve_weight(speed: f32, tau: f64, len: usize, cfg: &DissolveConfig) -> f32 {
+    WeightParams::new(tau, len, cfg).alpha(speed)
+}
+
+/// Blends two values with weight `a` so that `a = 0` and `a = 1` return the endpoints exactly.
+#[inline(always)]
+pub(crate) fn lerp_exact(o: f32, i: f32, a: f32) -> f32 {
+    if a <= 0.0 {
+        o
+    } else if a >= 1.0 {
+        i
+    } else {
+        o + a * (i - o)
+    }
+}
+
+pub(crate) fn check_progress(name: &'static str, v: f64) -> Result<()> {
+    if v.is_finite() && (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(BlendError::InvalidStep {
+            message: format!("{name} = {v} must lie in [0, 1]"),
+        })
+    }
+}
+
+/// The cross-dissolve alone (no warp): `out = (1 − α) · outgoing + α · incoming` per texel.
+///
+/// # Errors
+/// Size or channel mismatches; a progress outside `[0, 1]`; an invalid configuration.
+pub fn dissolve_into(
+    outgoing: &Array3<f32>,
+    incoming: &Array3<f32>,
+    speed: &SpeedMap,
+    tau: f64,
+    len: usize,
+    cfg: &DissolveConfig,
+    out: &mut Array3<f32>,
+) -> Result<()> {
+    cfg.validate()?;
+    check_progress("dissolve progress", tau)?;
+    let (h, w, ch) = outgoing.dim();
+    for (what, img) in [("incoming frame", incoming), ("output frame", &*out)] {
+        let (hh, ww, cc) = img.dim();
+        if (hh, ww) != (h, w) {
+            return Err(BlendError::size(what, (w, h), (ww, hh)));
+        }
+        if cc != ch {
+            return Err(BlendError::ChannelMismatch {
+                what: what.into(),
+                expected: ch,
+                found: cc,
+            });
+        }
+    }
+    if (speed.width(), speed.height()) != (w, h) {
+        return Err(BlendError::size(
+            "speed map",
+            (w, h),
+            (speed.width(), speed.height()),
+        ));
+    }
+    let wp = WeightParams::new(tau, len, cfg);
+    let o = crate::warp::contiguous(outgoing);
+    let i = crate::warp::contiguous(incoming);
+    let sp = speed
+        .values()
+        .as_slice()
+        .map(std::borrow::Cow::Borrowed)
+        .unwrap_or_else(|| {
+            std::borrow::Cow::Owned(speed.values().iter().copied().collect::<Vec<f32>>())
+        });
+    let out_s = out.as_slice_mut().ok_or_else(|| {
+        BlendError::param("out", "non-contiguous", "pass a standard-layout array")
+    })?;
+    crate::warp::for_rows(out_s, w * ch, |r, row| {
+        for c in 0..w {
+            let a = wp.alpha(sp[r * w + c]);
+            let base = (r * w + c) * ch;
+            for k in 0..ch {
+                row[c * ch + k] = lerp_exact(o[base + k], i[base + k], a);
+            }
+        }
+    });
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn endpoints_and_centre() {
+        let cfg = DissolveConfig::default();
+        for s in [0.0f32, 0.3, 1.0] {
+            assert_relative_eq!(dissolve_weight(s, 0.0, 60, &cfg), 0.0);
+            assert_relative_eq!(dissolve_weight(s, 1.0, 60, &cfg), 1.0);
+            assert_relative_eq!(dissolve_weight(s, 0.5, 60, &cfg), 0.5, epsilon = 1e-6);
+        }
+        // Short window: the slow duration is clamped, the endpoints still hold.
+        assert_relative_eq!(dissolve_weight(0.0, 0.0, 10, &cfg), 0.0);
+        assert_relative_eq!(dissolve_weight(0.0, 1.0, 10, &cfg), 1.0);
+        assert_relative_eq!(dissolve_weight(0.0, 1.0, 1, &cfg), 1.0);
+    }
+}

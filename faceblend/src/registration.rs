@@ -1,0 +1,893 @@
+//! Registration of two transition textures, eq. (21): a control-mesh warp by Gauss-Newton.
+//!
+//! Finds control-vertex displacements `Φ` minimising
+//!
+//! ```text
+//! E(Φ) = Σ_{x valid} (T_first(x) − T_last(x + d_Φ(x)))²  +  μ ‖L Φ‖²,     μ = λ · s_l² · ḡ_l²
+//! ```
+//!
+//! where `d_Φ` is the barycentric interpolation of `Φ` over the [`ControlMesh`], `L` the mesh
+//! Laplacian (applied to the x and y components separately), `s_l` the mesh spacing in texels of
+//! the pyramid level and `ḡ_l²` the mean squared gradient of `T_last` over the valid texels of
+//! that level. The factor `s_l² ḡ_l²` is about what one vertex collects from the data term, so
+//! `λ` is dimensionless: it weighs the regulariser against the data per control vertex, and
+//! the same `λ` works at every level, resolution and image contrast.
+//!
+//! **Solver.** Forward-additive Gauss-Newton: with `G(x) = ∇T_last(x + d) · ∂d/∂Φ` (3 vertices ×
+//! 2 components per texel) each step solves the sparse normal equations
+//! `(GᵀG + μ LᵀL ⊗ I₂) δ = Gᵀ r − μ (LᵀL ⊗ I₂) Φ` (assembled in `sprs` CSR storage whose
+//! pattern is fixed once) by conjugate gradients with a Jacobi preconditioner; the system has
+//! `2 · (#control vertices)` unknowns. A step that raises `E` is halved once, then the level
+//! stops. Coarse to fine over a Gaussian pyramid (`facecore::image::Pyramid`); the control mesh
+//! is the same at every level (its vertices scaled with the level), so `Φ` carries over without
+//! interpolation. Only texels valid in the mask whose warped position lands on a valid texel
+//! inside the texture contribute.
+//!
+//! Registration runs on grey images (Rec. 601 for colour), by default with each image's mean
+//! over the valid texels removed so a global brightness change between the clips does not bias
+//! the geometry (the remaining colour difference is the cross-dissolve's job, §5.2).
+
+use facecore::Image;
+use facecore::image::{Pyramid, gradients, to_grey};
+use ndarray::{Array2, Array3};
+use sprs::{CsMat, TriMat};
+
+use crate::control_mesh::ControlMesh;
+use crate::error::{BlendError, Result, check_positive};
+use crate::warp::sample_clamped;
+
+/// Configuration of the registration (eq. 21).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegistrationConfig {
+    /// Regulariser weight `λ` (dimensionless, see the module docs). Default 0.05.
+    pub lambda: f64,
+    /// Control-mesh spacing in texels of the full-resolution texture. Default 16 (65 × 65
+    /// vertices at 1024²).
+    pub spacing: f64,
+    /// Pyramid levels (1 = full resolution only). Default 4, so an 8 texel displacement is
+    /// 1 texel at the coarsest level. Fewer are used when a level would be smaller than
+    /// [`RegistrationConfig::min_level_size`] or its mesh spacing under 1 texel.
+    pub levels: usize,
+    /// Gauss-Newton iterations per level at most (the paper's solvers use < 10). Default 8.
+    pub iterations: usize,
+    /// A level stops when the largest vertex update is below this many texels of that level.
+    /// Default 0.01.
+    pub step_tolerance: f64,
+    /// A level also stops when an accepted step lowers the energy by less than this fraction.
+    /// Default 1e-3.
+    pub energy_tolerance: f64,
+    /// Relative residual at which the conjugate-gradient solve stops. Default 1e-4 (an inexact Newton step).
+    pub cg_tolerance: f64,
+    /// Conjugate-gradient iterations per solve at most. Default 200.
+    pub cg_max_iterations: usize,
+    /// Remove each image's mean over the valid texels before registering. Default true.
+    pub normalise_brightness: bool,
+    /// Smallest side of a pyramid level in texels. Default 32.
+    pub min_level_size: usize,
+}
+
+impl Default for RegistrationConfig {
+    fn default() -> Self {
+        RegistrationConfig {
+            lambda: 0.05,
+            spacing: 16.0,
+            levels: 4,
+            iterations: 8,
+            step_tolerance: 0.01,
+            energy_tolerance: 1e-3,
+            cg_tolerance: 1e-4,
+            cg_max_iterations: 200,
+            normalise_brightness: true,
+            min_level_size: 32,
+        }
+    }
+}
+
+impl RegistrationConfig {
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`BlendError::InvalidParameter`] naming the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        check_positive("lambda", self.lambda, true)?;
+        check_positive("spacing", self.spacing, false)?;
+        if self.spacing < 1.0 {
+            return Err(BlendError::param(
+                "spacing",
+                self.spacing,
+                "must be at least 1 texel",
+            ));
+        }
+        if self.levels == 0 {
+            return Err(BlendError::param(
+                "levels",
+                self.levels,
+                "must be at least 1",
+            ));
+        }
+        check_positive("step_tolerance", self.step_tolerance, false)?;
+        check_positive("energy_tolerance", self.energy_tolerance, true)?;
+        check_positive("cg_tolerance", self.cg_tolerance, false)?;
+        if self.cg_max_iterations == 0 {
+            return Err(BlendError::param(
+                "cg_max_iterations",
+                0,
+                "must be at least 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why a pyramid level stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// The largest vertex update fell below the step tolerance, or the energy decrease below
+    /// the energy tolerance.
+    Converged,
+    /// The iteration limit was reached.
+    MaxIterations,
+    /// Neither the full nor the halved step lowered the energy.
+    NoDecrease,
+    /// No texel of the level was valid (the level was skipped).
+    NoData,
+}
+
+/// What happened at one pyramid level.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LevelReport {
+    /// Pyramid level (0 = full resolution).
+    pub level: usize,
+    /// Level width in texels.
+    pub width: usize,
+    /// Level height in texels.
+    pub height: usize,
+    /// Valid texels of the level's mask.
+    pub valid_texels: usize,
+    /// Accepted Gauss-Newton steps.
+    pub iterations: usize,
+    /// Conjugate-gradient iterations over all solves of the level.
+    pub cg_iterations: usize,
+    /// Data residual RMS (grey levels) at the start of the level.
+    pub rms_before: f64,
+    /// Data residual RMS at the end of the level.
+    pub rms_after: f64,
+    /// Total energy `E` at the end of the level.
+    pub energy: f64,
+    /// Why the level stopped.
+    pub stop: StopReason,
+}
+
+/// The outcome of a registration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegistrationReport {
+    /// Per level, coarsest first.
+    pub levels: Vec<LevelReport>,
+    /// Accepted Gauss-Newton steps over all levels.
+    pub iterations: usize,
+    /// Residual RMS of the (grey, brightness-normalised) registration images at full
+    /// resolution with no warp.
+    pub rms_before: f64,
+    /// The same after the warp.
+    pub rms_after: f64,
+}
+
+/// A registration result: the control mesh, its vertex displacements and the report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Registration {
+    /// The control mesh (full-resolution texels).
+    pub mesh: ControlMesh,
+    /// Displacement `[dx, dy]` per control vertex, in full-resolution texels: `T_first(x) ≈
+    /// T_last(x + d(x))`.
+    pub phi: Vec<[f64; 2]>,
+    /// What the solver did.
+    pub report: RegistrationReport,
+}
+
+impl Registration {
+    /// The dense displacement field `(height, width, 2)`.
+    #[must_use]
+    pub fn field(&self) -> Array3<f32> {
+        self.mesh.dense_field(&self.phi)
+    }
+}
+
+/// Damping floor of the Gauss-Newton step, relative to the mean data diagonal.
+const DAMPING_FLOOR: f64 = 0.25;
+
+/// Minimum number of valid texels for a registration.
+pub const MIN_VALID_TEXELS: usize = 16;
+
+/// One pyramid level's data in flat row-major buffers.
+struct Level {
+    w: usize,
+    h: usize,
+    /// Full-resolution texels per level texel.
+    inv_scale: f64,
+    /// `[I, ∂I/∂x, ∂I/∂y]` of `T_last` per texel.
+    src: Vec<f32>,
+    /// `T_first` per texel.
+    tgt: Vec<f32>,
+    mask: Vec<bool>,
+    valid: usize,
+    mean_grad2: f64,
+    /// Contiguous texel-row ranges that fall into one control-cell row each.
+    bands: Vec<(usize, usize, usize)>,
+}
+
+/// Packed upper-triangle index of `(p, q)` in a symmetric 6 × 6 (row-major, `p ≤ q`).
+const fn sym_table() -> [[usize; 6]; 6] {
+    let mut t = [[0usize; 6]; 6];
+    let mut k = 0;
+    let mut p = 0;
+    while p < 6 {
+        let mut q = p;
+        while q < 6 {
+            t[p][q] = k;
+            t[q][p] = k;
+            k += 1;
+            q += 1;
+        }
+        p += 1;
+    }
+    t
+}
+
+const SYM: [[usize; 6]; 6] = sym_table();
+/// Per-triangle accumulator: 21 packed `GᵀG` entries, 6 `Gᵀr` entries.
+const ACC: usize = 27;
+
+/// The normal-equation system with a pattern fixed once per registration.
+struct System {
+    n: usize,
+    indptr: Vec<usize>,
+    indices: Vec<usize>,
+    /// `LᵀL ⊗ I₂` values on the pattern.
+    reg: Vec<f64>,
+    /// Data positions of every triangle's 6 × 6 block.
+    tri_pos: Vec<[u32; 36]>,
+    /// `L`, vertex-sized, for the regulariser's energy.
+    lap: CsMat<f64>,
+}
+
+impl System {
+    fn new(mesh: &ControlMesh) -> Self {
+        let nv = mesh.vertex_count();
+        let lap = mesh.laplacian();
+        let ll = &lap * &lap;
+        // Pattern: LᵀL (L is symmetric) plus every vertex pair of a triangle (a subset, added
+        // explicitly so the pattern never depends on cancellations).
+        let mut tri = TriMat::new((nv, nv));
+        for (u, row) in ll.outer_iterator().enumerate() {
+            for (v, &a) in row.iter() {
+                tri.add_triplet(u, v, a);
+            }
+        }
+        for t in 0..mesh.triangle_count() {
+            let vs = mesh.triangle(t);
+            for &a in &vs {
+                for &b in &vs {
+                    tri.add_triplet(a, b, 0.0);
+                }
+            }
+        }
+        let pat: CsMat<f64> = tri.to_csr();
+        let n = 2 * nv;
+        let mut indptr = Vec::with_capacity(n + 1);
+        let mut indices = Vec::with_capacity(4 * pat.nnz());
+        let mut reg = Vec::with_capacity(4 * pat.nnz());
+        indptr.push(0);
+        for (u, row) in pat.outer_iterator().enumerate() {
+            for a in 0..2 {
+                for (v, &val) in row.iter() {
+                    for b in 0..2 {
+                        indices.push(2 * v + b);
+                        reg.push(if a == b { val } else { 0.0 });
+                    }
+                }
+                indptr.push(indices.len());
+            }
+            debug_assert_eq!(indptr.len(), 2 * u + 3);
+        }
+        let find = |row: usize, col: usize| -> u32 {
+            let s = &indices[indptr[row]..indptr[row + 1]];
+            let k = s.binary_search(&col).unwrap_or(0);
+            debug_assert!(s.get(k) == Some(&col), "triangle pair in the pattern");
+            (indptr[row] + k) as u32
+        };
+        let tri_pos = (0..mesh.triangle_count())
+            .map(|t| {
+                let vs = mesh.triangle(t);
+                let mut pos = [0u32; 36];
+                for p in 0..6 {
+                    for q in 0..6 {
+                        pos[p * 6 + q] = find(2 * vs[p / 2] + p % 2, 2 * vs[q / 2] + q % 2);
+                    }
+                }
+                pos
+            })
+            .collect();
+        System {
+            n,
+            indptr,
+            indices,
+            reg,
+            tri_pos,
+            lap,
+        }
+    }
+
+    fn matvec(&self, data: &[f64], x: &[f64], y: &mut [f64]) {
+        let row = |i: usize| -> f64 {
+            let mut s = 0.0;
+            for k in self.indptr[i]..self.indptr[i + 1] {
+                s += data[k] * x[self.indices[k]];
+            }
+            s
+        };
+        #[cfg(feature = "rayon")]
+        {
+            use rayon::prelude::*;
+            y.par_iter_mut()
+                .enumerate()
+                .for_each(|(i, yi)| *yi = row(i));
+        }
+        #[cfg(not(feature = "rayon"))]
+        for (i, yi) in y.iter_mut().enumerate() {
+            *yi = row(i);
+        }
+    }
+
+    /// `‖L Φ‖²` over both components.
+    fn reg_energy(&self, phi: &[[f64; 2]]) -> f64 {
+        let mut e = 0.0;
+        for row in self.lap.outer_iterator() {
+            let (mut sx, mut sy) = (0.0, 0.0);
+            for (u, &a) in row.iter() {
+                sx += a * phi[u][0];
+                sy += a * phi[u][1];
+            }
+            e += sx * sx + sy * sy;
+        }
+        e
+    }
+
+    /// Preconditioned conjugate gradients on `data · x = b` from `x = 0`; returns iterations.
+    fn solve(&self, data: &[f64], b: &[f64], x: &mut [f64], tol: f64, max_it: usize) -> usize {
+        let n = self.n;
+        let mut diag = vec![1.0; n];
+        for (i, d) in diag.iter_mut().enumerate() {
+            for k in self.indptr[i]..self.indptr[i + 1] {
+                if self.indices[k] == i && data[k] > 0.0 {
+                    *d = 1.0 / data[k];
+                }
+            }
+        }
+        x.iter_mut().for_each(|v| *v = 0.0);
+        let mut r = b.to_vec();
+        let bnorm = dot(b, b).sqrt();
+        if bnorm == 0.0 {
+            return 0;
+        }
+        let mut z: Vec<f64> = r.iter().zip(&diag).map(|(a, d)| a * d).collect();
+        let mut p = z.clone();
+        let mut ap = vec![0.0; n];
+        let mut rz = dot(&r, &z);
+        for it in 0..max_it {
+            self.matvec(data, &p, &mut ap);
+            let pap = dot(&p, &ap);
+            if pap <= 0.0 || !pap.is_finite() {
+                return it;
+            }
+            let alpha = rz / pap;
+            for i in 0..n {
+                x[i] += alpha * p[i];
+                r[i] -= alpha * ap[i];
+            }
+            if dot(&r, &r).sqrt() <= tol * bnorm {
+                return it + 1;
+            }
+            for i in 0..n {
+                z[i] = r[i] * diag[i];
+            }
+            let rz_new = dot(&r, &z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            for i in 0..n {
+                p[i] = z[i] + beta * p[i];
+            }
+        }
+        max_it
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Result of one pass over a level's texels.
+struct Pass {
+    cost: f64,
+    count: usize,
+    /// Per band, `2·cells_x` triangle accumulators (empty when not requested).
+    acc: Vec<Vec<f64>>,
+}
+
+impl Level {
+    #[allow(clippy::too_many_lines)]
+    fn pass(&self, mesh: &ControlMesh, phi_l: &[[f64; 2]], normal_equations: bool) -> Pass {
+        let cx = mesh.cols() - 1;
+        let s = mesh.spacing();
+        let (w, h) = (self.w, self.h);
+        let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<f64>) {
+            let mut acc = if normal_equations {
+                vec![0.0f64; 2 * cx * ACC]
+            } else {
+                Vec::new()
+            };
+            let base = 2 * i * cx;
+            let (mut cost, mut count) = (0.0f64, 0usize);
+            let mut smp = [0.0f32; 3];
+            for y in y0..y1 {
+                let vu = ((y as f64 + 0.5) * self.inv_scale - 0.5) / s;
+                for x in 0..w {
+                    let idx = y * w + x;
+                    if !self.mask[idx] {
+                        continue;
+                    }
+                    let uu = ((x as f64 + 0.5) * self.inv_scale - 0.5) / s;
+                    let loc = mesh.locate_units(uu, vu);
+                    let mut d = [0.0f64; 2];
+                    for k in 0..3 {
+                        d[0] += loc.weights[k] * phi_l[loc.vertices[k]][0];
+                        d[1] += loc.weights[k] * phi_l[loc.vertices[k]][1];
+                    }
+                    let px = x as f64 + d[0];
+                    let py = y as f64 + d[1];
+                    if !(px >= 0.0 && py >= 0.0 && px <= (w - 1) as f64 && py <= (h - 1) as f64) {
+                        continue;
+                    }
+                    let (rx, ry) = (px.round() as usize, py.round() as usize);
+                    if !self.mask[ry * w + rx] {
+                        continue;
+                    }
+                    sample_clamped(&self.src, w, h, 3, px as f32, py as f32, &mut smp);
+                    let r = f64::from(self.tgt[idx] - smp[0]);
+                    cost += r * r;
+                    count += 1;
+                    if normal_equations {
+                        let (gx, gy) = (f64::from(smp[1]), f64::from(smp[2]));
+                        let wv = loc.weights;
+                        let g = [
+                            wv[0] * gx,
+                            wv[0] * gy,
+                            wv[1] * gx,
+                            wv[1] * gy,
+                            wv[2] * gx,
+                            wv[2] * gy,
+                        ];
+                        let t = loc.triangle - base;
+                        debug_assert!(t < 2 * cx, "texel in its band's cell row");
+                        let a = &mut acc[t * ACC..(t + 1) * ACC];
+                        let mut k = 0;
+                        for p in 0..6 {
+                            for q in p..6 {
+                                a[k] += g[p] * g[q];
+                                k += 1;
+                            }
+                            a[21 + p] += g[p] * r;
+                        }
+                    }
+                }
+            }
+            (cost, count, acc)
+        };
+        #[cfg(feature = "rayon")]
+        let results: Vec<(f64, usize, Vec<f64>)> = {
+            use rayon::prelude::*;
+            self.bands.par_iter().map(band).collect()
+        };
+        #[cfg(not(feature = "rayon"))]
+        let results: Vec<(f64, usize, Vec<f64>)> = self.bands.iter().map(band).collect();
+        let mut pass = Pass {
+            cost: 0.0,
+            count: 0,
+            acc: Vec::with_capacity(results.len()),
+        };
+        for (c, n, a) in results {
+            pass.cost += c;
+            pass.count += n;
+            pass.acc.push(a);
+        }
+        pass
+    }
+}
+
+/// Level data for pyramid level `l` (images already grey and normalised).
+fn build_level(
+    last: &Image,
+    first: &Image,
+    mask: &Array2<bool>,
+    level: usize,
+    mesh: &ControlMesh,
+) -> Level {
+    let (h, w, _) = last.dim();
+    let (gx, gy) = gradients(&last.view());
+    let mut src = Vec::with_capacity(3 * w * h);
+    let mut tgt = Vec::with_capacity(w * h);
+    let mut m = Vec::with_capacity(w * h);
+    let (mut valid, mut g2) = (0usize, 0.0f64);
+    for r in 0..h {
+        for c in 0..w {
+            src.extend_from_slice(&[last[[r, c, 0]], gx[[r, c, 0]], gy[[r, c, 0]]]);
+            tgt.push(first[[r, c, 0]]);
+            let v = mask[[r, c]];
+            m.push(v);
+            if v {
+                valid += 1;
+                g2 += f64::from(gx[[r, c, 0]].powi(2) + gy[[r, c, 0]].powi(2));
+            }
+        }
+    }
+    let inv_scale = 2f64.powi(level as i32);
+    let s = mesh.spacing();
+    let cy = mesh.rows() - 1;
+    let cell_row = |y: usize| -> usize {
+        let v = ((y as f64 + 0.5) * inv_scale - 0.5) / s;
+        (v.floor().max(0.0) as usize).min(cy - 1)
+    };
+    let mut bands = Vec::new();
+    let mut y0 = 0;
+    while y0 < h {
+        let i = cell_row(y0);
+        let mut y1 = y0 + 1;
+        while y1 < h && cell_row(y1) == i {
+            y1 += 1;
+        }
+        bands.push((i, y0, y1));
+        y0 = y1;
+    }
+    Level {
+        w,
+        h,
+        inv_scale,
+        src,
+        tgt,
+        mask: m,
+        valid,
+        mean_grad2: if valid > 0 { g2 / valid as f64 } else { 0.0 },
+        bands,
+    }
+}
+
+/// Halves a mask: a coarse texel is valid when all of its (up to) 2 × 2 fine texels are.
+fn downsample_mask(mask: &Array2<bool>, h2: usize, w2: usize) -> Array2<bool> {
+    let (h, w) = mask.dim();
+    Array2::from_shape_fn((h2, w2), |(r, c)| {
+        let (r0, r1) = ((2 * r).min(h - 1), (2 * r + 1).min(h - 1));
+        let (c0, c1) = ((2 * c).min(w - 1), (2 * c + 1).min(w - 1));
+        mask[[r0, c0]] && mask[[r0, c1]] && mask[[r1, c0]] && mask[[r1, c1]]
+    })
+}
+
+fn prepare_grey(img: &Image, mask: &Array2<bool>, normalise: bool) -> Image {
+    let mut g = to_grey(&img.view());
+    if normalise {
+        let (mut s, mut n) = (0.0f64, 0usize);
+        for ((r, c, _), &v) in g.indexed_iter() {
+            if mask[[r, c]] {
+                s += f64::from(v);
+                n += 1;
+            }
+        }
+        if n > 0 {
+            let mean = (s / n as f64) as f32;
+            g.mapv_inplace(|v| v - mean);
+        }
+    }
+    g
+}
+
+/// Validates the inputs of a registration or transition.
+pub(crate) fn check_inputs(from: &Image, to: &Image, mask: &Array2<bool>) -> Result<()> {
+    let (h, w, ch) = from.dim();
+    let (h2, w2, ch2) = to.dim();
+    if (h2, w2) != (h, w) {
+        return Err(BlendError::size(
+            "incoming reference texture (T_first)",
+            (w, h),
+            (w2, h2),
+        ));
+    }
+    if ch2 != ch {
+        return Err(BlendError::ChannelMismatch {
+            what: "incoming reference texture (T_first)".into(),
+            expected: ch,
+            found: ch2,
+        });
+    }
+    if ch == 0 {
+        return Err(BlendError::ChannelMismatch {
+            what: "reference texture".into(),
+            expected: 3,
+            found: 0,
+        });
+    }
+    if mask.dim() != (h, w) {
+        return Err(BlendError::size(
+            "validity mask",
+            (w, h),
+            (mask.dim().1, mask.dim().0),
+        ));
+    }
+    if w < 2 || h < 2 {
+        return Err(BlendError::param(
+            "texture size",
+            format!("{w}×{h}"),
+            "at least 2×2 texels",
+        ));
+    }
+    let valid = mask.iter().filter(|&&m| m).count();
+    if valid < MIN_VALID_TEXELS {
+        return Err(BlendError::EmptyMask {
+            width: w,
+            height: h,
+            valid,
+            required: MIN_VALID_TEXELS,
+        });
+    }
+    Ok(())
+}
+
+/// Registers `from` (`T_last`, the outgoing clip's reference) onto `to` (`T_first`, the
+/// incoming clip's), eq. (21): the result's field `d` satisfies `to(x) ≈ from(x + d(x))` on the
+/// valid texels.
+///
+/// # Errors
+/// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] for textures or a mask of
+/// different sizes, [`BlendError::EmptyMask`] when fewer than [`MIN_VALID_TEXELS`] texels are
+/// valid, [`BlendError::InvalidParameter`] for a bad configuration (e.g. non-finite `λ`).
+pub fn register(
+    from: &Image,
+    to: &Image,
+    mask: &Array2<bool>,
+    cfg: &RegistrationConfig,
+) -> Result<Registration> {
+    cfg.validate()?;
+    check_inputs(from, to, mask)?;
+    let (h, w, _) = from.dim();
+    let mesh = ControlMesh::new(w, h, cfg.spacing)?;
+    let sys = System::new(&mesh);
+    let last = prepare_grey(from, mask, cfg.normalise_brightness);
+    let first = prepare_grey(to, mask, cfg.normalise_brightness);
+
+    // How many levels: limited by the image size and by a mesh spacing of at least 1 texel.
+    let max_by_spacing = cfg.spacing.log2().floor() as usize + 1;
+    let mut levels = cfg.levels.min(max_by_spacing).max(1);
+    while levels > 1 && (w.min(h) >> (levels - 1)) < cfg.min_level_size {
+        levels -= 1;
+    }
+    let pyr_last = Pyramid::new(&last.view(), levels);
+    let pyr_first = Pyramid::new(&first.view(), levels);
+    let levels = pyr_last.levels.len().min(pyr_first.levels.len());
+    let mut masks = vec![mask.clone()];
+    for l in 1..levels {
+        let (h2, w2, _) = pyr_last.levels[l].dim();
+        let prev = &masks[l - 1];
+        masks.push(downsample_mask(prev, h2, w2));
+    }
+
+    let nv = mesh.vertex_count();
+    let mut phi = vec![[0.0f64; 2]; nv]; // full-resolution texels
+    let mut reports = Vec::with_capacity(levels);
+    let mut total_iterations = 0;
+    let mut rms_before = f64::NAN;
+    let mut rms_after = f64::NAN;
+    let mut data = vec![0.0f64; sys.reg.len()];
+    let mut rhs = vec![0.0f64; sys.n];
+    let mut delta = vec![0.0f64; sys.n];
+    let mut kphi = vec![0.0f64; sys.n];
+
+    for l in (0..levels).rev() {
+        let lv = build_level(
+            &pyr_last.levels[l],
+            &pyr_first.levels[l],
+            &masks[l],
+            l,
+            &mesh,
+        );
+        let scale = 1.0 / lv.inv_scale;
+        let s_l = cfg.spacing * scale;
+        let mu = cfg.lambda * s_l * s_l * lv.mean_grad2.max(1e-12);
+        let to_level = |p: &[[f64; 2]]| -> Vec<[f64; 2]> {
+            p.iter().map(|v| [v[0] * scale, v[1] * scale]).collect()
+        };
+        let mut phi_l = to_level(&phi);
+        if l == 0 {
+            let zero = vec![[0.0f64; 2]; nv];
+            let p0 = lv.pass(&mesh, &zero, false);
+            rms_before = rms(&p0);
+        }
+        if lv.valid == 0 {
+            reports.push(LevelReport {
+                level: l,
+                width: lv.w,
+                height: lv.h,
+                valid_texels: 0,
+                iterations: 0,
+                cg_iterations: 0,
+                rms_before: f64::NAN,
+                rms_after: f64::NAN,
+                energy: f64::NAN,
+                stop: StopReason::NoData,
+            });
+            continue;
+        }
+        let energy = |p: &Pass, phi_l: &[[f64; 2]]| -> f64 {
+            // Normalise the data sum to the level's valid texels so texels leaving the image
+            // do not look like an improvement.
+            let data = if p.count > 0 {
+                p.cost / p.count as f64 * lv.valid as f64
+            } else {
+                f64::INFINITY
+            };
+            data + mu * sys.reg_energy(phi_l)
+        };
+        let mut cur = lv.pass(&mesh, &phi_l, true);
+        let mut e_cur = energy(&cur, &phi_l);
+        let level_rms_before = rms(&cur);
+        let mut iterations = 0;
+        let mut cg_iterations = 0;
+        let mut stop = StopReason::MaxIterations;
+        for _ in 0..cfg.iterations {
+            // Assemble (GᵀG + μK + εI) and Gᵀr − μKΦ.
+            for (d, &k) in data.iter_mut().zip(&sys.reg) {
+                *d = mu * k;
+            }
+            rhs.iter_mut().for_each(|v| *v = 0.0);
+            let cx = mesh.cols() - 1;
+            for (bi, &(i, _, _)) in lv.bands.iter().enumerate() {
+                let acc = &cur.acc[bi];
+                for tl in 0..2 * cx {
+                    let a = &acc[tl * ACC..(tl + 1) * ACC];
+                    if a[0] == 0.0 && a[3] == 0.0 && a[5] == 0.0 && a[6] == 0.0 {
+                        // No texel (or no gradient) in this triangle.
+                        if a.iter().all(|&v| v == 0.0) {
+                            continue;
+                        }
+                    }
+                    let t = 2 * i * cx + tl;
+                    let pos = &sys.tri_pos[t];
+                    for p in 0..6 {
+                        for q in 0..6 {
+                            data[pos[p * 6 + q] as usize] += a[SYM[p][q]];
+                        }
+                    }
+                    let vs = mesh.triangle(t);
+                    for p in 0..6 {
+                        rhs[2 * vs[p / 2] + p % 2] += a[21 + p];
+                    }
+                }
+            }
+            let flat: Vec<f64> = phi_l.iter().flat_map(|v| [v[0], v[1]]).collect();
+            sys.matvec(&sys.reg, &flat, &mut kphi);
+            for (r, &k) in rhs.iter_mut().zip(&kphi) {
+                *r -= mu * k;
+            }
+            // Levenberg-Marquardt damping of the step where a vertex collects little data
+            // (outside the mask, flat texture): its diagonal is raised to a floor of a quarter
+            // of the mean data diagonal. It changes the path, not the fixed point (it acts on
+            // δ, not on Φ), and keeps the CG solve well conditioned.
+            let diag_pos: Vec<usize> = (0..sys.n)
+                .map(|i| {
+                    (sys.indptr[i]..sys.indptr[i + 1])
+                        .find(|&k| sys.indices[k] == i)
+                        .unwrap_or(sys.indptr[i])
+                })
+                .collect();
+            let data_diag: Vec<f64> = diag_pos
+                .iter()
+                .map(|&k| data[k] - mu * sys.reg[k])
+                .collect();
+            let mean_data = data_diag.iter().sum::<f64>() / sys.n as f64;
+            let floor = DAMPING_FLOOR * mean_data;
+            for (i, &k) in diag_pos.iter().enumerate() {
+                data[k] += (floor - data_diag[i]).max(0.0) + 1e-9 * mean_data;
+            }
+            cg_iterations += sys.solve(
+                &data,
+                &rhs,
+                &mut delta,
+                cfg.cg_tolerance,
+                cfg.cg_max_iterations,
+            );
+            let max_step = delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            // Try the full step, then half of it.
+            let mut accepted = false;
+            let e_prev = e_cur;
+            for frac in [1.0, 0.5] {
+                let trial: Vec<[f64; 2]> = phi_l
+                    .iter()
+                    .enumerate()
+                    .map(|(v, p)| [p[0] + frac * delta[2 * v], p[1] + frac * delta[2 * v + 1]])
+                    .collect();
+                let pass = lv.pass(&mesh, &trial, true);
+                let e = energy(&pass, &trial);
+                if e < e_cur {
+                    phi_l = trial;
+                    cur = pass;
+                    e_cur = e;
+                    accepted = true;
+                    break;
+                }
+            }
+            if !accepted {
+                // At the optimum a step of the size of the tolerance changes nothing.
+                stop = if max_step < 10.0 * cfg.step_tolerance {
+                    StopReason::Converged
+                } else {
+                    StopReason::NoDecrease
+                };
+                break;
+            }
+            iterations += 1;
+            if max_step < cfg.step_tolerance || e_prev - e_cur < cfg.energy_tolerance * e_prev {
+                stop = StopReason::Converged;
+                break;
+            }
+        }
+        total_iterations += iterations;
+        let level_rms_after = rms(&cur);
+        if l == 0 {
+            rms_after = level_rms_after;
+        }
+        reports.push(LevelReport {
+            level: l,
+            width: lv.w,
+            height: lv.h,
+            valid_texels: lv.valid,
+            iterations,
+            cg_iterations,
+            rms_before: level_rms_before,
+            rms_after: level_rms_after,
+            energy: e_cur,
+            stop,
+        });
+        phi = phi_l.iter().map(|v| [v[0] / scale, v[1] / scale]).collect();
+    }
+    Ok(Registration {
+        mesh,
+        phi,
+        report: RegistrationReport {
+            levels: reports,
+            iterations: total_iterations,
+            rms_before,
+            rms_after,
+        },
+    })
+}
+
+fn rms(p: &Pass) -> f64 {
+    if p.count == 0 {
+        f64::NAN
+    } else {
+        (p.cost / p.count as f64).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packed_symmetric_table_is_a_bijection() {
+        let mut seen = [false; 21];
+        for p in 0..6 {
+            for q in p..6 {
+                assert!(!seen[SYM[p][q]]);
+                seen[SYM[p][q]] = true;
+            }
+        }
+        assert!(seen.iter().all(|&s| s));
+    }
+}

@@ -1,0 +1,259 @@
+//! Procedural texture pairs related by a known smooth displacement, for tests, benches and
+//! examples.
+//!
+//! [`ProceduralTexture`] is a continuous function of the texel coordinates (value noise at
+//! several scales, quintic interpolation), so a warped copy `T(x + d(x))` is evaluated exactly
+//! instead of resampled. [`SmoothField`] builds the displacement the same way as the peer
+//! script `shared/peers/flow.py`: per component a sum of 4 sinusoids with wave numbers drawn
+//! in `[0.5, 2.5]` cycles per image side, amplitudes in `[0.5, 1]`, random phases, scaled so
+//! that the largest `|d|` on the texel grid equals the requested maximum.
+
+use ndarray::{Array2, Array3};
+
+/// A small deterministic generator (SplitMix64), so test data needs no `rand` dependency.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A generator from a seed.
+    #[must_use]
+    pub fn new(seed: u64) -> Self {
+        SplitMix64(seed)
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        mix(self.0)
+    }
+
+    /// Uniform in `[lo, hi)`.
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+    }
+}
+
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Value noise at several scales, `channels` channels, values in `[0, 1]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProceduralTexture {
+    seed: u64,
+    channels: usize,
+    /// Lattice spacings in texels with their amplitudes.
+    octaves: Vec<(f64, f64)>,
+}
+
+impl ProceduralTexture {
+    /// Noise with lattice spacings 64, 32, 16, 8, 4 and 2 texels (amplitudes ∝ spacing^0.6).
+    #[must_use]
+    pub fn new(seed: u64, channels: usize) -> Self {
+        let octaves = [64.0f64, 32.0, 16.0, 8.0, 4.0, 2.0]
+            .iter()
+            .map(|&s| (s, s.powf(0.6)))
+            .collect();
+        ProceduralTexture {
+            seed,
+            channels: channels.max(1),
+            octaves,
+        }
+    }
+
+    fn lattice(&self, octave: usize, ch: usize, ix: i64, iy: i64) -> f64 {
+        let h = mix(self.seed
+            ^ (octave as u64).wrapping_mul(0x1000_0000_01B3)
+            ^ (ch as u64).wrapping_mul(0x9E37_79B9)
+            ^ (ix as u64).wrapping_mul(0x85EB_CA6B)
+            ^ (iy as u64).wrapping_mul(0xC2B2_AE35_0000_0001));
+        (h >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// The texture at continuous texel coordinates `(x, y)`, all channels into `out`.
+    pub fn eval(&self, x: f64, y: f64, out: &mut [f32]) {
+        let total: f64 = self.octaves.iter().map(|o| o.1).sum();
+        for (ch, o) in out.iter_mut().enumerate().take(self.channels) {
+            let mut acc = 0.0;
+            for (k, &(s, a)) in self.octaves.iter().enumerate() {
+                let (u, v) = (x / s, y / s);
+                let (ix, iy) = (u.floor(), v.floor());
+                let (fx, fy) = (quintic(u - ix), quintic(v - iy));
+                let (ix, iy) = (ix as i64, iy as i64);
+                // Channels share most of their structure (as skin colour channels do).
+                let c = if k % 2 == 0 { 0 } else { ch };
+                let v00 = self.lattice(k, c, ix, iy);
+                let v10 = self.lattice(k, c, ix + 1, iy);
+                let v01 = self.lattice(k, c, ix, iy + 1);
+                let v11 = self.lattice(k, c, ix + 1, iy + 1);
+                let top = v00 + (v10 - v00) * fx;
+                let bot = v01 + (v11 - v01) * fx;
+                acc += a * (top + (bot - top) * fy);
+            }
+            let t = acc / total;
+            *o = (0.5 + 1.8 * (t - 0.5)).clamp(0.0, 1.0) as f32;
+        }
+    }
+
+    /// Renders `T` on a `width × height` grid.
+    #[must_use]
+    pub fn render(&self, width: usize, height: usize) -> Array3<f32> {
+        self.render_displaced(width, height, |_, _| [0.0, 0.0])
+    }
+
+    /// Renders `T(x + d(x))` for a displacement function `d`.
+    #[must_use]
+    pub fn render_displaced(
+        &self,
+        width: usize,
+        height: usize,
+        d: impl Fn(f64, f64) -> [f64; 2] + Sync,
+    ) -> Array3<f32> {
+        let ch = self.channels;
+        let mut img = Array3::<f32>::zeros((height, width, ch));
+        let slice = img.as_slice_mut().expect("fresh arrays are contiguous");
+        crate::warp::for_rows(slice, width * ch, |r, row| {
+            for c in 0..width {
+                let (x, y) = (c as f64, r as f64);
+                let dd = d(x, y);
+                self.eval(x + dd[0], y + dd[1], &mut row[c * ch..(c + 1) * ch]);
+            }
+        });
+        img
+    }
+}
+
+fn quintic(t: f64) -> f64 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
+/// A smooth analytic displacement field (sums of low-frequency sinusoids), as in
+/// `shared/peers/flow.py`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SmoothField {
+    /// Side length the wave numbers refer to (coordinates are divided by it).
+    pub size: f64,
+    /// Per component: `(kx, ky, amplitude, phase)` terms, `kx, ky` in radians per side.
+    pub terms: [Vec<(f64, f64, f64, f64)>; 2],
+}
+
+impl SmoothField {
+    /// A random field over an `n × n` texture whose largest magnitude on the texel grid is
+    /// `max_px` texels.
+    #[must_use]
+    pub fn random(n: usize, max_px: f64, seed: u64) -> Self {
+        let mut rng = SplitMix64::new(seed);
+        let mut terms: [Vec<(f64, f64, f64, f64)>; 2] = [Vec::new(), Vec::new()];
+        for comp in &mut terms {
+            for _ in 0..4 {
+                let kx = rng.uniform(0.5, 2.5) * std::f64::consts::TAU;
+                let ky = rng.uniform(0.5, 2.5) * std::f64::consts::TAU;
+                let a = rng.uniform(0.5, 1.0);
+                let ph = rng.uniform(0.0, std::f64::consts::TAU);
+                comp.push((kx, ky, a, ph));
+            }
+        }
+        let mut f = SmoothField {
+            size: n as f64,
+            terms,
+        };
+        let mut max = 0.0f64;
+        for r in 0..n {
+            for c in 0..n {
+                let d = f.eval(c as f64, r as f64);
+                max = max.max(d[0].hypot(d[1]));
+            }
+        }
+        let k = if max > 0.0 { max_px / max } else { 0.0 };
+        for comp in &mut f.terms {
+            for t in comp.iter_mut() {
+                t.2 *= k;
+            }
+        }
+        f
+    }
+
+    /// The displacement at texel coordinates `(x, y)`.
+    #[must_use]
+    pub fn eval(&self, x: f64, y: f64) -> [f64; 2] {
+        let (u, v) = (x / self.size, y / self.size);
+        let mut d = [0.0; 2];
+        for (k, comp) in self.terms.iter().enumerate() {
+            for &(kx, ky, a, ph) in comp {
+                d[k] += a * (kx * u + ky * v + ph).sin();
+            }
+        }
+        d
+    }
+
+    /// The field on a `width × height` grid, shape `(height, width, 2)`.
+    #[must_use]
+    pub fn dense(&self, width: usize, height: usize) -> Array3<f32> {
+        Array3::from_shape_fn((height, width, 2), |(r, c, k)| {
+            self.eval(c as f64, r as f64)[k] as f32
+        })
+    }
+}
+
+/// A registration test pair: `T_last = T`, `T_first = T(x + d(x))`, so the registration of
+/// `T_last` onto `T_first` should recover `d`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TestPair {
+    /// The outgoing reference texture (`T_last`).
+    pub last: Array3<f32>,
+    /// The incoming reference texture (`T_first`).
+    pub first: Array3<f32>,
+    /// The true displacement.
+    pub field: SmoothField,
+    /// A valid region: a large smooth blob away from the border.
+    pub mask: Array2<bool>,
+}
+
+/// Builds an `n × n` [`TestPair`] with a displacement of at most `max_px` texels.
+#[must_use]
+pub fn warped_pair(n: usize, max_px: f64, channels: usize, seed: u64) -> TestPair {
+    let tex = ProceduralTexture::new(seed, channels);
+    let field = SmoothField::random(n, max_px, seed ^ 0xF1E1D);
+    let last = tex.render(n, n);
+    let first = tex.render_displaced(n, n, |x, y| field.eval(x, y));
+    TestPair {
+        last,
+        first,
+        field,
+        mask: blob_mask(n, n, 0.42),
+    }
+}
+
+/// A smooth irregular blob centred in the texture, radius `≈ coverage · min(w, h)`.
+#[must_use]
+pub fn blob_mask(width: usize, height: usize, coverage: f64) -> Array2<bool> {
+    let (cx, cy) = ((width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
+    let r0 = coverage * width.min(height) as f64;
+    Array2::from_shape_fn((height, width), |(r, c)| {
+        let (dx, dy) = (c as f64 - cx, r as f64 - cy);
+        let th = dy.atan2(dx);
+        let rad = r0 * (1.0 + 0.06 * (2.0 * th + 0.3).cos() + 0.04 * (3.0 * th + 1.1).cos());
+        dx.hypot(dy) < rad
+    })
+}
+
+/// Mean end-point error `|d_est − d_true|` over the texels where `mask` is true.
+///
+/// # Panics
+/// When the shapes differ.
+#[must_use]
+pub fn mean_endpoint_error(est: &Array3<f32>, truth: &Array3<f32>, mask: &Array2<bool>) -> f64 {
+    assert_eq!(est.dim(), truth.dim(), "fields of one shape");
+    let (mut s, mut n) = (0.0f64, 0usize);
+    for ((r, c), &m) in mask.indexed_iter() {
+        if m {
+            let dx = f64::from(est[[r, c, 0]] - truth[[r, c, 0]]);
+            let dy = f64::from(est[[r, c, 1]] - truth[[r, c, 1]]);
+            s += dx.hypot(dy);
+            n += 1;
+        }
+    }
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}

@@ -1,0 +1,388 @@
+//! Quality tests of faceblend against ground truth: known displacement fields, dissolve
+//! invariants, per-frame change of a synthetic transition, bad input.
+
+// The dissolve must return its endpoints exactly (not approximately): exact float compares are
+// the property under test here.
+#![allow(clippy::float_cmp)]
+use approx::assert_relative_eq;
+use faceblend::ndarray::{Array2, Array3};
+use faceblend::test_pair::{
+    ProceduralTexture, SmoothField, blob_mask, mean_endpoint_error, warped_pair,
+};
+use faceblend::{
+    BlendError, DissolveConfig, RegistrationConfig, SpeedMap, TransitionBlender, TransitionConfig,
+    WarpRamp, check_window, dissolve_into, dissolve_weight, register, window_steps,
+};
+use facecore::{FrameRef, TransitionStep};
+use proptest::prelude::*;
+
+/// The default mesh (spacing 16 at 1024²) scaled to 256²: the test field is defined relative to
+/// the texture side (as in flow.py), so spacing 4 at 256² is the same problem as 16 at 1024².
+fn cfg_256() -> RegistrationConfig {
+    RegistrationConfig {
+        spacing: 4.0,
+        levels: 4,
+        ..RegistrationConfig::default()
+    }
+}
+
+/// Known smooth displacement of up to 8 texels at 256² (the peer's field, flow.py, scaled to
+/// 8 px): mean end-point error ≤ 0.3 texel inside the valid region, residual halved or better.
+#[test]
+fn registration_recovers_an_8_texel_smooth_warp() {
+    for (seed, max_px) in [(1u64, 8.0), (2, 5.0), (3, 8.0)] {
+        let pair = warped_pair(256, max_px, 3, seed);
+        let reg = register(&pair.last, &pair.first, &pair.mask, &cfg_256()).expect("valid input");
+        let truth = pair.field.dense(256, 256);
+        let est = reg.field();
+        let epe = mean_endpoint_error(&est, &truth, &pair.mask);
+        let zero = mean_endpoint_error(&Array3::zeros(truth.dim()), &truth, &pair.mask);
+        let r = &reg.report;
+        eprintln!(
+            "seed {seed} max {max_px}px: EPE {epe:.4} (zero-flow {zero:.3}), rms {:.4} -> {:.4}, {} GN iterations, levels {:?}",
+            r.rms_before,
+            r.rms_after,
+            r.iterations,
+            r.levels
+                .iter()
+                .map(|l| (l.level, l.iterations, l.cg_iterations, l.stop))
+                .collect::<Vec<_>>()
+        );
+        assert!(epe <= 0.3, "mean end-point error {epe} > 0.3 texel");
+        assert!(
+            r.rms_after <= 0.5 * r.rms_before,
+            "residual {} not halved from {}",
+            r.rms_after,
+            r.rms_before
+        );
+        // The colour residual (what the blend sees) is halved too.
+        let before = faceblend::warp::residual_rms(&pair.first, &pair.last, &est, 0.0, &pair.mask)
+            .expect("shapes");
+        let after = faceblend::warp::residual_rms(&pair.first, &pair.last, &est, 1.0, &pair.mask)
+            .expect("shapes");
+        assert!(after <= 0.5 * before, "colour residual {after} vs {before}");
+    }
+}
+
+#[test]
+fn identical_textures_register_to_a_zero_warp() {
+    let pair = warped_pair(96, 3.0, 1, 5);
+    let reg = register(&pair.last, &pair.last, &pair.mask, &cfg_256()).expect("valid input");
+    let max = reg
+        .phi
+        .iter()
+        .fold(0.0f64, |m, p| m.max(p[0].abs()).max(p[1].abs()));
+    assert!(max < 1e-6, "largest displacement {max}");
+    assert!(reg.report.rms_after < 1e-6);
+}
+
+#[test]
+fn serial_and_parallel_registrations_agree() {
+    let pair = warped_pair(96, 4.0, 3, 9);
+    let cfg = cfg_256();
+    let par = register(&pair.last, &pair.first, &pair.mask, &cfg).expect("valid input");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let ser =
+        pool.install(|| register(&pair.last, &pair.first, &pair.mask, &cfg).expect("valid input"));
+    assert_eq!(par.phi.len(), ser.phi.len());
+    for (a, b) in par.phi.iter().zip(&ser.phi) {
+        assert_relative_eq!(a[0], b[0], epsilon = 1e-9);
+        assert_relative_eq!(a[1], b[1], epsilon = 1e-9);
+    }
+    // And the blend.
+    let speed = SpeedMap::uniform(96, 96, 0.5).expect("in range");
+    let tcfg = TransitionConfig {
+        registration: cfg,
+        ..TransitionConfig::default()
+    };
+    let b =
+        TransitionBlender::new(&pair.last, &pair.first, &pair.mask, &speed, &tcfg).expect("valid");
+    let step = &window_steps(0, 1, 0, 20, WarpRamp::Linear)[7];
+    let x = b.blend(&pair.last, &pair.first, step).expect("shapes");
+    let y = pool.install(|| b.blend(&pair.last, &pair.first, step).expect("shapes"));
+    assert!(
+        x.iter()
+            .zip(y.iter())
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
+}
+
+fn step(p: f64, tau: f64, len: usize) -> TransitionStep {
+    TransitionStep {
+        transition: 0,
+        incoming: FrameRef { clip: 1, frame: 0 },
+        step: 0,
+        len,
+        warp_progress: p,
+        dissolve_progress: tau,
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// A zero warp is the identity: with no dissolve (τ = 0) the output is the outgoing frame,
+    /// at any warp progress; at τ = 1 the incoming frame.
+    #[test]
+    fn zero_warp_is_identity(seed in 0u64..1000, p in 0.0f64..=1.0) {
+        let a = ProceduralTexture::new(seed, 3).render(24, 20);
+        let b = ProceduralTexture::new(seed + 1, 3).render(24, 20);
+        let speed = SpeedMap::uniform(24, 20, 0.3).expect("in range");
+        let bl = TransitionBlender::from_field(Array3::zeros((20, 24, 2)), 3, &speed, &TransitionConfig::default()).expect("valid");
+        let out0 = bl.blend(&a, &b, &step(p, 0.0, 60)).expect("shapes");
+        prop_assert!(out0.iter().zip(a.iter()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        let out1 = bl.blend(&a, &b, &step(p, 1.0, 60)).expect("shapes");
+        prop_assert!(out1.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits()));
+    }
+
+    /// Dissolve progress 0 and 1 return the endpoints exactly, for any speed map.
+    #[test]
+    fn dissolve_endpoints(seed in 0u64..1000, len in 1usize..100) {
+        let a = ProceduralTexture::new(seed, 3).render(16, 12);
+        let b = ProceduralTexture::new(seed + 7, 3).render(16, 12);
+        let sv = ProceduralTexture::new(seed + 3, 1).render(16, 12);
+        let speed = SpeedMap::from_values(Array2::from_shape_fn((12, 16), |(r, c)| sv[[r, c, 0]])).expect("in range");
+        let cfg = DissolveConfig::default();
+        let mut out = Array3::zeros(a.dim());
+        dissolve_into(&a, &b, &speed, 0.0, len, &cfg, &mut out).expect("shapes");
+        prop_assert!(out == a);
+        dissolve_into(&a, &b, &speed, 1.0, len, &cfg, &mut out).expect("shapes");
+        prop_assert!(out == b);
+    }
+
+    /// Speed-1 texels have fully switched `fast` frames after they start, speed-0 texels `slow`
+    /// frames after; the weight is monotone in time.
+    #[test]
+    fn fast_and_slow_durations(len in 41usize..200, fast in 1.0f64..10.0, slow in 10.0f64..40.0) {
+        let cfg = DissolveConfig { fast_frames: fast, slow_frames: slow };
+        for (speed, dur) in [(1.0f32, fast), (0.0, slow)] {
+            let alphas: Vec<f32> = (0..len)
+                .map(|k| dissolve_weight(speed, k as f64 / (len - 1) as f64, len, &cfg))
+                .collect();
+            prop_assert!(alphas.windows(2).all(|w| w[1] >= w[0]), "monotone");
+            // The ramp is centred: fully 0 up to c − D/2, fully 1 from c + D/2 on, so a texel
+            // has switched D frames after it started.
+            let c = (len - 1) as f64 / 2.0;
+            for (k, &a) in alphas.iter().enumerate() {
+                let t = k as f64;
+                if t <= c - dur / 2.0 - 1e-6 {
+                    prop_assert!(a == 0.0, "speed {speed}: frame {k} already at {a}");
+                }
+                if t >= c + dur / 2.0 + 1e-6 {
+                    prop_assert!(a == 1.0, "speed {speed}: frame {k} only at {a}");
+                }
+                if (t - c).abs() < dur / 2.0 - 1e-6 {
+                    prop_assert!(a > 0.0 && a < 1.0, "speed {speed}: frame {k} at {a} mid-ramp");
+                }
+            }
+            prop_assert!(alphas[0] == 0.0 && alphas[len - 1] == 1.0);
+        }
+    }
+}
+
+/// Per-frame change: two synthetic clips of slowly changing textures that differ by a smooth
+/// 4-texel warp and a colour shift. The transition's largest per-frame change must stay within
+/// 1.5× the largest inside the clips; a hard cut's is reported for comparison.
+#[test]
+fn transition_per_frame_change_is_bounded() {
+    let n = 128;
+    let (clip_len, window) = (90usize, 60usize);
+    let tex = ProceduralTexture::new(11, 3);
+    let offset = SmoothField::random(n, 4.0, 12);
+    let wobble_a = SmoothField::random(n, 1.0, 13);
+    let wobble_b = SmoothField::random(n, 1.0, 14);
+    let period = 24.0;
+    let amp = 0.9;
+    let frame = |clip: usize, j: usize| -> Array3<f32> {
+        let ph = std::f64::consts::TAU * j as f64 / period + if clip == 0 { 0.0 } else { 1.0 };
+        let w = amp * ph.sin();
+        let mut img = tex.render_displaced(n, n, |x, y| {
+            let g = if clip == 0 {
+                wobble_a.eval(x, y)
+            } else {
+                wobble_b.eval(x, y)
+            };
+            let o = if clip == 0 {
+                [0.0, 0.0]
+            } else {
+                offset.eval(x, y)
+            };
+            [o[0] + w * g[0], o[1] + w * g[1]]
+        });
+        if clip == 1 {
+            img.indexed_iter_mut()
+                .for_each(|((_, _, k), v)| *v = (*v + [0.06, 0.02, -0.04][k]).clamp(0.0, 1.0));
+        }
+        img
+    };
+    let a: Vec<Array3<f32>> = (0..clip_len).map(|j| frame(0, j)).collect();
+    let b: Vec<Array3<f32>> = (0..clip_len).map(|j| frame(1, j)).collect();
+    let mask = blob_mask(n, n, 0.42);
+    let change = |x: &Array3<f32>, y: &Array3<f32>| -> f64 {
+        let (mut s, mut c) = (0.0f64, 0usize);
+        for ((r, col, k), &v) in x.indexed_iter() {
+            if mask[[r, col]] {
+                let d = f64::from(v - y[[r, col, k]]);
+                s += d * d;
+                c += 1;
+            }
+            let _ = k;
+        }
+        (s / c as f64).sqrt()
+    };
+    let max_change = |seq: &[&Array3<f32>]| {
+        seq.windows(2)
+            .map(|w| change(w[0], w[1]))
+            .fold(0.0, f64::max)
+    };
+    let in_clips =
+        max_change(&a.iter().collect::<Vec<_>>()).max(max_change(&b.iter().collect::<Vec<_>>()));
+
+    check_window(window, clip_len, clip_len).expect("fits");
+    let first_out = clip_len - window;
+    let t_last = &a[clip_len - 1];
+    let t_first = &b[0];
+    let fast = Array2::from_shape_fn((n, n), |(r, c)| {
+        (80..100).contains(&r) && (44..84).contains(&c)
+    });
+    let speed = SpeedMap::from_mask(&fast, 4.0).expect("valid");
+    let cfg = TransitionConfig {
+        registration: cfg_256(),
+        ..TransitionConfig::default()
+    };
+    let blender = TransitionBlender::new(t_last, t_first, &mask, &speed, &cfg).expect("valid");
+    let steps = window_steps(0, 1, 0, window, WarpRamp::Linear);
+    let mut out_seq: Vec<Array3<f32>> = a[..first_out].to_vec();
+    blender
+        .blend_window(&a, first_out, &b, &steps, |_, f| {
+            out_seq.push(f.clone());
+            Ok(())
+        })
+        .expect("window fits");
+    out_seq.extend_from_slice(&b[window..]);
+    let transition = max_change(
+        &out_seq[first_out.saturating_sub(1)..=first_out + window]
+            .iter()
+            .collect::<Vec<_>>(),
+    );
+    let cut_seq: Vec<&Array3<f32>> = a.iter().chain(b.iter()).collect();
+    let hard_cut = max_change(&cut_seq);
+    let r = blender.report().expect("registered");
+    eprintln!(
+        "per-frame RMS change: clips {in_clips:.4}, transition {transition:.4} ({:.2}×), hard cut {hard_cut:.4} ({:.2}×); registration rms {:.4} -> {:.4}",
+        transition / in_clips,
+        hard_cut / in_clips,
+        r.rms_before,
+        r.rms_after
+    );
+    assert!(
+        transition <= 1.5 * in_clips,
+        "transition {transition} > 1.5 × {in_clips}"
+    );
+    assert!(hard_cut > 1.5 * in_clips, "the hard cut should be visible");
+}
+
+#[test]
+fn speed_map_from_png_and_wrong_size() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("speed.png");
+    let img = Array3::from_shape_fn((20, 30, 3), |(r, _, _)| if r < 10 { 1.0f32 } else { 0.0 });
+    facecore::image::save_png(&path, &img, facecore::image::BitDepth::Eight).expect("writable");
+    let map = SpeedMap::from_png(&path, 30, 20, 0.0).expect("right size");
+    assert_relative_eq!(map.values()[[0, 0]], 1.0, epsilon = 1e-3);
+    assert_relative_eq!(map.values()[[19, 0]], 0.0, epsilon = 1e-3);
+    let blurred = SpeedMap::from_png(&path, 30, 20, 2.0).expect("right size");
+    assert!(blurred.values()[[9, 5]] < 0.9 && blurred.values()[[9, 5]] > 0.5);
+    assert!(matches!(
+        SpeedMap::from_png(&path, 32, 20, 2.0),
+        Err(BlendError::SizeMismatch { .. })
+    ));
+}
+
+#[test]
+fn automatic_speed_map_marks_fine_detail_differences() {
+    // Two textures equal except for fine detail in a box and a global brightness change.
+    let n = 64;
+    let base = ProceduralTexture::new(3, 1).render(n, n);
+    let b = Array3::from_shape_fn((n, n, 1), |(r, c, _)| {
+        let v = base[[r, c, 0]] + 0.1;
+        if (20..40).contains(&r) && (20..40).contains(&c) {
+            v + 0.15 * (2.1 * c as f32).sin() * (1.9 * r as f32).sin()
+        } else {
+            v
+        }
+    });
+    let mask = Array2::from_elem((n, n), true);
+    let cfg = faceblend::AutoSpeedConfig {
+        sigma: 2.0,
+        ..Default::default()
+    };
+    let map = SpeedMap::automatic(&base, &b, &mask, &cfg).expect("valid");
+    assert!(
+        map.values()[[30, 30]] > 0.9,
+        "inside {}",
+        map.values()[[30, 30]]
+    );
+    assert!(
+        map.values()[[5, 5]] < 0.05,
+        "outside {}",
+        map.values()[[5, 5]]
+    );
+}
+
+#[test]
+fn bad_input_gives_typed_errors() {
+    let a = ProceduralTexture::new(1, 3).render(32, 32);
+    let small = ProceduralTexture::new(1, 3).render(31, 32);
+    let mask = Array2::from_elem((32, 32), true);
+    let speed = SpeedMap::uniform(32, 32, 0.0).expect("in range");
+    let cfg = TransitionConfig::default();
+    assert!(matches!(
+        TransitionBlender::new(&a, &small, &mask, &speed, &cfg),
+        Err(BlendError::SizeMismatch { .. })
+    ));
+    assert!(matches!(
+        TransitionBlender::new(&a, &a, &Array2::from_elem((32, 32), false), &speed, &cfg),
+        Err(BlendError::EmptyMask { .. })
+    ));
+    let wrong_speed = SpeedMap::uniform(16, 32, 0.0).expect("in range");
+    assert!(matches!(
+        TransitionBlender::new(&a, &a, &mask, &wrong_speed, &cfg),
+        Err(BlendError::SizeMismatch { .. })
+    ));
+    for lambda in [f64::NAN, f64::INFINITY, -1.0] {
+        let mut bad = cfg.clone();
+        bad.registration.lambda = lambda;
+        assert!(matches!(
+            TransitionBlender::new(&a, &a, &mask, &speed, &bad),
+            Err(BlendError::InvalidParameter { name: "lambda", .. })
+        ));
+    }
+    assert!(matches!(
+        check_window(61, 60, 100),
+        Err(BlendError::WindowTooLong { .. })
+    ));
+    let bl = TransitionBlender::new(&a, &a, &mask, &speed, &cfg).expect("valid");
+    let clip: Vec<Array3<f32>> = vec![a.clone(); 10];
+    let steps = window_steps(0, 1, 0, 12, WarpRamp::Linear);
+    assert!(matches!(
+        bl.blend_window(&clip, 0, &clip, &steps, |_, _| Ok(())),
+        Err(BlendError::WindowTooLong { .. })
+    ));
+    assert!(matches!(
+        bl.blend(&a, &small, &step(0.5, 0.5, 10)),
+        Err(BlendError::SizeMismatch { .. })
+    ));
+    assert!(matches!(
+        bl.blend(&a, &a, &step(1.5, 0.5, 10)),
+        Err(BlendError::InvalidStep { .. })
+    ));
+    let grey = ProceduralTexture::new(1, 1).render(32, 32);
+    assert!(matches!(
+        bl.blend(&a, &grey, &step(0.5, 0.5, 10)),
+        Err(BlendError::ChannelMismatch { .. })
+    ));
+}
