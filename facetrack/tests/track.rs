@@ -1,0 +1,351 @@
+//! facetrack against the synthetic actor's ground truth (small images so the suite stays fast;
+//! the 1280×720 figures come from the `track` example and the bench).
+
+use approx::assert_relative_eq;
+use facecore::nalgebra::Vector3;
+use facecore::synthetic::noise::SplitMix64;
+use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+use facecore::{FiducialPoint, Image, Keyframe};
+use facetrack::{
+    LostReason, SequenceOptions, TrackError, Tracker, TrackerConfig, Verdict,
+    vertex_reprojection_error,
+};
+
+fn actor(noise: f32) -> SyntheticActor {
+    let mut cfg = SyntheticConfig::small();
+    cfg.noise_sigma = noise;
+    SyntheticActor::new(cfg).expect("synthetic actor")
+}
+
+/// Tracks frames `1..=n` from the true keyframe pose of frame 0; returns per-frame
+/// (mean reprojection px, jaw error) and the mean iterations.
+fn track_clip(actor: &SyntheticActor, n: usize) -> (Vec<(f64, f64)>, f64, Vec<usize>) {
+    let mut tracker =
+        Tracker::new(&actor.mesh, &actor.rig, TrackerConfig::default()).expect("tracker");
+    let kf_pose = actor.pose(0);
+    tracker
+        .set_keyframe(&actor.render(0), &kf_pose)
+        .expect("keyframe");
+    let seq = tracker
+        .track_sequence(
+            1..=n,
+            &kf_pose,
+            |f| Ok::<_, TrackError>(actor.render(f)),
+            &SequenceOptions::default(),
+            |_, _, _| {},
+        )
+        .expect("sequence");
+    let errs = seq
+        .frames
+        .iter()
+        .filter_map(|f| {
+            let p = f.report.pose.as_ref()?;
+            let truth = actor.pose(f.frame);
+            let e = vertex_reprojection_error(&actor.mesh, &actor.rig, &truth, p);
+            Some((e.mean_px, (p.blend[0] - truth.blend[0]).abs()))
+        })
+        .collect();
+    (errs, seq.mean_iterations(), seq.lost())
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    s / n.max(1) as f64
+}
+
+#[test]
+fn noise_free_tracking_is_sub_pixel_with_the_jaw() {
+    let a = actor(0.0);
+    // 30 frames: neutral, blink and smile clips, with the lighting change between clips.
+    let (errs, iters, lost) = track_clip(&a, 30);
+    assert!(lost.is_empty(), "lost frames {lost:?}");
+    let m = mean(errs.iter().map(|e| e.0));
+    let jaw = errs.iter().map(|e| e.1).fold(0.0, f64::max);
+    eprintln!("noise-free: mean {m:.4} px, max jaw error {jaw:.4}, {iters:.2} iterations/frame");
+    assert!(m < 0.2, "mean vertex reprojection error {m} px");
+    assert!(jaw < 0.02, "jaw error {jaw}");
+    assert!(iters < 10.0, "{iters} Gauss-Newton iterations per frame");
+}
+
+#[test]
+fn noisy_tracking_stays_below_half_a_pixel() {
+    let a = actor(0.01);
+    let (errs, iters, lost) = track_clip(&a, 20);
+    assert!(lost.is_empty(), "lost frames {lost:?}");
+    let m = mean(errs.iter().map(|e| e.0));
+    let jaw = mean(errs.iter().map(|e| e.1));
+    eprintln!("σ = 0.01: mean {m:.4} px, mean jaw error {jaw:.4}, {iters:.2} iterations/frame");
+    assert!(m < 0.5, "mean vertex reprojection error {m} px");
+    assert!(jaw < 0.02, "jaw error {jaw}");
+}
+
+#[test]
+fn a_long_sequence_does_not_drift() {
+    let a = actor(0.0);
+    let n = a.num_frames() - 1;
+    let (errs, _, lost) = track_clip(&a, n);
+    assert!(lost.is_empty(), "lost frames {lost:?}");
+    let w = errs.len() / 4;
+    let first = mean(errs[..w].iter().map(|e| e.0));
+    let last = mean(errs[errs.len() - w..].iter().map(|e| e.0));
+    eprintln!("drift over {n} frames: first {w} {first:.4} px, last {w} {last:.4} px");
+    // Tracking against the keyframe has no accumulating error: the last frames are no worse
+    // than 1.5× the first (with 0.02 px of slack for the ratio of two tiny numbers).
+    assert!(
+        last <= 1.5 * first + 0.02,
+        "first {first} px, last {last} px"
+    );
+}
+
+fn noisy_fiducials(
+    a: &SyntheticActor,
+    frame: usize,
+    count: usize,
+    sigma: f64,
+    seed: u64,
+) -> Keyframe {
+    let mut rng = SplitMix64::new(seed);
+    let mut gauss = move || {
+        // Box-Muller from two uniforms.
+        let u1 = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let u2 = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        (-2.0 * (u1.max(1e-300)).ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    };
+    let vis: Vec<_> = a
+        .fiducials(frame)
+        .into_iter()
+        .filter(|f| f.visible)
+        .collect();
+    let stride = (vis.len() / count).max(1);
+    let points = vis
+        .iter()
+        .step_by(stride)
+        .take(count)
+        .map(|f| FiducialPoint {
+            camera: a.rig.cameras[f.camera.0].name.clone(),
+            vertex: f.vertex,
+            uv: [f.uv.x + sigma * gauss(), f.uv.y + sigma * gauss()],
+        })
+        .collect();
+    Keyframe { frame, points }
+}
+
+#[test]
+fn keyframe_from_8_noisy_fiducials_is_within_a_degree() {
+    // Fiducials are clicked on full-resolution footage: 1 px at 1280×720 (no rendering needed).
+    let a =
+        SyntheticActor::new(SyntheticConfig::small().with_image_size(1280, 720)).expect("actor");
+    let tracker = Tracker::new(&a.mesh, &a.rig, TrackerConfig::default()).expect("tracker");
+    for (frame, seed) in [(0, 1), (17, 2), (33, 3)] {
+        let kf = noisy_fiducials(&a, frame, 8, 1.0, seed);
+        assert_eq!(kf.points.len(), 8);
+        let fit = tracker.fit_fiducials(&kf, None).expect("fit");
+        let angle = fit.pose.angle_to(&a.pose(frame)).to_degrees();
+        eprintln!(
+            "frame {frame}: rotation error {angle:.3}°, rms {:.3} px",
+            fit.rms_px
+        );
+        assert!(angle < 1.0, "rotation error {angle}°");
+        assert!(fit.rms_px < 2.0);
+    }
+    // Exact fiducials give the exact pose.
+    let kf = noisy_fiducials(&a, 5, 12, 0.0, 0);
+    let fit = tracker.fit_fiducials(&kf, None).expect("fit");
+    assert!(fit.rms_px < 1e-3, "rms {}", fit.rms_px);
+    assert!(fit.pose.angle_to(&a.pose(5)) < 1e-4);
+}
+
+#[test]
+fn init_from_fiducials_installs_a_usable_keyframe() {
+    let a = actor(0.0);
+    let mut tracker = Tracker::new(&a.mesh, &a.rig, TrackerConfig::default()).expect("tracker");
+    let kf = noisy_fiducials(&a, 0, 16, 0.0, 0);
+    let frames = a.render(0);
+    let fit = tracker.init_from_fiducials(&kf, &frames).expect("init");
+    assert_eq!(tracker.keyframe_pose(), Some(&fit.pose));
+    let rep = tracker.track(&a.render(1), &fit.pose).expect("track");
+    let e = vertex_reprojection_error(
+        &a.mesh,
+        &a.rig,
+        &a.pose(1),
+        rep.pose.as_ref().expect("tracked"),
+    );
+    assert!(e.mean_px < 0.3, "{} px", e.mean_px);
+}
+
+#[test]
+fn serial_and_parallel_tracking_agree_bit_for_bit() {
+    let a = actor(0.0);
+    let frames0 = a.render(0);
+    let frames = a.render(4);
+    let run = |parallel: bool| {
+        let cfg = TrackerConfig {
+            parallel,
+            ..TrackerConfig::default()
+        };
+        let mut t = Tracker::new(&a.mesh, &a.rig, cfg).expect("tracker");
+        t.set_keyframe(&frames0, &a.pose(0)).expect("keyframe");
+        t.track(&frames, &a.pose(0)).expect("track")
+    };
+    let (s, p) = (run(false), run(true));
+    assert_eq!(s.iterations, p.iterations);
+    let (ps, pp) = (s.estimate, p.estimate);
+    for (x, y) in ps
+        .rotation
+        .iter()
+        .chain(ps.translation.iter())
+        .chain(&ps.blend)
+        .zip(
+            pp.rotation
+                .iter()
+                .chain(pp.translation.iter())
+                .chain(&pp.blend),
+        )
+    {
+        assert_eq!(x.to_bits(), y.to_bits());
+    }
+}
+
+#[test]
+fn bad_input_gets_typed_errors() {
+    let a = actor(0.0);
+    let mut tracker = Tracker::new(&a.mesh, &a.rig, TrackerConfig::default()).expect("tracker");
+    let frames = a.render(0);
+    let pose = a.pose(0);
+    assert!(matches!(
+        tracker.track(&frames, &pose),
+        Err(TrackError::NoKeyframe)
+    ));
+    assert!(matches!(
+        tracker.set_keyframe(&frames[..3], &pose),
+        Err(TrackError::CameraCount {
+            expected: 4,
+            found: 3,
+            ..
+        })
+    ));
+    let mut wrong = frames.clone();
+    wrong[2] = Image::zeros((100, 50, 3));
+    assert!(matches!(
+        tracker.set_keyframe(&wrong, &pose),
+        Err(TrackError::ImageSize {
+            found_width: 50,
+            found_height: 100,
+            ..
+        })
+    ));
+    let mut nan = pose.clone();
+    nan.translation.x = f64::NAN;
+    assert!(matches!(
+        tracker.set_keyframe(&frames, &nan),
+        Err(TrackError::InvalidPose { .. })
+    ));
+    tracker.set_keyframe(&frames, &pose).expect("keyframe");
+    assert!(matches!(
+        tracker.track(&frames, &nan),
+        Err(TrackError::InvalidPose { .. })
+    ));
+    let mut no_jaw = pose.clone();
+    no_jaw.blend.clear();
+    assert!(matches!(
+        tracker.track(&frames, &no_jaw),
+        Err(TrackError::InvalidPose { .. })
+    ));
+    // Fiducials.
+    let mut kf = noisy_fiducials(&a, 0, 8, 0.0, 0);
+    kf.points[3].vertex = a.mesh.num_vertices() + 5;
+    match tracker.fit_fiducials(&kf, None) {
+        Err(TrackError::UnknownVertex {
+            index: 3, vertex, ..
+        }) => assert_eq!(vertex, a.mesh.num_vertices() + 5),
+        other => panic!("expected UnknownVertex, got {other:?}"),
+    }
+    let few = Keyframe {
+        frame: 0,
+        points: noisy_fiducials(&a, 0, 8, 0.0, 0).points[..3].to_vec(),
+    };
+    assert!(matches!(
+        tracker.fit_fiducials(&few, None),
+        Err(TrackError::TooFewFiducials {
+            found: 3,
+            unknowns: 7
+        })
+    ));
+    let mut cam = noisy_fiducials(&a, 0, 8, 0.0, 0);
+    cam.points[0].camera = "nope".into();
+    assert!(matches!(
+        tracker.fit_fiducials(&cam, None),
+        Err(TrackError::UnknownCamera { index: 0, .. })
+    ));
+    let mut inf = noisy_fiducials(&a, 0, 8, 0.0, 0);
+    inf.points[1].uv[0] = f64::INFINITY;
+    assert!(matches!(
+        tracker.fit_fiducials(&inf, None),
+        Err(TrackError::InvalidFiducial { index: 1, .. })
+    ));
+    assert!(matches!(
+        Tracker::new(
+            &a.mesh,
+            &a.rig,
+            TrackerConfig {
+                max_iterations: 0,
+                ..TrackerConfig::default()
+            }
+        ),
+        Err(TrackError::InvalidConfig {
+            name: "max_iterations",
+            ..
+        })
+    ));
+}
+
+#[test]
+fn a_head_out_of_every_view_is_reported_lost() {
+    let a = actor(0.0);
+    let mut tracker = Tracker::new(&a.mesh, &a.rig, TrackerConfig::default()).expect("tracker");
+    tracker
+        .set_keyframe(&a.render(0), &a.pose(0))
+        .expect("keyframe");
+    // Seed 5 m to the side: nothing of the head is in any view.
+    let mut away = a.pose(0);
+    away.translation += Vector3::new(5.0, 0.0, 0.0);
+    let rep = tracker.track(&a.render(1), &away).expect("track");
+    assert!(rep.pose.is_none());
+    assert!(
+        matches!(rep.verdict, Verdict::Lost(LostReason::OutOfView { .. })),
+        "{:?}",
+        rep.verdict
+    );
+    // Behind the cameras.
+    let mut behind = a.pose(0);
+    behind.translation += Vector3::new(0.0, 0.0, 3.0);
+    let rep = tracker.track(&a.render(1), &behind).expect("track");
+    assert!(!rep.is_tracked());
+    // Frames of another scene (a blank image) do not match the keyframe: lost, not a wrong pose.
+    let blank: Vec<Image> = a.render(1).iter().map(|i| Image::zeros(i.dim())).collect();
+    let rep = tracker.track(&blank, &a.pose(0)).expect("track");
+    assert!(!rep.is_tracked(), "{:?}", rep.verdict);
+}
+
+#[test]
+fn tracking_the_keyframe_itself_returns_its_pose() {
+    let a = actor(0.0);
+    let mut tracker = Tracker::new(&a.mesh, &a.rig, TrackerConfig::default()).expect("tracker");
+    let frames = a.render(0);
+    let truth = a.pose(0);
+    tracker.set_keyframe(&frames, &truth).expect("keyframe");
+    // From a seed 1.5° and 4 mm off.
+    let mut seed = truth.clone();
+    seed.apply_increment(
+        &Vector3::new(0.0, 0.026, 0.0),
+        &Vector3::new(0.004, 0.0, 0.0),
+        &[0.0],
+        &truth.transform(&a.mesh.centre()),
+    );
+    let rep = tracker.track(&frames, &seed).expect("track");
+    let p = rep.pose.expect("tracked");
+    let e = vertex_reprojection_error(&a.mesh, &a.rig, &truth, &p);
+    assert!(e.mean_px < 0.05, "{} px", e.mean_px);
+    assert_relative_eq!(p.blend[0], truth.blend[0], epsilon = 0.01);
+    assert!(vertex_reprojection_error(&a.mesh, &a.rig, &truth, &truth).mean_px < 1e-12);
+}
