@@ -1,0 +1,63 @@
+//! The synthetic capture rig: four calibrated cameras spread over the front of the head.
+
+use nalgebra::{Point3, Vector3};
+
+use crate::camera::Camera;
+use crate::error::Result;
+use crate::rig::Rig;
+
+/// Yaw and pitch (degrees) of the four cameras about the head: two upper cameras wide apart,
+/// two lower ones closer to the front. Positive yaw is towards the subject's left (`+X`),
+/// positive pitch from above.
+pub const CAMERA_LAYOUT: [(f64, f64); 4] =
+    [(-30.0, 8.0), (30.0, 8.0), (-14.0, -10.0), (14.0, -10.0)];
+
+/// The field the cameras cover at the head, along the shorter image side (metres).
+pub const FIELD_OF_VIEW_METRES: f64 = 0.34;
+
+/// Colour gains of the cameras when [`super::SyntheticConfig::camera_gains`] is set: the
+/// cameras disagree by up to 10% per channel, as uncalibrated colour does.
+pub const CAMERA_GAINS: [[f32; 3]; 4] = [
+    [1.0, 1.0, 1.0],
+    [1.08, 1.0, 0.9],
+    [0.9, 0.96, 1.06],
+    [1.04, 1.08, 0.96],
+];
+
+/// Four cameras `cam0`…`cam3` at `distance` metres from `target`, images `width × height`.
+///
+/// # Errors
+/// [`crate::CoreError::InvalidCamera`] for a zero image size.
+pub fn synthetic_rig(
+    width: usize,
+    height: usize,
+    distance: f64,
+    target: Point3<f64>,
+) -> Result<Rig> {
+    let short = width.min(height).max(1) as f64;
+    // tan(fov_x / 2) = (W / short) · (field / 2) / distance.
+    let half_tan = (width as f64 / short) * (FIELD_OF_VIEW_METRES / 2.0) / distance;
+    let fov_x = 2.0 * half_tan.atan();
+    let cameras = CAMERA_LAYOUT
+        .iter()
+        .enumerate()
+        .map(|(i, &(yaw, pitch))| {
+            let (yaw, pitch) = (yaw.to_radians(), pitch.to_radians());
+            let dir = Vector3::new(
+                yaw.sin() * pitch.cos(),
+                pitch.sin(),
+                yaw.cos() * pitch.cos(),
+            );
+            Camera::look_at(
+                format!("cam{i}"),
+                width,
+                height,
+                target + dir * distance,
+                target,
+                Vector3::y(),
+                fov_x,
+            )
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Rig::new(cameras)
+}
