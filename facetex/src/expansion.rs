@@ -403,6 +403,11 @@ struct Expansion<'a> {
     /// edge in every move, so that its arc layout is built once (fixed nodes
     /// get no capacity at all and never leave the free set).
     graph: Graph,
+    /// The unary costs label-major (`L × T`), so that a move reads its
+    /// label's costs as one contiguous row.
+    by_label: Vec<f64>,
+    /// Unary cost of each node's current label.
+    current: Vec<f64>,
     /// Whether each node is a variable of the current move.
     variable: Vec<bool>,
     /// Keep (`x = 0`) and switch (`x = 1`) costs of each node in the move.
@@ -418,10 +423,24 @@ const MIN_RELATIVE_GAIN: f64 = 1e-12;
 impl<'a> Expansion<'a> {
     fn new(mrf: &'a Mrf, labels: Vec<u16>) -> Self {
         let energy = mrf.energy(&labels);
+        let (n, l) = (mrf.num_nodes, mrf.num_labels);
+        let mut by_label = vec![0.0; n * l];
+        for (t, costs) in mrf.unary.chunks_exact(l).enumerate() {
+            for (j, &c) in costs.iter().enumerate() {
+                by_label[j * n + t] = c;
+            }
+        }
+        let current = labels
+            .iter()
+            .enumerate()
+            .map(|(t, &lt)| mrf.unary[t * l + lt as usize])
+            .collect();
         Self {
             mrf,
             labels,
             energy,
+            by_label,
+            current,
             graph: Graph::with_capacity(mrf.num_nodes, mrf.edges.len()),
             variable: vec![false; mrf.num_nodes],
             keep: vec![0.0; mrf.num_nodes],
@@ -476,19 +495,16 @@ impl<'a> Expansion<'a> {
     /// applied).
     fn expand(&mut self, alpha: u16) -> bool {
         let mrf = self.mrf;
-        let l = mrf.num_labels;
-        let a_idx = alpha as usize;
+        let n = mrf.num_nodes;
+        let row = &self.by_label[alpha as usize * n..(alpha as usize + 1) * n];
         let mut any_variable = false;
-        for t in 0..mrf.num_nodes {
-            let lt = self.labels[t];
-            let cost_alpha = mrf.unary[t * l + a_idx];
-            let var = lt != alpha && cost_alpha.is_finite();
+        for t in 0..n {
+            let cost_alpha = row[t];
+            let var = self.labels[t] != alpha && cost_alpha.is_finite();
             self.variable[t] = var;
             any_variable |= var;
-            if var {
-                self.keep[t] = mrf.unary[t * l + lt as usize];
-                self.switch[t] = cost_alpha;
-            }
+            self.keep[t] = self.current[t];
+            self.switch[t] = cost_alpha;
         }
         if !any_variable {
             return false;
@@ -553,6 +569,7 @@ impl<'a> Expansion<'a> {
             if g.is_source_side(t as u32) {
                 debug_assert!(self.variable[t]);
                 self.labels[t] = alpha;
+                self.current[t] = row[t];
             }
         }
         self.energy -= gain;

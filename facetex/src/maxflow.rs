@@ -68,6 +68,32 @@ struct Arc {
     cap: f64,
 }
 
+/// Search-tree state of one node, kept together so that a node's update
+/// touches one cache line.
+#[derive(Debug, Clone, Copy)]
+struct NodeState {
+    /// Arc from the node to its tree parent, or one of the parent marks.
+    parent: u32,
+    /// Time stamp of the last check of `dist`.
+    stamp: u32,
+    /// Distance (in arcs) to the terminal, valid at time `stamp`.
+    dist: u32,
+    /// `FREE`, `SOURCE` or `SINK`.
+    tree: u8,
+    /// Whether the node is in the active queue.
+    queued: bool,
+}
+
+impl NodeState {
+    const FREE: Self = Self {
+        parent: NO_PARENT,
+        stamp: 0,
+        dist: 0,
+        tree: FREE,
+        queued: false,
+    };
+}
+
 /// An edge as added by the caller, before the CSR layout is built.
 #[derive(Debug, Clone, Copy)]
 struct PendingEdge {
@@ -121,14 +147,10 @@ pub struct Graph {
     /// CSR offsets: arcs of node `i` are `arcs[first[i]..first[i + 1]]`.
     first: Vec<u32>,
     arcs: Vec<Arc>,
-    /// Arc from a node to its tree parent, or one of the parent marks.
-    parent: Vec<u32>,
-    tree: Vec<u8>,
-    /// Time stamp of the last check of the node's distance to its terminal.
-    stamp: Vec<u32>,
-    /// Distance (in arcs) to the terminal, valid at time `stamp`.
-    dist: Vec<u32>,
-    in_queue: Vec<bool>,
+    /// Search-tree state of each node.
+    nodes: Vec<NodeState>,
+    /// Fill cursor of the layout build.
+    cursor: Vec<u32>,
     active: VecDeque<u32>,
     orphans: VecDeque<u32>,
     /// Flow already committed: terminal capacity cancelled in `add_tedge`.
@@ -236,19 +258,19 @@ impl Graph {
     /// # Panics
     /// If `from == to` or either is out of range. Capacities must be finite
     /// and non-negative (checked in debug builds).
+    #[inline]
     pub fn add_edge(&mut self, from: u32, to: u32, cap: f64, rev_cap: f64) {
         let n = self.tr_cap.len();
-        assert!(
-            (from as usize) < n && (to as usize) < n && from != to,
-            "maxflow::Graph::add_edge: bad nodes {from} → {to} (graph has {n} nodes, no self-loops)"
-        );
+        if from == to || from.max(to) as usize >= n {
+            bad_edge(from, to, n);
+        }
         debug_assert!(cap >= 0.0 && cap.is_finite());
         debug_assert!(rev_cap >= 0.0 && rev_cap.is_finite());
         self.solved = false;
         let i = self.num_edges;
         self.num_edges += 1;
         if self.fast {
-            if let Some(e) = self.layout.get(i) {
+            if let Some(&e) = self.layout.get(i) {
                 if e.from == from && e.to == to {
                     self.arcs[e.fwd as usize].cap = cap;
                     self.arcs[e.rev as usize].cap = rev_cap;
@@ -267,6 +289,7 @@ impl Graph {
 
     /// Stops writing into the layout: copies the first `count` layout edges,
     /// with their current (residual) capacities, to the pending list.
+    #[cold]
     fn leave_layout(&mut self, count: usize) {
         self.fast = false;
         self.pending.clear();
@@ -299,6 +322,7 @@ impl Graph {
             }
             self.build_arcs();
         }
+        self.push_direct_paths();
         self.init_trees();
         self.run();
         self.solved = true;
@@ -314,12 +338,13 @@ impl Graph {
     /// If `node` is out of range, or if the graph changed since the last
     /// [`Graph::maxflow`] (the answer would be stale).
     #[must_use]
+    #[inline]
     pub fn is_source_side(&self, node: u32) -> bool {
         assert!(
             self.solved,
             "maxflow::Graph::is_source_side called before maxflow()"
         );
-        self.tree[node as usize] == SOURCE
+        self.nodes[node as usize].tree == SOURCE
     }
 
     /// Builds the CSR arc array from the pending edges (counting sort by tail).
@@ -345,15 +370,14 @@ impl Graph {
                 cap: 0.0,
             },
         );
-        // `dist` doubles as the fill cursor here; it is re-initialised below.
-        self.dist.clear();
-        self.dist.extend_from_slice(&self.first[..n]);
+        self.cursor.clear();
+        self.cursor.extend_from_slice(&self.first[..n]);
         self.layout.clear();
         for e in &self.pending {
-            let ia = self.dist[e.from as usize];
-            self.dist[e.from as usize] += 1;
-            let ib = self.dist[e.to as usize];
-            self.dist[e.to as usize] += 1;
+            let ia = self.cursor[e.from as usize];
+            self.cursor[e.from as usize] += 1;
+            let ib = self.cursor[e.to as usize];
+            self.cursor[e.to as usize] += 1;
             self.arcs[ia as usize] = Arc {
                 head: e.to,
                 sister: ib,
@@ -376,46 +400,67 @@ impl Graph {
         self.fast = true;
     }
 
-    /// Roots the two trees at the nodes with terminal capacity.
-    fn init_trees(&mut self) {
-        let n = self.tr_cap.len();
-        self.parent.clear();
-        self.parent.resize(n, NO_PARENT);
-        self.tree.clear();
-        self.tree.resize(n, FREE);
-        self.stamp.clear();
-        self.stamp.resize(n, 0);
-        self.dist.clear();
-        self.dist.resize(n, 0);
-        self.in_queue.clear();
-        self.in_queue.resize(n, false);
-        self.active.clear();
-        self.orphans.clear();
-        for i in 0..n {
-            let t = self.tr_cap[i];
-            if t != 0.0 {
-                self.tree[i] = if t > 0.0 { SOURCE } else { SINK };
-                self.parent[i] = TERMINAL;
-                self.dist[i] = 1;
-                self.in_queue[i] = true;
-                self.active.push_back(i as u32);
+    /// Saturates the paths `source → p → q → sink` of one arc in a single
+    /// sweep, before any tree exists. Expansion graphs have terminal capacity
+    /// at almost every node, so much of the flow takes such paths; pushing it
+    /// here spares the trees the orphans that each saturated root would
+    /// create. (Any order of augmentations yields a maximum flow.)
+    fn push_direct_paths(&mut self) {
+        let tr_cap = &mut self.tr_cap;
+        let arcs = &mut self.arcs;
+        for p in 0..tr_cap.len() {
+            let mut source = tr_cap[p];
+            if source <= 0.0 {
+                continue;
             }
+            let (lo, hi) = (self.first[p] as usize, self.first[p + 1] as usize);
+            for a in lo..hi {
+                let arc = arcs[a];
+                let q = arc.head as usize;
+                let sink = -tr_cap[q];
+                if sink <= 0.0 || arc.cap <= 0.0 {
+                    continue;
+                }
+                let delta = source.min(sink).min(arc.cap);
+                source -= delta;
+                tr_cap[q] += delta;
+                arcs[a].cap -= delta;
+                arcs[arc.sister as usize].cap += delta;
+                self.flow += delta;
+                if source <= 0.0 {
+                    break;
+                }
+            }
+            tr_cap[p] = source;
         }
     }
 
-    #[inline]
-    fn activate(&mut self, node: u32) {
-        if !self.in_queue[node as usize] {
-            self.in_queue[node as usize] = true;
-            self.active.push_back(node);
+    /// Roots the two trees at the nodes with terminal capacity.
+    fn init_trees(&mut self) {
+        self.nodes.clear();
+        self.nodes.resize(self.tr_cap.len(), NodeState::FREE);
+        self.active.clear();
+        self.orphans.clear();
+        for (i, (node, &t)) in self.nodes.iter_mut().zip(&self.tr_cap).enumerate() {
+            if t != 0.0 {
+                *node = NodeState {
+                    parent: TERMINAL,
+                    stamp: 0,
+                    dist: 1,
+                    tree: if t > 0.0 { SOURCE } else { SINK },
+                    queued: true,
+                };
+                self.active.push_back(i as u32);
+            }
         }
     }
 
     /// Next active node that is still in a tree.
     fn next_active(&mut self) -> Option<u32> {
         while let Some(p) = self.active.pop_front() {
-            self.in_queue[p as usize] = false;
-            if self.tree[p as usize] != FREE {
+            let node = &mut self.nodes[p as usize];
+            node.queued = false;
+            if node.tree != FREE {
                 return Some(p);
             }
         }
@@ -430,7 +475,7 @@ impl Graph {
             // Keep expanding the node that found the last path while it is
             // still in a tree (it may have more paths to offer).
             let p = match current.take() {
-                Some(p) if self.tree[p as usize] != FREE => p,
+                Some(p) if self.nodes[p as usize].tree != FREE => p,
                 _ => match self.next_active() {
                     Some(p) => p,
                     None => break,
@@ -444,7 +489,7 @@ impl Graph {
             if time == 0 {
                 // Stamps wrapped: invalidate them all so that no stale stamp
                 // passes for current.
-                self.stamp.iter_mut().for_each(|s| *s = 0);
+                self.nodes.iter_mut().for_each(|s| s.stamp = 0);
                 time = 1;
             }
             self.augment(bridge);
@@ -455,34 +500,46 @@ impl Graph {
     /// Growth stage from active node `p`. Returns the arc `s → t` that joins a
     /// source-tree node `s` to a sink-tree node `t`, if one is found.
     fn grow(&mut self, p: u32) -> Option<u32> {
-        let tp = self.tree[p as usize];
+        let np = self.nodes[p as usize];
         let (lo, hi) = (
             self.first[p as usize] as usize,
             self.first[p as usize + 1] as usize,
         );
-        let dp = self.dist[p as usize];
-        let sp = self.stamp[p as usize];
+        let child = NodeState {
+            parent: NO_PARENT,
+            stamp: np.stamp,
+            dist: np.dist + 1,
+            tree: np.tree,
+            queued: true,
+        };
+        let arcs = &self.arcs;
         for a in lo..hi {
-            let arc = self.arcs[a];
+            let arc = arcs[a];
             // Residual capacity in the direction of the tree's flow.
-            let cap = if tp == SOURCE {
+            let cap = if np.tree == SOURCE {
                 arc.cap
             } else {
-                self.arcs[arc.sister as usize].cap
+                arcs[arc.sister as usize].cap
             };
             if cap <= 0.0 {
                 continue;
             }
-            let q = arc.head as usize;
-            let tq = self.tree[q];
-            if tq == FREE {
-                self.tree[q] = tp;
-                self.parent[q] = arc.sister;
-                self.stamp[q] = sp;
-                self.dist[q] = dp + 1;
-                self.activate(arc.head);
-            } else if tq != tp {
-                return Some(if tp == SOURCE { a as u32 } else { arc.sister });
+            let q = &mut self.nodes[arc.head as usize];
+            if q.tree == FREE {
+                let queued = q.queued;
+                *q = NodeState {
+                    parent: arc.sister,
+                    ..child
+                };
+                if !queued {
+                    self.active.push_back(arc.head);
+                }
+            } else if q.tree != np.tree {
+                return Some(if np.tree == SOURCE {
+                    a as u32
+                } else {
+                    arc.sister
+                });
             }
         }
         None
@@ -498,7 +555,7 @@ impl Graph {
         let mut delta = b.cap;
         let mut x = s_start as usize;
         loop {
-            let pa = self.parent[x];
+            let pa = self.nodes[x].parent;
             if pa == TERMINAL {
                 delta = delta.min(self.tr_cap[x]);
                 break;
@@ -509,7 +566,7 @@ impl Graph {
         }
         let mut x = t_start as usize;
         loop {
-            let pa = self.parent[x];
+            let pa = self.nodes[x].parent;
             if pa == TERMINAL {
                 delta = delta.min(-self.tr_cap[x]);
                 break;
@@ -524,7 +581,7 @@ impl Graph {
         self.arcs[b.sister as usize].cap += delta;
         let mut x = s_start as usize;
         loop {
-            let pa = self.parent[x];
+            let pa = self.nodes[x].parent;
             if pa == TERMINAL {
                 self.tr_cap[x] -= delta;
                 if self.tr_cap[x] == 0.0 {
@@ -544,7 +601,7 @@ impl Graph {
         }
         let mut x = t_start as usize;
         loop {
-            let pa = self.parent[x];
+            let pa = self.nodes[x].parent;
             if pa == TERMINAL {
                 self.tr_cap[x] += delta;
                 if self.tr_cap[x] == 0.0 {
@@ -566,7 +623,7 @@ impl Graph {
 
     #[inline]
     fn make_orphan(&mut self, x: usize) {
-        self.parent[x] = ORPHAN;
+        self.nodes[x].parent = ORPHAN;
         self.orphans.push_back(x as u32);
     }
 
@@ -574,14 +631,14 @@ impl Graph {
     fn adopt(&mut self, time: u32) {
         while let Some(p) = self.orphans.pop_front() {
             let p = p as usize;
-            let tp = self.tree[p];
+            let tp = self.nodes[p].tree;
             let (lo, hi) = (self.first[p] as usize, self.first[p + 1] as usize);
             let mut best = NO_PARENT;
             let mut best_d = u32::MAX;
             for a in lo..hi {
                 let arc = self.arcs[a];
                 let q = arc.head as usize;
-                if self.tree[q] != tp {
+                if self.nodes[q].tree != tp {
                     continue;
                 }
                 // The arc q → p (source tree) or p → q (sink tree) must carry
@@ -602,18 +659,20 @@ impl Graph {
                 }
             }
             if best != NO_PARENT {
-                self.parent[p] = best;
-                self.stamp[p] = time;
-                self.dist[p] = best_d + 1;
+                let node = &mut self.nodes[p];
+                node.parent = best;
+                node.stamp = time;
+                node.dist = best_d + 1;
                 continue;
             }
             // No valid parent: p leaves its tree.
-            self.tree[p] = FREE;
-            self.parent[p] = NO_PARENT;
+            self.nodes[p].tree = FREE;
+            self.nodes[p].parent = NO_PARENT;
             for a in lo..hi {
                 let arc = self.arcs[a];
                 let q = arc.head as usize;
-                if self.tree[q] != tp {
+                let nq = self.nodes[q];
+                if nq.tree != tp {
                     continue;
                 }
                 let cap = if tp == SOURCE {
@@ -621,11 +680,11 @@ impl Graph {
                 } else {
                     arc.cap
                 };
-                if cap > 0.0 {
-                    self.activate(arc.head);
+                if cap > 0.0 && !nq.queued {
+                    self.nodes[q].queued = true;
+                    self.active.push_back(arc.head);
                 }
-                let pq = self.parent[q];
-                if pq < ORPHAN && self.arcs[pq as usize].head as usize == p {
+                if nq.parent < ORPHAN && self.arcs[nq.parent as usize].head as usize == p {
                     self.make_orphan(q);
                 }
             }
@@ -638,34 +697,42 @@ impl Graph {
         let mut d: u32 = 0;
         let mut x = q;
         loop {
-            if self.stamp[x] == time {
-                d += self.dist[x];
+            let nx = self.nodes[x];
+            if nx.stamp == time {
+                d += nx.dist;
                 break;
             }
-            let px = self.parent[x];
             d += 1;
-            if px == TERMINAL {
-                self.stamp[x] = time;
-                self.dist[x] = 1;
+            if nx.parent == TERMINAL {
+                self.nodes[x].stamp = time;
+                self.nodes[x].dist = 1;
                 break;
             }
-            if px >= ORPHAN {
+            if nx.parent >= ORPHAN {
                 return None;
             }
-            x = self.arcs[px as usize].head as usize;
+            x = self.arcs[nx.parent as usize].head as usize;
         }
         // Mark the verified path so later checks stop early.
         let total = d;
         let mut x = q;
         let mut dx = total;
-        while self.stamp[x] != time {
-            self.stamp[x] = time;
-            self.dist[x] = dx;
+        while self.nodes[x].stamp != time {
+            let node = &mut self.nodes[x];
+            node.stamp = time;
+            node.dist = dx;
             dx -= 1;
-            x = self.arcs[self.parent[x] as usize].head as usize;
+            x = self.arcs[node.parent as usize].head as usize;
         }
         Some(total)
     }
+}
+
+/// The panic of [`Graph::add_edge`], out of the hot path.
+#[cold]
+#[inline(never)]
+fn bad_edge(from: u32, to: u32, n: usize) -> ! {
+    panic!("maxflow::Graph::add_edge: bad nodes {from} → {to} (graph has {n} nodes, no self-loops)")
 }
 
 #[cfg(test)]
