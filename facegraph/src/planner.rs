@@ -23,8 +23,8 @@
 //! the item's clips cannot otherwise hold the duration ([`WindowRule::LoopFit`]), and
 //! re-planning while playing ([`crate::live`]) caps a window by the frames left in the current
 //! clip ([`WindowRule::LiveCut`]). `Transition::shortened` is `L < n`. A window of length 0 is a
-//! hard cut (one clip of one frame): it appears in no recipe and is not listed in
-//! [`Schedule::transitions`].
+//! hard cut (next to a clip of a single frame, or a shortening down to 0): it appears in no
+//! recipe and is not listed in [`Schedule::transitions`]; [`Plan::windows`] still records it.
 //!
 //! # Which frames belong to a label
 //! Output frame `t` belongs to the label of its primary clip, except inside a window from step
