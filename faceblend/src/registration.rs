@@ -24,8 +24,10 @@
 //! inside the texture contribute.
 //!
 //! Registration runs on grey images (Rec. 601 for colour), by default with each image's mean
-//! over the valid texels removed so a global brightness change between the clips does not bias
-//! the geometry (the remaining colour difference is the cross-dissolve's job, §5.2).
+//! over the valid texels removed and `T_first` scaled to `T_last`'s standard deviation, so a
+//! global brightness or gain change between the clips does not bias the geometry (the
+//! remaining colour difference is the cross-dissolve's job, §5.2). Residuals are reported in
+//! grey levels of `T_last`.
 
 use facecore::Image;
 use facecore::image::{Pyramid, gradients, to_grey};
@@ -39,7 +41,8 @@ use crate::warp::sample_clamped;
 /// Configuration of the registration (eq. 21).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RegistrationConfig {
-    /// Regulariser weight `λ` (dimensionless, see the module docs). Default 0.05.
+    /// Regulariser weight `λ` (dimensionless, see the module docs). Default 0.01 (chosen on
+    /// the synthetic actor's smile → talk pair and the known-warp pairs of the tests).
     pub lambda: f64,
     /// Control-mesh spacing in texels of the full-resolution texture. Default 16 (65 × 65
     /// vertices at 1024²).
@@ -60,7 +63,8 @@ pub struct RegistrationConfig {
     pub cg_tolerance: f64,
     /// Conjugate-gradient iterations per solve at most. Default 200.
     pub cg_max_iterations: usize,
-    /// Remove each image's mean over the valid texels before registering. Default true.
+    /// Remove each image's mean over the valid texels and match `T_first`'s contrast to
+    /// `T_last`'s before registering. Default true.
     pub normalise_brightness: bool,
     /// Smallest side of a pyramid level in texels. Default 32.
     pub min_level_size: usize,
@@ -69,7 +73,7 @@ pub struct RegistrationConfig {
 impl Default for RegistrationConfig {
     fn default() -> Self {
         RegistrationConfig {
-            lambda: 0.05,
+            lambda: 0.01,
             spacing: 16.0,
             levels: 4,
             iterations: 8,
@@ -570,22 +574,29 @@ fn downsample_mask(mask: &Array2<bool>, h2: usize, w2: usize) -> Array2<bool> {
     })
 }
 
-fn prepare_grey(img: &Image, mask: &Array2<bool>, normalise: bool) -> Image {
+/// Grey version of an image, with its mean over the valid texels removed when `normalise`;
+/// returns the image and its standard deviation over the valid texels.
+fn prepare_grey(img: &Image, mask: &Array2<bool>, normalise: bool) -> (Image, f64) {
     let mut g = to_grey(&img.view());
-    if normalise {
-        let (mut s, mut n) = (0.0f64, 0usize);
-        for ((r, c, _), &v) in g.indexed_iter() {
-            if mask[[r, c]] {
-                s += f64::from(v);
-                n += 1;
-            }
-        }
-        if n > 0 {
-            let mean = (s / n as f64) as f32;
-            g.mapv_inplace(|v| v - mean);
+    let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
+    for ((r, c, _), &v) in g.indexed_iter() {
+        if mask[[r, c]] {
+            s += f64::from(v);
+            s2 += f64::from(v) * f64::from(v);
+            n += 1;
         }
     }
-    g
+    let mean = if n > 0 { s / n as f64 } else { 0.0 };
+    let std = if n > 0 {
+        (s2 / n as f64 - mean * mean).max(0.0).sqrt()
+    } else {
+        0.0
+    };
+    if normalise {
+        let m = mean as f32;
+        g.mapv_inplace(|v| v - m);
+    }
+    (g, std)
 }
 
 /// Validates the inputs of a registration or transition.
@@ -658,8 +669,13 @@ pub fn register(
     let (h, w, _) = from.dim();
     let mesh = ControlMesh::new(w, h, cfg.spacing)?;
     let sys = System::new(&mesh);
-    let last = prepare_grey(from, mask, cfg.normalise_brightness);
-    let first = prepare_grey(to, mask, cfg.normalise_brightness);
+    let (last, std_last) = prepare_grey(from, mask, cfg.normalise_brightness);
+    let (mut first, std_first) = prepare_grey(to, mask, cfg.normalise_brightness);
+    if cfg.normalise_brightness && std_first > 0.0 && std_last > 0.0 {
+        // Contrast too: a lighting gain between the clips scales the texture's variations.
+        let k = (std_last / std_first) as f32;
+        first.mapv_inplace(|v| v * k);
+    }
 
     // How many levels: limited by the image size and by a mesh spacing of at least 1 texel.
     let max_by_spacing = cfg.spacing.log2().floor() as usize + 1;

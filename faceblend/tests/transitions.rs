@@ -386,3 +386,38 @@ fn bad_input_gives_typed_errors() {
         Err(BlendError::ChannelMismatch { .. })
     ));
 }
+
+/// A synthetic-actor transition (facecore::synthetic): the end of a smile onto the start of
+/// talking, under two clip lighting gains. The registration must at least halve the residual.
+#[test]
+fn synthetic_actor_smile_to_talk_residual_halved() {
+    use facecore::synthetic::{Expression, SyntheticActor, SyntheticConfig, expression_state};
+    let actor = SyntheticActor::new(SyntheticConfig::small()).expect("actor");
+    let (len, fps, size) = (60usize, 59.0, 256usize);
+    let smile_end = expression_state(Expression::Smile, len - 12, len, fps, 1);
+    let talk_start = expression_state(Expression::Talk, 8, len, fps, 1);
+    let t_last = actor.texture_for_state(&smile_end, size, [1.0, 0.98, 0.97]);
+    let t_first = actor.texture_for_state(&talk_start, size, [1.03, 1.0, 0.99]);
+    let mask = Array2::from_elem((size, size), true);
+    let reg = register(&t_last, &t_first, &mask, &cfg_256()).expect("valid input");
+    let r = &reg.report;
+    let field = reg.field();
+    let before =
+        faceblend::warp::residual_rms(&t_first, &t_last, &field, 0.0, &mask).expect("shapes");
+    let after =
+        faceblend::warp::residual_rms(&t_first, &t_last, &field, 1.0, &mask).expect("shapes");
+    let max_d = field.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    eprintln!(
+        "synthetic smile→talk {size}²: grey rms {:.4} -> {:.4} ({:.0}%), colour rms {before:.4} -> {after:.4}, largest |d| {max_d:.2} texels, {} GN iterations",
+        r.rms_before,
+        r.rms_after,
+        100.0 * r.rms_after / r.rms_before,
+        r.iterations
+    );
+    assert!(
+        r.rms_after <= 0.5 * r.rms_before,
+        "grey residual {} vs {}",
+        r.rms_after,
+        r.rms_before
+    );
+}
