@@ -1,0 +1,611 @@
+//! The labelling energy of eq. (15)–(20) and its minimisation over a clip.
+//!
+//! Every triangle `f_i` of every frame `t` gets a camera label `c_i^t` minimising
+//!
+//! ```text
+//! E(C) = Σ_t Σ_i D(f_i^t, c_i^t) + λ Σ_t Σ_(i,j)∈N V_ij(c_i^t, c_j^t) + η Σ_t Σ_i T(c_i^t, c_i^(t−1))   (15)
+//! ```
+//!
+//! - **Data term** (eq. 16–17): `D = 1 − W`, `W(f, c) = area(f, c) / Σ_c' area(f, c')` with the
+//!   projected areas of [`crate::visibility`], the sum running over the cameras that see `f`.
+//!   A camera that does not see `f` is a **hard constraint**: the label is infeasible (the
+//!   optimiser never assigns it and no `∞` enters its arithmetic). A triangle that no camera
+//!   sees gets no variable and the label [`NO_LABEL`]; hole filling textures it.
+//! - **Seam term** (eq. 18–19): for each mesh edge shared by triangles `a`, `b`
+//!   ([`TriMesh::shared_edges`]), `K` = [`EnergyConfig::edge_samples`] points at
+//!   `(k + ½)/K` along the posed 3-D edge are projected into every camera that sees `a` or `b`
+//!   and sampled bilinearly. `Π(c_a, c_b) = ℓ_e · (mean_k ‖I_ca(x_k) − I_cb(x_k)‖ + κ)`: the
+//!   RGB Euclidean colour difference integrated along the edge (the mean times the length),
+//!   with the **edge length `ℓ_e` in mesh units relative to the mean shared-edge length** (so
+//!   `ℓ_e ≈ 1` and the term is comparable to `D ∈ [0, 1]` whatever the mesh's scale), and a
+//!   small constant `κ` = [`EnergyConfig::seam_floor`] that charges any seam a little, so that
+//!   among equally good labellings the one with fewer seams wins even where the cameras agree.
+//!   The shared optimiser ([`crate::expansion`]) is Potts (one weight per edge), so the label
+//!   pair dependence of `Π` is replaced by its **mean over the camera pairs that can meet at
+//!   the edge** (`c_a` seeing `a`, `c_b` seeing `b`, `c_a ≠ c_b`): an edge where the cameras
+//!   disagree is expensive to cut whichever pair meets there.
+//! - **Temporal term** (eq. 20): a triangle whose camera changes between consecutive frames
+//!   costs `η` (both frames labelled).
+//!
+//! # Windows
+//! A clip is labelled in windows of [`EnergyConfig::window`] frames solved jointly (nodes =
+//! seen triangles × frames, seam edges inside each frame, temporal edges between consecutive
+//! frames) with [`EnergyConfig::lookahead`] further frames in the problem that are re-solved by
+//! the next window. The first frame of a window is tied to the last kept labels of the previous
+//! window by the temporal term (`η` on every label but the previous one), so the temporal cost
+//! across window borders is part of the minimisation. Costs are computed frame by frame as the
+//! windows need them (each frame's images are read once, only the costs are kept), so memory is
+//! bounded by `window + lookahead` frames of costs (`f32`: about `(L + 1.5) · 4` bytes per
+//! triangle and frame) plus the labels (2 bytes per triangle and frame).
+//!
+//! The reported energy is evaluated on the final labels of the whole clip and split into its
+//! three parts (the optimiser reports only unary + pairwise per window).
+
+use std::collections::VecDeque;
+
+use facecore::mesh::SharedEdge;
+use facecore::nalgebra::Point3;
+use facecore::{Image, Pose, Rig, TriMesh};
+
+use crate::error::{Result, TexError};
+use crate::expansion::{ExpansionConfig, Mrf, alpha_expansion};
+use crate::mosaic::{NO_LABEL, check_images, sample_rgb};
+use crate::visibility::{Visibility, VisibilityBuffers, VisibilityConfig, compute_visibility_into};
+
+/// Settings of the labelling energy and its windows (see the [module docs](self)).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnergyConfig {
+    /// Weight `λ` of the seam term (eq. 15). Default `1.0`: with `ℓ_e ≈ 1` and RGB differences
+    /// in `[0, √3]`, a seam where the cameras differ by 0.1 costs about as much as taking a
+    /// camera whose area share is 10 points worse.
+    pub lambda: f64,
+    /// Weight `η` of the temporal term (eq. 15, 20). Default `0.5`: a triangle changes camera
+    /// only when its data term improves by half its range or more; tuned on the synthetic actor
+    /// so that well under 1 % of the triangles change camera per frame.
+    pub eta: f64,
+    /// Constant seam cost `κ` per unit edge length added to the colour difference. Default
+    /// `0.05`.
+    pub seam_floor: f64,
+    /// Sample points `K` per shared edge for the seam integral (eq. 19). Default 4.
+    pub edge_samples: usize,
+    /// Frames kept per window. Default 16.
+    pub window: usize,
+    /// Further frames solved with a window and re-solved by the next. Default 4.
+    pub lookahead: usize,
+    /// The visibility test.
+    pub visibility: VisibilityConfig,
+    /// The alpha-expansion settings.
+    pub expansion: ExpansionConfig,
+}
+
+impl Default for EnergyConfig {
+    fn default() -> Self {
+        EnergyConfig {
+            lambda: 1.0,
+            eta: 0.5,
+            seam_floor: 0.05,
+            edge_samples: 4,
+            window: 16,
+            lookahead: 4,
+            visibility: VisibilityConfig::default(),
+            expansion: ExpansionConfig::default(),
+        }
+    }
+}
+
+impl EnergyConfig {
+    /// Checks the ranges of the fields.
+    ///
+    /// # Errors
+    /// [`TexError::InvalidParameter`] naming the field.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("EnergyConfig::lambda", self.lambda),
+            ("EnergyConfig::eta", self.eta),
+            ("EnergyConfig::seam_floor", self.seam_floor),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(TexError::InvalidParameter {
+                    name,
+                    message: format!("is {v}, must be finite and ≥ 0"),
+                });
+            }
+        }
+        if self.edge_samples == 0 {
+            return Err(TexError::InvalidParameter {
+                name: "EnergyConfig::edge_samples",
+                message: "must be at least 1".into(),
+            });
+        }
+        if self.window == 0 {
+            return Err(TexError::InvalidParameter {
+                name: "EnergyConfig::window",
+                message: "must be at least 1 frame".into(),
+            });
+        }
+        self.visibility.validate()
+    }
+}
+
+/// The costs of one frame: data term per triangle and camera, seam integral per shared edge.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FrameCosts {
+    /// Number of cameras (labels).
+    pub num_cameras: usize,
+    /// `D(f, c) = 1 − W(f, c)` (eq. 16), triangle-major; `f32::INFINITY` where `c` does not see
+    /// `f` (infeasible).
+    pub data: Vec<f32>,
+    /// `Π_e / λ` per shared edge (eq. 19, Potts form, see the [module docs](self)).
+    pub seam: Vec<f32>,
+}
+
+impl FrameCosts {
+    /// Whether some camera sees triangle `t`.
+    #[must_use]
+    pub fn seen(&self, t: usize) -> bool {
+        self.data[t * self.num_cameras..(t + 1) * self.num_cameras]
+            .iter()
+            .any(|d| d.is_finite())
+    }
+
+    /// The data cost of triangle `t` under label `c`.
+    #[must_use]
+    pub fn data_of(&self, t: usize, c: u16) -> f32 {
+        self.data[t * self.num_cameras + c as usize]
+    }
+}
+
+/// Data term of eq. (16)–(17) from a frame's visibility into `out` (triangle-major).
+pub fn data_costs_into(vis: &Visibility, out: &mut Vec<f32>) {
+    let nc = vis.num_cameras;
+    out.clear();
+    out.resize(vis.num_triangles * nc, f32::INFINITY);
+    for t in 0..vis.num_triangles {
+        let row = t * nc..(t + 1) * nc;
+        let total: f64 = vis.area[row.clone()].iter().sum();
+        if !(total > 0.0) {
+            continue;
+        }
+        for c in 0..nc {
+            if vis.visible[t * nc + c] {
+                out[t * nc + c] = (1.0 - vis.area[t * nc + c] / total) as f32;
+            }
+        }
+    }
+}
+
+/// Normalised lengths `ℓ_e` of shared edges: 3-D length at rest over the mean length.
+#[must_use]
+pub fn normalised_edge_lengths(mesh: &TriMesh, edges: &[SharedEdge]) -> Vec<f64> {
+    let len: Vec<f64> = edges
+        .iter()
+        .map(|e| {
+            (mesh.positions[e.vertices[0] as usize] - mesh.positions[e.vertices[1] as usize]).norm()
+        })
+        .collect();
+    let mean = len.iter().sum::<f64>() / len.len().max(1) as f64;
+    if mean > 0.0 {
+        len.iter().map(|l| l / mean).collect()
+    } else {
+        vec![1.0; len.len()]
+    }
+}
+
+/// Seam integrals `Π_e / λ` (eq. 19, Potts form) of every shared edge into `out`.
+///
+/// `world` are the posed vertices, `vis` the frame's visibility, `images` one per camera
+/// (checked by the caller).
+#[allow(clippy::too_many_arguments)]
+pub fn seam_costs_into(
+    rig: &Rig,
+    edges: &[SharedEdge],
+    edge_len: &[f64],
+    world: &[Point3<f64>],
+    vis: &Visibility,
+    images: &[Image],
+    samples: usize,
+    seam_floor: f64,
+    out: &mut Vec<f32>,
+) {
+    out.clear();
+    out.resize(edges.len(), 0.0);
+    let nc = rig.len();
+    let one = |cols: &mut Vec<[f32; 3]>, e: &SharedEdge, len: f64| -> f32 {
+        let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
+        let p = world[e.vertices[0] as usize];
+        let q = world[e.vertices[1] as usize];
+        // Colours of the edge samples in every camera that sees a or b.
+        cols.clear();
+        cols.resize(nc * samples, [0.0; 3]);
+        let mut any_pair = false;
+        for c in 0..nc {
+            if !(vis.is_visible(a, c) || vis.is_visible(b, c)) {
+                continue;
+            }
+            let cam = &rig.cameras[c];
+            for k in 0..samples {
+                let s = (k as f64 + 0.5) / samples as f64;
+                let x = p + (q - p) * s;
+                let u = cam.project_camera(&cam.to_camera(&x));
+                cols[c * samples + k] = sample_rgb(&images[c], u.x, u.y);
+            }
+        }
+        let (mut sum, mut pairs) = (0.0f64, 0usize);
+        for ca in 0..nc {
+            if !vis.is_visible(a, ca) {
+                continue;
+            }
+            for cb in 0..nc {
+                if cb == ca || !vis.is_visible(b, cb) {
+                    continue;
+                }
+                any_pair = true;
+                let mut d = 0.0f64;
+                for k in 0..samples {
+                    let (x, y) = (cols[ca * samples + k], cols[cb * samples + k]);
+                    let dd: f32 = (0..3).map(|i| (x[i] - y[i]) * (x[i] - y[i])).sum();
+                    d += f64::from(dd.sqrt());
+                }
+                sum += d / samples as f64;
+                pairs += 1;
+            }
+        }
+        if !any_pair {
+            return 0.0;
+        }
+        (len * (sum / pairs as f64 + seam_floor)) as f32
+    };
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        out.par_iter_mut()
+            .zip(edges.par_iter().zip(edge_len.par_iter()))
+            .for_each_init(Vec::new, |cols, (o, (e, &l))| *o = one(cols, e, l));
+    }
+    #[cfg(not(feature = "rayon"))]
+    {
+        let mut cols = Vec::new();
+        for (o, (e, &l)) in out.iter_mut().zip(edges.iter().zip(edge_len)) {
+            *o = one(&mut cols, e, l);
+        }
+    }
+}
+
+/// Figures of a clip's labelling.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LabelReport {
+    /// Number of frames.
+    pub frames: usize,
+    /// Total energy of eq. (15) of the final labels: `unary + seam + temporal`.
+    pub energy: f64,
+    /// Data part `Σ D`.
+    pub unary: f64,
+    /// Seam part `λ Σ V` (already weighted by λ).
+    pub seam: f64,
+    /// Temporal part `η Σ T` (already weighted by η).
+    pub temporal: f64,
+    /// Mean over consecutive frame pairs of the fraction of triangles (labelled in both) that
+    /// change camera.
+    pub label_flicker: f64,
+    /// Largest such fraction.
+    pub label_flicker_max: f64,
+    /// Triangle-frames seen by no camera (left to hole filling).
+    pub unlabelled: usize,
+    /// Windows solved.
+    pub windows: usize,
+    /// Alpha-expansion cycles over all windows.
+    pub cycles: usize,
+    /// Whether every window's alpha-expansion converged.
+    pub converged: bool,
+}
+
+/// The labels of a clip: one label per triangle and frame ([`NO_LABEL`] where no camera sees
+/// the triangle), with the report.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ClipLabels {
+    /// `labels[frame][triangle]`.
+    pub labels: Vec<Vec<u16>>,
+    /// The energy and flicker figures.
+    pub report: LabelReport,
+}
+
+/// Computes frame costs and labels clips of a mesh seen by a rig (see the [module docs](self)).
+#[derive(Debug, Clone)]
+pub struct Labeller {
+    mesh: TriMesh,
+    rig: Rig,
+    cfg: EnergyConfig,
+    edges: Vec<SharedEdge>,
+    edge_len: Vec<f64>,
+    buffers: VisibilityBuffers,
+    vis: Visibility,
+}
+
+impl Labeller {
+    /// A labeller for `mesh` and `rig` (the shared edges are found once).
+    ///
+    /// # Errors
+    /// [`TexError::InvalidParameter`] for a bad config; [`TexError::MrfTooManyLabels`] when
+    /// the rig has more cameras than labels can name.
+    pub fn new(mesh: &TriMesh, rig: &Rig, cfg: EnergyConfig) -> Result<Self> {
+        cfg.validate()?;
+        if rig.len() >= NO_LABEL as usize {
+            return Err(TexError::MrfTooManyLabels {
+                max: NO_LABEL as usize - 1,
+                found: rig.len(),
+            });
+        }
+        let edges = mesh.shared_edges();
+        let edge_len = normalised_edge_lengths(mesh, &edges);
+        Ok(Labeller {
+            mesh: mesh.clone(),
+            rig: rig.clone(),
+            cfg,
+            edges,
+            edge_len,
+            buffers: VisibilityBuffers::new(),
+            vis: Visibility::default(),
+        })
+    }
+
+    /// The settings.
+    #[must_use]
+    pub fn config(&self) -> &EnergyConfig {
+        &self.cfg
+    }
+
+    /// The shared edges (the seam term's neighbourhood `N`), in [`TriMesh::shared_edges`] order.
+    #[must_use]
+    pub fn edges(&self) -> &[SharedEdge] {
+        &self.edges
+    }
+
+    /// The visibility of the last frame given to [`Labeller::frame_costs_into`].
+    #[must_use]
+    pub fn last_visibility(&self) -> &Visibility {
+        &self.vis
+    }
+
+    /// The costs of one frame (`frame` only names it in errors).
+    ///
+    /// # Errors
+    /// [`check_images`]' errors; pose errors; [`TexError::HeadNotVisible`] when no camera sees
+    /// any triangle.
+    pub fn frame_costs_into(
+        &mut self,
+        frame: usize,
+        pose: &Pose,
+        images: &[Image],
+        out: &mut FrameCosts,
+    ) -> Result<()> {
+        check_images(&self.rig, images)?;
+        compute_visibility_into(
+            &self.mesh,
+            &self.rig,
+            pose,
+            &self.cfg.visibility,
+            &mut self.buffers,
+            &mut self.vis,
+        )?;
+        if self.vis.num_seen() == 0 {
+            return Err(TexError::HeadNotVisible { frame });
+        }
+        out.num_cameras = self.rig.len();
+        data_costs_into(&self.vis, &mut out.data);
+        seam_costs_into(
+            &self.rig,
+            &self.edges,
+            &self.edge_len,
+            &self.buffers.world,
+            &self.vis,
+            images,
+            self.cfg.edge_samples,
+            self.cfg.seam_floor,
+            &mut out.seam,
+        );
+        Ok(())
+    }
+
+    /// Labels frames `costs` jointly; `prior` are the labels of the frame before the first
+    /// (tied by the temporal term). Returns one label vector per frame and the cycles used.
+    ///
+    /// # Errors
+    /// Errors of [`Mrf::new`] and [`alpha_expansion`] (none for costs from
+    /// [`Labeller::frame_costs_into`]).
+    pub fn label_frames(
+        &self,
+        costs: &[&FrameCosts],
+        prior: Option<&[u16]>,
+    ) -> Result<(Vec<Vec<u16>>, usize, bool)> {
+        let nt = self.mesh.num_triangles();
+        let nc = self.rig.len();
+        let (lambda, eta) = (self.cfg.lambda, self.cfg.eta);
+        // Node numbering: frame-major over the seen triangles.
+        let mut node: Vec<u32> = vec![u32::MAX; costs.len() * nt];
+        let mut unary = Vec::new();
+        let mut n = 0u32;
+        for (f, fc) in costs.iter().enumerate() {
+            for t in 0..nt {
+                if !fc.seen(t) {
+                    continue;
+                }
+                node[f * nt + t] = n;
+                n += 1;
+                let prev = if f == 0 {
+                    prior.map(|p| p[t]).filter(|&l| l != NO_LABEL)
+                } else {
+                    None
+                };
+                for c in 0..nc {
+                    let d = fc.data[t * nc + c];
+                    let mut u = if d.is_finite() { f64::from(d) } else { f64::INFINITY };
+                    if prev.is_some_and(|p| p as usize != c) {
+                        u += eta;
+                    }
+                    unary.push(u);
+                }
+            }
+        }
+        let mut edges = Vec::new();
+        for (f, fc) in costs.iter().enumerate() {
+            for (e, &w) in self.edges.iter().zip(&fc.seam) {
+                let (a, b) = (
+                    node[f * nt + e.triangles[0] as usize],
+                    node[f * nt + e.triangles[1] as usize],
+                );
+                let w = lambda * f64::from(w);
+                if a != u32::MAX && b != u32::MAX && w > 0.0 {
+                    edges.push((a, b, w));
+                }
+            }
+            if f + 1 < costs.len() && eta > 0.0 {
+                for t in 0..nt {
+                    let (a, b) = (node[f * nt + t], node[(f + 1) * nt + t]);
+                    if a != u32::MAX && b != u32::MAX {
+                        edges.push((a, b, eta));
+                    }
+                }
+            }
+        }
+        let mrf = Mrf::new(n as usize, nc, unary, edges)?;
+        let sol = alpha_expansion(&mrf, None, &self.cfg.expansion)?;
+        let labels = (0..costs.len())
+            .map(|f| {
+                (0..nt)
+                    .map(|t| {
+                        let v = node[f * nt + t];
+                        if v == u32::MAX {
+                            NO_LABEL
+                        } else {
+                            sol.labels[v as usize]
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok((labels, sol.cycles, sol.converged))
+    }
+
+    /// Unary and seam parts of a frame's energy under `labels`.
+    fn frame_parts(&self, fc: &FrameCosts, labels: &[u16]) -> (f64, f64) {
+        let unary = labels
+            .iter()
+            .enumerate()
+            .filter(|&(_, &l)| l != NO_LABEL)
+            .map(|(t, &l)| f64::from(fc.data_of(t, l)))
+            .sum();
+        let seam = self
+            .edges
+            .iter()
+            .zip(&fc.seam)
+            .filter(|(e, _)| {
+                let (a, b) = (
+                    labels[e.triangles[0] as usize],
+                    labels[e.triangles[1] as usize],
+                );
+                a != NO_LABEL && b != NO_LABEL && a != b
+            })
+            .map(|(_, &w)| self.cfg.lambda * f64::from(w))
+            .sum();
+        (unary, seam)
+    }
+
+    /// Labels a clip of `poses.len()` frames whose images `frames(i)` hands out (read once
+    /// each, in order), in windows (see the [module docs](self)); `progress(i)` is called after
+    /// frame `i`'s costs.
+    ///
+    /// # Errors
+    /// Whatever `frames` returns; [`Labeller::frame_costs_into`]'s errors naming the frame.
+    pub fn label_clip(
+        &mut self,
+        poses: &[Pose],
+        mut frames: impl FnMut(usize) -> Result<Vec<Image>>,
+        mut progress: impl FnMut(usize),
+    ) -> Result<ClipLabels> {
+        let n = poses.len();
+        let mut report = LabelReport {
+            frames: n,
+            converged: true,
+            ..Default::default()
+        };
+        let mut labels: Vec<Vec<u16>> = Vec::with_capacity(n);
+        let mut cache: VecDeque<FrameCosts> = VecDeque::new();
+        let mut cache_start = 0usize;
+        let mut s = 0usize;
+        while s < n {
+            let e = (s + self.cfg.window + self.cfg.lookahead).min(n);
+            while cache_start + cache.len() < e {
+                let f = cache_start + cache.len();
+                let images = frames(f)?;
+                let mut fc = FrameCosts::default();
+                self.frame_costs_into(f, &poses[f], &images, &mut fc)?;
+                cache.push_back(fc);
+                progress(f);
+            }
+            let window: Vec<&FrameCosts> = cache.range(s - cache_start..e - cache_start).collect();
+            let prior = labels.last().map(Vec::as_slice);
+            let (sol, cycles, converged) = self.label_frames(&window, prior)?;
+            report.windows += 1;
+            report.cycles += cycles;
+            report.converged &= converged;
+            let keep_end = if e == n { n } else { s + self.cfg.window };
+            for (f, l) in (s..keep_end).zip(sol) {
+                let (u, sm) = self.frame_parts(&cache[f - cache_start], &l);
+                report.unary += u;
+                report.seam += sm;
+                report.unlabelled += l.iter().filter(|&&x| x == NO_LABEL).count();
+                labels.push(l);
+            }
+            while cache_start < keep_end {
+                cache.pop_front();
+                cache_start += 1;
+            }
+            s = keep_end;
+        }
+        let (mut flicker_sum, mut pairs) = (0.0, 0usize);
+        for w in labels.windows(2) {
+            let (mut changed, mut both) = (0usize, 0usize);
+            for (&a, &b) in w[0].iter().zip(&w[1]) {
+                if a != NO_LABEL && b != NO_LABEL {
+                    both += 1;
+                    changed += usize::from(a != b);
+                }
+            }
+            report.temporal += self.cfg.eta * changed as f64;
+            let frac = if both > 0 { changed as f64 / both as f64 } else { 0.0 };
+            flicker_sum += frac;
+            report.label_flicker_max = report.label_flicker_max.max(frac);
+            pairs += 1;
+        }
+        report.label_flicker = if pairs > 0 { flicker_sum / pairs as f64 } else { 0.0 };
+        report.energy = report.unary + report.seam + report.temporal;
+        Ok(ClipLabels { labels, report })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn vis(areas: &[[f64; 2]]) -> Visibility {
+        Visibility {
+            num_triangles: areas.len(),
+            num_cameras: 2,
+            visible: areas.iter().flat_map(|a| a.map(|x| x > 0.0)).collect(),
+            area: areas.iter().flat_map(|a| *a).collect(),
+        }
+    }
+
+    #[test]
+    fn data_term_is_one_minus_the_area_share_and_infeasible_when_occluded() {
+        let v = vis(&[[3.0, 1.0], [0.0, 2.0], [0.0, 0.0]]);
+        let mut d = Vec::new();
+        data_costs_into(&v, &mut d);
+        assert_relative_eq!(d[0], 0.25);
+        assert_relative_eq!(d[1], 0.75);
+        assert!(d[2].is_infinite());
+        assert_relative_eq!(d[3], 0.0);
+        assert!(d[4].is_infinite() && d[5].is_infinite());
+    }
+}

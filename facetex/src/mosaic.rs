@@ -1,0 +1,555 @@
+//! Texture mosaics: every texel sampled from its triangle's camera through the UV texel map.
+//!
+//! A texel `(r, c)` of the [`TexelMap`] lies in triangle `f` with barycentrics `β`; at a frame's
+//! pose its surface point is `X = Σ_k β_k X_k` (the posed, deformed corners, eq. 3 and the pose),
+//! which projects into camera `c` by eq. (1)–(2) and is sampled bilinearly there. The texel map's
+//! barycentrics are affine in UV, which is what a texture rendered on the mesh assumes.
+//!
+//! Two products, both written into caller-owned buffers:
+//! - per-camera **layers** ([`sample_layers_into`]): camera `c`'s image resampled into texture
+//!   space wherever the texel's triangle is visible in `c`, with the validity mask. Colour
+//!   matching and Poisson blending work on these;
+//! - the per-texel **label image** ([`texel_labels_into`]): the camera of the texel's triangle,
+//!   or [`NO_LABEL`]; [`mosaic_from_layers_into`] then picks every texel from its camera's layer,
+//!   and [`sample_mosaic_into`] samples the mosaic directly without layers.
+//!
+//! Rows are processed in parallel with the `rayon` feature; the result does not depend on it.
+
+use facecore::nalgebra::Point3;
+use facecore::ndarray::Array2;
+use facecore::raster::NO_TRIANGLE;
+use facecore::{Image, Rig, TexelMap, TriMesh};
+
+use crate::error::{Result, TexError};
+use crate::visibility::Visibility;
+
+/// The label of a texel whose triangle no camera sees, or that lies outside every chart.
+pub const NO_LABEL: u16 = u16::MAX;
+
+/// Number of colour channels of camera images and textures.
+pub const CHANNELS: usize = 3;
+
+/// Checks that `images` holds one 3-channel image per camera of `rig`, each of the camera's size.
+///
+/// # Errors
+/// [`TexError::ImageCount`], [`TexError::ImageChannels`], or [`TexError::Core`] with
+/// `CoreError::ImageSize` naming the camera.
+pub fn check_images(rig: &Rig, images: &[Image]) -> Result<()> {
+    if images.len() != rig.len() {
+        return Err(TexError::ImageCount {
+            expected: rig.len(),
+            found: images.len(),
+        });
+    }
+    for (cam, img) in rig.cameras.iter().zip(images) {
+        facecore::image::check_size(
+            &img.view(),
+            cam.width,
+            cam.height,
+            &format!("image of camera '{}'", cam.name),
+        )?;
+        if img.shape()[2] != CHANNELS {
+            return Err(TexError::ImageChannels {
+                camera: cam.name.clone(),
+                found: img.shape()[2],
+            });
+        }
+    }
+    Ok(())
+}
+
+/// A camera image as a row-major slice (borrowed when the array is in standard layout).
+struct Pixels<'a> {
+    data: std::borrow::Cow<'a, [f32]>,
+    width: usize,
+    height: usize,
+}
+
+impl<'a> Pixels<'a> {
+    fn new(img: &'a Image) -> Self {
+        let (height, width, _) = img.dim();
+        let data = match img.as_slice() {
+            Some(s) => std::borrow::Cow::Borrowed(s),
+            None => std::borrow::Cow::Owned(img.iter().copied().collect()),
+        };
+        Pixels {
+            data,
+            width,
+            height,
+        }
+    }
+
+    /// Bilinear sample of the three channels at `(x, y)` (pixel centres at integers), the
+    /// coordinates clamped into the image.
+    #[inline]
+    fn sample(&self, x: f64, y: f64) -> [f32; 3] {
+        let (w, h) = (self.width, self.height);
+        let x = x.clamp(0.0, (w - 1) as f64);
+        let y = y.clamp(0.0, (h - 1) as f64);
+        let x0 = (x as usize).min(w.saturating_sub(2));
+        let y0 = (y as usize).min(h.saturating_sub(2));
+        let x1 = (x0 + 1).min(w - 1);
+        let y1 = (y0 + 1).min(h - 1);
+        let fx = (x - x0 as f64) as f32;
+        let fy = (y - y0 as f64) as f32;
+        let d = &self.data;
+        let (i00, i01) = ((y0 * w + x0) * 3, (y0 * w + x1) * 3);
+        let (i10, i11) = ((y1 * w + x0) * 3, (y1 * w + x1) * 3);
+        let mut out = [0.0f32; 3];
+        for k in 0..3 {
+            let top = d[i00 + k] + (d[i01 + k] - d[i00 + k]) * fx;
+            let bot = d[i10 + k] + (d[i11 + k] - d[i10 + k]) * fx;
+            out[k] = top + (bot - top) * fy;
+        }
+        out
+    }
+}
+
+/// Bilinear sample of a 3-channel image at `(x, y)`, clamped into the image (used by the seam
+/// term; the mosaic uses the same arithmetic).
+#[must_use]
+pub fn sample_rgb(img: &Image, x: f64, y: f64) -> [f32; 3] {
+    let mut out = [0.0f32; 3];
+    facecore::image::sample_bilinear_clamped(&img.view(), x, y, &mut out);
+    out
+}
+
+/// Makes `img` a standard-layout `h × w × 3` image (reallocating only when needed).
+fn ensure_image(img: &mut Image, h: usize, w: usize) {
+    if img.dim() != (h, w, CHANNELS) || !img.is_standard_layout() {
+        *img = Image::zeros((h, w, CHANNELS));
+    }
+}
+
+/// Makes `mask` a standard-layout `h × w` mask (reallocating only when needed).
+fn ensure_mask(mask: &mut Array2<bool>, h: usize, w: usize) {
+    if mask.dim() != (h, w) || !mask.is_standard_layout() {
+        *mask = Array2::from_elem((h, w), false);
+    }
+}
+
+/// The error for an output buffer that is not contiguous (never happens after `ensure_*`).
+fn layout_error() -> TexError {
+    TexError::InvalidParameter {
+        name: "out",
+        message: "output buffer is not in standard (row-major) layout".into(),
+    }
+}
+
+/// The surface point of texel index `i` at the pose whose world vertices are `world`.
+#[inline]
+fn texel_point(mesh: &TriMesh, map: &TexelMap, world: &[Point3<f64>], i: usize) -> Option<(usize, Point3<f64>)> {
+    let t = map.tri[i];
+    if t == NO_TRIANGLE {
+        return None;
+    }
+    let tri = mesh.triangles[t as usize];
+    let b = map.bary[i];
+    let p = world[tri[0] as usize].coords * f64::from(b[0])
+        + world[tri[1] as usize].coords * f64::from(b[1])
+        + world[tri[2] as usize].coords * f64::from(b[2]);
+    Some((t as usize, Point3::from(p)))
+}
+
+/// Whether the kernels run in parallel by default (the `rayon` feature).
+pub(crate) const PARALLEL: bool = cfg!(feature = "rayon");
+
+/// Runs `f(row, row_pixels, row_mask)` over the rows of an image and a mask, in parallel when
+/// `parallel` and the `rayon` feature are on (each row is independent: same result).
+fn for_rows<F>(img: &mut [f32], mask: &mut [bool], width: usize, parallel: bool, f: F)
+where
+    F: Fn(usize, &mut [f32], &mut [bool]) + Sync + Send,
+{
+    #[cfg(feature = "rayon")]
+    if parallel {
+        use rayon::prelude::*;
+        img.par_chunks_mut(width * CHANNELS)
+            .zip(mask.par_chunks_mut(width))
+            .enumerate()
+            .for_each(|(r, (px, m))| f(r, px, m));
+        return;
+    }
+    let _ = parallel;
+    for (r, (px, m)) in img
+        .chunks_mut(width * CHANNELS)
+        .zip(mask.chunks_mut(width))
+        .enumerate()
+    {
+        f(r, px, m);
+    }
+}
+
+/// Checks that `world` and `map` belong to `mesh`.
+fn check_geometry(mesh: &TriMesh, map: &TexelMap, world: &[Point3<f64>]) -> Result<()> {
+    if world.len() != mesh.num_vertices() {
+        return Err(TexError::InvalidParameter {
+            name: "world",
+            message: format!(
+                "{} posed vertices for a mesh of {}",
+                world.len(),
+                mesh.num_vertices()
+            ),
+        });
+    }
+    if map.tri.iter().any(|&t| t != NO_TRIANGLE && t as usize >= mesh.num_triangles()) {
+        return Err(TexError::InvalidParameter {
+            name: "map",
+            message: "the texel map names triangles the mesh does not have: build it from this mesh".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Samples one texture layer per camera into `layers` and their validity masks into `valid`
+/// (both resized to one per camera, `map.height × map.width`).
+///
+/// Texel `i` of layer `c` is camera `c`'s image at the texel's surface point (posed vertices
+/// `world`), valid where the texel's triangle is visible in `c` (`vis`); invalid texels are 0.
+///
+/// # Errors
+/// [`check_images`]' errors; [`TexError::InvalidParameter`] when `world`, `vis` or `map` do not
+/// belong to `mesh` and `rig`.
+pub fn sample_layers_into(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    vis: &Visibility,
+    images: &[Image],
+    layers: &mut Vec<Image>,
+    valid: &mut Vec<Array2<bool>>,
+) -> Result<()> {
+    sample_layers_impl(mesh, map, rig, world, vis, images, layers, valid, PARALLEL)
+}
+
+/// [`sample_layers_into`], in parallel or serially (same result either way).
+pub(crate) fn sample_layers_impl(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    vis: &Visibility,
+    images: &[Image],
+    layers: &mut Vec<Image>,
+    valid: &mut Vec<Array2<bool>>,
+    parallel: bool,
+) -> Result<()> {
+    check_images(rig, images)?;
+    check_geometry(mesh, map, world)?;
+    check_visibility(mesh, rig, vis)?;
+    let (h, w) = (map.height, map.width);
+    layers.resize_with(rig.len(), || Image::zeros((h, w, CHANNELS)));
+    valid.resize_with(rig.len(), || Array2::from_elem((h, w), false));
+    for (c, cam) in rig.cameras.iter().enumerate() {
+        ensure_image(&mut layers[c], h, w);
+        ensure_mask(&mut valid[c], h, w);
+        let pixels = Pixels::new(&images[c]);
+        let (Some(px), Some(m)) = (layers[c].as_slice_mut(), valid[c].as_slice_mut()) else {
+            return Err(layout_error());
+        };
+        for_rows(px, m, w, parallel, |r, row, mrow| {
+            for col in 0..w {
+                let i = r * w + col;
+                let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
+                mrow[col] = false;
+                o.fill(0.0);
+                let Some((t, p)) = texel_point(mesh, map, world, i) else {
+                    continue;
+                };
+                if !vis.is_visible(t, c) {
+                    continue;
+                }
+                let q = cam.to_camera(&p);
+                if q.z <= facecore::camera::MIN_DEPTH {
+                    continue;
+                }
+                let u = cam.project_camera(&q);
+                o.copy_from_slice(&pixels.sample(u.x, u.y));
+                mrow[col] = true;
+            }
+        });
+    }
+    Ok(())
+}
+
+fn check_visibility(mesh: &TriMesh, rig: &Rig, vis: &Visibility) -> Result<()> {
+    if vis.num_triangles != mesh.num_triangles()
+        || vis.num_cameras != rig.len()
+        || vis.visible.len() != vis.num_triangles * vis.num_cameras
+    {
+        return Err(TexError::InvalidParameter {
+            name: "vis",
+            message: format!(
+                "visibility of {} triangles × {} cameras for a mesh of {} triangles and a rig of {}: compute it for this mesh and rig",
+                vis.num_triangles,
+                vis.num_cameras,
+                mesh.num_triangles(),
+                rig.len()
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// The per-texel label image: the label of the texel's triangle (`tri_labels`, one per triangle,
+/// [`NO_LABEL`] for a triangle seen by no camera), [`NO_LABEL`] outside every chart.
+///
+/// # Panics
+/// When `tri_labels` is shorter than the number of triangles the map names (a broken contract).
+pub fn texel_labels_into(map: &TexelMap, tri_labels: &[u16], out: &mut Vec<u16>) {
+    out.clear();
+    out.extend(map.tri.iter().map(|&t| {
+        if t == NO_TRIANGLE {
+            NO_LABEL
+        } else {
+            tri_labels[t as usize]
+        }
+    }));
+}
+
+/// The mosaic from per-camera layers: texel `i` is `layers[labels[i]]`'s texel, 0 (black) where
+/// the label is [`NO_LABEL`]. `out` is resized to the layers' size.
+///
+/// # Errors
+/// [`TexError::InvalidParameter`] when the layers differ in size, `labels` has another length
+/// or a label names no layer.
+pub fn mosaic_from_layers_into(layers: &[Image], labels: &[u16], out: &mut Image) -> Result<()> {
+    let Some(first) = layers.first() else {
+        return Err(TexError::InvalidParameter {
+            name: "layers",
+            message: "no layers given".into(),
+        });
+    };
+    let (h, w, _) = first.dim();
+    if layers.iter().any(|l| l.dim() != (h, w, CHANNELS)) {
+        return Err(TexError::InvalidParameter {
+            name: "layers",
+            message: "every layer must be a 3-channel image of the same size".into(),
+        });
+    }
+    if labels.len() != h * w {
+        return Err(TexError::InvalidParameter {
+            name: "labels",
+            message: format!("{} labels for {}×{} texels", labels.len(), w, h),
+        });
+    }
+    if let Some(&bad) = labels.iter().find(|&&l| l != NO_LABEL && l as usize >= layers.len()) {
+        return Err(TexError::InvalidParameter {
+            name: "labels",
+            message: format!("label {bad} names no layer ({} layers)", layers.len()),
+        });
+    }
+    ensure_image(out, h, w);
+    let Some(dst) = out.as_slice_mut() else {
+        return Err(layout_error());
+    };
+    let pixels: Vec<Pixels<'_>> = layers.iter().map(Pixels::new).collect();
+    for (i, (&l, o)) in labels.iter().zip(dst.chunks_exact_mut(CHANNELS)).enumerate() {
+        if l == NO_LABEL {
+            o.fill(0.0);
+        } else {
+            o.copy_from_slice(&pixels[l as usize].data[i * CHANNELS..(i + 1) * CHANNELS]);
+        }
+    }
+    Ok(())
+}
+
+/// Samples the mosaic directly: texel `i` from camera `labels[i]` (per-texel labels, see
+/// [`texel_labels_into`]) at its surface point, 0 where the label is [`NO_LABEL`]; `valid` marks
+/// the sampled texels. Both are resized to the map's size.
+///
+/// # Errors
+/// [`check_images`]' errors; [`TexError::InvalidParameter`] when `labels` has another length
+/// than the map or a label names no camera, or `world` does not belong to `mesh`.
+pub fn sample_mosaic_into(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    images: &[Image],
+    labels: &[u16],
+    out: &mut Image,
+    valid: &mut Array2<bool>,
+) -> Result<()> {
+    check_images(rig, images)?;
+    check_geometry(mesh, map, world)?;
+    let (h, w) = (map.height, map.width);
+    if labels.len() != h * w {
+        return Err(TexError::InvalidParameter {
+            name: "labels",
+            message: format!("{} labels for {}×{} texels", labels.len(), w, h),
+        });
+    }
+    if let Some(&bad) = labels.iter().find(|&&l| l != NO_LABEL && l as usize >= rig.len()) {
+        return Err(TexError::InvalidParameter {
+            name: "labels",
+            message: format!("label {bad} names no camera ({} cameras)", rig.len()),
+        });
+    }
+    ensure_image(out, h, w);
+    ensure_mask(valid, h, w);
+    let pixels: Vec<Pixels<'_>> = images.iter().map(Pixels::new).collect();
+    let (Some(px), Some(m)) = (out.as_slice_mut(), valid.as_slice_mut()) else {
+        return Err(layout_error());
+    };
+    for_rows(px, m, w, PARALLEL, |r, row, mrow| {
+        for col in 0..w {
+            let i = r * w + col;
+            let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
+            mrow[col] = false;
+            o.fill(0.0);
+            let l = labels[i];
+            if l == NO_LABEL {
+                continue;
+            }
+            let Some((_, p)) = texel_point(mesh, map, world, i) else {
+                continue;
+            };
+            let cam = &rig.cameras[l as usize];
+            let q = cam.to_camera(&p);
+            if q.z <= facecore::camera::MIN_DEPTH {
+                continue;
+            }
+            let u = cam.project_camera(&q);
+            o.copy_from_slice(&pixels[l as usize].sample(u.x, u.y));
+            mrow[col] = true;
+        }
+    });
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::visibility::{VisibilityConfig, compute_visibility, posed_vertices_into};
+    use approx::assert_relative_eq;
+    use facecore::nalgebra::{Point2, Vector3};
+    use facecore::{Camera, Pose};
+
+    /// A unit quad at z = 0 facing +z, UV = (x, y) mapped to [0, 1]².
+    fn quad() -> TriMesh {
+        let p = vec![
+            Point3::new(-1.0, -1.0, 0.0),
+            Point3::new(1.0, -1.0, 0.0),
+            Point3::new(1.0, 1.0, 0.0),
+            Point3::new(-1.0, 1.0, 0.0),
+        ];
+        let uv = vec![
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(1.0, 1.0),
+            Point2::new(0.0, 1.0),
+        ];
+        TriMesh::new(p, uv, vec![[0, 1, 2], [0, 2, 3]], vec![[0, 1, 2], [0, 2, 3]]).expect("mesh")
+    }
+
+    fn rig() -> Rig {
+        let a = Camera::look_at("a", 120, 100, Point3::new(0.3, 0.2, 4.0), Point3::origin(), Vector3::y(), 0.9)
+            .expect("cam");
+        let b = Camera::look_at("b", 100, 90, Point3::new(-0.5, 0.0, 3.5), Point3::origin(), Vector3::y(), 0.9)
+            .expect("cam");
+        Rig::new(vec![a, b]).expect("rig")
+    }
+
+    /// An image whose colour is an affine function of the world point seen at each pixel (on
+    /// the z = 0 plane): bilinear sampling reproduces it exactly, so the layer must equal the
+    /// function of the texel's surface point.
+    fn plane_image(cam: &Camera) -> Image {
+        Image::from_shape_fn((cam.height, cam.width, 3), |(r, c, k)| {
+            let d = cam.ray(&Point2::new(c as f64, r as f64));
+            let s = -cam.centre.z / d.z;
+            let x = cam.centre + d * s;
+            (0.5 + 0.2 * x.x + 0.1 * x.y * (k as f64 + 1.0)) as f32
+        })
+    }
+
+    #[test]
+    fn layers_sample_the_surface_point_of_every_texel() {
+        let mesh = quad();
+        let rig = rig();
+        let map = TexelMap::new(&mesh, 32, 32).expect("map");
+        let pose = Pose::identity(0);
+        let vis = compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let (mut d, mut world) = (Vec::new(), Vec::new());
+        posed_vertices_into(&mesh, &pose, &mut d, &mut world);
+        let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
+        let (mut layers, mut valid) = (Vec::new(), Vec::new());
+        sample_layers_into(&mesh, &map, &rig, &world, &vis, &images, &mut layers, &mut valid)
+            .expect("layers");
+        let mut checked = 0;
+        for c in 0..2 {
+            for r in 0..32 {
+                for col in 0..32 {
+                    let i = map.index(r, col);
+                    assert_eq!(valid[c][[r, col]], map.tri[i] != NO_TRIANGLE);
+                    if !valid[c][[r, col]] {
+                        continue;
+                    }
+                    // Pixel-to-plane is a projective map, so bilinear sampling is only nearly
+                    // exact: the colour's curvature over one pixel is tiny at this distance.
+                    let (_, p) = texel_point(&mesh, &map, &world, i).expect("in chart");
+                    for k in 0..3 {
+                        let want = 0.5 + 0.2 * p.x + 0.1 * p.y * (k as f64 + 1.0);
+                        assert_relative_eq!(f64::from(layers[c][[r, col, k]]), want, epsilon = 2e-4);
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 1500);
+        // The direct mosaic with every texel from camera 1 equals layer 1.
+        let tri_labels = vec![1u16, 1];
+        let mut labels = Vec::new();
+        texel_labels_into(&map, &tri_labels, &mut labels);
+        let (mut m, mut mv) = (Image::zeros((1, 1, 3)), Array2::from_elem((1, 1), false));
+        sample_mosaic_into(&mesh, &map, &rig, &world, &images, &labels, &mut m, &mut mv).expect("mosaic");
+        let mut from_layers = Image::zeros((1, 1, 3));
+        mosaic_from_layers_into(&layers, &labels, &mut from_layers).expect("mosaic");
+        assert_eq!(m, from_layers);
+        assert_eq!(mv, valid[1]);
+    }
+
+    #[test]
+    fn serial_and_parallel_layers_agree() {
+        let mesh = quad();
+        let rig = rig();
+        let map = TexelMap::new(&mesh, 40, 24).expect("map");
+        let pose = Pose::from_axis_angle(Vector3::new(0.1, -0.2, 0.05), Vector3::new(0.05, 0.0, 0.1), vec![]);
+        let vis = compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let (mut d, mut world) = (Vec::new(), Vec::new());
+        posed_vertices_into(&mesh, &pose, &mut d, &mut world);
+        let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
+        let (mut l1, mut v1, mut l2, mut v2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        sample_layers_impl(&mesh, &map, &rig, &world, &vis, &images, &mut l1, &mut v1, true).expect("parallel");
+        sample_layers_impl(&mesh, &map, &rig, &world, &vis, &images, &mut l2, &mut v2, false).expect("serial");
+        assert_eq!(l1, l2);
+        assert_eq!(v1, v2);
+        assert!(v1[0].iter().filter(|&&v| v).count() > 500);
+    }
+
+    #[test]
+    fn wrong_images_are_typed_errors() {
+        let mesh = quad();
+        let rig = rig();
+        let map = TexelMap::new(&mesh, 8, 8).expect("map");
+        let pose = Pose::identity(0);
+        let vis = compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let world = mesh.positions.clone();
+        let (mut layers, mut valid) = (Vec::new(), Vec::new());
+        let one = vec![Image::zeros((100, 120, 3))];
+        assert!(matches!(
+            sample_layers_into(&mesh, &map, &rig, &world, &vis, &one, &mut layers, &mut valid),
+            Err(TexError::ImageCount { expected: 2, found: 1 })
+        ));
+        let wrong = vec![Image::zeros((100, 120, 3)), Image::zeros((10, 10, 3))];
+        assert!(matches!(
+            sample_layers_into(&mesh, &map, &rig, &world, &vis, &wrong, &mut layers, &mut valid),
+            Err(TexError::Core(facecore::CoreError::ImageSize { .. }))
+        ));
+        let grey = vec![Image::zeros((100, 120, 1)), Image::zeros((90, 100, 1))];
+        assert!(matches!(
+            sample_layers_into(&mesh, &map, &rig, &world, &vis, &grey, &mut layers, &mut valid),
+            Err(TexError::ImageChannels { .. })
+        ));
+    }
+}
