@@ -104,7 +104,7 @@ pub fn base_point(d: &Vector3<f64>) -> Vector3<f64> {
     let r = 1.0 / ((d.x / HEAD_HALF_WIDTH).powi(2) + (d.y / b).powi(2) + (d.z / c).powi(2)).sqrt();
     let mut p = d * r;
     // Jaw and neck narrower than the cranium.
-    p.x *= 1.0 - 0.22 * smoothstep(-0.02, -0.11, p.y);
+    p.x *= 1.0 - 0.26 * smoothstep(-0.01, -0.115, p.y);
     p
 }
 
@@ -149,11 +149,24 @@ pub fn relief(x: f64, y: f64) -> f64 {
     muzzle + nose + wings + brow + socket + eyeball + cheek + upper_lip + lower_lip + sulcus + chin
 }
 
-/// The head's surface point in direction `d` (any length): base shape plus facial relief.
+/// Height of the ear centres (base coordinates, metres).
+pub const EAR_Y: f64 = -0.004;
+/// Depth of the ear centres.
+pub const EAR_Z: f64 = -0.006;
+
+/// How much of direction `d` belongs to an ear, in `[0, 1]` (a soft oval on each side).
+#[must_use]
+pub fn ear_weight(d: &Vector3<f64>, p: &Vector3<f64>) -> f64 {
+    smoothstep(0.6, 0.85, (d.x / d.norm()).abs()) * gauss2(p.y - EAR_Y, p.z - EAR_Z, 0.017, 0.010)
+}
+
+/// The head's surface point in direction `d` (any length): base shape plus facial relief and
+/// ears.
 #[must_use]
 pub fn surface_point(d: &Vector3<f64>) -> Vector3<f64> {
     let mut p = base_point(d);
     p.z += front_weight(d) * relief(p.x, p.y);
+    p.x += p.x.signum() * 0.012 * ear_weight(d, &p);
     p
 }
 

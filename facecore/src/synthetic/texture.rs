@@ -16,7 +16,7 @@ use ndarray::Array3;
 use super::expressions::ExpressionState;
 use super::head::{
     BROW_X, BROW_Y, Chart, EYE_HALF_WIDTH, EYE_X, EYE_Y, HAIRLINE_Y, MOUTH_HALF_WIDTH, MOUTH_Y,
-    NOSE_TIP_Y, base_point, surface_normal, texel_metres, uv_to_direction,
+    NOSE_TIP_Y, base_point, ear_weight, surface_normal, texel_metres, uv_to_direction,
 };
 use super::noise::{band_limited_noise, derive_seed, mix64, smoothstep, value_noise3};
 use crate::image::Image;
@@ -154,7 +154,15 @@ fn skin_colour(
         );
     let hairline = -0.055 + (HAIRLINE_Y + 0.055) * smoothstep(-0.35, 0.55, dz) + wiggle;
     let hair_soft = 0.003f64.max(minw);
-    let hair_a = smoothstep(hairline - hair_soft, hairline + hair_soft, p.y);
+    let ear = ear_weight(d, p);
+    let hair_a = smoothstep(hairline - hair_soft, hairline + hair_soft, p.y)
+        * (1.0 - smoothstep(0.15, 0.35, ear));
+    // Ears a little pinker.
+    c = lerp3(
+        c,
+        [c[0] * 1.02, c[1] * 0.93, c[2] * 0.92],
+        smoothstep(0.1, 0.5, ear),
+    );
     if hair_a > 0.0 {
         let streak = band_limited_noise(
             derive_seed(seed, 5),
