@@ -421,3 +421,36 @@ fn synthetic_actor_smile_to_talk_residual_halved() {
         r.rms_before
     );
 }
+
+/// The same check at the production size with the default configuration (spacing 16 at
+/// 1024²), the peer's 5 px field and an 8 px one. Slow in the test profile: run with
+/// `cargo test -p faceblend --release -- --ignored --nocapture`.
+#[test]
+#[ignore = "1024² figures for the report; takes a while outside release"]
+fn registration_figures_at_1024() {
+    for max_px in [5.0, 8.0] {
+        let pair = warped_pair(1024, max_px, 3, 1);
+        let reg = register(
+            &pair.last,
+            &pair.first,
+            &pair.mask,
+            &RegistrationConfig::default(),
+        )
+        .expect("valid input");
+        let truth = pair.field.dense(1024, 1024);
+        let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+        let r = &reg.report;
+        eprintln!(
+            "1024² max {max_px}px: EPE {epe:.4}, rms {:.4} -> {:.4}, {} GN iterations, per level (level, GN, CG, stop): {:?}",
+            r.rms_before,
+            r.rms_after,
+            r.iterations,
+            r.levels
+                .iter()
+                .map(|l| (l.level, l.iterations, l.cg_iterations, l.stop))
+                .collect::<Vec<_>>()
+        );
+        assert!(epe <= 0.3);
+        assert!(r.rms_after <= 0.5 * r.rms_before);
+    }
+}
