@@ -547,3 +547,58 @@ fn total_frames_are_distributed_over_the_script() {
         assert!(cfg.script.iter().all(|c| c.frames >= 1));
     }
 }
+
+#[test]
+fn a_dataset_written_from_the_actor_reads_back() {
+    use facecore::dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
+    let a = SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(1)).expect("actor");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let w = DatasetWriter::create(dir.path(), &a.mesh, &a.rig, &a.clips).expect("writer");
+    for f in 0..a.num_frames() {
+        w.write_frame(f, &a.render(f), facecore::image::BitDepth::Eight)
+            .expect("frame");
+    }
+    let points = a
+        .fiducials(0)
+        .into_iter()
+        .filter(|f| f.visible)
+        .map(|f| FiducialPoint {
+            camera: a.rig.cameras[f.camera.0].name.clone(),
+            vertex: f.vertex,
+            uv: [f.uv.x, f.uv.y],
+        })
+        .collect();
+    w.write_fiducials(&[Keyframe { frame: 0, points }])
+        .expect("fiducials");
+    let ds = Dataset::open(dir.path()).expect("dataset reads back");
+    assert_eq!(ds.num_frames, a.num_frames());
+    assert_eq!(ds.mesh.triangles, a.mesh.triangles);
+    assert_eq!(ds.mesh.uv_triangles, a.mesh.uv_triangles);
+    let max_dev = ds
+        .mesh
+        .positions
+        .iter()
+        .zip(&a.mesh.positions)
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0, f64::max);
+    assert!(max_dev < 1e-9, "vertex deviation {max_dev}");
+    let jaw_dev = ds.mesh.blendshapes[0]
+        .offsets
+        .iter()
+        .zip(&a.mesh.blendshapes[0].offsets)
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0, f64::max);
+    assert!(jaw_dev < 1e-9, "jaw deviation {jaw_dev}");
+    assert_eq!(ds.spans(), a.clips);
+    for (c, d) in a.rig.cameras.iter().zip(&ds.rig.cameras) {
+        let p = a.world_positions(0)[a.landmarks[0].vertex];
+        let (u, v) = (c.project(&p).expect("front"), d.project(&p).expect("front"));
+        assert!((u - v).norm() < 1e-6);
+    }
+    let frame = ds.read_frame(2).expect("frame 2");
+    let orig = a.render(2);
+    let err = (&frame[1] - &orig[1])
+        .mapv(f32::abs)
+        .fold(0.0f32, |m, &v| m.max(v));
+    assert!(err <= 0.5 / 255.0 + 1e-6, "8-bit round trip error {err}");
+}
