@@ -15,6 +15,119 @@ pub enum TexError {
         /// What is wrong and how to fix it.
         message: String,
     },
+    /// The number of images of a frame differs from the number of cameras.
+    #[error("{found} images given for a rig of {expected} cameras: give one image per camera, in rig order")]
+    ImageCount {
+        /// Number of cameras.
+        expected: usize,
+        /// Number of images given.
+        found: usize,
+    },
+    /// A camera image does not have 3 colour channels.
+    #[error("the image of camera '{camera}' has {found} channels: give 3-channel (RGB) images")]
+    ImageChannels {
+        /// The camera's name.
+        camera: String,
+        /// Number of channels found.
+        found: usize,
+    },
+    /// A texture size of zero.
+    #[error("texture size {width}×{height}: width and height must be positive")]
+    TextureSize {
+        /// Requested width.
+        width: usize,
+        /// Requested height.
+        height: usize,
+    },
+    /// The number of poses differs from the number of frames.
+    #[error("{found} poses given for {expected} frames: give one pose per frame")]
+    PoseCount {
+        /// Number of frames.
+        expected: usize,
+        /// Number of poses given.
+        found: usize,
+    },
+    /// No camera sees any triangle at a frame's pose (e.g. the head is behind every camera).
+    #[error(
+        "frame {frame}: no camera sees any triangle of the mesh at this pose (is the head behind the cameras, or the pose in another unit or convention?)"
+    )]
+    HeadNotVisible {
+        /// The frame (index within the clip).
+        frame: usize,
+    },
+    /// The per-camera inputs of a texture stage disagree in number.
+    #[error("{layers} texture layers but {masks} validity masks: give one layer and one mask per camera")]
+    LayerCount {
+        /// Number of layers.
+        layers: usize,
+        /// Number of masks.
+        masks: usize,
+    },
+    /// A texture-space image has the wrong shape.
+    #[error(
+        "{what} has shape {found:?}, expected {expected:?} (rows × columns × channels of the texture)"
+    )]
+    LayerShape {
+        /// Which image (e.g. `layer 2`, `fill`).
+        what: String,
+        /// Expected `[rows, columns, channels]`.
+        expected: [usize; 3],
+        /// Shape found.
+        found: [usize; 3],
+    },
+    /// A texture-space validity mask has the wrong shape.
+    #[error("validity mask {camera} is {found:?}, expected {expected:?} (rows × columns of the texture)")]
+    MaskShape {
+        /// The camera of the mask.
+        camera: usize,
+        /// Expected `[rows, columns]`.
+        expected: [usize; 2],
+        /// Shape found.
+        found: [usize; 2],
+    },
+    /// The per-texel label image has the wrong length.
+    #[error("label image has {found} texels, the texture has {expected}: give one label per texel, row-major")]
+    LabelsLength {
+        /// Number of texels.
+        expected: usize,
+        /// Length given.
+        found: usize,
+    },
+    /// A texel names a camera that has no layer.
+    #[error("texel {texel} has label {label}, but there are {cameras} layers (use u16::MAX for no camera)")]
+    LabelOutOfRange {
+        /// Row-major texel index.
+        texel: usize,
+        /// The offending label.
+        label: u16,
+        /// Number of layers.
+        cameras: usize,
+    },
+    /// The texel map does not belong to the mesh.
+    #[error("texel map names triangle {triangle}, the mesh has {triangles}: build the map from this mesh")]
+    TexelMapMismatch {
+        /// Triangle named by the map.
+        triangle: u32,
+        /// Number of triangles of the mesh.
+        triangles: usize,
+    },
+    /// The sparse Cholesky factorisation of the seam system failed (out of memory, or the
+    /// matrix is not positive definite because `epsilon` is not positive).
+    #[error("factorising the {unknowns}-unknown seam system failed: {message}")]
+    Factorisation {
+        /// Number of unknowns.
+        unknowns: usize,
+        /// What the factoriser reported (its error type is kept out of our public API).
+        message: String,
+    },
+    /// A triangle's label names a camera that does not see it at the frame's pose.
+    #[error("triangle {triangle} is labelled with camera {label}, which does not see it at this pose: label it with a camera that sees it (or u16::MAX)")]
+    InfeasibleTriangleLabel {
+        /// The triangle.
+        triangle: usize,
+        /// The infeasible label.
+        label: u16,
+    },
     /// Reading a file or stream failed.
     #[error("I/O error: {0}")]
     Io(#[from] std::io::Error),

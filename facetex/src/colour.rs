@@ -1,0 +1,722 @@
+//! Global colour matching of the cameras: Reinhard et al. (2001) statistics transfer.
+//!
+//! Every camera's texture-space layer is mapped so that, over the texels it shares with a
+//! reference camera, its per-channel mean and standard deviation equal the reference's
+//! (paper §4.3: the cameras' colour responses and the light differ, so the mosaic is colour
+//! matched before the Poisson step conceals what is left at the seams).
+//!
+//! # The transfer
+//! Reinhard et al. work in the decorrelated `lαβ` space: `RGB → LMS` by their 3×3 matrix `M`,
+//! `L = log(LMS)`, `lαβ = Q L` with
+//! `Q = diag(1/√3, 1/√6, 1/√2) · [[1, 1, 1], [1, 1, −2], [1, −1, 0]]`. Per channel `k` the
+//! transfer of a source camera `s` to a target `t` is the affine map
+//!
+//! ```text
+//! y_k = μ_t,k + (σ_t,k / σ_s,k) · (x_k − μ_s,k)  =  a_k x_k + b_k,
+//! ```
+//!
+//! with means `μ` and standard deviations `σ` over the texels both cameras see. The natural
+//! logarithm is used instead of `log10`: it scales `lαβ` by `ln 10`, which leaves every gain
+//! `a_k` unchanged and only rescales the offsets. Because `lαβ` is linear in `log LMS`, the
+//! whole camera map collapses to `log LMS' = Q⁻¹ diag(a) Q log LMS + Q⁻¹ b`, so applying it
+//! costs one 3×3 product, three logarithms, three exponentials and one more 3×3 product per
+//! texel. The transfer runs on the stored (sRGB-encoded) values, as Reinhard did with his
+//! images; values are clamped to `[0, 1]` afterwards ([`ColourConfig::clamp`]).
+//! [`ColourSpace::Rgb`] matches the RGB channels directly instead (exact for a per-channel
+//! gain and offset, which `lαβ` only approximates).
+//!
+//! # Reference and chaining
+//! The reference is the camera with the most valid texels unless [`ColourConfig::reference`]
+//! names one. Cameras are matched in the order of a maximum spanning tree of the overlap graph
+//! (Prim's algorithm, edge weight = number of shared texels, at least
+//! [`ColourConfig::min_shared_texels`]): a camera that shares nothing with the reference is
+//! matched to an already matched camera it overlaps, and the two affine maps compose. A camera
+//! that overlaps no matched camera keeps the identity map and is reported
+//! ([`CameraTransfer::matched`] is `false`).
+
+use facecore::Image;
+use nalgebra::Matrix3;
+use ndarray::{Array2, Array3};
+
+use crate::error::{Result, TexError};
+
+/// Reinhard et al.'s `RGB → LMS` matrix.
+const RGB_TO_LMS: [[f64; 3]; 3] = [
+    [0.3811, 0.5783, 0.0402],
+    [0.1967, 0.7244, 0.0782],
+    [0.0241, 0.1288, 0.8444],
+];
+
+/// Smallest `LMS` value before the logarithm (a black texel would otherwise map to `−∞`).
+pub const LMS_FLOOR: f32 = 1e-4;
+
+/// A standard deviation below this is treated as a flat channel: its gain stays 1.
+const STD_FLOOR: f64 = 1e-6;
+
+/// The space in which channel statistics are matched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ColourSpace {
+    /// Reinhard et al.'s decorrelated `lαβ` space (the paper's choice).
+    #[default]
+    LAlphaBeta,
+    /// The RGB channels as stored.
+    Rgb,
+}
+
+/// Options of [`ColourMatch::estimate_with`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColourConfig {
+    /// The reference camera; `None` picks the camera with the most valid texels.
+    pub reference: Option<usize>,
+    /// The space in which statistics are matched.
+    pub space: ColourSpace,
+    /// Fewest shared texels for two cameras to be matched to each other (default 64).
+    pub min_shared_texels: usize,
+    /// Clamp the result to `[0, 1]` (default `true`).
+    pub clamp: bool,
+}
+
+impl Default for ColourConfig {
+    fn default() -> Self {
+        ColourConfig {
+            reference: None,
+            space: ColourSpace::LAlphaBeta,
+            min_shared_texels: 64,
+            clamp: true,
+        }
+    }
+}
+
+/// The affine per-channel map of one camera to the reference.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraTransfer {
+    /// Gain `a_k` per channel of the matching space.
+    pub gain: [f64; 3],
+    /// Offset `b_k` per channel of the matching space.
+    pub offset: [f64; 3],
+    /// The already matched camera whose shared texels gave this map (`None` for the reference
+    /// and for unmatched cameras).
+    pub via: Option<usize>,
+    /// Number of texels shared with `via`.
+    pub shared_texels: usize,
+    /// `false` when the camera overlaps no matched camera and keeps the identity map.
+    pub matched: bool,
+}
+
+impl CameraTransfer {
+    fn identity() -> Self {
+        CameraTransfer {
+            gain: [1.0; 3],
+            offset: [0.0; 3],
+            via: None,
+            shared_texels: 0,
+            matched: false,
+        }
+    }
+}
+
+/// The estimated colour transfer of every camera to the reference camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColourMatch {
+    /// The reference camera.
+    pub reference: usize,
+    /// The matching space.
+    pub space: ColourSpace,
+    /// Whether results are clamped to `[0, 1]`.
+    pub clamp: bool,
+    /// One map per camera.
+    pub transfers: Vec<CameraTransfer>,
+}
+
+/// Per-camera pixel maps precomputed from a [`CameraTransfer`].
+struct PixelMap {
+    /// Linear part (in RGB or log-LMS).
+    k: [[f32; 3]; 3],
+    /// Constant part.
+    c: [f32; 3],
+}
+
+fn mat(m: [[f64; 3]; 3]) -> Matrix3<f64> {
+    Matrix3::new(
+        m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
+    )
+}
+
+fn lab_q() -> Matrix3<f64> {
+    let s3 = 1.0 / 3f64.sqrt();
+    let s6 = 1.0 / 6f64.sqrt();
+    let s2 = 1.0 / 2f64.sqrt();
+    Matrix3::new(s3, s3, s3, s6, s6, -2.0 * s6, s2, -s2, 0.0)
+}
+
+fn to_f32(m: &Matrix3<f64>) -> [[f32; 3]; 3] {
+    let mut out = [[0.0f32; 3]; 3];
+    for r in 0..3 {
+        for c in 0..3 {
+            out[r][c] = m[(r, c)] as f32;
+        }
+    }
+    out
+}
+
+#[inline]
+fn mul3(m: &[[f32; 3]; 3], v: [f32; 3]) -> [f32; 3] {
+    [
+        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
+        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+    ]
+}
+
+/// Converts one RGB value to the matching space (`lαβ` with natural logarithms, or RGB).
+#[inline]
+fn forward(space: ColourSpace, lms: &[[f32; 3]; 3], q: &[[f32; 3]; 3], rgb: [f32; 3]) -> [f32; 3] {
+    match space {
+        ColourSpace::Rgb => rgb,
+        ColourSpace::LAlphaBeta => {
+            let l = mul3(lms, rgb);
+            mul3(
+                q,
+                [
+                    l[0].max(LMS_FLOOR).ln(),
+                    l[1].max(LMS_FLOOR).ln(),
+                    l[2].max(LMS_FLOOR).ln(),
+                ],
+            )
+        }
+    }
+}
+
+/// Checks the per-camera inputs: equal counts, one texture shape, 3 channels.
+pub(crate) fn check_layers(layers: &[Image], valid: &[Array2<bool>]) -> Result<(usize, usize)> {
+    if layers.len() != valid.len() {
+        return Err(TexError::LayerCount {
+            layers: layers.len(),
+            masks: valid.len(),
+        });
+    }
+    let Some(first) = layers.first() else {
+        return Err(TexError::InvalidParameter {
+            name: "layers",
+            message: "no camera layers given: give at least one".into(),
+        });
+    };
+    let (h, w, _) = first.dim();
+    if h == 0 || w == 0 {
+        return Err(TexError::InvalidParameter {
+            name: "texture size",
+            message: format!("the layers are {h}×{w}: width and height must be positive"),
+        });
+    }
+    for (i, (l, m)) in layers.iter().zip(valid).enumerate() {
+        let d = l.dim();
+        if d != (h, w, 3) {
+            return Err(TexError::LayerShape {
+                what: format!("layer {i}"),
+                expected: [h, w, 3],
+                found: [d.0, d.1, d.2],
+            });
+        }
+        if m.dim() != (h, w) {
+            return Err(TexError::MaskShape {
+                camera: i,
+                expected: [h, w],
+                found: [m.dim().0, m.dim().1],
+            });
+        }
+    }
+    Ok((h, w))
+}
+
+/// Sums for means and variances of 3 channels.
+#[derive(Clone, Copy, Default)]
+struct Moments {
+    n: f64,
+    s: [f64; 3],
+    ss: [f64; 3],
+}
+
+impl Moments {
+    fn add(&mut self, v: [f32; 3]) {
+        self.n += 1.0;
+        for k in 0..3 {
+            let x = f64::from(v[k]);
+            self.s[k] += x;
+            self.ss[k] += x * x;
+        }
+    }
+    fn mean_std(&self) -> ([f64; 3], [f64; 3]) {
+        let mut m = [0.0; 3];
+        let mut sd = [0.0; 3];
+        if self.n > 0.0 {
+            for k in 0..3 {
+                m[k] = self.s[k] / self.n;
+                sd[k] = (self.ss[k] / self.n - m[k] * m[k]).max(0.0).sqrt();
+            }
+        }
+        (m, sd)
+    }
+}
+
+impl ColourMatch {
+    /// Estimates the transfer of every camera to the reference with the default
+    /// [`ColourConfig`] (the camera with the most valid texels, `lαβ`).
+    ///
+    /// # Errors
+    /// See [`ColourMatch::estimate_with`].
+    pub fn estimate(layers: &[Image], valid: &[Array2<bool>]) -> Result<ColourMatch> {
+        Self::estimate_with(layers, valid, &ColourConfig::default())
+    }
+
+    /// Estimates the transfer of every camera to the reference (see the module docs).
+    ///
+    /// `layers[c]` is camera `c` sampled into texture space (`H × W × 3`), `valid[c]` the texels
+    /// it sees.
+    ///
+    /// # Errors
+    /// [`TexError::LayerCount`], [`TexError::LayerShape`], [`TexError::MaskShape`] for
+    /// inconsistent inputs, [`TexError::InvalidParameter`] for no layers, a zero texture size
+    /// or a reference camera out of range.
+    pub fn estimate_with(
+        layers: &[Image],
+        valid: &[Array2<bool>],
+        cfg: &ColourConfig,
+    ) -> Result<ColourMatch> {
+        check_layers(layers, valid)?;
+        let n_cam = layers.len();
+        let counts: Vec<usize> = valid
+            .iter()
+            .map(|m| m.iter().filter(|&&v| v).count())
+            .collect();
+        let reference = match cfg.reference {
+            Some(r) if r >= n_cam => {
+                return Err(TexError::InvalidParameter {
+                    name: "reference",
+                    message: format!("camera {r} chosen as reference, there are {n_cam} layers"),
+                });
+            }
+            Some(r) => r,
+            None => (0..n_cam)
+                .max_by_key(|&c| (counts[c], n_cam - c))
+                .unwrap_or(0),
+        };
+        // Texels of every camera in the matching space.
+        let lms = to_f32(&mat(RGB_TO_LMS));
+        let q = to_f32(&lab_q());
+        let conv: Vec<Array3<f32>> = layers
+            .iter()
+            .map(|l| {
+                let (h, w, _) = l.dim();
+                let mut out = Array3::<f32>::zeros((h, w, 3));
+                for r in 0..h {
+                    for c in 0..w {
+                        let v = forward(
+                            cfg.space,
+                            &lms,
+                            &q,
+                            [l[[r, c, 0]], l[[r, c, 1]], l[[r, c, 2]]],
+                        );
+                        for k in 0..3 {
+                            out[[r, c, k]] = v[k];
+                        }
+                    }
+                }
+                out
+            })
+            .collect();
+        // Overlap counts.
+        let mut overlap = vec![vec![0usize; n_cam]; n_cam];
+        for a in 0..n_cam {
+            for b in a + 1..n_cam {
+                let n = valid[a]
+                    .iter()
+                    .zip(valid[b].iter())
+                    .filter(|(x, y)| **x && **y)
+                    .count();
+                overlap[a][b] = n;
+                overlap[b][a] = n;
+            }
+        }
+        let mut transfers: Vec<CameraTransfer> =
+            (0..n_cam).map(|_| CameraTransfer::identity()).collect();
+        transfers[reference].matched = true;
+        let mut done = vec![false; n_cam];
+        done[reference] = true;
+        loop {
+            // Prim: the largest overlap between a matched and an unmatched camera.
+            let mut best: Option<(usize, usize, usize)> = None;
+            for p in (0..n_cam).filter(|&p| done[p]) {
+                for c in (0..n_cam).filter(|&c| !done[c]) {
+                    let n = overlap[p][c];
+                    if n >= cfg.min_shared_texels.max(1) && best.is_none_or(|b| n > b.2) {
+                        best = Some((p, c, n));
+                    }
+                }
+            }
+            let Some((p, c, n)) = best else { break };
+            let mut mc = Moments::default();
+            let mut mp = Moments::default();
+            let (vc, vp) = (&conv[c], &conv[p]);
+            for ((idx, &a), &b) in valid[c].indexed_iter().zip(valid[p].iter()) {
+                if a && b {
+                    let (r, col) = idx;
+                    mc.add([vc[[r, col, 0]], vc[[r, col, 1]], vc[[r, col, 2]]]);
+                    mp.add([vp[[r, col, 0]], vp[[r, col, 1]], vp[[r, col, 2]]]);
+                }
+            }
+            let (mu_c, sd_c) = mc.mean_std();
+            let (mu_p, sd_p) = mp.mean_std();
+            let tp = transfers[p].clone();
+            let mut t = CameraTransfer {
+                gain: [1.0; 3],
+                offset: [0.0; 3],
+                via: Some(p),
+                shared_texels: n,
+                matched: true,
+            };
+            for k in 0..3 {
+                // c → p: y = μ_p + s (x − μ_c); then p → reference.
+                let s = if sd_c[k] > STD_FLOOR && sd_p[k] > STD_FLOOR {
+                    sd_p[k] / sd_c[k]
+                } else {
+                    1.0
+                };
+                let b_cp = mu_p[k] - s * mu_c[k];
+                t.gain[k] = tp.gain[k] * s;
+                t.offset[k] = tp.gain[k] * b_cp + tp.offset[k];
+            }
+            transfers[c] = t;
+            done[c] = true;
+        }
+        Ok(ColourMatch {
+            reference,
+            space: cfg.space,
+            clamp: cfg.clamp,
+            transfers,
+        })
+    }
+
+    /// The identity match of `cameras` cameras (nothing changes).
+    #[must_use]
+    pub fn identity(cameras: usize) -> ColourMatch {
+        let mut transfers: Vec<CameraTransfer> =
+            (0..cameras).map(|_| CameraTransfer::identity()).collect();
+        for t in &mut transfers {
+            t.matched = true;
+        }
+        ColourMatch {
+            reference: 0,
+            space: ColourSpace::LAlphaBeta,
+            clamp: false,
+            transfers,
+        }
+    }
+
+    fn pixel_map(&self, cam: usize) -> Option<PixelMap> {
+        let t = self.transfers.get(cam)?;
+        let gain = Matrix3::from_diagonal(&nalgebra::Vector3::from(t.gain));
+        let off = nalgebra::Vector3::from(t.offset);
+        match self.space {
+            ColourSpace::Rgb => Some(PixelMap {
+                k: to_f32(&gain),
+                c: [off[0] as f32, off[1] as f32, off[2] as f32],
+            }),
+            ColourSpace::LAlphaBeta => {
+                let q = lab_q();
+                let qi = q.try_inverse()?;
+                let k = qi * gain * q;
+                let c = qi * off;
+                Some(PixelMap {
+                    k: to_f32(&k),
+                    c: [c[0] as f32, c[1] as f32, c[2] as f32],
+                })
+            }
+        }
+    }
+
+    /// Maps camera `cam`'s layer to the reference's colours into `out` (resized when its shape
+    /// differs from the layer's). A camera without a transfer (out of range) is copied
+    /// unchanged. Every texel is mapped, seen or not; channels beyond the third are copied.
+    pub fn apply_into(&self, cam: usize, layer: &Image, out: &mut Image) {
+        if out.dim() != layer.dim() {
+            *out = Array3::zeros(layer.dim());
+        }
+        let (h, w, ch) = layer.dim();
+        let Some(pm) = self.pixel_map(cam).filter(|_| ch >= 3) else {
+            out.assign(layer);
+            return;
+        };
+        let lms = to_f32(&mat(RGB_TO_LMS));
+        let lms_inv = mat(RGB_TO_LMS)
+            .try_inverse()
+            .map(|m| to_f32(&m))
+            .unwrap_or(lms);
+        let (space, clamp) = (self.space, self.clamp);
+        let map_px = |src: &[f32], dst: &mut [f32]| {
+            let rgb = [src[0], src[1], src[2]];
+            let mut v = match space {
+                ColourSpace::Rgb => {
+                    let y = mul3(&pm.k, rgb);
+                    [y[0] + pm.c[0], y[1] + pm.c[1], y[2] + pm.c[2]]
+                }
+                ColourSpace::LAlphaBeta => {
+                    let l = mul3(&lms, rgb);
+                    let lg = [
+                        l[0].max(LMS_FLOOR).ln(),
+                        l[1].max(LMS_FLOOR).ln(),
+                        l[2].max(LMS_FLOOR).ln(),
+                    ];
+                    let y = mul3(&pm.k, lg);
+                    let e = [
+                        (y[0] + pm.c[0]).exp(),
+                        (y[1] + pm.c[1]).exp(),
+                        (y[2] + pm.c[2]).exp(),
+                    ];
+                    mul3(&lms_inv, e)
+                }
+            };
+            if clamp {
+                for x in &mut v {
+                    *x = x.clamp(0.0, 1.0);
+                }
+            }
+            dst[..3].copy_from_slice(&v);
+            dst[3..].copy_from_slice(&src[3..]);
+        };
+        match (layer.as_slice(), out.as_slice_mut()) {
+            (Some(src), Some(dst)) => {
+                let row = w * ch;
+                let run = |(s, d): (&[f32], &mut [f32])| {
+                    for (sp, dp) in s.chunks_exact(ch).zip(d.chunks_exact_mut(ch)) {
+                        map_px(sp, dp);
+                    }
+                };
+                #[cfg(feature = "rayon")]
+                {
+                    use rayon::prelude::*;
+                    src.par_chunks(row.max(1))
+                        .zip(dst.par_chunks_mut(row.max(1)))
+                        .for_each(run);
+                }
+                #[cfg(not(feature = "rayon"))]
+                src.chunks(row.max(1))
+                    .zip(dst.chunks_mut(row.max(1)))
+                    .for_each(run);
+            }
+            _ => {
+                let mut s = vec![0.0f32; ch];
+                let mut d = vec![0.0f32; ch];
+                for r in 0..h {
+                    for c in 0..w {
+                        for k in 0..ch {
+                            s[k] = layer[[r, c, k]];
+                        }
+                        map_px(&s, &mut d);
+                        for k in 0..ch {
+                            out[[r, c, k]] = d[k];
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Allocating twin of [`ColourMatch::apply_into`].
+    #[must_use]
+    pub fn apply(&self, cam: usize, layer: &Image) -> Image {
+        let mut out = Array3::zeros(layer.dim());
+        self.apply_into(cam, layer, &mut out);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    /// A smooth colourful test texture in `[0.15, 0.85]`.
+    fn texture(h: usize, w: usize) -> Image {
+        Array3::from_shape_fn((h, w, 3), |(r, c, k)| {
+            let (x, y) = (c as f32 / w as f32, r as f32 / h as f32);
+            let v = match k {
+                0 => 0.5 + 0.3 * (6.0 * x + 1.0).sin() * (3.0 * y).cos(),
+                1 => 0.45 + 0.25 * (5.0 * y - 2.0 * x).sin(),
+                _ => 0.4 + 0.2 * (4.0 * x * y + 0.5).cos(),
+            };
+            v.clamp(0.15, 0.85)
+        })
+    }
+
+    fn mean_abs(a: &Image, b: &Image, mask: &Array2<bool>) -> f32 {
+        let mut s = 0.0f64;
+        let mut n = 0usize;
+        for ((r, c), &m) in mask.indexed_iter() {
+            if m {
+                for k in 0..3 {
+                    s += f64::from((a[[r, c, k]] - b[[r, c, k]]).abs());
+                }
+                n += 3;
+            }
+        }
+        (s / n.max(1) as f64) as f32
+    }
+
+    fn gain_offset(t: &Image, gain: [f32; 3], offset: [f32; 3]) -> Image {
+        let mut o = t.clone();
+        for ((_, _, k), v) in o.indexed_iter_mut() {
+            *v = *v * gain[k] + offset[k];
+        }
+        o
+    }
+
+    #[test]
+    fn rgb_space_recovers_gain_and_offset_exactly() {
+        let (h, w) = (48, 64);
+        let t = texture(h, w);
+        let b = gain_offset(&t, [0.8, 0.9, 1.1], [0.05, -0.02, 0.01]);
+        let valid = vec![
+            Array2::from_elem((h, w), true),
+            Array2::from_shape_fn((h, w), |(_, c)| c > 10),
+        ];
+        let cfg = ColourConfig {
+            reference: Some(0),
+            space: ColourSpace::Rgb,
+            ..ColourConfig::default()
+        };
+        let cm =
+            ColourMatch::estimate_with(&[t.clone(), b.clone()], &valid, &cfg).expect("estimate");
+        assert_eq!(cm.reference, 0);
+        assert_eq!(cm.transfers[1].via, Some(0));
+        // The map over the shared region is b → t; the gain is 1/0.8 for red.
+        assert_abs_diff_eq!(cm.transfers[1].gain[0], 1.0 / 0.8, epsilon = 1e-3);
+        let fixed = cm.apply(1, &b);
+        assert!(mean_abs(&fixed, &t, &valid[1]) < 1e-4);
+    }
+
+    #[test]
+    fn lab_space_recovers_gain_and_offset_within_tolerance() {
+        let (h, w) = (48, 64);
+        let t = texture(h, w);
+        let b = gain_offset(&t, [0.85, 0.9, 1.05], [0.03, 0.0, -0.02]);
+        let valid = vec![
+            Array2::from_elem((h, w), true),
+            Array2::from_elem((h, w), true),
+        ];
+        let before = mean_abs(&b, &t, &valid[0]);
+        let cm = ColourMatch::estimate_with(
+            &[t.clone(), b.clone()],
+            &valid,
+            &ColourConfig {
+                reference: Some(0),
+                ..ColourConfig::default()
+            },
+        )
+        .expect("estimate");
+        let after = mean_abs(&cm.apply(1, &b), &t, &valid[0]);
+        // lαβ only approximates a per-channel RGB gain: 1/100 of the value range, and ≥ 4× better.
+        assert!(after < 0.01, "before {before}, after {after}");
+        assert!(after * 4.0 < before, "before {before}, after {after}");
+        // A uniform gain is a pure shift of l in log space: recovered up to the float error.
+        let u = gain_offset(&t, [0.7; 3], [0.0; 3]);
+        let cm = ColourMatch::estimate_with(
+            &[t.clone(), u.clone()],
+            &valid,
+            &ColourConfig {
+                reference: Some(0),
+                ..ColourConfig::default()
+            },
+        )
+        .expect("estimate");
+        assert!(mean_abs(&cm.apply(1, &u), &t, &valid[0]) < 1e-3);
+    }
+
+    #[test]
+    fn reference_is_the_camera_with_most_texels_and_chains_through_overlaps() {
+        let (h, w) = (40, 60);
+        let t = texture(h, w);
+        let l1 = gain_offset(&t, [0.9; 3], [0.05; 3]);
+        let l2 = gain_offset(&t, [1.1; 3], [-0.05; 3]);
+        // Camera 0 sees columns 0..30, camera 1 columns 20..60 (the most), camera 2 only 0..15:
+        // camera 2 shares nothing with camera 1 and is matched through camera 0.
+        let valid = vec![
+            Array2::from_shape_fn((h, w), |(_, c)| c < 30),
+            Array2::from_shape_fn((h, w), |(_, c)| c >= 20),
+            Array2::from_shape_fn((h, w), |(_, c)| c < 15),
+        ];
+        let layers = [t.clone(), l1.clone(), l2.clone()];
+        let cfg = ColourConfig {
+            space: ColourSpace::Rgb,
+            ..ColourConfig::default()
+        };
+        let cm = ColourMatch::estimate_with(&layers, &valid, &cfg).expect("estimate");
+        assert_eq!(cm.reference, 1);
+        assert_eq!(cm.transfers[0].via, Some(1));
+        assert_eq!(cm.transfers[2].via, Some(0));
+        assert!(cm.transfers.iter().all(|t| t.matched));
+        // Everything maps to camera 1's colours.
+        let m0 = cm.apply(0, &t);
+        let m2 = cm.apply(2, &l2);
+        let all = Array2::from_elem((h, w), true);
+        assert!(mean_abs(&m0, &l1, &all) < 1e-3);
+        assert!(mean_abs(&m2, &l1, &all) < 1e-3);
+    }
+
+    #[test]
+    fn a_camera_without_overlap_keeps_the_identity() {
+        let (h, w) = (20, 20);
+        let t = texture(h, w);
+        let valid = vec![
+            Array2::from_shape_fn((h, w), |(_, c)| c < 10),
+            Array2::from_shape_fn((h, w), |(_, c)| c >= 10),
+        ];
+        let cm = ColourMatch::estimate(&[t.clone(), t.clone()], &valid).expect("estimate");
+        let other = 1 - cm.reference;
+        assert!(!cm.transfers[other].matched);
+        let out = cm.apply(other, &t);
+        assert!(mean_abs(&out, &t, &Array2::from_elem((h, w), true)) < 1e-4);
+    }
+
+    #[test]
+    fn bad_inputs_give_typed_errors() {
+        let t = texture(8, 8);
+        let m = Array2::from_elem((8, 8), true);
+        assert!(matches!(
+            ColourMatch::estimate(std::slice::from_ref(&t), &[m.clone(), m.clone()]),
+            Err(TexError::LayerCount {
+                layers: 1,
+                masks: 2
+            })
+        ));
+        assert!(matches!(
+            ColourMatch::estimate(&[t.clone(), texture(8, 9)], &[m.clone(), m.clone()]),
+            Err(TexError::LayerShape { .. })
+        ));
+        assert!(matches!(
+            ColourMatch::estimate(std::slice::from_ref(&t), &[Array2::from_elem((8, 7), true)]),
+            Err(TexError::MaskShape { camera: 0, .. })
+        ));
+        assert!(matches!(
+            ColourMatch::estimate(
+                &[Array3::zeros((0, 0, 3))],
+                &[Array2::from_elem((0, 0), true)]
+            ),
+            Err(TexError::InvalidParameter { .. })
+        ));
+        assert!(matches!(
+            ColourMatch::estimate(&[], &[]),
+            Err(TexError::InvalidParameter { .. })
+        ));
+        let cfg = ColourConfig {
+            reference: Some(3),
+            ..ColourConfig::default()
+        };
+        assert!(matches!(
+            ColourMatch::estimate_with(&[t], &[m], &cfg),
+            Err(TexError::InvalidParameter {
+                name: "reference",
+                ..
+            })
+        ));
+    }
+}

@@ -1,0 +1,294 @@
+//! Hole filling: a smooth fill for texels that no camera sees (paper §4.3).
+//!
+//! When a still texture (`still_texture.png`) exists, it is the fill. Without one,
+//! [`smooth_fill`] interpolates the seen texels into the holes by **push-pull** (Gortler et al.
+//! 1996, the lumigraph's hole filling):
+//!
+//! - *push*: a pyramid of weighted 2×2 box averages; level `k+1` holds
+//!   `v = Σ w v / Σ w` and `w = min(1, Σ w)` over the four children (`w = 1` for a seen texel,
+//!   `0` for a hole), down to 1×1;
+//! - *pull*: from the coarsest level up, every texel takes
+//!   `v ← w v + (1 − w) · up(v_coarser)`, with `up` the bilinear upsampling; at the finest
+//!   level seen texels (`w = 1`) keep their values exactly.
+//!
+//! The result is continuous with the seen texels at a hole's border and smooth inside it. The
+//! Poisson step ([`crate::poisson`]) then uses the fill as the anchor of the holes and its
+//! gradients as their guidance, so whatever jump is left between the fill and the mosaic is
+//! concealed like a camera seam.
+
+use facecore::Image;
+use ndarray::{Array2, Array3};
+
+use crate::error::{Result, TexError};
+use crate::poisson::NO_CAMERA;
+
+/// The mask of texels seen by their label's camera (`labels` row-major, [`NO_CAMERA`] for
+/// none): `valid[labels[p]][p]`.
+///
+/// # Errors
+/// [`TexError::LabelsLength`] when `labels` is not one per texel of the masks,
+/// [`TexError::LabelOutOfRange`] for a label without a mask, [`TexError::MaskShape`] when the
+/// masks differ in shape, [`TexError::InvalidParameter`] for no masks.
+pub fn seen_mask(valid: &[Array2<bool>], labels: &[u16]) -> Result<Array2<bool>> {
+    let Some(first) = valid.first() else {
+        return Err(TexError::InvalidParameter {
+            name: "valid",
+            message: "no validity masks given: give one per camera".into(),
+        });
+    };
+    let (h, w) = first.dim();
+    if let Some((camera, m)) = valid.iter().enumerate().find(|(_, m)| m.dim() != (h, w)) {
+        return Err(TexError::MaskShape {
+            camera,
+            expected: [h, w],
+            found: [m.dim().0, m.dim().1],
+        });
+    }
+    if labels.len() != h * w {
+        return Err(TexError::LabelsLength {
+            expected: h * w,
+            found: labels.len(),
+        });
+    }
+    let mut out = Array2::from_elem((h, w), false);
+    for (t, &l) in labels.iter().enumerate() {
+        if l == NO_CAMERA {
+            continue;
+        }
+        let Some(m) = valid.get(l as usize) else {
+            return Err(TexError::LabelOutOfRange {
+                texel: t,
+                label: l,
+                cameras: valid.len(),
+            });
+        };
+        out[[t / w, t % w]] = m[[t / w, t % w]];
+    }
+    Ok(out)
+}
+
+/// One level of the pyramid: premultiplied-free values and weights.
+struct Level {
+    h: usize,
+    w: usize,
+    v: Vec<f32>,
+    wt: Vec<f32>,
+}
+
+/// Bilinear sample of a level at continuous coordinates (centres at integers), clamped.
+fn sample(l: &Level, ch: usize, x: f32, y: f32, out: &mut [f32]) {
+    let x = x.clamp(0.0, (l.w - 1) as f32);
+    let y = y.clamp(0.0, (l.h - 1) as f32);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(l.w - 1), (y0 + 1).min(l.h - 1));
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    for k in 0..ch {
+        let at = |r: usize, c: usize| l.v[(r * l.w + c) * ch + k];
+        let top = at(y0, x0) + (at(y0, x1) - at(y0, x0)) * fx;
+        let bot = at(y1, x0) + (at(y1, x1) - at(y1, x0)) * fx;
+        out[k] = top + (bot - top) * fy;
+    }
+}
+
+/// Push-pull fill of the texels where `seen` is false (see the module docs) into `out`
+/// (resized if needed). Seen texels are copied unchanged. With no seen texel at all, the
+/// result is zero.
+///
+/// # Errors
+/// [`TexError::MaskShape`] when `seen` is not the image's size, [`TexError::InvalidParameter`]
+/// for an empty image.
+pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> Result<()> {
+    let (h, w, ch) = image.dim();
+    if h == 0 || w == 0 || ch == 0 {
+        return Err(TexError::InvalidParameter {
+            name: "texture size",
+            message: format!("the image is {h}×{w}×{ch}: every dimension must be positive"),
+        });
+    }
+    if seen.dim() != (h, w) {
+        return Err(TexError::MaskShape {
+            camera: 0,
+            expected: [h, w],
+            found: [seen.dim().0, seen.dim().1],
+        });
+    }
+    let mut levels = vec![Level {
+        h,
+        w,
+        v: image
+            .indexed_iter()
+            .map(|((r, c, _), &v)| if seen[[r, c]] { v } else { 0.0 })
+            .collect(),
+        wt: seen.iter().map(|&s| if s { 1.0 } else { 0.0 }).collect(),
+    }];
+    // Push.
+    while levels.last().is_some_and(|l| l.h > 1 || l.w > 1) {
+        let Some(f) = levels.last() else { break };
+        let (nh, nw) = (f.h.div_ceil(2), f.w.div_ceil(2));
+        let mut v = vec![0.0f32; nh * nw * ch];
+        let mut wt = vec![0.0f32; nh * nw];
+        for r in 0..nh {
+            for c in 0..nw {
+                let q = r * nw + c;
+                let mut sw = 0.0f32;
+                for (rr, cc) in [
+                    (2 * r, 2 * c),
+                    (2 * r, 2 * c + 1),
+                    (2 * r + 1, 2 * c),
+                    (2 * r + 1, 2 * c + 1),
+                ] {
+                    if rr >= f.h || cc >= f.w {
+                        continue;
+                    }
+                    let p = rr * f.w + cc;
+                    let pw = f.wt[p];
+                    if pw > 0.0 {
+                        sw += pw;
+                        for k in 0..ch {
+                            v[q * ch + k] += pw * f.v[p * ch + k];
+                        }
+                    }
+                }
+                if sw > 0.0 {
+                    for k in 0..ch {
+                        v[q * ch + k] /= sw;
+                    }
+                }
+                wt[q] = sw.min(1.0);
+            }
+        }
+        levels.push(Level {
+            h: nh,
+            w: nw,
+            v,
+            wt,
+        });
+    }
+    // Pull.
+    let mut tmp = vec![0.0f32; ch];
+    for k in (0..levels.len() - 1).rev() {
+        let (fine, coarse) = levels.split_at_mut(k + 1);
+        let (f, c) = (&mut fine[k], &coarse[0]);
+        for r in 0..f.h {
+            for col in 0..f.w {
+                let p = r * f.w + col;
+                let pw = f.wt[p];
+                if pw >= 1.0 {
+                    continue;
+                }
+                // Centre of fine texel (r, col) in the coarse level's coordinates.
+                let (x, y) = ((col as f32 + 0.5) / 2.0 - 0.5, (r as f32 + 0.5) / 2.0 - 0.5);
+                sample(c, ch, x, y, &mut tmp);
+                for kk in 0..ch {
+                    let i = p * ch + kk;
+                    f.v[i] = pw * f.v[i] + (1.0 - pw) * tmp[kk];
+                }
+                f.wt[p] = 1.0;
+            }
+        }
+    }
+    if out.dim() != (h, w, ch) {
+        *out = Array3::zeros((h, w, ch));
+    }
+    for (o, (&v, ((r, c, _), &orig))) in out
+        .iter_mut()
+        .zip(levels[0].v.iter().zip(image.indexed_iter()))
+    {
+        *o = if seen[[r, c]] { orig } else { v };
+    }
+    Ok(())
+}
+
+/// Allocating twin of [`smooth_fill_into`].
+///
+/// # Errors
+/// As [`smooth_fill_into`].
+pub fn smooth_fill(image: &Image, seen: &Array2<bool>) -> Result<Image> {
+    let mut out = Array3::zeros(image.dim());
+    smooth_fill_into(image, seen, &mut out)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    #[test]
+    fn seen_texels_are_kept_and_a_linear_ramp_is_filled_smoothly() {
+        let (h, w) = (40, 48);
+        let img = Array3::from_shape_fn((h, w, 2), |(r, c, k)| {
+            0.2 + 0.01 * c as f32 + 0.005 * r as f32 + 0.1 * k as f32
+        });
+        // A round hole in the middle.
+        let seen = Array2::from_shape_fn((h, w), |(r, c)| {
+            (r as f32 - 20.0).powi(2) + (c as f32 - 24.0).powi(2) > 64.0
+        });
+        let out = smooth_fill(&img, &seen).expect("fill");
+        for ((r, c, k), &v) in out.indexed_iter() {
+            if seen[[r, c]] {
+                assert_abs_diff_eq!(v, img[[r, c, k]]);
+            } else {
+                // Push-pull of a ramp stays within the ramp's range around the hole.
+                assert!(
+                    v > 0.2 + 0.1 * k as f32
+                        && v < 0.2 + 0.01 * 48.0 + 0.005 * 40.0 + 0.1 * k as f32
+                );
+            }
+        }
+        // Continuity at the hole border: no jump larger than a few ramp steps.
+        let mut worst = 0.0f32;
+        for r in 0..h {
+            for c in 0..w - 1 {
+                if seen[[r, c]] != seen[[r, c + 1]] {
+                    worst = worst.max((out[[r, c, 0]] - out[[r, c + 1, 0]]).abs());
+                }
+            }
+        }
+        assert!(worst < 0.05, "jump at the hole border {worst}");
+    }
+
+    #[test]
+    fn nothing_seen_gives_zero_and_bad_shapes_are_errors() {
+        let img = Array3::from_elem((4, 5, 3), 0.5f32);
+        let out = smooth_fill(&img, &Array2::from_elem((4, 5), false)).expect("fill");
+        assert!(out.iter().all(|&v| v.abs() < 1e-6));
+        assert!(matches!(
+            smooth_fill(&img, &Array2::from_elem((5, 4), true)),
+            Err(TexError::MaskShape { .. })
+        ));
+        assert!(matches!(
+            smooth_fill(&Array3::zeros((0, 0, 3)), &Array2::from_elem((0, 0), true)),
+            Err(TexError::InvalidParameter { .. })
+        ));
+    }
+
+    #[test]
+    fn seen_mask_follows_labels() {
+        let valid = vec![
+            Array2::from_shape_fn((2, 3), |(_, c)| c != 1),
+            Array2::from_elem((2, 3), true),
+        ];
+        let labels = [0, 0, 1, NO_CAMERA, 1, 0];
+        let m = seen_mask(&valid, &labels).expect("mask");
+        assert_eq!(
+            m.iter().copied().collect::<Vec<_>>(),
+            vec![true, false, true, false, true, true]
+        );
+        assert!(matches!(
+            seen_mask(&valid, &[0, 2, 0, 0, 0, 0]),
+            Err(TexError::LabelOutOfRange {
+                texel: 1,
+                label: 2,
+                ..
+            })
+        ));
+        assert!(matches!(
+            seen_mask(&valid, &[0, 0]),
+            Err(TexError::LabelsLength {
+                expected: 6,
+                found: 2
+            })
+        ));
+    }
+}
