@@ -1,2 +1,163 @@
-//! Writes a synthetic capture dataset (under construction).
-fn main() {}
+//! Writes a synthetic capture dataset: the folder a user would bring from their own rig.
+//!
+//! ```text
+//! cargo run --release --example synthetic_capture -- --out DIR [--frames N] [--width W --height H]
+//!     [--seed S] [--noise SIGMA] [--texture-size T] [--camera-gains] [--unmodelled]
+//! ```
+//!
+//! The folder holds `mesh.obj`, `jaw.obj` (the jaw blendshape target), `rig.json` (OpenCV
+//! convention), `clips.txt`, `frames/<camera>/<frame:06>.png`, `fiducials.json` (the landmark
+//! vertices' projections at frame 0), `groundtruth.json` (the true pose of every frame),
+//! `still_texture.png` (the neutral, evenly lit texture) and `contact_sheet.png` (every camera at
+//! the middle frame of every clip).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use facecore::dataset::{DatasetWriter, FiducialPoint, Keyframe};
+use facecore::image::{BitDepth, Image, save_png};
+use facecore::pose::PoseFile;
+use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+use ndarray::Array3;
+
+struct Args {
+    out: PathBuf,
+    config: SyntheticConfig,
+}
+
+const USAGE: &str = "usage: synthetic_capture --out DIR [--frames N] [--width W --height H] \
+[--seed S] [--noise SIGMA] [--texture-size T] [--camera-gains] [--unmodelled]";
+
+fn parse_args() -> Result<Args, String> {
+    let mut out = None;
+    let mut config = SyntheticConfig::default();
+    let mut frames = None;
+    let mut it = std::env::args().skip(1);
+    while let Some(a) = it.next() {
+        let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
+        match a.as_str() {
+            "--out" => out = Some(PathBuf::from(value("--out")?)),
+            "--frames" => frames = Some(parse(&value("--frames")?, "--frames")?),
+            "--width" => config.image_width = parse(&value("--width")?, "--width")?,
+            "--height" => config.image_height = parse(&value("--height")?, "--height")?,
+            "--seed" => config.seed = parse(&value("--seed")?, "--seed")?,
+            "--noise" => config.noise_sigma = parse(&value("--noise")?, "--noise")?,
+            "--texture-size" => {
+                config.texture_size = parse(&value("--texture-size")?, "--texture-size")?;
+            }
+            "--camera-gains" => config.camera_gains = true,
+            "--unmodelled" => config.unmodelled_deformation = true,
+            "-h" | "--help" => return Err(USAGE.into()),
+            other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
+        }
+    }
+    if let Some(n) = frames {
+        config = config.with_total_frames(n);
+    }
+    let out = out.ok_or_else(|| format!("--out DIR is required\n{USAGE}"))?;
+    Ok(Args { out, config })
+}
+
+fn parse<T: std::str::FromStr>(s: &str, name: &str) -> Result<T, String> {
+    s.parse()
+        .map_err(|_| format!("{name}: '{s}' is not a valid value"))
+}
+
+/// Every camera (columns) at the middle frame of every clip (rows), each view scaled to at most
+/// `cell_width` pixels wide, on a dark grid.
+fn contact_sheet(actor: &SyntheticActor, cell_width: usize) -> Image {
+    let cams = actor.rig.cameras.len();
+    let (w, h) = (actor.config.image_width, actor.config.image_height);
+    let step = w.div_ceil(cell_width).max(1);
+    let (cw, ch) = (w / step, h / step);
+    let gap = 4;
+    let rows = actor.clips.len();
+    let mut sheet =
+        Array3::<f32>::from_elem((rows * (ch + gap) + gap, cams * (cw + gap) + gap, 3), 0.03);
+    for (ri, clip) in actor.clips.iter().enumerate() {
+        let views = actor.render((clip.first + clip.last) / 2);
+        for (ci, img) in views.iter().enumerate() {
+            let (y0, x0) = (gap + ri * (ch + gap), gap + ci * (cw + gap));
+            for r in 0..ch {
+                for c in 0..cw {
+                    for k in 0..3 {
+                        let mut acc = 0.0;
+                        for dr in 0..step {
+                            for dc in 0..step {
+                                acc += img[[r * step + dr, c * step + dc, k]];
+                            }
+                        }
+                        sheet[[y0 + r, x0 + c, k]] = acc / (step * step) as f32;
+                    }
+                }
+            }
+        }
+    }
+    sheet
+}
+
+fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    let actor = SyntheticActor::new(args.config)?;
+    let writer = DatasetWriter::create(&args.out, &actor.mesh, &actor.rig, &actor.clips)?;
+
+    let points = actor
+        .fiducials(0)
+        .into_iter()
+        .filter(|f| f.visible)
+        .map(|f| FiducialPoint {
+            camera: actor.rig.cameras[f.camera.0].name.clone(),
+            vertex: f.vertex,
+            uv: [f.uv.x, f.uv.y],
+        })
+        .collect();
+    writer.write_fiducials(&[Keyframe { frame: 0, points }])?;
+
+    let n = actor.num_frames();
+    let poses: Vec<_> = (0..n).map(|f| actor.pose(f)).collect();
+    writer.write_ground_truth(&PoseFile::from_poses(poses.iter().enumerate()))?;
+    writer.write_still_texture(&actor.still_texture(actor.config.texture_size))?;
+
+    let bar = ProgressBar::new(n as u64);
+    bar.set_style(ProgressStyle::with_template(
+        "{msg:>10} [{elapsed_precise}] {wide_bar} {pos}/{len} frames ({per_sec}, eta {eta})",
+    )?);
+    bar.set_message("rendering");
+    for f in 0..n {
+        writer.write_frame(f, &actor.render(f), BitDepth::Eight)?;
+        bar.inc(1);
+    }
+    bar.finish_with_message("done");
+
+    save_png(
+        args.out.join("contact_sheet.png"),
+        &contact_sheet(&actor, 320),
+        BitDepth::Eight,
+    )?;
+    println!(
+        "wrote {} frames × {} cameras ({}×{}) and ground truth to {}",
+        n,
+        actor.rig.cameras.len(),
+        actor.config.image_width,
+        actor.config.image_height,
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = match parse_args() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("synthetic_capture: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
