@@ -163,7 +163,7 @@ pub fn data_costs_into(vis: &Visibility, out: &mut Vec<f32>) {
     for t in 0..vis.num_triangles {
         let row = t * nc..(t + 1) * nc;
         let total: f64 = vis.area[row.clone()].iter().sum();
-        if !(total > 0.0) {
+        if total.is_nan() || total <= 0.0 {
             continue;
         }
         for c in 0..nc {
@@ -438,7 +438,11 @@ impl Labeller {
                 };
                 for c in 0..nc {
                     let d = fc.data[t * nc + c];
-                    let mut u = if d.is_finite() { f64::from(d) } else { f64::INFINITY };
+                    let mut u = if d.is_finite() {
+                        f64::from(d)
+                    } else {
+                        f64::INFINITY
+                    };
                     if prev.is_some_and(|p| p as usize != c) {
                         u += eta;
                     }
@@ -572,12 +576,20 @@ impl Labeller {
                 }
             }
             report.temporal += self.cfg.eta * changed as f64;
-            let frac = if both > 0 { changed as f64 / both as f64 } else { 0.0 };
+            let frac = if both > 0 {
+                changed as f64 / both as f64
+            } else {
+                0.0
+            };
             flicker_sum += frac;
             report.label_flicker_max = report.label_flicker_max.max(frac);
             pairs += 1;
         }
-        report.label_flicker = if pairs > 0 { flicker_sum / pairs as f64 } else { 0.0 };
+        report.label_flicker = if pairs > 0 {
+            flicker_sum / pairs as f64
+        } else {
+            0.0
+        };
         report.energy = report.unary + report.seam + report.temporal;
         Ok(ClipLabels { labels, report })
     }

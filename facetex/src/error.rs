@@ -15,6 +15,46 @@ pub enum TexError {
         /// What is wrong and how to fix it.
         message: String,
     },
+    /// The number of images of a frame differs from the number of cameras.
+    #[error("{found} images given for a rig of {expected} cameras: give one image per camera, in rig order")]
+    ImageCount {
+        /// Number of cameras.
+        expected: usize,
+        /// Number of images given.
+        found: usize,
+    },
+    /// A camera image does not have 3 colour channels.
+    #[error("the image of camera '{camera}' has {found} channels: give 3-channel (RGB) images")]
+    ImageChannels {
+        /// The camera's name.
+        camera: String,
+        /// Number of channels found.
+        found: usize,
+    },
+    /// A texture size of zero.
+    #[error("texture size {width}×{height}: width and height must be positive")]
+    TextureSize {
+        /// Requested width.
+        width: usize,
+        /// Requested height.
+        height: usize,
+    },
+    /// The number of poses differs from the number of frames.
+    #[error("{found} poses given for {expected} frames: give one pose per frame")]
+    PoseCount {
+        /// Number of frames.
+        expected: usize,
+        /// Number of poses given.
+        found: usize,
+    },
+    /// No camera sees any triangle at a frame's pose (e.g. the head is behind every camera).
+    #[error(
+        "frame {frame}: no camera sees any triangle of the mesh at this pose (is the head behind the cameras, or the pose in another unit or convention?)"
+    )]
+    HeadNotVisible {
+        /// The frame (index within the clip).
+        frame: usize,
+    },
     /// The per-camera inputs of a texture stage disagree in number.
     #[error("{layers} texture layers but {masks} validity masks: give one layer and one mask per camera")]
     LayerCount {
@@ -79,6 +119,14 @@ pub enum TexError {
         unknowns: usize,
         /// What the factoriser reported (its error type is kept out of our public API).
         message: String,
+    },
+    /// A triangle's label names a camera that does not see it at the frame's pose.
+    #[error("triangle {triangle} is labelled with camera {label}, which does not see it at this pose: label it with a camera that sees it (or u16::MAX)")]
+    InfeasibleTriangleLabel {
+        /// The triangle.
+        triangle: usize,
+        /// The infeasible label.
+        label: u16,
     },
     /// Reading a file or stream failed.
     #[error("I/O error: {0}")]

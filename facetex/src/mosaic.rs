@@ -138,7 +138,12 @@ fn layout_error() -> TexError {
 
 /// The surface point of texel index `i` at the pose whose world vertices are `world`.
 #[inline]
-fn texel_point(mesh: &TriMesh, map: &TexelMap, world: &[Point3<f64>], i: usize) -> Option<(usize, Point3<f64>)> {
+fn texel_point(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    world: &[Point3<f64>],
+    i: usize,
+) -> Option<(usize, Point3<f64>)> {
     let t = map.tri[i];
     if t == NO_TRIANGLE {
         return None;
@@ -191,10 +196,16 @@ fn check_geometry(mesh: &TriMesh, map: &TexelMap, world: &[Point3<f64>]) -> Resu
             ),
         });
     }
-    if map.tri.iter().any(|&t| t != NO_TRIANGLE && t as usize >= mesh.num_triangles()) {
+    if map
+        .tri
+        .iter()
+        .any(|&t| t != NO_TRIANGLE && t as usize >= mesh.num_triangles())
+    {
         return Err(TexError::InvalidParameter {
             name: "map",
-            message: "the texel map names triangles the mesh does not have: build it from this mesh".into(),
+            message:
+                "the texel map names triangles the mesh does not have: build it from this mesh"
+                    .into(),
         });
     }
     Ok(())
@@ -333,7 +344,10 @@ pub fn mosaic_from_layers_into(layers: &[Image], labels: &[u16], out: &mut Image
             message: format!("{} labels for {}×{} texels", labels.len(), w, h),
         });
     }
-    if let Some(&bad) = labels.iter().find(|&&l| l != NO_LABEL && l as usize >= layers.len()) {
+    if let Some(&bad) = labels
+        .iter()
+        .find(|&&l| l != NO_LABEL && l as usize >= layers.len())
+    {
         return Err(TexError::InvalidParameter {
             name: "labels",
             message: format!("label {bad} names no layer ({} layers)", layers.len()),
@@ -344,7 +358,11 @@ pub fn mosaic_from_layers_into(layers: &[Image], labels: &[u16], out: &mut Image
         return Err(layout_error());
     };
     let pixels: Vec<Pixels<'_>> = layers.iter().map(Pixels::new).collect();
-    for (i, (&l, o)) in labels.iter().zip(dst.chunks_exact_mut(CHANNELS)).enumerate() {
+    for (i, (&l, o)) in labels
+        .iter()
+        .zip(dst.chunks_exact_mut(CHANNELS))
+        .enumerate()
+    {
         if l == NO_LABEL {
             o.fill(0.0);
         } else {
@@ -380,7 +398,10 @@ pub fn sample_mosaic_into(
             message: format!("{} labels for {}×{} texels", labels.len(), w, h),
         });
     }
-    if let Some(&bad) = labels.iter().find(|&&l| l != NO_LABEL && l as usize >= rig.len()) {
+    if let Some(&bad) = labels
+        .iter()
+        .find(|&&l| l != NO_LABEL && l as usize >= rig.len())
+    {
         return Err(TexError::InvalidParameter {
             name: "labels",
             message: format!("label {bad} names no camera ({} cameras)", rig.len()),
@@ -440,14 +461,36 @@ mod tests {
             Point2::new(1.0, 1.0),
             Point2::new(0.0, 1.0),
         ];
-        TriMesh::new(p, uv, vec![[0, 1, 2], [0, 2, 3]], vec![[0, 1, 2], [0, 2, 3]]).expect("mesh")
+        TriMesh::new(
+            p,
+            uv,
+            vec![[0, 1, 2], [0, 2, 3]],
+            vec![[0, 1, 2], [0, 2, 3]],
+        )
+        .expect("mesh")
     }
 
     fn rig() -> Rig {
-        let a = Camera::look_at("a", 120, 100, Point3::new(0.3, 0.2, 4.0), Point3::origin(), Vector3::y(), 0.9)
-            .expect("cam");
-        let b = Camera::look_at("b", 100, 90, Point3::new(-0.5, 0.0, 3.5), Point3::origin(), Vector3::y(), 0.9)
-            .expect("cam");
+        let a = Camera::look_at(
+            "a",
+            120,
+            100,
+            Point3::new(0.3, 0.2, 4.0),
+            Point3::origin(),
+            Vector3::y(),
+            0.9,
+        )
+        .expect("cam");
+        let b = Camera::look_at(
+            "b",
+            100,
+            90,
+            Point3::new(-0.5, 0.0, 3.5),
+            Point3::origin(),
+            Vector3::y(),
+            0.9,
+        )
+        .expect("cam");
         Rig::new(vec![a, b]).expect("rig")
     }
 
@@ -469,13 +512,23 @@ mod tests {
         let rig = rig();
         let map = TexelMap::new(&mesh, 32, 32).expect("map");
         let pose = Pose::identity(0);
-        let vis = compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let vis =
+            compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
         let (mut d, mut world) = (Vec::new(), Vec::new());
         posed_vertices_into(&mesh, &pose, &mut d, &mut world);
         let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
         let (mut layers, mut valid) = (Vec::new(), Vec::new());
-        sample_layers_into(&mesh, &map, &rig, &world, &vis, &images, &mut layers, &mut valid)
-            .expect("layers");
+        sample_layers_into(
+            &mesh,
+            &map,
+            &rig,
+            &world,
+            &vis,
+            &images,
+            &mut layers,
+            &mut valid,
+        )
+        .expect("layers");
         let mut checked = 0;
         for c in 0..2 {
             for r in 0..32 {
@@ -490,7 +543,11 @@ mod tests {
                     let (_, p) = texel_point(&mesh, &map, &world, i).expect("in chart");
                     for k in 0..3 {
                         let want = 0.5 + 0.2 * p.x + 0.1 * p.y * (k as f64 + 1.0);
-                        assert_relative_eq!(f64::from(layers[c][[r, col, k]]), want, epsilon = 2e-4);
+                        assert_relative_eq!(
+                            f64::from(layers[c][[r, col, k]]),
+                            want,
+                            epsilon = 2e-4
+                        );
                     }
                     checked += 1;
                 }
@@ -502,7 +559,8 @@ mod tests {
         let mut labels = Vec::new();
         texel_labels_into(&map, &tri_labels, &mut labels);
         let (mut m, mut mv) = (Image::zeros((1, 1, 3)), Array2::from_elem((1, 1), false));
-        sample_mosaic_into(&mesh, &map, &rig, &world, &images, &labels, &mut m, &mut mv).expect("mosaic");
+        sample_mosaic_into(&mesh, &map, &rig, &world, &images, &labels, &mut m, &mut mv)
+            .expect("mosaic");
         let mut from_layers = Image::zeros((1, 1, 3));
         mosaic_from_layers_into(&layers, &labels, &mut from_layers).expect("mosaic");
         assert_eq!(m, from_layers);
@@ -514,14 +572,25 @@ mod tests {
         let mesh = quad();
         let rig = rig();
         let map = TexelMap::new(&mesh, 40, 24).expect("map");
-        let pose = Pose::from_axis_angle(Vector3::new(0.1, -0.2, 0.05), Vector3::new(0.05, 0.0, 0.1), vec![]);
-        let vis = compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let pose = Pose::from_axis_angle(
+            Vector3::new(0.1, -0.2, 0.05),
+            Vector3::new(0.05, 0.0, 0.1),
+            vec![],
+        );
+        let vis =
+            compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
         let (mut d, mut world) = (Vec::new(), Vec::new());
         posed_vertices_into(&mesh, &pose, &mut d, &mut world);
         let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
         let (mut l1, mut v1, mut l2, mut v2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        sample_layers_impl(&mesh, &map, &rig, &world, &vis, &images, &mut l1, &mut v1, true).expect("parallel");
-        sample_layers_impl(&mesh, &map, &rig, &world, &vis, &images, &mut l2, &mut v2, false).expect("serial");
+        sample_layers_impl(
+            &mesh, &map, &rig, &world, &vis, &images, &mut l1, &mut v1, true,
+        )
+        .expect("parallel");
+        sample_layers_impl(
+            &mesh, &map, &rig, &world, &vis, &images, &mut l2, &mut v2, false,
+        )
+        .expect("serial");
         assert_eq!(l1, l2);
         assert_eq!(v1, v2);
         assert!(v1[0].iter().filter(|&&v| v).count() > 500);
@@ -533,22 +602,53 @@ mod tests {
         let rig = rig();
         let map = TexelMap::new(&mesh, 8, 8).expect("map");
         let pose = Pose::identity(0);
-        let vis = compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let vis =
+            compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
         let world = mesh.positions.clone();
         let (mut layers, mut valid) = (Vec::new(), Vec::new());
         let one = vec![Image::zeros((100, 120, 3))];
         assert!(matches!(
-            sample_layers_into(&mesh, &map, &rig, &world, &vis, &one, &mut layers, &mut valid),
-            Err(TexError::ImageCount { expected: 2, found: 1 })
+            sample_layers_into(
+                &mesh,
+                &map,
+                &rig,
+                &world,
+                &vis,
+                &one,
+                &mut layers,
+                &mut valid
+            ),
+            Err(TexError::ImageCount {
+                expected: 2,
+                found: 1
+            })
         ));
         let wrong = vec![Image::zeros((100, 120, 3)), Image::zeros((10, 10, 3))];
         assert!(matches!(
-            sample_layers_into(&mesh, &map, &rig, &world, &vis, &wrong, &mut layers, &mut valid),
+            sample_layers_into(
+                &mesh,
+                &map,
+                &rig,
+                &world,
+                &vis,
+                &wrong,
+                &mut layers,
+                &mut valid
+            ),
             Err(TexError::Core(facecore::CoreError::ImageSize { .. }))
         ));
         let grey = vec![Image::zeros((100, 120, 1)), Image::zeros((90, 100, 1))];
         assert!(matches!(
-            sample_layers_into(&mesh, &map, &rig, &world, &vis, &grey, &mut layers, &mut valid),
+            sample_layers_into(
+                &mesh,
+                &map,
+                &rig,
+                &world,
+                &vis,
+                &grey,
+                &mut layers,
+                &mut valid
+            ),
             Err(TexError::ImageChannels { .. })
         ));
     }

@@ -194,9 +194,7 @@ pub fn compute_visibility_into(
     let nc = rig.len();
     let nt = mesh.num_triangles();
     posed_vertices_into(mesh, pose, &mut buffers.deformed, &mut buffers.world);
-    buffers
-        .rasters
-        .resize_with(nc, || RasterBuffer::new(1, 1));
+    buffers.rasters.resize_with(nc, || RasterBuffer::new(1, 1));
     rasterize_views(
         &rig.cameras,
         &buffers.world,
@@ -210,7 +208,8 @@ pub fn compute_visibility_into(
     out.area.clear();
     out.area.resize(nt * nc, 0.0);
     let world = &buffers.world;
-    let needed = (cfg.min_visible_fraction * SAMPLE_BARYCENTRICS.len() as f64 - 1e-9).ceil() as usize;
+    let needed =
+        (cfg.min_visible_fraction * SAMPLE_BARYCENTRICS.len() as f64 - 1e-9).ceil() as usize;
     for (c, (cam, buf)) in rig.cameras.iter().zip(&buffers.rasters).enumerate() {
         let (w, h) = (cam.width as f64, cam.height as f64);
         for (t, tri) in mesh.triangles.iter().enumerate() {
@@ -241,7 +240,7 @@ pub fn compute_visibility_into(
             // Twice the signed area with y down: front faces are negative (see facecore::raster).
             let area2 = (px[1].0 - px[0].0) * (px[2].1 - px[0].1)
                 - (px[1].1 - px[0].1) * (px[2].0 - px[0].0);
-            if !(area2 < 0.0) {
+            if area2.is_nan() || area2 >= 0.0 {
                 continue;
             }
             let mut passed = 0usize;
@@ -335,8 +334,13 @@ mod tests {
             cam("back", Point3::new(0.0, 0.0, -4.0)),
         ])
         .expect("rig");
-        let v = compute_visibility(&mesh, &rig, &Pose::identity(0), &VisibilityConfig::default())
-            .expect("visibility");
+        let v = compute_visibility(
+            &mesh,
+            &rig,
+            &Pose::identity(0),
+            &VisibilityConfig::default(),
+        )
+        .expect("visibility");
         // The small quad is in front: visible. The big quad's first triangle has its sample
         // (0.45, 0.1, 0.45) at (0.1, −0.1), behind the small quad: partly hidden, rejected.
         assert!(v.is_visible(2, 0) && v.is_visible(3, 0));
@@ -363,7 +367,11 @@ mod tests {
             Point3::new(1.0, 1.0, 0.5),
             Point3::new(-1.0, 1.0, 0.5),
         ];
-        let uv = vec![Point2::new(0.0, 0.0), Point2::new(1.0, 0.0), Point2::new(1.0, 1.0)];
+        let uv = vec![
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(1.0, 1.0),
+        ];
         let mesh = TriMesh::new(
             p,
             uv,
@@ -372,8 +380,13 @@ mod tests {
         )
         .expect("mesh");
         let rig = Rig::new(vec![cam("front", Point3::new(0.0, 0.0, 4.0))]).expect("rig");
-        let v = compute_visibility(&mesh, &rig, &Pose::identity(0), &VisibilityConfig::default())
-            .expect("visibility");
+        let v = compute_visibility(
+            &mesh,
+            &rig,
+            &Pose::identity(0),
+            &VisibilityConfig::default(),
+        )
+        .expect("visibility");
         assert!(!v.is_visible(0, 0), "hidden behind the occluder");
         assert!(v.is_visible(1, 0) && v.is_visible(2, 0));
         assert_eq!(v.num_seen(), 2);

@@ -1,0 +1,519 @@
+//! The per-clip texture builder: labelling, layers, colour matching, mosaic, Poisson and fill.
+//!
+//! [`TextureBuilder::new`] builds what depends only on the mesh, the rig and the texture size
+//! once: the UV texel map and the factorised Poisson seam system ([`crate::poisson`]).
+//! [`TextureBuilder::build_clip`] then turns a clip's multi-view frames and poses into texture
+//! frames in two streaming passes (no more than one frame's images in memory at a time):
+//!
+//! 1. **labelling** (eq. 15–20, [`crate::energy`]): every frame's images are read once to
+//!    compute its data and seam costs; the clip is labelled in windows by alpha-expansion;
+//! 2. **texturing**, per frame: the images are read again, every camera is resampled into
+//!    texture space ([`crate::mosaic::sample_layers_into`]), the layers are colour matched to a
+//!    reference camera ([`crate::colour`], estimated on the clip's first frame and reused, so
+//!    the correction does not flicker; per frame with
+//!    [`TextureConfig::colour_per_frame`]), the mosaic takes every texel from its triangle's
+//!    camera, texels seen by no camera take the still texture or a smooth fill
+//!    ([`crate::fill`]), and the Poisson correction conceals label seams and hole borders
+//!    ([`crate::poisson`]). Each finished frame is handed to a callback.
+
+use std::time::Instant;
+
+use facecore::ndarray::Array2;
+use facecore::{Image, Pose, Rig, TexelMap, TriMesh};
+
+use crate::colour::ColourMatch;
+use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
+use crate::error::{Result, TexError};
+use crate::fill::{seen_mask, smooth_fill_into};
+use crate::mosaic::{
+    CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_layers_into,
+    texel_labels_into,
+};
+use crate::poisson::{PoissonConfig, SeamPoisson};
+use crate::visibility::{Visibility, VisibilityBuffers, compute_visibility_into};
+
+/// Settings of the texture builder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TextureConfig {
+    /// The labelling energy and its windows.
+    pub energy: EnergyConfig,
+    /// The Poisson seam system.
+    pub poisson: PoissonConfig,
+    /// Match the cameras' colours (Reinhard). Default `true`.
+    pub colour_match: bool,
+    /// Re-estimate the colour transfer every frame instead of once per clip. Default `false`.
+    pub colour_per_frame: bool,
+    /// Conceal seams with the Poisson correction. Default `true`.
+    pub poisson_blend: bool,
+}
+
+impl Default for TextureConfig {
+    fn default() -> Self {
+        TextureConfig {
+            energy: EnergyConfig::default(),
+            poisson: PoissonConfig::default(),
+            colour_match: true,
+            colour_per_frame: false,
+            poisson_blend: true,
+        }
+    }
+}
+
+/// Where [`TextureBuilder::build_clip`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Pass 1: the costs of this frame were computed.
+    Labelling,
+    /// Pass 2: this frame's texture was emitted.
+    Texturing,
+}
+
+/// Figures of one texture frame.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FrameReport {
+    /// Mean colour jump across label seams ([`seam_jump`]) in the raw mosaic, before colour
+    /// matching.
+    pub seam_jump_raw: f64,
+    /// The same in the colour-matched mosaic, before Poisson (= raw without colour matching).
+    pub seam_jump_before: f64,
+    /// The same in the final texture.
+    pub seam_jump_after: f64,
+    /// The Poisson step's own report (its jumps are measured over the texel graph), if it ran.
+    pub poisson: Option<crate::poisson::PoissonReport>,
+    /// Texels inside a chart seen by no camera (filled).
+    pub hole_texels: usize,
+    /// Seconds spent on visibility and layer sampling.
+    pub sampling_s: f64,
+    /// Seconds spent on colour matching (estimate and apply).
+    pub colour_s: f64,
+    /// Seconds spent on mosaic, fill and Poisson.
+    pub blend_s: f64,
+}
+
+/// One finished texture frame, handed to the callback of [`TextureBuilder::build_clip`].
+#[derive(Debug)]
+pub struct FrameOutput<'a> {
+    /// Frame index within the clip.
+    pub frame: usize,
+    /// The texture (`size × size × 3`).
+    pub texture: &'a Image,
+    /// The camera of every texel (row-major), [`NO_LABEL`] for holes and outside the charts.
+    pub texel_labels: &'a [u16],
+    /// The per-camera layers before colour matching, and their validity masks.
+    pub layers: &'a [Image],
+    /// The validity mask of every layer.
+    pub valid: &'a [Array2<bool>],
+    /// The frame's figures.
+    pub report: &'a FrameReport,
+}
+
+/// Figures of a clip.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ClipReport {
+    /// Frames emitted.
+    pub frames: usize,
+    /// The labelling: energy, its parts and the label flicker.
+    pub labelling: LabelReport,
+    /// Mean over frames of [`FrameReport::seam_jump_raw`].
+    pub seam_jump_raw: f64,
+    /// Mean over frames of [`FrameReport::seam_jump_before`].
+    pub seam_jump_before: f64,
+    /// Mean over frames of [`FrameReport::seam_jump_after`].
+    pub seam_jump_after: f64,
+    /// Mean hole texels per frame.
+    pub hole_texels: f64,
+    /// Seconds of pass 1 (costs and labelling).
+    pub labelling_s: f64,
+    /// Seconds of pass 2 (all texture frames, without the frame source's own time).
+    pub texturing_s: f64,
+    /// Seconds the frame source took (both passes).
+    pub reading_s: f64,
+}
+
+/// Builds dynamic textures of clips for one mesh, rig and texture size.
+#[derive(Debug)]
+pub struct TextureBuilder {
+    mesh: TriMesh,
+    rig: Rig,
+    cfg: TextureConfig,
+    map: TexelMap,
+    poisson: Option<SeamPoisson>,
+    labeller: Labeller,
+    still: Option<Image>,
+    colour: Option<ColourMatch>,
+    // Per-frame buffers.
+    vis_buffers: VisibilityBuffers,
+    vis: Visibility,
+    layers: Vec<Image>,
+    valid: Vec<Array2<bool>>,
+    matched: Vec<Image>,
+    texel_labels: Vec<u16>,
+    mosaic: Image,
+    fill: Image,
+    out: Image,
+}
+
+impl TextureBuilder {
+    /// Prepares texturing `mesh` seen by `rig` into `texture_size × texture_size` textures:
+    /// the texel map, and the Poisson factorisation when [`TextureConfig::poisson_blend`].
+    ///
+    /// # Errors
+    /// [`TexError::TextureSize`] for a zero size; invalid configuration values; the Poisson
+    /// factorisation's errors.
+    pub fn new(mesh: &TriMesh, rig: &Rig, texture_size: usize, cfg: TextureConfig) -> Result<Self> {
+        if texture_size == 0 {
+            return Err(TexError::TextureSize {
+                width: texture_size,
+                height: texture_size,
+            });
+        }
+        mesh.validate()?;
+        let labeller = Labeller::new(mesh, rig, cfg.energy.clone())?;
+        let map = TexelMap::new(mesh, texture_size, texture_size)?;
+        let poisson = if cfg.poisson_blend {
+            Some(SeamPoisson::new(mesh, &map, &cfg.poisson)?)
+        } else {
+            None
+        };
+        let z = || Image::zeros((texture_size, texture_size, CHANNELS));
+        Ok(TextureBuilder {
+            mesh: mesh.clone(),
+            rig: rig.clone(),
+            cfg,
+            map,
+            poisson,
+            labeller,
+            still: None,
+            colour: None,
+            vis_buffers: VisibilityBuffers::new(),
+            vis: Visibility::default(),
+            layers: Vec::new(),
+            valid: Vec::new(),
+            matched: Vec::new(),
+            texel_labels: Vec::new(),
+            mosaic: z(),
+            fill: z(),
+            out: z(),
+        })
+    }
+
+    /// Uses `still` (e.g. `still_texture.png`) to fill texels seen by no camera instead of the
+    /// smooth fill.
+    ///
+    /// # Errors
+    /// [`TexError::LayerShape`] when it is not a `size × size × 3` image.
+    pub fn set_still_texture(&mut self, still: Image) -> Result<()> {
+        let want = [self.map.height, self.map.width, CHANNELS];
+        let found = [still.dim().0, still.dim().1, still.dim().2];
+        if want != found {
+            return Err(TexError::LayerShape {
+                what: "still texture".into(),
+                expected: want,
+                found,
+            });
+        }
+        self.still = Some(still);
+        Ok(())
+    }
+
+    /// The texel map (triangle and barycentrics of every texel).
+    #[must_use]
+    pub fn texel_map(&self) -> &TexelMap {
+        &self.map
+    }
+
+    /// The texture size (width = height).
+    #[must_use]
+    pub fn texture_size(&self) -> usize {
+        self.map.width
+    }
+
+    /// The settings.
+    #[must_use]
+    pub fn config(&self) -> &TextureConfig {
+        &self.cfg
+    }
+
+    /// The labeller (costs and labelling of pass 1).
+    pub fn labeller_mut(&mut self) -> &mut Labeller {
+        &mut self.labeller
+    }
+
+    /// Pass 1 alone: labels a clip (see [`Labeller::label_clip`]).
+    ///
+    /// # Errors
+    /// As [`Labeller::label_clip`].
+    pub fn label_clip(
+        &mut self,
+        poses: &[Pose],
+        frames: impl FnMut(usize) -> Result<Vec<Image>>,
+        progress: impl FnMut(usize),
+    ) -> Result<ClipLabels> {
+        self.labeller.label_clip(poses, frames, progress)
+    }
+
+    /// Forgets the colour transfer estimated on the previous clip (the next frame estimates a
+    /// new one). [`TextureBuilder::build_clip`] calls it at the start of every clip.
+    pub fn reset_colour(&mut self) {
+        self.colour = None;
+    }
+
+    /// Pass 2 for one frame: the texture of `images` at `pose` under the per-triangle labels
+    /// `tri_labels` (from pass 1; [`NO_LABEL`] for triangles no camera sees). The result is
+    /// [`TextureBuilder::texture`] and [`TextureBuilder::texel_labels`].
+    ///
+    /// # Errors
+    /// [`check_images`]' errors; [`TexError::LabelsLength`] when `tri_labels` is not one per
+    /// triangle; [`TexError::InfeasibleTriangleLabel`] when a label names a camera that does
+    /// not see its triangle at this pose; errors of the colour and Poisson stages.
+    pub fn texture_frame(
+        &mut self,
+        pose: &Pose,
+        images: &[Image],
+        tri_labels: &[u16],
+    ) -> Result<FrameReport> {
+        let mut rep = FrameReport::default();
+        check_images(&self.rig, images)?;
+        if tri_labels.len() != self.mesh.num_triangles() {
+            return Err(TexError::LabelsLength {
+                expected: self.mesh.num_triangles(),
+                found: tri_labels.len(),
+            });
+        }
+        let t0 = Instant::now();
+        compute_visibility_into(
+            &self.mesh,
+            &self.rig,
+            pose,
+            &self.cfg.energy.visibility,
+            &mut self.vis_buffers,
+            &mut self.vis,
+        )?;
+        for (t, &l) in tri_labels.iter().enumerate() {
+            if l != NO_LABEL
+                && (l as usize >= self.rig.len() || !self.vis.is_visible(t, l as usize))
+            {
+                return Err(TexError::InfeasibleTriangleLabel {
+                    triangle: t,
+                    label: l,
+                });
+            }
+        }
+        sample_layers_into(
+            &self.mesh,
+            &self.map,
+            &self.rig,
+            &self.vis_buffers.world,
+            &self.vis,
+            images,
+            &mut self.layers,
+            &mut self.valid,
+        )?;
+        texel_labels_into(&self.map, tri_labels, &mut self.texel_labels);
+        rep.sampling_s = t0.elapsed().as_secs_f64();
+
+        let t1 = Instant::now();
+        mosaic_from_layers_into(&self.layers, &self.texel_labels, &mut self.mosaic)?;
+        rep.seam_jump_raw = seam_jump(&self.mosaic, &self.texel_labels);
+        let layers: &[Image] = if self.cfg.colour_match {
+            if self.colour.is_none() || self.cfg.colour_per_frame {
+                self.colour = Some(ColourMatch::estimate(&self.layers, &self.valid)?);
+            }
+            let cm = self
+                .colour
+                .as_ref()
+                .ok_or_else(|| TexError::InvalidParameter {
+                    name: "colour",
+                    message: "colour transfer missing".into(),
+                })?;
+            self.matched
+                .resize_with(self.layers.len(), || Image::zeros((1, 1, CHANNELS)));
+            for (c, (layer, out)) in self.layers.iter().zip(self.matched.iter_mut()).enumerate() {
+                cm.apply_into(c, layer, out);
+            }
+            &self.matched
+        } else {
+            &self.layers
+        };
+        rep.colour_s = t1.elapsed().as_secs_f64();
+
+        let t2 = Instant::now();
+        if self.cfg.colour_match {
+            mosaic_from_layers_into(layers, &self.texel_labels, &mut self.mosaic)?;
+        }
+        rep.seam_jump_before = seam_jump(&self.mosaic, &self.texel_labels);
+        let seen = seen_mask(&self.valid, &self.texel_labels)?;
+        rep.hole_texels = self
+            .map
+            .tri
+            .iter()
+            .zip(seen.iter())
+            .filter(|&(&t, &s)| t != facecore::NO_TRIANGLE && !s)
+            .count();
+        match &self.still {
+            Some(still) => self.fill.assign(still),
+            None if rep.hole_texels > 0 => smooth_fill_into(&self.mosaic, &seen, &mut self.fill)?,
+            None => self.fill.assign(&self.mosaic),
+        }
+        match &self.poisson {
+            Some(p) => {
+                let r = p.conceal_into(
+                    layers,
+                    &self.valid,
+                    &self.texel_labels,
+                    &self.fill,
+                    &mut self.out,
+                )?;
+                rep.poisson = Some(r);
+            }
+            None => {
+                self.out.assign(&self.mosaic);
+                for (i, s) in seen.iter().enumerate() {
+                    if !s {
+                        let (r, c) = (i / self.map.width, i % self.map.width);
+                        for k in 0..CHANNELS {
+                            self.out[[r, c, k]] = self.fill[[r, c, k]];
+                        }
+                    }
+                }
+            }
+        }
+        rep.seam_jump_after = seam_jump(&self.out, &self.texel_labels);
+        rep.blend_s = t2.elapsed().as_secs_f64();
+        Ok(rep)
+    }
+
+    /// The texture of the last [`TextureBuilder::texture_frame`].
+    #[must_use]
+    pub fn texture(&self) -> &Image {
+        &self.out
+    }
+
+    /// The per-texel labels of the last [`TextureBuilder::texture_frame`].
+    #[must_use]
+    pub fn texel_labels(&self) -> &[u16] {
+        &self.texel_labels
+    }
+
+    /// The per-camera layers (before colour matching) and their masks of the last frame.
+    #[must_use]
+    pub fn layers(&self) -> (&[Image], &[Array2<bool>]) {
+        (&self.layers, &self.valid)
+    }
+
+    /// Builds the textures of a clip of `poses.len()` frames (see the [module docs](self)).
+    ///
+    /// `frames(i)` returns the images of frame `i` of the clip (one per camera, in rig order);
+    /// it is called twice per frame, once per pass, in increasing order. `emit` receives every
+    /// finished frame in order; `progress(stage, i)` reports the passes.
+    ///
+    /// # Errors
+    /// [`TexError::PoseCount`] for no poses; whatever `frames` or `emit` return; the errors of
+    /// [`Labeller::label_clip`] and [`TextureBuilder::texture_frame`].
+    pub fn build_clip(
+        &mut self,
+        poses: &[Pose],
+        mut frames: impl FnMut(usize) -> Result<Vec<Image>>,
+        mut emit: impl FnMut(FrameOutput<'_>) -> Result<()>,
+        mut progress: impl FnMut(Stage, usize),
+    ) -> Result<ClipReport> {
+        if poses.is_empty() {
+            return Err(TexError::PoseCount {
+                expected: 1,
+                found: 0,
+            });
+        }
+        let mut reading = 0.0;
+        let t0 = Instant::now();
+        let labels = {
+            let reading = &mut reading;
+            let frames = &mut frames;
+            self.labeller.label_clip(
+                poses,
+                |i| {
+                    let t = Instant::now();
+                    let r = frames(i);
+                    *reading += t.elapsed().as_secs_f64();
+                    r
+                },
+                |i| progress(Stage::Labelling, i),
+            )?
+        };
+        let labelling_s = t0.elapsed().as_secs_f64();
+        let mut report = ClipReport {
+            frames: 0,
+            labelling: labels.report.clone(),
+            labelling_s,
+            ..Default::default()
+        };
+        self.reset_colour();
+        let t1 = Instant::now();
+        let mut read2 = 0.0;
+        for (i, (pose, tri_labels)) in poses.iter().zip(&labels.labels).enumerate() {
+            let t = Instant::now();
+            let images = frames(i)?;
+            read2 += t.elapsed().as_secs_f64();
+            let rep = self.texture_frame(pose, &images, tri_labels)?;
+            drop(images);
+            report.seam_jump_raw += rep.seam_jump_raw;
+            report.seam_jump_before += rep.seam_jump_before;
+            report.seam_jump_after += rep.seam_jump_after;
+            report.hole_texels += rep.hole_texels as f64;
+            emit(FrameOutput {
+                frame: i,
+                texture: &self.out,
+                texel_labels: &self.texel_labels,
+                layers: &self.layers,
+                valid: &self.valid,
+                report: &rep,
+            })?;
+            report.frames += 1;
+            progress(Stage::Texturing, i);
+        }
+        let n = report.frames.max(1) as f64;
+        report.seam_jump_raw /= n;
+        report.seam_jump_before /= n;
+        report.seam_jump_after /= n;
+        report.hole_texels /= n;
+        report.reading_s = reading + read2;
+        report.texturing_s = t1.elapsed().as_secs_f64() - read2;
+        Ok(report)
+    }
+}
+
+/// Mean colour difference `⅓ Σ_k |a_k − b_k|` between 4-neighbour texels of `img` whose
+/// labels differ (both labelled, `labels` row-major): the colour jump across label seams on the
+/// texture grid. (The Poisson report measures the same over its texel graph, which also links
+/// texels across UV seams.)
+#[must_use]
+pub fn seam_jump(img: &Image, labels: &[u16]) -> f64 {
+    let (h, w, ch) = img.dim();
+    if labels.len() != h * w || ch == 0 {
+        return 0.0;
+    }
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    let mut add = |i: usize, j: usize| {
+        let (a, b) = (labels[i], labels[j]);
+        if a == NO_LABEL || b == NO_LABEL || a == b {
+            return;
+        }
+        let (ri, ci, rj, cj) = (i / w, i % w, j / w, j % w);
+        let d: f32 = (0..ch)
+            .map(|k| (img[[ri, ci, k]] - img[[rj, cj, k]]).abs())
+            .sum();
+        sum += f64::from(d) / ch as f64;
+        n += 1;
+    };
+    for r in 0..h {
+        for c in 0..w {
+            let i = r * w + c;
+            if c + 1 < w {
+                add(i, i + 1);
+            }
+            if r + 1 < h {
+                add(i, i + w);
+            }
+        }
+    }
+    if n == 0 { 0.0 } else { sum / n as f64 }
+}

@@ -1,0 +1,287 @@
+//! Dynamic textures of the synthetic actor scored against its ground truth (true poses).
+//!
+//! Small sizes: 4 views of 320×240, a 256² texture, a few frames per clip.
+
+use facecore::image::psnr;
+use facecore::ndarray::Array2;
+use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+use facecore::{Image, NO_TRIANGLE, Pose};
+use facetex::energy::EnergyConfig;
+use facetex::mosaic::mosaic_from_layers_into;
+use facetex::pipeline::seam_jump;
+use facetex::{NO_LABEL, TexError, TextureBuilder, TextureConfig};
+
+const SIZE: usize = 256;
+
+fn config() -> SyntheticConfig {
+    SyntheticConfig {
+        triangles: 4_000,
+        texture_size: SIZE,
+        image_width: 320,
+        image_height: 240,
+        lighting_changes: false,
+        ..SyntheticConfig::default()
+    }
+    .with_frames_per_clip(4)
+}
+
+fn actor(cfg: SyntheticConfig) -> SyntheticActor {
+    SyntheticActor::new(cfg).expect("synthetic actor")
+}
+
+fn poses(a: &SyntheticActor, frames: std::ops::Range<usize>) -> Vec<Pose> {
+    frames.map(|f| a.pose(f)).collect()
+}
+
+/// Mask of texels seen by their label's camera.
+fn seen(labels: &[u16]) -> Array2<bool> {
+    Array2::from_shape_fn((SIZE, SIZE), |(r, c)| labels[r * SIZE + c] != NO_LABEL)
+}
+
+/// Builds the textures of `frames` of the actor; returns, per frame, the final texture, the raw
+/// mosaic (no colour matching, no Poisson), the texel labels and the clip report.
+fn build(
+    a: &SyntheticActor,
+    frames: std::ops::Range<usize>,
+    cfg: TextureConfig,
+) -> (Vec<(Image, Image, Vec<u16>)>, facetex::ClipReport) {
+    let mut b = TextureBuilder::new(&a.mesh, &a.rig, SIZE, cfg).expect("builder");
+    let first = frames.start;
+    let ps = poses(a, frames);
+    let mut out = Vec::new();
+    let rep = b
+        .build_clip(
+            &ps,
+            |i| Ok(a.render(first + i)),
+            |f| {
+                let mut raw = Image::zeros((1, 1, 3));
+                mosaic_from_layers_into(f.layers, f.texel_labels, &mut raw).expect("mosaic");
+                out.push((f.texture.clone(), raw, f.texel_labels.to_vec()));
+                Ok(())
+            },
+            |_, _| {},
+        )
+        .expect("clip");
+    (out, rep)
+}
+
+fn mosaic_only() -> TextureConfig {
+    TextureConfig {
+        colour_match: false,
+        poisson_blend: false,
+        ..TextureConfig::default()
+    }
+}
+
+#[test]
+fn mosaic_psnr_against_the_true_texture() {
+    let a = actor(config());
+    let (frames, rep) = build(&a, 0..2, mosaic_only());
+    for (f, (_tex, raw, labels)) in frames.iter().enumerate() {
+        let truth = a.texture(f, SIZE);
+        let mask = seen(labels);
+        let p = psnr(&raw.view(), &truth.view(), Some(&mask));
+        let seen_frac = mask.iter().filter(|&&v| v).count() as f64 / (SIZE * SIZE) as f64;
+        eprintln!(
+            "frame {f}: mosaic PSNR {p:.2} dB over {:.1}% of the texels",
+            100.0 * seen_frac
+        );
+        assert!(p >= 35.0, "frame {f}: PSNR {p:.2} dB < 35 dB");
+    }
+    assert!(rep.labelling.energy.is_finite());
+    // With noise (σ = 0.02), stated, not asserted beyond a loose floor.
+    let noisy = actor(SyntheticConfig {
+        noise_sigma: 0.02,
+        ..config()
+    });
+    let (frames, _) = build(&noisy, 0..1, mosaic_only());
+    let (_, raw, labels) = &frames[0];
+    let p = psnr(
+        &raw.view(),
+        &noisy.texture(0, SIZE).view(),
+        Some(&seen(labels)),
+    );
+    eprintln!("noise σ = 0.02: mosaic PSNR {p:.2} dB");
+    assert!(p >= 25.0);
+}
+
+#[test]
+fn colour_matching_and_poisson_reduce_seam_jumps_fivefold() {
+    let a = actor(SyntheticConfig {
+        camera_gains: true,
+        ..config()
+    });
+    let (frames, rep) = build(&a, 0..2, TextureConfig::default());
+    for (f, (tex, raw, labels)) in frames.iter().enumerate() {
+        // The plain jump across label seams includes the texture's own texel-to-texel change
+        // (`natural`); the jump of the error against the true texture isolates the seam's
+        // discontinuity (a global colour offset of the result has no jump).
+        let truth = a.texture(f, SIZE);
+        let (plain_before, plain_after) = (seam_jump(raw, labels), seam_jump(tex, labels));
+        let natural = seam_jump(&truth, labels);
+        let before = seam_jump(&(raw - &truth), labels);
+        let after = seam_jump(&(tex - &truth), labels);
+        eprintln!(
+            "frame {f}: seam jump of the error {before:.4} → {after:.4} (ratio {:.1}); plain jump {plain_before:.4} → {plain_after:.4}, true texture {natural:.4}",
+            before / after
+        );
+        assert!(before >= 5.0 * after, "frame {f}: {before:.4} → {after:.4}");
+        assert!(
+            plain_after <= 1.1 * natural,
+            "no more jump than the texture itself has"
+        );
+    }
+    eprintln!(
+        "clip: raw {:.4}, colour matched {:.4}, final {:.4}",
+        rep.seam_jump_raw, rep.seam_jump_before, rep.seam_jump_after
+    );
+}
+
+#[test]
+fn temporal_term_keeps_label_flicker_below_one_percent() {
+    let a = actor(config().with_frames_per_clip(12));
+    let n = 12;
+    let ps = poses(&a, 0..n);
+    let run = |eta: f64| {
+        let mut b = TextureBuilder::new(
+            &a.mesh,
+            &a.rig,
+            64,
+            TextureConfig {
+                energy: EnergyConfig {
+                    eta,
+                    window: 5,
+                    lookahead: 2,
+                    ..EnergyConfig::default()
+                },
+                poisson_blend: false,
+                ..TextureConfig::default()
+            },
+        )
+        .expect("builder");
+        b.label_clip(&ps, |i| Ok(a.render(i)), |_| {})
+            .expect("labels")
+    };
+    let with = run(EnergyConfig::default().eta);
+    let without = run(0.0);
+    eprintln!(
+        "label flicker: {:.3}% per frame with η = {} (max {:.3}%), {:.3}% without (max {:.3}%)",
+        100.0 * with.report.label_flicker,
+        EnergyConfig::default().eta,
+        100.0 * with.report.label_flicker_max,
+        100.0 * without.report.label_flicker,
+        100.0 * without.report.label_flicker_max
+    );
+    eprintln!(
+        "energy with η: {:.2} = unary {:.2} + seam {:.2} + temporal {:.2}",
+        with.report.energy, with.report.unary, with.report.seam, with.report.temporal
+    );
+    assert!(with.report.label_flicker_max <= 0.01);
+    assert!(with.report.label_flicker <= without.report.label_flicker);
+    let parts = with.report.unary + with.report.seam + with.report.temporal;
+    assert!((with.report.energy - parts).abs() <= 1e-9 * parts.abs().max(1.0));
+    assert_eq!(with.labels.len(), n);
+}
+
+#[test]
+fn triangles_seen_by_no_camera_are_filled() {
+    let a = actor(config());
+    let still = a.still_texture(SIZE);
+    let ps = poses(&a, 0..1);
+    for use_still in [false, true] {
+        let mut b =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        if use_still {
+            b.set_still_texture(still.clone()).expect("still");
+        }
+        let mut got = None;
+        b.build_clip(
+            &ps,
+            |i| Ok(a.render(i)),
+            |f| {
+                got = Some((
+                    f.texture.clone(),
+                    f.texel_labels.to_vec(),
+                    f.report.hole_texels,
+                ));
+                Ok(())
+            },
+            |_, _| {},
+        )
+        .expect("clip");
+        let (tex, labels, holes) = got.expect("one frame");
+        assert!(
+            holes > 1000,
+            "the back of the head is seen by no camera: {holes} holes"
+        );
+        let map = b.texel_map();
+        let hole = Array2::from_shape_fn((SIZE, SIZE), |(r, c)| {
+            let i = r * SIZE + c;
+            map.tri[i] != NO_TRIANGLE && labels[i] == NO_LABEL
+        });
+        assert!(tex.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)));
+        let mean: f32 = hole
+            .indexed_iter()
+            .filter(|(_, h)| **h)
+            .map(|((r, c), _)| tex[[r, c, 0]] + tex[[r, c, 1]] + tex[[r, c, 2]])
+            .sum::<f32>()
+            / (3 * holes) as f32;
+        assert!(mean > 0.05, "holes are filled, not black (mean {mean})");
+        if use_still {
+            let p = psnr(&tex.view(), &still.view(), Some(&hole));
+            eprintln!("holes against the still texture: {p:.1} dB");
+            assert!(p > 25.0);
+        }
+    }
+}
+
+#[test]
+fn bad_input_gives_typed_errors() {
+    let a = actor(config().with_frames_per_clip(1));
+    assert!(matches!(
+        TextureBuilder::new(&a.mesh, &a.rig, 0, TextureConfig::default()),
+        Err(TexError::TextureSize { .. })
+    ));
+    let mut b = TextureBuilder::new(&a.mesh, &a.rig, 64, mosaic_only()).expect("builder");
+    // The head 5 m behind the cameras.
+    let mut behind = a.pose(0);
+    behind.translation.z += 5.0;
+    let r = b.build_clip(&[behind], |i| Ok(a.render(i)), |_| Ok(()), |_, _| {});
+    assert!(
+        matches!(r, Err(TexError::HeadNotVisible { frame: 0 })),
+        "{r:?}"
+    );
+    // Images of the wrong size, and too few.
+    let small = vec![Image::zeros((10, 10, 3)); 4];
+    let r = b.build_clip(
+        &poses(&a, 0..1),
+        |_| Ok(small.clone()),
+        |_| Ok(()),
+        |_, _| {},
+    );
+    assert!(
+        matches!(
+            r,
+            Err(TexError::Core(facecore::CoreError::ImageSize { .. }))
+        ),
+        "{r:?}"
+    );
+    let r = b.build_clip(
+        &poses(&a, 0..1),
+        |i| Ok(a.render(i)[..3].to_vec()),
+        |_| Ok(()),
+        |_, _| {},
+    );
+    assert!(
+        matches!(
+            r,
+            Err(TexError::ImageCount {
+                expected: 4,
+                found: 3
+            })
+        ),
+        "{r:?}"
+    );
+    let r = b.build_clip(&[], |i| Ok(a.render(i)), |_| Ok(()), |_, _| {});
+    assert!(matches!(r, Err(TexError::PoseCount { .. })), "{r:?}");
+}
