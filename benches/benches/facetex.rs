@@ -1,0 +1,122 @@
+//! The whole per-frame dynamic texture of facetex on the synthetic actor: 4 views of 1280×720
+//! into a 1024² texture (the target: < 100 ms per frame).
+//!
+//! Groups:
+//! - `facetex/frame`: one texture frame after labelling (visibility, four layers, colour apply,
+//!   mosaic, fill, Poisson solve) — `TextureBuilder::texture_frame`;
+//! - `facetex/label_clip`: costs and windowed alpha-expansion of a clip of `CLIP` frames,
+//!   reported per clip (divide by `CLIP` for the amortised per-frame share; the frames are
+//!   rendered once beforehand, so rendering is not timed);
+//! - `facetex/layers`: visibility and the four layers alone.
+//!
+//! Set `FACETEX_BENCH_SMALL=1` for 640×360 views into a 512² texture (quick runs).
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+use facecore::{Image, Pose};
+use facetex::mosaic::sample_layers_into;
+use facetex::visibility::{
+    Visibility, VisibilityBuffers, VisibilityConfig, compute_visibility_into,
+};
+use facetex::{TextureBuilder, TextureConfig};
+
+/// Frames of the labelled clip.
+const CLIP: usize = 8;
+
+fn sizes() -> (usize, usize, usize) {
+    if std::env::var_os("FACETEX_BENCH_SMALL").is_some() {
+        (640, 360, 512)
+    } else {
+        (1280, 720, 1024)
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let (w, h, size) = sizes();
+    let actor = SyntheticActor::new(
+        SyntheticConfig {
+            camera_gains: true,
+            ..SyntheticConfig::default()
+        }
+        .with_image_size(w, h)
+        .with_frames_per_clip(CLIP),
+    )
+    .expect("synthetic actor");
+    let frames: Vec<Vec<Image>> = (0..CLIP).map(|f| actor.render(f)).collect();
+    let poses: Vec<Pose> = (0..CLIP).map(|f| actor.pose(f)).collect();
+    let mut builder = TextureBuilder::new(&actor.mesh, &actor.rig, size, TextureConfig::default())
+        .expect("builder");
+    let labels = builder
+        .label_clip(&poses, |i| Ok(frames[i].clone()), |_| {})
+        .expect("labels");
+    let id = format!("{w}x{h}x4_to_{size}");
+
+    let mut g = c.benchmark_group("facetex/frame");
+    g.sample_size(20);
+    g.throughput(Throughput::Elements((size * size) as u64));
+    g.bench_function(BenchmarkId::from_parameter(&id), |b| {
+        let mut f = 0;
+        b.iter(|| {
+            let r = builder
+                .texture_frame(&poses[f], &frames[f], &labels.labels[f])
+                .expect("frame");
+            f = (f + 1) % CLIP;
+            black_box(r)
+        });
+    });
+    g.finish();
+
+    let mut g = c.benchmark_group("facetex/label_clip");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(CLIP as u64));
+    g.bench_function(
+        BenchmarkId::from_parameter(format!("{id}_{CLIP}frames")),
+        |b| {
+            b.iter(|| {
+                black_box(
+                    builder
+                        .label_clip(&poses, |i| Ok(frames[i].clone()), |_| {})
+                        .expect("labels"),
+                )
+            });
+        },
+    );
+    g.finish();
+
+    let mut g = c.benchmark_group("facetex/layers");
+    g.sample_size(20);
+    g.throughput(Throughput::Elements((size * size) as u64));
+    let map = builder.texel_map().clone();
+    let (mut bufs, mut vis) = (VisibilityBuffers::new(), Visibility::default());
+    let (mut layers, mut valid) = (Vec::new(), Vec::new());
+    g.bench_function(BenchmarkId::from_parameter(&id), |b| {
+        b.iter(|| {
+            compute_visibility_into(
+                &actor.mesh,
+                &actor.rig,
+                &poses[0],
+                &VisibilityConfig::default(),
+                &mut bufs,
+                &mut vis,
+            )
+            .expect("visibility");
+            sample_layers_into(
+                &actor.mesh,
+                &map,
+                &actor.rig,
+                &bufs.world,
+                &vis,
+                &frames[0],
+                &mut layers,
+                &mut valid,
+            )
+            .expect("layers");
+            black_box(layers.len())
+        });
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
