@@ -491,15 +491,22 @@ pub fn seam_jump(img: &Image, labels: &[u16]) -> f64 {
     if labels.len() != h * w || ch == 0 {
         return 0.0;
     }
+    let owned;
+    let data: &[f32] = match img.as_slice() {
+        Some(d) => d,
+        None => {
+            owned = img.iter().copied().collect::<Vec<f32>>();
+            &owned
+        }
+    };
     let (mut sum, mut n) = (0.0f64, 0usize);
     let mut add = |i: usize, j: usize| {
         let (a, b) = (labels[i], labels[j]);
         if a == NO_LABEL || b == NO_LABEL || a == b {
             return;
         }
-        let (ri, ci, rj, cj) = (i / w, i % w, j / w, j % w);
         let d: f32 = (0..ch)
-            .map(|k| (img[[ri, ci, k]] - img[[rj, cj, k]]).abs())
+            .map(|k| (data[i * ch + k] - data[j * ch + k]).abs())
             .sum();
         sum += f64::from(d) / ch as f64;
         n += 1;
