@@ -1,0 +1,6 @@
+//! Shared code of the runnable examples: free-viewpoint rendering, pictures and the end-to-end
+//! re-animation pipeline used by `examples/reanimate.rs` and its integration test.
+#![deny(missing_docs)]
+
+pub mod pipeline;
+pub mod render;

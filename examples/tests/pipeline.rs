@@ -1,0 +1,110 @@
+//! The whole pipeline at a small size, scored against the synthetic actor's ground truth.
+
+use examples::pipeline::{PipelineConfig, ViewMode, run};
+use examples::render::View;
+use facecore::synthetic::SyntheticConfig;
+
+#[test]
+fn end_to_end_reanimation_meets_its_quality_figures() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let cfg = PipelineConfig {
+        out: dir.path().to_path_buf(),
+        sequence: "neutral:0.5s smile talk surprise neutral:0.5s".into(),
+        texture_size: 128,
+        view: ViewMode::Fixed(View {
+            yaw_deg: 20.0,
+            pitch_deg: 5.0,
+            distance: 0.5,
+        }),
+        render_width: 96,
+        render_height: 96,
+        synthetic: SyntheticConfig {
+            camera_gains: true,
+            ..SyntheticConfig::small().with_frames_per_clip(16)
+        },
+        quiet: true,
+        ..PipelineConfig::default()
+    };
+    let r = run(&cfg).expect("pipeline runs");
+    // Tracking against the true poses (noise-free synthetic frames).
+    assert_eq!(r.tracking.lost_frames, 0);
+    assert!(
+        r.tracking.mean_reprojection_px < 0.3,
+        "reprojection {} px",
+        r.tracking.mean_reprojection_px
+    );
+    assert!(
+        r.tracking.jaw_abs_err < 0.03,
+        "jaw error {}",
+        r.tracking.jaw_abs_err
+    );
+    // Mosaics against the true textures.
+    assert!(r.textures.psnr_db > 28.0, "PSNR {} dB", r.textures.psnr_db);
+    assert!(
+        r.textures.seam_reduction > 1.0,
+        "seams not reduced: {}",
+        r.textures.seam_reduction
+    );
+    // The schedule: 0.5 s of neutral at both ends at 30 fps and the three clips between.
+    assert!(
+        r.transitions.count >= 3,
+        "{} transitions",
+        r.transitions.count
+    );
+    // Blended transitions change far less per frame than a hard cut.
+    assert!(
+        r.transitions.max_change_ratio < r.transitions.hard_cut_ratio,
+        "{:?}",
+        r.transitions
+    );
+    // Everything a user is promised was written.
+    for f in [
+        "report.json",
+        "reanimation.gif",
+        "transition.png",
+        "poses.json",
+        "export/head.glb",
+        "export/head.obj",
+        "export/head.mtl",
+        "export/manifest.json",
+        "frames/render/000000.png",
+        "frames/textures/000000.png",
+    ] {
+        assert!(dir.path().join(f).is_file(), "{f} missing");
+    }
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("export/manifest.json")).expect("manifest"),
+    )
+    .expect("json");
+    assert_eq!(
+        manifest["frames"].as_u64(),
+        Some(r.transitions.output_frames as u64)
+    );
+    assert_eq!(
+        manifest["jaw"].as_array().map(Vec::len),
+        Some(r.transitions.output_frames)
+    );
+}
+
+#[test]
+fn bad_requests_fail_before_any_work() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let cfg = PipelineConfig {
+        out: dir.path().to_path_buf(),
+        sequence: "neutral:abc".into(),
+        quiet: true,
+        ..PipelineConfig::default()
+    };
+    assert!(run(&cfg).is_err());
+    assert!(
+        !dir.path().join("dataset").exists(),
+        "no capture was made for a bad request"
+    );
+    let missing = PipelineConfig {
+        out: dir.path().to_path_buf(),
+        dataset: Some(dir.path().join("nope")),
+        quiet: true,
+        ..PipelineConfig::default()
+    };
+    assert!(run(&missing).is_err());
+}
