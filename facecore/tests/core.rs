@@ -658,7 +658,8 @@ fn shared_edges_find_interior_edges_and_uv_seams() {
     assert_eq!(edges[0].vertices, [0, 2]);
     assert!(!edges[0].is_uv_seam());
     // Give the second triangle its own UV copies: the same edge becomes a UV seam.
-    mesh.uvs.extend([Point2::new(0.0, 0.0), Point2::new(1.0, 1.0)]);
+    mesh.uvs
+        .extend([Point2::new(0.0, 0.0), Point2::new(1.0, 1.0)]);
     mesh.uv_triangles[1] = [4, 5, 3];
     let edges = mesh.shared_edges();
     assert!(edges[0].is_uv_seam());

@@ -16,7 +16,9 @@ pub enum TexError {
         message: String,
     },
     /// The number of images of a frame differs from the number of cameras.
-    #[error("{found} images given for a rig of {expected} cameras: give one image per camera, in rig order")]
+    #[error(
+        "{found} images given for a rig of {expected} cameras: give one image per camera, in rig order"
+    )]
     ImageCount {
         /// Number of cameras.
         expected: usize,
@@ -56,7 +58,9 @@ pub enum TexError {
         frame: usize,
     },
     /// The per-camera inputs of a texture stage disagree in number.
-    #[error("{layers} texture layers but {masks} validity masks: give one layer and one mask per camera")]
+    #[error(
+        "{layers} texture layers but {masks} validity masks: give one layer and one mask per camera"
+    )]
     LayerCount {
         /// Number of layers.
         layers: usize,
@@ -76,7 +80,9 @@ pub enum TexError {
         found: [usize; 3],
     },
     /// A texture-space validity mask has the wrong shape.
-    #[error("validity mask {camera} is {found:?}, expected {expected:?} (rows × columns of the texture)")]
+    #[error(
+        "validity mask {camera} is {found:?}, expected {expected:?} (rows × columns of the texture)"
+    )]
     MaskShape {
         /// The camera of the mask.
         camera: usize,
@@ -86,7 +92,9 @@ pub enum TexError {
         found: [usize; 2],
     },
     /// The per-texel label image has the wrong length.
-    #[error("label image has {found} texels, the texture has {expected}: give one label per texel, row-major")]
+    #[error(
+        "label image has {found} texels, the texture has {expected}: give one label per texel, row-major"
+    )]
     LabelsLength {
         /// Number of texels.
         expected: usize,
@@ -94,7 +102,9 @@ pub enum TexError {
         found: usize,
     },
     /// A texel names a camera that has no layer.
-    #[error("texel {texel} has label {label}, but there are {cameras} layers (use u16::MAX for no camera)")]
+    #[error(
+        "texel {texel} has label {label}, but there are {cameras} layers (use u16::MAX for no camera)"
+    )]
     LabelOutOfRange {
         /// Row-major texel index.
         texel: usize,
@@ -104,7 +114,9 @@ pub enum TexError {
         cameras: usize,
     },
     /// The texel map does not belong to the mesh.
-    #[error("texel map names triangle {triangle}, the mesh has {triangles}: build the map from this mesh")]
+    #[error(
+        "texel map names triangle {triangle}, the mesh has {triangles}: build the map from this mesh"
+    )]
     TexelMapMismatch {
         /// Triangle named by the map.
         triangle: u32,
@@ -121,7 +133,9 @@ pub enum TexError {
         message: String,
     },
     /// A triangle's label names a camera that does not see it at the frame's pose.
-    #[error("triangle {triangle} is labelled with camera {label}, which does not see it at this pose: label it with a camera that sees it (or u16::MAX)")]
+    #[error(
+        "triangle {triangle} is labelled with camera {label}, which does not see it at this pose: label it with a camera that sees it (or u16::MAX)"
+    )]
     InfeasibleTriangleLabel {
         /// The triangle.
         triangle: usize,
