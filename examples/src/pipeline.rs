@@ -651,6 +651,15 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
                 cfg.render_height / 2,
             ))?;
         }
+        // A transition's blender (two dense fields and its registration) is dropped when its
+        // window ends, so memory does not grow with the number of transitions.
+        if let Some(step) = &recipe.transition {
+            if step.step + 1 >= step.len {
+                if let Some(b) = blenders.get_mut(step.transition) {
+                    *b = None;
+                }
+            }
+        }
         prev = Some(tex);
         pb.inc(1);
     }
