@@ -14,7 +14,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use facecore::dataset::{DatasetWriter, FiducialPoint, Keyframe};
+use facecore::dataset::DatasetWriter;
 use facecore::image::{BitDepth, Image, save_png};
 use facecore::pose::PoseFile;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
@@ -101,17 +101,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let actor = SyntheticActor::new(args.config)?;
     let writer = DatasetWriter::create(&args.out, &actor.mesh, &actor.rig, &actor.clips)?;
 
-    let points = actor
-        .fiducials(0)
-        .into_iter()
-        .filter(|f| f.visible)
-        .map(|f| FiducialPoint {
-            camera: actor.rig.cameras[f.camera.0].name.clone(),
-            vertex: f.vertex,
-            uv: [f.uv.x, f.uv.y],
-        })
-        .collect();
-    writer.write_fiducials(&[Keyframe { frame: 0, points }])?;
+    writer.write_fiducials(&[actor.keyframe(0)])?;
 
     let n = actor.num_frames();
     let poses: Vec<_> = (0..n).map(|f| actor.pose(f)).collect();

@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use facecore::dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
+use facecore::dataset::{Dataset, DatasetWriter};
 use facecore::image::{BitDepth, Image, encode_png, save_png, write_atomic};
 use facecore::ndarray::Array2;
 use facecore::pose::PoseFile;
@@ -261,17 +261,7 @@ fn synthetic_dataset(dir: &Path, cfg: &SyntheticConfig, quiet: bool) -> Result<S
         pb.inc(1);
     }
     pb.finish();
-    let points = actor
-        .fiducials(0)
-        .into_iter()
-        .filter(|p| p.visible)
-        .map(|p| FiducialPoint {
-            camera: actor.rig.cameras[p.camera.0].name.clone(),
-            vertex: p.vertex,
-            uv: [p.uv.x, p.uv.y],
-        })
-        .collect();
-    writer.write_fiducials(&[Keyframe { frame: 0, points }])?;
+    writer.write_fiducials(&[actor.keyframe(0)])?;
     writer.write_ground_truth(&PoseFile::from_poses(truth.iter().map(|(f, p)| (*f, p))))?;
     writer.write_still_texture(&actor.still_texture(cfg.texture_size.min(1024)))?;
     write_atomic(marker, stamp.as_bytes())?;

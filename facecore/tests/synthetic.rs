@@ -550,7 +550,7 @@ fn total_frames_are_distributed_over_the_script() {
 
 #[test]
 fn a_dataset_written_from_the_actor_reads_back() {
-    use facecore::dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
+    use facecore::dataset::{Dataset, DatasetWriter};
     let a = SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(1)).expect("actor");
     let dir = tempfile::tempdir().expect("temp dir");
     let w = DatasetWriter::create(dir.path(), &a.mesh, &a.rig, &a.clips).expect("writer");
@@ -558,18 +558,7 @@ fn a_dataset_written_from_the_actor_reads_back() {
         w.write_frame(f, &a.render(f), facecore::image::BitDepth::Eight)
             .expect("frame");
     }
-    let points = a
-        .fiducials(0)
-        .into_iter()
-        .filter(|f| f.visible)
-        .map(|f| FiducialPoint {
-            camera: a.rig.cameras[f.camera.0].name.clone(),
-            vertex: f.vertex,
-            uv: [f.uv.x, f.uv.y],
-        })
-        .collect();
-    w.write_fiducials(&[Keyframe { frame: 0, points }])
-        .expect("fiducials");
+    w.write_fiducials(&[a.keyframe(0)]).expect("fiducials");
     let ds = Dataset::open(dir.path()).expect("dataset reads back");
     assert_eq!(ds.num_frames, a.num_frames());
     assert_eq!(ds.mesh.triangles, a.mesh.triangles);

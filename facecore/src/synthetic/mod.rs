@@ -648,6 +648,22 @@ impl SyntheticActor {
         ))
     }
 
+    /// The visible landmarks at `frame` as a dataset keyframe (`fiducials.json`'s form).
+    #[must_use]
+    pub fn keyframe(&self, frame: usize) -> crate::dataset::Keyframe {
+        let points = self
+            .fiducials(frame)
+            .into_iter()
+            .filter(|f| f.visible)
+            .map(|f| crate::dataset::FiducialPoint {
+                camera: self.rig.cameras[f.camera.0].name.clone(),
+                vertex: f.vertex,
+                uv: [f.uv.x, f.uv.y],
+            })
+            .collect();
+        crate::dataset::Keyframe { frame, points }
+    }
+
     /// Projections of every landmark into every camera at `frame`, with visibility.
     #[must_use]
     pub fn fiducials(&self, frame: usize) -> Vec<Fiducial> {
