@@ -14,9 +14,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use facecore::dataset::DatasetWriter;
 use facecore::image::{BitDepth, Image, save_png};
-use facecore::pose::PoseFile;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::Array3;
@@ -99,25 +97,16 @@ fn contact_sheet(actor: &SyntheticActor, cell_width: usize) -> Image {
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let actor = SyntheticActor::new(args.config)?;
-    let writer = DatasetWriter::create(&args.out, &actor.mesh, &actor.rig, &actor.clips)?;
-
-    writer.write_fiducials(&[actor.keyframe(0)])?;
-
-    let n = actor.num_frames();
-    let poses: Vec<_> = (0..n).map(|f| actor.pose(f)).collect();
-    writer.write_ground_truth(&PoseFile::from_poses(poses.iter().enumerate()))?;
-    writer.write_still_texture(&actor.still_texture(actor.config.texture_size))?;
-
-    let bar = ProgressBar::new(n as u64);
+    let bar = ProgressBar::new(actor.num_frames() as u64);
     bar.set_style(ProgressStyle::with_template(
         "{msg:>10} [{elapsed_precise}] {wide_bar} {pos}/{len} frames ({per_sec}, eta {eta})",
     )?);
     bar.set_message("rendering");
-    for f in 0..n {
-        writer.write_frame(f, &actor.render(f), BitDepth::Eight)?;
-        bar.inc(1);
-    }
+    actor.write_dataset(&args.out, actor.config.texture_size, |done, _| {
+        bar.set_position(done as u64);
+    })?;
     bar.finish_with_message("done");
+    let n = actor.num_frames();
 
     save_png(
         args.out.join("contact_sheet.png"),

@@ -32,6 +32,7 @@
 //! # Ok::<(), facecore::CoreError>(())
 //! ```
 
+mod capture;
 pub mod expressions;
 pub mod head;
 pub mod motion;

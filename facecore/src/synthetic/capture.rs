@@ -1,0 +1,77 @@
+//! Writing the synthetic actor as a capture dataset on disk (the format of
+//! [`crate::dataset`]), the folder a user would bring from their own rig.
+
+use std::path::Path;
+
+use super::SyntheticActor;
+use crate::dataset::DatasetWriter;
+use crate::error::Result;
+use crate::image::BitDepth;
+use crate::pose::PoseFile;
+
+impl SyntheticActor {
+    /// Writes the whole capture to `dir`: mesh, jaw blendshape, rig, clips, every camera's
+    /// frames (8-bit PNG), the keyframe fiducials of frame 0, the ground-truth poses and a still
+    /// texture of `still_size²` texels. `progress(done, total)` is called after each frame.
+    ///
+    /// The frames are rendered and written one at a time, so memory does not grow with the
+    /// length of the capture.
+    ///
+    /// # Errors
+    /// Any I/O error from [`DatasetWriter`]; `dir` is created if missing.
+    pub fn write_dataset(
+        &self,
+        dir: impl AsRef<Path>,
+        still_size: usize,
+        mut progress: impl FnMut(usize, usize),
+    ) -> Result<()> {
+        let writer = DatasetWriter::create(dir.as_ref(), &self.mesh, &self.rig, &self.clips)?;
+        writer.write_fiducials(&[self.keyframe(0)])?;
+        let n = self.num_frames();
+        let poses: Vec<_> = (0..n).map(|f| self.pose(f)).collect();
+        writer.write_ground_truth(&PoseFile::from_poses(poses.iter().enumerate()))?;
+        writer.write_still_texture(&self.still_texture(still_size))?;
+        for f in 0..n {
+            writer.write_frame(f, &self.render(f), BitDepth::Eight)?;
+            progress(f + 1, n);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Dataset;
+    use crate::synthetic::SyntheticConfig;
+
+    /// What is written reads back as the same rig, clips, truth and frames.
+    #[test]
+    fn written_dataset_reads_back() -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let actor = SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(2))?;
+        let tmp = tempfile::tempdir()?;
+        let dir = tmp.path().join("capture");
+        let mut calls = Vec::new();
+        actor.write_dataset(&dir, 64, |d, n| calls.push((d, n)))?;
+        let n = actor.num_frames();
+        assert_eq!(calls.last(), Some(&(n, n)));
+        assert_eq!(calls.len(), n);
+        let ds = Dataset::open(&dir)?;
+        assert_eq!(ds.rig.cameras.len(), actor.rig.cameras.len());
+        assert_eq!(ds.spans(), actor.clips);
+        let truth = ds.ground_truth()?.map(|p| p.frames.len());
+        assert_eq!(truth, Some(n));
+        assert_eq!(ds.num_frames, n);
+        assert_eq!(ds.keyframes.len(), 1);
+        let frame = ds.read_frame(n - 1)?;
+        let expect = actor.render(n - 1);
+        // 8-bit quantisation is the only difference.
+        let max = frame[0]
+            .iter()
+            .zip(expect[0].iter())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(max <= 0.5 / 255.0 + 1e-6, "max difference {max}");
+        Ok(())
+    }
+}
