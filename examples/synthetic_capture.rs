@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! cargo run --release --example synthetic_capture -- --out DIR [--frames N] [--width W --height H]
-//!     [--seed S] [--noise SIGMA] [--texture-size T] [--camera-gains] [--unmodelled]
+//!     [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M]
+//!     [--motion-scale K] [--camera-gains] [--unmodelled]
 //! ```
 //!
 //! The folder holds `mesh.obj`, `jaw.obj` (the jaw blendshape target), `rig.json` (OpenCV
@@ -25,7 +26,8 @@ struct Args {
 }
 
 const USAGE: &str = "usage: synthetic_capture --out DIR [--frames N] [--width W --height H] \
-[--seed S] [--noise SIGMA] [--texture-size T] [--camera-gains] [--unmodelled]";
+[--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M] \
+[--motion-scale K] [--camera-gains] [--unmodelled]";
 
 fn parse_args() -> Result<Args, String> {
     let mut out = None;
@@ -43,6 +45,13 @@ fn parse_args() -> Result<Args, String> {
             "--noise" => config.noise_sigma = parse(&value("--noise")?, "--noise")?,
             "--texture-size" => {
                 config.texture_size = parse(&value("--texture-size")?, "--texture-size")?;
+            }
+            "--triangles" => config.triangles = parse(&value("--triangles")?, "--triangles")?,
+            "--camera-distance" => {
+                config.camera_distance = parse(&value("--camera-distance")?, "--camera-distance")?;
+            }
+            "--motion-scale" => {
+                config.motion_scale = parse(&value("--motion-scale")?, "--motion-scale")?;
             }
             "--camera-gains" => config.camera_gains = true,
             "--unmodelled" => config.unmodelled_deformation = true,
