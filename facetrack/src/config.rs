@@ -141,6 +141,13 @@ pub struct TrackerConfig {
     /// Weight of the prior `λ = 0` in the fiducial fit, in pixels per unit weight (keeps
     /// blendshape weights that no fiducial observes at 0). Default 1.
     pub fiducial_blend_prior: f64,
+    /// Pixels per view and evaluation, at most: at every pyramid level a view is sampled on a
+    /// regular grid, every `s`-th pixel in each direction with the smallest `s` that keeps the
+    /// grid within this count (the frame, its gradient and the keyframe are still read at the
+    /// level's full resolution; only the render and the pixel loop are coarser). Default 57 600
+    /// (320 × 180): every pixel up to 320 × 180, stride 4 at the finest level of 1280 × 720,
+    /// stride 6 at 1920 × 1080.
+    pub max_samples_per_view: usize,
     /// Run the cameras in parallel (with the `rayon` feature; results are identical either way).
     /// Default true.
     pub parallel: bool,
@@ -168,6 +175,7 @@ impl Default for TrackerConfig {
             max_translation_step: 0.5,
             fiducial_iterations: 50,
             fiducial_blend_prior: 1.0,
+            max_samples_per_view: 57_600,
             parallel: true,
         }
     }
@@ -185,6 +193,12 @@ impl TrackerConfig {
             return bad(
                 "pyramid_levels",
                 format!("{} must lie in 1..=8", self.pyramid_levels),
+            );
+        }
+        if self.max_samples_per_view < 64 {
+            return bad(
+                "max_samples_per_view",
+                format!("{} must be at least 64", self.max_samples_per_view),
             );
         }
         if self.max_iterations == 0 {

@@ -46,7 +46,9 @@ struct CamState {
     kf: KeyframeView,
     /// The current frame.
     cur: GreyPyramid,
-    /// The render at the current estimate, per level.
+    /// The sampling grid of every level (the render camera, stride and offset).
+    grids: Vec<SampleGrid>,
+    /// The render at the current estimate on the level's sampling grid, per level.
     rasters: Vec<RasterBuffer>,
     /// Pixels touched by the last render, per level.
     dirty: Vec<Option<PixelBox>>,
@@ -62,6 +64,39 @@ struct CamState {
     /// Photometric gain and bias of the last evaluation (`I ≈ a J + b`).
     gain: (f64, f64),
     ne: NormalEquations,
+}
+
+/// The pixels of one level that an evaluation uses: every `stride`-th pixel in each direction,
+/// from `offset`, rendered with a camera whose pixel `(i, j)` is the level's pixel
+/// `(offset + stride·i, offset + stride·j)` (so the render is a coarse raster, but every sample
+/// reads the level's full-resolution frame, gradient and keyframe).
+#[derive(Debug, Clone)]
+struct SampleGrid {
+    cam: Camera,
+    stride: usize,
+    offset: usize,
+}
+
+impl SampleGrid {
+    /// The grid of `cam` with the smallest stride whose sample count is at most `budget`.
+    fn new(cam: &Camera, budget: usize) -> Self {
+        let mut stride = 1;
+        while cam.width.div_ceil(stride) * cam.height.div_ceil(stride) > budget.max(1) {
+            stride += 1;
+        }
+        let offset = stride / 2;
+        let s = stride as f64;
+        let mut g = cam.clone();
+        g.width = (cam.width - 1 - offset.min(cam.width - 1)) / stride + 1;
+        g.height = (cam.height - 1 - offset.min(cam.height - 1)) / stride + 1;
+        g.principal = (cam.principal.add_scalar(-(offset as f64))) / s;
+        g.focal = cam.focal / s;
+        SampleGrid {
+            cam: g,
+            stride,
+            offset,
+        }
+    }
 }
 
 /// Read-only data of one evaluation pass.
@@ -179,6 +214,14 @@ impl Tracker {
             .map(|c| CamState {
                 cams: (0..levels)
                     .map(|l| c.scaled(0.5f64.powi(l as i32)))
+                    .collect(),
+                grids: (0..levels)
+                    .map(|l| {
+                        SampleGrid::new(
+                            &c.scaled(0.5f64.powi(l as i32)),
+                            config.max_samples_per_view,
+                        )
+                    })
                     .collect(),
                 kf: KeyframeView::default(),
                 cur: GreyPyramid::default(),
@@ -717,7 +760,7 @@ where
 /// Renders the mesh at the current estimate into camera `st` at `level`, clearing only the pixels
 /// the previous render touched.
 fn render_current(st: &mut CamState, level: usize, sh: &Shared<'_>) -> Option<PixelBox> {
-    let cam = &st.cams[level];
+    let cam = &st.grids[level].cam;
     let buf = &mut st.rasters[level];
     if buf.width != cam.width || buf.height != cam.height {
         buf.resize(cam.width, cam.height);
@@ -778,6 +821,7 @@ fn evaluate_camera(st: &mut CamState, level: usize, sh: &Shared<'_>) {
     let n = 6 + sh.k;
     let CamState {
         cams,
+        grids,
         kf,
         cur,
         rasters,
@@ -794,18 +838,27 @@ fn evaluate_camera(st: &mut CamState, level: usize, sh: &Shared<'_>) {
     let kg = &kf.grey.levels[level];
     let kz = &kf.raster[level];
     let w = img.width;
-    let (r0, r1) = (r0.max(1), r1.min(img.height - 1));
-    let (c0, c1) = (c0.max(1), c1.min(w - 1));
+    let (stride, off) = (grids[level].stride, grids[level].offset);
+    let gw = buf.width;
     row.resize(n, 0.0);
-    for r in r0..r1 {
-        for c in c0..c1 {
+    for gr in r0..r1 {
+        let r = off + stride * gr;
+        if r < 1 || r + 1 >= img.height {
+            continue;
+        }
+        for gc in c0..c1 {
+            let c = off + stride * gc;
+            if c < 1 || c + 1 >= w {
+                continue;
+            }
+            let g = gr * gw + gc;
             let i = r * w + c;
-            let t = buf.tri[i];
+            let t = buf.tri[g];
             if t == NO_TRIANGLE {
                 continue;
             }
             let tri = &sh.tris[t as usize];
-            let bary = &buf.bary[i];
+            let bary = &buf.bary[g];
             let x0 = interpolate(sh.kf_world, tri, bary);
             let Some(j) = sample_keyframe(cam, kg, kz, &x0, &sh.occ) else {
                 continue;
@@ -898,7 +951,33 @@ fn fit_gain_bias(j: &[f64], i: &[f64], abs_buf: &mut Vec<f64>) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use approx::assert_relative_eq;
     use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+
+    /// A sampling grid's pixel `(i, j)` is the level's pixel `(o + s i, o + s j)`.
+    #[test]
+    fn sample_grid_pixels_are_level_pixels() {
+        let actor = SyntheticActor::new(SyntheticConfig::small().with_image_size(1280, 720))
+            .expect("actor");
+        let cam = &actor.rig.cameras[1];
+        for (budget, want) in [(57_600, 4), (1280 * 720, 1), (16 * 9 * 100, 8)] {
+            let g = SampleGrid::new(cam, budget);
+            assert_eq!(g.stride, want);
+            assert!(g.cam.width * g.cam.height <= budget);
+            assert_eq!(g.offset, want / 2);
+            let x = actor.pose(0).transform(&actor.mesh.centre());
+            let (u, ug) = (
+                cam.project(&x).expect("in front"),
+                g.cam.project(&x).expect("in front"),
+            );
+            let (s, o) = (g.stride as f64, g.offset as f64);
+            assert_relative_eq!(u.x, o + s * ug.x, epsilon = 1e-9);
+            assert_relative_eq!(u.y, o + s * ug.y, epsilon = 1e-9);
+            // The last grid pixel is inside the image, one more stride is not.
+            assert!(g.offset + g.stride * (g.cam.width - 1) < cam.width);
+            assert!(g.offset + g.stride * g.cam.width >= cam.width);
+        }
+    }
 
     /// The sign and size of eq. (14): with the frame at the true pose `p*` and the estimate at
     /// `p* − θ`, the residual `J − I` of every pixel must be predicted by its row, `g · θ`.

@@ -206,6 +206,42 @@ fn serial_and_parallel_tracking_agree_bit_for_bit() {
     }
 }
 
+/// At 640×360 the finest level is sampled every 2nd pixel (the default
+/// `max_samples_per_view`): as accurate as using every pixel.
+#[test]
+fn a_sampled_finest_level_is_as_accurate_as_every_pixel() {
+    let a = SyntheticActor::new(SyntheticConfig::small().with_image_size(640, 360)).expect("actor");
+    let (key, frames) = (a.render(0), a.render(6));
+    let truth = a.pose(6);
+    let run = |budget: usize| {
+        let cfg = TrackerConfig {
+            max_samples_per_view: budget,
+            ..TrackerConfig::default()
+        };
+        let mut t = Tracker::new(&a.mesh, &a.rig, cfg).expect("tracker");
+        t.set_keyframe(&key, &a.pose(0)).expect("keyframe");
+        let rep = t.track(&frames, &a.pose(5)).expect("track");
+        let p = rep.pose.expect("tracked");
+        (
+            vertex_reprojection_error(&a.mesh, &a.rig, &truth, &p).mean_px,
+            (p.blend[0] - truth.blend[0]).abs(),
+            rep.pixels,
+        )
+    };
+    let (sampled, jaw_s, px_s) = run(TrackerConfig::default().max_samples_per_view);
+    let (every, jaw_e, px_e) = run(640 * 360);
+    eprintln!(
+        "640×360: sampled {sampled:.4} px (jaw {jaw_s:.4}, {px_s} px), every pixel {every:.4} px (jaw {jaw_e:.4}, {px_e} px)"
+    );
+    assert!(px_s * 3 < px_e, "{px_s} vs {px_e} pixels");
+    assert!(sampled < 0.2, "{sampled} px");
+    assert!(jaw_s < 0.02, "jaw {jaw_s}");
+    assert!(
+        sampled < 1.5 * every + 0.02,
+        "sampled {sampled} px, every pixel {every} px"
+    );
+}
+
 #[test]
 fn bad_input_gets_typed_errors() {
     let a = actor(0.0);
