@@ -12,12 +12,14 @@ use crate::error::{Result, TrackError};
 pub enum RobustLoss {
     /// Plain least squares, as in eq. (13).
     Squared,
-    /// Huber: quadratic within `k σ̂`, linear beyond (convex; the default, `k = 1.345`).
+    /// Huber: quadratic within `k σ̂`, linear beyond (convex; `k = 1.345` is the usual value).
     Huber {
         /// Threshold in units of the residual scale.
         k: f64,
     },
-    /// Tukey's biweight: residuals beyond `c σ̂` get zero weight (`c = 4.685` is the usual value).
+    /// Tukey's biweight: residuals beyond `c σ̂` get zero weight (the default, `c = 4.685`). The
+    /// eyes, brows and mouth of a new expression are gross outliers to the rigid-plus-jaw model;
+    /// Huber still gives them weight `k σ̂ / |r|` and they pull the pose, Tukey ignores them.
     Tukey {
         /// Threshold in units of the residual scale.
         c: f64,
@@ -26,7 +28,7 @@ pub enum RobustLoss {
 
 impl Default for RobustLoss {
     fn default() -> Self {
-        RobustLoss::Huber { k: 1.345 }
+        RobustLoss::Tukey { c: 4.685 }
     }
 }
 
@@ -96,7 +98,9 @@ pub struct TrackerConfig {
     /// A level ends when a step moves the mesh by less than this mean distance, in pixels of that
     /// level. Default 0.02 px.
     pub convergence_px: f64,
-    /// The robust loss. Default Huber, `k = 1.345`.
+    /// The robust loss. Default Tukey, `c = 4.685`: on the synthetic actor at 1280 × 720 it
+    /// halves the error of the talk and surprise clips against Huber (`k = 1.345`), whose
+    /// outlier pull made them twice as far off as the neutral clips (see the crate README).
     pub loss: RobustLoss,
     /// Floor of the residual scale `σ̂` (intensity units, images in `[0, 1]`); the scale itself is
     /// re-estimated after every accepted step as `1.4826 · median |J − I|`. Default 0.005.

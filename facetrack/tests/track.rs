@@ -79,21 +79,74 @@ fn noisy_tracking_stays_below_half_a_pixel() {
     assert!(jaw < 0.02, "jaw error {jaw}");
 }
 
+/// Issue 3's drift criterion: a 300-frame sequence (the default script — neutral, blink, smile,
+/// talk, surprise, neutral — with its head motion and a lighting change per clip) tracked from
+/// its keyframe: the mean vertex reprojection error of the last 30 frames at most 1.5× that of
+/// the first 30. Both windows are neutral, so the ratio compares like with like; and to show
+/// that nothing accumulates whatever the content, every frame of the last window is also
+/// tracked alone, seeded with the previous frame's true pose: the sequence must not be worse.
 #[test]
-fn a_long_sequence_does_not_drift() {
-    let a = actor(0.0);
-    let n = a.num_frames() - 1;
-    let (errs, _, lost) = track_clip(&a, n);
-    assert!(lost.is_empty(), "lost frames {lost:?}");
-    let w = errs.len() / 4;
-    let first = mean(errs[..w].iter().map(|e| e.0));
-    let last = mean(errs[errs.len() - w..].iter().map(|e| e.0));
-    eprintln!("drift over {n} frames: first {w} {first:.4} px, last {w} {last:.4} px");
-    // Tracking against the keyframe has no accumulating error: the last frames are no worse
-    // than 1.5× the first (with 0.02 px of slack for the ratio of two tiny numbers).
+fn a_300_frame_sequence_does_not_drift() {
+    let cfg = SyntheticConfig {
+        script: SyntheticConfig::default().script,
+        ..SyntheticConfig::small()
+    }
+    .with_total_frames(300);
+    let a = SyntheticActor::new(cfg).expect("actor");
+    assert_eq!(a.num_frames(), 300);
+    let mut tracker = Tracker::new(&a.mesh, &a.rig, TrackerConfig::default()).expect("tracker");
+    let kf_pose = a.pose(0);
+    tracker
+        .set_keyframe(&a.render(0), &kf_pose)
+        .expect("keyframe");
+    let mut alone = tracker.clone();
+    let seq = tracker
+        .track_sequence(
+            1..300,
+            &kf_pose,
+            |f| Ok::<_, TrackError>(a.render(f)),
+            &SequenceOptions::default(),
+            |_, _, _| {},
+        )
+        .expect("sequence");
+    assert!(seq.lost().is_empty(), "lost frames {:?}", seq.lost());
+    let err = |f: usize, p: &facecore::Pose| {
+        vertex_reprojection_error(&a.mesh, &a.rig, &a.pose(f), p).mean_px
+    };
+    let errs: Vec<f64> = seq
+        .frames
+        .iter()
+        .map(|f| err(f.frame, f.report.pose.as_ref().expect("tracked")))
+        .collect();
+    let w = 30;
+    let first = mean(errs[..w].iter().copied());
+    let last = mean(errs[errs.len() - w..].iter().copied());
+    let last_frames = &seq.frames[seq.frames.len() - w..];
+    // The last window differs from the keyframe in lighting (another clip).
+    let (f0, fl) = (a.ground_truth(1), a.ground_truth(last_frames[0].frame));
+    assert_ne!(f0.clip, fl.clip);
+    let dl: f32 = f0
+        .lighting
+        .iter()
+        .zip(&fl.lighting)
+        .map(|(x, y)| (x - y).abs())
+        .sum();
+    assert!(dl > 0.01, "lighting {:?} vs {:?}", f0.lighting, fl.lighting);
+    let last_alone = mean(last_frames.iter().map(|f| {
+        let rep = alone
+            .track(&a.render(f.frame), &a.pose(f.frame - 1))
+            .expect("track");
+        err(f.frame, rep.pose.as_ref().expect("tracked"))
+    }));
+    eprintln!(
+        "300 frames: first {w} {first:.4} px, last {w} {last:.4} px (ratio {:.3}); last {w} tracked alone {last_alone:.4} px, {:.2} iterations/frame",
+        last / first,
+        seq.mean_iterations()
+    );
+    assert!(last <= 1.5 * first, "first {first} px, last {last} px");
     assert!(
-        last <= 1.5 * first + 0.02,
-        "first {first} px, last {last} px"
+        last <= 1.5 * last_alone,
+        "sequence {last} px vs alone {last_alone} px"
     );
 }
 
