@@ -107,11 +107,27 @@ fn mosaic_psnr_against_the_true_texture() {
 
 #[test]
 fn colour_matching_and_poisson_reduce_seam_jumps_fivefold() {
+    seam_jumps_fivefold(TextureConfig::default());
+}
+
+/// The same with the Poisson correction solved on a grid 2 and 4 times coarser (at 256², a
+/// 64² grid for 4: coarser than the 256² grid the default uses at 1024²).
+#[test]
+fn a_coarse_poisson_correction_also_reduces_seam_jumps_fivefold() {
+    for coarsening in [2, 4] {
+        eprintln!("coarsening {coarsening}:");
+        let mut cfg = TextureConfig::default();
+        cfg.poisson.coarsening = coarsening;
+        seam_jumps_fivefold(cfg);
+    }
+}
+
+fn seam_jumps_fivefold(cfg: TextureConfig) {
     let a = actor(SyntheticConfig {
         camera_gains: true,
         ..config()
     });
-    let (frames, rep) = build(&a, 0..2, TextureConfig::default());
+    let (frames, rep) = build(&a, 0..2, cfg);
     for (f, (tex, raw, labels)) in frames.iter().enumerate() {
         // The plain jump across label seams includes the texture's own texel-to-texel change
         // (`natural`); the jump of the error against the true texture isolates the seam's

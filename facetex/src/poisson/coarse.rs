@@ -1,0 +1,232 @@
+//! The coarse level of [`PoissonConfig::coarsening`](super::PoissonConfig::coarsening): the
+//! correction solved on the texel graph of a `W/f × H/f` texture and up-sampled within labels.
+
+use facecore::{TexelMap, TriMesh};
+
+use super::{NO_CAMERA, PASSIVE, Sources, for_each_node3};
+use crate::error::{Result, TexError};
+use crate::texel_graph::{NOT_IN_GRAPH, TexelGraph};
+
+/// Radius (in coarse texels) of the fallback search for a coarse texel of the same label.
+const UPSAMPLE_SEARCH_RADIUS: isize = 2;
+
+/// The coarse graph and how its nodes cover the fine ones.
+pub(super) struct Coarse {
+    /// Coarsening factor.
+    pub(super) f: usize,
+    /// The coarse texel graph (its system is the one factorised).
+    pub(super) graph: TexelGraph,
+    /// Fine nodes of every coarse node's block that lie in its chart (CSR).
+    children_start: Vec<u32>,
+    children: Vec<u32>,
+    /// The fine node nearest the centre of every coarse node's block, or `NOT_IN_GRAPH`.
+    rep: Vec<u32>,
+}
+
+impl Coarse {
+    pub(super) fn new(mesh: &TriMesh, fine: &TexelGraph, f: usize) -> Result<Coarse> {
+        let (w, h) = (fine.width, fine.height);
+        if w % f != 0 || h % f != 0 {
+            return Err(TexError::InvalidParameter {
+                name: "coarsening",
+                message: format!(
+                    "the texture size {w}×{h} is not a multiple of the coarsening {f}"
+                ),
+            });
+        }
+        let (cw, ch) = (w / f, h / f);
+        let cmap = TexelMap::new(mesh, cw, ch)?;
+        let graph = TexelGraph::new(mesh, &cmap)?;
+        let nc = graph.num_nodes();
+        let mut children_start = Vec::with_capacity(nc + 1);
+        let mut children = Vec::new();
+        let mut rep = Vec::with_capacity(nc);
+        children_start.push(0u32);
+        let centre = (f as f64 - 1.0) / 2.0;
+        for i in 0..nc {
+            let t = graph.texel_of[i] as usize;
+            let (cr, cc) = (t / cw, t % cw);
+            let chart = graph.chart_of[i];
+            let mut best: Option<(f64, u32)> = None;
+            for a in 0..f {
+                for b in 0..f {
+                    let p = (cr * f + a) * w + cc * f + b;
+                    let node = fine.node_of[p];
+                    if node == NOT_IN_GRAPH || fine.chart_of[node as usize] != chart {
+                        continue;
+                    }
+                    children.push(node);
+                    let d = (a as f64 - centre).powi(2) + (b as f64 - centre).powi(2);
+                    if best.is_none_or(|(bd, _)| d < bd) {
+                        best = Some((d, node));
+                    }
+                }
+            }
+            children_start.push(children.len() as u32);
+            rep.push(best.map_or(NOT_IN_GRAPH, |(_, n)| n));
+        }
+        Ok(Coarse {
+            f,
+            graph,
+            children_start,
+            children,
+            rep,
+        })
+    }
+
+    fn children(&self, i: usize) -> &[u32] {
+        &self.children[self.children_start[i] as usize..self.children_start[i + 1] as usize]
+    }
+
+    /// The right-hand side of the coarse system from the fine effective labels: every coarse
+    /// texel takes the label of its central fine texel (`coarse_label`, written here), and
+    /// only links whose two coarse labels differ carry a residual.
+    pub(super) fn rhs(
+        &self,
+        fine: &TexelGraph,
+        label: &[u16],
+        coarse_label: &mut [u16],
+        src: &Sources<'_>,
+        rhs: &mut [Vec<f64>; 3],
+        parallel: bool,
+    ) {
+        for (cl, &r) in coarse_label.iter_mut().zip(&self.rep) {
+            *cl = if r == NOT_IN_GRAPH {
+                PASSIVE
+            } else {
+                label[r as usize]
+            };
+        }
+        let clabel = &*coarse_label;
+        // Mean over a coarse texel's fine texels of a camera's layer (or the fill).
+        let value = |cam: u16, i: usize| -> Option<[f32; 3]> {
+            let mut acc = [0.0f32; 3];
+            let mut cnt = 0u32;
+            for &p in self.children(i) {
+                let t = fine.texel_of[p as usize] as usize;
+                let v = if cam == NO_CAMERA {
+                    src.fill(t)
+                } else if src.sees(cam, t) {
+                    src.layer(cam, t)
+                } else {
+                    continue;
+                };
+                cnt += 1;
+                for k in 0..3 {
+                    acc[k] += v[k];
+                }
+            }
+            (cnt > 0).then(|| acc.map(|a| a / cnt as f32))
+        };
+        let residual = |i: usize, j: usize| -> Option<[f32; 3]> {
+            let (a, b) = (i.min(j), i.max(j));
+            let (la, lb) = (clabel[a], clabel[b]);
+            let (fa, fb) = (value(la, a)?, value(lb, b)?);
+            let gab = if la == NO_CAMERA || lb == NO_CAMERA {
+                let (x, y) = (value(NO_CAMERA, a)?, value(NO_CAMERA, b)?);
+                [x[0] - y[0], x[1] - y[1], x[2] - y[2]]
+            } else if let Some(y) = value(la, b) {
+                [fa[0] - y[0], fa[1] - y[1], fa[2] - y[2]]
+            } else if let Some(x) = value(lb, a) {
+                [x[0] - fb[0], x[1] - fb[1], x[2] - fb[2]]
+            } else {
+                [0.0; 3]
+            };
+            // r_ab = g_ab − (F_a − F_b).
+            Some([
+                gab[0] - (fa[0] - fb[0]),
+                gab[1] - (fa[1] - fb[1]),
+                gab[2] - (fa[2] - fb[2]),
+            ])
+        };
+        let cg = &self.graph;
+        for_each_node3(parallel, rhs, |i| {
+            let mut acc = [0.0f64; 3];
+            for &j in cg.neighbours(i) {
+                let j = j as usize;
+                let (li, lj) = (clabel[i], clabel[j]);
+                if li == lj || li == PASSIVE || lj == PASSIVE {
+                    continue;
+                }
+                if let Some(r) = residual(i, j) {
+                    let sign = if i < j { 1.0f32 } else { -1.0 };
+                    for k in 0..3 {
+                        acc[k] += f64::from(sign * r[k]);
+                    }
+                }
+            }
+            acc
+        });
+    }
+
+    /// The up-sampled correction at fine texel `(r, c)` of chart `chart` and effective label
+    /// `l`: bilinear over the coarse texels of the same chart and label (weights
+    /// renormalised), else the nearest such texel within [`UPSAMPLE_SEARCH_RADIUS`], else 0.
+    #[inline]
+    pub(super) fn correction(
+        &self,
+        r: usize,
+        c: usize,
+        chart: u32,
+        l: u16,
+        coarse_label: &[u16],
+        x: &[Vec<f64>; 3],
+    ) -> [f64; 3] {
+        let cg = &self.graph;
+        let (cw, chh) = (cg.width as isize, cg.height as isize);
+        let ok = |cr: isize, cc: isize| -> Option<usize> {
+            if cr < 0 || cc < 0 || cr >= chh || cc >= cw {
+                return None;
+            }
+            let node = cg.node_of[(cr * cw + cc) as usize];
+            (node != NOT_IN_GRAPH
+                && cg.chart_of[node as usize] == chart
+                && coarse_label[node as usize] == l)
+                .then_some(node as usize)
+        };
+        // The fine centre in coarse coordinates, `x = (c + ½)/f − ½ = (2c + 1 − f) / 2f`, split
+        // into its integer part and fraction without a (libm) floor.
+        let two_f = 2 * self.f as isize;
+        let split = |i: usize| {
+            let num = 2 * i as isize + 1 - self.f as isize;
+            let i0 = num.div_euclid(two_f);
+            (i0, (num - i0 * two_f) as f64 / two_f as f64)
+        };
+        let ((x0, fx), (y0, fy)) = (split(c), split(r));
+        let (xf, yf) = (x0 as f64 + fx, y0 as f64 + fy);
+        let mut acc = [0.0f64; 3];
+        let mut wsum = 0.0f64;
+        for (dy, dx, wt) in [
+            (0, 0, (1.0 - fx) * (1.0 - fy)),
+            (0, 1, fx * (1.0 - fy)),
+            (1, 0, (1.0 - fx) * fy),
+            (1, 1, fx * fy),
+        ] {
+            if let Some(node) = ok(y0 + dy, x0 + dx) {
+                // A floor keeps a texel exactly on a coarse centre well defined.
+                let wt = wt.max(1e-9);
+                wsum += wt;
+                for k in 0..3 {
+                    acc[k] += wt * x[k][node];
+                }
+            }
+        }
+        if wsum > 0.0 {
+            let inv = 1.0 / wsum;
+            return acc.map(|a| a * inv);
+        }
+        let (cr, cc) = (yf.round() as isize, xf.round() as isize);
+        let mut best: Option<(f64, usize)> = None;
+        for dy in -UPSAMPLE_SEARCH_RADIUS..=UPSAMPLE_SEARCH_RADIUS {
+            for dx in -UPSAMPLE_SEARCH_RADIUS..=UPSAMPLE_SEARCH_RADIUS {
+                if let Some(node) = ok(cr + dy, cc + dx) {
+                    let d = ((cr + dy) as f64 - yf).powi(2) + ((cc + dx) as f64 - xf).powi(2);
+                    if best.is_none_or(|(bd, _)| d < bd) {
+                        best = Some((d, node));
+                    }
+                }
+            }
+        }
+        best.map_or([0.0; 3], |(_, node)| [x[0][node], x[1][node], x[2][node]])
+    }
+}
