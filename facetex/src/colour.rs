@@ -15,7 +15,8 @@
 //! y_k = μ_t,k + (σ_t,k / σ_s,k) · (x_k − μ_s,k)  =  a_k x_k + b_k,
 //! ```
 //!
-//! with means `μ` and standard deviations `σ` over the texels both cameras see. The natural
+//! with means `μ` and standard deviations `σ` over the texels both cameras see (from 1024² on,
+//! over a regular lattice of them: [`sample_stride`]). The natural
 //! logarithm is used instead of `log10`: it scales `lαβ` by `ln 10`, which leaves every gain
 //! `a_k` unchanged and only rescales the offsets. Because `lαβ` is linear in `log LMS`, the
 //! whole camera map collapses to `log LMS' = Q⁻¹ diag(a) Q log LMS + Q⁻¹ b`, so applying it
@@ -228,6 +229,18 @@ pub(crate) fn check_layers(layers: &[Image], valid: &[Array2<bool>]) -> Result<(
     Ok((h, w))
 }
 
+/// Texels of the statistics: a texture of at least `4 · 2¹⁸` texels (1024²) is sampled on
+/// the lattice of every `s`-th row and column, `s = ⌊√(texels / 2¹⁸)⌋`, so that about 2¹⁸
+/// lattice points remain (a mean and a standard deviation over a quarter of a million
+/// texels differ from the full ones in the fourth decimal); smaller textures use every texel.
+#[must_use]
+pub fn sample_stride(height: usize, width: usize) -> usize {
+    (((height * width) as f64 / f64::from(1u32 << 18))
+        .sqrt()
+        .floor() as usize)
+        .max(1)
+}
+
 /// Sums for means and variances of 3 channels.
 #[derive(Clone, Copy, Default)]
 struct Moments {
@@ -300,31 +313,7 @@ impl ColourMatch {
                 .max_by_key(|&c| (counts[c], n_cam - c))
                 .unwrap_or(0),
         };
-        // Texels of every camera in the matching space.
-        let lms = to_f32(&mat(RGB_TO_LMS));
-        let q = to_f32(&lab_q());
-        let conv: Vec<Array3<f32>> = layers
-            .iter()
-            .map(|l| {
-                let (h, w, _) = l.dim();
-                let mut out = Array3::<f32>::zeros((h, w, 3));
-                for r in 0..h {
-                    for c in 0..w {
-                        let v = forward(
-                            cfg.space,
-                            &lms,
-                            &q,
-                            [l[[r, c, 0]], l[[r, c, 1]], l[[r, c, 2]]],
-                        );
-                        for k in 0..3 {
-                            out[[r, c, k]] = v[k];
-                        }
-                    }
-                }
-                out
-            })
-            .collect();
-        // Overlap counts.
+        // Overlap counts (over every texel).
         let mut overlap = vec![vec![0usize; n_cam]; n_cam];
         for a in 0..n_cam {
             for b in a + 1..n_cam {
@@ -337,6 +326,26 @@ impl ColourMatch {
                 overlap[b][a] = n;
             }
         }
+        let lms = to_f32(&mat(RGB_TO_LMS));
+        let q = to_f32(&lab_q());
+        let (h, w, _) = layers[0].dim();
+        let stride = sample_stride(h, w);
+        // Moments of cameras `c` and `p` in the matching space over the texels both see, on
+        // the lattice of every `stride`-th row and column.
+        let pair_moments = |c: usize, p: usize| {
+            let (mut mc, mut mp) = (Moments::default(), Moments::default());
+            let (lc, lp) = (&layers[c], &layers[p]);
+            for r in (0..h).step_by(stride) {
+                for col in (0..w).step_by(stride) {
+                    if valid[c][[r, col]] && valid[p][[r, col]] {
+                        let px = |l: &Image| [l[[r, col, 0]], l[[r, col, 1]], l[[r, col, 2]]];
+                        mc.add(forward(cfg.space, &lms, &q, px(lc)));
+                        mp.add(forward(cfg.space, &lms, &q, px(lp)));
+                    }
+                }
+            }
+            (mc, mp)
+        };
         let mut transfers: Vec<CameraTransfer> =
             (0..n_cam).map(|_| CameraTransfer::identity()).collect();
         transfers[reference].matched = true;
@@ -354,16 +363,7 @@ impl ColourMatch {
                 }
             }
             let Some((p, c, n)) = best else { break };
-            let mut mc = Moments::default();
-            let mut mp = Moments::default();
-            let (vc, vp) = (&conv[c], &conv[p]);
-            for ((idx, &a), &b) in valid[c].indexed_iter().zip(valid[p].iter()) {
-                if a && b {
-                    let (r, col) = idx;
-                    mc.add([vc[[r, col, 0]], vc[[r, col, 1]], vc[[r, col, 2]]]);
-                    mp.add([vp[[r, col, 0]], vp[[r, col, 1]], vp[[r, col, 2]]]);
-                }
-            }
+            let (mc, mp) = pair_moments(c, p);
             let (mu_c, sd_c) = mc.mean_std();
             let (mu_p, sd_p) = mp.mean_std();
             let tp = transfers[p].clone();
@@ -438,6 +438,25 @@ impl ColourMatch {
     /// differs from the layer's). A camera without a transfer (out of range) is copied
     /// unchanged. Every texel is mapped, seen or not; channels beyond the third are copied.
     pub fn apply_into(&self, cam: usize, layer: &Image, out: &mut Image) {
+        self.apply_impl(cam, layer, None, out);
+    }
+
+    /// [`ColourMatch::apply_into`] for the texels where `mask` (the layer's validity) is true
+    /// only: the others are copied unchanged (the per-frame path, which reads a layer only
+    /// where its camera sees). A mask of another size maps every texel.
+    pub fn apply_masked_into(
+        &self,
+        cam: usize,
+        layer: &Image,
+        mask: &Array2<bool>,
+        out: &mut Image,
+    ) {
+        let (h, w, _) = layer.dim();
+        let mask = mask.as_slice().filter(|m| m.len() == h * w);
+        self.apply_impl(cam, layer, mask, out);
+    }
+
+    fn apply_impl(&self, cam: usize, layer: &Image, mask: Option<&[bool]>, out: &mut Image) {
         if out.dim() != layer.dim() {
             *out = Array3::zeros(layer.dim());
         }
@@ -486,9 +505,14 @@ impl ColourMatch {
         match (layer.as_slice(), out.as_slice_mut()) {
             (Some(src), Some(dst)) => {
                 let row = w * ch;
-                let run = |(s, d): (&[f32], &mut [f32])| {
-                    for (sp, dp) in s.chunks_exact(ch).zip(d.chunks_exact_mut(ch)) {
-                        map_px(sp, dp);
+                let run = |(r, (s, d)): (usize, (&[f32], &mut [f32]))| {
+                    for (c, (sp, dp)) in s.chunks_exact(ch).zip(d.chunks_exact_mut(ch)).enumerate()
+                    {
+                        if mask.is_none_or(|m| m[r * w + c]) {
+                            map_px(sp, dp);
+                        } else {
+                            dp.copy_from_slice(sp);
+                        }
                     }
                 };
                 #[cfg(feature = "rayon")]
@@ -496,11 +520,13 @@ impl ColourMatch {
                     use rayon::prelude::*;
                     src.par_chunks(row.max(1))
                         .zip(dst.par_chunks_mut(row.max(1)))
+                        .enumerate()
                         .for_each(run);
                 }
                 #[cfg(not(feature = "rayon"))]
                 src.chunks(row.max(1))
                     .zip(dst.chunks_mut(row.max(1)))
+                    .enumerate()
                     .for_each(run);
             }
             _ => {
@@ -511,7 +537,11 @@ impl ColourMatch {
                         for k in 0..ch {
                             s[k] = layer[[r, c, k]];
                         }
-                        map_px(&s, &mut d);
+                        if mask.is_none_or(|m| m[r * w + c]) {
+                            map_px(&s, &mut d);
+                        } else {
+                            d.copy_from_slice(&s);
+                        }
                         for k in 0..ch {
                             out[[r, c, k]] = d[k];
                         }

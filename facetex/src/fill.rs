@@ -30,6 +30,20 @@ use crate::poisson::NO_CAMERA;
 /// [`TexError::LabelOutOfRange`] for a label without a mask, [`TexError::MaskShape`] when the
 /// masks differ in shape, [`TexError::InvalidParameter`] for no masks.
 pub fn seen_mask(valid: &[Array2<bool>], labels: &[u16]) -> Result<Array2<bool>> {
+    let mut out = Array2::from_elem((0, 0), false);
+    seen_mask_into(valid, labels, &mut out)?;
+    Ok(out)
+}
+
+/// [`seen_mask`] into a caller's buffer (resized when needed).
+///
+/// # Errors
+/// As [`seen_mask`].
+pub fn seen_mask_into(
+    valid: &[Array2<bool>],
+    labels: &[u16],
+    out: &mut Array2<bool>,
+) -> Result<()> {
     let Some(first) = valid.first() else {
         return Err(TexError::InvalidParameter {
             name: "valid",
@@ -50,21 +64,34 @@ pub fn seen_mask(valid: &[Array2<bool>], labels: &[u16]) -> Result<Array2<bool>>
             found: labels.len(),
         });
     }
-    let mut out = Array2::from_elem((h, w), false);
-    for (t, &l) in labels.iter().enumerate() {
-        if l == NO_CAMERA {
-            continue;
-        }
-        let Some(m) = valid.get(l as usize) else {
-            return Err(TexError::LabelOutOfRange {
-                texel: t,
-                label: l,
-                cameras: valid.len(),
-            });
-        };
-        out[[t / w, t % w]] = m[[t / w, t % w]];
+    if let Some((texel, &label)) = labels
+        .iter()
+        .enumerate()
+        .find(|&(_, &l)| l != NO_CAMERA && l as usize >= valid.len())
+    {
+        return Err(TexError::LabelOutOfRange {
+            texel,
+            label,
+            cameras: valid.len(),
+        });
     }
-    Ok(out)
+    if out.dim() != (h, w) || !out.is_standard_layout() {
+        *out = Array2::from_elem((h, w), false);
+    }
+    let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid
+        .iter()
+        .map(|m| match m.as_slice() {
+            Some(s) => std::borrow::Cow::Borrowed(s),
+            None => std::borrow::Cow::Owned(m.iter().copied().collect()),
+        })
+        .collect();
+    let Some(dst) = out.as_slice_mut() else {
+        unreachable!("a standard-layout mask")
+    };
+    for (t, (o, &l)) in dst.iter_mut().zip(labels).enumerate() {
+        *o = l != NO_CAMERA && masks[l as usize][t];
+    }
+    Ok(())
 }
 
 /// One level of the pyramid: premultiplied-free values and weights.
@@ -112,14 +139,23 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
             found: [seen.dim().0, seen.dim().1],
         });
     }
+    let seen_flat: Vec<bool> = seen.iter().copied().collect();
+    let img_flat: std::borrow::Cow<'_, [f32]> = match image.as_slice() {
+        Some(d) => std::borrow::Cow::Borrowed(d),
+        None => std::borrow::Cow::Owned(image.iter().copied().collect()),
+    };
     let mut levels = vec![Level {
         h,
         w,
-        v: image
-            .indexed_iter()
-            .map(|((r, c, _), &v)| if seen[[r, c]] { v } else { 0.0 })
+        v: img_flat
+            .chunks_exact(ch)
+            .zip(&seen_flat)
+            .flat_map(|(px, &s)| px.iter().map(move |&v| if s { v } else { 0.0 }))
             .collect(),
-        wt: seen.iter().map(|&s| if s { 1.0 } else { 0.0 }).collect(),
+        wt: seen_flat
+            .iter()
+            .map(|&s| if s { 1.0 } else { 0.0 })
+            .collect(),
     }];
     // Push.
     while levels.last().is_some_and(|l| l.h > 1 || l.w > 1) {
@@ -187,14 +223,19 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
             }
         }
     }
-    if out.dim() != (h, w, ch) {
+    if out.dim() != (h, w, ch) || !out.is_standard_layout() {
         *out = Array3::zeros((h, w, ch));
     }
-    for (o, (&v, ((r, c, _), &orig))) in out
-        .iter_mut()
-        .zip(levels[0].v.iter().zip(image.indexed_iter()))
+    let Some(dst) = out.as_slice_mut() else {
+        unreachable!("a standard-layout image")
+    };
+    for (((o, v), orig), &s) in dst
+        .chunks_exact_mut(ch)
+        .zip(levels[0].v.chunks_exact(ch))
+        .zip(img_flat.chunks_exact(ch))
+        .zip(&seen_flat)
     {
-        *o = if seen[[r, c]] { orig } else { v };
+        o.copy_from_slice(if s { orig } else { v });
     }
     Ok(())
 }

@@ -302,6 +302,27 @@ fn check_visibility(mesh: &TriMesh, rig: &Rig, vis: &Visibility) -> Result<()> {
     Ok(())
 }
 
+/// Checks that `labels` holds one label per texel of an `h × w` texture, each [`NO_LABEL`] or
+/// below `count` (`what` names what a label indexes, in the message).
+fn check_labels(labels: &[u16], h: usize, w: usize, count: usize, what: &str) -> Result<()> {
+    if labels.len() != h * w {
+        return Err(TexError::InvalidParameter {
+            name: "labels",
+            message: format!("{} labels for {}×{} texels", labels.len(), w, h),
+        });
+    }
+    if let Some(&bad) = labels
+        .iter()
+        .find(|&&l| l != NO_LABEL && l as usize >= count)
+    {
+        return Err(TexError::InvalidParameter {
+            name: "labels",
+            message: format!("label {bad} names no {what} ({count} {what}s)"),
+        });
+    }
+    Ok(())
+}
+
 /// The per-texel label image: the label of the texel's triangle (`tri_labels`, one per triangle,
 /// [`NO_LABEL`] for a triangle seen by no camera), [`NO_LABEL`] outside every chart.
 ///
@@ -338,21 +359,7 @@ pub fn mosaic_from_layers_into(layers: &[Image], labels: &[u16], out: &mut Image
             message: "every layer must be a 3-channel image of the same size".into(),
         });
     }
-    if labels.len() != h * w {
-        return Err(TexError::InvalidParameter {
-            name: "labels",
-            message: format!("{} labels for {}×{} texels", labels.len(), w, h),
-        });
-    }
-    if let Some(&bad) = labels
-        .iter()
-        .find(|&&l| l != NO_LABEL && l as usize >= layers.len())
-    {
-        return Err(TexError::InvalidParameter {
-            name: "labels",
-            message: format!("label {bad} names no layer ({} layers)", layers.len()),
-        });
-    }
+    check_labels(labels, h, w, layers.len(), "layer")?;
     ensure_image(out, h, w);
     let Some(dst) = out.as_slice_mut() else {
         return Err(layout_error());
@@ -392,21 +399,7 @@ pub fn sample_mosaic_into(
     check_images(rig, images)?;
     check_geometry(mesh, map, world)?;
     let (h, w) = (map.height, map.width);
-    if labels.len() != h * w {
-        return Err(TexError::InvalidParameter {
-            name: "labels",
-            message: format!("{} labels for {}×{} texels", labels.len(), w, h),
-        });
-    }
-    if let Some(&bad) = labels
-        .iter()
-        .find(|&&l| l != NO_LABEL && l as usize >= rig.len())
-    {
-        return Err(TexError::InvalidParameter {
-            name: "labels",
-            message: format!("label {bad} names no camera ({} cameras)", rig.len()),
-        });
-    }
+    check_labels(labels, h, w, rig.len(), "camera")?;
     ensure_image(out, h, w);
     ensure_mask(valid, h, w);
     let pixels: Vec<Pixels<'_>> = images.iter().map(Pixels::new).collect();

@@ -24,7 +24,7 @@ use facecore::{Image, Pose, Rig, TexelMap, TriMesh};
 use crate::colour::ColourMatch;
 use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 use crate::error::{Result, TexError};
-use crate::fill::{seen_mask, smooth_fill_into};
+use crate::fill::{seen_mask_into, smooth_fill_into};
 use crate::mosaic::{
     CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_layers_into,
     texel_labels_into,
@@ -148,6 +148,7 @@ pub struct TextureBuilder {
     valid: Vec<Array2<bool>>,
     matched: Vec<Image>,
     texel_labels: Vec<u16>,
+    seen: Array2<bool>,
     mosaic: Image,
     fill: Image,
     out: Image,
@@ -191,6 +192,7 @@ impl TextureBuilder {
             valid: Vec::new(),
             matched: Vec::new(),
             texel_labels: Vec::new(),
+            seen: Array2::from_elem((texture_size, texture_size), false),
             mosaic: z(),
             fill: z(),
             out: z(),
@@ -329,7 +331,7 @@ impl TextureBuilder {
             self.matched
                 .resize_with(self.layers.len(), || Image::zeros((1, 1, CHANNELS)));
             for (c, (layer, out)) in self.layers.iter().zip(self.matched.iter_mut()).enumerate() {
-                cm.apply_into(c, layer, out);
+                cm.apply_masked_into(c, layer, &self.valid[c], out);
             }
             &self.matched
         } else {
@@ -342,7 +344,8 @@ impl TextureBuilder {
             mosaic_from_layers_into(layers, &self.texel_labels, &mut self.mosaic)?;
         }
         rep.seam_jump_before = seam_jump(&self.mosaic, &self.texel_labels);
-        let seen = seen_mask(&self.valid, &self.texel_labels)?;
+        seen_mask_into(&self.valid, &self.texel_labels, &mut self.seen)?;
+        let seen = &self.seen;
         rep.hole_texels = self
             .map
             .tri
@@ -352,7 +355,7 @@ impl TextureBuilder {
             .count();
         match &self.still {
             Some(still) => self.fill.assign(still),
-            None if rep.hole_texels > 0 => smooth_fill_into(&self.mosaic, &seen, &mut self.fill)?,
+            None if rep.hole_texels > 0 => smooth_fill_into(&self.mosaic, seen, &mut self.fill)?,
             None => self.fill.assign(&self.mosaic),
         }
         match &self.poisson {

@@ -68,9 +68,8 @@
 //! The default, [`PoissonConfig::coarsening`] = 0, picks `f` by the texture size
 //! ([`PoissonConfig::coarsening_for`]): 4 from 1024² on, 2 from 512², exact below. The coarse
 //! system of the bench cylinder then has 49 k unknowns at 1024² and at 512², instead of 0.78 M
-//! and 0.19 M, so both the
-//! factorisation and every frame's solve are cheap; what is left per frame is linear in the
-//! texels (anchors, up-sampling, the report), done in parallel rows.
+//! and 0.19 M, so both the factorisation and every frame's solve are cheap; what is left per
+//! frame is linear in the texels (anchors, up-sampling, the report), done in parallel rows.
 //!
 //! # Seam jump
 //! The [`PoissonReport`] measures the mean colour difference `⅓ Σ_k |X_p,k − X_q,k|` over the
