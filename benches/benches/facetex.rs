@@ -51,6 +51,24 @@ fn bench(c: &mut Criterion) {
         .label_clip(&poses, |i| Ok(frames[i].clone()), |_| {})
         .expect("labels");
     let id = format!("{w}x{h}x4_to_{size}");
+    // One frame's own split of the time (the bench below times the whole frame).
+    for f in 0..2 {
+        let r = builder
+            .texture_frame(&poses[f], &frames[f], &labels.labels[f])
+            .expect("frame");
+        eprintln!(
+            "facetex frame {f}: sampling {:.1} ms, colour {:.1} ms, mosaic + fill + Poisson {:.1} ms; \
+             seam jump {:.4} → {:.4} → {:.4}, {} hole texels, Poisson coarsening {}",
+            1e3 * r.sampling_s,
+            1e3 * r.colour_s,
+            1e3 * r.blend_s,
+            r.seam_jump_raw,
+            r.seam_jump_before,
+            r.seam_jump_after,
+            r.hole_texels,
+            builder.config().poisson.coarsening_for(size, size),
+        );
+    }
 
     let mut g = c.benchmark_group("facetex/frame");
     g.sample_size(20);
