@@ -157,8 +157,10 @@ impl ControlMesh {
     pub fn locate_units(&self, u: f64, v: f64) -> MeshLocation {
         let cx = self.cols - 1;
         let cy = self.rows - 1;
-        let j = (u.floor().max(0.0) as usize).min(cx - 1);
-        let i = (v.floor().max(0.0) as usize).min(cy - 1);
+        // Truncation of the non-negative value is its floor (and `f64::floor` is a library call
+        // on the baseline x86-64 target, in the registration's per-texel loop).
+        let j = (u.max(0.0) as usize).min(cx - 1);
+        let i = (v.max(0.0) as usize).min(cy - 1);
         let fx = (u - j as f64).clamp(0.0, 1.0);
         let fy = (v - i as f64).clamp(0.0, 1.0);
         let cell = i * cx + j;

@@ -72,6 +72,8 @@ pub(crate) struct WeightParams {
     pub slow: f32,
     /// `τ`, used for one-frame windows.
     pub tau: f32,
+    /// `1 / span` (0 for a one-frame window).
+    pub inv_span: f32,
 }
 
 impl WeightParams {
@@ -83,7 +85,25 @@ impl WeightParams {
             fast: cfg.fast_frames as f32,
             slow: cfg.slow_frames as f32,
             tau: tau as f32,
+            inv_span: if span > 0.0 { (1.0 / span) as f32 } else { 0.0 },
         }
+    }
+
+    /// [`WeightParams::alpha`] from a texel's precomputed `1 / D(s)` (see
+    /// [`inverse_duration`]): `1 / min(D, span) = max(1 / D, 1 / span)`, so the per-texel
+    /// division goes. `τ = 0` and `τ = 1` return 0 and 1 exactly.
+    #[inline(always)]
+    pub(crate) fn alpha_from_inverse(&self, inv_duration: f32) -> f32 {
+        if self.span <= 0.0 {
+            return self.tau.clamp(0.0, 1.0);
+        }
+        if self.tau <= 0.0 {
+            return 0.0;
+        }
+        if self.tau >= 1.0 {
+            return 1.0;
+        }
+        (0.5 + self.offset * inv_duration.max(self.inv_span)).clamp(0.0, 1.0)
     }
 
     #[inline(always)]
@@ -95,6 +115,13 @@ impl WeightParams {
         let d = (self.slow + s * (self.fast - self.slow)).min(self.span);
         (0.5 + self.offset / d).clamp(0.0, 1.0)
     }
+}
+
+/// `1 / D(s)` of a texel of speed `speed` (before the clamp of `D` to the window), the
+/// per-texel part of the dissolve schedule that does not change from frame to frame.
+#[must_use]
+pub(crate) fn inverse_duration(speed: f32, cfg: &DissolveConfig) -> f32 {
+    (1.0 / cfg.duration(f64::from(speed))) as f32
 }
 
 /// The incoming frame's weight `α(s, τ)` for a texel of speed `speed` at dissolve progress

@@ -23,6 +23,15 @@
 //! interpolation. Only texels valid in the mask whose warped position lands on a valid texel
 //! inside the texture contribute.
 //!
+//! **Cost.** The system has the same size at every level, so a coarse Gauss-Newton step costs
+//! little more than its solve, while a full-resolution step costs a pass over every texel
+//! (sample, Jacobian, 27 accumulations) on top. Most of the work therefore happens on the
+//! coarse levels ([`RegistrationConfig::iterations`]), the full-resolution level takes
+//! [`RegistrationConfig::fine_iterations`] steps (default 1), each solve is inexact
+//! ([`RegistrationConfig::cg_tolerance`]), the normal equations of a trial step are gathered
+//! only when another step may follow, and the residual of the zero warp is read off without
+//! interpolating.
+//!
 //! Registration runs on grey images (Rec. 601 for colour), by default with each image's mean
 //! over the valid texels removed and `T_first` scaled to `T_last`'s standard deviation, so a
 //! global brightness or gain change between the clips does not bias the geometry (the
@@ -36,7 +45,8 @@ use sprs::{CsMat, TriMat};
 
 use crate::control_mesh::ControlMesh;
 use crate::error::{BlendError, Result, check_positive};
-use crate::warp::sample_clamped;
+use crate::filters::blur_plane;
+use crate::warp::{sample_clamped, sample_first_clamped};
 
 /// Configuration of the registration (eq. 21).
 #[derive(Debug, Clone, PartialEq)]
@@ -51,15 +61,24 @@ pub struct RegistrationConfig {
     /// 1 texel at the coarsest level. Fewer are used when a level would be smaller than
     /// [`RegistrationConfig::min_level_size`] or its mesh spacing under 1 texel.
     pub levels: usize,
-    /// Gauss-Newton iterations per level at most (the paper's solvers use < 10). Default 8.
+    /// Gauss-Newton iterations per coarse level at most (the paper's solvers use < 10).
+    /// Default 5 (on the bench pair the levels still gain about 0.1% a step after 5; the
+    /// end-point error moves from 0.016 to 0.017 texel).
     pub iterations: usize,
+    /// Gauss-Newton iterations at full resolution (level 0) at most. Default 1: the coarse
+    /// levels have already found the warp to a fraction of a texel (the mesh is the same at
+    /// every level), a full-resolution pass costs as much as all coarser levels together, and
+    /// further full-resolution steps change the end-point error by about 0.001 texel.
+    pub fine_iterations: usize,
     /// A level stops when the largest vertex update is below this many texels of that level.
     /// Default 0.01.
     pub step_tolerance: f64,
     /// A level also stops when an accepted step lowers the energy by less than this fraction.
     /// Default 1e-3.
     pub energy_tolerance: f64,
-    /// Relative residual at which the conjugate-gradient solve stops. Default 1e-4 (an inexact Newton step).
+    /// Relative residual at which the conjugate-gradient solve stops. Default 1e-2: an
+    /// inexact Newton step (the next Gauss-Newton step corrects what it leaves), a third of the
+    /// CG iterations of 1e-4 for the same end-point error to 0.001 texel.
     pub cg_tolerance: f64,
     /// Conjugate-gradient iterations per solve at most. Default 200.
     pub cg_max_iterations: usize,
@@ -76,10 +95,11 @@ impl Default for RegistrationConfig {
             lambda: 0.01,
             spacing: 16.0,
             levels: 4,
-            iterations: 8,
+            iterations: 5,
+            fine_iterations: 1,
             step_tolerance: 0.01,
             energy_tolerance: 1e-3,
-            cg_tolerance: 1e-4,
+            cg_tolerance: 1e-2,
             cg_max_iterations: 200,
             normalise_brightness: true,
             min_level_size: 32,
@@ -455,7 +475,12 @@ impl Level {
                     if !self.mask[ry * w + rx] {
                         continue;
                     }
-                    sample_clamped(&self.src, w, h, 3, px as f32, py as f32, &mut smp);
+                    if normal_equations {
+                        sample_clamped(&self.src, w, h, 3, px as f32, py as f32, &mut smp);
+                    } else {
+                        // The cost alone needs only the intensity, not its gradient.
+                        smp[0] = sample_first_clamped(&self.src, w, h, 3, px as f32, py as f32);
+                    }
                     let r = f64::from(self.tgt[idx] - smp[0]);
                     cost += r * r;
                     count += 1;
@@ -507,6 +532,26 @@ impl Level {
     }
 }
 
+impl Level {
+    /// The cost of the zero warp: what [`Level::pass`] returns for `Φ = 0` (a texel centre is
+    /// sampled exactly), without locating or interpolating anything.
+    fn identity_pass(&self) -> Pass {
+        let (mut cost, mut count) = (0.0f64, 0usize);
+        for (idx, &m) in self.mask.iter().enumerate() {
+            if m {
+                let r = f64::from(self.tgt[idx] - self.src[3 * idx]);
+                cost += r * r;
+                count += 1;
+            }
+        }
+        Pass {
+            cost,
+            count,
+            acc: Vec::new(),
+        }
+    }
+}
+
 /// Level data for pyramid level `l` (images already grey and normalised).
 fn build_level(
     last: &Image,
@@ -518,27 +563,24 @@ fn build_level(
     let (h, w, _) = last.dim();
     let (gx, gy) = gradients(&last.view());
     let mut src = Vec::with_capacity(3 * w * h);
-    let mut tgt = Vec::with_capacity(w * h);
-    let mut m = Vec::with_capacity(w * h);
     let (mut valid, mut g2) = (0usize, 0.0f64);
-    for r in 0..h {
-        for c in 0..w {
-            src.extend_from_slice(&[last[[r, c, 0]], gx[[r, c, 0]], gy[[r, c, 0]]]);
-            tgt.push(first[[r, c, 0]]);
-            let v = mask[[r, c]];
-            m.push(v);
-            if v {
-                valid += 1;
-                g2 += f64::from(gx[[r, c, 0]].powi(2) + gy[[r, c, 0]].powi(2));
-            }
+    // Grey images: one channel, so the iterators run over texels in row-major order.
+    let m: Vec<bool> = mask.iter().copied().collect();
+    for (((&i, &dx), &dy), &v) in last.iter().zip(gx.iter()).zip(gy.iter()).zip(&m) {
+        src.extend_from_slice(&[i, dx, dy]);
+        if v {
+            valid += 1;
+            g2 += f64::from(dx * dx + dy * dy);
         }
     }
+    let tgt: Vec<f32> = first.iter().copied().collect();
+    debug_assert_eq!((src.len(), tgt.len(), m.len()), (3 * w * h, w * h, w * h));
     let inv_scale = 2f64.powi(level as i32);
     let s = mesh.spacing();
     let cy = mesh.rows() - 1;
     let cell_row = |y: usize| -> usize {
         let v = ((y as f64 + 0.5) * inv_scale - 0.5) / s;
-        (v.floor().max(0.0) as usize).min(cy - 1)
+        (v.max(0.0) as usize).min(cy - 1)
     };
     let mut bands = Vec::new();
     let mut y0 = 0;
@@ -564,6 +606,33 @@ fn build_level(
     }
 }
 
+/// The levels of a one-channel image, finest first, as [`facecore::image::Pyramid::new`]
+/// builds them (Gaussian blur of σ = 1, then the mean of each 2 × 2 block; no level under 16
+/// texels a side), with the slice-based blur of [`crate::filters`]: facecore's indexes an
+/// `Array3` per tap, and was a quarter of a 1024² registration.
+fn grey_pyramid(img: &Image, levels: usize) -> Pyramid {
+    let mut out: Vec<Image> = vec![img.clone()];
+    let mut plane: Array2<f32> = img.index_axis(ndarray::Axis(2), 0).to_owned();
+    while out.len() < levels.max(1) {
+        let (h, w) = plane.dim();
+        if h < 16 || w < 16 {
+            break;
+        }
+        let blurred = blur_plane(&plane, PYRAMID_SIGMA);
+        let (h2, w2) = ((h / 2).max(1), (w / 2).max(1));
+        plane = Array2::from_shape_fn((h2, w2), |(r, c)| {
+            let (r0, r1) = ((2 * r).min(h - 1), (2 * r + 1).min(h - 1));
+            let (c0, c1) = ((2 * c).min(w - 1), (2 * c + 1).min(w - 1));
+            0.25 * (blurred[[r0, c0]] + blurred[[r0, c1]] + blurred[[r1, c0]] + blurred[[r1, c1]])
+        });
+        out.push(plane.clone().insert_axis(ndarray::Axis(2)));
+    }
+    Pyramid { levels: out }
+}
+
+/// σ of the blur before each halving (facecore's pyramid).
+const PYRAMID_SIGMA: f64 = 1.0;
+
 /// Halves a mask: a coarse texel is valid when all of its (up to) 2 × 2 fine texels are.
 fn downsample_mask(mask: &Array2<bool>, h2: usize, w2: usize) -> Array2<bool> {
     let (h, w) = mask.dim();
@@ -579,8 +648,9 @@ fn downsample_mask(mask: &Array2<bool>, h2: usize, w2: usize) -> Array2<bool> {
 fn prepare_grey(img: &Image, mask: &Array2<bool>, normalise: bool) -> (Image, f64) {
     let mut g = to_grey(&img.view());
     let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
-    for ((r, c, _), &v) in g.indexed_iter() {
-        if mask[[r, c]] {
+    // One channel: the grey texels and the mask run in the same row-major order.
+    for (&v, &m) in g.iter().zip(mask.iter()) {
+        if m {
             s += f64::from(v);
             s2 += f64::from(v) * f64::from(v);
             n += 1;
@@ -683,8 +753,8 @@ pub fn register(
     while levels > 1 && (w.min(h) >> (levels - 1)) < cfg.min_level_size {
         levels -= 1;
     }
-    let pyr_last = Pyramid::new(&last.view(), levels);
-    let pyr_first = Pyramid::new(&first.view(), levels);
+    let pyr_last = grey_pyramid(&last, levels);
+    let pyr_first = grey_pyramid(&first, levels);
     let levels = pyr_last.levels.len().min(pyr_first.levels.len());
     let mut masks = vec![mask.clone()];
     for l in 1..levels {
@@ -703,6 +773,13 @@ pub fn register(
     let mut rhs = vec![0.0f64; sys.n];
     let mut delta = vec![0.0f64; sys.n];
     let mut kphi = vec![0.0f64; sys.n];
+    let diag_pos: Vec<usize> = (0..sys.n)
+        .map(|i| {
+            (sys.indptr[i]..sys.indptr[i + 1])
+                .find(|&k| sys.indices[k] == i)
+                .unwrap_or(sys.indptr[i])
+        })
+        .collect();
 
     for l in (0..levels).rev() {
         let lv = build_level(
@@ -720,9 +797,7 @@ pub fn register(
         };
         let mut phi_l = to_level(&phi);
         if l == 0 {
-            let zero = vec![[0.0f64; 2]; nv];
-            let p0 = lv.pass(&mesh, &zero, false);
-            rms_before = rms(&p0);
+            rms_before = rms(&lv.identity_pass());
         }
         if lv.valid == 0 {
             reports.push(LevelReport {
@@ -749,13 +824,20 @@ pub fn register(
             };
             data + mu * sys.reg_energy(phi_l)
         };
-        let mut cur = lv.pass(&mesh, &phi_l, true);
+        let max_iterations = if l == 0 {
+            cfg.fine_iterations
+        } else {
+            cfg.iterations
+        };
+        let mut cur = lv.pass(&mesh, &phi_l, max_iterations > 0);
         let mut e_cur = energy(&cur, &phi_l);
         let level_rms_before = rms(&cur);
         let mut iterations = 0;
         let mut cg_iterations = 0;
         let mut stop = StopReason::MaxIterations;
-        for _ in 0..cfg.iterations {
+        for it in 0..max_iterations {
+            // The normal equations of a trial are needed only if another step may follow.
+            let need_next = it + 1 < max_iterations;
             // Assemble (GᵀG + μK + εI) and Gᵀr − μKΦ.
             for (d, &k) in data.iter_mut().zip(&sys.reg) {
                 *d = mu * k;
@@ -794,13 +876,6 @@ pub fn register(
             // (outside the mask, flat texture): its diagonal is raised to a floor of a quarter
             // of the mean data diagonal. It changes the path, not the fixed point (it acts on
             // δ, not on Φ), and keeps the CG solve well conditioned.
-            let diag_pos: Vec<usize> = (0..sys.n)
-                .map(|i| {
-                    (sys.indptr[i]..sys.indptr[i + 1])
-                        .find(|&k| sys.indices[k] == i)
-                        .unwrap_or(sys.indptr[i])
-                })
-                .collect();
             let data_diag: Vec<f64> = diag_pos
                 .iter()
                 .map(|&k| data[k] - mu * sys.reg[k])
@@ -827,7 +902,7 @@ pub fn register(
                     .enumerate()
                     .map(|(v, p)| [p[0] + frac * delta[2 * v], p[1] + frac * delta[2 * v + 1]])
                     .collect();
-                let pass = lv.pass(&mesh, &trial, true);
+                let pass = lv.pass(&mesh, &trial, need_next);
                 let e = energy(&pass, &trial);
                 if e < e_cur {
                     phi_l = trial;

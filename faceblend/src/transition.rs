@@ -12,20 +12,28 @@
 //! `α` the per-texel dissolve weight of [`crate::dissolve`]. At `p = 1` the outgoing frame is
 //! carried onto the incoming geometry and the incoming frame is shown unwarped; at `p = 0` the
 //! reverse; in between both meet at (to first order) the same intermediate geometry `x + p·d`.
-//! Both fields are dense and precomputed, so a frame costs two bilinear samples per texel and
-//! the blend. The blender holds the two fields and the speed map — memory bounded by the
-//! texture size, never by a clip.
+//! Both fields are dense and precomputed, so a frame costs at most two bilinear samples per
+//! texel and the blend. The per-texel part of the dissolve schedule, `1 / D(s)`, is computed
+//! once, so a texel's weight is a multiply-add and a clamp; a texel whose dissolve has not
+//! started (α = 0) or has finished (α = 1) samples one frame only; and only the texels of the
+//! validity mask (dilated by [`WARP_MARGIN`]) are warped — outside it a texture holds filler,
+//! which is dissolved in place ([`TransitionBlender::from_field`] has no mask and warps every
+//! texel). Rows run in parallel with `rayon`; each output texel is computed the same way
+//! whatever the thread count. The blender holds the two fields, the speed map and the
+//! schedule — memory bounded by the texture size, never by a clip.
 
 use facecore::{FrameSource, Image, TransitionStep};
 use ndarray::{Array2, Array3};
 
-use crate::dissolve::{DissolveConfig, WeightParams, check_progress, lerp_exact};
+use crate::dissolve::{DissolveConfig, WeightParams, check_progress, inverse_duration, lerp_exact};
 use crate::error::{BlendError, Result};
 use crate::registration::{
     Registration, RegistrationConfig, RegistrationReport, check_inputs, register,
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
-use crate::warp::{check_field, contiguous, for_rows, inverse_field, sample_clamped, warp};
+use crate::warp::{
+    check_field, contiguous, for_rows, inverse_field, sample_clamped, sample_fixed, warp,
+};
 
 /// Configuration of a transition.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,9 +64,55 @@ pub struct TransitionBlender {
     channels: usize,
     forward: Array3<f32>,
     inverse: Array3<f32>,
-    speed: Array2<f32>,
+    /// `1 / D(s)` per texel (row-major), the frame-independent part of the dissolve.
+    inv_duration: Vec<f32>,
+    /// Per row, the column ranges `[c0, c1)` that are warped: the validity mask dilated by
+    /// [`WARP_MARGIN`] (every texel for [`TransitionBlender::from_field`]).
+    runs: Vec<Vec<(usize, usize)>>,
     dissolve: DissolveConfig,
     registration: Option<Registration>,
+}
+
+/// Texels this far outside the validity mask are still warped, so a bilinear texture lookup at
+/// the border of the valid region (rendering) sees warped neighbours only. Farther out the
+/// texture holds filler, and the blender dissolves it without warping (no samples).
+pub const WARP_MARGIN: usize = 2;
+
+/// Per row, the column ranges where `mask` dilated by `margin` (a square) is true.
+fn mask_runs(mask: &Array2<bool>, margin: usize) -> Vec<Vec<(usize, usize)>> {
+    let (h, w) = mask.dim();
+    // Horizontal dilation of each row, then vertical.
+    let mut hd = vec![false; h * w];
+    for r in 0..h {
+        for c in 0..w {
+            if mask[[r, c]] {
+                let (a, b) = (c.saturating_sub(margin), (c + margin).min(w - 1));
+                hd[r * w + a..=r * w + b].iter_mut().for_each(|v| *v = true);
+            }
+        }
+    }
+    (0..h)
+        .map(|r| {
+            let (r0, r1) = (r.saturating_sub(margin), (r + margin).min(h - 1));
+            let mut runs = Vec::new();
+            let mut start: Option<usize> = None;
+            for c in 0..w {
+                let on = (r0..=r1).any(|rr| hd[rr * w + c]);
+                match (on, start) {
+                    (true, None) => start = Some(c),
+                    (false, Some(c0)) => {
+                        runs.push((c0, c));
+                        start = None;
+                    }
+                    _ => {}
+                }
+            }
+            if let Some(c0) = start {
+                runs.push((c0, w));
+            }
+            runs
+        })
+        .collect()
 }
 
 impl TransitionBlender {
@@ -85,6 +139,7 @@ impl TransitionBlender {
         let forward = reg.field();
         let mut b = Self::from_field(forward, ch, speed, cfg)?;
         b.registration = Some(reg);
+        b.runs = mask_runs(mask, WARP_MARGIN);
         Ok(b)
     }
 
@@ -109,6 +164,7 @@ impl TransitionBlender {
         let speed = SpeedMap::automatic(&warped, to_ref, mask, auto)?;
         let mut b = Self::from_field(forward, ch, &speed, cfg)?;
         b.registration = Some(reg);
+        b.runs = mask_runs(mask, WARP_MARGIN);
         Ok(b)
     }
 
@@ -138,13 +194,19 @@ impl TransitionBlender {
             return Err(BlendError::param("displacement field", v, "must be finite"));
         }
         let inverse = inverse_field(&field, cfg.inverse_iterations)?;
+        let speed = speed.values().as_standard_layout().into_owned();
+        let inv_duration = speed
+            .iter()
+            .map(|&s| inverse_duration(s, &cfg.dissolve))
+            .collect();
         Ok(TransitionBlender {
             width: w,
             height: h,
             channels,
             forward: field,
             inverse,
-            speed: speed.values().as_standard_layout().into_owned(),
+            inv_duration,
+            runs: vec![vec![(0, w)]; h],
             dissolve: cfg.dissolve,
             registration: None,
         })
@@ -231,23 +293,34 @@ impl TransitionBlender {
             .inverse
             .as_slice()
             .expect("owned fields are contiguous");
-        let sp = self.speed.as_slice().expect("standard layout");
+        let sp = &self.inv_duration;
         let (w, h, ch) = (self.width, self.height, self.channels);
+        let runs = &self.runs;
         let out_s = out.as_slice_mut().ok_or_else(|| {
             BlendError::param("out", "non-contiguous", "pass a standard-layout array")
         })?;
+        let ctx = RowCtx {
+            w,
+            h,
+            o: &o,
+            i: &i,
+            fwd,
+            inv,
+            inv_duration: sp,
+            p,
+            q,
+            wp,
+        };
         match ch {
-            1 => for_rows(out_s, w, |r, row| {
-                blend_row::<1>(r, row, w, h, &o, &i, fwd, inv, sp, p, q, &wp)
-            }),
+            1 => for_rows(out_s, w, |r, row| blend_row::<1>(&ctx, r, &runs[r], row)),
             3 => for_rows(out_s, w * 3, |r, row| {
-                blend_row::<3>(r, row, w, h, &o, &i, fwd, inv, sp, p, q, &wp)
+                blend_row::<3>(&ctx, r, &runs[r], row)
             }),
             4 => for_rows(out_s, w * 4, |r, row| {
-                blend_row::<4>(r, row, w, h, &o, &i, fwd, inv, sp, p, q, &wp)
+                blend_row::<4>(&ctx, r, &runs[r], row)
             }),
             _ => for_rows(out_s, w * ch, |r, row| {
-                blend_row_dyn(r, row, w, h, ch, &o, &i, fwd, inv, sp, p, q, &wp);
+                blend_row_dyn(&ctx, ch, r, &runs[r], row);
             }),
         }
         Ok(())
@@ -322,86 +395,96 @@ fn check_speed(speed: &SpeedMap, w: usize, h: usize) -> Result<()> {
     Ok(())
 }
 
-#[inline(always)]
-fn blend_row<const CH: usize>(
-    r: usize,
-    row: &mut [f32],
+/// What every row of one output frame shares.
+struct RowCtx<'a> {
     w: usize,
     h: usize,
-    o: &[f32],
-    i: &[f32],
-    fwd: &[f32],
-    inv: &[f32],
-    sp: &[f32],
+    o: &'a [f32],
+    i: &'a [f32],
+    fwd: &'a [f32],
+    inv: &'a [f32],
+    inv_duration: &'a [f32],
     p: f32,
     q: f32,
-    wp: &WeightParams,
+    wp: WeightParams,
+}
+
+/// One output row for `CH` channels: warped samples inside `runs`, the unwarped dissolve of
+/// the filler outside. A texel that has not started (α = 0) or has finished (α = 1) its
+/// dissolve samples one frame only.
+#[inline(always)]
+fn blend_row<const CH: usize>(
+    ctx: &RowCtx<'_>,
+    r: usize,
+    runs: &[(usize, usize)],
+    row: &mut [f32],
 ) {
-    let fr = &fwd[r * w * 2..(r + 1) * w * 2];
-    let ir = &inv[r * w * 2..(r + 1) * w * 2];
-    let sr = &sp[r * w..(r + 1) * w];
+    let (w, h) = (ctx.w, ctx.h);
+    let base = r * w;
+    let fr = &ctx.fwd[2 * base..2 * (base + w)];
+    let ir = &ctx.inv[2 * base..2 * (base + w)];
+    let dr = &ctx.inv_duration[base..base + w];
+    let (p, q) = (ctx.p, ctx.q);
     let y = r as f32;
-    let mut so = [0.0f32; CH];
-    let mut si = [0.0f32; CH];
-    for c in 0..w {
-        let a = wp.alpha(sr[c]);
-        let x = c as f32;
-        if a < 1.0 {
-            sample_clamped(
-                o,
-                w,
-                h,
-                CH,
-                x + p * fr[2 * c],
-                y + p * fr[2 * c + 1],
-                &mut so,
-            );
+    let mut c = 0;
+    for &(c0, c1) in runs.iter().chain(std::iter::once(&(w, w))) {
+        for cc in c..c0 {
+            let a = ctx.wp.alpha_from_inverse(dr[cc]);
+            let k0 = (base + cc) * CH;
+            for k in 0..CH {
+                row[cc * CH + k] = lerp_exact(ctx.o[k0 + k], ctx.i[k0 + k], a);
+            }
         }
-        if a > 0.0 {
-            sample_clamped(
-                i,
-                w,
-                h,
-                CH,
-                x + q * ir[2 * c],
-                y + q * ir[2 * c + 1],
-                &mut si,
-            );
+        for cc in c0..c1 {
+            let a = ctx.wp.alpha_from_inverse(dr[cc]);
+            let x = cc as f32;
+            let dst = &mut row[cc * CH..(cc + 1) * CH];
+            if a <= 0.0 {
+                let so =
+                    sample_fixed::<CH>(ctx.o, w, h, x + p * fr[2 * cc], y + p * fr[2 * cc + 1]);
+                dst.copy_from_slice(&so);
+            } else if a >= 1.0 {
+                let si =
+                    sample_fixed::<CH>(ctx.i, w, h, x + q * ir[2 * cc], y + q * ir[2 * cc + 1]);
+                dst.copy_from_slice(&si);
+            } else {
+                let so =
+                    sample_fixed::<CH>(ctx.o, w, h, x + p * fr[2 * cc], y + p * fr[2 * cc + 1]);
+                let si =
+                    sample_fixed::<CH>(ctx.i, w, h, x + q * ir[2 * cc], y + q * ir[2 * cc + 1]);
+                for k in 0..CH {
+                    dst[k] = so[k] + a * (si[k] - so[k]);
+                }
+            }
         }
-        let dst = &mut row[c * CH..(c + 1) * CH];
-        for k in 0..CH {
-            dst[k] = lerp_exact(so[k], si[k], a);
-        }
+        c = c1.max(c);
     }
 }
 
-fn blend_row_dyn(
-    r: usize,
-    row: &mut [f32],
-    w: usize,
-    h: usize,
-    ch: usize,
-    o: &[f32],
-    i: &[f32],
-    fwd: &[f32],
-    inv: &[f32],
-    sp: &[f32],
-    p: f32,
-    q: f32,
-    wp: &WeightParams,
-) {
+/// [`blend_row`] for any channel count.
+fn blend_row_dyn(ctx: &RowCtx<'_>, ch: usize, r: usize, runs: &[(usize, usize)], row: &mut [f32]) {
+    let (w, h) = (ctx.w, ctx.h);
+    let base = r * w;
+    let (p, q) = (ctx.p, ctx.q);
     let mut so = vec![0.0f32; ch];
     let mut si = vec![0.0f32; ch];
+    let warped = |c: usize| runs.iter().any(|&(c0, c1)| (c0..c1).contains(&c));
     for c in 0..w {
-        let a = wp.alpha(sp[r * w + c]);
-        let (x, y) = (c as f32, r as f32);
-        let f = &fwd[(r * w + c) * 2..(r * w + c) * 2 + 2];
-        let e = &inv[(r * w + c) * 2..(r * w + c) * 2 + 2];
-        if a < 1.0 {
-            sample_clamped(o, w, h, ch, x + p * f[0], y + p * f[1], &mut so);
-        }
-        if a > 0.0 {
-            sample_clamped(i, w, h, ch, x + q * e[0], y + q * e[1], &mut si);
+        let idx = base + c;
+        let a = ctx.wp.alpha_from_inverse(ctx.inv_duration[idx]);
+        if warped(c) {
+            let (x, y) = (c as f32, r as f32);
+            let f = &ctx.fwd[2 * idx..2 * idx + 2];
+            let e = &ctx.inv[2 * idx..2 * idx + 2];
+            if a < 1.0 {
+                sample_clamped(ctx.o, w, h, ch, x + p * f[0], y + p * f[1], &mut so);
+            }
+            if a > 0.0 {
+                sample_clamped(ctx.i, w, h, ch, x + q * e[0], y + q * e[1], &mut si);
+            }
+        } else {
+            so.copy_from_slice(&ctx.o[idx * ch..(idx + 1) * ch]);
+            si.copy_from_slice(&ctx.i[idx * ch..(idx + 1) * ch]);
         }
         for k in 0..ch {
             row[c * ch + k] = lerp_exact(so[k], si[k], a);

@@ -44,6 +44,59 @@ pub(crate) fn sample_clamped(
     }
 }
 
+/// The first channel of [`sample_clamped`] from an image of `stride` interleaved channels
+/// (the same arithmetic, so the same value).
+#[inline(always)]
+pub(crate) fn sample_first_clamped(
+    src: &[f32],
+    w: usize,
+    h: usize,
+    stride: usize,
+    x: f32,
+    y: f32,
+) -> f32 {
+    let xc = x.clamp(0.0, (w - 1) as f32);
+    let yc = y.clamp(0.0, (h - 1) as f32);
+    let x0 = (xc as usize).min(w - 2);
+    let y0 = (yc as usize).min(h - 2);
+    let fx = xc - x0 as f32;
+    let fy = yc - y0 as f32;
+    let i00 = (y0 * w + x0) * stride;
+    let i10 = i00 + w * stride;
+    let top = src[i00] * (1.0 - fx) + src[i00 + stride] * fx;
+    let bot = src[i10] * (1.0 - fx) + src[i10 + stride] * fx;
+    top * (1.0 - fy) + bot * fy
+}
+
+/// [`sample_clamped`] for a channel count known at compile time, returning the samples
+/// (the same arithmetic, so the same values; two slice checks instead of one per tap).
+#[inline(always)]
+pub(crate) fn sample_fixed<const CH: usize>(
+    src: &[f32],
+    w: usize,
+    h: usize,
+    x: f32,
+    y: f32,
+) -> [f32; CH] {
+    let xc = x.clamp(0.0, (w - 1) as f32);
+    let yc = y.clamp(0.0, (h - 1) as f32);
+    let x0 = (xc as usize).min(w - 2);
+    let y0 = (yc as usize).min(h - 2);
+    let fx = xc - x0 as f32;
+    let fy = yc - y0 as f32;
+    let i00 = (y0 * w + x0) * CH;
+    let i10 = i00 + w * CH;
+    let top = &src[i00..i00 + 2 * CH];
+    let bot = &src[i10..i10 + 2 * CH];
+    let mut out = [0.0f32; CH];
+    for k in 0..CH {
+        let t = top[k] * (1.0 - fx) + top[CH + k] * fx;
+        let b = bot[k] * (1.0 - fx) + bot[CH + k] * fx;
+        out[k] = t * (1.0 - fy) + b * fy;
+    }
+    out
+}
+
 pub(crate) fn check_field(field: &Array3<f32>, width: usize, height: usize) -> Result<()> {
     let (h, w, k) = field.dim();
     if k != 2 {

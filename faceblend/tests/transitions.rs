@@ -454,3 +454,66 @@ fn registration_figures_at_1024() {
         assert!(r.rms_after <= 0.5 * r.rms_before);
     }
 }
+
+/// With a validity mask, the texels of the mask are blended exactly as without one (the same
+/// warped samples, bit for bit), and texels farther than `WARP_MARGIN` from it hold the plain
+/// dissolve of the filler, unwarped.
+#[test]
+fn masked_blend_warps_valid_texels_and_dissolves_the_filler() {
+    let n = 64;
+    let pair = warped_pair(n, 3.0, 3, 4);
+    let speed = SpeedMap::uniform(n, n, 0.5).expect("in range");
+    let cfg = TransitionConfig {
+        registration: RegistrationConfig {
+            spacing: 4.0,
+            ..cfg_256()
+        },
+        ..TransitionConfig::default()
+    };
+    let masked =
+        TransitionBlender::new(&pair.last, &pair.first, &pair.mask, &speed, &cfg).expect("valid");
+    let full =
+        TransitionBlender::from_field(masked.field().clone(), 3, &speed, &cfg).expect("valid");
+    let st = &window_steps(0, 1, 0, 20, WarpRamp::Linear)[9];
+    let x = masked.blend(&pair.last, &pair.first, st).expect("shapes");
+    let y = full.blend(&pair.last, &pair.first, st).expect("shapes");
+    let mut plain = Array3::zeros(pair.last.dim());
+    dissolve_into(
+        &pair.last,
+        &pair.first,
+        &speed,
+        st.dissolve_progress,
+        st.len,
+        &cfg.dissolve,
+        &mut plain,
+    )
+    .expect("shapes");
+    let m = faceblend::transition::WARP_MARGIN as isize;
+    let near_mask = |r: usize, c: usize| {
+        (-m..=m).any(|dr| {
+            (-m..=m).any(|dc| {
+                let (rr, cc) = (r as isize + dr, c as isize + dc);
+                rr >= 0
+                    && cc >= 0
+                    && (rr as usize) < n
+                    && (cc as usize) < n
+                    && pair.mask[[rr as usize, cc as usize]]
+            })
+        })
+    };
+    let (mut inside, mut outside) = (0, 0);
+    for r in 0..n {
+        for c in 0..n {
+            for k in 0..3 {
+                if pair.mask[[r, c]] {
+                    assert_eq!(x[[r, c, k]].to_bits(), y[[r, c, k]].to_bits());
+                    inside += 1;
+                } else if !near_mask(r, c) {
+                    assert_relative_eq!(x[[r, c, k]], plain[[r, c, k]], epsilon = 1e-5);
+                    outside += 1;
+                }
+            }
+        }
+    }
+    assert!(inside > 0 && outside > 0);
+}
