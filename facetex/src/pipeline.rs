@@ -502,19 +502,21 @@ pub fn seam_jump(img: &Image, labels: &[u16]) -> f64 {
             &owned
         }
     };
-    let (mut sum, mut n) = (0.0f64, 0usize);
-    let mut add = |i: usize, j: usize| {
-        let (a, b) = (labels[i], labels[j]);
-        if a == NO_LABEL || b == NO_LABEL || a == b {
-            return;
-        }
-        let d: f32 = (0..ch)
-            .map(|k| (data[i * ch + k] - data[j * ch + k]).abs())
-            .sum();
-        sum += f64::from(d) / ch as f64;
-        n += 1;
-    };
-    for r in 0..h {
+    // Per row: the links to the right and down. Row sums are added in row order, so the
+    // result does not depend on the threads.
+    let row_sum = |r: usize| {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        let mut add = |i: usize, j: usize| {
+            let (a, b) = (labels[i], labels[j]);
+            if a == NO_LABEL || b == NO_LABEL || a == b {
+                return;
+            }
+            let d: f32 = (0..ch)
+                .map(|k| (data[i * ch + k] - data[j * ch + k]).abs())
+                .sum();
+            sum += f64::from(d) / ch as f64;
+            n += 1;
+        };
         for c in 0..w {
             let i = r * w + c;
             if c + 1 < w {
@@ -524,6 +526,17 @@ pub fn seam_jump(img: &Image, labels: &[u16]) -> f64 {
                 add(i, i + w);
             }
         }
-    }
+        (sum, n)
+    };
+    #[cfg(feature = "rayon")]
+    let rows: Vec<(f64, usize)> = {
+        use rayon::prelude::*;
+        (0..h).into_par_iter().map(row_sum).collect()
+    };
+    #[cfg(not(feature = "rayon"))]
+    let rows: Vec<(f64, usize)> = (0..h).map(row_sum).collect();
+    let (sum, n) = rows
+        .iter()
+        .fold((0.0f64, 0usize), |(s, k), &(rs, rn)| (s + rs, k + rn));
     if n == 0 { 0.0 } else { sum / n as f64 }
 }
