@@ -26,7 +26,7 @@ use facecore::{Dataset, Pose};
 use facetex::{NO_LABEL, Stage, TextureBuilder, TextureConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 
-const USAGE: &str = "usage: build_textures --dataset DIR [--poses poses.json] --out OUT [--size 1024] [--truth TRUE_DIR]";
+const USAGE: &str = "usage: build_textures --dataset DIR [--poses poses.json] --out OUT [--size 1024] [--truth TRUE_DIR] [--coarsening N]";
 
 /// Colours of the cameras in the label contact sheet (cycled beyond eight cameras).
 const CAMERA_COLOURS: [[f32; 3]; 8] = [
@@ -49,10 +49,13 @@ struct Args {
     out: PathBuf,
     size: usize,
     truth: Option<PathBuf>,
+    /// `PoissonConfig::coarsening` (0 = by size, 1 = exact).
+    coarsening: usize,
 }
 
 fn parse_args() -> Result<Args, String> {
     let (mut dataset, mut poses, mut out, mut size, mut truth) = (None, None, None, 1024, None);
+    let mut coarsening = 0;
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
         let mut value = |name: &str| {
@@ -70,6 +73,12 @@ fn parse_args() -> Result<Args, String> {
                     .parse()
                     .map_err(|_| format!("--size: '{v}' is not a positive integer"))?;
             }
+            "--coarsening" => {
+                let v = value("--coarsening")?;
+                coarsening = v
+                    .parse()
+                    .map_err(|_| format!("--coarsening: '{v}' is not a whole number"))?;
+            }
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
         }
@@ -80,6 +89,7 @@ fn parse_args() -> Result<Args, String> {
         out: out.ok_or_else(|| format!("--out OUT is required\n{USAGE}"))?,
         size,
         truth,
+        coarsening,
     })
 }
 
@@ -130,7 +140,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         .clone()
         .or_else(|| Some(args.dataset.join("true_textures")).filter(|p| p.is_dir()));
     std::fs::create_dir_all(&args.out)?;
-    let mut builder = TextureBuilder::new(&ds.mesh, &ds.rig, args.size, TextureConfig::default())?;
+    let mut cfg = TextureConfig::default();
+    cfg.poisson.coarsening = args.coarsening;
+    let coarsening = cfg.poisson.coarsening_for(args.size, args.size);
+    let mut builder = TextureBuilder::new(&ds.mesh, &ds.rig, args.size, cfg)?;
     if let Some(still) = ds.still_texture()? {
         let still = if still.dim().0 == args.size && still.dim().1 == args.size {
             still
@@ -250,6 +263,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         "dataset": args.dataset.display().to_string(),
         "poses": args.poses.as_ref().map_or("groundtruth.json".to_string(), |p| p.display().to_string()),
         "texture_size": args.size,
+        "poisson_coarsening": coarsening,
         "frames": frames_done,
         "psnr_db": (psnr_n > 0).then(|| psnr_sum / psnr_n as f64),
         "seam_jump_before": jump_before / nf,
