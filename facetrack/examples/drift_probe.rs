@@ -30,6 +30,9 @@ fn main() {
             c: c.parse().expect("TUKEY=c"),
         };
     }
+    if std::env::var_os("ALL_TUKEY").is_some() {
+        config.coarse_loss = config.loss;
+    }
     let mut t = Tracker::new(&actor.mesh, &actor.rig, config).expect("tracker");
     let kf = actor.pose(0);
     t.set_keyframe(&actor.render(0), &kf).expect("keyframe");

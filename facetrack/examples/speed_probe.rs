@@ -37,6 +37,10 @@ fn main() {
         max_samples_per_view: env("BUDGET", base.max_samples_per_view),
         ..base
     };
+    let mut cfg = cfg;
+    if std::env::var_os("ALL_TUKEY").is_some() {
+        cfg.coarse_loss = cfg.loss;
+    }
     let mut t = Tracker::new(&actor.mesh, &actor.rig, cfg).expect("tracker");
     t.set_keyframe(&key, &actor.pose(0)).expect("keyframe");
     let rep = t.track(&frames, &seed).expect("track");

@@ -102,6 +102,10 @@ pub struct TrackerConfig {
     /// halves the error of the talk and surprise clips against Huber (`k = 1.345`), whose
     /// outlier pull made them twice as far off as the neutral clips (see the crate README).
     pub loss: RobustLoss,
+    /// The robust loss of the coarser pyramid levels (every level but the finest). Default
+    /// Huber, `k = 1.345`: convex, so the coarse levels converge from far in few iterations;
+    /// the finest level then drops the outliers with [`Self::loss`].
+    pub coarse_loss: RobustLoss,
     /// Floor of the residual scale `σ̂` (intensity units, images in `[0, 1]`); the scale itself is
     /// re-estimated after every accepted step as `1.4826 · median |J − I|`. Default 0.005.
     pub min_scale: f64,
@@ -164,6 +168,7 @@ impl Default for TrackerConfig {
             max_iterations: 10,
             convergence_px: 0.02,
             loss: RobustLoss::default(),
+            coarse_loss: RobustLoss::Huber { k: 1.345 },
             min_scale: 0.005,
             damping_initial: 1e-4,
             damping_factor: 10.0,
@@ -244,13 +249,13 @@ impl TrackerConfig {
                 format!("{} must lie in [0, 1]", self.min_inlier_fraction),
             );
         }
-        match self.loss {
-            RobustLoss::Huber { k: t } | RobustLoss::Tukey { c: t }
-                if !(t.is_finite() && t > 0.0) =>
+        for (name, loss) in [("loss", self.loss), ("coarse_loss", self.coarse_loss)] {
+            if let RobustLoss::Huber { k: t } | RobustLoss::Tukey { c: t } = loss
+                && !(t.is_finite() && t > 0.0)
             {
-                bad("loss", format!("threshold {t} must be positive and finite"))
+                return bad(name, format!("threshold {t} must be positive and finite"));
             }
-            _ => Ok(()),
         }
+        Ok(())
     }
 }

@@ -588,7 +588,11 @@ impl Tracker {
             evaluate_camera(st, level, &sh)
         });
         let s = scale.unwrap_or_else(|| self.estimate_scale());
-        let (loss, thr, n) = (self.config.loss, self.config.inlier_threshold, 6 + self.k);
+        let (loss, thr, n) = (
+            self.loss_at(level),
+            self.config.inlier_threshold,
+            6 + self.k,
+        );
         run_cams(self.config.parallel, self.cams.iter_mut(), |st| {
             st.ne.reset(n);
             st.ne.accumulate(&st.rows, &st.res, &loss, s, thr);
@@ -618,12 +622,23 @@ impl Tracker {
         (MAD_TO_SIGMA * *m).max(self.config.min_scale)
     }
 
-    /// Mean robust cost of the current residuals at scale `s`.
-    fn cost_at(&self, s: f64) -> f64 {
+    /// The robust loss of `level`: [`TrackerConfig::loss`] at the finest level,
+    /// [`TrackerConfig::coarse_loss`] above it.
+    fn loss_at(&self, level: usize) -> crate::config::RobustLoss {
+        if level == 0 {
+            self.config.loss
+        } else {
+            self.config.coarse_loss
+        }
+    }
+
+    /// Mean robust cost of the current residuals at scale `s` at `level`.
+    fn cost_at(&self, s: f64, level: usize) -> f64 {
+        let loss = self.loss_at(level);
         let (mut c, mut n) = (0.0, 0usize);
         for st in &self.cams {
             for &r in &st.res {
-                c += self.config.loss.rho(r, s);
+                c += loss.rho(r, s);
             }
             n += st.res.len();
         }
@@ -718,7 +733,7 @@ impl Tracker {
                 *pose = trial;
                 std::mem::swap(&mut self.ne, &mut self.ne_trial);
                 s = self.estimate_scale();
-                cost = self.cost_at(s);
+                cost = self.cost_at(s, level);
                 mu /= self.config.damping_factor;
             } else {
                 rep.rejected += 1;
