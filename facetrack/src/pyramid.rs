@@ -94,6 +94,18 @@ impl GreyPyramid {
             let dst = &mut hi[0];
             let (w2, h2) = ((src.width / 2).max(1), (src.height / 2).max(1));
             dst.resize(w2, h2);
+            if src.width >= 2 && src.height >= 2 {
+                // The common case, without per-pixel clamping (vectorises).
+                for (r, out) in dst.data.chunks_exact_mut(w2).enumerate() {
+                    let a = &src.data[2 * r * src.width..][..2 * w2];
+                    let b = &src.data[(2 * r + 1) * src.width..][..2 * w2];
+                    for ((o, p), q) in out.iter_mut().zip(a.chunks_exact(2)).zip(b.chunks_exact(2))
+                    {
+                        *o = 0.25 * (p[0] + p[1] + q[0] + q[1]);
+                    }
+                }
+                continue;
+            }
             for r in 0..h2 {
                 let r0 = (2 * r).min(src.height - 1);
                 let r1 = (2 * r + 1).min(src.height - 1);
