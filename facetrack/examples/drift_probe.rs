@@ -30,8 +30,8 @@ fn main() {
             c: c.parse().expect("TUKEY=c"),
         };
     }
-    if std::env::var_os("ALL_TUKEY").is_some() {
-        config.coarse_loss = config.loss;
+    if std::env::var_os("COARSE_HUBER").is_some() {
+        config.coarse_loss = facetrack::RobustLoss::Huber { k: 1.345 };
     }
     let mut t = Tracker::new(&actor.mesh, &actor.rig, config).expect("tracker");
     let kf = actor.pose(0);

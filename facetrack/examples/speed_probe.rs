@@ -38,8 +38,8 @@ fn main() {
         ..base
     };
     let mut cfg = cfg;
-    if std::env::var_os("ALL_TUKEY").is_some() {
-        cfg.coarse_loss = cfg.loss;
+    if std::env::var_os("COARSE_HUBER").is_some() {
+        cfg.coarse_loss = facetrack::RobustLoss::Huber { k: 1.345 };
     }
     let mut t = Tracker::new(&actor.mesh, &actor.rig, cfg).expect("tracker");
     t.set_keyframe(&key, &actor.pose(0)).expect("keyframe");

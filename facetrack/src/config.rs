@@ -102,9 +102,11 @@ pub struct TrackerConfig {
     /// halves the error of the talk and surprise clips against Huber (`k = 1.345`), whose
     /// outlier pull made them twice as far off as the neutral clips (see the crate README).
     pub loss: RobustLoss,
-    /// The robust loss of the coarser pyramid levels (every level but the finest). Default
-    /// Huber, `k = 1.345`: convex, so the coarse levels converge from far in few iterations;
-    /// the finest level then drops the outliers with [`Self::loss`].
+    /// The robust loss of the coarser pyramid levels (every level but the finest). Default the
+    /// same Tukey as [`Self::loss`]. Huber (`k = 1.345`) here converges the bench frame in fewer
+    /// iterations (8 against 12) but over whole clips it costs more iterations and accuracy
+    /// (synthetic 1280 × 720, 330 frames: 5.3 against 4.0 iterations per frame, 0.026 against
+    /// 0.021 px).
     pub coarse_loss: RobustLoss,
     /// Floor of the residual scale `σ̂` (intensity units, images in `[0, 1]`); the scale itself is
     /// re-estimated after every accepted step as `1.4826 · median |J − I|`. Default 0.005.
@@ -168,7 +170,7 @@ impl Default for TrackerConfig {
             max_iterations: 10,
             convergence_px: 0.02,
             loss: RobustLoss::default(),
-            coarse_loss: RobustLoss::Huber { k: 1.345 },
+            coarse_loss: RobustLoss::default(),
             min_scale: 0.005,
             damping_initial: 1e-4,
             damping_factor: 10.0,
