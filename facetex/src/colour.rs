@@ -137,6 +137,64 @@ struct PixelMap {
     c: [f32; 3],
 }
 
+/// Every camera's colour map for single samples: [`ColourMatch::mapper`].
+pub struct ColourMapper {
+    maps: Vec<Option<PixelMap>>,
+    lms: [[f32; 3]; 3],
+    lms_inv: [[f32; 3]; 3],
+    space: ColourSpace,
+    clamp: bool,
+}
+
+impl std::fmt::Debug for ColourMapper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ColourMapper")
+            .field("cameras", &self.maps.len())
+            .field("space", &self.space)
+            .field("clamp", &self.clamp)
+            .finish()
+    }
+}
+
+impl ColourMapper {
+    /// Camera `cam`'s sample `rgb` in the reference's colours (unchanged for a camera without
+    /// a transfer).
+    #[inline]
+    #[must_use]
+    pub fn map(&self, cam: usize, rgb: [f32; 3]) -> [f32; 3] {
+        let Some(Some(pm)) = self.maps.get(cam) else {
+            return rgb;
+        };
+        let mut v = match self.space {
+            ColourSpace::Rgb => {
+                let y = mul3(&pm.k, rgb);
+                [y[0] + pm.c[0], y[1] + pm.c[1], y[2] + pm.c[2]]
+            }
+            ColourSpace::LAlphaBeta => {
+                let l = mul3(&self.lms, rgb);
+                let lg = [
+                    l[0].max(LMS_FLOOR).ln(),
+                    l[1].max(LMS_FLOOR).ln(),
+                    l[2].max(LMS_FLOOR).ln(),
+                ];
+                let y = mul3(&pm.k, lg);
+                let e = [
+                    (y[0] + pm.c[0]).exp(),
+                    (y[1] + pm.c[1]).exp(),
+                    (y[2] + pm.c[2]).exp(),
+                ];
+                mul3(&self.lms_inv, e)
+            }
+        };
+        if self.clamp {
+            for x in &mut v {
+                *x = x.clamp(0.0, 1.0);
+            }
+        }
+        v
+    }
+}
+
 fn mat(m: [[f64; 3]; 3]) -> Matrix3<f64> {
     Matrix3::new(
         m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
@@ -456,49 +514,39 @@ impl ColourMatch {
         self.apply_impl(cam, layer, mask, out);
     }
 
-    fn apply_impl(&self, cam: usize, layer: &Image, mask: Option<&[bool]>, out: &mut Image) {
-        if out.dim() != layer.dim() {
-            *out = Array3::zeros(layer.dim());
-        }
-        let (h, w, ch) = layer.dim();
-        let Some(pm) = self.pixel_map(cam).filter(|_| ch >= 3) else {
-            out.assign(layer);
-            return;
-        };
+    /// The per-texel maps of every camera, for mapping samples one at a time (the per-frame
+    /// path maps each texel with its own camera's map while sampling; the result equals
+    /// [`ColourMatch::apply_into`]'s, bit for bit).
+    #[must_use]
+    pub fn mapper(&self) -> ColourMapper {
         let lms = to_f32(&mat(RGB_TO_LMS));
         let lms_inv = mat(RGB_TO_LMS)
             .try_inverse()
             .map(|m| to_f32(&m))
             .unwrap_or(lms);
-        let (space, clamp) = (self.space, self.clamp);
+        ColourMapper {
+            maps: (0..self.transfers.len())
+                .map(|c| self.pixel_map(c))
+                .collect(),
+            lms,
+            lms_inv,
+            space: self.space,
+            clamp: self.clamp,
+        }
+    }
+
+    fn apply_impl(&self, cam: usize, layer: &Image, mask: Option<&[bool]>, out: &mut Image) {
+        if out.dim() != layer.dim() {
+            *out = Array3::zeros(layer.dim());
+        }
+        let (h, w, ch) = layer.dim();
+        let mapper = self.mapper();
+        if ch < 3 || mapper.maps.get(cam).is_none_or(Option::is_none) {
+            out.assign(layer);
+            return;
+        }
         let map_px = |src: &[f32], dst: &mut [f32]| {
-            let rgb = [src[0], src[1], src[2]];
-            let mut v = match space {
-                ColourSpace::Rgb => {
-                    let y = mul3(&pm.k, rgb);
-                    [y[0] + pm.c[0], y[1] + pm.c[1], y[2] + pm.c[2]]
-                }
-                ColourSpace::LAlphaBeta => {
-                    let l = mul3(&lms, rgb);
-                    let lg = [
-                        l[0].max(LMS_FLOOR).ln(),
-                        l[1].max(LMS_FLOOR).ln(),
-                        l[2].max(LMS_FLOOR).ln(),
-                    ];
-                    let y = mul3(&pm.k, lg);
-                    let e = [
-                        (y[0] + pm.c[0]).exp(),
-                        (y[1] + pm.c[1]).exp(),
-                        (y[2] + pm.c[2]).exp(),
-                    ];
-                    mul3(&lms_inv, e)
-                }
-            };
-            if clamp {
-                for x in &mut v {
-                    *x = x.clamp(0.0, 1.0);
-                }
-            }
+            let v = mapper.map(cam, [src[0], src[1], src[2]]);
             dst[..3].copy_from_slice(&v);
             dst[3..].copy_from_slice(&src[3..]);
         };

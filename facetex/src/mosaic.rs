@@ -11,7 +11,10 @@
 //!   matching and Poisson blending work on these;
 //! - the per-texel **label image** ([`texel_labels_into`]): the camera of the texel's triangle,
 //!   or [`NO_LABEL`]; [`mosaic_from_layers_into`] then picks every texel from its camera's layer,
-//!   and [`sample_mosaic_into`] samples the mosaic directly without layers.
+//!   and [`sample_mosaic_into`] samples the mosaic directly without layers;
+//! - the per-frame path of the builder: [`valid_masks_into`] (the masks alone, no sampling) and
+//!   [`sample_needed_into`], which samples each texel only from the cameras a per-texel mask
+//!   names, colour mapping each sample as it is taken.
 //!
 //! Rows are processed in parallel with the `rayon` feature; the result does not depend on it.
 
@@ -279,6 +282,214 @@ pub(crate) fn sample_layers_impl(
                 mrow[col] = true;
             }
         });
+    }
+    Ok(())
+}
+
+/// The validity masks of [`sample_layers_into`] without sampling: `valid[c]` (resized to one
+/// per camera, `map.height × map.width`) is true where the texel's triangle is visible in
+/// camera `c` (`vis`) and its surface point lies in front of the camera. A triangle whose
+/// corners are all well in front is decided once; the others texel by texel, with the same
+/// arithmetic as the sampling.
+///
+/// # Errors
+/// [`TexError::InvalidParameter`] when `world`, `vis` or `map` do not belong to `mesh` and
+/// `rig`.
+pub fn valid_masks_into(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    vis: &Visibility,
+    valid: &mut Vec<Array2<bool>>,
+) -> Result<()> {
+    check_geometry(mesh, map, world)?;
+    check_visibility(mesh, rig, vis)?;
+    let (h, w) = (map.height, map.width);
+    let n_cam = rig.len();
+    // Per triangle and camera: 0 not visible, 1 visible and every corner in front by a margin
+    // far beyond any rounding of the barycentric combination, 2 visible, decide per texel.
+    let state: Vec<u8> = (0..mesh.num_triangles() * n_cam)
+        .map(|k| {
+            let (t, c) = (k / n_cam, k % n_cam);
+            if !vis.is_visible(t, c) {
+                return 0;
+            }
+            let cam = &rig.cameras[c];
+            let z = mesh.triangles[t].map(|v| cam.to_camera(&world[v as usize]).z);
+            let (lo, hi) = (z[0].min(z[1]).min(z[2]), z[0].max(z[1]).max(z[2]));
+            if lo > facecore::camera::MIN_DEPTH + 1e-3 * hi.abs().max(1.0) {
+                1
+            } else {
+                2
+            }
+        })
+        .collect();
+    valid.resize_with(n_cam, || Array2::from_elem((h, w), false));
+    for (c, cam) in rig.cameras.iter().enumerate() {
+        ensure_mask(&mut valid[c], h, w);
+        let Some(m) = valid[c].as_slice_mut() else {
+            return Err(layout_error());
+        };
+        for_mask_rows(m, w, PARALLEL, |r, mrow| {
+            for (col, o) in mrow.iter_mut().enumerate() {
+                let i = r * w + col;
+                let t = map.tri[i];
+                *o = t != NO_TRIANGLE
+                    && match state[t as usize * n_cam + c] {
+                        1 => true,
+                        2 => texel_point(mesh, map, world, i).is_some_and(|(_, p)| {
+                            cam.to_camera(&p).z > facecore::camera::MIN_DEPTH
+                        }),
+                        _ => false,
+                    };
+            }
+        });
+    }
+    Ok(())
+}
+
+/// Runs `f(row, row_mask)` over the rows of a mask, in parallel when asked.
+fn for_mask_rows<F>(mask: &mut [bool], width: usize, parallel: bool, f: F)
+where
+    F: Fn(usize, &mut [bool]) + Sync + Send,
+{
+    #[cfg(feature = "rayon")]
+    if parallel {
+        use rayon::prelude::*;
+        mask.par_chunks_mut(width)
+            .enumerate()
+            .for_each(|(r, m)| f(r, m));
+        return;
+    }
+    let _ = parallel;
+    for (r, m) in mask.chunks_mut(width).enumerate() {
+        f(r, m);
+    }
+}
+
+/// Samples camera `c` into `layers[c]` only at the texels whose bit `c` is set in `need` (one
+/// camera bitmask per texel, [`crate::poisson::camera_bit`]) and where `valid[c]` (from
+/// [`valid_masks_into`]) holds; every other texel of every layer is 0. With `colour`, the
+/// same samples mapped by their own camera's colour map go into `matched` (resized like
+/// `layers`). A sampled texel equals [`sample_layers_into`]'s (and, mapped,
+/// [`crate::colour::ColourMatch::apply_masked_into`]'s) bit for bit.
+///
+/// # Errors
+/// [`check_images`]' errors; [`TexError::InvalidParameter`] when `world`, `map`, `valid` or
+/// `need` do not belong to `mesh`, `rig` and the map.
+#[allow(clippy::too_many_arguments)]
+pub fn sample_needed_into(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    images: &[Image],
+    valid: &[Array2<bool>],
+    need: &[u64],
+    colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
+    layers: &mut Vec<Image>,
+) -> Result<()> {
+    check_images(rig, images)?;
+    check_geometry(mesh, map, world)?;
+    let (h, w) = (map.height, map.width);
+    let n_cam = rig.len();
+    if valid.len() != n_cam || valid.iter().any(|m| m.dim() != (h, w)) || need.len() != h * w {
+        return Err(TexError::InvalidParameter {
+            name: "valid",
+            message: format!(
+                "{} masks and {} need bits for {n_cam} cameras and {w}×{h} texels: compute them for this map and rig",
+                valid.len(),
+                need.len()
+            ),
+        });
+    }
+    let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid
+        .iter()
+        .map(|m| match m.as_slice() {
+            Some(s) => std::borrow::Cow::Borrowed(s),
+            None => std::borrow::Cow::Owned(m.iter().copied().collect()),
+        })
+        .collect();
+    layers.resize_with(n_cam, || Image::zeros((h, w, CHANNELS)));
+    for l in layers.iter_mut() {
+        ensure_image(l, h, w);
+    }
+    let (mapper, mut matched) = match colour {
+        Some((m, out)) => {
+            out.resize_with(n_cam, || Image::zeros((h, w, CHANNELS)));
+            for l in out.iter_mut() {
+                ensure_image(l, h, w);
+            }
+            (Some(m), Some(out))
+        }
+        None => (None, None),
+    };
+    let pixels: Vec<Pixels<'_>> = images.iter().map(Pixels::new).collect();
+    // Row slices of every output layer, grouped by row.
+    let row_len = w * CHANNELS;
+    let mut rows: Vec<Vec<&mut [f32]>> = (0..h).map(|_| Vec::with_capacity(2 * n_cam)).collect();
+    let outs = layers
+        .iter_mut()
+        .chain(matched.iter_mut().flat_map(|m| m.iter_mut()));
+    for img in outs {
+        let Some(px) = img.as_slice_mut() else {
+            return Err(layout_error());
+        };
+        for (r, chunk) in px.chunks_mut(row_len).enumerate() {
+            rows[r].push(chunk);
+        }
+    }
+    let run = |r: usize, row: &mut Vec<&mut [f32]>| {
+        let (raw, mapped) = row.split_at_mut(n_cam);
+        for col in 0..w {
+            let i = r * w + col;
+            let bits = need[i];
+            let point = if bits == 0 {
+                None
+            } else {
+                texel_point(mesh, map, world, i)
+            };
+            for (c, cam) in rig.cameras.iter().enumerate() {
+                let o = col * CHANNELS..(col + 1) * CHANNELS;
+                let want = bits & crate::poisson::camera_bit(c as u16) != 0 && masks[c][i];
+                let sample = match point {
+                    Some((_, p)) if want => {
+                        let q = cam.to_camera(&p);
+                        (q.z > facecore::camera::MIN_DEPTH).then(|| {
+                            let u = cam.project_camera(&q);
+                            pixels[c].sample(u.x, u.y)
+                        })
+                    }
+                    _ => None,
+                };
+                match sample {
+                    Some(v) => {
+                        raw[c][o.clone()].copy_from_slice(&v);
+                        if let Some(m) = mapper {
+                            mapped[c][o].copy_from_slice(&m.map(c, v));
+                        }
+                    }
+                    None => {
+                        raw[c][o.clone()].fill(0.0);
+                        if !mapped.is_empty() {
+                            mapped[c][o].fill(0.0);
+                        }
+                    }
+                }
+            }
+        }
+    };
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        rows.par_iter_mut()
+            .enumerate()
+            .for_each(|(r, row)| run(r, row));
+    }
+    #[cfg(not(feature = "rayon"))]
+    for (r, row) in rows.iter_mut().enumerate() {
+        run(r, row);
     }
     Ok(())
 }

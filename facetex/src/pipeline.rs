@@ -7,12 +7,17 @@
 //!
 //! 1. **labelling** (eq. 15–20, [`crate::energy`]): every frame's images are read once to
 //!    compute its data and seam costs; the clip is labelled in windows by alpha-expansion;
-//! 2. **texturing**, per frame: the images are read again, every camera is resampled into
-//!    texture space ([`crate::mosaic::sample_layers_into`]), the layers are colour matched to a
-//!    reference camera ([`crate::colour`], estimated on the clip's first frame and reused, so
-//!    the correction does not flicker; per frame with
-//!    [`TextureConfig::colour_per_frame`]), the mosaic takes every texel from its triangle's
-//!    camera, texels seen by no camera take the still texture or a smooth fill
+//! 2. **texturing**, per frame, *mosaic first*: the images are read again, the validity of every
+//!    camera at every texel is decided ([`crate::mosaic::valid_masks_into`], per triangle where
+//!    it can be), and each texel samples only the cameras it needs
+//!    ([`crate::mosaic::sample_needed_into`]): its own label's camera and, in the band around
+//!    label changes, whatever the Poisson seam term reads there
+//!    ([`SeamPoisson::mark_needed_cameras`]). Each sample is colour matched to a reference
+//!    camera by its own camera's map as it is taken ([`crate::colour`]; the transfer is
+//!    estimated on the clip's first frame and reused, so the correction does not flicker; per
+//!    frame with [`TextureConfig::colour_per_frame`]; a frame that estimates also samples
+//!    every camera on the statistics' lattice). The mosaic takes every texel from its
+//!    triangle's camera, texels seen by no camera take the still texture or a smooth fill
 //!    ([`crate::fill`]), and the Poisson correction conceals label seams and hole borders
 //!    ([`crate::poisson`]). Each finished frame is handed to a callback.
 
@@ -21,15 +26,15 @@ use std::time::Instant;
 use facecore::ndarray::Array2;
 use facecore::{Image, Pose, Rig, TexelMap, TriMesh};
 
-use crate::colour::ColourMatch;
+use crate::colour::{ColourMapper, ColourMatch, sample_stride};
 use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 use crate::error::{Result, TexError};
 use crate::fill::{seen_mask_into, smooth_fill_into};
 use crate::mosaic::{
-    CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_layers_into,
-    texel_labels_into,
+    CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_needed_into,
+    texel_labels_into, valid_masks_into,
 };
-use crate::poisson::{PoissonConfig, SeamPoisson};
+use crate::poisson::{PoissonConfig, SeamPoisson, camera_bit};
 use crate::visibility::{Visibility, VisibilityBuffers, compute_visibility_into};
 
 /// Settings of the texture builder.
@@ -82,9 +87,11 @@ pub struct FrameReport {
     pub poisson: Option<crate::poisson::PoissonReport>,
     /// Texels inside a chart seen by no camera (filled).
     pub hole_texels: usize,
-    /// Seconds spent on visibility and layer sampling.
+    /// Seconds spent on visibility, validity and sampling (with the per-sample colour map on a
+    /// frame that reuses the colour transfer).
     pub sampling_s: f64,
-    /// Seconds spent on colour matching (estimate and apply).
+    /// Seconds spent on the raw mosaic's seam jump and, on a frame that estimates the colour
+    /// transfer, on the estimate and its application to the sampled texels.
     pub colour_s: f64,
     /// Seconds spent on mosaic, fill and Poisson.
     pub blend_s: f64,
@@ -99,9 +106,14 @@ pub struct FrameOutput<'a> {
     pub texture: &'a Image,
     /// The camera of every texel (row-major), [`NO_LABEL`] for holes and outside the charts.
     pub texel_labels: &'a [u16],
-    /// The per-camera layers before colour matching, and their validity masks.
+    /// The per-camera layers before colour matching. Only the texels the frame needed are
+    /// sampled (every texel from its own label's camera, near label changes also from the
+    /// neighbouring labels' cameras); the others are 0, so the raw mosaic
+    /// ([`crate::mosaic::mosaic_from_layers_into`] under [`FrameOutput::texel_labels`]) is
+    /// complete, but a layer is not a whole view of its camera.
     pub layers: &'a [Image],
-    /// The validity mask of every layer.
+    /// The validity mask of every layer: where the camera sees the texel (complete, whether
+    /// or not the texel was sampled).
     pub valid: &'a [Array2<bool>],
     /// The frame's figures.
     pub report: &'a FrameReport,
@@ -148,6 +160,8 @@ pub struct TextureBuilder {
     valid: Vec<Array2<bool>>,
     matched: Vec<Image>,
     texel_labels: Vec<u16>,
+    /// Per texel, the cameras sampled this frame ([`camera_bit`]).
+    need: Vec<u64>,
     seen: Array2<bool>,
     mosaic: Image,
     fill: Image,
@@ -192,6 +206,7 @@ impl TextureBuilder {
             valid: Vec::new(),
             matched: Vec::new(),
             texel_labels: Vec::new(),
+            need: Vec::new(),
             seen: Array2::from_elem((texture_size, texture_size), false),
             mosaic: z(),
             fill: z(),
@@ -301,37 +316,79 @@ impl TextureBuilder {
                 });
             }
         }
-        sample_layers_into(
+        texel_labels_into(&self.map, tri_labels, &mut self.texel_labels);
+        valid_masks_into(
             &self.mesh,
             &self.map,
             &self.rig,
             &self.vis_buffers.world,
             &self.vis,
-            images,
-            &mut self.layers,
             &mut self.valid,
         )?;
-        texel_labels_into(&self.map, tri_labels, &mut self.texel_labels);
+        // Mosaic first: which camera every texel needs — its own, and near label changes
+        // whatever the Poisson seam term reads; all cameras on the colour lattice when the
+        // colour transfer is estimated from this frame.
+        let estimate =
+            self.cfg.colour_match && (self.colour.is_none() || self.cfg.colour_per_frame);
+        let (h, w) = (self.map.height, self.map.width);
+        self.need.clear();
+        self.need.resize(h * w, 0);
+        match &self.poisson {
+            Some(p) => {
+                let masks: Vec<&[bool]> = self
+                    .valid
+                    .iter()
+                    .map(|m| m.as_slice().ok_or_else(mask_layout_error))
+                    .collect::<Result<_>>()?;
+                p.mark_needed_cameras(&masks, &self.texel_labels, &mut self.need)?;
+            }
+            None => {
+                for (n, &l) in self.need.iter_mut().zip(&self.texel_labels) {
+                    if l != NO_LABEL {
+                        *n = camera_bit(l);
+                    }
+                }
+            }
+        }
+        if estimate {
+            let stride = sample_stride(h, w);
+            for r in (0..h).step_by(stride) {
+                for c in (0..w).step_by(stride) {
+                    self.need[r * w + c] = u64::MAX;
+                }
+            }
+        }
+        let mapper = match &self.colour {
+            Some(cm) if self.cfg.colour_match && !estimate => Some(cm.mapper()),
+            _ => None,
+        };
+        sample_needed_into(
+            &self.mesh,
+            &self.map,
+            &self.rig,
+            &self.vis_buffers.world,
+            images,
+            &self.valid,
+            &self.need,
+            mapper.as_ref().map(|m| (m, &mut self.matched)),
+            &mut self.layers,
+        )?;
         rep.sampling_s = t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
         mosaic_from_layers_into(&self.layers, &self.texel_labels, &mut self.mosaic)?;
         rep.seam_jump_raw = seam_jump(&self.mosaic, &self.texel_labels);
         let layers: &[Image] = if self.cfg.colour_match {
-            if self.colour.is_none() || self.cfg.colour_per_frame {
-                self.colour = Some(ColourMatch::estimate(&self.layers, &self.valid)?);
-            }
-            let cm = self
-                .colour
-                .as_ref()
-                .ok_or_else(|| TexError::InvalidParameter {
-                    name: "colour",
-                    message: "colour transfer missing".into(),
-                })?;
-            self.matched
-                .resize_with(self.layers.len(), || Image::zeros((1, 1, CHANNELS)));
-            for (c, (layer, out)) in self.layers.iter().zip(self.matched.iter_mut()).enumerate() {
-                cm.apply_masked_into(c, layer, &self.valid[c], out);
+            if estimate {
+                let cm = ColourMatch::estimate(&self.layers, &self.valid)?;
+                apply_needed_into(
+                    &cm.mapper(),
+                    &self.layers,
+                    &self.valid,
+                    &self.need,
+                    &mut self.matched,
+                )?;
+                self.colour = Some(cm);
             }
             &self.matched
         } else {
@@ -398,7 +455,8 @@ impl TextureBuilder {
         &self.texel_labels
     }
 
-    /// The per-camera layers (before colour matching) and their masks of the last frame.
+    /// The per-camera layers (before colour matching, sampled only where the frame needed
+    /// them: see [`FrameOutput::layers`]) and their masks of the last frame.
     #[must_use]
     pub fn layers(&self) -> (&[Image], &[Array2<bool>]) {
         (&self.layers, &self.valid)
@@ -482,6 +540,64 @@ impl TextureBuilder {
         report.texturing_s = t1.elapsed().as_secs_f64() - read2;
         Ok(report)
     }
+}
+
+/// The error for a mask that is not in standard layout (never happens for the builder's own).
+fn mask_layout_error() -> TexError {
+    TexError::InvalidParameter {
+        name: "valid",
+        message: "a validity mask is not in standard (row-major) layout".into(),
+    }
+}
+
+/// Maps the sampled texels of every camera's raw layer (`need` bit and `valid`) by its colour
+/// map into `matched` (resized like `layers`); every other texel is 0. Rows in parallel.
+fn apply_needed_into(
+    mapper: &ColourMapper,
+    layers: &[Image],
+    valid: &[Array2<bool>],
+    need: &[u64],
+    matched: &mut Vec<Image>,
+) -> Result<()> {
+    matched.resize_with(layers.len(), || Image::zeros((1, 1, CHANNELS)));
+    for (c, ((layer, mask), out)) in layers.iter().zip(valid).zip(matched.iter_mut()).enumerate() {
+        let (h, w, _) = layer.dim();
+        if out.dim() != layer.dim() || !out.is_standard_layout() {
+            *out = Image::zeros(layer.dim());
+        }
+        let (Some(src), Some(m), Some(dst)) =
+            (layer.as_slice(), mask.as_slice(), out.as_slice_mut())
+        else {
+            return Err(mask_layout_error());
+        };
+        if m.len() != h * w || need.len() != h * w {
+            return Err(mask_layout_error());
+        }
+        let bit = camera_bit(c as u16);
+        let row = |r: usize, d: &mut [f32]| {
+            for (col, o) in d.chunks_exact_mut(CHANNELS).enumerate() {
+                let i = r * w + col;
+                if need[i] & bit != 0 && m[i] {
+                    let s = &src[i * CHANNELS..(i + 1) * CHANNELS];
+                    o.copy_from_slice(&mapper.map(c, [s[0], s[1], s[2]]));
+                } else {
+                    o.fill(0.0);
+                }
+            }
+        };
+        #[cfg(feature = "rayon")]
+        {
+            use rayon::prelude::*;
+            dst.par_chunks_mut((w * CHANNELS).max(1))
+                .enumerate()
+                .for_each(|(r, d)| row(r, d));
+        }
+        #[cfg(not(feature = "rayon"))]
+        for (r, d) in dst.chunks_mut((w * CHANNELS).max(1)).enumerate() {
+            row(r, d);
+        }
+    }
+    Ok(())
 }
 
 /// Mean colour difference `⅓ Σ_k |a_k − b_k|` between 4-neighbour texels of `img` whose

@@ -78,6 +78,7 @@
 
 mod coarse;
 mod factor;
+mod needed;
 mod relax;
 #[cfg(test)]
 mod tests;
@@ -94,6 +95,7 @@ use crate::error::{Result, TexError};
 use crate::texel_graph::{NOT_IN_GRAPH, TexelGraph};
 use coarse::Coarse;
 use factor::Factor;
+pub use needed::camera_bit;
 
 /// Label of a texel that no camera provides.
 pub const NO_CAMERA: u16 = u16::MAX;

@@ -20,7 +20,7 @@ pub(super) struct Coarse {
     children_start: Vec<u32>,
     children: Vec<u32>,
     /// The fine node nearest the centre of every coarse node's block, or `NOT_IN_GRAPH`.
-    rep: Vec<u32>,
+    pub(super) rep: Vec<u32>,
 }
 
 impl Coarse {
@@ -74,7 +74,7 @@ impl Coarse {
         })
     }
 
-    fn children(&self, i: usize) -> &[u32] {
+    pub(super) fn children(&self, i: usize) -> &[u32] {
         &self.children[self.children_start[i] as usize..self.children_start[i + 1] as usize]
     }
 

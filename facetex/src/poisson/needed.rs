@@ -1,0 +1,133 @@
+//! Which cameras' layers [`SeamPoisson::conceal_into`] reads at which texels, so that the
+//! per-frame path samples only those (the "mosaic first" path of [`crate::pipeline`]).
+//!
+//! The concealment reads camera `c` at texel `t` only for
+//! - the **anchor**: `t`'s own (effective) label;
+//! - the fine **guidance** of a link `(p, q)` whose two effective labels differ: `p`'s camera
+//!   at `q` and `q`'s camera at `p` (also on the relaxed band, which uses the same right side);
+//! - with a coarse correction, the **block means** of a coarse texel that has a coarse
+//!   neighbour of another label: its own label's camera and every such neighbour's camera, at
+//!   every fine texel of its block.
+//!
+//! [`SeamPoisson::mark_needed_cameras`] ORs these cameras into one bitmask per texel (a
+//! superset is harmless: the values are pointwise samples, so what is read is unchanged).
+
+use super::{NO_CAMERA, PASSIVE, SeamPoisson};
+use crate::error::{Result, TexError};
+use crate::texel_graph::NOT_IN_GRAPH;
+
+/// The bit of camera `c` in a per-texel camera mask; cameras from 64 on set every bit (they
+/// are then sampled wherever any camera is needed: a superset).
+#[inline]
+#[must_use]
+pub fn camera_bit(c: u16) -> u64 {
+    if c < 64 { 1u64 << c } else { u64::MAX }
+}
+
+impl SeamPoisson {
+    /// ORs into `need` (one camera bitmask per texel, row-major, [`camera_bit`]) every camera
+    /// whose layer [`SeamPoisson::conceal_into`] reads at that texel for these `valid` masks
+    /// (`valid[c]` row-major, one per camera) and texel `labels` (see the module docs). A
+    /// texel's own label is marked only where its camera sees it.
+    ///
+    /// # Errors
+    /// [`TexError::LabelsLength`] when `labels` or `need` is not one per texel of this
+    /// system, [`TexError::MaskShape`] for a mask of another size.
+    pub fn mark_needed_cameras(
+        &self,
+        valid: &[&[bool]],
+        labels: &[u16],
+        need: &mut [u64],
+    ) -> Result<()> {
+        let g = &self.graph;
+        let n_tex = g.width * g.height;
+        for len in [labels.len(), need.len()] {
+            if len != n_tex {
+                return Err(TexError::LabelsLength {
+                    expected: n_tex,
+                    found: len,
+                });
+            }
+        }
+        if let Some((camera, m)) = valid.iter().enumerate().find(|(_, m)| m.len() != n_tex) {
+            return Err(TexError::MaskShape {
+                camera,
+                expected: [g.height, g.width],
+                found: [m.len() / g.width.max(1), g.width],
+            });
+        }
+        // The effective label of a texel, as in `conceal_into`.
+        let eff = |t: usize| -> u16 {
+            let l = labels[t];
+            if l != NO_CAMERA && (l as usize) < valid.len() && valid[l as usize][t] {
+                l
+            } else {
+                NO_CAMERA
+            }
+        };
+        let fine = |t: usize, m: &mut u64| {
+            let node = g.node_of[t];
+            let own = eff(t);
+            if own != NO_CAMERA {
+                *m |= camera_bit(own);
+            }
+            if node == NOT_IN_GRAPH {
+                return;
+            }
+            for &j in g.neighbours(node as usize) {
+                let lj = eff(g.texel_of[j as usize] as usize);
+                if lj != own && lj != NO_CAMERA {
+                    *m |= camera_bit(lj);
+                }
+            }
+        };
+        #[cfg(feature = "rayon")]
+        {
+            use rayon::prelude::*;
+            need.par_iter_mut()
+                .enumerate()
+                .for_each(|(t, m)| fine(t, m));
+        }
+        #[cfg(not(feature = "rayon"))]
+        for (t, m) in need.iter_mut().enumerate() {
+            fine(t, m);
+        }
+        if let Some(co) = &self.coarse {
+            let clabel: Vec<u16> = co
+                .rep
+                .iter()
+                .map(|&r| {
+                    if r == NOT_IN_GRAPH {
+                        PASSIVE
+                    } else {
+                        eff(g.texel_of[r as usize] as usize)
+                    }
+                })
+                .collect();
+            let cg = &co.graph;
+            for (i, &li) in clabel.iter().enumerate() {
+                if li == PASSIVE {
+                    continue;
+                }
+                let mut bits = 0u64;
+                for &j in cg.neighbours(i) {
+                    let lj = clabel[j as usize];
+                    if lj != li && lj != PASSIVE {
+                        if lj != NO_CAMERA {
+                            bits |= camera_bit(lj);
+                        }
+                        if li != NO_CAMERA {
+                            bits |= camera_bit(li);
+                        }
+                    }
+                }
+                if bits != 0 {
+                    for &p in co.children(i) {
+                        need[g.texel_of[p as usize] as usize] |= bits;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
