@@ -163,10 +163,10 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
         let (nh, nw) = (f.h.div_ceil(2), f.w.div_ceil(2));
         let mut v = vec![0.0f32; nh * nw * ch];
         let mut wt = vec![0.0f32; nh * nw];
-        for r in 0..nh {
+        for_rows(&mut v, &mut wt, nw, ch, |r, vrow, wrow| {
             for c in 0..nw {
-                let q = r * nw + c;
                 let mut sw = 0.0f32;
+                let q = &mut vrow[c * ch..(c + 1) * ch];
                 for (rr, cc) in [
                     (2 * r, 2 * c),
                     (2 * r, 2 * c + 1),
@@ -181,18 +181,18 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
                     if pw > 0.0 {
                         sw += pw;
                         for k in 0..ch {
-                            v[q * ch + k] += pw * f.v[p * ch + k];
+                            q[k] += pw * f.v[p * ch + k];
                         }
                     }
                 }
                 if sw > 0.0 {
-                    for k in 0..ch {
-                        v[q * ch + k] /= sw;
+                    for x in q.iter_mut() {
+                        *x /= sw;
                     }
                 }
-                wt[q] = sw.min(1.0);
+                wrow[c] = sw.min(1.0);
             }
-        }
+        });
         levels.push(Level {
             h: nh,
             w: nw,
@@ -200,28 +200,28 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
             wt,
         });
     }
-    // Pull.
-    let mut tmp = vec![0.0f32; ch];
+    // Pull (every row of a level from the coarser level alone: rows in parallel).
     for k in (0..levels.len() - 1).rev() {
         let (fine, coarse) = levels.split_at_mut(k + 1);
         let (f, c) = (&mut fine[k], &coarse[0]);
-        for r in 0..f.h {
-            for col in 0..f.w {
-                let p = r * f.w + col;
-                let pw = f.wt[p];
+        let fw = f.w;
+        for_rows(&mut f.v, &mut f.wt, fw, ch, |r, vrow, wrow| {
+            let mut tmp = vec![0.0f32; ch];
+            for col in 0..fw {
+                let pw = wrow[col];
                 if pw >= 1.0 {
                     continue;
                 }
                 // Centre of fine texel (r, col) in the coarse level's coordinates.
                 let (x, y) = ((col as f32 + 0.5) / 2.0 - 0.5, (r as f32 + 0.5) / 2.0 - 0.5);
                 sample(c, ch, x, y, &mut tmp);
-                for kk in 0..ch {
-                    let i = p * ch + kk;
-                    f.v[i] = pw * f.v[i] + (1.0 - pw) * tmp[kk];
+                for (kk, &t) in tmp.iter().enumerate() {
+                    let i = col * ch + kk;
+                    vrow[i] = pw * vrow[i] + (1.0 - pw) * t;
                 }
-                f.wt[p] = 1.0;
+                wrow[col] = 1.0;
             }
-        }
+        });
     }
     if out.dim() != (h, w, ch) || !out.is_standard_layout() {
         *out = Array3::zeros((h, w, ch));
@@ -238,6 +238,28 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
         o.copy_from_slice(if s { orig } else { v });
     }
     Ok(())
+}
+
+/// Runs `f(row, values, weights)` over the rows of a level (`width` texels of `ch` channels),
+/// in parallel with the `rayon` feature: every row is written by one call from inputs it does
+/// not write, so the result does not depend on the threads.
+fn for_rows<F>(v: &mut [f32], wt: &mut [f32], width: usize, ch: usize, f: F)
+where
+    F: Fn(usize, &mut [f32], &mut [f32]) + Sync + Send,
+{
+    let (vl, wl) = ((width * ch).max(1), width.max(1));
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        v.par_chunks_mut(vl)
+            .zip(wt.par_chunks_mut(wl))
+            .enumerate()
+            .for_each(|(r, (a, b))| f(r, a, b));
+    }
+    #[cfg(not(feature = "rayon"))]
+    for (r, (a, b)) in v.chunks_mut(vl).zip(wt.chunks_mut(wl)).enumerate() {
+        f(r, a, b);
+    }
 }
 
 /// Allocating twin of [`smooth_fill_into`].
@@ -287,6 +309,24 @@ mod tests {
             }
         }
         assert!(worst < 0.05, "jump at the hole border {worst}");
+    }
+
+    /// The fill's rows run in parallel; one thread and many give the same bits.
+    #[cfg(feature = "rayon")]
+    #[test]
+    fn the_fill_does_not_depend_on_the_threads() {
+        let (h, w) = (77, 130);
+        let img = Array3::from_shape_fn((h, w, 3), |(r, c, k)| {
+            ((r * 7 + c * 3 + k * 11) % 17) as f32 / 17.0
+        });
+        let seen = Array2::from_shape_fn((h, w), |(r, c)| (r / 9 + c / 13) % 3 != 0);
+        let many = smooth_fill(&img, &seen).expect("fill");
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("pool")
+            .install(|| smooth_fill(&img, &seen).expect("fill"));
+        assert_eq!(many, one);
     }
 
     #[test]
