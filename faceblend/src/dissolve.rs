@@ -89,21 +89,21 @@ impl WeightParams {
         }
     }
 
-    /// [`WeightParams::alpha`] from a texel's precomputed `1 / D(s)` (see
-    /// [`inverse_duration`]): `1 / min(D, span) = max(1 / D, 1 / span)`, so the per-texel
-    /// division goes. `τ = 0` and `τ = 1` return 0 and 1 exactly.
-    #[inline(always)]
-    pub(crate) fn alpha_from_inverse(&self, inv_duration: f32) -> f32 {
+    /// The frame's [`Schedule`]: `α` as a function of a texel's precomputed `1 / D(s)` (see
+    /// [`inverse_duration`]), with the cases that hold for the whole frame decided once.
+    pub(crate) fn schedule(&self) -> Schedule {
         if self.span <= 0.0 {
-            return self.tau.clamp(0.0, 1.0);
+            Schedule::Constant(self.tau.clamp(0.0, 1.0))
+        } else if self.tau <= 0.0 {
+            Schedule::Constant(0.0)
+        } else if self.tau >= 1.0 {
+            Schedule::Constant(1.0)
+        } else {
+            Schedule::Ramp {
+                offset: self.offset,
+                inv_span: self.inv_span,
+            }
         }
-        if self.tau <= 0.0 {
-            return 0.0;
-        }
-        if self.tau >= 1.0 {
-            return 1.0;
-        }
-        (0.5 + self.offset * inv_duration.max(self.inv_span)).clamp(0.0, 1.0)
     }
 
     #[inline(always)]
@@ -114,6 +114,35 @@ impl WeightParams {
         let s = speed.clamp(0.0, 1.0);
         let d = (self.slow + s * (self.fast - self.slow)).min(self.span);
         (0.5 + self.offset / d).clamp(0.0, 1.0)
+    }
+}
+
+/// `α` of one frame as a function of a texel's `1 / D(s)`: `1 / min(D, span) = max(1 / D,
+/// 1 / span)`, so there is no per-texel division. `τ = 0` and `τ = 1` (and a one-frame window)
+/// are [`Schedule::Constant`], so they return 0 and 1 exactly.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Schedule {
+    /// The same `α` at every texel.
+    Constant(f32),
+    /// `α = clamp(½ + offset · max(1 / D, inv_span), 0, 1)`.
+    Ramp {
+        /// `t − c`.
+        offset: f32,
+        /// `1 / span`.
+        inv_span: f32,
+    },
+}
+
+impl Schedule {
+    /// `α` of a texel with `1 / D(s) = inv_duration`.
+    #[inline(always)]
+    pub(crate) fn alpha(self, inv_duration: f32) -> f32 {
+        match self {
+            Schedule::Constant(a) => a,
+            Schedule::Ramp { offset, inv_span } => {
+                (0.5 + offset * inv_duration.max(inv_span)).clamp(0.0, 1.0)
+            }
+        }
     }
 }
 
@@ -202,16 +231,59 @@ pub fn dissolve_into(
     let out_s = out.as_slice_mut().ok_or_else(|| {
         BlendError::param("out", "non-contiguous", "pass a standard-layout array")
     })?;
-    crate::warp::for_rows(out_s, w * ch, |r, row| {
-        for c in 0..w {
-            let a = wp.alpha(sp[r * w + c]);
-            let base = (r * w + c) * ch;
-            for k in 0..ch {
-                row[c * ch + k] = lerp_exact(o[base + k], i[base + k], a);
+    match ch {
+        1 => crate::warp::for_rows(out_s, w, |r, row| {
+            dissolve_row::<1>(&wp, &o, &i, &sp[r * w..(r + 1) * w], r, row);
+        }),
+        3 => crate::warp::for_rows(out_s, w * 3, |r, row| {
+            dissolve_row::<3>(&wp, &o, &i, &sp[r * w..(r + 1) * w], r, row);
+        }),
+        4 => crate::warp::for_rows(out_s, w * 4, |r, row| {
+            dissolve_row::<4>(&wp, &o, &i, &sp[r * w..(r + 1) * w], r, row);
+        }),
+        _ => crate::warp::for_rows(out_s, w * ch, |r, row| {
+            for c in 0..w {
+                let a = wp.alpha(sp[r * w + c]);
+                let base = (r * w + c) * ch;
+                for k in 0..ch {
+                    row[c * ch + k] = lerp_exact(o[base + k], i[base + k], a);
+                }
+            }
+        }),
+    }
+    Ok(())
+}
+
+/// One row of [`dissolve_into`] for `CH` channels: one weight and one branch per texel (the
+/// values of [`lerp_exact`] per channel).
+#[inline(always)]
+fn dissolve_row<const CH: usize>(
+    wp: &WeightParams,
+    o: &[f32],
+    i: &[f32],
+    speed: &[f32],
+    r: usize,
+    row: &mut [f32],
+) {
+    let n = row.len();
+    let (o, i) = (&o[r * n..(r + 1) * n], &i[r * n..(r + 1) * n]);
+    for (((dst, o), i), &s) in row
+        .chunks_exact_mut(CH)
+        .zip(o.chunks_exact(CH))
+        .zip(i.chunks_exact(CH))
+        .zip(speed)
+    {
+        let a = wp.alpha(s);
+        if a <= 0.0 {
+            dst.copy_from_slice(o);
+        } else if a >= 1.0 {
+            dst.copy_from_slice(i);
+        } else {
+            for k in 0..CH {
+                dst[k] = o[k] + a * (i[k] - o[k]);
             }
         }
-    });
-    Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -18,21 +18,23 @@
 //! started (α = 0) or has finished (α = 1) samples one frame only; and only the texels of the
 //! validity mask (dilated by [`WARP_MARGIN`]) are warped — outside it a texture holds filler,
 //! which is dissolved in place ([`TransitionBlender::from_field`] has no mask and warps every
-//! texel). Rows run in parallel with `rayon`; each output texel is computed the same way
+//! texel). Bands of rows run in parallel with `rayon`; each output texel is computed the same way
 //! whatever the thread count. The blender holds the two fields, the speed map and the
 //! schedule — memory bounded by the texture size, never by a clip.
 
 use facecore::{FrameSource, Image, TransitionStep};
 use ndarray::{Array2, Array3};
 
-use crate::dissolve::{DissolveConfig, WeightParams, check_progress, inverse_duration, lerp_exact};
+use crate::dissolve::{
+    DissolveConfig, Schedule, WeightParams, check_progress, inverse_duration, lerp_exact,
+};
 use crate::error::{BlendError, Result};
 use crate::registration::{
     Registration, RegistrationConfig, RegistrationReport, check_inputs, register,
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::warp::{
-    check_field, contiguous, for_rows, inverse_field, sample_clamped, sample_fixed, warp,
+    Sampler, check_field, contiguous, for_rows, inverse_field, sample_clamped, warp,
 };
 
 /// Configuration of a transition.
@@ -280,7 +282,8 @@ impl TransitionBlender {
                 message: "window length 0".into(),
             });
         }
-        let wp = WeightParams::new(step.dissolve_progress, step.len, &self.dissolve);
+        let schedule =
+            WeightParams::new(step.dissolve_progress, step.len, &self.dissolve).schedule();
         let p = step.warp_progress as f32;
         let q = 1.0 - p;
         let o = contiguous(outgoing);
@@ -309,7 +312,7 @@ impl TransitionBlender {
             inv_duration: sp,
             p,
             q,
-            wp,
+            schedule,
         };
         match ch {
             1 => for_rows(out_s, w, |r, row| blend_row::<1>(&ctx, r, &runs[r], row)),
@@ -406,12 +409,13 @@ struct RowCtx<'a> {
     inv_duration: &'a [f32],
     p: f32,
     q: f32,
-    wp: WeightParams,
+    schedule: Schedule,
 }
 
 /// One output row for `CH` channels: warped samples inside `runs`, the unwarped dissolve of
 /// the filler outside. A texel that has not started (α = 0) or has finished (α = 1) its
-/// dissolve samples one frame only.
+/// dissolve samples one frame only. The frame's schedule is matched once, so a frame of
+/// constant `α` (τ = 0, τ = 1) has no per-texel weight and branch at all.
 #[inline(always)]
 fn blend_row<const CH: usize>(
     ctx: &RowCtx<'_>,
@@ -419,45 +423,81 @@ fn blend_row<const CH: usize>(
     runs: &[(usize, usize)],
     row: &mut [f32],
 ) {
+    match ctx.schedule {
+        Schedule::Constant(a) if a <= 0.0 => blend_row_with::<CH, _>(ctx, r, runs, row, |_| 0.0),
+        Schedule::Constant(a) if a >= 1.0 => blend_row_with::<CH, _>(ctx, r, runs, row, |_| 1.0),
+        Schedule::Constant(a) => blend_row_with::<CH, _>(ctx, r, runs, row, move |_| a),
+        ramp @ Schedule::Ramp { .. } => {
+            blend_row_with::<CH, _>(ctx, r, runs, row, move |d| ramp.alpha(d));
+        }
+    }
+}
+
+/// [`blend_row`] with the weight `alpha(1 / D)` of the frame.
+#[inline(always)]
+fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
+    ctx: &RowCtx<'_>,
+    r: usize,
+    runs: &[(usize, usize)],
+    row: &mut [f32],
+    alpha: A,
+) {
     let (w, h) = (ctx.w, ctx.h);
     let base = r * w;
     let fr = &ctx.fwd[2 * base..2 * (base + w)];
     let ir = &ctx.inv[2 * base..2 * (base + w)];
     let dr = &ctx.inv_duration[base..base + w];
+    let o_row = &ctx.o[base * CH..(base + w) * CH];
+    let i_row = &ctx.i[base * CH..(base + w) * CH];
+    let so = Sampler::<CH>::new(ctx.o, w, h);
+    let si = Sampler::<CH>::new(ctx.i, w, h);
     let (p, q) = (ctx.p, ctx.q);
     let y = r as f32;
     let mut c = 0;
     for &(c0, c1) in runs.iter().chain(std::iter::once(&(w, w))) {
-        for cc in c..c0 {
-            let a = ctx.wp.alpha_from_inverse(dr[cc]);
-            let k0 = (base + cc) * CH;
-            for k in 0..CH {
-                row[cc * CH + k] = lerp_exact(ctx.o[k0 + k], ctx.i[k0 + k], a);
-            }
-        }
-        for cc in c0..c1 {
-            let a = ctx.wp.alpha_from_inverse(dr[cc]);
-            let x = cc as f32;
-            let dst = &mut row[cc * CH..(cc + 1) * CH];
+        let c0 = c0.max(c);
+        // Filler: the unwarped dissolve.
+        for (((dst, o), i), &d) in row[c * CH..c0 * CH]
+            .chunks_exact_mut(CH)
+            .zip(o_row[c * CH..c0 * CH].chunks_exact(CH))
+            .zip(i_row[c * CH..c0 * CH].chunks_exact(CH))
+            .zip(&dr[c..c0])
+        {
+            let a = alpha(d);
             if a <= 0.0 {
-                let so =
-                    sample_fixed::<CH>(ctx.o, w, h, x + p * fr[2 * cc], y + p * fr[2 * cc + 1]);
-                dst.copy_from_slice(&so);
+                dst.copy_from_slice(o);
             } else if a >= 1.0 {
-                let si =
-                    sample_fixed::<CH>(ctx.i, w, h, x + q * ir[2 * cc], y + q * ir[2 * cc + 1]);
-                dst.copy_from_slice(&si);
+                dst.copy_from_slice(i);
             } else {
-                let so =
-                    sample_fixed::<CH>(ctx.o, w, h, x + p * fr[2 * cc], y + p * fr[2 * cc + 1]);
-                let si =
-                    sample_fixed::<CH>(ctx.i, w, h, x + q * ir[2 * cc], y + q * ir[2 * cc + 1]);
                 for k in 0..CH {
-                    dst[k] = so[k] + a * (si[k] - so[k]);
+                    dst[k] = o[k] + a * (i[k] - o[k]);
                 }
             }
         }
-        c = c1.max(c);
+        let c1 = c1.max(c0);
+        // Warped texels.
+        for (j, (((dst, f), e), &d)) in row[c0 * CH..c1 * CH]
+            .chunks_exact_mut(CH)
+            .zip(fr[2 * c0..2 * c1].chunks_exact(2))
+            .zip(ir[2 * c0..2 * c1].chunks_exact(2))
+            .zip(&dr[c0..c1])
+            .enumerate()
+        {
+            let x = (c0 + j) as f32;
+            let a = alpha(d);
+            if a <= 0.0 {
+                dst.copy_from_slice(&so.sample(x + p * f[0], y + p * f[1]));
+            } else if a >= 1.0 {
+                dst.copy_from_slice(&si.sample(x + q * e[0], y + q * e[1]));
+            } else {
+                let vo = so.sample(x + p * f[0], y + p * f[1]);
+                let vi = si.sample(x + q * e[0], y + q * e[1]);
+                for k in 0..CH {
+                    dst[k] = vo[k] + a * (vi[k] - vo[k]);
+                }
+            }
+        }
+        c = c1;
     }
 }
 
@@ -471,7 +511,7 @@ fn blend_row_dyn(ctx: &RowCtx<'_>, ch: usize, r: usize, runs: &[(usize, usize)],
     let warped = |c: usize| runs.iter().any(|&(c0, c1)| (c0..c1).contains(&c));
     for c in 0..w {
         let idx = base + c;
-        let a = ctx.wp.alpha_from_inverse(ctx.inv_duration[idx]);
+        let a = ctx.schedule.alpha(ctx.inv_duration[idx]);
         if warped(c) {
             let (x, y) = (c as f32, r as f32);
             let f = &ctx.fwd[2 * idx..2 * idx + 2];

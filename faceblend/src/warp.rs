@@ -68,33 +68,62 @@ pub(crate) fn sample_first_clamped(
     top * (1.0 - fy) + bot * fy
 }
 
-/// [`sample_clamped`] for a channel count known at compile time, returning the samples
-/// (the same arithmetic, so the same values; two slice checks instead of one per tap).
-#[inline(always)]
-pub(crate) fn sample_fixed<const CH: usize>(
-    src: &[f32],
+/// A bilinear sampler of a contiguous `h × w` image of `CH` interleaved channels, clamped
+/// into the image: the per-image constants of [`sample_clamped`] (the clamp bounds, the last
+/// cell) computed once, so a sample is the same arithmetic, hence the same value, with two slice
+/// checks (one per texel row) and no per-call bound computation.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Sampler<'a, const CH: usize> {
+    src: &'a [f32],
     w: usize,
-    h: usize,
-    x: f32,
-    y: f32,
-) -> [f32; CH] {
-    let xc = x.clamp(0.0, (w - 1) as f32);
-    let yc = y.clamp(0.0, (h - 1) as f32);
-    let x0 = (xc as usize).min(w - 2);
-    let y0 = (yc as usize).min(h - 2);
-    let fx = xc - x0 as f32;
-    let fy = yc - y0 as f32;
-    let i00 = (y0 * w + x0) * CH;
-    let i10 = i00 + w * CH;
-    let top = &src[i00..i00 + 2 * CH];
-    let bot = &src[i10..i10 + 2 * CH];
-    let mut out = [0.0f32; CH];
-    for k in 0..CH {
-        let t = top[k] * (1.0 - fx) + top[CH + k] * fx;
-        let b = bot[k] * (1.0 - fx) + bot[CH + k] * fx;
-        out[k] = t * (1.0 - fy) + b * fy;
+    xmax: f32,
+    ymax: f32,
+    x0max: usize,
+    y0max: usize,
+}
+
+impl<'a, const CH: usize> Sampler<'a, CH> {
+    /// # Panics
+    /// When `w` or `h` is below 2 or `src` holds fewer than `w · h · CH` values (a broken
+    /// contract of the callers, which check the shapes first).
+    pub(crate) fn new(src: &'a [f32], w: usize, h: usize) -> Self {
+        assert!(
+            w >= 2 && h >= 2 && src.len() >= w * h * CH,
+            "sampler needs a w × h × CH image with w, h ≥ 2"
+        );
+        Sampler {
+            src,
+            w,
+            xmax: (w - 1) as f32,
+            ymax: (h - 1) as f32,
+            x0max: w - 2,
+            y0max: h - 2,
+        }
     }
-    out
+
+    /// The bilinear sample at `(x, y)` (finite coordinates).
+    #[inline(always)]
+    pub(crate) fn sample(&self, x: f32, y: f32) -> [f32; CH] {
+        // `max`/`min` rather than `clamp`: the same value for finite input, without clamp's
+        // per-call `min ≤ max` assertion.
+        let xc = x.max(0.0).min(self.xmax);
+        let yc = y.max(0.0).min(self.ymax);
+        let x0 = (xc as usize).min(self.x0max);
+        let y0 = (yc as usize).min(self.y0max);
+        let fx = xc - x0 as f32;
+        let fy = yc - y0 as f32;
+        let i00 = (y0 * self.w + x0) * CH;
+        let i10 = i00 + self.w * CH;
+        let top = &self.src[i00..i00 + 2 * CH];
+        let bot = &self.src[i10..i10 + 2 * CH];
+        let mut out = [0.0f32; CH];
+        for k in 0..CH {
+            let t = top[k] * (1.0 - fx) + top[CH + k] * fx;
+            let b = bot[k] * (1.0 - fx) + bot[CH + k] * fx;
+            out[k] = t * (1.0 - fy) + b * fy;
+        }
+        out
+    }
 }
 
 pub(crate) fn check_field(field: &Array3<f32>, width: usize, height: usize) -> Result<()> {
@@ -263,17 +292,30 @@ pub(crate) fn contiguous(a: &Array3<f32>) -> std::borrow::Cow<'_, [f32]> {
     }
 }
 
-/// Runs `f(row, row_slice)` for each `row_len`-long row of `out`, in parallel with `rayon`.
+/// Rows per parallel task in [`for_rows`]: enough work per task (a few thousand texels at
+/// 1024²) that scheduling is negligible, enough tasks to balance two to a few dozen threads.
+const ROWS_PER_TASK: usize = 8;
+
+/// Runs `f(row, row_slice)` for each `row_len`-long row of `out`, in parallel with `rayon` over
+/// bands of [`ROWS_PER_TASK`] rows. Each row is computed by the same `f` whatever the band or
+/// thread count, so the result does not depend on either.
 pub(crate) fn for_rows<F>(out: &mut [f32], row_len: usize, f: F)
 where
     F: Fn(usize, &mut [f32]) + Sync + Send,
 {
+    if row_len == 0 {
+        return;
+    }
     #[cfg(feature = "rayon")]
     {
         use rayon::prelude::*;
-        out.par_chunks_mut(row_len)
+        out.par_chunks_mut(row_len * ROWS_PER_TASK)
             .enumerate()
-            .for_each(|(r, row)| f(r, row));
+            .for_each(|(b, band)| {
+                for (k, row) in band.chunks_mut(row_len).enumerate() {
+                    f(b * ROWS_PER_TASK + k, row);
+                }
+            });
     }
     #[cfg(not(feature = "rayon"))]
     for (r, row) in out.chunks_mut(row_len).enumerate() {

@@ -110,6 +110,48 @@ fn serial_and_parallel_registrations_agree() {
     );
 }
 
+/// Bits of every value, for exact comparisons of whole frames.
+fn bits(a: &Array3<f32>) -> Vec<u32> {
+    a.iter().map(|v| v.to_bits()).collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(12))]
+
+    /// Each output texel is computed independently, so one thread and the default pool give
+    /// the same frame bit for bit: for every channel kernel (1, 3, 4 and the generic one), any
+    /// window step (endpoints included), and the plain dissolve. The texture has more rows than
+    /// one parallel task takes. (The masked blender: `serial_and_parallel_registrations_agree`.)
+    #[test]
+    fn serial_and_parallel_blends_are_bit_identical(
+        seed in 0u64..1000,
+        ch in prop::sample::select(vec![1usize, 2, 3, 4]),
+        len in 1usize..70,
+        k in 0usize..70,
+    ) {
+        let (w, h) = (45, 37);
+        let tex = ProceduralTexture::new(seed, ch);
+        let shift = SmoothField::random(w, 3.0, seed);
+        let (a, b) = (tex.render(w, h), tex.render_displaced(w, h, |x, y| shift.eval(x, y)));
+        let field = SmoothField::random(w, 2.5, seed + 1).dense(w, h);
+        let speed = SpeedMap::from_mask(&blob_mask(w, h, 0.3), 3.0).expect("valid mask");
+        let cfg = TransitionConfig::default();
+        let full = TransitionBlender::from_field(field, ch, &speed, &cfg).expect("valid");
+        let st = &window_steps(0, 1, 0, len, WarpRamp::Linear)[k % len];
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let par = full.blend(&a, &b, st).expect("shapes");
+        let ser = pool.install(|| full.blend(&a, &b, st).expect("shapes"));
+        prop_assert_eq!(bits(&par), bits(&ser));
+        let mut dp = Array3::zeros(a.dim());
+        let mut ds = Array3::zeros(a.dim());
+        let tau = st.dissolve_progress;
+        dissolve_into(&a, &b, &speed, tau, len, &cfg.dissolve, &mut dp).expect("shapes");
+        pool.install(|| dissolve_into(&a, &b, &speed, tau, len, &cfg.dissolve, &mut ds))
+            .expect("shapes");
+        prop_assert_eq!(bits(&dp), bits(&ds));
+    }
+}
+
 fn step(p: f64, tau: f64, len: usize) -> TransitionStep {
     TransitionStep {
         transition: 0,
