@@ -2,12 +2,16 @@
 //! into a 1024² texture (the target: < 100 ms per frame).
 //!
 //! Groups:
-//! - `facetex/frame`: one texture frame after labelling (visibility, four layers, colour apply,
-//!   mosaic, fill, Poisson solve) — `TextureBuilder::texture_frame`;
+//! - `facetex/frame`: one texture frame after labelling — `TextureBuilder::texture_frame`,
+//!   mosaic first: visibility, validity, each texel sampled (and colour mapped) only from the
+//!   cameras it needs, mosaic, fill, Poisson solve. Its printed split: "sampling" includes the
+//!   per-sample colour map; "colour" is the raw seam jump, plus on frame 0 the estimate of the
+//!   colour transfer (once per clip) and its application;
 //! - `facetex/label_clip`: costs and windowed alpha-expansion of a clip of `CLIP` frames,
 //!   reported per clip (divide by `CLIP` for the amortised per-frame share; the frames are
 //!   rendered once beforehand, so rendering is not timed);
-//! - `facetex/layers`: visibility and the four layers alone.
+//! - `facetex/layers`: visibility and four whole layers (the full path's sampling, for
+//!   comparison).
 //!
 //! Set `FACETEX_BENCH_SMALL=1` for 640×360 views into a 512² texture (quick runs).
 use std::hint::black_box;
