@@ -34,7 +34,7 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::warp::{
-    Sampler, check_field, contiguous, for_rows, inverse_field, sample_clamped, warp,
+    Cell, Sampler, check_field, contiguous, for_rows, inverse_field, sample_clamped, warp,
 };
 
 /// Configuration of a transition.
@@ -433,6 +433,9 @@ fn blend_row<const CH: usize>(
     }
 }
 
+/// Texels per block of [`blend_row_with`]'s cell computation.
+const BLOCK: usize = 64;
+
 /// [`blend_row`] with the weight `alpha(1 / D)` of the frame.
 #[inline(always)]
 fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
@@ -475,27 +478,44 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
             }
         }
         let c1 = c1.max(c0);
-        // Warped texels.
-        for (j, (((dst, f), e), &d)) in row[c0 * CH..c1 * CH]
-            .chunks_exact_mut(CH)
-            .zip(fr[2 * c0..2 * c1].chunks_exact(2))
-            .zip(ir[2 * c0..2 * c1].chunks_exact(2))
-            .zip(&dr[c0..c1])
-            .enumerate()
-        {
-            let x = (c0 + j) as f32;
-            let a = alpha(d);
-            if a <= 0.0 {
-                dst.copy_from_slice(&so.sample(x + p * f[0], y + p * f[1]));
-            } else if a >= 1.0 {
-                dst.copy_from_slice(&si.sample(x + q * e[0], y + q * e[1]));
-            } else {
-                let vo = so.sample(x + p * f[0], y + p * f[1]);
-                let vi = si.sample(x + q * e[0], y + q * e[1]);
-                for k in 0..CH {
-                    dst[k] = vo[k] + a * (vi[k] - vo[k]);
+        // Warped texels, in blocks: the sample cells of both frames first (arithmetic only, so
+        // that loop vectorises), then the taps and the blend.
+        let mut b0 = c0;
+        while b0 < c1 {
+            let n = (c1 - b0).min(BLOCK);
+            let (fb, eb) = (&fr[2 * b0..2 * (b0 + n)], &ir[2 * b0..2 * (b0 + n)]);
+            let mut co = [Cell::default(); BLOCK];
+            let mut ci = [Cell::default(); BLOCK];
+            for (j, ((co, ci), (f, e))) in co
+                .iter_mut()
+                .zip(&mut ci)
+                .zip(fb.chunks_exact(2).zip(eb.chunks_exact(2)))
+                .enumerate()
+            {
+                let x = (b0 + j) as f32;
+                *co = so.cell(x + p * f[0], y + p * f[1]);
+                *ci = si.cell(x + q * e[0], y + q * e[1]);
+            }
+            for (((dst, &d), co), ci) in row[b0 * CH..(b0 + n) * CH]
+                .chunks_exact_mut(CH)
+                .zip(&dr[b0..b0 + n])
+                .zip(&co)
+                .zip(&ci)
+            {
+                let a = alpha(d);
+                if a <= 0.0 {
+                    dst.copy_from_slice(&so.sample_cell(co));
+                } else if a >= 1.0 {
+                    dst.copy_from_slice(&si.sample_cell(ci));
+                } else {
+                    let vo = so.sample_cell(co);
+                    let vi = si.sample_cell(ci);
+                    for k in 0..CH {
+                        dst[k] = vo[k] + a * (vi[k] - vo[k]);
+                    }
                 }
             }
+            b0 += n;
         }
         c = c1;
     }

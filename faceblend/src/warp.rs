@@ -78,44 +78,59 @@ pub(crate) struct Sampler<'a, const CH: usize> {
     w: usize,
     xmax: f32,
     ymax: f32,
-    x0max: usize,
-    y0max: usize,
+    x0max: i32,
+    y0max: i32,
 }
 
 impl<'a, const CH: usize> Sampler<'a, CH> {
     /// # Panics
-    /// When `w` or `h` is below 2 or `src` holds fewer than `w · h · CH` values (a broken
-    /// contract of the callers, which check the shapes first).
+    /// When `w` or `h` is below 2 or above `i32::MAX`, or `src` holds fewer than `w · h · CH`
+    /// values (a broken contract of the callers, which check the shapes first).
     pub(crate) fn new(src: &'a [f32], w: usize, h: usize) -> Self {
         assert!(
-            w >= 2 && h >= 2 && src.len() >= w * h * CH,
-            "sampler needs a w × h × CH image with w, h ≥ 2"
+            (2..=i32::MAX as usize).contains(&w)
+                && (2..=i32::MAX as usize).contains(&h)
+                && src.len() >= w * h * CH,
+            "sampler needs a w × h × CH image with 2 ≤ w, h ≤ i32::MAX"
         );
         Sampler {
             src,
             w,
             xmax: (w - 1) as f32,
             ymax: (h - 1) as f32,
-            x0max: w - 2,
-            y0max: h - 2,
+            x0max: (w - 2) as i32,
+            y0max: (h - 2) as i32,
         }
     }
 
-    /// The bilinear sample at `(x, y)` (finite coordinates).
+    /// Where `(x, y)` samples: the top-left texel of its cell and the fractions. Arithmetic
+    /// only (no memory access), so a loop of these vectorises; `i32` texel coordinates convert
+    /// to and from `f32` in one instruction.
     #[inline(always)]
-    pub(crate) fn sample(&self, x: f32, y: f32) -> [f32; CH] {
+    pub(crate) fn cell(&self, x: f32, y: f32) -> Cell {
         // `max`/`min` rather than `clamp`: the same value for finite input, without clamp's
         // per-call `min ≤ max` assertion.
         let xc = x.max(0.0).min(self.xmax);
         let yc = y.max(0.0).min(self.ymax);
-        let x0 = (xc as usize).min(self.x0max);
-        let y0 = (yc as usize).min(self.y0max);
-        let fx = xc - x0 as f32;
-        let fy = yc - y0 as f32;
-        let i00 = (y0 * self.w + x0) * CH;
+        let x0 = (xc as i32).min(self.x0max);
+        let y0 = (yc as i32).min(self.y0max);
+        Cell {
+            x0,
+            y0,
+            fx: xc - x0 as f32,
+            fy: yc - y0 as f32,
+        }
+    }
+
+    /// The bilinear sample of a [`Sampler::cell`].
+    #[inline(always)]
+    pub(crate) fn sample_cell(&self, c: &Cell) -> [f32; CH] {
+        debug_assert!(c.x0 >= 0 && c.y0 >= 0);
+        let i00 = (c.y0 as usize * self.w + c.x0 as usize) * CH;
         let i10 = i00 + self.w * CH;
         let top = &self.src[i00..i00 + 2 * CH];
         let bot = &self.src[i10..i10 + 2 * CH];
+        let (fx, fy) = (c.fx, c.fy);
         let mut out = [0.0f32; CH];
         for k in 0..CH {
             let t = top[k] * (1.0 - fx) + top[CH + k] * fx;
@@ -124,6 +139,15 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
         }
         out
     }
+}
+
+/// A bilinear cell: top-left texel `(x0, y0)` and fractions `(fx, fy)` (see [`Sampler::cell`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Cell {
+    pub x0: i32,
+    pub y0: i32,
+    pub fx: f32,
+    pub fy: f32,
 }
 
 pub(crate) fn check_field(field: &Array3<f32>, width: usize, height: usize) -> Result<()> {
