@@ -551,7 +551,7 @@ fn mask_layout_error() -> TexError {
 }
 
 /// Maps the sampled texels of every camera's raw layer (`need` bit and `valid`) by its colour
-/// map into `matched` (resized like `layers`); every other texel is 0. Rows in parallel.
+/// map into `matched` (resized like `layers`); every other texel is 0.
 fn apply_needed_into(
     mapper: &ColourMapper,
     layers: &[Image],
@@ -585,14 +585,9 @@ fn apply_needed_into(
                 }
             }
         };
-        #[cfg(feature = "rayon")]
-        {
-            use rayon::prelude::*;
-            dst.par_chunks_mut((w * CHANNELS).max(1))
-                .enumerate()
-                .for_each(|(r, d)| row(r, d));
-        }
-        #[cfg(not(feature = "rayon"))]
+        // Serial on purpose: on the bench frame (0.85 M texels at 1024²) this loop took 36 ms
+        // serially against 126–760 ms as a rayon row loop in the same process (2 loaded
+        // cores); it runs once per clip.
         for (r, d) in dst.chunks_mut((w * CHANNELS).max(1)).enumerate() {
             row(r, d);
         }
