@@ -3,7 +3,7 @@
 //! ```text
 //! cargo run --release --example reanimate -- [--out DIR] [--dataset DIR] [--sequence "..."]
 //!     [--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG]
-//!     [--render-size WxH] [--no-gif]
+//!     [--render-size WxH] [--transition SECONDS] [--no-gif]
 //! ```
 //! Writes to `out/` (or `--out`): `reanimation.gif`, `frames/render/*.png` (the free-viewpoint
 //! renders), `frames/textures/*.png` (the output dynamic texture), `transition.png` (a hard cut
@@ -17,7 +17,7 @@ use examples::pipeline::{PipelineConfig, ViewMode, run};
 use examples::render::View;
 
 const USAGE: &str = "usage: reanimate [--out DIR] [--dataset DIR] [--sequence \"neutral:1s smile talk:2s\"] \
-[--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG] [--render-size WxH] [--no-gif]";
+[--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG] [--render-size WxH] [--transition SECONDS] [--no-gif]";
 
 fn parse_args() -> Result<PipelineConfig, String> {
     let mut cfg = PipelineConfig::default();
@@ -65,6 +65,18 @@ fn parse_args() -> Result<PipelineConfig, String> {
                     return Err(format!("--render-size '{v}': at least 8x8"));
                 }
             }
+            "--transition" => {
+                let v = value("--transition")?;
+                let secs: f64 = v
+                    .parse()
+                    .map_err(|_| format!("--transition '{v}' is not a number of seconds"))?;
+                if !(secs.is_finite() && secs > 0.0) {
+                    return Err(format!(
+                        "--transition {secs} must be a positive number of seconds"
+                    ));
+                }
+                cfg.transition_s = Some(secs);
+            }
             "--no-gif" => cfg.gif = false,
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
@@ -99,8 +111,12 @@ fn main() -> ExitCode {
                 r.textures.label_flicker
             );
             println!(
-                "transitions: {} blended, max change ratio {:.2} (hard cut {:.2})",
-                r.transitions.count, r.transitions.max_change_ratio, r.transitions.hard_cut_ratio
+                "transitions: {} blended, max change ratio {:.2} against the clips' own \
+                 ({:.2} against the shown parts of the clips; hard cut {:.2})",
+                r.transitions.count,
+                r.transitions.max_change_ratio,
+                r.transitions.max_change_ratio_played,
+                r.transitions.hard_cut_ratio
             );
             println!(
                 "{} output frames in {:.1} s; wrote {}",

@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use facecore::dataset::{Dataset, DatasetWriter};
+use facecore::dataset::Dataset;
 use facecore::image::{BitDepth, Image, encode_png, save_png, write_atomic};
 use facecore::ndarray::Array2;
 use facecore::pose::PoseFile;
@@ -84,6 +84,9 @@ pub struct PipelineConfig {
     pub quiet: bool,
     /// Write the animated GIF.
     pub gif: bool,
+    /// Length of a transition window in seconds (`None`: the paper's 60 frames at 59 fps,
+    /// about 1 s). Longer windows spread the warp and the dissolve over more frames.
+    pub transition_s: Option<f64>,
 }
 
 impl Default for PipelineConfig {
@@ -106,6 +109,7 @@ impl Default for PipelineConfig {
             },
             quiet: false,
             gif: true,
+            transition_s: None,
         }
     }
 }
@@ -160,10 +164,17 @@ pub struct TransitionsReport {
     pub output_frames: usize,
     /// Largest mean per-frame texture change inside transitions.
     pub max_change_in_transitions: f64,
-    /// Largest mean per-frame texture change inside clips.
+    /// Largest mean per-frame texture change inside the clips themselves: over every pair of
+    /// consecutive frames of every clip the schedule plays, as written (8-bit).
     pub max_change_in_clips: f64,
-    /// The first over the second.
+    /// `max_change_in_transitions / max_change_in_clips`: how much more abrupt a transition is
+    /// than the clips' own motion (the issue's ≤ 1.5).
     pub max_change_ratio: f64,
+    /// Largest mean per-frame change over the output frames outside transitions only (the
+    /// parts of the clips that are shown; a clip's fastest frames may fall inside a window).
+    pub max_change_in_played_clips: f64,
+    /// `max_change_in_transitions / max_change_in_played_clips`, the stricter reading.
+    pub max_change_ratio_played: f64,
     /// The change of a hard cut (outgoing reference → incoming reference) over the largest
     /// inside clips.
     pub hard_cut_ratio: f64,
@@ -224,6 +235,16 @@ fn bar(quiet: bool, len: usize, what: &str) -> ProgressBar {
 }
 
 /// Mean absolute difference of two textures over a mask.
+/// `a / b`, NaN when `b` is not positive.
+fn ratio(a: f64, b: f64) -> f64 {
+    if b > 0.0 { a / b } else { f64::NAN }
+}
+
+/// A texel value as an 8-bit PNG stores it.
+fn quantise_8bit(v: f32) -> f32 {
+    (v.clamp(0.0, 1.0) * 255.0).round() / 255.0
+}
+
 fn mean_abs_diff(a: &Image, b: &Image, mask: &Array2<bool>) -> f64 {
     let ch = a.shape()[2];
     let mut s = 0.0f64;
@@ -250,20 +271,11 @@ fn synthetic_dataset(dir: &Path, cfg: &SyntheticConfig, quiet: bool) -> Result<S
     {
         return Ok(actor);
     }
-    let writer = DatasetWriter::create(dir, &actor.mesh, &actor.rig, &actor.clips)?;
-    let n = actor.num_frames();
-    let pb = bar(quiet, n, "capture");
-    let mut truth = Vec::with_capacity(n);
-    for f in 0..n {
-        let views = actor.render(f);
-        writer.write_frame(f, &views, BitDepth::Eight)?;
-        truth.push((f, actor.pose(f)));
-        pb.inc(1);
-    }
+    let pb = bar(quiet, actor.num_frames(), "capture");
+    actor.write_dataset(dir, cfg.texture_size.min(1024), |done, _| {
+        pb.set_position(done as u64);
+    })?;
     pb.finish();
-    writer.write_fiducials(&[actor.keyframe(0)])?;
-    writer.write_ground_truth(&PoseFile::from_poses(truth.iter().map(|(f, p)| (*f, p))))?;
-    writer.write_still_texture(&actor.still_texture(cfg.texture_size.min(1024)))?;
     write_atomic(marker, stamp.as_bytes())?;
     Ok(actor)
 }
@@ -335,9 +347,18 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let db = facegraph::ClipDatabase::from_spans(ds.spans(), ds.num_frames)?;
     let planner = facegraph::Planner::new(
         &db,
-        facegraph::PlannerConfig {
-            fps,
-            ..facegraph::PlannerConfig::default()
+        match cfg.transition_s {
+            // The window is given at the output rate itself.
+            Some(secs) => facegraph::PlannerConfig {
+                fps,
+                window_frames: (secs * fps).round().max(2.0) as usize,
+                window_reference_fps: fps,
+                ..facegraph::PlannerConfig::default()
+            },
+            None => facegraph::PlannerConfig {
+                fps,
+                ..facegraph::PlannerConfig::default()
+            },
         },
     );
     let t_plan = Instant::now();
@@ -436,12 +457,9 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     // 3. Dynamic textures, one clip at a time.
     let t = Instant::now();
     let size = cfg.texture_size;
-    // The correction field is smooth, so at 512² and above it is solved on a grid half as fine
-    // (facetex::PoissonConfig::coarsening; the seam jump itself stays sharp).
-    let mut tex_cfg = facetex::TextureConfig::default();
-    if size >= 512 {
-        tex_cfg.poisson.coarsening = 2;
-    }
+    // The Poisson correction is solved on a coarser grid from 512² up, chosen by size
+    // (facetex::PoissonConfig::coarsening = 0; the seam jump itself stays sharp).
+    let tex_cfg = facetex::TextureConfig::default();
     let mut builder = facetex::TextureBuilder::new(mesh, &ds.rig, size, tex_cfg)?;
     if let Some(still) = ds.still_texture()? {
         let still = if still.shape()[0] == size && still.shape()[1] == size {
@@ -470,6 +488,8 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let mut clips_on_disk = Vec::with_capacity(ds.clips.len());
     let (mut psnr_sum, mut psnr_n) = (0.0, 0usize);
     let (mut before, mut after, mut flicker, mut energy) = (0.0, 0.0, 0.0, 0.0);
+    let valid_for_change = builder.texel_map().valid_mask();
+    let mut clip_change = 0.0f64;
     for (ci, a) in ds.clips.iter().enumerate() {
         let span = &a.span;
         let dir = cfg
@@ -484,6 +504,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         }
         let clip_poses = &poses[span.first..=span.last];
         let mut write_err = None;
+        let mut prev_written: Option<Image> = None;
         let rep = builder.build_clip(
             clip_poses,
             |i| Ok(ds.read_frame(span.first + i)?),
@@ -499,6 +520,12 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
                         psnr_n += 1;
                     }
                 }
+                // The clip's own per-frame change, on the frame as it is written (8-bit).
+                let written = out.texture.mapv(quantise_8bit);
+                if let Some(p) = &prev_written {
+                    clip_change = clip_change.max(mean_abs_diff(&written, p, &valid_for_change));
+                }
+                prev_written = Some(written);
                 if let Err(e) = clip.push_frame(out.texture, BitDepth::Eight) {
                     write_err = Some(e);
                 }
@@ -662,17 +689,11 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         count: schedule.transitions.len(),
         output_frames: schedule.len(),
         max_change_in_transitions: max_trans,
-        max_change_in_clips: max_clip,
-        max_change_ratio: if max_clip > 0.0 {
-            max_trans / max_clip
-        } else {
-            f64::NAN
-        },
-        hard_cut_ratio: if max_clip > 0.0 {
-            hard_cut / max_clip
-        } else {
-            f64::NAN
-        },
+        max_change_in_clips: clip_change,
+        max_change_ratio: ratio(max_trans, clip_change),
+        max_change_in_played_clips: max_clip,
+        max_change_ratio_played: ratio(max_trans, max_clip),
+        hard_cut_ratio: ratio(hard_cut, clip_change),
         residual_before: res_before / ntr,
         residual_after: res_after / ntr,
     };
