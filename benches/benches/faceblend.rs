@@ -7,6 +7,13 @@
 //! anisotropic dissolve: about 5.3 ms a frame). The test pair is the same kind as flow.py's:
 //! a smooth sum-of-sines field of at most 5 px (here on a procedural texture); the bench prints
 //! its end-point error and residuals once per size before timing.
+//!
+//! Measured 2026-12-15, interleaved A/B of the blend before (a75c0da) and after (cac06fd) the
+//! schedule-once / sample-cell-block kernels, same binaries alternated, load average 3.8–4.0
+//! on the 2 cores: mid_window/1024 16.3–18.5 ms -> 13.7–14.8 ms, dissolve_only/1024
+//! 5.2–5.5 ms -> 4.5–5.4 ms; `profile_1024 blend` (60-frame window) CPU per frame 13.3–13.7 ms
+//! -> 11.0–12.8 ms. The 5 ms target is not met under this load (best seen: mid_window 7.3 ms at
+//! load 3.0–3.3). Sequential (not interleaved) runs showed larger gains; trust the A/B.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
