@@ -13,7 +13,9 @@
 //! on the 2 cores: mid_window/1024 16.3–18.5 ms -> 13.7–14.8 ms, dissolve_only/1024
 //! 5.2–5.5 ms -> 4.5–5.4 ms; `profile_1024 blend` (60-frame window) CPU per frame 13.3–13.7 ms
 //! -> 11.0–12.8 ms. The 5 ms target is not met under this load (best seen: mid_window 7.3 ms at
-//! load 3.0–3.3). Sequential (not interleaved) runs showed larger gains; trust the A/B.
+//! load 3.0–3.3). Sequential (not interleaved) runs showed larger gains; trust the A/B. Again
+//! at load 1.4–1.7: mid_window 9.2–10.1 ms -> 7.8–8.4 ms, dissolve_only 3.3–3.9 ms -> 2.6 ms
+//! (one non-interleaved run of the new code: 6.0 ms / 2.06 ms).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
