@@ -306,18 +306,5 @@ fn write_contact_sheet(
 }
 
 fn main() -> ExitCode {
-    let args = match parse_args() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("build_textures: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    examples::cli::main_with("build_textures", parse_args(), |args| run(&args))
 }

@@ -86,49 +86,37 @@ fn parse_args() -> Result<PipelineConfig, String> {
 }
 
 fn main() -> ExitCode {
-    let cfg = match parse_args() {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&cfg) {
-        Ok(r) => {
-            println!(
-                "tracking: {:.3} px mean reprojection, jaw error {:.4}, {:.1} iterations/frame, {} lost",
-                r.tracking.mean_reprojection_px,
-                r.tracking.jaw_abs_err,
-                r.tracking.mean_iterations,
-                r.tracking.lost_frames
-            );
-            println!(
-                "textures: {:.2} dB PSNR, seam jump {:.4} -> {:.4} ({:.1}x), flicker {:.4}",
-                r.textures.psnr_db,
-                r.textures.seam_jump_before,
-                r.textures.seam_jump_after,
-                r.textures.seam_reduction,
-                r.textures.label_flicker
-            );
-            println!(
-                "transitions: {} blended, max change ratio {:.2} against the clips' own \
-                 ({:.2} against the shown parts of the clips; hard cut {:.2})",
-                r.transitions.count,
-                r.transitions.max_change_ratio,
-                r.transitions.max_change_ratio_played,
-                r.transitions.hard_cut_ratio
-            );
-            println!(
-                "{} output frames in {:.1} s; wrote {}",
-                r.transitions.output_frames,
-                r.timings.total_s,
-                cfg.out.display()
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    examples::cli::main_with("reanimate", parse_args(), |cfg| {
+        let r = run(&cfg)?;
+        println!(
+            "tracking: {:.3} px mean reprojection, jaw error {:.4}, {:.1} iterations/frame, {} lost",
+            r.tracking.mean_reprojection_px,
+            r.tracking.jaw_abs_err,
+            r.tracking.mean_iterations,
+            r.tracking.lost_frames
+        );
+        println!(
+            "textures: {:.2} dB PSNR, seam jump {:.4} -> {:.4} ({:.1}x), flicker {:.4}",
+            r.textures.psnr_db,
+            r.textures.seam_jump_before,
+            r.textures.seam_jump_after,
+            r.textures.seam_reduction,
+            r.textures.label_flicker
+        );
+        println!(
+            "transitions: {} blended, max change ratio {:.2} against the clips' own \
+             ({:.2} against the shown parts of the clips; hard cut {:.2})",
+            r.transitions.count,
+            r.transitions.max_change_ratio,
+            r.transitions.max_change_ratio_played,
+            r.transitions.hard_cut_ratio
+        );
+        println!(
+            "{} output frames in {:.1} s; wrote {}",
+            r.transitions.output_frames,
+            r.timings.total_s,
+            cfg.out.display()
+        );
+        Ok::<(), examples::pipeline::PipelineError>(())
+    })
 }

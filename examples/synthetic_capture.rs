@@ -134,18 +134,5 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn main() -> ExitCode {
-    let args = match parse_args() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("synthetic_capture: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    examples::cli::main_with("synthetic_capture", parse_args(), run)
 }

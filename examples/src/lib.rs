@@ -2,5 +2,6 @@
 //! re-animation pipeline used by `examples/reanimate.rs` and its integration test.
 #![deny(missing_docs)]
 
+pub mod cli;
 pub mod pipeline;
 pub mod render;

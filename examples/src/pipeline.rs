@@ -242,7 +242,7 @@ fn ratio(a: f64, b: f64) -> f64 {
 
 /// A texel value as an 8-bit PNG stores it.
 fn quantise_8bit(v: f32) -> f32 {
-    (v.clamp(0.0, 1.0) * 255.0).round() / 255.0
+    f32::from(facecore::image::to_u8(v)) / 255.0
 }
 
 fn mean_abs_diff(a: &Image, b: &Image, mask: &Array2<bool>) -> f64 {

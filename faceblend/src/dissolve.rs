@@ -273,15 +273,21 @@ fn dissolve_row<const CH: usize>(
         .zip(i.chunks_exact(CH))
         .zip(speed)
     {
-        let a = wp.alpha(s);
-        if a <= 0.0 {
-            dst.copy_from_slice(o);
-        } else if a >= 1.0 {
-            dst.copy_from_slice(i);
-        } else {
-            for k in 0..CH {
-                dst[k] = o[k] + a * (i[k] - o[k]);
-            }
+        dissolve_texel(dst, o, i, wp.alpha(s));
+    }
+}
+
+/// [`lerp_exact`] over one texel's channels: `o` at `a ≤ 0`, `i` at `a ≥ 1` (copied, so the
+/// endpoints are exact), `o + a (i − o)` between; one decision per texel, not per channel.
+#[inline(always)]
+pub(crate) fn dissolve_texel(dst: &mut [f32], o: &[f32], i: &[f32], a: f32) {
+    if a <= 0.0 {
+        dst.copy_from_slice(o);
+    } else if a >= 1.0 {
+        dst.copy_from_slice(i);
+    } else {
+        for ((d, &o), &i) in dst.iter_mut().zip(o).zip(i) {
+            *d = o + a * (i - o);
         }
     }
 }

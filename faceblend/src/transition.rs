@@ -26,7 +26,8 @@ use facecore::{FrameSource, Image, TransitionStep};
 use ndarray::{Array2, Array3};
 
 use crate::dissolve::{
-    DissolveConfig, Schedule, WeightParams, check_progress, inverse_duration, lerp_exact,
+    DissolveConfig, Schedule, WeightParams, check_progress, dissolve_texel, inverse_duration,
+    lerp_exact,
 };
 use crate::error::{BlendError, Result};
 use crate::registration::{
@@ -466,16 +467,7 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
             .zip(i_row[c * CH..c0 * CH].chunks_exact(CH))
             .zip(&dr[c..c0])
         {
-            let a = alpha(d);
-            if a <= 0.0 {
-                dst.copy_from_slice(o);
-            } else if a >= 1.0 {
-                dst.copy_from_slice(i);
-            } else {
-                for k in 0..CH {
-                    dst[k] = o[k] + a * (i[k] - o[k]);
-                }
-            }
+            dissolve_texel(dst, o, i, alpha(d));
         }
         let c1 = c1.max(c0);
         // Warped texels, in blocks: the sample cells of both frames first (arithmetic only, so

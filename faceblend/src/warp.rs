@@ -11,6 +11,17 @@ use ndarray::{Array2, Array3, ArrayView3};
 
 use crate::error::{BlendError, Result};
 
+/// The bilinear cell of `(x, y)` clamped into an `h × w` image: its top-left texel `(x0, y0)`
+/// and the fractions `(fx, fy)`. `w, h ≥ 2`.
+#[inline(always)]
+fn clamped_cell(w: usize, h: usize, x: f32, y: f32) -> (usize, usize, f32, f32) {
+    let xc = x.clamp(0.0, (w - 1) as f32);
+    let yc = y.clamp(0.0, (h - 1) as f32);
+    let x0 = (xc as usize).min(w - 2);
+    let y0 = (yc as usize).min(h - 2);
+    (x0, y0, xc - x0 as f32, yc - y0 as f32)
+}
+
 /// Bilinear sample of `ch` interleaved channels of a contiguous `h × w` image at `(x, y)`,
 /// clamped into the image. `w, h ≥ 2`.
 #[inline(always)]
@@ -23,12 +34,7 @@ pub(crate) fn sample_clamped(
     y: f32,
     out: &mut [f32],
 ) {
-    let xc = x.clamp(0.0, (w - 1) as f32);
-    let yc = y.clamp(0.0, (h - 1) as f32);
-    let x0 = (xc as usize).min(w - 2);
-    let y0 = (yc as usize).min(h - 2);
-    let fx = xc - x0 as f32;
-    let fy = yc - y0 as f32;
+    let (x0, y0, fx, fy) = clamped_cell(w, h, x, y);
     let i00 = (y0 * w + x0) * ch;
     let i10 = i00 + w * ch;
     for k in 0..ch {
@@ -55,12 +61,7 @@ pub(crate) fn sample_first_clamped(
     x: f32,
     y: f32,
 ) -> f32 {
-    let xc = x.clamp(0.0, (w - 1) as f32);
-    let yc = y.clamp(0.0, (h - 1) as f32);
-    let x0 = (xc as usize).min(w - 2);
-    let y0 = (yc as usize).min(h - 2);
-    let fx = xc - x0 as f32;
-    let fy = yc - y0 as f32;
+    let (x0, y0, fx, fy) = clamped_cell(w, h, x, y);
     let i00 = (y0 * w + x0) * stride;
     let i10 = i00 + w * stride;
     let top = src[i00] * (1.0 - fx) + src[i00 + stride] * fx;
