@@ -676,14 +676,17 @@ impl<'a> Planner<'a> {
             // Lengths: all plays full except the last, which takes the rest.
             let mut lens: Vec<usize> = (0..m).map(hi).collect();
             let before: usize = lens[..m - 1].iter().sum();
-            lens[m - 1] = target - before;
             let lo = |k: usize, internal: &[(usize, WindowRule)]| {
                 let w_in = if k == 0 { l_in } else { internal[k - 1].0 };
                 let w_out = if k + 1 == m { out.0 } else { internal[k].0 };
                 w_in + w_out
             };
-            let mut deficit = lo(m - 1, &internal).saturating_sub(lens[m - 1]);
-            lens[m - 1] += deficit;
+            // The last play takes the rest, but at least its two windows; what that puts over
+            // the target comes out of the earlier plays below. The full earlier plays alone can
+            // exceed the target when the last play's outgoing window is shorter than the one
+            // before it (e.g. a one-frame clip last).
+            lens[m - 1] = target.saturating_sub(before).max(lo(m - 1, &internal));
+            let mut deficit = before + lens[m - 1] - target;
             for k in (0..m - 1).rev() {
                 if deficit == 0 {
                     break;
