@@ -3,8 +3,10 @@
 //! ```text
 //! cargo run --release --example reanimate -- [--out DIR] [--dataset DIR] [--sequence "..."]
 //!     [--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG]
-//!     [--render-size WxH] [--transition SECONDS] [--no-gif]
+//!     [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation] [--no-gif]
 //! ```
+//! `--no-lighting-normalisation` keeps each clip's own lighting instead of bringing every clip
+//! to the first one's with a per-channel gain (then the transitions' dissolve carries it).
 //! Writes to `out/` (or `--out`): `reanimation.gif`, `frames/render/*.png` (the free-viewpoint
 //! renders), `frames/textures/*.png` (the output dynamic texture), `transition.png` (a hard cut
 //! against the blended transition), `textures/` (the texture clips), `poses.json`,
@@ -17,7 +19,7 @@ use examples::pipeline::{PipelineConfig, ViewMode, run};
 use examples::render::View;
 
 const USAGE: &str = "usage: reanimate [--out DIR] [--dataset DIR] [--sequence \"neutral:1s smile talk:2s\"] \
-[--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG] [--render-size WxH] [--transition SECONDS] [--no-gif]";
+[--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG] [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation] [--no-gif]";
 
 fn parse_args() -> Result<PipelineConfig, String> {
     let mut cfg = PipelineConfig::default();
@@ -78,6 +80,7 @@ fn parse_args() -> Result<PipelineConfig, String> {
                 cfg.transition_s = Some(secs);
             }
             "--no-gif" => cfg.gif = false,
+            "--no-lighting-normalisation" => cfg.normalise_lighting = false,
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
         }

@@ -87,6 +87,10 @@ pub struct PipelineConfig {
     /// Length of a transition window in seconds (`None`: the paper's 60 frames at 59 fps,
     /// about 1 s). Longer windows spread the warp and the dissolve over more frames.
     pub transition_s: Option<f64>,
+    /// Bring every clip's textures to the lighting of the first clip textured, with one gain
+    /// per channel ([`faceblend::LightingGain`]), before they are written. A lighting change
+    /// between takes is otherwise left to the transitions' cross-dissolve. Default on.
+    pub normalise_lighting: bool,
 }
 
 impl Default for PipelineConfig {
@@ -110,6 +114,7 @@ impl Default for PipelineConfig {
             quiet: false,
             gif: true,
             transition_s: None,
+            normalise_lighting: true,
         }
     }
 }
@@ -153,6 +158,11 @@ pub struct TexturesReport {
     pub label_flicker: f64,
     /// Total labelling energy (eq. 15) over all clips.
     pub energy: f64,
+    /// Per clip, the per-channel gain that brought it to the lighting of the reference clip
+    /// (the first textured; gain 1 for it, for clips not played, and without
+    /// [`PipelineConfig::normalise_lighting`]). PSNR is measured before this gain, against the
+    /// true texture under the clip's own lighting.
+    pub lighting_gains: Vec<[f32; 3]>,
 }
 
 /// Transition figures.
@@ -490,6 +500,9 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let (mut before, mut after, mut flicker, mut energy) = (0.0, 0.0, 0.0, 0.0);
     let valid_for_change = builder.texel_map().valid_mask();
     let mut clip_change = 0.0f64;
+    // The lighting reference: the first textured frame and the texels some camera saw in it.
+    let mut reference: Option<(Image, Array2<bool>)> = None;
+    let mut gains = vec![[1.0f32; 3]; ds.clips.len()];
     for (ci, a) in ds.clips.iter().enumerate() {
         let span = &a.span;
         let dir = cfg
@@ -505,28 +518,58 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         let clip_poses = &poses[span.first..=span.last];
         let mut write_err = None;
         let mut prev_written: Option<Image> = None;
+        let mut gain: Option<faceblend::LightingGain> = None;
+        let mut light_err = None;
         let rep = builder.build_clip(
             clip_poses,
             |i| Ok(ds.read_frame(span.first + i)?),
             |out| {
+                let seen = Array2::from_shape_fn((size, size), |(r, c)| {
+                    out.texel_labels[r * size + c] != facetex::NO_LABEL
+                });
                 if let Some(actor) = &actor {
                     let truth = actor.texture(span.first + out.frame, size);
-                    let seen = Array2::from_shape_fn((size, size), |(r, c)| {
-                        out.texel_labels[r * size + c] != facetex::NO_LABEL
-                    });
                     let p = facecore::image::psnr(&out.texture.view(), &truth.view(), Some(&seen));
                     if p.is_finite() {
                         psnr_sum += p;
                         psnr_n += 1;
                     }
                 }
+                let mut texture = out.texture.clone();
+                if cfg.normalise_lighting {
+                    let g = match (&gain, &reference) {
+                        (Some(g), _) => g.clone(),
+                        (None, None) => {
+                            // This clip's first frame is the reference.
+                            reference = Some((texture.clone(), seen.clone()));
+                            faceblend::LightingGain::identity(3)
+                        }
+                        (None, Some((r, rm))) => {
+                            match faceblend::LightingGain::estimate(
+                                r,
+                                rm,
+                                &texture,
+                                &seen,
+                                &faceblend::LightingConfig::default(),
+                            ) {
+                                Ok(g) => g,
+                                Err(e) => {
+                                    light_err = Some(e);
+                                    faceblend::LightingGain::identity(3)
+                                }
+                            }
+                        }
+                    };
+                    g.apply_in_place(&mut texture);
+                    gain = Some(g);
+                }
                 // The clip's own per-frame change, on the frame as it is written (8-bit).
-                let written = out.texture.mapv(quantise_8bit);
+                let written = texture.mapv(quantise_8bit);
                 if let Some(p) = &prev_written {
                     clip_change = clip_change.max(mean_abs_diff(&written, p, &valid_for_change));
                 }
                 prev_written = Some(written);
-                if let Err(e) = clip.push_frame(out.texture, BitDepth::Eight) {
+                if let Err(e) = clip.push_frame(&texture, BitDepth::Eight) {
                     write_err = Some(e);
                 }
                 Ok(())
@@ -535,6 +578,13 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         )?;
         if let Some(e) = write_err {
             return Err(e.into());
+        }
+        if let Some(e) = light_err {
+            return Err(e.into());
+        }
+        if let Some(g) = &gain {
+            let v = g.gains();
+            gains[ci] = [v[0], v[1], v[2]];
         }
         before += rep.seam_jump_raw;
         after += rep.seam_jump_after;
@@ -561,6 +611,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         },
         label_flicker: flicker / nclips,
         energy,
+        lighting_gains: gains,
     };
     report.timings.textures_s = t.elapsed().as_secs_f64();
 

@@ -45,18 +45,32 @@ fn end_to_end_reanimation_meets_its_quality_figures() {
         "seams not reduced: {}",
         r.textures.seam_reduction
     );
+    // The played clips were brought to the first clip's lighting (the synthetic actor changes
+    // the light per clip; faceblend's tests check the gains against the true lights).
+    assert!(
+        r.textures
+            .lighting_gains
+            .iter()
+            .filter(|g| g.iter().any(|v| (v - 1.0).abs() > 0.03))
+            .count()
+            >= 2,
+        "{:?}",
+        r.textures.lighting_gains
+    );
     // The schedule: 0.5 s of neutral at both ends at 30 fps and the three clips between.
     assert!(
         r.transitions.count >= 3,
         "{} transitions",
         r.transitions.count
     );
-    // Blended transitions change far less per frame than a hard cut.
+    // Blended transitions change far less per frame than a hard cut, and at most 1.5× the
+    // clips' own largest per-frame change (issue #5).
     assert!(
         r.transitions.max_change_ratio < r.transitions.hard_cut_ratio,
         "{:?}",
         r.transitions
     );
+    assert!(r.transitions.max_change_ratio <= 1.5, "{:?}", r.transitions);
     // Everything a user is promised was written.
     for f in [
         "report.json",

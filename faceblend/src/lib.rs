@@ -38,6 +38,10 @@
 //! # Ok::<(), faceblend::BlendError>(())
 //! ```
 //!
+//! Before any of that, [`lighting`] can bring every clip to one reference lighting with a
+//! per-channel gain ([`LightingGain`], beyond the paper): a lighting change between takes is
+//! otherwise carried by the dissolve and makes short transitions abrupt.
+//!
 //! # Conventions
 //! - Images are [`facecore::Image`]s (rows × columns × channels, `f32` in `[0, 1]`), texel
 //!   centres at integer coordinates (facecore's convention).
@@ -58,6 +62,7 @@ pub mod control_mesh;
 pub mod dissolve;
 pub mod error;
 pub mod filters;
+pub mod lighting;
 pub mod registration;
 pub mod speed_map;
 pub mod spread;
@@ -68,6 +73,7 @@ pub mod warp;
 pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
+pub use lighting::{LightingConfig, LightingGain};
 pub use registration::{
     Registration, RegistrationConfig, RegistrationReport, StopReason, register,
 };
