@@ -106,6 +106,28 @@ fn bench(c: &mut Criterion) {
     );
     g.finish();
 
+    let mut g = c.benchmark_group("facetex/visibility");
+    g.sample_size(20);
+    g.throughput(Throughput::Elements(actor.mesh.num_triangles() as u64));
+    let (mut bufs, mut vis) = (VisibilityBuffers::new(), Visibility::default());
+    g.bench_function(BenchmarkId::from_parameter(&id), |b| {
+        let mut f = 0;
+        b.iter(|| {
+            compute_visibility_into(
+                &actor.mesh,
+                &actor.rig,
+                &poses[f],
+                &VisibilityConfig::default(),
+                &mut bufs,
+                &mut vis,
+            )
+            .expect("visibility");
+            f = (f + 1) % CLIP;
+            black_box(vis.num_seen())
+        });
+    });
+    g.finish();
+
     let mut g = c.benchmark_group("facetex/layers");
     g.sample_size(20);
     g.throughput(Throughput::Elements((size * size) as u64));

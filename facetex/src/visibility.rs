@@ -1,8 +1,8 @@
 //! Visibility of every triangle in every camera at a frame's pose, and projected areas (eq. 17).
 //!
 //! The mesh is deformed by the pose's blendshape weights (eq. 3), posed (`X = R x + t`) and
-//! rasterized into every camera with a z-buffer ([`facecore::raster::rasterize_views`], back
-//! faces culled). A triangle counts as **visible** in camera `c` when
+//! rasterized into every camera with a depth-only z-buffer (back faces culled) that reproduces
+//! [`facecore::raster::RasterBuffer::rasterize`]'s triangle ids and depths bit for bit. A triangle counts as **visible** in camera `c` when
 //!
 //! 1. all three corners lie in front of the camera (`z > MIN_DEPTH`) and project inside the
 //!    image with a margin of [`VisibilityConfig::border`] pixels (so every bilinear sample of the
@@ -20,11 +20,13 @@
 //! The **projected area** `area(f, c)` of eq. (17) is the area in pixels of the triangle's
 //! projection into `c`; it is reported for visible triangles and zero otherwise.
 
-use facecore::nalgebra::Point3;
-use facecore::raster::{NO_TRIANGLE, RasterBuffer, rasterize_views};
+use facecore::camera::MIN_DEPTH;
+use facecore::nalgebra::{Point3, Vector3};
+use facecore::raster::NO_TRIANGLE;
 use facecore::{Pose, Rig, TriMesh};
 
 use crate::error::{Result, TexError};
+use crate::mosaic::PARALLEL;
 
 /// Barycentric coordinates of the points of a triangle tested against the z-buffer: the
 /// centroid, three corners pulled towards the centroid and three edge midpoints pulled towards it.
@@ -143,15 +145,16 @@ impl Visibility {
     }
 }
 
-/// Reusable buffers of [`compute_visibility_into`]: posed vertices and one z-buffer per camera.
+/// Reusable buffers of [`compute_visibility_into`]: posed vertices and one depth buffer per
+/// camera.
 #[derive(Debug, Clone, Default)]
 pub struct VisibilityBuffers {
     /// Deformed model-space vertices (eq. 3).
     deformed: Vec<Point3<f64>>,
     /// World-space vertices at the pose.
     pub world: Vec<Point3<f64>>,
-    /// One z-buffer per camera.
-    pub rasters: Vec<RasterBuffer>,
+    /// One depth buffer and per-triangle result per camera.
+    views: Vec<DepthView>,
 }
 
 impl VisibilityBuffers {
@@ -159,6 +162,207 @@ impl VisibilityBuffers {
     #[must_use]
     pub fn new() -> Self {
         Self::default()
+    }
+}
+
+/// The z-buffer of one camera for the visibility test, with its per-view scratch and results.
+///
+/// It rasterizes exactly like [`facecore::raster::RasterBuffer::rasterize`] with back faces
+/// culled (same coverage rule, same traversal order, the same `f64` arithmetic for the depth of
+/// a pixel, nearest wins and the first drawn on ties), so its triangle ids and depths are the
+/// shared rasterizer's bit for bit, but it keeps no barycentrics (the test needs none) and it
+/// clears only the rectangle the previous frame drew into.
+#[derive(Debug, Clone, Default)]
+struct DepthView {
+    width: usize,
+    height: usize,
+    /// Nearest triangle per pixel, or [`NO_TRIANGLE`].
+    tri: Vec<u32>,
+    /// Camera depth per pixel (`f32::INFINITY` where empty).
+    depth: Vec<f32>,
+    /// Rows `r0..r1` × columns `c0..c1` that may hold drawn pixels (empty when `r0 ≥ r1`).
+    dirty: [usize; 4],
+    /// Camera coordinates of every vertex.
+    cam_pts: Vec<Vector3<f64>>,
+    /// Pixel coordinates of every vertex in front of the camera (`(0, 0)` for the others).
+    screen: Vec<(f64, f64)>,
+    /// Per triangle: visible in this camera.
+    visible: Vec<bool>,
+    /// Per triangle: projected area (0 where not visible).
+    area: Vec<f64>,
+}
+
+impl DepthView {
+    /// Makes the buffer `width × height` and empty, clearing only what was drawn.
+    fn reset(&mut self, width: usize, height: usize) {
+        let n = width * height;
+        if self.width != width || self.height != height || self.tri.len() != n {
+            self.width = width;
+            self.height = height;
+            self.tri.clear();
+            self.tri.resize(n, NO_TRIANGLE);
+            self.depth.clear();
+            self.depth.resize(n, f32::INFINITY);
+        } else {
+            let [r0, r1, c0, c1] = self.dirty;
+            for r in r0..r1 {
+                self.tri[r * width + c0..r * width + c1].fill(NO_TRIANGLE);
+                self.depth[r * width + c0..r * width + c1].fill(f32::INFINITY);
+            }
+        }
+        self.dirty = [usize::MAX, 0, usize::MAX, 0];
+    }
+
+    /// Rasterizes one triangle of screen corners `(x, y, z)`, culling back faces (the
+    /// arithmetic of [`facecore::raster::RasterBuffer::rasterize_triangle`]).
+    #[inline]
+    fn rasterize_triangle(&mut self, id: u32, a: [f64; 3], b: [f64; 3], c: [f64; 3]) {
+        if a[2] <= MIN_DEPTH || b[2] <= MIN_DEPTH || c[2] <= MIN_DEPTH {
+            return;
+        }
+        let area2 = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+        if !area2.is_finite() || area2 == 0.0 || area2 > 0.0 {
+            return;
+        }
+        let (w, h) = (self.width as f64, self.height as f64);
+        let xmin = a[0].min(b[0]).min(c[0]).ceil().max(0.0);
+        let xmax = a[0].max(b[0]).max(c[0]).floor().min(w - 1.0);
+        let ymin = a[1].min(b[1]).min(c[1]).ceil().max(0.0);
+        let ymax = a[1].max(b[1]).max(c[1]).floor().min(h - 1.0);
+        if xmin > xmax || ymin > ymax {
+            return;
+        }
+        let inv_area = 1.0 / area2;
+        let e = |p: &[f64; 3], q: &[f64; 3], x: f64, y: f64| {
+            (q[0] - p[0]) * (y - p[1]) - (q[1] - p[1]) * (x - p[0])
+        };
+        let (iza, izb, izc) = (1.0 / a[2], 1.0 / b[2], 1.0 / c[2]);
+        let (x0, x1, y0, y1) = (xmin as usize, xmax as usize, ymin as usize, ymax as usize);
+        let d = &mut self.dirty;
+        *d = [
+            d[0].min(y0),
+            d[1].max(y1 + 1),
+            d[2].min(x0),
+            d[3].max(x1 + 1),
+        ];
+        let d0 = -(c[1] - b[1]) * inv_area;
+        let d1 = -(a[1] - c[1]) * inv_area;
+        let d2 = -(b[1] - a[1]) * inv_area;
+        // The shared rasterizer's inclusive edge tolerance.
+        const EPS: f64 = -1e-9;
+        for row in y0..=y1 {
+            let y = row as f64;
+            let mut l0 = e(&b, &c, x0 as f64, y) * inv_area;
+            let mut l1 = e(&c, &a, x0 as f64, y) * inv_area;
+            let mut l2 = e(&a, &b, x0 as f64, y) * inv_area;
+            let base = row * self.width;
+            let depth = &mut self.depth[base + x0..=base + x1];
+            let tri = &mut self.tri[base + x0..=base + x1];
+            for (dp, tp) in depth.iter_mut().zip(tri.iter_mut()) {
+                if l0 >= EPS && l1 >= EPS && l2 >= EPS {
+                    let s = l0 * iza + l1 * izb + l2 * izc;
+                    let z = (1.0 / s) as f32;
+                    if z < *dp {
+                        *dp = z;
+                        *tp = id;
+                    }
+                }
+                l0 += d0;
+                l1 += d1;
+                l2 += d2;
+            }
+        }
+    }
+
+    /// The whole test of one camera (see the [module docs](self)) into `visible` and `area`.
+    fn run(
+        &mut self,
+        cam: &facecore::Camera,
+        world: &[Point3<f64>],
+        tris: &[[u32; 3]],
+        cfg: &VisibilityConfig,
+        needed: usize,
+    ) {
+        self.reset(cam.width, cam.height);
+        self.cam_pts.clear();
+        self.cam_pts.extend(world.iter().map(|p| cam.to_camera(p)));
+        self.screen.clear();
+        self.screen.extend(self.cam_pts.iter().map(|q| {
+            if q.z > MIN_DEPTH {
+                let u = cam.project_camera(q);
+                (u.x, u.y)
+            } else {
+                (0.0, 0.0)
+            }
+        }));
+        let corner = |v: u32, pts: &[Vector3<f64>], scr: &[(f64, f64)]| {
+            let (x, y) = scr[v as usize];
+            [x, y, pts[v as usize].z]
+        };
+        for (id, t) in tris.iter().enumerate() {
+            let a = corner(t[0], &self.cam_pts, &self.screen);
+            let b = corner(t[1], &self.cam_pts, &self.screen);
+            let c = corner(t[2], &self.cam_pts, &self.screen);
+            self.rasterize_triangle(id as u32, a, b, c);
+        }
+        self.visible.clear();
+        self.visible.resize(tris.len(), false);
+        self.area.clear();
+        self.area.resize(tris.len(), 0.0);
+        let (w, h) = (cam.width as f64, cam.height as f64);
+        for (t, tri) in tris.iter().enumerate() {
+            let mut cs = [Vector3::zeros(); 3];
+            let mut px = [(0.0f64, 0.0f64); 3];
+            let mut ok = true;
+            for k in 0..3 {
+                let q = self.cam_pts[tri[k] as usize];
+                if q.z <= MIN_DEPTH {
+                    ok = false;
+                    break;
+                }
+                let u = self.screen[tri[k] as usize];
+                if !(u.0 >= cfg.border
+                    && u.1 >= cfg.border
+                    && u.0 <= w - 1.0 - cfg.border
+                    && u.1 <= h - 1.0 - cfg.border)
+                {
+                    ok = false;
+                    break;
+                }
+                cs[k] = q;
+                px[k] = u;
+            }
+            if !ok {
+                continue;
+            }
+            // Twice the signed area with y down: front faces are negative (see facecore::raster).
+            let area2 = (px[1].0 - px[0].0) * (px[2].1 - px[0].1)
+                - (px[1].1 - px[0].1) * (px[2].0 - px[0].0);
+            if area2.is_nan() || area2 >= 0.0 {
+                continue;
+            }
+            let mut passed = 0usize;
+            for b in &SAMPLE_BARYCENTRICS {
+                let q = cs[0] * b[0] + cs[1] * b[1] + cs[2] * b[2];
+                let u = cam.project_camera(&q);
+                let (col, row) = (u.x.round(), u.y.round());
+                if col < 0.0 || row < 0.0 || col >= w || row >= h {
+                    continue;
+                }
+                let i = row as usize * self.width + col as usize;
+                let hit = self.tri[i];
+                if hit == t as u32
+                    || hit == NO_TRIANGLE
+                    || f64::from(self.depth[i]) >= q.z * (1.0 - cfg.depth_tolerance)
+                {
+                    passed += 1;
+                }
+            }
+            if passed >= needed {
+                self.visible[t] = true;
+                self.area[t] = -0.5 * area2;
+            }
+        }
     }
 }
 
@@ -178,6 +382,9 @@ pub fn posed_vertices_into(
 /// Computes the visibility of every triangle of `mesh` in every camera of `rig` at `pose` into
 /// `out` (see the [module docs](self) for the test), reusing `buffers`.
 ///
+/// The cameras are processed in parallel with the `rayon` feature, one task per camera (each
+/// writes only its own buffers: the result does not depend on the threads).
+///
 /// # Errors
 /// [`TexError::InvalidParameter`] for a bad config; [`TexError::Core`] for a pose whose
 /// weights do not match the mesh's blendshapes or hold non-finite numbers.
@@ -189,81 +396,67 @@ pub fn compute_visibility_into(
     buffers: &mut VisibilityBuffers,
     out: &mut Visibility,
 ) -> Result<()> {
+    compute_visibility_impl(mesh, rig, pose, cfg, buffers, out, PARALLEL)
+}
+
+/// [`compute_visibility_into`], one camera per task or serially (same result either way).
+pub(crate) fn compute_visibility_impl(
+    mesh: &TriMesh,
+    rig: &Rig,
+    pose: &Pose,
+    cfg: &VisibilityConfig,
+    buffers: &mut VisibilityBuffers,
+    out: &mut Visibility,
+    parallel: bool,
+) -> Result<()> {
     cfg.validate()?;
     pose.validate(mesh.blendshapes.len())?;
     let nc = rig.len();
     let nt = mesh.num_triangles();
     posed_vertices_into(mesh, pose, &mut buffers.deformed, &mut buffers.world);
-    buffers.rasters.resize_with(nc, || RasterBuffer::new(1, 1));
-    rasterize_views(
-        &rig.cameras,
-        &buffers.world,
-        &mesh.triangles,
-        &mut buffers.rasters,
-    );
+    buffers.views.resize_with(nc, DepthView::default);
+    let needed =
+        (cfg.min_visible_fraction * SAMPLE_BARYCENTRICS.len() as f64 - 1e-9).ceil() as usize;
+    let world = &buffers.world;
+    let tris = &mesh.triangles;
+    let one = |view: &mut DepthView, cam: &facecore::Camera| {
+        view.run(cam, world, tris, cfg, needed);
+    };
+    #[cfg(feature = "rayon")]
+    if parallel {
+        use rayon::prelude::*;
+        buffers
+            .views
+            .par_iter_mut()
+            .zip(rig.cameras.par_iter())
+            .with_max_len(1)
+            .for_each(|(v, cam)| one(v, cam));
+    } else {
+        buffers
+            .views
+            .iter_mut()
+            .zip(&rig.cameras)
+            .for_each(|(v, cam)| one(v, cam));
+    }
+    #[cfg(not(feature = "rayon"))]
+    {
+        let _ = parallel;
+        buffers
+            .views
+            .iter_mut()
+            .zip(&rig.cameras)
+            .for_each(|(v, cam)| one(v, cam));
+    }
     out.num_triangles = nt;
     out.num_cameras = nc;
     out.visible.clear();
     out.visible.resize(nt * nc, false);
     out.area.clear();
     out.area.resize(nt * nc, 0.0);
-    let world = &buffers.world;
-    let needed =
-        (cfg.min_visible_fraction * SAMPLE_BARYCENTRICS.len() as f64 - 1e-9).ceil() as usize;
-    for (c, (cam, buf)) in rig.cameras.iter().zip(&buffers.rasters).enumerate() {
-        let (w, h) = (cam.width as f64, cam.height as f64);
-        for (t, tri) in mesh.triangles.iter().enumerate() {
-            let mut cs = [facecore::nalgebra::Vector3::zeros(); 3];
-            let mut px = [(0.0f64, 0.0f64); 3];
-            let mut ok = true;
-            for k in 0..3 {
-                let q = cam.to_camera(&world[tri[k] as usize]);
-                if q.z <= facecore::camera::MIN_DEPTH {
-                    ok = false;
-                    break;
-                }
-                let u = cam.project_camera(&q);
-                if !(u.x >= cfg.border
-                    && u.y >= cfg.border
-                    && u.x <= w - 1.0 - cfg.border
-                    && u.y <= h - 1.0 - cfg.border)
-                {
-                    ok = false;
-                    break;
-                }
-                cs[k] = q;
-                px[k] = (u.x, u.y);
-            }
-            if !ok {
-                continue;
-            }
-            // Twice the signed area with y down: front faces are negative (see facecore::raster).
-            let area2 = (px[1].0 - px[0].0) * (px[2].1 - px[0].1)
-                - (px[1].1 - px[0].1) * (px[2].0 - px[0].0);
-            if area2.is_nan() || area2 >= 0.0 {
-                continue;
-            }
-            let mut passed = 0usize;
-            for b in &SAMPLE_BARYCENTRICS {
-                let q = cs[0] * b[0] + cs[1] * b[1] + cs[2] * b[2];
-                let u = cam.project_camera(&q);
-                let (col, row) = (u.x.round(), u.y.round());
-                if col < 0.0 || row < 0.0 || col >= w || row >= h {
-                    continue;
-                }
-                let i = buf.index(row as usize, col as usize);
-                let hit = buf.tri[i];
-                if hit == t as u32
-                    || hit == NO_TRIANGLE
-                    || f64::from(buf.depth[i]) >= q.z * (1.0 - cfg.depth_tolerance)
-                {
-                    passed += 1;
-                }
-            }
-            if passed >= needed {
-                out.visible[t * nc + c] = true;
-                out.area[t * nc + c] = -0.5 * area2;
-            }
+    for (c, view) in buffers.views.iter().enumerate() {
+        for t in 0..nt {
+            out.visible[t * nc + c] = view.visible[t];
+            out.area[t * nc + c] = view.area[t];
         }
     }
     Ok(())
@@ -400,6 +593,114 @@ mod tests {
         let v = compute_visibility(&mesh, &rig, &behind, &VisibilityConfig::default())
             .expect("visibility");
         assert_eq!(v.num_seen(), 0);
+    }
+
+    /// The test of the module docs on the shared rasterizer ([`facecore::raster`]): the
+    /// reference the depth-only buffer must reproduce.
+    fn reference_visibility(mesh: &TriMesh, rig: &Rig, pose: &Pose) -> Visibility {
+        use facecore::raster::{RasterBuffer, rasterize_views};
+        let cfg = VisibilityConfig::default();
+        let (mut deformed, mut world) = (Vec::new(), Vec::new());
+        posed_vertices_into(mesh, pose, &mut deformed, &mut world);
+        let (nc, nt) = (rig.len(), mesh.num_triangles());
+        let mut bufs: Vec<RasterBuffer> = (0..nc).map(|_| RasterBuffer::new(1, 1)).collect();
+        rasterize_views(&rig.cameras, &world, &mesh.triangles, &mut bufs);
+        let mut out = Visibility {
+            num_triangles: nt,
+            num_cameras: nc,
+            visible: vec![false; nt * nc],
+            area: vec![0.0; nt * nc],
+        };
+        for (c, (cam, buf)) in rig.cameras.iter().zip(&bufs).enumerate() {
+            let (w, h) = (cam.width as f64, cam.height as f64);
+            for (t, tri) in mesh.triangles.iter().enumerate() {
+                let cs = tri.map(|v| cam.to_camera(&world[v as usize]));
+                if cs.iter().any(|q| q.z <= MIN_DEPTH) {
+                    continue;
+                }
+                let px = cs.map(|q| cam.project_camera(&q));
+                if px.iter().any(|u| {
+                    !(u.x >= cfg.border
+                        && u.y >= cfg.border
+                        && u.x <= w - 1.0 - cfg.border
+                        && u.y <= h - 1.0 - cfg.border)
+                }) {
+                    continue;
+                }
+                let area2 = (px[1].x - px[0].x) * (px[2].y - px[0].y)
+                    - (px[1].y - px[0].y) * (px[2].x - px[0].x);
+                if area2.is_nan() || area2 >= 0.0 {
+                    continue;
+                }
+                let all = SAMPLE_BARYCENTRICS.iter().all(|b| {
+                    let q = cs[0] * b[0] + cs[1] * b[1] + cs[2] * b[2];
+                    let u = cam.project_camera(&q);
+                    let (col, row) = (u.x.round(), u.y.round());
+                    if col < 0.0 || row < 0.0 || col >= w || row >= h {
+                        return false;
+                    }
+                    let i = buf.index(row as usize, col as usize);
+                    buf.tri[i] == t as u32
+                        || buf.tri[i] == NO_TRIANGLE
+                        || f64::from(buf.depth[i]) >= q.z * (1.0 - cfg.depth_tolerance)
+                });
+                if all {
+                    out.visible[t * nc + c] = true;
+                    out.area[t * nc + c] = -0.5 * area2;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn depth_buffer_matches_the_shared_rasterizer_serial_and_parallel() {
+        use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+        let actor = SyntheticActor::new(SyntheticConfig::small()).expect("actor");
+        let cfg = VisibilityConfig::default();
+        // One set of buffers reused over the frames (dirty-rectangle clearing), one per mode.
+        let (mut par_bufs, mut ser_bufs) = (VisibilityBuffers::new(), VisibilityBuffers::new());
+        let (mut par, mut ser) = (Visibility::default(), Visibility::default());
+        for f in [0, 3, 7, 12, 25] {
+            let pose = actor.pose(f);
+            let want = reference_visibility(&actor.mesh, &actor.rig, &pose);
+            assert!(want.num_seen() > actor.mesh.num_triangles() / 3);
+            compute_visibility_impl(
+                &actor.mesh,
+                &actor.rig,
+                &pose,
+                &cfg,
+                &mut par_bufs,
+                &mut par,
+                true,
+            )
+            .expect("parallel");
+            compute_visibility_impl(
+                &actor.mesh,
+                &actor.rig,
+                &pose,
+                &cfg,
+                &mut ser_bufs,
+                &mut ser,
+                false,
+            )
+            .expect("serial");
+            assert_eq!(par.visible, want.visible, "frame {f}: visibility");
+            assert_eq!(ser.visible, want.visible, "frame {f}: serial visibility");
+            // Same arithmetic: the areas are equal bit for bit.
+            assert!(
+                par.area
+                    .iter()
+                    .zip(&want.area)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+            assert!(
+                ser.area
+                    .iter()
+                    .zip(&want.area)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+        }
     }
 
     #[test]
