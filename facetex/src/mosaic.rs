@@ -390,6 +390,30 @@ pub fn sample_needed_into(
     colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
     layers: &mut Vec<Image>,
 ) -> Result<()> {
+    sample_needed_impl(
+        mesh, map, rig, world, images, valid, need, None, colour, layers,
+    )
+}
+
+/// [`sample_needed_into`] into buffers whose non-zero texels are known: with `written`, the
+/// caller promises that every texel of `layers` (and of the colour output) whose bit `c` is
+/// clear in `written` is already 0 for camera `c` (e.g. `written` is the `need` of the
+/// previous call on the same buffers), so only those are cleared that were written before and
+/// are not sampled now. The output is the same as [`sample_needed_into`]'s; it costs the
+/// writes of the texels that change instead of all `2 × cameras` full images.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn sample_needed_impl(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    images: &[Image],
+    valid: &[Array2<bool>],
+    need: &[u64],
+    written: Option<&[u64]>,
+    colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
+    layers: &mut Vec<Image>,
+) -> Result<()> {
     check_images(rig, images)?;
     check_geometry(mesh, map, world)?;
     let (h, w) = (map.height, map.width);
@@ -404,6 +428,12 @@ pub fn sample_needed_into(
             ),
         });
     }
+    if written.is_some_and(|p| p.len() != need.len()) {
+        return Err(TexError::InvalidParameter {
+            name: "written",
+            message: "one written mask per texel".into(),
+        });
+    }
     let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid
         .iter()
         .map(|m| match m.as_slice() {
@@ -411,12 +441,15 @@ pub fn sample_needed_into(
             None => std::borrow::Cow::Owned(m.iter().copied().collect()),
         })
         .collect();
+    // Buffers created here are all zeros: nothing written before needs clearing.
+    let mut fresh = layers.is_empty();
     layers.resize_with(n_cam, || Image::zeros((h, w, CHANNELS)));
     for l in layers.iter_mut() {
         ensure_image(l, h, w);
     }
     let (mapper, mut matched) = match colour {
         Some((m, out)) => {
+            fresh &= out.is_empty();
             out.resize_with(n_cam, || Image::zeros((h, w, CHANNELS)));
             for l in out.iter_mut() {
                 ensure_image(l, h, w);
@@ -440,11 +473,17 @@ pub fn sample_needed_into(
             rows[r].push(chunk);
         }
     }
+    // A fresh (zeroed) buffer needs no clearing at all, whatever `written` says.
+    let written = if fresh { Some(need) } else { written };
     let run = |r: usize, row: &mut Vec<&mut [f32]>| {
         let (raw, mapped) = row.split_at_mut(n_cam);
         for col in 0..w {
             let i = r * w + col;
             let bits = need[i];
+            let old = written.map_or(u64::MAX, |p| p[i]);
+            if bits | old == 0 {
+                continue;
+            }
             let point = if bits == 0 {
                 None
             } else {
@@ -452,7 +491,11 @@ pub fn sample_needed_into(
             };
             for (c, cam) in rig.cameras.iter().enumerate() {
                 let o = col * CHANNELS..(col + 1) * CHANNELS;
-                let want = bits & crate::poisson::camera_bit(c as u16) != 0 && masks[c][i];
+                let bit = crate::poisson::camera_bit(c as u16);
+                if (bits | old) & bit == 0 {
+                    continue;
+                }
+                let want = bits & bit != 0 && masks[c][i];
                 let sample = match point {
                     Some((_, p)) if want => {
                         let q = cam.to_camera(&p);
@@ -480,12 +523,19 @@ pub fn sample_needed_into(
             }
         }
     };
+    // Coarse fixed bands of rows: per-row tasks cost more than they gain on a loaded 2-core
+    // machine. Every texel is written by one call from read-only inputs: same result.
     #[cfg(feature = "rayon")]
     {
         use rayon::prelude::*;
-        rows.par_iter_mut()
+        let band = h.div_ceil(SAMPLE_BANDS).max(1);
+        rows.par_chunks_mut(band)
             .enumerate()
-            .for_each(|(r, row)| run(r, row));
+            .for_each(|(b, chunk)| {
+                for (k, row) in chunk.iter_mut().enumerate() {
+                    run(b * band + k, row);
+                }
+            });
     }
     #[cfg(not(feature = "rayon"))]
     for (r, row) in rows.iter_mut().enumerate() {
@@ -493,6 +543,10 @@ pub fn sample_needed_into(
     }
     Ok(())
 }
+
+/// Row bands of [`sample_needed_into`]'s parallel loop (a few per core).
+#[cfg(feature = "rayon")]
+const SAMPLE_BANDS: usize = 16;
 
 fn check_visibility(mesh: &TriMesh, rig: &Rig, vis: &Visibility) -> Result<()> {
     if vis.num_triangles != mesh.num_triangles()
@@ -798,6 +852,77 @@ mod tests {
         assert_eq!(l1, l2);
         assert_eq!(v1, v2);
         assert!(v1[0].iter().filter(|&&v| v).count() > 500);
+    }
+
+    #[test]
+    fn sampling_into_tracked_buffers_equals_sampling_into_fresh_ones() {
+        let mesh = quad();
+        let rig = rig();
+        let map = TexelMap::new(&mesh, 40, 24).expect("map");
+        let pose = Pose::identity(0);
+        let vis =
+            compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let (mut d, mut world) = (Vec::new(), Vec::new());
+        posed_vertices_into(&mesh, &pose, &mut d, &mut world);
+        let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
+        let mut valid = Vec::new();
+        valid_masks_into(&mesh, &map, &rig, &world, &vis, &mut valid).expect("masks");
+        let cm = crate::colour::ColourMatch::estimate(
+            &images
+                .iter()
+                .map(|_| {
+                    let (mut l, mut v) = (Vec::new(), Vec::new());
+                    sample_layers_into(&mesh, &map, &rig, &world, &vis, &images, &mut l, &mut v)
+                        .expect("layers");
+                    l
+                })
+                .next()
+                .expect("layers"),
+            &valid,
+        )
+        .expect("colour");
+        let mapper = cm.mapper();
+        // Three frames of different needs on the same buffers, each tracked by the last.
+        let n = map.width * map.height;
+        let needs: [Vec<u64>; 3] = [
+            (0..n).map(|i| (i % 4) as u64).collect(),
+            (0..n).map(|i| ((i / 7) % 3) as u64).collect(),
+            (0..n).map(|i| u64::from(i % 5 == 0)).collect(),
+        ];
+        let (mut layers, mut matched) = (Vec::new(), Vec::new());
+        let mut written: Option<&[u64]> = None;
+        for need in &needs {
+            sample_needed_impl(
+                &mesh,
+                &map,
+                &rig,
+                &world,
+                &images,
+                &valid,
+                need,
+                written,
+                Some((&mapper, &mut matched)),
+                &mut layers,
+            )
+            .expect("tracked");
+            let (mut l2, mut m2) = (Vec::new(), Vec::new());
+            sample_needed_into(
+                &mesh,
+                &map,
+                &rig,
+                &world,
+                &images,
+                &valid,
+                need,
+                Some((&mapper, &mut m2)),
+                &mut l2,
+            )
+            .expect("fresh");
+            assert_eq!(layers, l2);
+            assert_eq!(matched, m2);
+            assert!(l2[0].iter().any(|&x| x > 0.0));
+            written = Some(need);
+        }
     }
 
     #[test]

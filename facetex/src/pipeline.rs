@@ -31,7 +31,7 @@ use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 use crate::error::{Result, TexError};
 use crate::fill::{seen_mask_into, smooth_fill_into};
 use crate::mosaic::{
-    CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_needed_into,
+    CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_needed_impl,
     texel_labels_into, valid_masks_into,
 };
 use crate::poisson::{PoissonConfig, SeamPoisson, camera_bit};
@@ -162,6 +162,11 @@ pub struct TextureBuilder {
     texel_labels: Vec<u16>,
     /// Per texel, the cameras sampled this frame ([`camera_bit`]).
     need: Vec<u64>,
+    /// The `need` of the previous frame: every layer texel (raw and matched) outside it is 0,
+    /// so the next frame clears only what it does not sample again. Valid when `need_tracked`.
+    prev_need: Vec<u64>,
+    /// Whether the layers' non-zero texels are known to lie inside `prev_need`.
+    need_tracked: bool,
     seen: Array2<bool>,
     mosaic: Image,
     fill: Image,
@@ -207,6 +212,8 @@ impl TextureBuilder {
             matched: Vec::new(),
             texel_labels: Vec::new(),
             need: Vec::new(),
+            prev_need: Vec::new(),
+            need_tracked: false,
             seen: Array2::from_elem((texture_size, texture_size), false),
             mosaic: z(),
             fill: z(),
@@ -331,6 +338,8 @@ impl TextureBuilder {
         let estimate =
             self.cfg.colour_match && (self.colour.is_none() || self.cfg.colour_per_frame);
         let (h, w) = (self.map.height, self.map.width);
+        // Last frame's `need` bounds what the layers hold now (see `prev_need`).
+        std::mem::swap(&mut self.need, &mut self.prev_need);
         self.need.clear();
         self.need.resize(h * w, 0);
         match &self.poisson {
@@ -362,7 +371,10 @@ impl TextureBuilder {
             Some(cm) if self.cfg.colour_match && !estimate => Some(cm.mapper()),
             _ => None,
         };
-        sample_needed_into(
+        let tracked = self.need_tracked && self.prev_need.len() == self.need.len();
+        // Until this sampling succeeds the layers' contents are unknown.
+        self.need_tracked = false;
+        sample_needed_impl(
             &self.mesh,
             &self.map,
             &self.rig,
@@ -370,6 +382,7 @@ impl TextureBuilder {
             images,
             &self.valid,
             &self.need,
+            tracked.then_some(self.prev_need.as_slice()),
             mapper.as_ref().map(|m| (m, &mut self.matched)),
             &mut self.layers,
         )?;
@@ -390,6 +403,9 @@ impl TextureBuilder {
                 )?;
                 self.colour = Some(cm);
             }
+            // Without a mapper the sampling left `matched` alone; now it is written inside
+            // `need` only (the frame's layers already were).
+            self.need_tracked = true;
             &self.matched
         } else {
             &self.layers
