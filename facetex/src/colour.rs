@@ -173,15 +173,15 @@ impl ColourMapper {
             ColourSpace::LAlphaBeta => {
                 let l = mul3(&self.lms, rgb);
                 let lg = [
-                    l[0].max(LMS_FLOOR).ln(),
-                    l[1].max(LMS_FLOOR).ln(),
-                    l[2].max(LMS_FLOOR).ln(),
+                    ln_f32(l[0].max(LMS_FLOOR)),
+                    ln_f32(l[1].max(LMS_FLOOR)),
+                    ln_f32(l[2].max(LMS_FLOOR)),
                 ];
                 let y = mul3(&pm.k, lg);
                 let e = [
-                    (y[0] + pm.c[0]).exp(),
-                    (y[1] + pm.c[1]).exp(),
-                    (y[2] + pm.c[2]).exp(),
+                    exp_f32(y[0] + pm.c[0]),
+                    exp_f32(y[1] + pm.c[1]),
+                    exp_f32(y[2] + pm.c[2]),
                 ];
                 mul3(&self.lms_inv, e)
             }
@@ -193,6 +193,54 @@ impl ColourMapper {
         }
         v
     }
+}
+
+/// `ln 2` split into a part exact in `f32` products with small integers and the rest.
+const LN2_HI: f32 = 0.693_145_75;
+/// The rest of `ln 2` after [`LN2_HI`].
+const LN2_LO: f32 = 1.428_606_8e-6;
+/// `1.5 · 2²³`: adding and subtracting it rounds an `f32` of magnitude below `2²²` to an integer.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+
+/// Natural logarithm of a positive normal `f32` (the mapper's `LMS ≥ LMS_FLOOR`), inline and
+/// branch-free: exponent and mantissa from the bits, mantissa reduced to `[√½, √2)`, then
+/// `ln m = 2 atanh s` with `s = (m − 1)/(m + 1)` to `s⁹`. Within a few units in the last place
+/// of [`f32::ln`] (tested), at a fraction of the cost of the libm call the per-sample colour
+/// map otherwise spends most of its time in.
+#[inline]
+fn ln_f32(x: f32) -> f32 {
+    debug_assert!(x.is_normal() && x > 0.0);
+    let bits = x.to_bits();
+    let mut e = ((bits >> 23) & 0xff) as i32 - 127;
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    if m > std::f32::consts::SQRT_2 {
+        m *= 0.5;
+        e += 1;
+    }
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
+    let z = s * s;
+    let poly = 2.0 / 3.0 + z * (2.0 / 5.0 + z * (2.0 / 7.0 + z * (2.0 / 9.0)));
+    // ln m = 2s + 2s³/3 + 2s⁵/5 + …
+    let ln_m = 2.0 * s + s * z * poly;
+    let e = e as f32;
+    e * LN2_HI + (e * LN2_LO + ln_m)
+}
+
+/// `eˣ` for the mapper's arguments (clamped into `[−87, 88]`, where the result is a normal
+/// `f32`), inline and branch-free: `x = n ln 2 + r` with `|r| ≤ ½ ln 2`, `eʳ` to `r⁷`, times
+/// `2ⁿ` from the bits. Within a few units in the last place of [`f32::exp`] (tested).
+#[inline]
+fn exp_f32(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * std::f32::consts::LOG2_E + ROUND_MAGIC) - ROUND_MAGIC;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (1.0 / 2.0
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r / 5040.0))))));
+    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
 
 fn mat(m: [[f64; 3]; 3]) -> Matrix3<f64> {
@@ -611,6 +659,29 @@ impl ColourMatch {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn inline_ln_and_exp_agree_with_std_to_a_few_ulp() {
+        // ln over the mapper's range (LMS_FLOOR up to bright values), relative to |ln x| + 1
+        // ulp-scale, and exp over the range its arguments take.
+        let (mut worst_ln, mut worst_exp) = (0.0f64, 0.0f64);
+        for i in 0..=200_000 {
+            let x = LMS_FLOOR * (4.0f32 / LMS_FLOOR).powf(i as f32 / 200_000.0);
+            let (a, b) = (f64::from(ln_f32(x)), f64::from(x).ln());
+            worst_ln = worst_ln.max((a - b).abs() / b.abs().max(1.0));
+            let y = -12.0 + 15.0 * i as f32 / 200_000.0;
+            let (a, b) = (f64::from(exp_f32(y)), f64::from(y).exp());
+            worst_exp = worst_exp.max((a - b).abs() / b);
+        }
+        assert!(worst_ln < 4.0 * f64::from(f32::EPSILON), "ln: {worst_ln:e}");
+        assert!(
+            worst_exp < 4.0 * f64::from(f32::EPSILON),
+            "exp: {worst_exp:e}"
+        );
+        // Exact at the identity.
+        assert_eq!(ln_f32(1.0).to_bits(), 0.0f32.to_bits());
+        assert_eq!(exp_f32(0.0).to_bits(), 1.0f32.to_bits());
+    }
     use approx::assert_abs_diff_eq;
 
     /// A smooth colourful test texture in `[0.15, 0.85]`.
