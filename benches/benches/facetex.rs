@@ -9,11 +9,14 @@
 //!   colour transfer (once per clip) and its application;
 //! - `facetex/label_clip`: costs and windowed alpha-expansion of a clip of `CLIP` frames,
 //!   reported per clip (divide by `CLIP` for the amortised per-frame share; the frames are
-//!   rendered once beforehand, so rendering is not timed);
+//!   rendered once beforehand and lent to `label_clip`, so neither rendering nor copying
+//!   frames is timed — before `label_clip` took borrowed frames, every frame's four images,
+//!   44 MB, were cloned inside the timed loop);
 //! - `facetex/layers`: visibility and four whole layers (the full path's sampling, for
 //!   comparison).
 //!
-//! Set `FACETEX_BENCH_SMALL=1` for 640×360 views into a 512² texture (quick runs).
+//! Set `FACETEX_BENCH_SMALL=1` for 640×360 views into a 512² texture (quick runs), and
+//! `FACETEX_BENCH_FRAMES=n` to texture `n` frames untimed and exit (instruction counts).
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -52,7 +55,7 @@ fn bench(c: &mut Criterion) {
     let mut builder = TextureBuilder::new(&actor.mesh, &actor.rig, size, TextureConfig::default())
         .expect("builder");
     let labels = builder
-        .label_clip(&poses, |i| Ok(frames[i].clone()), |_| {})
+        .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
         .expect("labels");
     let id = format!("{w}x{h}x4_to_{size}");
     // One frame's own split of the time (the bench below times the whole frame).
@@ -74,9 +77,42 @@ fn bench(c: &mut Criterion) {
         );
     }
 
+    // FACETEX_BENCH_FRAMES=n: time nothing, texture n frames and stop (for counting
+    // instructions with `perf stat -e instructions:u`, which the load on a shared machine
+    // does not change: subtract the count of n = 0).
+    if let Some(n) = std::env::var("FACETEX_BENCH_FRAMES")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        for k in 0..n {
+            let f = 1 + k % (CLIP - 1);
+            black_box(
+                builder
+                    .texture_frame(&poses[f], &frames[f], &labels.labels[f])
+                    .expect("frame"),
+            );
+        }
+        std::process::exit(0);
+    }
+    // FACETEX_BENCH_CLIPS=n: the same for n labellings of the clip.
+    if let Some(n) = std::env::var("FACETEX_BENCH_CLIPS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        for _ in 0..n {
+            black_box(
+                builder
+                    .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
+                    .expect("labels"),
+            );
+        }
+        std::process::exit(0);
+    }
+
     let mut g = c.benchmark_group("facetex/frame");
     g.sample_size(20);
     g.throughput(Throughput::Elements((size * size) as u64));
+    let mut split: Vec<[f64; 3]> = Vec::new();
     g.bench_function(BenchmarkId::from_parameter(&id), |b| {
         let mut f = 0;
         b.iter(|| {
@@ -84,10 +120,27 @@ fn bench(c: &mut Criterion) {
                 .texture_frame(&poses[f], &frames[f], &labels.labels[f])
                 .expect("frame");
             f = (f + 1) % CLIP;
+            split.push([r.sampling_s, r.colour_s, r.blend_s]);
             black_box(r)
         });
     });
     g.finish();
+    // Medians of the split over every timed frame (all reuse the clip's colour transfer).
+    if !split.is_empty() {
+        let median = |k: usize| {
+            let mut v: Vec<f64> = split.iter().map(|s| s[k]).collect();
+            v.sort_by(f64::total_cmp);
+            1e3 * v[v.len() / 2]
+        };
+        eprintln!(
+            "facetex/frame median split over {} frames: sampling {:.1} ms, colour {:.1} ms, \
+             mosaic + fill + Poisson {:.1} ms",
+            split.len(),
+            median(0),
+            median(1),
+            median(2)
+        );
+    }
 
     let mut g = c.benchmark_group("facetex/label_clip");
     g.sample_size(10);
@@ -98,7 +151,7 @@ fn bench(c: &mut Criterion) {
             b.iter(|| {
                 black_box(
                     builder
-                        .label_clip(&poses, |i| Ok(frames[i].clone()), |_| {})
+                        .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
                         .expect("labels"),
                 )
             });

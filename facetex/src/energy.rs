@@ -516,14 +516,15 @@ impl Labeller {
 
     /// Labels a clip of `poses.len()` frames whose images `frames(i)` hands out (read once
     /// each, in order), in windows (see the [module docs](self)); `progress(i)` is called after
-    /// frame `i`'s costs.
+    /// frame `i`'s costs. `frames` may return the images owned (`Vec<Image>`, e.g. freshly
+    /// read) or borrowed (`&[Image]`, frames already in memory: nothing is copied).
     ///
     /// # Errors
     /// Whatever `frames` returns; [`Labeller::frame_costs_into`]'s errors naming the frame.
-    pub fn label_clip(
+    pub fn label_clip<I: AsRef<[Image]>>(
         &mut self,
         poses: &[Pose],
-        mut frames: impl FnMut(usize) -> Result<Vec<Image>>,
+        mut frames: impl FnMut(usize) -> Result<I>,
         mut progress: impl FnMut(usize),
     ) -> Result<ClipLabels> {
         let n = poses.len();
@@ -542,7 +543,7 @@ impl Labeller {
                 let f = cache_start + cache.len();
                 let images = frames(f)?;
                 let mut fc = FrameCosts::default();
-                self.frame_costs_into(f, &poses[f], &images, &mut fc)?;
+                self.frame_costs_into(f, &poses[f], images.as_ref(), &mut fc)?;
                 cache.push_back(fc);
                 progress(f);
             }

@@ -263,14 +263,15 @@ impl TextureBuilder {
         &mut self.labeller
     }
 
-    /// Pass 1 alone: labels a clip (see [`Labeller::label_clip`]).
+    /// Pass 1 alone: labels a clip (see [`Labeller::label_clip`]; `frames` may return owned
+    /// or borrowed images).
     ///
     /// # Errors
     /// As [`Labeller::label_clip`].
-    pub fn label_clip(
+    pub fn label_clip<I: AsRef<[Image]>>(
         &mut self,
         poses: &[Pose],
-        frames: impl FnMut(usize) -> Result<Vec<Image>>,
+        frames: impl FnMut(usize) -> Result<I>,
         progress: impl FnMut(usize),
     ) -> Result<ClipLabels> {
         self.labeller.label_clip(poses, frames, progress)
