@@ -303,6 +303,19 @@ pub fn valid_masks_into(
     vis: &Visibility,
     valid: &mut Vec<Array2<bool>>,
 ) -> Result<()> {
+    valid_masks_impl(mesh, map, rig, world, vis, valid, PARALLEL)
+}
+
+/// [`valid_masks_into`], in parallel bands or serially (same result either way).
+pub(crate) fn valid_masks_impl(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    vis: &Visibility,
+    valid: &mut Vec<Array2<bool>>,
+    parallel: bool,
+) -> Result<()> {
     check_geometry(mesh, map, world)?;
     check_visibility(mesh, rig, vis)?;
     let (h, w) = (map.height, map.width);
@@ -326,47 +339,72 @@ pub fn valid_masks_into(
         })
         .collect();
     valid.resize_with(n_cam, || Array2::from_elem((h, w), false));
-    for (c, cam) in rig.cameras.iter().enumerate() {
-        ensure_mask(&mut valid[c], h, w);
-        let Some(m) = valid[c].as_slice_mut() else {
+    // Row slices of every mask, grouped by row: one pass over the texels writes all cameras.
+    let mut rows: Vec<Vec<&mut [bool]>> = (0..h).map(|_| Vec::with_capacity(n_cam)).collect();
+    for m in valid.iter_mut() {
+        ensure_mask(m, h, w);
+        let Some(m) = m.as_slice_mut() else {
             return Err(layout_error());
         };
-        for_mask_rows(m, w, PARALLEL, |r, mrow| {
-            for (col, o) in mrow.iter_mut().enumerate() {
-                let i = r * w + col;
-                let t = map.tri[i];
-                *o = t != NO_TRIANGLE
-                    && match state[t as usize * n_cam + c] {
-                        1 => true,
-                        2 => texel_point(mesh, map, world, i).is_some_and(|(_, p)| {
-                            cam.to_camera(&p).z > facecore::camera::MIN_DEPTH
-                        }),
-                        _ => false,
-                    };
-            }
-        });
+        for (r, chunk) in m.chunks_mut(w.max(1)).enumerate() {
+            rows[r].push(chunk);
+        }
     }
+    let run = |r: usize, masks: &mut Vec<&mut [bool]>| {
+        for col in 0..w {
+            let i = r * w + col;
+            let t = map.tri[i];
+            if t == NO_TRIANGLE {
+                for m in masks.iter_mut() {
+                    m[col] = false;
+                }
+                continue;
+            }
+            let st = &state[t as usize * n_cam..(t as usize + 1) * n_cam];
+            for ((m, &s), cam) in masks.iter_mut().zip(st).zip(&rig.cameras) {
+                m[col] = match s {
+                    1 => true,
+                    2 => texel_point(mesh, map, world, i)
+                        .is_some_and(|(_, p)| cam.to_camera(&p).z > facecore::camera::MIN_DEPTH),
+                    _ => false,
+                };
+            }
+        }
+    };
+    for_row_bands(&mut rows, parallel, run);
     Ok(())
 }
 
-/// Runs `f(row, row_mask)` over the rows of a mask, in parallel when asked.
-fn for_mask_rows<F>(mask: &mut [bool], width: usize, parallel: bool, f: F)
+/// Runs `f(row, item)` over per-row items in [`ROW_BANDS`] fixed bands of consecutive rows, the
+/// bands in parallel when asked and the `rayon` feature is on (every row is written by one call
+/// from read-only inputs: same result). Coarse bands, not per-row tasks: on a loaded 2-core
+/// machine per-row rayon tasks cost more than they gain.
+fn for_row_bands<T: Send, F>(rows: &mut [T], parallel: bool, f: F)
 where
-    F: Fn(usize, &mut [bool]) + Sync + Send,
+    F: Fn(usize, &mut T) + Sync + Send,
 {
     #[cfg(feature = "rayon")]
     if parallel {
         use rayon::prelude::*;
-        mask.par_chunks_mut(width)
+        let band = rows.len().div_ceil(ROW_BANDS).max(1);
+        rows.par_chunks_mut(band)
             .enumerate()
-            .for_each(|(r, m)| f(r, m));
+            .for_each(|(b, chunk)| {
+                for (k, row) in chunk.iter_mut().enumerate() {
+                    f(b * band + k, row);
+                }
+            });
         return;
     }
     let _ = parallel;
-    for (r, m) in mask.chunks_mut(width).enumerate() {
-        f(r, m);
+    for (r, row) in rows.iter_mut().enumerate() {
+        f(r, row);
     }
 }
+
+/// Row bands of [`for_row_bands`] (a few per core, so that a core slowed by other load does
+/// not hold up the others for long).
+const ROW_BANDS: usize = 16;
 
 /// Samples camera `c` into `layers[c]` only at the texels whose bit `c` is set in `need` (one
 /// camera bitmask per texel, [`crate::poisson::camera_bit`]) and where `valid[c]` (from
@@ -523,30 +561,9 @@ pub(crate) fn sample_needed_impl(
             }
         }
     };
-    // Coarse fixed bands of rows: per-row tasks cost more than they gain on a loaded 2-core
-    // machine. Every texel is written by one call from read-only inputs: same result.
-    #[cfg(feature = "rayon")]
-    {
-        use rayon::prelude::*;
-        let band = h.div_ceil(SAMPLE_BANDS).max(1);
-        rows.par_chunks_mut(band)
-            .enumerate()
-            .for_each(|(b, chunk)| {
-                for (k, row) in chunk.iter_mut().enumerate() {
-                    run(b * band + k, row);
-                }
-            });
-    }
-    #[cfg(not(feature = "rayon"))]
-    for (r, row) in rows.iter_mut().enumerate() {
-        run(r, row);
-    }
+    for_row_bands(&mut rows, PARALLEL, run);
     Ok(())
 }
-
-/// Row bands of [`sample_needed_into`]'s parallel loop (a few per core).
-#[cfg(feature = "rayon")]
-const SAMPLE_BANDS: usize = 16;
 
 fn check_visibility(mesh: &TriMesh, rig: &Rig, vis: &Visibility) -> Result<()> {
     if vis.num_triangles != mesh.num_triangles()
@@ -852,6 +869,12 @@ mod tests {
         assert_eq!(l1, l2);
         assert_eq!(v1, v2);
         assert!(v1[0].iter().filter(|&&v| v).count() > 500);
+        // The masks alone, in bands or serially, are the sampled layers' masks.
+        let (mut m1, mut m2) = (Vec::new(), Vec::new());
+        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m1, true).expect("parallel");
+        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m2, false).expect("serial");
+        assert_eq!(m1, v1);
+        assert_eq!(m2, v1);
     }
 
     #[test]
