@@ -375,7 +375,7 @@ pub(crate) fn valid_masks_impl(
     Ok(())
 }
 
-/// Runs `f(row, item)` over per-row items in [`ROW_BANDS`] fixed bands of consecutive rows, the
+/// Runs `f(row, item)` over per-row items in `ROW_BANDS` fixed bands of consecutive rows, the
 /// bands in parallel when asked and the `rayon` feature is on (every row is written by one call
 /// from read-only inputs: same result). Coarse bands, not per-row tasks: on a loaded 2-core
 /// machine per-row rayon tasks cost more than they gain.
@@ -404,6 +404,7 @@ where
 
 /// Row bands of [`for_row_bands`] (a few per core, so that a core slowed by other load does
 /// not hold up the others for long).
+#[cfg(feature = "rayon")]
 const ROW_BANDS: usize = 16;
 
 /// Samples camera `c` into `layers[c]` only at the texels whose bit `c` is set in `need` (one
