@@ -303,6 +303,19 @@ pub fn valid_masks_into(
     vis: &Visibility,
     valid: &mut Vec<Array2<bool>>,
 ) -> Result<()> {
+    valid_masks_impl(mesh, map, rig, world, vis, valid, PARALLEL)
+}
+
+/// [`valid_masks_into`], in parallel bands or serially (same result either way).
+pub(crate) fn valid_masks_impl(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    vis: &Visibility,
+    valid: &mut Vec<Array2<bool>>,
+    parallel: bool,
+) -> Result<()> {
     check_geometry(mesh, map, world)?;
     check_visibility(mesh, rig, vis)?;
     let (h, w) = (map.height, map.width);
@@ -326,47 +339,73 @@ pub fn valid_masks_into(
         })
         .collect();
     valid.resize_with(n_cam, || Array2::from_elem((h, w), false));
-    for (c, cam) in rig.cameras.iter().enumerate() {
-        ensure_mask(&mut valid[c], h, w);
-        let Some(m) = valid[c].as_slice_mut() else {
+    // Row slices of every mask, grouped by row: one pass over the texels writes all cameras.
+    let mut rows: Vec<Vec<&mut [bool]>> = (0..h).map(|_| Vec::with_capacity(n_cam)).collect();
+    for m in valid.iter_mut() {
+        ensure_mask(m, h, w);
+        let Some(m) = m.as_slice_mut() else {
             return Err(layout_error());
         };
-        for_mask_rows(m, w, PARALLEL, |r, mrow| {
-            for (col, o) in mrow.iter_mut().enumerate() {
-                let i = r * w + col;
-                let t = map.tri[i];
-                *o = t != NO_TRIANGLE
-                    && match state[t as usize * n_cam + c] {
-                        1 => true,
-                        2 => texel_point(mesh, map, world, i).is_some_and(|(_, p)| {
-                            cam.to_camera(&p).z > facecore::camera::MIN_DEPTH
-                        }),
-                        _ => false,
-                    };
-            }
-        });
+        for (r, chunk) in m.chunks_mut(w.max(1)).enumerate() {
+            rows[r].push(chunk);
+        }
     }
+    let run = |r: usize, masks: &mut Vec<&mut [bool]>| {
+        for col in 0..w {
+            let i = r * w + col;
+            let t = map.tri[i];
+            if t == NO_TRIANGLE {
+                for m in masks.iter_mut() {
+                    m[col] = false;
+                }
+                continue;
+            }
+            let st = &state[t as usize * n_cam..(t as usize + 1) * n_cam];
+            for ((m, &s), cam) in masks.iter_mut().zip(st).zip(&rig.cameras) {
+                m[col] = match s {
+                    1 => true,
+                    2 => texel_point(mesh, map, world, i)
+                        .is_some_and(|(_, p)| cam.to_camera(&p).z > facecore::camera::MIN_DEPTH),
+                    _ => false,
+                };
+            }
+        }
+    };
+    for_row_bands(&mut rows, parallel, run);
     Ok(())
 }
 
-/// Runs `f(row, row_mask)` over the rows of a mask, in parallel when asked.
-fn for_mask_rows<F>(mask: &mut [bool], width: usize, parallel: bool, f: F)
+/// Runs `f(row, item)` over per-row items in `ROW_BANDS` fixed bands of consecutive rows, the
+/// bands in parallel when asked and the `rayon` feature is on (every row is written by one call
+/// from read-only inputs: same result). Coarse bands, not per-row tasks: on a loaded 2-core
+/// machine per-row rayon tasks cost more than they gain.
+fn for_row_bands<T: Send, F>(rows: &mut [T], parallel: bool, f: F)
 where
-    F: Fn(usize, &mut [bool]) + Sync + Send,
+    F: Fn(usize, &mut T) + Sync + Send,
 {
     #[cfg(feature = "rayon")]
     if parallel {
         use rayon::prelude::*;
-        mask.par_chunks_mut(width)
+        let band = rows.len().div_ceil(ROW_BANDS).max(1);
+        rows.par_chunks_mut(band)
             .enumerate()
-            .for_each(|(r, m)| f(r, m));
+            .for_each(|(b, chunk)| {
+                for (k, row) in chunk.iter_mut().enumerate() {
+                    f(b * band + k, row);
+                }
+            });
         return;
     }
     let _ = parallel;
-    for (r, m) in mask.chunks_mut(width).enumerate() {
-        f(r, m);
+    for (r, row) in rows.iter_mut().enumerate() {
+        f(r, row);
     }
 }
+
+/// Row bands of [`for_row_bands`] (a few per core, so that a core slowed by other load does
+/// not hold up the others for long).
+#[cfg(feature = "rayon")]
+const ROW_BANDS: usize = 16;
 
 /// Samples camera `c` into `layers[c]` only at the texels whose bit `c` is set in `need` (one
 /// camera bitmask per texel, [`crate::poisson::camera_bit`]) and where `valid[c]` (from
@@ -390,6 +429,30 @@ pub fn sample_needed_into(
     colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
     layers: &mut Vec<Image>,
 ) -> Result<()> {
+    sample_needed_impl(
+        mesh, map, rig, world, images, valid, need, None, colour, layers,
+    )
+}
+
+/// [`sample_needed_into`] into buffers whose non-zero texels are known: with `written`, the
+/// caller promises that every texel of `layers` (and of the colour output) whose bit `c` is
+/// clear in `written` is already 0 for camera `c` (e.g. `written` is the `need` of the
+/// previous call on the same buffers), so only those are cleared that were written before and
+/// are not sampled now. The output is the same as [`sample_needed_into`]'s; it costs the
+/// writes of the texels that change instead of all `2 × cameras` full images.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn sample_needed_impl(
+    mesh: &TriMesh,
+    map: &TexelMap,
+    rig: &Rig,
+    world: &[Point3<f64>],
+    images: &[Image],
+    valid: &[Array2<bool>],
+    need: &[u64],
+    written: Option<&[u64]>,
+    colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
+    layers: &mut Vec<Image>,
+) -> Result<()> {
     check_images(rig, images)?;
     check_geometry(mesh, map, world)?;
     let (h, w) = (map.height, map.width);
@@ -404,6 +467,12 @@ pub fn sample_needed_into(
             ),
         });
     }
+    if written.is_some_and(|p| p.len() != need.len()) {
+        return Err(TexError::InvalidParameter {
+            name: "written",
+            message: "one written mask per texel".into(),
+        });
+    }
     let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid
         .iter()
         .map(|m| match m.as_slice() {
@@ -411,12 +480,15 @@ pub fn sample_needed_into(
             None => std::borrow::Cow::Owned(m.iter().copied().collect()),
         })
         .collect();
+    // Buffers created here are all zeros: nothing written before needs clearing.
+    let mut fresh = layers.is_empty();
     layers.resize_with(n_cam, || Image::zeros((h, w, CHANNELS)));
     for l in layers.iter_mut() {
         ensure_image(l, h, w);
     }
     let (mapper, mut matched) = match colour {
         Some((m, out)) => {
+            fresh &= out.is_empty();
             out.resize_with(n_cam, || Image::zeros((h, w, CHANNELS)));
             for l in out.iter_mut() {
                 ensure_image(l, h, w);
@@ -440,11 +512,17 @@ pub fn sample_needed_into(
             rows[r].push(chunk);
         }
     }
+    // A fresh (zeroed) buffer needs no clearing at all, whatever `written` says.
+    let written = if fresh { Some(need) } else { written };
     let run = |r: usize, row: &mut Vec<&mut [f32]>| {
         let (raw, mapped) = row.split_at_mut(n_cam);
         for col in 0..w {
             let i = r * w + col;
             let bits = need[i];
+            let old = written.map_or(u64::MAX, |p| p[i]);
+            if bits | old == 0 {
+                continue;
+            }
             let point = if bits == 0 {
                 None
             } else {
@@ -452,7 +530,11 @@ pub fn sample_needed_into(
             };
             for (c, cam) in rig.cameras.iter().enumerate() {
                 let o = col * CHANNELS..(col + 1) * CHANNELS;
-                let want = bits & crate::poisson::camera_bit(c as u16) != 0 && masks[c][i];
+                let bit = crate::poisson::camera_bit(c as u16);
+                if (bits | old) & bit == 0 {
+                    continue;
+                }
+                let want = bits & bit != 0 && masks[c][i];
                 let sample = match point {
                     Some((_, p)) if want => {
                         let q = cam.to_camera(&p);
@@ -480,17 +562,7 @@ pub fn sample_needed_into(
             }
         }
     };
-    #[cfg(feature = "rayon")]
-    {
-        use rayon::prelude::*;
-        rows.par_iter_mut()
-            .enumerate()
-            .for_each(|(r, row)| run(r, row));
-    }
-    #[cfg(not(feature = "rayon"))]
-    for (r, row) in rows.iter_mut().enumerate() {
-        run(r, row);
-    }
+    for_row_bands(&mut rows, PARALLEL, run);
     Ok(())
 }
 
@@ -798,6 +870,83 @@ mod tests {
         assert_eq!(l1, l2);
         assert_eq!(v1, v2);
         assert!(v1[0].iter().filter(|&&v| v).count() > 500);
+        // The masks alone, in bands or serially, are the sampled layers' masks.
+        let (mut m1, mut m2) = (Vec::new(), Vec::new());
+        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m1, true).expect("parallel");
+        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m2, false).expect("serial");
+        assert_eq!(m1, v1);
+        assert_eq!(m2, v1);
+    }
+
+    #[test]
+    fn sampling_into_tracked_buffers_equals_sampling_into_fresh_ones() {
+        let mesh = quad();
+        let rig = rig();
+        let map = TexelMap::new(&mesh, 40, 24).expect("map");
+        let pose = Pose::identity(0);
+        let vis =
+            compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let (mut d, mut world) = (Vec::new(), Vec::new());
+        posed_vertices_into(&mesh, &pose, &mut d, &mut world);
+        let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
+        let mut valid = Vec::new();
+        valid_masks_into(&mesh, &map, &rig, &world, &vis, &mut valid).expect("masks");
+        let cm = crate::colour::ColourMatch::estimate(
+            &images
+                .iter()
+                .map(|_| {
+                    let (mut l, mut v) = (Vec::new(), Vec::new());
+                    sample_layers_into(&mesh, &map, &rig, &world, &vis, &images, &mut l, &mut v)
+                        .expect("layers");
+                    l
+                })
+                .next()
+                .expect("layers"),
+            &valid,
+        )
+        .expect("colour");
+        let mapper = cm.mapper();
+        // Three frames of different needs on the same buffers, each tracked by the last.
+        let n = map.width * map.height;
+        let needs: [Vec<u64>; 3] = [
+            (0..n).map(|i| (i % 4) as u64).collect(),
+            (0..n).map(|i| ((i / 7) % 3) as u64).collect(),
+            (0..n).map(|i| u64::from(i % 5 == 0)).collect(),
+        ];
+        let (mut layers, mut matched) = (Vec::new(), Vec::new());
+        let mut written: Option<&[u64]> = None;
+        for need in &needs {
+            sample_needed_impl(
+                &mesh,
+                &map,
+                &rig,
+                &world,
+                &images,
+                &valid,
+                need,
+                written,
+                Some((&mapper, &mut matched)),
+                &mut layers,
+            )
+            .expect("tracked");
+            let (mut l2, mut m2) = (Vec::new(), Vec::new());
+            sample_needed_into(
+                &mesh,
+                &map,
+                &rig,
+                &world,
+                &images,
+                &valid,
+                need,
+                Some((&mapper, &mut m2)),
+                &mut l2,
+            )
+            .expect("fresh");
+            assert_eq!(layers, l2);
+            assert_eq!(matched, m2);
+            assert!(l2[0].iter().any(|&x| x > 0.0));
+            written = Some(need);
+        }
     }
 
     #[test]
