@@ -31,8 +31,8 @@
 //!
 //! with `L` the graph Laplacian. Its matrix depends only on the graph, so it is factorised once
 //! (`L + εI = P Lₗ Lₗᵀ Pᵀ`, supernodal Cholesky with an approximate-minimum-degree ordering,
-//! from `faer`) and every frame costs one forward and one backward triangular solve per
-//! channel (the three channels in parallel). The unknown actually solved for is the
+//! from `faer`) and every frame costs one forward and one backward triangular solve with the
+//! three channels as three columns (one pass over the factor instead of three). The unknown actually solved for is the
 //! **correction** `C = T − F`:
 //!
 //! ```text
@@ -69,7 +69,11 @@
 //! ([`PoissonConfig::coarsening_for`]): 4 from 1024² on, 2 from 512², exact below. The coarse
 //! system of the bench cylinder then has 49 k unknowns at 1024² and at 512², instead of 0.78 M
 //! and 0.19 M, so both the factorisation and every frame's solve are cheap; what is left per
-//! frame is linear in the texels (anchors, up-sampling, the report), done in parallel rows.
+//! frame is linear in the texels and done in parallel: the effective labels, one pass that
+//! finds the label changes (the relaxation's seeds and the report's links), and one pass that
+//! writes `F + C↑` texel by texel (the up-sampled correction is never stored whole; only the
+//! relaxed band keeps its own compact arrays). The report then visits only the links between
+//! labels.
 //!
 //! # Seam jump
 //! The [`PoissonReport`] measures the mean colour difference `⅓ Σ_k |X_p,k − X_q,k|` over the
@@ -103,8 +107,9 @@ pub const NO_CAMERA: u16 = u16::MAX;
 /// Internal label of a coarse texel without fine texels of its chart: it drives nothing.
 const PASSIVE: u16 = u16::MAX - 1;
 
-/// Links per chunk of the report's sums (fixed, so the sums do not depend on the threads).
-const REPORT_CHUNK: usize = 1 << 14;
+/// Nodes per chunk of the per-frame node passes (fixed, so what they collect comes out in node
+/// order whatever the threads).
+const NODE_CHUNK: usize = 1 << 14;
 
 /// Options of [`SeamPoisson`].
 #[derive(Debug, Clone, PartialEq)]
@@ -210,14 +215,30 @@ impl Sources<'_> {
 
 /// Per-frame buffers, reused between calls.
 struct Scratch {
-    anchor: Vec<[f32; 3]>,
+    /// The effective label of every node.
     label: Vec<u16>,
     coarse_label: Vec<u16>,
-    rhs: [Vec<f64>; 3],
-    mem: Vec<MemBuffer>,
-    /// The fine correction up-sampled from the coarse one, then relaxed.
-    fine: Vec<[f64; 3]>,
+    /// The three channels' right-hand sides, then solutions, column-major.
+    rhs: Vec<f64>,
+    /// The coarse solution, interleaved per node (the up-sampling reads all three at once).
+    coarse_x: Vec<[f64; 3]>,
+    mem: MemBuffer,
+    /// Nodes with a neighbour of another effective label, ascending.
+    seeds: Vec<u32>,
+    /// Links `[a, b]`, `a < b`, whose two effective labels differ (those the report measures).
+    changes: Vec<[u32; 2]>,
     band: relax::Band,
+}
+
+/// The anchor `F` of node `i` (texel `t`) of effective label `l`: its camera's sample, or the
+/// fill for a hole.
+#[inline]
+fn anchor_of(src: &Sources<'_>, l: u16, t: usize) -> [f32; 3] {
+    if l == NO_CAMERA {
+        src.fill(t)
+    } else {
+        src.layer(l, t)
+    }
 }
 
 /// The factorised seam system of one mesh and texture resolution (see the module docs).
@@ -245,10 +266,12 @@ impl std::fmt::Debug for SeamPoisson {
     }
 }
 
-/// Runs `f(i)` for every index, writing the three results into the three slices; in parallel
-/// when asked (and the `rayon` feature is on).
-fn for_each_node3(parallel: bool, out: &mut [Vec<f64>; 3], f: impl Fn(usize) -> [f64; 3] + Sync) {
-    let [r0, r1, r2] = out;
+/// Runs `f(i)` for every index, writing the three results into the three thirds of `out` (three
+/// columns, column-major); in parallel when asked (and the `rayon` feature is on).
+fn for_each_node3(parallel: bool, out: &mut [f64], f: impl Fn(usize) -> [f64; 3] + Sync) {
+    let n = out.len() / 3;
+    let (r0, rest) = out.split_at_mut(n);
+    let (r1, r2) = rest.split_at_mut(n);
     #[cfg(feature = "rayon")]
     if parallel {
         use rayon::prelude::*;
@@ -283,28 +306,6 @@ fn map_nodes<T: Send>(parallel: bool, out: &mut [T], f: impl Fn(usize) -> T + Sy
     }
 }
 
-/// Runs `f(i, &mut a[i], &mut b[i])` for every index; in parallel when asked.
-fn for_each_pair<A: Send, B: Send>(
-    parallel: bool,
-    a: &mut [A],
-    b: &mut [B],
-    f: impl Fn(usize, &mut A, &mut B) + Sync,
-) {
-    #[cfg(feature = "rayon")]
-    if parallel {
-        use rayon::prelude::*;
-        a.par_iter_mut()
-            .zip(b.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, (x, y))| f(i, x, y));
-        return;
-    }
-    let _ = parallel;
-    for (i, (x, y)) in a.iter_mut().zip(b.iter_mut()).enumerate() {
-        f(i, x, y);
-    }
-}
-
 /// Runs `f(r, row)` for every `len`-long row of `data`; in parallel when asked.
 fn for_each_row(
     parallel: bool,
@@ -331,6 +332,63 @@ fn for_each_row(
 struct JumpSums {
     seam: (f64, f64, usize),
     hole: (f64, f64, usize),
+}
+
+/// The nodes with a neighbour of another effective label (`seeds`, ascending) and the links
+/// `[a, b]`, `a < b`, between two labels (`changes`, by `a` then `b`); returns the number of
+/// hole nodes. Chunks of [`NODE_CHUNK`] nodes in parallel when asked, joined in order.
+fn label_changes(
+    g: &TexelGraph,
+    label: &[u16],
+    parallel: bool,
+    seeds: &mut Vec<u32>,
+    changes: &mut Vec<[u32; 2]>,
+) -> usize {
+    let n = g.num_nodes();
+    let chunk = |c: usize| {
+        let (mut sd, mut ch, mut holes) = (Vec::new(), Vec::new(), 0usize);
+        for i in c * NODE_CHUNK..((c + 1) * NODE_CHUNK).min(n) {
+            let li = label[i];
+            holes += usize::from(li == NO_CAMERA);
+            let mut seed = false;
+            for &j in g.neighbours(i) {
+                if label[j as usize] != li {
+                    seed = true;
+                    if j as usize > i {
+                        ch.push([i as u32, j]);
+                    }
+                }
+            }
+            if seed {
+                sd.push(i as u32);
+            }
+        }
+        (sd, ch, holes)
+    };
+    let chunks = n.div_ceil(NODE_CHUNK);
+    let parts: Vec<(Vec<u32>, Vec<[u32; 2]>, usize)> = {
+        #[cfg(feature = "rayon")]
+        if parallel {
+            use rayon::prelude::*;
+            (0..chunks).into_par_iter().map(chunk).collect()
+        } else {
+            (0..chunks).map(chunk).collect()
+        }
+        #[cfg(not(feature = "rayon"))]
+        {
+            let _ = parallel;
+            (0..chunks).map(chunk).collect()
+        }
+    };
+    seeds.clear();
+    changes.clear();
+    let mut holes = 0;
+    for (sd, ch, h) in parts {
+        seeds.extend_from_slice(&sd);
+        changes.extend_from_slice(&ch);
+        holes += h;
+    }
+    holes
 }
 
 impl SeamPoisson {
@@ -440,7 +498,7 @@ impl SeamPoisson {
                 message: format!("{} values for {} unknowns", x.len(), self.factor.n),
             });
         }
-        let mut mem = self.factor.scratch()?;
+        let mut mem = self.factor.scratch(1)?;
         self.factor.solve(x, &mut mem);
         Ok(())
     }
@@ -543,67 +601,69 @@ impl SeamPoisson {
         let nu = self.factor.n;
         let nc = self.coarse.as_ref().map_or(0, |c| c.graph.num_nodes());
         let mut guard = self.scratch.lock().unwrap_or_else(|e| e.into_inner());
-        if guard.as_ref().is_none_or(|s| s.anchor.len() != n) {
+        if guard.as_ref().is_none_or(|s| s.label.len() != n) {
             *guard = Some(Scratch {
-                anchor: vec![[0.0; 3]; n],
                 label: vec![NO_CAMERA; n],
                 coarse_label: vec![PASSIVE; nc],
-                rhs: [vec![0.0; nu], vec![0.0; nu], vec![0.0; nu]],
-                mem: (0..3)
-                    .map(|_| self.factor.scratch())
-                    .collect::<Result<Vec<_>>>()?,
-                fine: Vec::new(),
+                rhs: vec![0.0; 3 * nu],
+                coarse_x: vec![[0.0; 3]; nc],
+                mem: self.factor.scratch(3)?,
+                seeds: Vec::new(),
+                changes: Vec::new(),
                 band: relax::Band::default(),
             });
         }
         let Some(s) = guard.as_mut() else {
             unreachable!("scratch was just created")
         };
-        // Effective labels and anchors of the texels.
-        for_each_pair(parallel, &mut s.label, &mut s.anchor, |i, label, anchor| {
+        // Effective labels of the texels.
+        map_nodes(parallel, &mut s.label, |i| {
             let t = g.texel_of[i] as usize;
             let l = labels[t];
             if l != NO_CAMERA && src.sees(l, t) {
-                *label = l;
-                *anchor = src.layer(l, t);
+                l
             } else {
-                *label = NO_CAMERA;
-                *anchor = src.fill(t);
+                NO_CAMERA
             }
         });
-        // Right-hand side.
+        let holes = label_changes(g, &s.label, parallel, &mut s.seeds, &mut s.changes);
+        // Right-hand side and solve.
         match &self.coarse {
-            None => self.exact_rhs(&s.label, &s.anchor, &src, &mut s.rhs, parallel),
+            None => self.exact_rhs(&s.label, &src, &mut s.rhs, parallel),
             Some(co) => co.rhs(g, &s.label, &mut s.coarse_label, &src, &mut s.rhs, parallel),
         }
-        self.solve3(&mut s.rhs, &mut s.mem, parallel);
+        self.factor.solve(&mut s.rhs, &mut s.mem);
         if let Some(co) = &self.coarse {
-            // Up-sample within labels, then relax the fine system near the label changes.
-            s.fine.resize(n, [0.0; 3]);
-            let (label, coarse_label, x) = (&s.label, &s.coarse_label, &s.rhs);
-            map_nodes(parallel, &mut s.fine, |i| {
-                let t = g.texel_of[i] as usize;
-                co.correction(t / w, t % w, g.chart_of[i], label[i], coarse_label, x)
-            });
-            let anchor = &s.anchor;
+            for (i, x) in s.coarse_x.iter_mut().enumerate() {
+                *x = [s.rhs[i], s.rhs[nu + i], s.rhs[2 * nu + i]];
+            }
+            // Relax the fine system near the label changes, starting from (and bounded by)
+            // the correction up-sampled within labels.
+            let (label, coarse_label, xs) = (&s.label, &s.coarse_label, &s.coarse_x);
+            let upsampled = |j: usize| {
+                let t = g.texel_of[j] as usize;
+                co.correction(t / w, t % w, g.chart_of[j], label[j], coarse_label, xs)
+            };
             s.band.relax(
                 g,
                 self.epsilon,
                 co.f,
-                label,
+                &s.seeds,
                 parallel,
-                |i| self.node_rhs(i, label, anchor, &src),
-                &mut s.fine,
+                |i| self.node_rhs(i, label, &src),
+                upsampled,
             );
         }
-        // Result: T = F + C (C up-sampled when coarse), the fill outside the charts.
+        // Result: T = F + C (C up-sampled and relaxed when coarse), the fill outside the
+        // charts; the up-sampling is done here, texel by texel, rather than into a buffer.
         if out.dim() != (h, w, 3) || !out.is_standard_layout() {
             *out = Array3::zeros((h, w, 3));
         }
         let Some(dst) = out.as_slice_mut() else {
             unreachable!("a standard-layout image")
         };
-        let (anchor, fine, x) = (&s.anchor, &s.fine, &s.rhs);
+        let (label, coarse_label, xs, x, band) =
+            (&s.label, &s.coarse_label, &s.coarse_x, &s.rhs, &s.band);
         for_each_row(parallel, dst, 3 * w, |r, row| {
             for (c, o) in row.chunks_exact_mut(3).enumerate() {
                 let t = r * w + c;
@@ -614,38 +674,28 @@ impl SeamPoisson {
                 }
                 let i = node as usize;
                 let corr = match &self.coarse {
-                    None => [x[0][i], x[1][i], x[2][i]],
-                    Some(_) => fine[i],
+                    None => [x[i], x[nu + i], x[2 * nu + i]],
+                    Some(co) => band.value(i).unwrap_or_else(|| {
+                        co.correction(r, c, g.chart_of[i], label[i], coarse_label, xs)
+                    }),
                 };
+                let a = anchor_of(&src, label[i], t);
                 for k in 0..3 {
-                    o[k] = (f64::from(anchor[i][k]) + corr[k]) as f32;
+                    o[k] = (f64::from(a[k]) + corr[k]) as f32;
                 }
             }
         });
-        Ok(self.report(&s.label, &s.anchor, dst, parallel))
+        Ok(self.report(&s.label, &src, &s.changes, dst, holes))
     }
 
     /// The right-hand side `Σ_{q~p} r_pq` of the exact system.
-    fn exact_rhs(
-        &self,
-        label: &[u16],
-        anchor: &[[f32; 3]],
-        src: &Sources<'_>,
-        rhs: &mut [Vec<f64>; 3],
-        parallel: bool,
-    ) {
-        for_each_node3(parallel, rhs, |i| self.node_rhs(i, label, anchor, src));
+    fn exact_rhs(&self, label: &[u16], src: &Sources<'_>, rhs: &mut [f64], parallel: bool) {
+        for_each_node3(parallel, rhs, |i| self.node_rhs(i, label, src));
     }
 
     /// Node `i`'s right-hand side `Σ_{q~i} r_iq` of the fine system.
     #[inline]
-    fn node_rhs(
-        &self,
-        i: usize,
-        label: &[u16],
-        anchor: &[[f32; 3]],
-        src: &Sources<'_>,
-    ) -> [f64; 3] {
+    fn node_rhs(&self, i: usize, label: &[u16], src: &Sources<'_>) -> [f64; 3] {
         let g = &self.graph;
         // Guidance of the link (a, b), a < b: S_a − S_b from one image.
         let guidance = |a: usize, b: usize| -> [f32; 3] {
@@ -663,106 +713,57 @@ impl SeamPoisson {
             [x[0] - y[0], x[1] - y[1], x[2] - y[2]]
         };
         let mut acc = [0.0f64; 3];
+        let mut fi = None;
         for &j in g.neighbours(i) {
             let j = j as usize;
             if label[i] == label[j] {
                 // Same camera (or both holes): g equals the anchor difference.
                 continue;
             }
+            let fi = *fi.get_or_insert_with(|| anchor_of(src, label[i], g.texel_of[i] as usize));
+            let fj = anchor_of(src, label[j], g.texel_of[j] as usize);
             let gab = guidance(i.min(j), i.max(j));
             let sign = if i < j { 1.0f32 } else { -1.0 };
             for k in 0..3 {
-                acc[k] += f64::from(sign * gab[k] - (anchor[i][k] - anchor[j][k]));
+                acc[k] += f64::from(sign * gab[k] - (fi[k] - fj[k]));
             }
         }
         acc
     }
 
-    /// One solve per channel; channels in parallel.
-    fn solve3(&self, rhs: &mut [Vec<f64>; 3], mem: &mut [MemBuffer], parallel: bool) {
-        let [r0, r1, r2] = rhs;
-        let [m0, m1, m2] = mem else {
-            unreachable!("three solve workspaces")
-        };
-        let fac = &self.factor;
-        #[cfg(feature = "rayon")]
-        if parallel {
-            rayon::join(
-                || fac.solve(r0, m0),
-                || rayon::join(|| fac.solve(r1, m1), || fac.solve(r2, m2)),
-            );
-            return;
-        }
-        let _ = parallel;
-        fac.solve(r0, m0);
-        fac.solve(r1, m1);
-        fac.solve(r2, m2);
-    }
-
-    /// Seam and hole jumps before (anchors) and after (`out`, row-major RGB).
+    /// Seam and hole jumps before (anchors) and after (`out`, row-major RGB) over the links
+    /// whose effective labels differ (`changes`, in a fixed order, so the sums do not depend
+    /// on the threads).
     fn report(
         &self,
         label: &[u16],
-        anchor: &[[f32; 3]],
+        src: &Sources<'_>,
+        changes: &[[u32; 2]],
         out: &[f32],
-        parallel: bool,
+        holes: usize,
     ) -> PoissonReport {
         let g = &self.graph;
-        let sums = |links: &[[u32; 2]]| {
-            let mut s = JumpSums::default();
-            for &[a, b] in links {
-                let (a, b) = (a as usize, b as usize);
-                let (la, lb) = (label[a], label[b]);
-                if la == lb {
-                    continue;
-                }
-                let (ta, tb) = (g.texel_of[a] as usize, g.texel_of[b] as usize);
-                let (fa, fb) = (anchor[a], anchor[b]);
-                let (oa, ob) = (&out[3 * ta..3 * ta + 3], &out[3 * tb..3 * tb + 3]);
-                let mut before = 0.0f64;
-                let mut after = 0.0f64;
-                for k in 0..3 {
-                    before += f64::from((fa[k] - fb[k]).abs()) / 3.0;
-                    after += f64::from((oa[k] - ob[k]).abs()) / 3.0;
-                }
-                let acc = if la == NO_CAMERA || lb == NO_CAMERA {
-                    &mut s.hole
-                } else {
-                    &mut s.seam
-                };
-                acc.0 += before;
-                acc.1 += after;
-                acc.2 += 1;
+        let mut s = JumpSums::default();
+        for &[a, b] in changes {
+            let (a, b) = (a as usize, b as usize);
+            let (la, lb) = (label[a], label[b]);
+            let (ta, tb) = (g.texel_of[a] as usize, g.texel_of[b] as usize);
+            let (fa, fb) = (anchor_of(src, la, ta), anchor_of(src, lb, tb));
+            let (oa, ob) = (&out[3 * ta..3 * ta + 3], &out[3 * tb..3 * tb + 3]);
+            let mut before = 0.0f64;
+            let mut after = 0.0f64;
+            for k in 0..3 {
+                before += f64::from((fa[k] - fb[k]).abs()) / 3.0;
+                after += f64::from((oa[k] - ob[k]).abs()) / 3.0;
             }
-            s
-        };
-        // Partial sums of fixed chunks, added in order: the same with any number of threads.
-        let parts: Vec<JumpSums> = {
-            #[cfg(feature = "rayon")]
-            if parallel {
-                use rayon::prelude::*;
-                g.links.par_chunks(REPORT_CHUNK).map(sums).collect()
+            let acc = if la == NO_CAMERA || lb == NO_CAMERA {
+                &mut s.hole
             } else {
-                g.links.chunks(REPORT_CHUNK).map(sums).collect()
-            }
-            #[cfg(not(feature = "rayon"))]
-            {
-                let _ = parallel;
-                g.links.chunks(REPORT_CHUNK).map(sums).collect()
-            }
-        };
-        let mut total = JumpSums::default();
-        for p in &parts {
-            total.seam = (
-                total.seam.0 + p.seam.0,
-                total.seam.1 + p.seam.1,
-                total.seam.2 + p.seam.2,
-            );
-            total.hole = (
-                total.hole.0 + p.hole.0,
-                total.hole.1 + p.hole.1,
-                total.hole.2 + p.hole.2,
-            );
+                &mut s.seam
+            };
+            acc.0 += before;
+            acc.1 += after;
+            acc.2 += 1;
         }
         let mean = |(before, after, n): (f64, f64, usize)| {
             if n > 0 {
@@ -771,16 +772,16 @@ impl SeamPoisson {
                 (0.0, 0.0)
             }
         };
-        let (seam_before, seam_after) = mean(total.seam);
-        let (hole_before, hole_after) = mean(total.hole);
+        let (seam_before, seam_after) = mean(s.seam);
+        let (hole_before, hole_after) = mean(s.hole);
         PoissonReport {
             seam_jump_before: seam_before,
             seam_jump_after: seam_after,
-            seam_links: total.seam.2,
+            seam_links: s.seam.2,
             hole_jump_before: hole_before,
             hole_jump_after: hole_after,
-            hole_links: total.hole.2,
-            hole_texels: label.iter().filter(|&&l| l == NO_CAMERA).count(),
+            hole_links: s.hole.2,
+            hole_texels: holes,
         }
     }
 

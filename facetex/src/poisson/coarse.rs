@@ -21,6 +21,21 @@ pub(super) struct Coarse {
     children: Vec<u32>,
     /// The fine node nearest the centre of every coarse node's block, or `NOT_IN_GRAPH`.
     pub(super) rep: Vec<u32>,
+    /// For every fine column, the coarse column left of its centre and the fraction towards
+    /// the next one (see [`Coarse::correction`]).
+    col_split: Vec<(isize, f64)>,
+    /// The same for every fine row.
+    row_split: Vec<(isize, f64)>,
+}
+
+/// The fine centre `i + ½` in the coordinates of a grid `f` times coarser,
+/// `x = (i + ½)/f − ½ = (2i + 1 − f) / 2f`, split into its integer part and fraction without a
+/// (libm) floor.
+fn split(i: usize, f: usize) -> (isize, f64) {
+    let two_f = 2 * f as isize;
+    let num = 2 * i as isize + 1 - f as isize;
+    let i0 = num.div_euclid(two_f);
+    (i0, (num - i0 * two_f) as f64 / two_f as f64)
 }
 
 impl Coarse {
@@ -71,6 +86,8 @@ impl Coarse {
             children_start,
             children,
             rep,
+            col_split: (0..w).map(|c| split(c, f)).collect(),
+            row_split: (0..h).map(|r| split(r, f)).collect(),
         })
     }
 
@@ -87,7 +104,7 @@ impl Coarse {
         label: &[u16],
         coarse_label: &mut [u16],
         src: &Sources<'_>,
-        rhs: &mut [Vec<f64>; 3],
+        rhs: &mut [f64],
         parallel: bool,
     ) {
         for (cl, &r) in coarse_label.iter_mut().zip(&self.rep) {
@@ -162,6 +179,7 @@ impl Coarse {
     /// The up-sampled correction at fine texel `(r, c)` of chart `chart` and effective label
     /// `l`: bilinear over the coarse texels of the same chart and label (weights
     /// renormalised), else the nearest such texel within [`UPSAMPLE_SEARCH_RADIUS`], else 0.
+    /// `x` is the coarse correction of every coarse node.
     #[inline]
     pub(super) fn correction(
         &self,
@@ -170,7 +188,7 @@ impl Coarse {
         chart: u32,
         l: u16,
         coarse_label: &[u16],
-        x: &[Vec<f64>; 3],
+        x: &[[f64; 3]],
     ) -> [f64; 3] {
         let cg = &self.graph;
         let (cw, chh) = (cg.width as isize, cg.height as isize);
@@ -180,20 +198,11 @@ impl Coarse {
             }
             let node = cg.node_of[(cr * cw + cc) as usize];
             (node != NOT_IN_GRAPH
-                && cg.chart_of[node as usize] == chart
-                && coarse_label[node as usize] == l)
+                && coarse_label[node as usize] == l
+                && cg.chart_of[node as usize] == chart)
                 .then_some(node as usize)
         };
-        // The fine centre in coarse coordinates, `x = (c + ½)/f − ½ = (2c + 1 − f) / 2f`, split
-        // into its integer part and fraction without a (libm) floor.
-        let two_f = 2 * self.f as isize;
-        let split = |i: usize| {
-            let num = 2 * i as isize + 1 - self.f as isize;
-            let i0 = num.div_euclid(two_f);
-            (i0, (num - i0 * two_f) as f64 / two_f as f64)
-        };
-        let ((x0, fx), (y0, fy)) = (split(c), split(r));
-        let (xf, yf) = (x0 as f64 + fx, y0 as f64 + fy);
+        let ((x0, fx), (y0, fy)) = (self.col_split[c], self.row_split[r]);
         let mut acc = [0.0f64; 3];
         let mut wsum = 0.0f64;
         for (dy, dx, wt) in [
@@ -207,7 +216,7 @@ impl Coarse {
                 let wt = wt.max(1e-9);
                 wsum += wt;
                 for k in 0..3 {
-                    acc[k] += wt * x[k][node];
+                    acc[k] += wt * x[node][k];
                 }
             }
         }
@@ -215,6 +224,7 @@ impl Coarse {
             let inv = 1.0 / wsum;
             return acc.map(|a| a * inv);
         }
+        let (xf, yf) = (x0 as f64 + fx, y0 as f64 + fy);
         let (cr, cc) = (yf.round() as isize, xf.round() as isize);
         let mut best: Option<(f64, usize)> = None;
         for dy in -UPSAMPLE_SEARCH_RADIUS..=UPSAMPLE_SEARCH_RADIUS {
@@ -227,6 +237,6 @@ impl Coarse {
                 }
             }
         }
-        best.map_or([0.0; 3], |(_, node)| [x[0][node], x[1][node], x[2][node]])
+        best.map_or([0.0; 3], |(_, node)| x[node])
     }
 }

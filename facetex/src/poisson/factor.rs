@@ -99,17 +99,26 @@ impl Factor {
         })
     }
 
-    /// Workspace of one single-column solve.
-    pub(super) fn scratch(&self) -> Result<MemBuffer> {
-        MemBuffer::try_new(self.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq))
-            .map_err(|e| factor_error(self.n, e))
+    /// Workspace of a solve of `columns` right-hand sides at once.
+    pub(super) fn scratch(&self, columns: usize) -> Result<MemBuffer> {
+        MemBuffer::try_new(
+            self.symbolic
+                .solve_in_place_scratch::<f64>(columns.max(1), Par::Seq),
+        )
+        .map_err(|e| factor_error(self.n, e))
     }
 
-    /// Solves `(L + εI) x = b` in place (`x` holds `b` on entry), serially.
+    /// Solves `(L + εI) X = B` in place for the columns of `x` (column-major, `n` rows, `x`
+    /// holds `B` on entry), serially. Several columns in one call read the factor once: the
+    /// triangular solves are bound by reading the factor, not by arithmetic.
+    ///
+    /// `mem` must come from [`Factor::scratch`] with at least as many columns.
     pub(super) fn solve(&self, x: &mut [f64], mem: &mut MemBuffer) {
+        debug_assert!(self.n > 0 && x.len() % self.n == 0);
+        let columns = x.len() / self.n;
         LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(x, self.n, 1),
+            MatMut::from_column_major_slice_mut(x, self.n, columns),
             Par::Seq,
             MemStack::new(mem),
         );

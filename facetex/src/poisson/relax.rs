@@ -12,6 +12,12 @@
 //! restricted to the band of texels within [`BAND_PER_F`]`·f` links of a label change (the
 //! texels outside keep the up-sampled value and act as the boundary), remove them. Jacobi
 //! reads only the previous sweep, so the result does not depend on the order or the threads.
+//!
+//! The band is solved as a small system of its own: its nodes get local indices, the links
+//! to nodes outside it (whose values the sweeps never change) are folded into the right-hand
+//! side once, and the sweeps read and write only the band's compact arrays. The per-node
+//! buffers (distance, local index) are reset only where the last band touched them, so a
+//! frame costs in proportion to its band, not to the texture.
 
 use crate::texel_graph::TexelGraph;
 
@@ -21,50 +27,67 @@ pub(super) const BAND_PER_F: usize = 2;
 /// Jacobi sweeps per unit of coarsening.
 pub(super) const SWEEPS_PER_F: usize = 2;
 
+/// Marks a node outside the band in [`Band::local`].
+const OUTSIDE: u32 = u32::MAX;
+
+/// Band nodes per parallel task (fixed: the values do not depend on it anyway).
+const CHUNK: usize = 4096;
+
 /// Buffers of the relaxation, reused between frames.
 #[derive(Default)]
 pub(super) struct Band {
-    /// Graph distance to the nearest label change, capped (`u8::MAX` = far).
+    /// Graph distance of every node to the nearest label change, capped (`u8::MAX` = far).
     dist: Vec<u8>,
+    /// Local index of every node in the band, [`OUTSIDE`] elsewhere.
+    local: Vec<u32>,
     /// The band's nodes, ascending.
     nodes: Vec<u32>,
-    /// Their right-hand sides.
+    /// Local neighbours inside the band (CSR over the band's nodes).
+    nb_start: Vec<u32>,
+    nb: Vec<u32>,
+    /// Right-hand side plus the sum of the fixed neighbours outside the band.
     rhs: Vec<[f64; 3]>,
-    /// The next sweep's values.
+    /// `1 / (deg + ε)` of every band node.
+    inv: Vec<f64>,
+    /// The band's values, and the next sweep's.
+    x: Vec<[f64; 3]>,
     next: Vec<[f64; 3]>,
 }
 
 impl Band {
-    /// Relaxes `x` (the fine correction of every node, up-sampled from a grid `f` times
-    /// coarser) on the band of [`BAND_PER_F`]`·f` links around the changes of the effective
-    /// `label`, with [`SWEEPS_PER_F`]`·f` sweeps; `node_rhs(i)` is node `i`'s right-hand side
-    /// and `epsilon` the fine system's anchor weight.
+    /// Relaxes the fine correction on the band of [`BAND_PER_F`]`·f` links around the changes
+    /// of the effective `label`, with [`SWEEPS_PER_F`]`·f` sweeps. `seeds` are the nodes with
+    /// a neighbour of another label (ascending), `node_rhs(i)` is node `i`'s right-hand side,
+    /// `upsampled(i)` its correction up-sampled from the grid `f` times coarser (the start of
+    /// the band's nodes and the fixed value of the others), `epsilon` the fine system's anchor
+    /// weight. The result is read with [`Band::value`].
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn relax(
         &mut self,
         g: &TexelGraph,
         epsilon: f64,
         f: usize,
-        label: &[u16],
+        seeds: &[u32],
         parallel: bool,
         node_rhs: impl Fn(usize) -> [f64; 3] + Sync,
-        x: &mut [[f64; 3]],
+        upsampled: impl Fn(usize) -> [f64; 3] + Sync,
     ) {
         let n = g.num_nodes();
+        if self.dist.len() != n {
+            self.dist = vec![u8::MAX; n];
+            self.local = vec![OUTSIDE; n];
+        } else {
+            for &i in &self.nodes {
+                self.dist[i as usize] = u8::MAX;
+                self.local[i as usize] = OUTSIDE;
+            }
+        }
         let radius = (BAND_PER_F * f).min(u8::MAX as usize - 1) as u8;
         let sweeps = SWEEPS_PER_F * f;
-        self.dist.clear();
-        self.dist.resize(n, u8::MAX);
         self.nodes.clear();
-        for &[a, b] in &g.links {
-            let (a, b) = (a as usize, b as usize);
-            if label[a] != label[b] {
-                for i in [a, b] {
-                    if self.dist[i] != 0 {
-                        self.dist[i] = 0;
-                        self.nodes.push(i as u32);
-                    }
-                }
-            }
+        for &i in seeds {
+            self.dist[i as usize] = 0;
+            self.nodes.push(i);
         }
         // Breadth-first growth of the band.
         let mut start = 0;
@@ -82,64 +105,117 @@ impl Band {
             start = end;
         }
         self.nodes.sort_unstable();
-        let nodes = &self.nodes;
+        for (k, &i) in self.nodes.iter().enumerate() {
+            self.local[i as usize] = k as u32;
+        }
+        // The band's local graph.
+        let m = self.nodes.len();
+        self.nb_start.clear();
+        self.nb.clear();
+        self.nb_start.push(0);
+        for &i in &self.nodes {
+            for &j in g.neighbours(i as usize) {
+                let lj = self.local[j as usize];
+                if lj != OUTSIDE {
+                    self.nb.push(lj);
+                }
+            }
+            self.nb_start.push(self.nb.len() as u32);
+        }
+        let (nodes, local) = (&self.nodes, &self.local);
         self.rhs.clear();
-        self.rhs.resize(nodes.len(), [0.0; 3]);
-        map_into(parallel, nodes, &mut self.rhs, node_rhs);
-        self.next.clear();
-        self.next.resize(nodes.len(), [0.0; 3]);
-        let rhs = &self.rhs;
-        for _ in 0..sweeps {
-            {
-                let xs = &*x;
-                map_into_indexed(parallel, nodes, &mut self.next, |k, i| {
-                    let nb = g.neighbours(i);
-                    let mut acc = rhs[k];
-                    for &j in nb {
-                        let xj = xs[j as usize];
+        self.rhs.resize(m, [0.0; 3]);
+        self.x.clear();
+        self.x.resize(m, [0.0; 3]);
+        for_each_chunk(parallel, &mut self.rhs, &mut self.x, |k0, rhs, x| {
+            for (o, (r, xk)) in rhs.iter_mut().zip(x.iter_mut()).enumerate() {
+                let i = nodes[k0 + o] as usize;
+                let mut acc = node_rhs(i);
+                for &j in g.neighbours(i) {
+                    if local[j as usize] == OUTSIDE {
+                        let v = upsampled(j as usize);
                         for c in 0..3 {
-                            acc[c] += xj[c];
+                            acc[c] += v[c];
                         }
                     }
-                    let inv = 1.0 / (nb.len() as f64 + epsilon);
-                    acc.map(|a| a * inv)
-                });
+                }
+                *r = acc;
+                *xk = upsampled(i);
             }
-            for (&i, v) in nodes.iter().zip(&self.next) {
-                x[i as usize] = *v;
-            }
+        });
+        self.inv.clear();
+        self.inv.extend(
+            nodes
+                .iter()
+                .map(|&i| 1.0 / (g.neighbours(i as usize).len() as f64 + epsilon)),
+        );
+        self.next.clear();
+        self.next.resize(m, [0.0; 3]);
+        let (nb_start, nb, rhs, inv) = (&self.nb_start, &self.nb, &self.rhs, &self.inv);
+        for _ in 0..sweeps {
+            let xs = &self.x;
+            for_each_chunk(
+                parallel,
+                &mut self.next,
+                &mut [],
+                |k0, next, _: &mut [()]| {
+                    for (o, v) in next.iter_mut().enumerate() {
+                        let k = k0 + o;
+                        let mut acc = rhs[k];
+                        for &j in &nb[nb_start[k] as usize..nb_start[k + 1] as usize] {
+                            let xj = xs[j as usize];
+                            for c in 0..3 {
+                                acc[c] += xj[c];
+                            }
+                        }
+                        *v = acc.map(|a| a * inv[k]);
+                    }
+                },
+            );
+            std::mem::swap(&mut self.x, &mut self.next);
         }
+    }
+
+    /// The relaxed correction of node `i` if it lies in the last band.
+    #[inline]
+    pub(super) fn value(&self, i: usize) -> Option<[f64; 3]> {
+        let k = *self.local.get(i)?;
+        (k != OUTSIDE).then(|| self.x[k as usize])
     }
 }
 
-/// `out[k] = f(nodes[k])`, in parallel when asked.
-fn map_into(
+/// Runs `f(first, a_chunk, b_chunk)` over fixed chunks of [`CHUNK`] elements of `a` (and the
+/// matching chunks of `b`, which is either as long as `a` or empty), in parallel when asked.
+fn for_each_chunk<A: Send, B: Send>(
     parallel: bool,
-    nodes: &[u32],
-    out: &mut [[f64; 3]],
-    f: impl Fn(usize) -> [f64; 3] + Sync,
+    a: &mut [A],
+    b: &mut [B],
+    f: impl Fn(usize, &mut [A], &mut [B]) + Sync,
 ) {
-    map_into_indexed(parallel, nodes, out, |_, i| f(i));
-}
-
-/// `out[k] = f(k, nodes[k])`, in parallel when asked.
-fn map_into_indexed(
-    parallel: bool,
-    nodes: &[u32],
-    out: &mut [[f64; 3]],
-    f: impl Fn(usize, usize) -> [f64; 3] + Sync,
-) {
+    debug_assert!(b.is_empty() || b.len() == a.len());
     #[cfg(feature = "rayon")]
     if parallel {
         use rayon::prelude::*;
-        out.par_iter_mut()
-            .zip(nodes.par_iter())
-            .enumerate()
-            .for_each(|(k, (o, &i))| *o = f(k, i as usize));
+        if b.is_empty() {
+            a.par_chunks_mut(CHUNK)
+                .enumerate()
+                .for_each(|(c, ac)| f(c * CHUNK, ac, &mut []));
+        } else {
+            a.par_chunks_mut(CHUNK)
+                .zip(b.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(c, (ac, bc))| f(c * CHUNK, ac, bc));
+        }
         return;
     }
     let _ = parallel;
-    for (k, (o, &i)) in out.iter_mut().zip(nodes).enumerate() {
-        *o = f(k, i as usize);
+    if b.is_empty() {
+        for (c, ac) in a.chunks_mut(CHUNK).enumerate() {
+            f(c * CHUNK, ac, &mut []);
+        }
+    } else {
+        for (c, (ac, bc)) in a.chunks_mut(CHUNK).zip(b.chunks_mut(CHUNK)).enumerate() {
+            f(c * CHUNK, ac, bc);
+        }
     }
 }
