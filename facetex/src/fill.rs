@@ -95,11 +95,35 @@ pub fn seen_mask_into(
 }
 
 /// One level of the pyramid: premultiplied-free values and weights.
+#[derive(Debug, Default, Clone)]
 struct Level {
     h: usize,
     w: usize,
     v: Vec<f32>,
     wt: Vec<f32>,
+}
+
+impl Level {
+    /// Resizes to `h × w` texels of `ch` channels, all values and weights 0 (the push
+    /// accumulates into them).
+    fn reset(&mut self, h: usize, w: usize, ch: usize) {
+        (self.h, self.w) = (h, w);
+        self.v.clear();
+        self.v.resize(h * w * ch, 0.0);
+        self.wt.clear();
+        self.wt.resize(h * w, 0.0);
+    }
+}
+
+/// The pyramid of [`smooth_fill_with`], kept between calls so that a frame allocates nothing.
+///
+/// The finest level is never stored: the push reads the image and its mask directly, and the
+/// last pull writes straight into the output, so a frame touches the full-resolution texture
+/// only twice (once read, once written).
+#[derive(Debug, Default, Clone)]
+pub struct FillScratch {
+    /// Levels 1, 2, … (half, quarter, … of the image), down to 1×1.
+    levels: Vec<Level>,
 }
 
 /// Bilinear sample of a level at continuous coordinates (centres at integers), clamped.
@@ -117,6 +141,54 @@ fn sample(l: &Level, ch: usize, x: f32, y: f32, out: &mut [f32]) {
     }
 }
 
+/// The centre of fine texel `i` in the coordinates of the next coarser level.
+#[inline]
+fn coarse_coord(i: usize) -> f32 {
+    (i as f32 + 0.5) / 2.0 - 0.5
+}
+
+/// One push step: the `nh × nw` level `into` from a finer level given by its size, its values
+/// `v` (`ch` per texel) and weights `wt(p)`.
+fn push_into(
+    into: &mut Level,
+    (fh, fw): (usize, usize),
+    ch: usize,
+    v: &[f32],
+    wt: impl Fn(usize) -> f32 + Sync,
+) {
+    let nw = into.w;
+    for_rows(&mut into.v, &mut into.wt, nw, ch, |r, vrow, wrow| {
+        for c in 0..nw {
+            let mut sw = 0.0f32;
+            let q = &mut vrow[c * ch..(c + 1) * ch];
+            for (rr, cc) in [
+                (2 * r, 2 * c),
+                (2 * r, 2 * c + 1),
+                (2 * r + 1, 2 * c),
+                (2 * r + 1, 2 * c + 1),
+            ] {
+                if rr >= fh || cc >= fw {
+                    continue;
+                }
+                let p = rr * fw + cc;
+                let pw = wt(p);
+                if pw > 0.0 {
+                    sw += pw;
+                    for k in 0..ch {
+                        q[k] += pw * v[p * ch + k];
+                    }
+                }
+            }
+            if sw > 0.0 {
+                for x in q.iter_mut() {
+                    *x /= sw;
+                }
+            }
+            wrow[c] = sw.min(1.0);
+        }
+    });
+}
+
 /// Push-pull fill of the texels where `seen` is false (see the module docs) into `out`
 /// (resized if needed). Seen texels are copied unchanged. With no seen texel at all, the
 /// result is zero.
@@ -125,6 +197,19 @@ fn sample(l: &Level, ch: usize, x: f32, y: f32, out: &mut [f32]) {
 /// [`TexError::MaskShape`] when `seen` is not the image's size, [`TexError::InvalidParameter`]
 /// for an empty image.
 pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> Result<()> {
+    smooth_fill_with(image, seen, out, &mut FillScratch::default())
+}
+
+/// [`smooth_fill_into`] with the pyramid kept in `scratch` between calls (the per-frame path).
+///
+/// # Errors
+/// As [`smooth_fill_into`].
+pub fn smooth_fill_with(
+    image: &Image,
+    seen: &Array2<bool>,
+    out: &mut Image,
+    scratch: &mut FillScratch,
+) -> Result<()> {
     let (h, w, ch) = image.dim();
     if h == 0 || w == 0 || ch == 0 {
         return Err(TexError::InvalidParameter {
@@ -139,69 +224,54 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
             found: [seen.dim().0, seen.dim().1],
         });
     }
-    let seen_flat: Vec<bool> = seen.iter().copied().collect();
+    let seen_flat: std::borrow::Cow<'_, [bool]> = match seen.as_slice() {
+        Some(d) => std::borrow::Cow::Borrowed(d),
+        None => std::borrow::Cow::Owned(seen.iter().copied().collect()),
+    };
     let img_flat: std::borrow::Cow<'_, [f32]> = match image.as_slice() {
         Some(d) => std::borrow::Cow::Borrowed(d),
         None => std::borrow::Cow::Owned(image.iter().copied().collect()),
     };
-    let mut levels = vec![Level {
-        h,
-        w,
-        v: img_flat
-            .chunks_exact(ch)
-            .zip(&seen_flat)
-            .flat_map(|(px, &s)| px.iter().map(move |&v| if s { v } else { 0.0 }))
-            .collect(),
-        wt: seen_flat
-            .iter()
-            .map(|&s| if s { 1.0 } else { 0.0 })
-            .collect(),
-    }];
-    // Push.
-    while levels.last().is_some_and(|l| l.h > 1 || l.w > 1) {
-        let Some(f) = levels.last() else { break };
-        let (nh, nw) = (f.h.div_ceil(2), f.w.div_ceil(2));
-        let mut v = vec![0.0f32; nh * nw * ch];
-        let mut wt = vec![0.0f32; nh * nw];
-        for_rows(&mut v, &mut wt, nw, ch, |r, vrow, wrow| {
-            for c in 0..nw {
-                let mut sw = 0.0f32;
-                let q = &mut vrow[c * ch..(c + 1) * ch];
-                for (rr, cc) in [
-                    (2 * r, 2 * c),
-                    (2 * r, 2 * c + 1),
-                    (2 * r + 1, 2 * c),
-                    (2 * r + 1, 2 * c + 1),
-                ] {
-                    if rr >= f.h || cc >= f.w {
-                        continue;
-                    }
-                    let p = rr * f.w + cc;
-                    let pw = f.wt[p];
-                    if pw > 0.0 {
-                        sw += pw;
-                        for k in 0..ch {
-                            q[k] += pw * f.v[p * ch + k];
-                        }
-                    }
-                }
-                if sw > 0.0 {
-                    for x in q.iter_mut() {
-                        *x /= sw;
-                    }
-                }
-                wrow[c] = sw.min(1.0);
-            }
-        });
-        levels.push(Level {
-            h: nh,
-            w: nw,
-            v,
-            wt,
+    if out.dim() != (h, w, ch) || !out.is_standard_layout() {
+        *out = Array3::zeros((h, w, ch));
+    }
+    let Some(dst) = out.as_slice_mut() else {
+        unreachable!("a standard-layout image")
+    };
+    if h == 1 && w == 1 {
+        // The image is its own coarsest level: a seen texel stays, a hole has nothing to pull.
+        let keep = seen_flat[0];
+        for (o, &v) in dst.iter_mut().zip(img_flat.iter()) {
+            *o = if keep { v } else { 0.0 };
+        }
+        return Ok(());
+    }
+    // Push: level 1 from the image (weight 1 where seen, 0 elsewhere), then down to 1×1.
+    let levels = &mut scratch.levels;
+    let mut count = 0;
+    let (mut lh, mut lw) = (h, w);
+    while lh > 1 || lw > 1 {
+        (lh, lw) = (lh.div_ceil(2), lw.div_ceil(2));
+        if levels.len() <= count {
+            levels.push(Level::default());
+        }
+        levels[count].reset(lh, lw, ch);
+        count += 1;
+    }
+    levels.truncate(count);
+    {
+        let seen_flat = &*seen_flat;
+        push_into(&mut levels[0], (h, w), ch, &img_flat, |p| {
+            if seen_flat[p] { 1.0 } else { 0.0 }
         });
     }
+    for k in 1..count {
+        let (finer, coarser) = levels.split_at_mut(k);
+        let f = &finer[k - 1];
+        push_into(&mut coarser[0], (f.h, f.w), ch, &f.v, |p| f.wt[p]);
+    }
     // Pull (every row of a level from the coarser level alone: rows in parallel).
-    for k in (0..levels.len() - 1).rev() {
+    for k in (0..count - 1).rev() {
         let (fine, coarse) = levels.split_at_mut(k + 1);
         let (f, c) = (&mut fine[k], &coarse[0]);
         let fw = f.w;
@@ -212,9 +282,7 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
                 if pw >= 1.0 {
                     continue;
                 }
-                // Centre of fine texel (r, col) in the coarse level's coordinates.
-                let (x, y) = ((col as f32 + 0.5) / 2.0 - 0.5, (r as f32 + 0.5) / 2.0 - 0.5);
-                sample(c, ch, x, y, &mut tmp);
+                sample(c, ch, coarse_coord(col), coarse_coord(r), &mut tmp);
                 for (kk, &t) in tmp.iter().enumerate() {
                     let i = col * ch + kk;
                     vrow[i] = pw * vrow[i] + (1.0 - pw) * t;
@@ -223,31 +291,45 @@ pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> 
             }
         });
     }
-    if out.dim() != (h, w, ch) || !out.is_standard_layout() {
-        *out = Array3::zeros((h, w, ch));
-    }
-    let Some(dst) = out.as_slice_mut() else {
-        unreachable!("a standard-layout image")
-    };
-    for (((o, v), orig), &s) in dst
-        .chunks_exact_mut(ch)
-        .zip(levels[0].v.chunks_exact(ch))
-        .zip(img_flat.chunks_exact(ch))
-        .zip(&seen_flat)
-    {
-        o.copy_from_slice(if s { orig } else { v });
-    }
+    // The finest level: seen texels are the image, holes pull from level 1 (their weight is 0,
+    // so `w v + (1 − w) up` is `up`).
+    let (l1, seen_flat) = (&levels[0], &*seen_flat);
+    for_rows(dst, &mut [], w, ch, |r, orow, _| {
+        for col in 0..w {
+            let t = r * w + col;
+            let o = &mut orow[col * ch..(col + 1) * ch];
+            if seen_flat[t] {
+                o.copy_from_slice(&img_flat[t * ch..(t + 1) * ch]);
+            } else {
+                sample(l1, ch, coarse_coord(col), coarse_coord(r), o);
+            }
+        }
+    });
     Ok(())
 }
 
 /// Runs `f(row, values, weights)` over the rows of a level (`width` texels of `ch` channels),
 /// in parallel with the `rayon` feature: every row is written by one call from inputs it does
-/// not write, so the result does not depend on the threads.
+/// not write, so the result does not depend on the threads. `wt` may be empty (no weights).
 fn for_rows<F>(v: &mut [f32], wt: &mut [f32], width: usize, ch: usize, f: F)
 where
     F: Fn(usize, &mut [f32], &mut [f32]) + Sync + Send,
 {
     let (vl, wl) = ((width * ch).max(1), width.max(1));
+    if wt.is_empty() {
+        #[cfg(feature = "rayon")]
+        {
+            use rayon::prelude::*;
+            v.par_chunks_mut(vl)
+                .enumerate()
+                .for_each(|(r, a)| f(r, a, &mut []));
+        }
+        #[cfg(not(feature = "rayon"))]
+        for (r, a) in v.chunks_mut(vl).enumerate() {
+            f(r, a, &mut []);
+        }
+        return;
+    }
     #[cfg(feature = "rayon")]
     {
         use rayon::prelude::*;
@@ -327,6 +409,62 @@ mod tests {
             .expect("pool")
             .install(|| smooth_fill(&img, &seen).expect("fill"));
         assert_eq!(many, one);
+    }
+
+    /// The textbook push-pull (every level stored, the finest included), for comparison.
+    fn reference_fill(image: &Image, seen: &Array2<bool>) -> Image {
+        let (h, w, ch) = image.dim();
+        let mut levels = vec![Level {
+            h,
+            w,
+            v: image
+                .indexed_iter()
+                .map(|((r, c, _), &v)| if seen[[r, c]] { v } else { 0.0 })
+                .collect(),
+            wt: seen.iter().map(|&s| if s { 1.0 } else { 0.0 }).collect(),
+        }];
+        while levels.last().is_some_and(|l| l.h > 1 || l.w > 1) {
+            let f = levels.last().expect("a level");
+            let mut next = Level::default();
+            next.reset(f.h.div_ceil(2), f.w.div_ceil(2), ch);
+            push_into(&mut next, (f.h, f.w), ch, &f.v, |p| f.wt[p]);
+            levels.push(next);
+        }
+        for k in (0..levels.len() - 1).rev() {
+            let (fine, coarse) = levels.split_at_mut(k + 1);
+            let (f, c) = (&mut fine[k], &coarse[0]);
+            let mut tmp = vec![0.0f32; ch];
+            for r in 0..f.h {
+                for col in 0..f.w {
+                    let pw = f.wt[r * f.w + col];
+                    if pw >= 1.0 {
+                        continue;
+                    }
+                    sample(c, ch, coarse_coord(col), coarse_coord(r), &mut tmp);
+                    for (kk, &t) in tmp.iter().enumerate() {
+                        let i = (r * f.w + col) * ch + kk;
+                        f.v[i] = pw * f.v[i] + (1.0 - pw) * t;
+                    }
+                }
+            }
+        }
+        Array3::from_shape_vec((h, w, ch), levels.swap_remove(0).v).expect("shape")
+    }
+
+    /// The pyramid kept between calls (of different sizes) and the finest level never stored
+    /// give the same bits as the textbook push-pull.
+    #[test]
+    fn a_reused_pyramid_matches_the_textbook_push_pull() {
+        let mut scratch = FillScratch::default();
+        let mut out = Array3::zeros((1, 1, 3));
+        for (h, w) in [(77, 130), (16, 16), (33, 9), (1, 5)] {
+            let img = Array3::from_shape_fn((h, w, 3), |(r, c, k)| {
+                ((r * 5 + c * 7 + k * 3) % 23) as f32 / 23.0
+            });
+            let seen = Array2::from_shape_fn((h, w), |(r, c)| (r * 3 + c) % 7 > 2);
+            smooth_fill_with(&img, &seen, &mut out, &mut scratch).expect("fill");
+            assert_eq!(out, reference_fill(&img, &seen), "{h}×{w}");
+        }
     }
 
     #[test]

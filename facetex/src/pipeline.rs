@@ -29,7 +29,7 @@ use facecore::{Image, Pose, Rig, TexelMap, TriMesh};
 use crate::colour::{ColourMapper, ColourMatch, sample_stride};
 use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 use crate::error::{Result, TexError};
-use crate::fill::{seen_mask_into, smooth_fill_into};
+use crate::fill::{FillScratch, seen_mask_into, smooth_fill_with};
 use crate::mosaic::{
     CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_needed_into,
     texel_labels_into, valid_masks_into,
@@ -165,6 +165,9 @@ pub struct TextureBuilder {
     seen: Array2<bool>,
     mosaic: Image,
     fill: Image,
+    fill_scratch: FillScratch,
+    /// The texel pairs across label changes of this frame (for the seam jumps).
+    seam_pairs: SeamPairs,
     out: Image,
 }
 
@@ -210,6 +213,8 @@ impl TextureBuilder {
             seen: Array2::from_elem((texture_size, texture_size), false),
             mosaic: z(),
             fill: z(),
+            fill_scratch: FillScratch::default(),
+            seam_pairs: SeamPairs::default(),
             out: z(),
         })
     }
@@ -376,8 +381,10 @@ impl TextureBuilder {
         rep.sampling_s = t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
-        mosaic_from_layers_into(&self.layers, &self.texel_labels, &mut self.mosaic)?;
-        rep.seam_jump_raw = seam_jump(&self.mosaic, &self.texel_labels);
+        // The seam jumps visit only the texel pairs across label changes (the labels are the
+        // same for the raw, matched and final textures), read from the layers themselves.
+        self.seam_pairs.rebuild(&self.texel_labels, h, w);
+        rep.seam_jump_raw = layers_jump(&self.seam_pairs, &self.layers, &self.texel_labels)?;
         let layers: &[Image] = if self.cfg.colour_match {
             if estimate {
                 let cm = ColourMatch::estimate(&self.layers, &self.valid)?;
@@ -397,10 +404,12 @@ impl TextureBuilder {
         rep.colour_s = t1.elapsed().as_secs_f64();
 
         let t2 = Instant::now();
-        if self.cfg.colour_match {
+        rep.seam_jump_before = layers_jump(&self.seam_pairs, layers, &self.texel_labels)?;
+        // The mosaic is read only by the fill (its seen texels) and without the Poisson step.
+        let need_mosaic = self.still.is_none() || self.poisson.is_none();
+        if need_mosaic {
             mosaic_from_layers_into(layers, &self.texel_labels, &mut self.mosaic)?;
         }
-        rep.seam_jump_before = seam_jump(&self.mosaic, &self.texel_labels);
         seen_mask_into(&self.valid, &self.texel_labels, &mut self.seen)?;
         let seen = &self.seen;
         rep.hole_texels = self
@@ -412,7 +421,9 @@ impl TextureBuilder {
             .count();
         match &self.still {
             Some(still) => self.fill.assign(still),
-            None if rep.hole_texels > 0 => smooth_fill_into(&self.mosaic, seen, &mut self.fill)?,
+            None if rep.hole_texels > 0 => {
+                smooth_fill_with(&self.mosaic, seen, &mut self.fill, &mut self.fill_scratch)?
+            }
             None => self.fill.assign(&self.mosaic),
         }
         match &self.poisson {
@@ -438,7 +449,12 @@ impl TextureBuilder {
                 }
             }
         }
-        rep.seam_jump_after = seam_jump(&self.out, &self.texel_labels);
+        rep.seam_jump_after = match self.out.as_slice() {
+            Some(px) => self
+                .seam_pairs
+                .jump(CHANNELS, |i| &px[i * CHANNELS..(i + 1) * CHANNELS]),
+            None => seam_jump(&self.out, &self.texel_labels),
+        };
         rep.blend_s = t2.elapsed().as_secs_f64();
         Ok(rep)
     }
@@ -593,6 +609,120 @@ fn apply_needed_into(
         }
     }
     Ok(())
+}
+
+/// The 4-neighbour texel pairs (right, down) whose labels differ, both labelled: the links
+/// [`seam_jump`] measures, listed once per frame so that the three jumps of a frame (raw,
+/// matched, final) visit only them instead of the whole texture. Grouped by the row of their
+/// first texel and summed row by row in [`SeamPairs::jump`], exactly as [`seam_jump`] does, so
+/// both give the same bits.
+#[derive(Debug, Default)]
+struct SeamPairs {
+    /// `[i, j]` texel indices, rows in order, within a row by column then right before down.
+    pairs: Vec<[u32; 2]>,
+    /// End of every row's pairs in `pairs`.
+    row_end: Vec<u32>,
+}
+
+/// Rows per task when listing [`SeamPairs`] (fixed: the list does not depend on it).
+const PAIR_ROWS: usize = 16;
+
+impl SeamPairs {
+    /// Lists the pairs of `labels` (`h × w`, row-major).
+    fn rebuild(&mut self, labels: &[u16], h: usize, w: usize) {
+        self.pairs.clear();
+        self.row_end.clear();
+        if labels.len() != h * w {
+            return;
+        }
+        let rows = |r0: usize| {
+            let (mut pairs, mut ends) = (Vec::new(), Vec::new());
+            for r in r0..(r0 + PAIR_ROWS).min(h) {
+                for c in 0..w {
+                    let i = r * w + c;
+                    let a = labels[i];
+                    if a == NO_LABEL {
+                        continue;
+                    }
+                    let mut add = |j: usize| {
+                        let b = labels[j];
+                        if b != NO_LABEL && b != a {
+                            pairs.push([i as u32, j as u32]);
+                        }
+                    };
+                    if c + 1 < w {
+                        add(i + 1);
+                    }
+                    if r + 1 < h {
+                        add(i + w);
+                    }
+                }
+                ends.push(pairs.len());
+            }
+            (pairs, ends)
+        };
+        let starts: Vec<usize> = (0..h).step_by(PAIR_ROWS).collect();
+        #[cfg(feature = "rayon")]
+        let parts: Vec<(Vec<[u32; 2]>, Vec<usize>)> = {
+            use rayon::prelude::*;
+            starts.par_iter().map(|&r| rows(r)).collect()
+        };
+        #[cfg(not(feature = "rayon"))]
+        let parts: Vec<(Vec<[u32; 2]>, Vec<usize>)> = starts.iter().map(|&r| rows(r)).collect();
+        for (pairs, ends) in parts {
+            let base = self.pairs.len();
+            self.pairs.extend_from_slice(&pairs);
+            self.row_end.extend(ends.iter().map(|&e| (base + e) as u32));
+        }
+    }
+
+    /// Mean `(1/ch) Σ_k |a_k − b_k|` over the pairs, with `at(i)` the `ch` channels of texel
+    /// `i` (0 without pairs).
+    fn jump<'a>(&self, ch: usize, at: impl Fn(usize) -> &'a [f32]) -> f64 {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        let mut start = 0usize;
+        for &end in &self.row_end {
+            let mut rs = 0.0f64;
+            for &[i, j] in &self.pairs[start..end as usize] {
+                let (a, b) = (at(i as usize), at(j as usize));
+                let d: f32 = (0..ch).map(|k| (a[k] - b[k]).abs()).sum();
+                rs += f64::from(d) / ch as f64;
+            }
+            n += end as usize - start;
+            sum += rs;
+            start = end as usize;
+        }
+        if n == 0 { 0.0 } else { sum / n as f64 }
+    }
+}
+
+/// [`seam_jump`] of the mosaic of `layers` under `labels` (texel `i` from `layers[labels[i]]`)
+/// over `pairs`, without building the mosaic.
+fn layers_jump(pairs: &SeamPairs, layers: &[Image], labels: &[u16]) -> Result<f64> {
+    let px: Vec<&[f32]> = layers
+        .iter()
+        .map(|l| {
+            l.as_slice().ok_or_else(|| TexError::InvalidParameter {
+                name: "layers",
+                message: "a layer is not in standard (row-major) layout".into(),
+            })
+        })
+        .collect::<Result<_>>()?;
+    if let Some(&[i, _]) = pairs.pairs.iter().find(|&&[i, j]| {
+        [i, j].iter().any(|&t| {
+            px.get(labels[t as usize] as usize)
+                .is_none_or(|l| l.len() < CHANNELS * (t as usize + 1))
+        })
+    }) {
+        return Err(TexError::InvalidParameter {
+            name: "layers",
+            message: format!("texel {i}'s label names no layer of the texture's size"),
+        });
+    }
+    Ok(pairs.jump(CHANNELS, |t| {
+        let d = px[labels[t] as usize];
+        &d[t * CHANNELS..(t + 1) * CHANNELS]
+    }))
 }
 
 /// Mean colour difference `⅓ Σ_k |a_k − b_k|` between 4-neighbour texels of `img` whose
