@@ -220,8 +220,8 @@ struct Scratch {
     coarse_label: Vec<u16>,
     /// The three channels' right-hand sides, then solutions, column-major.
     rhs: Vec<f64>,
-    /// The coarse solution, interleaved per node (the up-sampling reads all three at once).
-    coarse_x: Vec<[f64; 3]>,
+    /// The coarse labels and solution laid out for the up-sampling.
+    lookup: coarse::Lookup,
     mem: MemBuffer,
     /// Nodes with a neighbour of another effective label, ascending.
     seeds: Vec<u32>,
@@ -606,7 +606,7 @@ impl SeamPoisson {
                 label: vec![NO_CAMERA; n],
                 coarse_label: vec![PASSIVE; nc],
                 rhs: vec![0.0; 3 * nu],
-                coarse_x: vec![[0.0; 3]; nc],
+                lookup: coarse::Lookup::default(),
                 mem: self.factor.scratch(3)?,
                 seeds: Vec::new(),
                 changes: Vec::new(),
@@ -634,15 +634,13 @@ impl SeamPoisson {
         }
         self.factor.solve(&mut s.rhs, &mut s.mem);
         if let Some(co) = &self.coarse {
-            for (i, x) in s.coarse_x.iter_mut().enumerate() {
-                *x = [s.rhs[i], s.rhs[nu + i], s.rhs[2 * nu + i]];
-            }
+            s.lookup.update(co, &s.coarse_label, &s.rhs);
             // Relax the fine system near the label changes, starting from (and bounded by)
             // the correction up-sampled within labels.
-            let (label, coarse_label, xs) = (&s.label, &s.coarse_label, &s.coarse_x);
+            let (label, lk) = (&s.label, &s.lookup);
             let upsampled = |j: usize| {
                 let t = g.texel_of[j] as usize;
-                co.correction(t / w, t % w, g.chart_of[j], label[j], coarse_label, xs)
+                co.correction(t / w, t % w, g.chart_of[j], label[j], lk)
             };
             s.band.relax(
                 g,
@@ -662,8 +660,7 @@ impl SeamPoisson {
         let Some(dst) = out.as_slice_mut() else {
             unreachable!("a standard-layout image")
         };
-        let (label, coarse_label, xs, x, band) =
-            (&s.label, &s.coarse_label, &s.coarse_x, &s.rhs, &s.band);
+        let (label, lk, x, band) = (&s.label, &s.lookup, &s.rhs, &s.band);
         for_each_row(parallel, dst, 3 * w, |r, row| {
             for (c, o) in row.chunks_exact_mut(3).enumerate() {
                 let t = r * w + c;
@@ -675,9 +672,9 @@ impl SeamPoisson {
                 let i = node as usize;
                 let corr = match &self.coarse {
                     None => [x[i], x[nu + i], x[2 * nu + i]],
-                    Some(co) => band.value(i).unwrap_or_else(|| {
-                        co.correction(r, c, g.chart_of[i], label[i], coarse_label, xs)
-                    }),
+                    Some(co) => band
+                        .value(i)
+                        .unwrap_or_else(|| co.correction(r, c, g.chart_of[i], label[i], lk)),
                 };
                 let a = anchor_of(&src, label[i], t);
                 for k in 0..3 {
@@ -685,7 +682,8 @@ impl SeamPoisson {
                 }
             }
         });
-        Ok(self.report(&s.label, &src, &s.changes, dst, holes))
+        let rr = self.report(&s.label, &src, &s.changes, dst, holes);
+        Ok(rr)
     }
 
     /// The right-hand side `Σ_{q~p} r_pq` of the exact system.

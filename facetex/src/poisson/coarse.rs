@@ -179,7 +179,7 @@ impl Coarse {
     /// The up-sampled correction at fine texel `(r, c)` of chart `chart` and effective label
     /// `l`: bilinear over the coarse texels of the same chart and label (weights
     /// renormalised), else the nearest such texel within [`UPSAMPLE_SEARCH_RADIUS`], else 0.
-    /// `x` is the coarse correction of every coarse node.
+    /// `lk` holds this frame's coarse labels and correction ([`Lookup::update`]).
     #[inline]
     pub(super) fn correction(
         &self,
@@ -187,36 +187,29 @@ impl Coarse {
         c: usize,
         chart: u32,
         l: u16,
-        coarse_label: &[u16],
-        x: &[[f64; 3]],
+        lk: &Lookup,
     ) -> [f64; 3] {
-        let cg = &self.graph;
-        let (cw, chh) = (cg.width as isize, cg.height as isize);
-        let ok = |cr: isize, cc: isize| -> Option<usize> {
-            if cr < 0 || cc < 0 || cr >= chh || cc >= cw {
-                return None;
-            }
-            let node = cg.node_of[(cr * cw + cc) as usize];
-            (node != NOT_IN_GRAPH
-                && coarse_label[node as usize] == l
-                && cg.chart_of[node as usize] == chart)
-                .then_some(node as usize)
-        };
+        let key = Lookup::key(chart, l);
+        let pw = lk.pw as isize;
+        // Padded texel index of coarse texel (cr, cc); the padding covers every offset below.
+        let at = |cr: isize, cc: isize| ((cr + PAD) * pw + cc + PAD) as usize;
         let ((x0, fx), (y0, fy)) = (self.col_split[c], self.row_split[r]);
         let mut acc = [0.0f64; 3];
         let mut wsum = 0.0f64;
-        for (dy, dx, wt) in [
-            (0, 0, (1.0 - fx) * (1.0 - fy)),
-            (0, 1, fx * (1.0 - fy)),
-            (1, 0, (1.0 - fx) * fy),
-            (1, 1, fx * fy),
+        let base = at(y0, x0);
+        for (off, wt) in [
+            (base, (1.0 - fx) * (1.0 - fy)),
+            (base + 1, fx * (1.0 - fy)),
+            (base + lk.pw, (1.0 - fx) * fy),
+            (base + lk.pw + 1, fx * fy),
         ] {
-            if let Some(node) = ok(y0 + dy, x0 + dx) {
+            if lk.key[off] == key {
                 // A floor keeps a texel exactly on a coarse centre well defined.
                 let wt = wt.max(1e-9);
                 wsum += wt;
+                let x = &lk.x[off];
                 for k in 0..3 {
-                    acc[k] += wt * x[node][k];
+                    acc[k] += wt * x[k];
                 }
             }
         }
@@ -229,14 +222,63 @@ impl Coarse {
         let mut best: Option<(f64, usize)> = None;
         for dy in -UPSAMPLE_SEARCH_RADIUS..=UPSAMPLE_SEARCH_RADIUS {
             for dx in -UPSAMPLE_SEARCH_RADIUS..=UPSAMPLE_SEARCH_RADIUS {
-                if let Some(node) = ok(cr + dy, cc + dx) {
+                let off = at(cr + dy, cc + dx);
+                if lk.key[off] == key {
                     let d = ((cr + dy) as f64 - yf).powi(2) + ((cc + dx) as f64 - xf).powi(2);
                     if best.is_none_or(|(bd, _)| d < bd) {
-                        best = Some((d, node));
+                        best = Some((d, off));
                     }
                 }
             }
         }
-        best.map_or([0.0; 3], |(_, node)| x[node])
+        best.map_or([0.0; 3], |(_, off)| lk.x[off])
+    }
+}
+
+/// Padding (in coarse texels) of [`Lookup`]'s grid on every side: the bilinear stencil reaches
+/// one texel before the first coarse centre, the fallback search [`UPSAMPLE_SEARCH_RADIUS`]
+/// around the nearest one.
+const PAD: isize = UPSAMPLE_SEARCH_RADIUS + 1;
+
+/// Marks a padded coarse texel that is not a node in [`Lookup::key`].
+const NO_KEY: u64 = u64::MAX;
+
+/// This frame's coarse labels and correction on the padded coarse texel grid, so that the
+/// up-sampling of every fine texel reads its four coarse neighbours without bounds checks or
+/// node look-ups.
+#[derive(Default)]
+pub(super) struct Lookup {
+    /// Padded width.
+    pw: usize,
+    /// `chart << 16 | label` of every padded coarse texel, [`NO_KEY`] outside the graph.
+    key: Vec<u64>,
+    /// The coarse correction of every padded coarse texel (0 outside the graph).
+    x: Vec<[f64; 3]>,
+}
+
+impl Lookup {
+    #[inline]
+    fn key(chart: u32, label: u16) -> u64 {
+        (u64::from(chart) << 16) | u64::from(label)
+    }
+
+    /// Fills the lookup from the coarse labels and the solution `x` (three columns of
+    /// `graph.num_nodes()` values, column-major).
+    pub(super) fn update(&mut self, co: &Coarse, coarse_label: &[u16], x: &[f64]) {
+        let cg = &co.graph;
+        let p = PAD as usize;
+        let (pw, ph) = (cg.width + 2 * p, cg.height + 2 * p);
+        if self.pw != pw || self.key.len() != pw * ph {
+            self.pw = pw;
+            self.key = vec![NO_KEY; pw * ph];
+            self.x = vec![[0.0; 3]; pw * ph];
+        }
+        let n = cg.num_nodes();
+        for i in 0..n {
+            let t = cg.texel_of[i] as usize;
+            let off = (t / cg.width + p) * pw + t % cg.width + p;
+            self.key[off] = Self::key(cg.chart_of[i], coarse_label[i]);
+            self.x[off] = [x[i], x[n + i], x[2 * n + i]];
+        }
     }
 }
