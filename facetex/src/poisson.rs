@@ -334,6 +334,20 @@ struct JumpSums {
     hole: (f64, f64, usize),
 }
 
+/// `(a(), b())`, side by side when asked (and the `rayon` feature is on).
+fn join<RA: Send, RB: Send>(
+    parallel: bool,
+    a: impl FnOnce() -> RA + Send,
+    b: impl FnOnce() -> RB + Send,
+) -> (RA, RB) {
+    #[cfg(feature = "rayon")]
+    if parallel {
+        return rayon::join(a, b);
+    }
+    let _ = parallel;
+    (a(), b())
+}
+
 /// The nodes with a neighbour of another effective label (`seeds`, ascending) and the links
 /// `[a, b]`, `a < b`, between two labels (`changes`, by `a` then `b`); returns the number of
 /// hole nodes. Chunks of [`NODE_CHUNK`] nodes in parallel when asked, joined in order.
@@ -626,31 +640,43 @@ impl SeamPoisson {
                 NO_CAMERA
             }
         });
-        let holes = label_changes(g, &s.label, parallel, &mut s.seeds, &mut s.changes);
-        // Right-hand side and solve.
-        match &self.coarse {
-            None => self.exact_rhs(&s.label, &src, &mut s.rhs, parallel),
-            Some(co) => co.rhs(g, &s.label, &mut s.coarse_label, &src, &mut s.rhs, parallel),
-        }
-        self.factor.solve(&mut s.rhs, &mut s.mem);
-        if let Some(co) = &self.coarse {
+        // The label changes and the right-hand side need only the labels; the band's set-up
+        // needs only the changes, the coarse solve only the right side: each pair runs side
+        // by side (both halves are deterministic on their own).
+        let coarse = self.coarse.as_ref();
+        let label = &s.label;
+        let (seeds, changes, band) = (&mut s.seeds, &mut s.changes, &mut s.band);
+        let (rhs, coarse_label, mem) = (&mut s.rhs, &mut s.coarse_label, &mut s.mem);
+        let (holes, ()) = join(
+            parallel,
+            || label_changes(g, label, parallel, seeds, changes),
+            || match coarse {
+                None => self.exact_rhs(label, &src, rhs, parallel),
+                Some(co) => co.rhs(g, label, coarse_label, &src, rhs, parallel),
+            },
+        );
+        let seeds = &*seeds;
+        join(
+            parallel,
+            || self.factor.solve(rhs, mem),
+            || {
+                if let Some(co) = coarse {
+                    band.prepare(g, self.epsilon, co.f, seeds, parallel, |i| {
+                        self.node_rhs(i, label, &src)
+                    });
+                }
+            },
+        );
+        if let Some(co) = coarse {
             s.lookup.update(co, &s.coarse_label, &s.rhs);
             // Relax the fine system near the label changes, starting from (and bounded by)
             // the correction up-sampled within labels.
-            let (label, lk) = (&s.label, &s.lookup);
+            let lk = &s.lookup;
             let upsampled = |j: usize| {
                 let t = g.texel_of[j] as usize;
                 co.correction(t / w, t % w, g.chart_of[j], label[j], lk)
             };
-            s.band.relax(
-                g,
-                self.epsilon,
-                co.f,
-                &s.seeds,
-                parallel,
-                |i| self.node_rhs(i, label, &src),
-                upsampled,
-            );
+            s.band.relax(g, co.f, parallel, upsampled);
         }
         // Result: T = F + C (C up-sampled and relaxed when coarse), the fill outside the
         // charts; the up-sampling is done here, texel by texel, rather than into a buffer.

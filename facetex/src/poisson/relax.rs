@@ -55,14 +55,12 @@ pub(super) struct Band {
 }
 
 impl Band {
-    /// Relaxes the fine correction on the band of [`BAND_PER_F`]`·f` links around the changes
-    /// of the effective `label`, with [`SWEEPS_PER_F`]`·f` sweeps. `seeds` are the nodes with
-    /// a neighbour of another label (ascending), `node_rhs(i)` is node `i`'s right-hand side,
-    /// `upsampled(i)` its correction up-sampled from the grid `f` times coarser (the start of
-    /// the band's nodes and the fixed value of the others), `epsilon` the fine system's anchor
-    /// weight. The result is read with [`Band::value`].
-    #[allow(clippy::too_many_arguments)]
-    pub(super) fn relax(
+    /// Prepares the band of [`BAND_PER_F`]`·f` links around the changes of the effective
+    /// labels: `seeds` are the nodes with a neighbour of another label (ascending),
+    /// `node_rhs(i)` is node `i`'s right-hand side and `epsilon` the fine system's anchor
+    /// weight. Nothing here depends on the coarse solution, so it can run beside the solve;
+    /// [`Band::relax`] follows.
+    pub(super) fn prepare(
         &mut self,
         g: &TexelGraph,
         epsilon: f64,
@@ -70,7 +68,6 @@ impl Band {
         seeds: &[u32],
         parallel: bool,
         node_rhs: impl Fn(usize) -> [f64; 3] + Sync,
-        upsampled: impl Fn(usize) -> [f64; 3] + Sync,
     ) {
         let n = g.num_nodes();
         if self.dist.len() != n {
@@ -83,7 +80,6 @@ impl Band {
             }
         }
         let radius = (BAND_PER_F * f).min(u8::MAX as usize - 1) as u8;
-        let sweeps = SWEEPS_PER_F * f;
         self.nodes.clear();
         for &i in seeds {
             self.dist[i as usize] = 0;
@@ -122,25 +118,12 @@ impl Band {
             }
             self.nb_start.push(self.nb.len() as u32);
         }
-        let (nodes, local) = (&self.nodes, &self.local);
+        let nodes = &self.nodes;
         self.rhs.clear();
         self.rhs.resize(m, [0.0; 3]);
-        self.x.clear();
-        self.x.resize(m, [0.0; 3]);
-        for_each_chunk(parallel, &mut self.rhs, &mut self.x, |k0, rhs, x| {
-            for (o, (r, xk)) in rhs.iter_mut().zip(x.iter_mut()).enumerate() {
-                let i = nodes[k0 + o] as usize;
-                let mut acc = node_rhs(i);
-                for &j in g.neighbours(i) {
-                    if local[j as usize] == OUTSIDE {
-                        let v = upsampled(j as usize);
-                        for c in 0..3 {
-                            acc[c] += v[c];
-                        }
-                    }
-                }
-                *r = acc;
-                *xk = upsampled(i);
+        for_each_chunk(parallel, &mut self.rhs, &mut [], |k0, rhs, _: &mut [()]| {
+            for (o, r) in rhs.iter_mut().enumerate() {
+                *r = node_rhs(nodes[k0 + o] as usize);
             }
         });
         self.inv.clear();
@@ -149,6 +132,39 @@ impl Band {
                 .iter()
                 .map(|&i| 1.0 / (g.neighbours(i as usize).len() as f64 + epsilon)),
         );
+    }
+
+    /// Relaxes the fine correction on the band of the last [`Band::prepare`] with
+    /// [`SWEEPS_PER_F`]`·f` Jacobi sweeps; `upsampled(i)` is node `i`'s correction up-sampled
+    /// from the grid `f` times coarser (the start of the band's nodes and the fixed value of
+    /// the others). The result is read with [`Band::value`].
+    pub(super) fn relax(
+        &mut self,
+        g: &TexelGraph,
+        f: usize,
+        parallel: bool,
+        upsampled: impl Fn(usize) -> [f64; 3] + Sync,
+    ) {
+        let sweeps = SWEEPS_PER_F * f;
+        let m = self.nodes.len();
+        let (nodes, local) = (&self.nodes, &self.local);
+        self.x.clear();
+        self.x.resize(m, [0.0; 3]);
+        // The neighbours outside the band never change: fold them into the right side.
+        for_each_chunk(parallel, &mut self.rhs, &mut self.x, |k0, rhs, x| {
+            for (o, (r, xk)) in rhs.iter_mut().zip(x.iter_mut()).enumerate() {
+                let i = nodes[k0 + o] as usize;
+                for &j in g.neighbours(i) {
+                    if local[j as usize] == OUTSIDE {
+                        let v = upsampled(j as usize);
+                        for c in 0..3 {
+                            r[c] += v[c];
+                        }
+                    }
+                }
+                *xk = upsampled(i);
+            }
+        });
         self.next.clear();
         self.next.resize(m, [0.0; 3]);
         let (nb_start, nb, rhs, inv) = (&self.nb_start, &self.nb, &self.rhs, &self.inv);
