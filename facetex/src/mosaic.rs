@@ -576,16 +576,29 @@ pub fn mosaic_from_layers_into(layers: &[Image], labels: &[u16], out: &mut Image
         return Err(layout_error());
     };
     let pixels: Vec<Pixels<'_>> = layers.iter().map(Pixels::new).collect();
-    for (i, (&l, o)) in labels
-        .iter()
-        .zip(dst.chunks_exact_mut(CHANNELS))
-        .enumerate()
-    {
-        if l == NO_LABEL {
-            o.fill(0.0);
-        } else {
-            o.copy_from_slice(&pixels[l as usize].data[i * CHANNELS..(i + 1) * CHANNELS]);
+    // Rows in parallel (each texel is a copy: the same result with any number of threads).
+    let row = |r: usize, out: &mut [f32]| {
+        for (c, o) in out.chunks_exact_mut(CHANNELS).enumerate() {
+            let i = r * w + c;
+            let l = labels[i];
+            if l == NO_LABEL {
+                o.fill(0.0);
+            } else {
+                o.copy_from_slice(&pixels[l as usize].data[i * CHANNELS..(i + 1) * CHANNELS]);
+            }
         }
+    };
+    let row_len = (w * CHANNELS).max(1);
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        dst.par_chunks_mut(row_len)
+            .enumerate()
+            .for_each(|(r, out)| row(r, out));
+    }
+    #[cfg(not(feature = "rayon"))]
+    for (r, out) in dst.chunks_mut(row_len).enumerate() {
+        row(r, out);
     }
     Ok(())
 }

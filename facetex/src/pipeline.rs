@@ -420,7 +420,8 @@ impl TextureBuilder {
             .filter(|&(&t, &s)| t != facecore::NO_TRIANGLE && !s)
             .count();
         match &self.still {
-            Some(still) => self.fill.assign(still),
+            // Read in place below (no per-frame copy).
+            Some(_) => {}
             None if rep.hole_texels > 0 => {
                 smooth_fill_with(&self.mosaic, seen, &mut self.fill, &mut self.fill_scratch)?
             }
@@ -428,22 +429,19 @@ impl TextureBuilder {
         }
         match &self.poisson {
             Some(p) => {
-                let r = p.conceal_into(
-                    layers,
-                    &self.valid,
-                    &self.texel_labels,
-                    &self.fill,
-                    &mut self.out,
-                )?;
+                let fill = self.still.as_ref().unwrap_or(&self.fill);
+                let r =
+                    p.conceal_into(layers, &self.valid, &self.texel_labels, fill, &mut self.out)?;
                 rep.poisson = Some(r);
             }
             None => {
+                let fill = self.still.as_ref().unwrap_or(&self.fill);
                 self.out.assign(&self.mosaic);
                 for (i, s) in seen.iter().enumerate() {
                     if !s {
                         let (r, c) = (i / self.map.width, i % self.map.width);
                         for k in 0..CHANNELS {
-                            self.out[[r, c, k]] = self.fill[[r, c, k]];
+                            self.out[[r, c, k]] = fill[[r, c, k]];
                         }
                     }
                 }
