@@ -6,8 +6,10 @@
 //! its own brightness offset; a hole texture-space disc that no camera sees.
 //!
 //! Groups: `poisson/factorise` (texel graph + symbolic + numeric Cholesky, once per mesh and
-//! size), `poisson/conceal` (the per-frame step after factorisation: right-hand side, three
-//! triangular solve pairs, result), `colour/estimate`, `colour/apply` (one layer), `fill/smooth`.
+//! size), `poisson/conceal` (the per-frame step after factorisation: effective labels, label
+//! changes, right-hand side, one triangular solve pair with the three channels as columns, the
+//! band relaxation near seams, result and report), `colour/estimate`, `colour/apply` (one
+//! layer), `fill/smooth`.
 //! Set `FACETEX_BENCH_FACTORISE_1024=1` to also time the 1024² factorisation.
 use std::hint::black_box;
 
