@@ -63,8 +63,10 @@ fn main() {
                     Ok(reg) => {
                         let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
                         let r = &reg.report;
+                        // A fingerprint of the solution, to see whether a change altered any bit.
+                        let sum: f64 = reg.phi.iter().map(|p| p[0] + 2.0 * p[1]).sum();
                         println!(
-                            "register: {:.1} ms wall, {:.0} ms cpu; EPE {epe:.4}, rms {:.4} -> {:.4}, levels (level, GN, CG, stop) {:?}",
+                            "register: {:.1} ms wall, {:.0} ms cpu; EPE {epe:.6}, Σφ {sum:.12e}, rms {:.4} -> {:.4}, levels (level, GN, CG, stop) {:?}",
                             wall * 1e3,
                             cpu * 1e3,
                             r.rms_before,

@@ -58,6 +58,7 @@ pub mod control_mesh;
 pub mod dissolve;
 pub mod error;
 pub mod filters;
+mod pyramid;
 pub mod registration;
 pub mod speed_map;
 pub mod spread;

@@ -39,13 +39,12 @@
 //! grey levels of `T_last`.
 
 use facecore::Image;
-use facecore::image::{Pyramid, gradients, to_grey};
 use ndarray::{Array2, Array3};
 use sprs::{CsMat, TriMat};
 
 use crate::control_mesh::ControlMesh;
 use crate::error::{BlendError, Result, check_positive};
-use crate::filters::blur_plane;
+use crate::pyramid::{Plane, downsample_mask, grey_pyramid, prepare_grey, with_gradients};
 use crate::warp::{sample_clamped, sample_first_clamped};
 
 /// Configuration of the registration (eq. 21).
@@ -552,29 +551,28 @@ impl Level {
     }
 }
 
-/// Level data for pyramid level `l` (images already grey and normalised).
+/// Level data for pyramid level `l` (planes already grey and normalised).
 fn build_level(
-    last: &Image,
-    first: &Image,
-    mask: &Array2<bool>,
+    last: &Plane,
+    first: &Plane,
+    mask: &[bool],
     level: usize,
     mesh: &ControlMesh,
 ) -> Level {
-    let (h, w, _) = last.dim();
-    let (gx, gy) = gradients(&last.view());
-    let mut src = Vec::with_capacity(3 * w * h);
+    let (w, h) = (last.w, last.h);
+    let src = with_gradients(last);
     let (mut valid, mut g2) = (0usize, 0.0f64);
-    // Grey images: one channel, so the iterators run over texels in row-major order.
-    let m: Vec<bool> = mask.iter().copied().collect();
-    for (((&i, &dx), &dy), &v) in last.iter().zip(gx.iter()).zip(gy.iter()).zip(&m) {
-        src.extend_from_slice(&[i, dx, dy]);
+    for (t, &v) in src.chunks_exact(3).zip(mask) {
         if v {
             valid += 1;
-            g2 += f64::from(dx * dx + dy * dy);
+            g2 += f64::from(t[1] * t[1] + t[2] * t[2]);
         }
     }
-    let tgt: Vec<f32> = first.iter().copied().collect();
-    debug_assert_eq!((src.len(), tgt.len(), m.len()), (3 * w * h, w * h, w * h));
+    let tgt = first.data.clone();
+    debug_assert_eq!(
+        (src.len(), tgt.len(), mask.len()),
+        (3 * w * h, w * h, w * h)
+    );
     let inv_scale = 2f64.powi(level as i32);
     let s = mesh.spacing();
     let cy = mesh.rows() - 1;
@@ -599,74 +597,11 @@ fn build_level(
         inv_scale,
         src,
         tgt,
-        mask: m,
+        mask: mask.to_vec(),
         valid,
         mean_grad2: if valid > 0 { g2 / valid as f64 } else { 0.0 },
         bands,
     }
-}
-
-/// The levels of a one-channel image, finest first, as [`facecore::image::Pyramid::new`]
-/// builds them (Gaussian blur of σ = 1, then the mean of each 2 × 2 block; no level under 16
-/// texels a side), with the slice-based blur of [`crate::filters`]: facecore's indexes an
-/// `Array3` per tap, and was a quarter of a 1024² registration.
-fn grey_pyramid(img: &Image, levels: usize) -> Pyramid {
-    let mut out: Vec<Image> = vec![img.clone()];
-    let mut plane: Array2<f32> = img.index_axis(ndarray::Axis(2), 0).to_owned();
-    while out.len() < levels.max(1) {
-        let (h, w) = plane.dim();
-        if h < 16 || w < 16 {
-            break;
-        }
-        let blurred = blur_plane(&plane, PYRAMID_SIGMA);
-        let (h2, w2) = ((h / 2).max(1), (w / 2).max(1));
-        plane = Array2::from_shape_fn((h2, w2), |(r, c)| {
-            let (r0, r1) = ((2 * r).min(h - 1), (2 * r + 1).min(h - 1));
-            let (c0, c1) = ((2 * c).min(w - 1), (2 * c + 1).min(w - 1));
-            0.25 * (blurred[[r0, c0]] + blurred[[r0, c1]] + blurred[[r1, c0]] + blurred[[r1, c1]])
-        });
-        out.push(plane.clone().insert_axis(ndarray::Axis(2)));
-    }
-    Pyramid { levels: out }
-}
-
-/// σ of the blur before each halving (facecore's pyramid).
-const PYRAMID_SIGMA: f64 = 1.0;
-
-/// Halves a mask: a coarse texel is valid when all of its (up to) 2 × 2 fine texels are.
-fn downsample_mask(mask: &Array2<bool>, h2: usize, w2: usize) -> Array2<bool> {
-    let (h, w) = mask.dim();
-    Array2::from_shape_fn((h2, w2), |(r, c)| {
-        let (r0, r1) = ((2 * r).min(h - 1), (2 * r + 1).min(h - 1));
-        let (c0, c1) = ((2 * c).min(w - 1), (2 * c + 1).min(w - 1));
-        mask[[r0, c0]] && mask[[r0, c1]] && mask[[r1, c0]] && mask[[r1, c1]]
-    })
-}
-
-/// Grey version of an image, with its mean over the valid texels removed when `normalise`;
-/// returns the image and its standard deviation over the valid texels.
-fn prepare_grey(img: &Image, mask: &Array2<bool>, normalise: bool) -> (Image, f64) {
-    let mut g = to_grey(&img.view());
-    let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
-    // One channel: the grey texels and the mask run in the same row-major order.
-    for (&v, &m) in g.iter().zip(mask.iter()) {
-        if m {
-            s += f64::from(v);
-            s2 += f64::from(v) * f64::from(v);
-            n += 1;
-        }
-    }
-    let mean = if n > 0 { s / n as f64 } else { 0.0 };
-    let std = if n > 0 {
-        (s2 / n as f64 - mean * mean).max(0.0).sqrt()
-    } else {
-        0.0
-    };
-    if normalise {
-        let m = mean as f32;
-        g.mapv_inplace(|v| v - m);
-    }
-    (g, std)
 }
 
 /// Validates the inputs of a registration or transition.
@@ -739,12 +674,13 @@ pub fn register(
     let (h, w, _) = from.dim();
     let mesh = ControlMesh::new(w, h, cfg.spacing)?;
     let sys = System::new(&mesh);
-    let (last, std_last) = prepare_grey(from, mask, cfg.normalise_brightness);
-    let (mut first, std_first) = prepare_grey(to, mask, cfg.normalise_brightness);
+    let mask0: Vec<bool> = mask.iter().copied().collect();
+    let (last, std_last) = prepare_grey(from, &mask0, cfg.normalise_brightness);
+    let (mut first, std_first) = prepare_grey(to, &mask0, cfg.normalise_brightness);
     if cfg.normalise_brightness && std_first > 0.0 && std_last > 0.0 {
         // Contrast too: a lighting gain between the clips scales the texture's variations.
         let k = (std_last / std_first) as f32;
-        first.mapv_inplace(|v| v * k);
+        first.data.iter_mut().for_each(|v| *v *= k);
     }
 
     // How many levels: limited by the image size and by a mesh spacing of at least 1 texel.
@@ -753,14 +689,14 @@ pub fn register(
     while levels > 1 && (w.min(h) >> (levels - 1)) < cfg.min_level_size {
         levels -= 1;
     }
-    let pyr_last = grey_pyramid(&last, levels);
-    let pyr_first = grey_pyramid(&first, levels);
-    let levels = pyr_last.levels.len().min(pyr_first.levels.len());
-    let mut masks = vec![mask.clone()];
+    let pyr_last = grey_pyramid(last, levels);
+    let pyr_first = grey_pyramid(first, levels);
+    let levels = pyr_last.len().min(pyr_first.len());
+    let mut masks = vec![mask0];
     for l in 1..levels {
-        let (h2, w2, _) = pyr_last.levels[l].dim();
-        let prev = &masks[l - 1];
-        masks.push(downsample_mask(prev, h2, w2));
+        let (p, c) = (&pyr_last[l - 1], &pyr_last[l]);
+        let halved = downsample_mask(&masks[l - 1], p.w, p.h, c.w, c.h);
+        masks.push(halved);
     }
 
     let nv = mesh.vertex_count();
@@ -782,13 +718,7 @@ pub fn register(
         .collect();
 
     for l in (0..levels).rev() {
-        let lv = build_level(
-            &pyr_last.levels[l],
-            &pyr_first.levels[l],
-            &masks[l],
-            l,
-            &mesh,
-        );
+        let lv = build_level(&pyr_last[l], &pyr_first[l], &masks[l], l, &mesh);
         let scale = 1.0 / lv.inv_scale;
         let s_l = cfg.spacing * scale;
         let mu = cfg.lambda * s_l * s_l * lv.mean_grad2.max(1e-12);
