@@ -40,7 +40,7 @@
 
 use facecore::Image;
 use ndarray::{Array2, Array3};
-use sprs::{CsMat, TriMat};
+use sprs::CsMat;
 
 use crate::control_mesh::ControlMesh;
 use crate::error::{BlendError, Result, check_positive};
@@ -261,14 +261,24 @@ const SYM: [[usize; 6]; 6] = sym_table();
 const ACC: usize = 27;
 
 /// The normal-equation system with a pattern fixed once per registration.
+///
+/// Stored as 2 × 2 blocks, one per coupled vertex pair `(u, v)` (x and y of both vertices), in
+/// block rows by vertex: the value of scalar entry `(2u + a, 2v + b)` sits at `4k + 2a + b`
+/// for block `k`. A block row visits its columns in increasing order, so the products of
+/// [`System::matvec`] are summed in the order of the scalar CSR rows, half the index loads.
 struct System {
+    /// Unknowns, `2 · vertices`.
     n: usize,
-    indptr: Vec<usize>,
-    indices: Vec<usize>,
-    /// `LᵀL ⊗ I₂` values on the pattern.
+    /// Per vertex, the range of its blocks (`vertices + 1` entries).
+    bptr: Vec<usize>,
+    /// Column vertex of each block.
+    bcol: Vec<u32>,
+    /// `LᵀL ⊗ I₂` values, 4 per block.
     reg: Vec<f64>,
-    /// Data positions of every triangle's 6 × 6 block.
+    /// Value positions of the 6 × 6 block of every triangle.
     tri_pos: Vec<[u32; 36]>,
+    /// Value position of each unknown's diagonal entry.
+    diag_pos: Vec<usize>,
     /// `L`, vertex-sized, for the regulariser's energy.
     lap: CsMat<f64>,
 }
@@ -277,46 +287,49 @@ impl System {
     fn new(mesh: &ControlMesh) -> Self {
         let nv = mesh.vertex_count();
         let lap = mesh.laplacian();
-        let ll = &lap * &lap;
-        // Pattern: LᵀL (L is symmetric) plus every vertex pair of a triangle (a subset, added
-        // explicitly so the pattern never depends on cancellations).
-        let mut tri = TriMat::new((nv, nv));
-        for (u, row) in ll.outer_iterator().enumerate() {
-            for (v, &a) in row.iter() {
-                tri.add_triplet(u, v, a);
-            }
-        }
-        for t in 0..mesh.triangle_count() {
-            let vs = mesh.triangle(t);
-            for &a in &vs {
-                for &b in &vs {
-                    tri.add_triplet(a, b, 0.0);
+        // Pattern and values of LᵀL = L² (L is symmetric), row by row from L's rows: row u
+        // collects L_wu · L_wv over w ∈ {u} ∪ N(u), v ∈ {w} ∪ N(w). The entries are small
+        // integers, so the sums are exact in any order. Every vertex pair of a triangle is a
+        // neighbour pair, hence in the pattern (kept even where the value cancels to 0).
+        let (lp, li, lv) = (lap.indptr(), lap.indices(), lap.data());
+        let lrow = |w: usize| {
+            let r = lp.outer_inds_sz(w);
+            li[r.clone()].iter().copied().zip(lv[r].iter().copied())
+        };
+        let mut bptr = Vec::with_capacity(nv + 1);
+        let mut bcol = Vec::with_capacity(19 * nv);
+        let mut reg = Vec::with_capacity(4 * 19 * nv);
+        bptr.push(0);
+        let mut row: Vec<(usize, f64)> = Vec::with_capacity(32);
+        for u in 0..nv {
+            row.clear();
+            for (w, luw) in lrow(u) {
+                for (v, lwv) in lrow(w) {
+                    row.push((v, luw * lwv));
                 }
             }
-        }
-        let pat: CsMat<f64> = tri.to_csr();
-        let n = 2 * nv;
-        let mut indptr = Vec::with_capacity(n + 1);
-        let mut indices = Vec::with_capacity(4 * pat.nnz());
-        let mut reg = Vec::with_capacity(4 * pat.nnz());
-        indptr.push(0);
-        for (u, row) in pat.outer_iterator().enumerate() {
-            for a in 0..2 {
-                for (v, &val) in row.iter() {
-                    for b in 0..2 {
-                        indices.push(2 * v + b);
-                        reg.push(if a == b { val } else { 0.0 });
-                    }
+            row.sort_unstable_by_key(|e| e.0);
+            let mut k = 0;
+            while k < row.len() {
+                let v = row[k].0;
+                let mut val = 0.0;
+                while k < row.len() && row[k].0 == v {
+                    val += row[k].1;
+                    k += 1;
                 }
-                indptr.push(indices.len());
+                bcol.push(v as u32);
+                reg.extend_from_slice(&[val, 0.0, 0.0, val]);
             }
-            debug_assert_eq!(indptr.len(), 2 * u + 3);
+            bptr.push(bcol.len());
         }
-        let find = |row: usize, col: usize| -> u32 {
-            let s = &indices[indptr[row]..indptr[row + 1]];
-            let k = s.binary_search(&col).unwrap_or(0);
-            debug_assert!(s.get(k) == Some(&col), "triangle pair in the pattern");
-            (indptr[row] + k) as u32
+        let find = |u: usize, v: usize| -> usize {
+            let s = &bcol[bptr[u]..bptr[u + 1]];
+            let k = s.binary_search(&(v as u32)).unwrap_or(0);
+            debug_assert!(
+                s.get(k) == Some(&(v as u32)),
+                "triangle pair in the pattern"
+            );
+            bptr[u] + k
         };
         let tri_pos = (0..mesh.triangle_count())
             .map(|t| {
@@ -324,40 +337,43 @@ impl System {
                 let mut pos = [0u32; 36];
                 for p in 0..6 {
                     for q in 0..6 {
-                        pos[p * 6 + q] = find(2 * vs[p / 2] + p % 2, 2 * vs[q / 2] + q % 2);
+                        let k = find(vs[p / 2], vs[q / 2]);
+                        pos[p * 6 + q] = (4 * k + 2 * (p % 2) + q % 2) as u32;
                     }
                 }
                 pos
             })
             .collect();
+        let diag_pos = (0..2 * nv)
+            .map(|i| 4 * find(i / 2, i / 2) + 3 * (i % 2))
+            .collect();
         System {
-            n,
-            indptr,
-            indices,
+            n: 2 * nv,
+            bptr,
+            bcol,
             reg,
             tri_pos,
+            diag_pos,
             lap,
         }
     }
 
+    /// `y = A x` for the block values `data`. Serial: 80 k blocks at 1024² take a fraction of
+    /// a millisecond, less than waking a second thread on a loaded machine.
     fn matvec(&self, data: &[f64], x: &[f64], y: &mut [f64]) {
-        let row = |i: usize| -> f64 {
-            let mut s = 0.0;
-            for k in self.indptr[i]..self.indptr[i + 1] {
-                s += data[k] * x[self.indices[k]];
+        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
+            let (mut s0, mut s1) = (0.0, 0.0);
+            for k in self.bptr[u]..self.bptr[u + 1] {
+                let v = self.bcol[k] as usize;
+                let (x0, x1) = (x[2 * v], x[2 * v + 1]);
+                let b = &data[4 * k..4 * k + 4];
+                s0 += b[0] * x0;
+                s0 += b[1] * x1;
+                s1 += b[2] * x0;
+                s1 += b[3] * x1;
             }
-            s
-        };
-        #[cfg(feature = "rayon")]
-        {
-            use rayon::prelude::*;
-            y.par_iter_mut()
-                .enumerate()
-                .for_each(|(i, yi)| *yi = row(i));
-        }
-        #[cfg(not(feature = "rayon"))]
-        for (i, yi) in y.iter_mut().enumerate() {
-            *yi = row(i);
+            yu[0] = s0;
+            yu[1] = s1;
         }
     }
 
@@ -378,14 +394,11 @@ impl System {
     /// Preconditioned conjugate gradients on `data · x = b` from `x = 0`; returns iterations.
     fn solve(&self, data: &[f64], b: &[f64], x: &mut [f64], tol: f64, max_it: usize) -> usize {
         let n = self.n;
-        let mut diag = vec![1.0; n];
-        for (i, d) in diag.iter_mut().enumerate() {
-            for k in self.indptr[i]..self.indptr[i + 1] {
-                if self.indices[k] == i && data[k] > 0.0 {
-                    *d = 1.0 / data[k];
-                }
-            }
-        }
+        let diag: Vec<f64> = self
+            .diag_pos
+            .iter()
+            .map(|&k| if data[k] > 0.0 { 1.0 / data[k] } else { 1.0 })
+            .collect();
         x.iter_mut().for_each(|v| *v = 0.0);
         let mut r = b.to_vec();
         let bnorm = dot(b, b).sqrt();
@@ -709,13 +722,7 @@ pub fn register(
     let mut rhs = vec![0.0f64; sys.n];
     let mut delta = vec![0.0f64; sys.n];
     let mut kphi = vec![0.0f64; sys.n];
-    let diag_pos: Vec<usize> = (0..sys.n)
-        .map(|i| {
-            (sys.indptr[i]..sys.indptr[i + 1])
-                .find(|&k| sys.indices[k] == i)
-                .unwrap_or(sys.indptr[i])
-        })
-        .collect();
+    let diag_pos = &sys.diag_pos;
 
     for l in (0..levels).rev() {
         let lv = build_level(&pyr_last[l], &pyr_first[l], &masks[l], l, &mesh);
