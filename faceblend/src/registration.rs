@@ -236,6 +236,8 @@ struct Level {
     mean_grad2: f64,
     /// Contiguous texel-row ranges that fall into one control-cell row each.
     bands: Vec<(usize, usize, usize)>,
+    /// Per texel column, its mesh coordinate `u` (full-resolution texels / spacing).
+    col_units: Vec<f64>,
 }
 
 /// Packed upper-triangle index of `(p, q)` in a symmetric 6 × 6 (row-major, `p ≤ q`).
@@ -471,8 +473,7 @@ impl Level {
                     if !self.mask[idx] {
                         continue;
                     }
-                    let uu = ((x as f64 + 0.5) * self.inv_scale - 0.5) / s;
-                    let loc = mesh.locate_units(uu, vu);
+                    let loc = mesh.locate_units(self.col_units[x], vu);
                     let mut d = [0.0f64; 2];
                     for k in 0..3 {
                         d[0] += loc.weights[k] * phi_l[loc.vertices[k]][0];
@@ -483,7 +484,11 @@ impl Level {
                     if !(px >= 0.0 && py >= 0.0 && px <= (w - 1) as f64 && py <= (h - 1) as f64) {
                         continue;
                     }
-                    let (rx, ry) = (px.round() as usize, py.round() as usize);
+                    // Nearest texel: `round` of a non-negative value (a library call on the
+                    // baseline x86-64 target; adding ½ and truncating differs only within an
+                    // ulp of a half-integer).
+                    let (rx, ry) = ((px + 0.5) as usize, (py + 0.5) as usize);
+                    let (rx, ry) = (rx.min(w - 1), ry.min(h - 1));
                     if !self.mask[ry * w + rx] {
                         continue;
                     }
@@ -614,6 +619,9 @@ fn build_level(
         valid,
         mean_grad2: if valid > 0 { g2 / valid as f64 } else { 0.0 },
         bands,
+        col_units: (0..w)
+            .map(|x| ((x as f64 + 0.5) * inv_scale - 0.5) / s)
+            .collect(),
     }
 }
 
