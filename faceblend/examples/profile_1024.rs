@@ -32,7 +32,11 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let what = args.get(1).map_or("reg", String::as_str);
     let reps: usize = args.get(2).and_then(|v| v.parse().ok()).unwrap_or(5);
-    let n = 1024;
+    // FB_N overrides the size (smaller pairs for instruction counts under callgrind).
+    let n = std::env::var("FB_N")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1024);
     let pair = warped_pair(n, 5.0, 3, 1);
     match what {
         "reg" => {
@@ -104,6 +108,15 @@ fn main() {
                 }
             }
             let frames = (reps * steps.len()) as f64;
+            // A fingerprint of the last frames, to see whether a change altered any bit.
+            let mut fp = 0u64;
+            for s in &steps[25..35] {
+                let _ = blender.blend_into(&pair.last, &pair.first, s, &mut out);
+                fp = out.iter().fold(fp, |h, v| {
+                    (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01B3)
+                });
+            }
+            println!("blend fingerprint {fp:016x}");
             println!(
                 "blend: {:.2} ms wall, {:.2} ms cpu per frame ({frames} frames)",
                 t.elapsed().as_secs_f64() * 1e3 / frames,

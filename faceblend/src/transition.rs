@@ -35,7 +35,8 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::warp::{
-    Cell, Sampler, check_field, contiguous, for_rows, inverse_field, sample_clamped, warp,
+    Cell, SAMPLER_MAX_SIDE, Sampler, check_field, contiguous, for_rows, inverse_field,
+    sample_clamped, warp,
 };
 
 /// Configuration of a transition.
@@ -315,6 +316,8 @@ impl TransitionBlender {
             q,
             schedule,
         };
+        // Textures of 2²² texels a side or more take the general path (the samplers' limit).
+        let ch = if w.max(h) < SAMPLER_MAX_SIDE { ch } else { 0 };
         match ch {
             1 => for_rows(out_s, w, |r, row| blend_row::<1>(&ctx, r, &runs[r], row)),
             3 => for_rows(out_s, w * 3, |r, row| {
@@ -323,8 +326,8 @@ impl TransitionBlender {
             4 => for_rows(out_s, w * 4, |r, row| {
                 blend_row::<4>(&ctx, r, &runs[r], row)
             }),
-            _ => for_rows(out_s, w * ch, |r, row| {
-                blend_row_dyn(&ctx, ch, r, &runs[r], row);
+            _ => for_rows(out_s, w * self.channels, |r, row| {
+                blend_row_dyn(&ctx, self.channels, r, &runs[r], row);
             }),
         }
         Ok(())
@@ -437,6 +440,18 @@ fn blend_row<const CH: usize>(
 /// Texels per block of [`blend_row_with`]'s cell computation.
 const BLOCK: usize = 64;
 
+/// `0, 1, …, BLOCK − 1` as `f32`: a texel's column is the block start plus its offset (exact
+/// below 2²⁴), without a 64-bit integer conversion per texel.
+const BLOCK_OFFSETS: [f32; BLOCK] = {
+    let mut t = [0.0f32; BLOCK];
+    let mut j = 0;
+    while j < BLOCK {
+        t[j] = j as f32;
+        j += 1;
+    }
+    t
+};
+
 /// [`blend_row`] with the weight `alpha(1 / D)` of the frame.
 #[inline(always)]
 fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
@@ -478,13 +493,14 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
             let (fb, eb) = (&fr[2 * b0..2 * (b0 + n)], &ir[2 * b0..2 * (b0 + n)]);
             let mut co = [Cell::default(); BLOCK];
             let mut ci = [Cell::default(); BLOCK];
-            for (j, ((co, ci), (f, e))) in co
+            let xb = b0 as f32;
+            for (((co, ci), (f, e)), &dx) in co
                 .iter_mut()
                 .zip(&mut ci)
                 .zip(fb.chunks_exact(2).zip(eb.chunks_exact(2)))
-                .enumerate()
+                .zip(&BLOCK_OFFSETS)
             {
-                let x = (b0 + j) as f32;
+                let x = xb + dx;
                 *co = so.cell(x + p * f[0], y + p * f[1]);
                 *ci = si.cell(x + q * e[0], y + q * e[1]);
             }

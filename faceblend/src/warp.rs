@@ -85,14 +85,14 @@ pub(crate) struct Sampler<'a, const CH: usize> {
 
 impl<'a, const CH: usize> Sampler<'a, CH> {
     /// # Panics
-    /// When `w` or `h` is below 2 or above `i32::MAX`, or `src` holds fewer than `w · h · CH`
-    /// values (a broken contract of the callers, which check the shapes first).
+    /// When `w` or `h` is below 2 or not below [`SAMPLER_MAX_SIDE`], or `src` holds fewer than
+    /// `w · h · CH` values (a broken contract of the callers, which check the shapes first).
     pub(crate) fn new(src: &'a [f32], w: usize, h: usize) -> Self {
         assert!(
-            (2..=i32::MAX as usize).contains(&w)
-                && (2..=i32::MAX as usize).contains(&h)
+            (2..SAMPLER_MAX_SIDE).contains(&w)
+                && (2..SAMPLER_MAX_SIDE).contains(&h)
                 && src.len() >= w * h * CH,
-            "sampler needs a w × h × CH image with 2 ≤ w, h ≤ i32::MAX"
+            "sampler needs a w × h × CH image with 2 ≤ w, h < 2²²"
         );
         Sampler {
             src,
@@ -113,8 +113,8 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
         // per-call `min ≤ max` assertion.
         let xc = x.max(0.0).min(self.xmax);
         let yc = y.max(0.0).min(self.ymax);
-        let x0 = (xc as i32).min(self.x0max);
-        let y0 = (yc as i32).min(self.y0max);
+        let x0 = floor_small(xc).min(self.x0max);
+        let y0 = floor_small(yc).min(self.y0max);
         Cell {
             x0,
             y0,
@@ -140,6 +140,21 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
         }
         out
     }
+}
+
+/// Sides from this many texels on are too large for [`Sampler`] (its [`floor_small`]).
+pub(crate) const SAMPLER_MAX_SIDE: usize = 1 << 22;
+
+/// `⌊v⌋` for `0 ≤ v < 2²²`, without a float-to-int conversion: Rust's `as i32` saturates,
+/// which on the baseline x86-64 target is a scalar convert plus range checks and keeps the
+/// cell loops of the blend from vectorising. Adding 2²³ leaves `round(v)` in the low mantissa
+/// bits (the ulp there is 1); one compare corrects a round-up.
+#[inline(always)]
+pub(crate) fn floor_small(v: f32) -> i32 {
+    const TWO_23: f32 = 8_388_608.0;
+    debug_assert!((0.0..(SAMPLER_MAX_SIDE as f32)).contains(&v));
+    let r = ((v + TWO_23).to_bits() & 0x007F_FFFF) as i32;
+    r - i32::from(r as f32 > v)
 }
 
 /// A bilinear cell: top-left texel `(x0, y0)` and fractions `(fx, fy)` (see [`Sampler::cell`]).
@@ -357,6 +372,22 @@ mod tests {
         Array3::from_shape_fn((h, w, 3), |(r, c, k)| {
             (0.01 * c as f32 + 0.02 * r as f32 + 0.1 * k as f32).min(1.0)
         })
+    }
+
+    #[test]
+    fn floor_small_is_the_floor() {
+        // Quarter steps (the integers and the halves among them) and the floats next to them.
+        for k in 0..400u32 {
+            let v = k as f32 / 4.0;
+            let below = f32::from_bits(v.to_bits().saturating_sub(1)).max(0.0);
+            let above = f32::from_bits(v.to_bits() + 1);
+            for v in [below, v, above] {
+                assert_eq!(floor_small(v), v as i32, "{v}");
+            }
+        }
+        for v in [0.49999997f32, 1023.9999, 4_194_303.5, 4_194_303.0] {
+            assert_eq!(floor_small(v), v as i32, "{v}");
+        }
     }
 
     #[test]
