@@ -15,8 +15,9 @@
 //!
 //! **Solver.** Forward-additive Gauss-Newton: with `G(x) = ∇T_last(x + d) · ∂d/∂Φ` (3 vertices ×
 //! 2 components per texel) each step solves the sparse normal equations
-//! `(GᵀG + μ LᵀL ⊗ I₂) δ = Gᵀ r − μ (LᵀL ⊗ I₂) Φ` (assembled in `sprs` CSR storage whose
-//! pattern is fixed once) by conjugate gradients with a Jacobi preconditioner; the system has
+//! `(GᵀG + μ LᵀL ⊗ I₂) δ = Gᵀ r − μ (LᵀL ⊗ I₂) Φ` (`GᵀG` assembled in 2 × 2 vertex blocks on
+//! the mesh's edge pattern, fixed once; `LᵀL` applied as `L (L x)`) by conjugate gradients
+//! with a Jacobi preconditioner; the system has
 //! `2 · (#control vertices)` unknowns. A step that raises `E` is halved once, then the level
 //! stops. Coarse to fine over a Gaussian pyramid (`facecore::image::Pyramid`); the control mesh
 //! is the same at every level (its vertices scaled with the level), so `Φ` carries over without
@@ -42,7 +43,7 @@ use facecore::Image;
 use ndarray::{Array2, Array3};
 use sprs::CsMat;
 
-use crate::control_mesh::ControlMesh;
+use crate::control_mesh::{ControlMesh, MeshLocation};
 use crate::error::{BlendError, Result, check_positive};
 use crate::pyramid::{Plane, downsample_mask, grey_pyramid, prepare_grey, with_gradients};
 use crate::warp::{sample_clamped, sample_first_clamped};
@@ -236,8 +237,10 @@ struct Level {
     mean_grad2: f64,
     /// Contiguous texel-row ranges that fall into one control-cell row each.
     bands: Vec<(usize, usize, usize)>,
-    /// Per texel column, its mesh coordinate `u` (full-resolution texels / spacing).
-    col_units: Vec<f64>,
+    /// Per texel column, its control-cell column `j` and fraction `fx` (as
+    /// [`ControlMesh::locate_units`] computes them), so a pass locates a texel without a
+    /// float-to-integer conversion.
+    col_cells: Vec<(usize, f64)>,
 }
 
 /// Packed upper-triangle index of `(p, q)` in a symmetric 6 × 6 (row-major, `p ≤ q`).
@@ -264,10 +267,11 @@ const ACC: usize = 27;
 
 /// The normal-equation system with a pattern fixed once per registration.
 ///
-/// Stored as 2 × 2 blocks, one per coupled vertex pair `(u, v)` (x and y of both vertices), in
-/// block rows by vertex: the value of scalar entry `(2u + a, 2v + b)` sits at `4k + 2a + b`
-/// for block `k`. A block row visits its columns in increasing order, so the products of
-/// [`System::matvec`] are summed in the order of the scalar CSR rows, half the index loads.
+/// The matrix is `D + μ LᵀL ⊗ I₂`: the data part `D` (`GᵀG` plus the damping) is stored as
+/// 2 × 2 blocks, one per vertex and each of its (up to 6) triangle neighbours, in block rows by
+/// vertex (the value of scalar entry `(2u + a, 2v + b)` sits at `4k + 2a + b` for block `k`);
+/// the regulariser is applied as `L (L x)` with the 7-point mesh Laplacian (`L` is symmetric),
+/// a third of the work of storing `LᵀL`'s 19-block rows.
 struct System {
     /// Unknowns, `2 · vertices`.
     n: usize,
@@ -275,13 +279,13 @@ struct System {
     bptr: Vec<usize>,
     /// Column vertex of each block.
     bcol: Vec<u32>,
-    /// `LᵀL ⊗ I₂` values, 4 per block.
-    reg: Vec<f64>,
     /// Value positions of the 6 × 6 block of every triangle.
     tri_pos: Vec<[u32; 36]>,
     /// Value position of each unknown's diagonal entry.
     diag_pos: Vec<usize>,
-    /// `L`, vertex-sized, for the regulariser's energy.
+    /// `(LᵀL)_vv` per vertex, for the preconditioner.
+    reg_diag: Vec<f64>,
+    /// `L`, vertex-sized.
     lap: CsMat<f64>,
 }
 
@@ -289,41 +293,14 @@ impl System {
     fn new(mesh: &ControlMesh) -> Self {
         let nv = mesh.vertex_count();
         let lap = mesh.laplacian();
-        // Pattern and values of LᵀL = L² (L is symmetric), row by row from L's rows: row u
-        // collects L_wu · L_wv over w ∈ {u} ∪ N(u), v ∈ {w} ∪ N(w). The entries are small
-        // integers, so the sums are exact in any order. Every vertex pair of a triangle is a
-        // neighbour pair, hence in the pattern (kept even where the value cancels to 0).
-        let (lp, li, lv) = (lap.indptr(), lap.indices(), lap.data());
-        let lrow = |w: usize| {
-            let r = lp.outer_inds_sz(w);
-            li[r.clone()].iter().copied().zip(lv[r].iter().copied())
-        };
-        let mut bptr = Vec::with_capacity(nv + 1);
-        let mut bcol = Vec::with_capacity(19 * nv);
-        let mut reg = Vec::with_capacity(4 * 19 * nv);
-        bptr.push(0);
-        let mut row: Vec<(usize, f64)> = Vec::with_capacity(32);
-        for u in 0..nv {
-            row.clear();
-            for (w, luw) in lrow(u) {
-                for (v, lwv) in lrow(w) {
-                    row.push((v, luw * lwv));
-                }
-            }
-            row.sort_unstable_by_key(|e| e.0);
-            let mut k = 0;
-            while k < row.len() {
-                let v = row[k].0;
-                let mut val = 0.0;
-                while k < row.len() && row[k].0 == v {
-                    val += row[k].1;
-                    k += 1;
-                }
-                bcol.push(v as u32);
-                reg.extend_from_slice(&[val, 0.0, 0.0, val]);
-            }
-            bptr.push(bcol.len());
-        }
+        // Every vertex pair of a triangle is a vertex and one of its edge neighbours, which
+        // is the pattern of L.
+        let bptr = lap.indptr().raw_storage().to_vec();
+        let bcol: Vec<u32> = lap.indices().iter().map(|&v| v as u32).collect();
+        let reg_diag = lap
+            .outer_iterator()
+            .map(|row| row.iter().map(|(_, &a)| a * a).sum())
+            .collect();
         let find = |u: usize, v: usize| -> usize {
             let s = &bcol[bptr[u]..bptr[u + 1]];
             let k = s.binary_search(&(v as u32)).unwrap_or(0);
@@ -353,16 +330,42 @@ impl System {
             n: 2 * nv,
             bptr,
             bcol,
-            reg,
             tri_pos,
             diag_pos,
+            reg_diag,
             lap,
         }
     }
 
-    /// `y = A x` for the block values `data`. Serial: 80 k blocks at 1024² take a fraction of
-    /// a millisecond, less than waking a second thread on a loaded machine.
-    fn matvec(&self, data: &[f64], x: &[f64], y: &mut [f64]) {
+    /// Number of data values (4 per block).
+    fn data_len(&self) -> usize {
+        4 * self.bcol.len()
+    }
+
+    /// `y = (L ⊗ I₂) x`.
+    fn apply_lap(&self, x: &[f64], y: &mut [f64]) {
+        for (row, yu) in self.lap.outer_iterator().zip(y.chunks_exact_mut(2)) {
+            let (mut s0, mut s1) = (0.0, 0.0);
+            for (v, &a) in row.iter() {
+                s0 += a * x[2 * v];
+                s1 += a * x[2 * v + 1];
+            }
+            yu[0] = s0;
+            yu[1] = s1;
+        }
+    }
+
+    /// `y = (LᵀL ⊗ I₂) x` with `tmp` (`n` values) for `L x`.
+    fn apply_reg(&self, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
+        self.apply_lap(x, tmp);
+        self.apply_lap(tmp, y);
+    }
+
+    /// `y = (D + μ LᵀL ⊗ I₂) x` for the block values `data`, with `tmp` (`n` values). Serial:
+    /// it takes a fraction of a millisecond at 1024², less than waking a second thread on a
+    /// loaded machine.
+    fn matvec(&self, data: &[f64], mu: f64, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
+        self.apply_reg(x, y, tmp);
         for (u, yu) in y.chunks_exact_mut(2).enumerate() {
             let (mut s0, mut s1) = (0.0, 0.0);
             for k in self.bptr[u]..self.bptr[u + 1] {
@@ -374,8 +377,8 @@ impl System {
                 s1 += b[2] * x0;
                 s1 += b[3] * x1;
             }
-            yu[0] = s0;
-            yu[1] = s1;
+            yu[0] = s0 + mu * yu[0];
+            yu[1] = s1 + mu * yu[1];
         }
     }
 
@@ -393,14 +396,28 @@ impl System {
         e
     }
 
-    /// Preconditioned conjugate gradients on `data · x = b` from `x = 0`; returns iterations.
-    fn solve(&self, data: &[f64], b: &[f64], x: &mut [f64], tol: f64, max_it: usize) -> usize {
+    /// Preconditioned conjugate gradients on `(D + μ LᵀL ⊗ I₂) x = b` from `x = 0`; returns
+    /// iterations.
+    fn solve(
+        &self,
+        data: &[f64],
+        mu: f64,
+        b: &[f64],
+        x: &mut [f64],
+        tol: f64,
+        max_it: usize,
+    ) -> usize {
         let n = self.n;
         let diag: Vec<f64> = self
             .diag_pos
             .iter()
-            .map(|&k| if data[k] > 0.0 { 1.0 / data[k] } else { 1.0 })
+            .enumerate()
+            .map(|(i, &k)| {
+                let a = data[k] + mu * self.reg_diag[i / 2];
+                if a > 0.0 { 1.0 / a } else { 1.0 }
+            })
             .collect();
+        let mut tmp = vec![0.0; n];
         x.iter_mut().for_each(|v| *v = 0.0);
         let mut r = b.to_vec();
         let bnorm = dot(b, b).sqrt();
@@ -412,7 +429,7 @@ impl System {
         let mut ap = vec![0.0; n];
         let mut rz = dot(&r, &z);
         for it in 0..max_it {
-            self.matvec(data, &p, &mut ap);
+            self.matvec(data, mu, &p, &mut ap, &mut tmp);
             let pap = dot(&p, &ap);
             if pap <= 0.0 || !pap.is_finite() {
                 return it;
@@ -466,14 +483,34 @@ impl Level {
             let base = 2 * i * cx;
             let (mut cost, mut count) = (0.0f64, 0usize);
             let mut smp = [0.0f32; 3];
+            let cols = mesh.cols();
             for y in y0..y1 {
                 let vu = ((y as f64 + 0.5) * self.inv_scale - 0.5) / s;
+                // The row's cell row and fraction, as `ControlMesh::locate_units` has them.
+                let ci = (vu.max(0.0) as usize).min(mesh.rows() - 2);
+                debug_assert_eq!(ci, i, "texel row in its band's cell row");
+                let fy = (vu - ci as f64).clamp(0.0, 1.0);
                 for x in 0..w {
                     let idx = y * w + x;
                     if !self.mask[idx] {
                         continue;
                     }
-                    let loc = mesh.locate_units(self.col_units[x], vu);
+                    let (j, fx) = self.col_cells[x];
+                    let v00 = ci * cols + j;
+                    let v11 = v00 + cols + 1;
+                    let loc = if fx >= fy {
+                        MeshLocation {
+                            triangle: 2 * (ci * cx + j),
+                            vertices: [v00, v00 + 1, v11],
+                            weights: [1.0 - fx, fx - fy, fy],
+                        }
+                    } else {
+                        MeshLocation {
+                            triangle: 2 * (ci * cx + j) + 1,
+                            vertices: [v00, v00 + cols, v11],
+                            weights: [1.0 - fy, fy - fx, fx],
+                        }
+                    };
                     let mut d = [0.0f64; 2];
                     for k in 0..3 {
                         d[0] += loc.weights[k] * phi_l[loc.vertices[k]][0];
@@ -619,8 +656,12 @@ fn build_level(
         valid,
         mean_grad2: if valid > 0 { g2 / valid as f64 } else { 0.0 },
         bands,
-        col_units: (0..w)
-            .map(|x| ((x as f64 + 0.5) * inv_scale - 0.5) / s)
+        col_cells: (0..w)
+            .map(|x| {
+                let u = ((x as f64 + 0.5) * inv_scale - 0.5) / s;
+                let j = (u.max(0.0) as usize).min(mesh.cols() - 2);
+                (j, (u - j as f64).clamp(0.0, 1.0))
+            })
             .collect(),
     }
 }
@@ -726,7 +767,8 @@ pub fn register(
     let mut total_iterations = 0;
     let mut rms_before = f64::NAN;
     let mut rms_after = f64::NAN;
-    let mut data = vec![0.0f64; sys.reg.len()];
+    let mut data = vec![0.0f64; sys.data_len()];
+    let mut tmp = vec![0.0f64; sys.n];
     let mut rhs = vec![0.0f64; sys.n];
     let mut delta = vec![0.0f64; sys.n];
     let mut kphi = vec![0.0f64; sys.n];
@@ -784,9 +826,7 @@ pub fn register(
             // The normal equations of a trial are needed only if another step may follow.
             let need_next = it + 1 < max_iterations;
             // Assemble (GᵀG + μK + εI) and Gᵀr − μKΦ.
-            for (d, &k) in data.iter_mut().zip(&sys.reg) {
-                *d = mu * k;
-            }
+            data.iter_mut().for_each(|d| *d = 0.0);
             rhs.iter_mut().for_each(|v| *v = 0.0);
             let cx = mesh.cols() - 1;
             for (bi, &(i, _, _)) in lv.bands.iter().enumerate() {
@@ -813,7 +853,7 @@ pub fn register(
                 }
             }
             let flat: Vec<f64> = phi_l.iter().flat_map(|v| [v[0], v[1]]).collect();
-            sys.matvec(&sys.reg, &flat, &mut kphi);
+            sys.apply_reg(&flat, &mut kphi, &mut tmp);
             for (r, &k) in rhs.iter_mut().zip(&kphi) {
                 *r -= mu * k;
             }
@@ -821,10 +861,7 @@ pub fn register(
             // (outside the mask, flat texture): its diagonal is raised to a floor of a quarter
             // of the mean data diagonal. It changes the path, not the fixed point (it acts on
             // δ, not on Φ), and keeps the CG solve well conditioned.
-            let data_diag: Vec<f64> = diag_pos
-                .iter()
-                .map(|&k| data[k] - mu * sys.reg[k])
-                .collect();
+            let data_diag: Vec<f64> = diag_pos.iter().map(|&k| data[k]).collect();
             let mean_data = data_diag.iter().sum::<f64>() / sys.n as f64;
             let floor = DAMPING_FLOOR * mean_data;
             for (i, &k) in diag_pos.iter().enumerate() {
@@ -832,6 +869,7 @@ pub fn register(
             }
             cg_iterations += sys.solve(
                 &data,
+                mu,
                 &rhs,
                 &mut delta,
                 cfg.cg_tolerance,
