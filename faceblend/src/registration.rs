@@ -46,7 +46,7 @@ use sprs::CsMat;
 use crate::control_mesh::{ControlMesh, MeshLocation};
 use crate::error::{BlendError, Result, check_positive};
 use crate::pyramid::{Plane, downsample_mask, grey_pyramid, prepare_grey, with_gradients};
-use crate::warp::{sample_clamped, sample_first_clamped};
+use crate::warp::{Sampler, fits_sampler, sample_clamped, sample_first_clamped};
 
 /// Configuration of the registration (eq. 21).
 #[derive(Debug, Clone, PartialEq)]
@@ -469,8 +469,50 @@ struct Pass {
 }
 
 impl Level {
-    #[allow(clippy::too_many_lines)]
+    /// Cost (and, when `normal_equations`, the per-triangle normal equations) of the warp
+    /// `phi_l` over the level's valid texels.
     fn pass(&self, mesh: &ControlMesh, phi_l: &[[f64; 2]], normal_equations: bool) -> Pass {
+        let (w, h) = (self.w, self.h);
+        if fits_sampler(w, h) {
+            // The sampler's cells: the same values as `sample_clamped`'s, without its
+            // per-call bounds and saturating conversions.
+            let sm = Sampler::<3>::new(&self.src, w, h);
+            self.pass_with(
+                mesh,
+                phi_l,
+                normal_equations,
+                |x, y| sm.sample_cell(&sm.cell(x, y)),
+                |x, y| sm.sample_first(&sm.cell(x, y)),
+            )
+        } else {
+            self.pass_with(
+                mesh,
+                phi_l,
+                normal_equations,
+                |x, y| {
+                    let mut o = [0.0f32; 3];
+                    sample_clamped(&self.src, w, h, 3, x, y, &mut o);
+                    o
+                },
+                |x, y| sample_first_clamped(&self.src, w, h, 3, x, y),
+            )
+        }
+    }
+
+    /// [`Level::pass`] with the samplers of `[I, ∂I/∂x, ∂I/∂y]` and of `I` alone.
+    #[allow(clippy::too_many_lines)]
+    fn pass_with<S3, S1>(
+        &self,
+        mesh: &ControlMesh,
+        phi_l: &[[f64; 2]],
+        normal_equations: bool,
+        sample3: S3,
+        sample1: S1,
+    ) -> Pass
+    where
+        S3: Fn(f32, f32) -> [f32; 3] + Sync,
+        S1: Fn(f32, f32) -> f32 + Sync,
+    {
         let cx = mesh.cols() - 1;
         let s = mesh.spacing();
         let (w, h) = (self.w, self.h);
@@ -530,10 +572,10 @@ impl Level {
                         continue;
                     }
                     if normal_equations {
-                        sample_clamped(&self.src, w, h, 3, px as f32, py as f32, &mut smp);
+                        smp = sample3(px as f32, py as f32);
                     } else {
                         // The cost alone needs only the intensity, not its gradient.
-                        smp[0] = sample_first_clamped(&self.src, w, h, 3, px as f32, py as f32);
+                        smp[0] = sample1(px as f32, py as f32);
                     }
                     let r = f64::from(self.tgt[idx] - smp[0]);
                     cost += r * r;
@@ -609,21 +651,21 @@ impl Level {
 /// Level data for pyramid level `l` (planes already grey and normalised).
 fn build_level(
     last: &Plane,
-    first: &Plane,
-    mask: &[bool],
+    first: Vec<f32>,
+    mask: Vec<bool>,
     level: usize,
     mesh: &ControlMesh,
 ) -> Level {
     let (w, h) = (last.w, last.h);
     let src = with_gradients(last);
     let (mut valid, mut g2) = (0usize, 0.0f64);
-    for (t, &v) in src.chunks_exact(3).zip(mask) {
+    for (t, &v) in src.chunks_exact(3).zip(&mask) {
         if v {
             valid += 1;
             g2 += f64::from(t[1] * t[1] + t[2] * t[2]);
         }
     }
-    let tgt = first.data.clone();
+    let tgt = first;
     debug_assert_eq!(
         (src.len(), tgt.len(), mask.len()),
         (3 * w * h, w * h, w * h)
@@ -652,7 +694,7 @@ fn build_level(
         inv_scale,
         src,
         tgt,
-        mask: mask.to_vec(),
+        mask,
         valid,
         mean_grad2: if valid > 0 { g2 / valid as f64 } else { 0.0 },
         bands,
@@ -752,7 +794,7 @@ pub fn register(
         levels -= 1;
     }
     let pyr_last = grey_pyramid(last, levels);
-    let pyr_first = grey_pyramid(first, levels);
+    let mut pyr_first = grey_pyramid(first, levels);
     let levels = pyr_last.len().min(pyr_first.len());
     let mut masks = vec![mask0];
     for l in 1..levels {
@@ -775,7 +817,14 @@ pub fn register(
     let diag_pos = &sys.diag_pos;
 
     for l in (0..levels).rev() {
-        let lv = build_level(&pyr_last[l], &pyr_first[l], &masks[l], l, &mesh);
+        // Each level is visited once: its target plane and mask move into the level.
+        let lv = build_level(
+            &pyr_last[l],
+            std::mem::take(&mut pyr_first[l].data),
+            std::mem::take(&mut masks[l]),
+            l,
+            &mesh,
+        );
         let scale = 1.0 / lv.inv_scale;
         let s_l = cfg.spacing * scale;
         let mu = cfg.lambda * s_l * s_l * lv.mean_grad2.max(1e-12);

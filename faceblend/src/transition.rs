@@ -35,8 +35,8 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::warp::{
-    Cell, SAMPLER_MAX_SIDE, Sampler, check_field, contiguous, for_rows, inverse_field,
-    sample_clamped, warp,
+    Cell, Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped,
+    warp,
 };
 
 /// Configuration of a transition.
@@ -317,7 +317,7 @@ impl TransitionBlender {
             schedule,
         };
         // Textures of 2²² texels a side or more take the general path (the samplers' limit).
-        let ch = if w.max(h) < SAMPLER_MAX_SIDE { ch } else { 0 };
+        let ch = if fits_sampler(w, h) { ch } else { 0 };
         match ch {
             1 => for_rows(out_s, w, |r, row| blend_row::<1>(&ctx, r, &runs[r], row)),
             3 => for_rows(out_s, w * 3, |r, row| {

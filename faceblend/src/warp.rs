@@ -123,6 +123,18 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
         }
     }
 
+    /// The first channel of [`Sampler::sample_cell`] (the same value).
+    #[inline(always)]
+    pub(crate) fn sample_first(&self, c: &Cell) -> f32 {
+        debug_assert!(c.x0 >= 0 && c.y0 >= 0);
+        let i00 = (c.y0 as usize * self.w + c.x0 as usize) * CH;
+        let i10 = i00 + self.w * CH;
+        let (fx, fy) = (c.fx, c.fy);
+        let t = self.src[i00] * (1.0 - fx) + self.src[i00 + CH] * fx;
+        let b = self.src[i10] * (1.0 - fx) + self.src[i10 + CH] * fx;
+        t * (1.0 - fy) + b * fy
+    }
+
     /// The bilinear sample of a [`Sampler::cell`].
     #[inline(always)]
     pub(crate) fn sample_cell(&self, c: &Cell) -> [f32; CH] {
@@ -144,6 +156,11 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
 
 /// Sides from this many texels on are too large for [`Sampler`] (its [`floor_small`]).
 pub(crate) const SAMPLER_MAX_SIDE: usize = 1 << 22;
+
+/// Whether a `w × h` image suits a [`Sampler`]: both sides in `2..SAMPLER_MAX_SIDE`.
+pub(crate) fn fits_sampler(w: usize, h: usize) -> bool {
+    (2..SAMPLER_MAX_SIDE).contains(&w) && (2..SAMPLER_MAX_SIDE).contains(&h)
+}
 
 /// `⌊v⌋` for `0 ≤ v < 2²²`, without a float-to-int conversion: Rust's `as i32` saturates,
 /// which on the baseline x86-64 target is a scalar convert plus range checks and keeps the
