@@ -344,9 +344,11 @@ impl System {
 
     /// `y = (L ⊗ I₂) x`.
     fn apply_lap(&self, x: &[f64], y: &mut [f64]) {
-        for (row, yu) in self.lap.outer_iterator().zip(y.chunks_exact_mut(2)) {
+        let (ind, val) = (self.lap.indices(), self.lap.data());
+        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
             let (mut s0, mut s1) = (0.0, 0.0);
-            for (v, &a) in row.iter() {
+            for k in self.bptr[u]..self.bptr[u + 1] {
+                let (v, a) = (ind[k], val[k]);
                 s0 += a * x[2 * v];
                 s1 += a * x[2 * v + 1];
             }
@@ -367,18 +369,20 @@ impl System {
     fn matvec(&self, data: &[f64], mu: f64, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
         self.apply_reg(x, y, tmp);
         for (u, yu) in y.chunks_exact_mut(2).enumerate() {
-            let (mut s0, mut s1) = (0.0, 0.0);
+            // Four independent sums (the x and y columns of the blocks apart), so the adds
+            // do not wait on each other.
+            let (mut s0, mut s1, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0);
             for k in self.bptr[u]..self.bptr[u + 1] {
                 let v = self.bcol[k] as usize;
                 let (x0, x1) = (x[2 * v], x[2 * v + 1]);
                 let b = &data[4 * k..4 * k + 4];
                 s0 += b[0] * x0;
-                s0 += b[1] * x1;
+                t0 += b[1] * x1;
                 s1 += b[2] * x0;
-                s1 += b[3] * x1;
+                t1 += b[3] * x1;
             }
-            yu[0] = s0 + mu * yu[0];
-            yu[1] = s1 + mu * yu[1];
+            yu[0] = (s0 + t0) + mu * yu[0];
+            yu[1] = (s1 + t1) + mu * yu[1];
         }
     }
 
