@@ -16,6 +16,14 @@
 //! load 3.0–3.3). Sequential (not interleaved) runs showed larger gains; trust the A/B. Again
 //! at load 1.4–1.7: mid_window 9.2–10.1 ms -> 7.8–8.4 ms, dissolve_only 3.3–3.9 ms -> 2.6 ms
 //! (one non-interleaved run of the new code: 6.0 ms / 2.06 ms).
+//!
+//! Issue #5 round (branch h-blend), interleaved A/B of the bench binaries of 5c8db2c and
+//! c1bcab1 (base, new, base, new; `--warm-up-time 1 --measurement-time 4`), load average
+//! 6.3–8.7 on the 2 cores: registration/1024 470 / 476 ms -> 223 / 238 ms (EPE 0.0172 px
+//! both); mid_window/1024 24.1 / 21.7 ms -> 18.5 / 20.5 ms; window_60_frames/1024 1.13 /
+//! 1.07 s -> 0.81 / 0.87 s. Registration: grey, pyramid and gradients on slices, `GᵀG` in
+//! 2 × 2 vertex blocks with `μLᵀL` applied as `L(Lx)` (serial CG), texels located from
+//! per-column tables. Blend: sample cells without saturating casts (vectorised), bit-identical.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
