@@ -351,6 +351,7 @@ pub(crate) fn contiguous(a: &Array3<f32>) -> std::borrow::Cow<'_, [f32]> {
 
 /// Rows per parallel task in [`for_rows`]: enough work per task (a few thousand texels at
 /// 1024²) that scheduling is negligible, enough tasks to balance two to a few dozen threads.
+#[cfg_attr(not(feature = "rayon"), allow(dead_code))]
 const ROWS_PER_TASK: usize = 8;
 
 /// Runs `f(row, row_slice)` for each `row_len`-long row of `out`, in parallel with `rayon` over
