@@ -32,7 +32,11 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let what = args.get(1).map_or("reg", String::as_str);
     let reps: usize = args.get(2).and_then(|v| v.parse().ok()).unwrap_or(5);
-    let n = 1024;
+    // FB_N overrides the size (smaller pairs for instruction counts under callgrind).
+    let n = std::env::var("FB_N")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1024);
     let pair = warped_pair(n, 5.0, 3, 1);
     match what {
         "reg" => {
@@ -63,8 +67,10 @@ fn main() {
                     Ok(reg) => {
                         let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
                         let r = &reg.report;
+                        // A fingerprint of the solution, to see whether a change altered any bit.
+                        let sum: f64 = reg.phi.iter().map(|p| p[0] + 2.0 * p[1]).sum();
                         println!(
-                            "register: {:.1} ms wall, {:.0} ms cpu; EPE {epe:.4}, rms {:.4} -> {:.4}, levels (level, GN, CG, stop) {:?}",
+                            "register: {:.1} ms wall, {:.0} ms cpu; EPE {epe:.6}, Σφ {sum:.12e}, rms {:.4} -> {:.4}, levels (level, GN, CG, stop) {:?}",
                             wall * 1e3,
                             cpu * 1e3,
                             r.rms_before,
@@ -102,6 +108,15 @@ fn main() {
                 }
             }
             let frames = (reps * steps.len()) as f64;
+            // A fingerprint of the last frames, to see whether a change altered any bit.
+            let mut fp = 0u64;
+            for s in &steps[25..35] {
+                let _ = blender.blend_into(&pair.last, &pair.first, s, &mut out);
+                fp = out.iter().fold(fp, |h, v| {
+                    (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01B3)
+                });
+            }
+            println!("blend fingerprint {fp:016x}");
             println!(
                 "blend: {:.2} ms wall, {:.2} ms cpu per frame ({frames} frames)",
                 t.elapsed().as_secs_f64() * 1e3 / frames,

@@ -63,6 +63,7 @@ pub mod dissolve;
 pub mod error;
 pub mod filters;
 pub mod lighting;
+mod pyramid;
 pub mod registration;
 pub mod speed_map;
 pub mod spread;

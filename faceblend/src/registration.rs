@@ -15,8 +15,9 @@
 //!
 //! **Solver.** Forward-additive Gauss-Newton: with `G(x) = ∇T_last(x + d) · ∂d/∂Φ` (3 vertices ×
 //! 2 components per texel) each step solves the sparse normal equations
-//! `(GᵀG + μ LᵀL ⊗ I₂) δ = Gᵀ r − μ (LᵀL ⊗ I₂) Φ` (assembled in `sprs` CSR storage whose
-//! pattern is fixed once) by conjugate gradients with a Jacobi preconditioner; the system has
+//! `(GᵀG + μ LᵀL ⊗ I₂) δ = Gᵀ r − μ (LᵀL ⊗ I₂) Φ` (`GᵀG` assembled in 2 × 2 vertex blocks on
+//! the mesh's edge pattern, fixed once; `LᵀL` applied as `L (L x)`) by conjugate gradients
+//! with a Jacobi preconditioner; the system has
 //! `2 · (#control vertices)` unknowns. A step that raises `E` is halved once, then the level
 //! stops. Coarse to fine over a Gaussian pyramid (`facecore::image::Pyramid`); the control mesh
 //! is the same at every level (its vertices scaled with the level), so `Φ` carries over without
@@ -39,14 +40,13 @@
 //! grey levels of `T_last`.
 
 use facecore::Image;
-use facecore::image::{Pyramid, gradients, to_grey};
 use ndarray::{Array2, Array3};
-use sprs::{CsMat, TriMat};
+use sprs::CsMat;
 
-use crate::control_mesh::ControlMesh;
+use crate::control_mesh::{ControlMesh, MeshLocation};
 use crate::error::{BlendError, Result, check_positive};
-use crate::filters::blur_plane;
-use crate::warp::{sample_clamped, sample_first_clamped};
+use crate::pyramid::{Plane, downsample_mask, grey_pyramid, prepare_grey, with_gradients};
+use crate::warp::{Sampler, fits_sampler, sample_clamped, sample_first_clamped};
 
 /// Configuration of the registration (eq. 21).
 #[derive(Debug, Clone, PartialEq)]
@@ -237,6 +237,10 @@ struct Level {
     mean_grad2: f64,
     /// Contiguous texel-row ranges that fall into one control-cell row each.
     bands: Vec<(usize, usize, usize)>,
+    /// Per texel column, its control-cell column `j` and fraction `fx` (as
+    /// [`ControlMesh::locate_units`] computes them), so a pass locates a texel without a
+    /// float-to-integer conversion.
+    col_cells: Vec<(usize, f64)>,
 }
 
 /// Packed upper-triangle index of `(p, q)` in a symmetric 6 × 6 (row-major, `p ≤ q`).
@@ -262,15 +266,26 @@ const SYM: [[usize; 6]; 6] = sym_table();
 const ACC: usize = 27;
 
 /// The normal-equation system with a pattern fixed once per registration.
+///
+/// The matrix is `D + μ LᵀL ⊗ I₂`: the data part `D` (`GᵀG` plus the damping) is stored as
+/// 2 × 2 blocks, one per vertex and each of its (up to 6) triangle neighbours, in block rows by
+/// vertex (the value of scalar entry `(2u + a, 2v + b)` sits at `4k + 2a + b` for block `k`);
+/// the regulariser is applied as `L (L x)` with the 7-point mesh Laplacian (`L` is symmetric),
+/// a third of the work of storing `LᵀL`'s 19-block rows.
 struct System {
+    /// Unknowns, `2 · vertices`.
     n: usize,
-    indptr: Vec<usize>,
-    indices: Vec<usize>,
-    /// `LᵀL ⊗ I₂` values on the pattern.
-    reg: Vec<f64>,
-    /// Data positions of every triangle's 6 × 6 block.
+    /// Per vertex, the range of its blocks (`vertices + 1` entries).
+    bptr: Vec<usize>,
+    /// Column vertex of each block.
+    bcol: Vec<u32>,
+    /// Value positions of the 6 × 6 block of every triangle.
     tri_pos: Vec<[u32; 36]>,
-    /// `L`, vertex-sized, for the regulariser's energy.
+    /// Value position of each unknown's diagonal entry.
+    diag_pos: Vec<usize>,
+    /// `(LᵀL)_vv` per vertex, for the preconditioner.
+    reg_diag: Vec<f64>,
+    /// `L`, vertex-sized.
     lap: CsMat<f64>,
 }
 
@@ -278,46 +293,22 @@ impl System {
     fn new(mesh: &ControlMesh) -> Self {
         let nv = mesh.vertex_count();
         let lap = mesh.laplacian();
-        let ll = &lap * &lap;
-        // Pattern: LᵀL (L is symmetric) plus every vertex pair of a triangle (a subset, added
-        // explicitly so the pattern never depends on cancellations).
-        let mut tri = TriMat::new((nv, nv));
-        for (u, row) in ll.outer_iterator().enumerate() {
-            for (v, &a) in row.iter() {
-                tri.add_triplet(u, v, a);
-            }
-        }
-        for t in 0..mesh.triangle_count() {
-            let vs = mesh.triangle(t);
-            for &a in &vs {
-                for &b in &vs {
-                    tri.add_triplet(a, b, 0.0);
-                }
-            }
-        }
-        let pat: CsMat<f64> = tri.to_csr();
-        let n = 2 * nv;
-        let mut indptr = Vec::with_capacity(n + 1);
-        let mut indices = Vec::with_capacity(4 * pat.nnz());
-        let mut reg = Vec::with_capacity(4 * pat.nnz());
-        indptr.push(0);
-        for (u, row) in pat.outer_iterator().enumerate() {
-            for a in 0..2 {
-                for (v, &val) in row.iter() {
-                    for b in 0..2 {
-                        indices.push(2 * v + b);
-                        reg.push(if a == b { val } else { 0.0 });
-                    }
-                }
-                indptr.push(indices.len());
-            }
-            debug_assert_eq!(indptr.len(), 2 * u + 3);
-        }
-        let find = |row: usize, col: usize| -> u32 {
-            let s = &indices[indptr[row]..indptr[row + 1]];
-            let k = s.binary_search(&col).unwrap_or(0);
-            debug_assert!(s.get(k) == Some(&col), "triangle pair in the pattern");
-            (indptr[row] + k) as u32
+        // Every vertex pair of a triangle is a vertex and one of its edge neighbours, which
+        // is the pattern of L.
+        let bptr = lap.indptr().raw_storage().to_vec();
+        let bcol: Vec<u32> = lap.indices().iter().map(|&v| v as u32).collect();
+        let reg_diag = lap
+            .outer_iterator()
+            .map(|row| row.iter().map(|(_, &a)| a * a).sum())
+            .collect();
+        let find = |u: usize, v: usize| -> usize {
+            let s = &bcol[bptr[u]..bptr[u + 1]];
+            let k = s.binary_search(&(v as u32)).unwrap_or(0);
+            debug_assert!(
+                s.get(k) == Some(&(v as u32)),
+                "triangle pair in the pattern"
+            );
+            bptr[u] + k
         };
         let tri_pos = (0..mesh.triangle_count())
             .map(|t| {
@@ -325,40 +316,73 @@ impl System {
                 let mut pos = [0u32; 36];
                 for p in 0..6 {
                     for q in 0..6 {
-                        pos[p * 6 + q] = find(2 * vs[p / 2] + p % 2, 2 * vs[q / 2] + q % 2);
+                        let k = find(vs[p / 2], vs[q / 2]);
+                        pos[p * 6 + q] = (4 * k + 2 * (p % 2) + q % 2) as u32;
                     }
                 }
                 pos
             })
             .collect();
+        let diag_pos = (0..2 * nv)
+            .map(|i| 4 * find(i / 2, i / 2) + 3 * (i % 2))
+            .collect();
         System {
-            n,
-            indptr,
-            indices,
-            reg,
+            n: 2 * nv,
+            bptr,
+            bcol,
             tri_pos,
+            diag_pos,
+            reg_diag,
             lap,
         }
     }
 
-    fn matvec(&self, data: &[f64], x: &[f64], y: &mut [f64]) {
-        let row = |i: usize| -> f64 {
-            let mut s = 0.0;
-            for k in self.indptr[i]..self.indptr[i + 1] {
-                s += data[k] * x[self.indices[k]];
+    /// Number of data values (4 per block).
+    fn data_len(&self) -> usize {
+        4 * self.bcol.len()
+    }
+
+    /// `y = (L ⊗ I₂) x`.
+    fn apply_lap(&self, x: &[f64], y: &mut [f64]) {
+        let (ind, val) = (self.lap.indices(), self.lap.data());
+        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
+            let (mut s0, mut s1) = (0.0, 0.0);
+            for k in self.bptr[u]..self.bptr[u + 1] {
+                let (v, a) = (ind[k], val[k]);
+                s0 += a * x[2 * v];
+                s1 += a * x[2 * v + 1];
             }
-            s
-        };
-        #[cfg(feature = "rayon")]
-        {
-            use rayon::prelude::*;
-            y.par_iter_mut()
-                .enumerate()
-                .for_each(|(i, yi)| *yi = row(i));
+            yu[0] = s0;
+            yu[1] = s1;
         }
-        #[cfg(not(feature = "rayon"))]
-        for (i, yi) in y.iter_mut().enumerate() {
-            *yi = row(i);
+    }
+
+    /// `y = (LᵀL ⊗ I₂) x` with `tmp` (`n` values) for `L x`.
+    fn apply_reg(&self, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
+        self.apply_lap(x, tmp);
+        self.apply_lap(tmp, y);
+    }
+
+    /// `y = (D + μ LᵀL ⊗ I₂) x` for the block values `data`, with `tmp` (`n` values). Serial:
+    /// it takes a fraction of a millisecond at 1024², less than waking a second thread on a
+    /// loaded machine.
+    fn matvec(&self, data: &[f64], mu: f64, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
+        self.apply_reg(x, y, tmp);
+        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
+            // Four independent sums (the x and y columns of the blocks apart), so the adds
+            // do not wait on each other.
+            let (mut s0, mut s1, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0);
+            for k in self.bptr[u]..self.bptr[u + 1] {
+                let v = self.bcol[k] as usize;
+                let (x0, x1) = (x[2 * v], x[2 * v + 1]);
+                let b = &data[4 * k..4 * k + 4];
+                s0 += b[0] * x0;
+                t0 += b[1] * x1;
+                s1 += b[2] * x0;
+                t1 += b[3] * x1;
+            }
+            yu[0] = (s0 + t0) + mu * yu[0];
+            yu[1] = (s1 + t1) + mu * yu[1];
         }
     }
 
@@ -376,17 +400,28 @@ impl System {
         e
     }
 
-    /// Preconditioned conjugate gradients on `data · x = b` from `x = 0`; returns iterations.
-    fn solve(&self, data: &[f64], b: &[f64], x: &mut [f64], tol: f64, max_it: usize) -> usize {
+    /// Preconditioned conjugate gradients on `(D + μ LᵀL ⊗ I₂) x = b` from `x = 0`; returns
+    /// iterations.
+    fn solve(
+        &self,
+        data: &[f64],
+        mu: f64,
+        b: &[f64],
+        x: &mut [f64],
+        tol: f64,
+        max_it: usize,
+    ) -> usize {
         let n = self.n;
-        let mut diag = vec![1.0; n];
-        for (i, d) in diag.iter_mut().enumerate() {
-            for k in self.indptr[i]..self.indptr[i + 1] {
-                if self.indices[k] == i && data[k] > 0.0 {
-                    *d = 1.0 / data[k];
-                }
-            }
-        }
+        let diag: Vec<f64> = self
+            .diag_pos
+            .iter()
+            .enumerate()
+            .map(|(i, &k)| {
+                let a = data[k] + mu * self.reg_diag[i / 2];
+                if a > 0.0 { 1.0 / a } else { 1.0 }
+            })
+            .collect();
+        let mut tmp = vec![0.0; n];
         x.iter_mut().for_each(|v| *v = 0.0);
         let mut r = b.to_vec();
         let bnorm = dot(b, b).sqrt();
@@ -398,7 +433,7 @@ impl System {
         let mut ap = vec![0.0; n];
         let mut rz = dot(&r, &z);
         for it in 0..max_it {
-            self.matvec(data, &p, &mut ap);
+            self.matvec(data, mu, &p, &mut ap, &mut tmp);
             let pap = dot(&p, &ap);
             if pap <= 0.0 || !pap.is_finite() {
                 return it;
@@ -438,8 +473,50 @@ struct Pass {
 }
 
 impl Level {
-    #[allow(clippy::too_many_lines)]
+    /// Cost (and, when `normal_equations`, the per-triangle normal equations) of the warp
+    /// `phi_l` over the level's valid texels.
     fn pass(&self, mesh: &ControlMesh, phi_l: &[[f64; 2]], normal_equations: bool) -> Pass {
+        let (w, h) = (self.w, self.h);
+        if fits_sampler(w, h) {
+            // The sampler's cells: the same values as `sample_clamped`'s, without its
+            // per-call bounds and saturating conversions.
+            let sm = Sampler::<3>::new(&self.src, w, h);
+            self.pass_with(
+                mesh,
+                phi_l,
+                normal_equations,
+                |x, y| sm.sample_cell(&sm.cell(x, y)),
+                |x, y| sm.sample_first(&sm.cell(x, y)),
+            )
+        } else {
+            self.pass_with(
+                mesh,
+                phi_l,
+                normal_equations,
+                |x, y| {
+                    let mut o = [0.0f32; 3];
+                    sample_clamped(&self.src, w, h, 3, x, y, &mut o);
+                    o
+                },
+                |x, y| sample_first_clamped(&self.src, w, h, 3, x, y),
+            )
+        }
+    }
+
+    /// [`Level::pass`] with the samplers of `[I, ∂I/∂x, ∂I/∂y]` and of `I` alone.
+    #[allow(clippy::too_many_lines)]
+    fn pass_with<S3, S1>(
+        &self,
+        mesh: &ControlMesh,
+        phi_l: &[[f64; 2]],
+        normal_equations: bool,
+        sample3: S3,
+        sample1: S1,
+    ) -> Pass
+    where
+        S3: Fn(f32, f32) -> [f32; 3] + Sync,
+        S1: Fn(f32, f32) -> f32 + Sync,
+    {
         let cx = mesh.cols() - 1;
         let s = mesh.spacing();
         let (w, h) = (self.w, self.h);
@@ -452,15 +529,34 @@ impl Level {
             let base = 2 * i * cx;
             let (mut cost, mut count) = (0.0f64, 0usize);
             let mut smp = [0.0f32; 3];
+            let cols = mesh.cols();
             for y in y0..y1 {
                 let vu = ((y as f64 + 0.5) * self.inv_scale - 0.5) / s;
+                // The row's cell row and fraction, as `ControlMesh::locate_units` has them.
+                let ci = (vu.max(0.0) as usize).min(mesh.rows() - 2);
+                debug_assert_eq!(ci, i, "texel row in its band's cell row");
+                let fy = (vu - ci as f64).clamp(0.0, 1.0);
                 for x in 0..w {
                     let idx = y * w + x;
                     if !self.mask[idx] {
                         continue;
                     }
-                    let uu = ((x as f64 + 0.5) * self.inv_scale - 0.5) / s;
-                    let loc = mesh.locate_units(uu, vu);
+                    let (j, fx) = self.col_cells[x];
+                    let v00 = ci * cols + j;
+                    let v11 = v00 + cols + 1;
+                    let loc = if fx >= fy {
+                        MeshLocation {
+                            triangle: 2 * (ci * cx + j),
+                            vertices: [v00, v00 + 1, v11],
+                            weights: [1.0 - fx, fx - fy, fy],
+                        }
+                    } else {
+                        MeshLocation {
+                            triangle: 2 * (ci * cx + j) + 1,
+                            vertices: [v00, v00 + cols, v11],
+                            weights: [1.0 - fy, fy - fx, fx],
+                        }
+                    };
                     let mut d = [0.0f64; 2];
                     for k in 0..3 {
                         d[0] += loc.weights[k] * phi_l[loc.vertices[k]][0];
@@ -471,15 +567,19 @@ impl Level {
                     if !(px >= 0.0 && py >= 0.0 && px <= (w - 1) as f64 && py <= (h - 1) as f64) {
                         continue;
                     }
-                    let (rx, ry) = (px.round() as usize, py.round() as usize);
+                    // Nearest texel: `round` of a non-negative value (a library call on the
+                    // baseline x86-64 target; adding ½ and truncating differs only within an
+                    // ulp of a half-integer).
+                    let (rx, ry) = ((px + 0.5) as usize, (py + 0.5) as usize);
+                    let (rx, ry) = (rx.min(w - 1), ry.min(h - 1));
                     if !self.mask[ry * w + rx] {
                         continue;
                     }
                     if normal_equations {
-                        sample_clamped(&self.src, w, h, 3, px as f32, py as f32, &mut smp);
+                        smp = sample3(px as f32, py as f32);
                     } else {
                         // The cost alone needs only the intensity, not its gradient.
-                        smp[0] = sample_first_clamped(&self.src, w, h, 3, px as f32, py as f32);
+                        smp[0] = sample1(px as f32, py as f32);
                     }
                     let r = f64::from(self.tgt[idx] - smp[0]);
                     cost += r * r;
@@ -552,29 +652,28 @@ impl Level {
     }
 }
 
-/// Level data for pyramid level `l` (images already grey and normalised).
+/// Level data for pyramid level `l` (planes already grey and normalised).
 fn build_level(
-    last: &Image,
-    first: &Image,
-    mask: &Array2<bool>,
+    last: &Plane,
+    first: Vec<f32>,
+    mask: Vec<bool>,
     level: usize,
     mesh: &ControlMesh,
 ) -> Level {
-    let (h, w, _) = last.dim();
-    let (gx, gy) = gradients(&last.view());
-    let mut src = Vec::with_capacity(3 * w * h);
+    let (w, h) = (last.w, last.h);
+    let src = with_gradients(last);
     let (mut valid, mut g2) = (0usize, 0.0f64);
-    // Grey images: one channel, so the iterators run over texels in row-major order.
-    let m: Vec<bool> = mask.iter().copied().collect();
-    for (((&i, &dx), &dy), &v) in last.iter().zip(gx.iter()).zip(gy.iter()).zip(&m) {
-        src.extend_from_slice(&[i, dx, dy]);
+    for (t, &v) in src.chunks_exact(3).zip(&mask) {
         if v {
             valid += 1;
-            g2 += f64::from(dx * dx + dy * dy);
+            g2 += f64::from(t[1] * t[1] + t[2] * t[2]);
         }
     }
-    let tgt: Vec<f32> = first.iter().copied().collect();
-    debug_assert_eq!((src.len(), tgt.len(), m.len()), (3 * w * h, w * h, w * h));
+    let tgt = first;
+    debug_assert_eq!(
+        (src.len(), tgt.len(), mask.len()),
+        (3 * w * h, w * h, w * h)
+    );
     let inv_scale = 2f64.powi(level as i32);
     let s = mesh.spacing();
     let cy = mesh.rows() - 1;
@@ -599,74 +698,18 @@ fn build_level(
         inv_scale,
         src,
         tgt,
-        mask: m,
+        mask,
         valid,
         mean_grad2: if valid > 0 { g2 / valid as f64 } else { 0.0 },
         bands,
+        col_cells: (0..w)
+            .map(|x| {
+                let u = ((x as f64 + 0.5) * inv_scale - 0.5) / s;
+                let j = (u.max(0.0) as usize).min(mesh.cols() - 2);
+                (j, (u - j as f64).clamp(0.0, 1.0))
+            })
+            .collect(),
     }
-}
-
-/// The levels of a one-channel image, finest first, as [`facecore::image::Pyramid::new`]
-/// builds them (Gaussian blur of σ = 1, then the mean of each 2 × 2 block; no level under 16
-/// texels a side), with the slice-based blur of [`crate::filters`]: facecore's indexes an
-/// `Array3` per tap, and was a quarter of a 1024² registration.
-fn grey_pyramid(img: &Image, levels: usize) -> Pyramid {
-    let mut out: Vec<Image> = vec![img.clone()];
-    let mut plane: Array2<f32> = img.index_axis(ndarray::Axis(2), 0).to_owned();
-    while out.len() < levels.max(1) {
-        let (h, w) = plane.dim();
-        if h < 16 || w < 16 {
-            break;
-        }
-        let blurred = blur_plane(&plane, PYRAMID_SIGMA);
-        let (h2, w2) = ((h / 2).max(1), (w / 2).max(1));
-        plane = Array2::from_shape_fn((h2, w2), |(r, c)| {
-            let (r0, r1) = ((2 * r).min(h - 1), (2 * r + 1).min(h - 1));
-            let (c0, c1) = ((2 * c).min(w - 1), (2 * c + 1).min(w - 1));
-            0.25 * (blurred[[r0, c0]] + blurred[[r0, c1]] + blurred[[r1, c0]] + blurred[[r1, c1]])
-        });
-        out.push(plane.clone().insert_axis(ndarray::Axis(2)));
-    }
-    Pyramid { levels: out }
-}
-
-/// σ of the blur before each halving (facecore's pyramid).
-const PYRAMID_SIGMA: f64 = 1.0;
-
-/// Halves a mask: a coarse texel is valid when all of its (up to) 2 × 2 fine texels are.
-fn downsample_mask(mask: &Array2<bool>, h2: usize, w2: usize) -> Array2<bool> {
-    let (h, w) = mask.dim();
-    Array2::from_shape_fn((h2, w2), |(r, c)| {
-        let (r0, r1) = ((2 * r).min(h - 1), (2 * r + 1).min(h - 1));
-        let (c0, c1) = ((2 * c).min(w - 1), (2 * c + 1).min(w - 1));
-        mask[[r0, c0]] && mask[[r0, c1]] && mask[[r1, c0]] && mask[[r1, c1]]
-    })
-}
-
-/// Grey version of an image, with its mean over the valid texels removed when `normalise`;
-/// returns the image and its standard deviation over the valid texels.
-fn prepare_grey(img: &Image, mask: &Array2<bool>, normalise: bool) -> (Image, f64) {
-    let mut g = to_grey(&img.view());
-    let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
-    // One channel: the grey texels and the mask run in the same row-major order.
-    for (&v, &m) in g.iter().zip(mask.iter()) {
-        if m {
-            s += f64::from(v);
-            s2 += f64::from(v) * f64::from(v);
-            n += 1;
-        }
-    }
-    let mean = if n > 0 { s / n as f64 } else { 0.0 };
-    let std = if n > 0 {
-        (s2 / n as f64 - mean * mean).max(0.0).sqrt()
-    } else {
-        0.0
-    };
-    if normalise {
-        let m = mean as f32;
-        g.mapv_inplace(|v| v - m);
-    }
-    (g, std)
 }
 
 /// Validates the inputs of a registration or transition.
@@ -739,12 +782,13 @@ pub fn register(
     let (h, w, _) = from.dim();
     let mesh = ControlMesh::new(w, h, cfg.spacing)?;
     let sys = System::new(&mesh);
-    let (last, std_last) = prepare_grey(from, mask, cfg.normalise_brightness);
-    let (mut first, std_first) = prepare_grey(to, mask, cfg.normalise_brightness);
+    let mask0: Vec<bool> = mask.iter().copied().collect();
+    let (last, std_last) = prepare_grey(from, &mask0, cfg.normalise_brightness);
+    let (mut first, std_first) = prepare_grey(to, &mask0, cfg.normalise_brightness);
     if cfg.normalise_brightness && std_first > 0.0 && std_last > 0.0 {
         // Contrast too: a lighting gain between the clips scales the texture's variations.
         let k = (std_last / std_first) as f32;
-        first.mapv_inplace(|v| v * k);
+        first.data.iter_mut().for_each(|v| *v *= k);
     }
 
     // How many levels: limited by the image size and by a mesh spacing of at least 1 texel.
@@ -753,14 +797,14 @@ pub fn register(
     while levels > 1 && (w.min(h) >> (levels - 1)) < cfg.min_level_size {
         levels -= 1;
     }
-    let pyr_last = grey_pyramid(&last, levels);
-    let pyr_first = grey_pyramid(&first, levels);
-    let levels = pyr_last.levels.len().min(pyr_first.levels.len());
-    let mut masks = vec![mask.clone()];
+    let pyr_last = grey_pyramid(last, levels);
+    let mut pyr_first = grey_pyramid(first, levels);
+    let levels = pyr_last.len().min(pyr_first.len());
+    let mut masks = vec![mask0];
     for l in 1..levels {
-        let (h2, w2, _) = pyr_last.levels[l].dim();
-        let prev = &masks[l - 1];
-        masks.push(downsample_mask(prev, h2, w2));
+        let (p, c) = (&pyr_last[l - 1], &pyr_last[l]);
+        let halved = downsample_mask(&masks[l - 1], p.w, p.h, c.w, c.h);
+        masks.push(halved);
     }
 
     let nv = mesh.vertex_count();
@@ -769,23 +813,19 @@ pub fn register(
     let mut total_iterations = 0;
     let mut rms_before = f64::NAN;
     let mut rms_after = f64::NAN;
-    let mut data = vec![0.0f64; sys.reg.len()];
+    let mut data = vec![0.0f64; sys.data_len()];
+    let mut tmp = vec![0.0f64; sys.n];
     let mut rhs = vec![0.0f64; sys.n];
     let mut delta = vec![0.0f64; sys.n];
     let mut kphi = vec![0.0f64; sys.n];
-    let diag_pos: Vec<usize> = (0..sys.n)
-        .map(|i| {
-            (sys.indptr[i]..sys.indptr[i + 1])
-                .find(|&k| sys.indices[k] == i)
-                .unwrap_or(sys.indptr[i])
-        })
-        .collect();
+    let diag_pos = &sys.diag_pos;
 
     for l in (0..levels).rev() {
+        // Each level is visited once: its target plane and mask move into the level.
         let lv = build_level(
-            &pyr_last.levels[l],
-            &pyr_first.levels[l],
-            &masks[l],
+            &pyr_last[l],
+            std::mem::take(&mut pyr_first[l].data),
+            std::mem::take(&mut masks[l]),
             l,
             &mesh,
         );
@@ -839,9 +879,7 @@ pub fn register(
             // The normal equations of a trial are needed only if another step may follow.
             let need_next = it + 1 < max_iterations;
             // Assemble (GᵀG + μK + εI) and Gᵀr − μKΦ.
-            for (d, &k) in data.iter_mut().zip(&sys.reg) {
-                *d = mu * k;
-            }
+            data.iter_mut().for_each(|d| *d = 0.0);
             rhs.iter_mut().for_each(|v| *v = 0.0);
             let cx = mesh.cols() - 1;
             for (bi, &(i, _, _)) in lv.bands.iter().enumerate() {
@@ -868,7 +906,7 @@ pub fn register(
                 }
             }
             let flat: Vec<f64> = phi_l.iter().flat_map(|v| [v[0], v[1]]).collect();
-            sys.matvec(&sys.reg, &flat, &mut kphi);
+            sys.apply_reg(&flat, &mut kphi, &mut tmp);
             for (r, &k) in rhs.iter_mut().zip(&kphi) {
                 *r -= mu * k;
             }
@@ -876,10 +914,7 @@ pub fn register(
             // (outside the mask, flat texture): its diagonal is raised to a floor of a quarter
             // of the mean data diagonal. It changes the path, not the fixed point (it acts on
             // δ, not on Φ), and keeps the CG solve well conditioned.
-            let data_diag: Vec<f64> = diag_pos
-                .iter()
-                .map(|&k| data[k] - mu * sys.reg[k])
-                .collect();
+            let data_diag: Vec<f64> = diag_pos.iter().map(|&k| data[k]).collect();
             let mean_data = data_diag.iter().sum::<f64>() / sys.n as f64;
             let floor = DAMPING_FLOOR * mean_data;
             for (i, &k) in diag_pos.iter().enumerate() {
@@ -887,6 +922,7 @@ pub fn register(
             }
             cg_iterations += sys.solve(
                 &data,
+                mu,
                 &rhs,
                 &mut delta,
                 cfg.cg_tolerance,
