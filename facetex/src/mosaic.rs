@@ -514,29 +514,37 @@ pub(crate) fn sample_needed_impl(
     }
     // A fresh (zeroed) buffer needs no clearing at all, whatever `written` says.
     let written = if fresh { Some(need) } else { written };
+    // One camera at a time along the row, so that a core writes one or two output streams at
+    // once: the layers are equally sized allocations, and eight streams a whole number of pages
+    // apart, written texel by texel in step, conflict in the cache (measured 15–25 % slower).
+    // The surface points of the row are computed once, before the cameras.
     let run = |r: usize, row: &mut Vec<&mut [f32]>| {
         let (raw, mapped) = row.split_at_mut(n_cam);
-        for col in 0..w {
-            let i = r * w + col;
-            let bits = need[i];
-            let old = written.map_or(u64::MAX, |p| p[i]);
-            if bits | old == 0 {
-                continue;
-            }
-            let point = if bits == 0 {
-                None
-            } else {
-                texel_point(mesh, map, world, i)
-            };
-            for (c, cam) in rig.cameras.iter().enumerate() {
-                let o = col * CHANNELS..(col + 1) * CHANNELS;
-                let bit = crate::poisson::camera_bit(c as u16);
+        let points: Vec<Option<Point3<f64>>> = (0..w)
+            .map(|col| {
+                let i = r * w + col;
+                if need[i] == 0 {
+                    None
+                } else {
+                    texel_point(mesh, map, world, i).map(|(_, p)| p)
+                }
+            })
+            .collect();
+        for (c, cam) in rig.cameras.iter().enumerate() {
+            let bit = crate::poisson::camera_bit(c as u16);
+            let mask = &masks[c][r * w..(r + 1) * w];
+            let needs = &need[r * w..(r + 1) * w];
+            for col in 0..w {
+                let i = r * w + col;
+                let bits = needs[col];
+                let old = written.map_or(u64::MAX, |p| p[i]);
                 if (bits | old) & bit == 0 {
                     continue;
                 }
-                let want = bits & bit != 0 && masks[c][i];
-                let sample = match point {
-                    Some((_, p)) if want => {
+                let o = col * CHANNELS..(col + 1) * CHANNELS;
+                let want = bits & bit != 0 && mask[col];
+                let sample = match points[col] {
+                    Some(p) if want => {
                         let q = cam.to_camera(&p);
                         (q.z > facecore::camera::MIN_DEPTH).then(|| {
                             let u = cam.project_camera(&q);
