@@ -535,20 +535,19 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
                         psnr_n += 1;
                     }
                 }
-                let mut texture = out.texture.clone();
-                if cfg.normalise_lighting {
+                let texture = if cfg.normalise_lighting {
                     let g = match (&gain, &reference) {
                         (Some(g), _) => g.clone(),
                         (None, None) => {
                             // This clip's first frame is the reference.
-                            reference = Some((texture.clone(), seen.clone()));
+                            reference = Some((out.texture.clone(), seen.clone()));
                             faceblend::LightingGain::identity(3)
                         }
                         (None, Some((r, rm))) => {
                             match faceblend::LightingGain::estimate(
                                 r,
                                 rm,
-                                &texture,
+                                out.texture,
                                 &seen,
                                 &faceblend::LightingConfig::default(),
                             ) {
@@ -560,9 +559,13 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
                             }
                         }
                     };
-                    g.apply_in_place(&mut texture);
+                    let mut t = out.texture.clone();
+                    g.apply_in_place(&mut t);
                     gain = Some(g);
-                }
+                    std::borrow::Cow::Owned(t)
+                } else {
+                    std::borrow::Cow::Borrowed(out.texture)
+                };
                 // The clip's own per-frame change, on the frame as it is written (8-bit).
                 let written = texture.mapv(quantise_8bit);
                 if let Some(p) = &prev_written {

@@ -108,62 +108,16 @@ impl RasterBuffer {
         c: ScreenVertex,
         cull_back: bool,
     ) {
-        if a.z <= MIN_DEPTH || b.z <= MIN_DEPTH || c.z <= MIN_DEPTH {
-            return;
-        }
-        // Twice the signed area, y down: front faces (CCW from outside, seen from the camera)
-        // come out negative.
-        let area2 = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
-        if !area2.is_finite() || area2 == 0.0 || (cull_back && area2 > 0.0) {
-            return;
-        }
-        let (w, h) = (self.width as f64, self.height as f64);
-        let xmin = a.x.min(b.x).min(c.x).ceil().max(0.0);
-        let xmax = a.x.max(b.x).max(c.x).floor().min(w - 1.0);
-        let ymin = a.y.min(b.y).min(c.y).ceil().max(0.0);
-        let ymax = a.y.max(b.y).max(c.y).floor().min(h - 1.0);
-        if xmin > xmax || ymin > ymax {
-            return;
-        }
-        let inv_area = 1.0 / area2;
-        // Edge functions e_i(p) with e_0 + e_1 + e_2 = 1 after normalisation: barycentric λ_i.
-        // λ_0 is opposite a: edge (b, c).
-        let e = |p: &ScreenVertex, q: &ScreenVertex, x: f64, y: f64| {
-            (q.x - p.x) * (y - p.y) - (q.y - p.y) * (x - p.x)
-        };
-        let (iza, izb, izc) = (1.0 / a.z, 1.0 / b.z, 1.0 / c.z);
-        let (x0, x1, y0, y1) = (xmin as usize, xmax as usize, ymin as usize, ymax as usize);
-        // Per-column increments of the normalised edge functions.
-        let d0 = -(c.y - b.y) * inv_area;
-        let d1 = -(a.y - c.y) * inv_area;
-        let d2 = -(b.y - a.y) * inv_area;
-        const EPS: f64 = -1e-9;
-        for row in y0..=y1 {
-            let y = row as f64;
-            let mut l0 = e(&b, &c, x0 as f64, y) * inv_area;
-            let mut l1 = e(&c, &a, x0 as f64, y) * inv_area;
-            let mut l2 = e(&a, &b, x0 as f64, y) * inv_area;
-            let base = row * self.width;
-            for col in x0..=x1 {
-                if l0 >= EPS && l1 >= EPS && l2 >= EPS {
-                    let q0 = l0 * iza;
-                    let q1 = l1 * izb;
-                    let q2 = l2 * izc;
-                    let s = q0 + q1 + q2;
-                    let z = (1.0 / s) as f32;
-                    let idx = base + col;
-                    if z < self.depth[idx] {
-                        self.depth[idx] = z;
-                        self.tri[idx] = id;
-                        let is = 1.0 / s;
-                        self.bary[idx] = [(q0 * is) as f32, (q1 * is) as f32, (q2 * is) as f32];
-                    }
-                }
-                l0 += d0;
-                l1 += d1;
-                l2 += d2;
+        let (tri, bary, depth) = (&mut self.tri, &mut self.bary, &mut self.depth);
+        walk_triangle(self.width, self.height, a, b, c, cull_back, |idx, s, q| {
+            let z = (1.0 / s) as f32;
+            if z < depth[idx] {
+                depth[idx] = z;
+                tri[idx] = id;
+                let is = 1.0 / s;
+                bary[idx] = [(q[0] * is) as f32, (q[1] * is) as f32, (q[2] * is) as f32];
             }
-        }
+        });
     }
 
     /// Number of covered pixels.
@@ -171,6 +125,75 @@ impl RasterBuffer {
     pub fn covered(&self) -> usize {
         self.tri.iter().filter(|&&t| t != NO_TRIANGLE).count()
     }
+}
+
+/// The pixel walk of the rasterizer: for every pixel centre of a `width × height` image that
+/// the triangle `a, b, c` covers (inside or on an edge), in row-major order, calls
+/// `plot(index, s, q)` with `q_i = λ_i / z_i` (the barycentric coordinate over the vertex
+/// depth) and `s = q_0 + q_1 + q_2`: the pixel's depth is `1 / s` and its perspective-correct
+/// barycentrics are `q / s`. The caller does the depth test, so a depth-only buffer and
+/// [`RasterBuffer`] share one walk.
+///
+/// Returns the pixel box `[row0, row1, col0, col1)` the walk visited, or `None` when the
+/// triangle is skipped: a vertex at depth ≤ [`MIN_DEPTH`], zero or non-finite area, a back face
+/// with `cull_back`, or no pixel centre inside the image.
+#[inline]
+pub fn walk_triangle(
+    width: usize,
+    height: usize,
+    a: ScreenVertex,
+    b: ScreenVertex,
+    c: ScreenVertex,
+    cull_back: bool,
+    mut plot: impl FnMut(usize, f64, [f64; 3]),
+) -> Option<[usize; 4]> {
+    if a.z <= MIN_DEPTH || b.z <= MIN_DEPTH || c.z <= MIN_DEPTH {
+        return None;
+    }
+    // Twice the signed area, y down: front faces (CCW from outside, seen from the camera)
+    // come out negative.
+    let area2 = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
+    if !area2.is_finite() || area2 == 0.0 || (cull_back && area2 > 0.0) {
+        return None;
+    }
+    let (w, h) = (width as f64, height as f64);
+    let xmin = a.x.min(b.x).min(c.x).ceil().max(0.0);
+    let xmax = a.x.max(b.x).max(c.x).floor().min(w - 1.0);
+    let ymin = a.y.min(b.y).min(c.y).ceil().max(0.0);
+    let ymax = a.y.max(b.y).max(c.y).floor().min(h - 1.0);
+    if xmin > xmax || ymin > ymax {
+        return None;
+    }
+    let inv_area = 1.0 / area2;
+    // Edge functions e_i(p) with e_0 + e_1 + e_2 = 1 after normalisation: barycentric λ_i.
+    // λ_0 is opposite a: edge (b, c).
+    let e = |p: &ScreenVertex, q: &ScreenVertex, x: f64, y: f64| {
+        (q.x - p.x) * (y - p.y) - (q.y - p.y) * (x - p.x)
+    };
+    let (iza, izb, izc) = (1.0 / a.z, 1.0 / b.z, 1.0 / c.z);
+    let (x0, x1, y0, y1) = (xmin as usize, xmax as usize, ymin as usize, ymax as usize);
+    // Per-column increments of the normalised edge functions.
+    let d0 = -(c.y - b.y) * inv_area;
+    let d1 = -(a.y - c.y) * inv_area;
+    let d2 = -(b.y - a.y) * inv_area;
+    const EPS: f64 = -1e-9;
+    for row in y0..=y1 {
+        let y = row as f64;
+        let mut l0 = e(&b, &c, x0 as f64, y) * inv_area;
+        let mut l1 = e(&c, &a, x0 as f64, y) * inv_area;
+        let mut l2 = e(&a, &b, x0 as f64, y) * inv_area;
+        let base = row * width;
+        for col in x0..=x1 {
+            if l0 >= EPS && l1 >= EPS && l2 >= EPS {
+                let q = [l0 * iza, l1 * izb, l2 * izc];
+                plot(base + col, q[0] + q[1] + q[2], q);
+            }
+            l0 += d0;
+            l1 += d1;
+            l2 += d2;
+        }
+    }
+    Some([y0, y1 + 1, x0, x1 + 1])
 }
 
 /// Projects world points into a camera's pixel coordinates with their depth (eq. 1–2), into

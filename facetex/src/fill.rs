@@ -78,13 +78,7 @@ pub fn seen_mask_into(
     if out.dim() != (h, w) || !out.is_standard_layout() {
         *out = Array2::from_elem((h, w), false);
     }
-    let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid
-        .iter()
-        .map(|m| match m.as_slice() {
-            Some(s) => std::borrow::Cow::Borrowed(s),
-            None => std::borrow::Cow::Owned(m.iter().copied().collect()),
-        })
-        .collect();
+    let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid.iter().map(crate::poisson::flat).collect();
     let Some(dst) = out.as_slice_mut() else {
         unreachable!("a standard-layout mask")
     };

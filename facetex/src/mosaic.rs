@@ -24,6 +24,7 @@ use facecore::raster::NO_TRIANGLE;
 use facecore::{Image, Rig, TexelMap, TriMesh};
 
 use crate::error::{Result, TexError};
+use crate::poisson::flat;
 use crate::visibility::Visibility;
 
 /// The label of a texel whose triangle no camera sees, or that lies outside every chart.
@@ -71,12 +72,8 @@ struct Pixels<'a> {
 impl<'a> Pixels<'a> {
     fn new(img: &'a Image) -> Self {
         let (height, width, _) = img.dim();
-        let data = match img.as_slice() {
-            Some(s) => std::borrow::Cow::Borrowed(s),
-            None => std::borrow::Cow::Owned(img.iter().copied().collect()),
-        };
         Pixels {
-            data,
+            data: flat(img),
             width,
             height,
         }
@@ -473,13 +470,7 @@ pub(crate) fn sample_needed_impl(
             message: "one written mask per texel".into(),
         });
     }
-    let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid
-        .iter()
-        .map(|m| match m.as_slice() {
-            Some(s) => std::borrow::Cow::Borrowed(s),
-            None => std::borrow::Cow::Owned(m.iter().copied().collect()),
-        })
-        .collect();
+    let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid.iter().map(flat).collect();
     // Buffers created here are all zeros: nothing written before needs clearing.
     let mut fresh = layers.is_empty();
     layers.resize_with(n_cam, || Image::zeros((h, w, CHANNELS)));
@@ -803,17 +794,43 @@ mod tests {
         })
     }
 
+    /// The quad seen by [`rig`] at `pose`, in a `w × h` texel map, with [`plane_image`]s.
+    struct Scene {
+        mesh: TriMesh,
+        rig: Rig,
+        map: TexelMap,
+        vis: Visibility,
+        world: Vec<Point3<f64>>,
+        images: Vec<Image>,
+    }
+
+    fn scene(w: usize, h: usize, pose: &Pose) -> Scene {
+        let (mesh, rig) = (quad(), rig());
+        let map = TexelMap::new(&mesh, w, h).expect("map");
+        let vis = compute_visibility(&mesh, &rig, pose, &VisibilityConfig::default()).expect("vis");
+        let (mut d, mut world) = (Vec::new(), Vec::new());
+        posed_vertices_into(&mesh, pose, &mut d, &mut world);
+        let images = rig.cameras.iter().map(plane_image).collect();
+        Scene {
+            mesh,
+            rig,
+            map,
+            vis,
+            world,
+            images,
+        }
+    }
+
     #[test]
     fn layers_sample_the_surface_point_of_every_texel() {
-        let mesh = quad();
-        let rig = rig();
-        let map = TexelMap::new(&mesh, 32, 32).expect("map");
-        let pose = Pose::identity(0);
-        let vis =
-            compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
-        let (mut d, mut world) = (Vec::new(), Vec::new());
-        posed_vertices_into(&mesh, &pose, &mut d, &mut world);
-        let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
+        let Scene {
+            mesh,
+            rig,
+            map,
+            vis,
+            world,
+            images,
+        } = scene(32, 32, &Pose::identity(0));
         let (mut layers, mut valid) = (Vec::new(), Vec::new());
         sample_layers_into(
             &mesh,
@@ -866,19 +883,19 @@ mod tests {
 
     #[test]
     fn serial_and_parallel_layers_agree() {
-        let mesh = quad();
-        let rig = rig();
-        let map = TexelMap::new(&mesh, 40, 24).expect("map");
         let pose = Pose::from_axis_angle(
             Vector3::new(0.1, -0.2, 0.05),
             Vector3::new(0.05, 0.0, 0.1),
             vec![],
         );
-        let vis =
-            compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
-        let (mut d, mut world) = (Vec::new(), Vec::new());
-        posed_vertices_into(&mesh, &pose, &mut d, &mut world);
-        let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
+        let Scene {
+            mesh,
+            rig,
+            map,
+            vis,
+            world,
+            images,
+        } = scene(40, 24, &pose);
         let (mut l1, mut v1, mut l2, mut v2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         sample_layers_impl(
             &mesh, &map, &rig, &world, &vis, &images, &mut l1, &mut v1, true,
@@ -901,31 +918,20 @@ mod tests {
 
     #[test]
     fn sampling_into_tracked_buffers_equals_sampling_into_fresh_ones() {
-        let mesh = quad();
-        let rig = rig();
-        let map = TexelMap::new(&mesh, 40, 24).expect("map");
-        let pose = Pose::identity(0);
-        let vis =
-            compute_visibility(&mesh, &rig, &pose, &VisibilityConfig::default()).expect("vis");
-        let (mut d, mut world) = (Vec::new(), Vec::new());
-        posed_vertices_into(&mesh, &pose, &mut d, &mut world);
-        let images: Vec<Image> = rig.cameras.iter().map(plane_image).collect();
+        let Scene {
+            mesh,
+            rig,
+            map,
+            vis,
+            world,
+            images,
+        } = scene(40, 24, &Pose::identity(0));
         let mut valid = Vec::new();
         valid_masks_into(&mesh, &map, &rig, &world, &vis, &mut valid).expect("masks");
-        let cm = crate::colour::ColourMatch::estimate(
-            &images
-                .iter()
-                .map(|_| {
-                    let (mut l, mut v) = (Vec::new(), Vec::new());
-                    sample_layers_into(&mesh, &map, &rig, &world, &vis, &images, &mut l, &mut v)
-                        .expect("layers");
-                    l
-                })
-                .next()
-                .expect("layers"),
-            &valid,
-        )
-        .expect("colour");
+        let (mut all, mut v) = (Vec::new(), Vec::new());
+        sample_layers_into(&mesh, &map, &rig, &world, &vis, &images, &mut all, &mut v)
+            .expect("layers");
+        let cm = crate::colour::ColourMatch::estimate(&all, &valid).expect("colour");
         let mapper = cm.mapper();
         // Three frames of different needs on the same buffers, each tracked by the last.
         let n = map.width * map.height;

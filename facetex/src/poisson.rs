@@ -174,8 +174,8 @@ pub struct PoissonReport {
     pub hole_texels: usize,
 }
 
-/// A row-major image as a flat slice (borrowed in standard layout, copied otherwise).
-fn flat<T, S, D>(a: &ndarray::ArrayBase<S, D>) -> Cow<'_, [T]>
+/// A row-major array as a flat slice (borrowed in standard layout, copied otherwise).
+pub(crate) fn flat<T, S, D>(a: &ndarray::ArrayBase<S, D>) -> Cow<'_, [T]>
 where
     T: Copy,
     S: ndarray::Data<Elem = T>,

@@ -22,7 +22,7 @@
 
 use facecore::camera::MIN_DEPTH;
 use facecore::nalgebra::{Point3, Vector3};
-use facecore::raster::NO_TRIANGLE;
+use facecore::raster::{NO_TRIANGLE, ScreenVertex, walk_triangle};
 use facecore::{Pose, Rig, TriMesh};
 
 use crate::error::{Result, TexError};
@@ -213,64 +213,21 @@ impl DepthView {
         self.dirty = [usize::MAX, 0, usize::MAX, 0];
     }
 
-    /// Rasterizes one triangle of screen corners `(x, y, z)`, culling back faces (the
-    /// arithmetic of [`facecore::raster::RasterBuffer::rasterize_triangle`]).
+    /// Rasterizes one triangle depth-only, culling back faces (facecore's pixel walk, so ids
+    /// and depths equal [`facecore::raster::RasterBuffer`]'s), and grows the dirty box.
     #[inline]
-    fn rasterize_triangle(&mut self, id: u32, a: [f64; 3], b: [f64; 3], c: [f64; 3]) {
-        if a[2] <= MIN_DEPTH || b[2] <= MIN_DEPTH || c[2] <= MIN_DEPTH {
-            return;
-        }
-        let area2 = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
-        if !area2.is_finite() || area2 == 0.0 || area2 > 0.0 {
-            return;
-        }
-        let (w, h) = (self.width as f64, self.height as f64);
-        let xmin = a[0].min(b[0]).min(c[0]).ceil().max(0.0);
-        let xmax = a[0].max(b[0]).max(c[0]).floor().min(w - 1.0);
-        let ymin = a[1].min(b[1]).min(c[1]).ceil().max(0.0);
-        let ymax = a[1].max(b[1]).max(c[1]).floor().min(h - 1.0);
-        if xmin > xmax || ymin > ymax {
-            return;
-        }
-        let inv_area = 1.0 / area2;
-        let e = |p: &[f64; 3], q: &[f64; 3], x: f64, y: f64| {
-            (q[0] - p[0]) * (y - p[1]) - (q[1] - p[1]) * (x - p[0])
-        };
-        let (iza, izb, izc) = (1.0 / a[2], 1.0 / b[2], 1.0 / c[2]);
-        let (x0, x1, y0, y1) = (xmin as usize, xmax as usize, ymin as usize, ymax as usize);
-        let d = &mut self.dirty;
-        *d = [
-            d[0].min(y0),
-            d[1].max(y1 + 1),
-            d[2].min(x0),
-            d[3].max(x1 + 1),
-        ];
-        let d0 = -(c[1] - b[1]) * inv_area;
-        let d1 = -(a[1] - c[1]) * inv_area;
-        let d2 = -(b[1] - a[1]) * inv_area;
-        // The shared rasterizer's inclusive edge tolerance.
-        const EPS: f64 = -1e-9;
-        for row in y0..=y1 {
-            let y = row as f64;
-            let mut l0 = e(&b, &c, x0 as f64, y) * inv_area;
-            let mut l1 = e(&c, &a, x0 as f64, y) * inv_area;
-            let mut l2 = e(&a, &b, x0 as f64, y) * inv_area;
-            let base = row * self.width;
-            let depth = &mut self.depth[base + x0..=base + x1];
-            let tri = &mut self.tri[base + x0..=base + x1];
-            for (dp, tp) in depth.iter_mut().zip(tri.iter_mut()) {
-                if l0 >= EPS && l1 >= EPS && l2 >= EPS {
-                    let s = l0 * iza + l1 * izb + l2 * izc;
-                    let z = (1.0 / s) as f32;
-                    if z < *dp {
-                        *dp = z;
-                        *tp = id;
-                    }
-                }
-                l0 += d0;
-                l1 += d1;
-                l2 += d2;
+    fn rasterize_triangle(&mut self, id: u32, a: ScreenVertex, b: ScreenVertex, c: ScreenVertex) {
+        let (tri, depth) = (&mut self.tri, &mut self.depth);
+        let walked = walk_triangle(self.width, self.height, a, b, c, true, |idx, s, _| {
+            let z = (1.0 / s) as f32;
+            if z < depth[idx] {
+                depth[idx] = z;
+                tri[idx] = id;
             }
+        });
+        if let Some([r0, r1, c0, c1]) = walked {
+            let d = &mut self.dirty;
+            *d = [d[0].min(r0), d[1].max(r1), d[2].min(c0), d[3].max(c1)];
         }
     }
 
@@ -297,7 +254,11 @@ impl DepthView {
         }));
         let corner = |v: u32, pts: &[Vector3<f64>], scr: &[(f64, f64)]| {
             let (x, y) = scr[v as usize];
-            [x, y, pts[v as usize].z]
+            ScreenVertex {
+                x,
+                y,
+                z: pts[v as usize].z,
+            }
         };
         for (id, t) in tris.iter().enumerate() {
             let a = corner(t[0], &self.cam_pts, &self.screen);
