@@ -4,9 +4,12 @@
 //! Groups:
 //! - `facetex/frame`: one texture frame after labelling — `TextureBuilder::texture_frame`,
 //!   mosaic first: visibility, validity, each texel sampled (and colour mapped) only from the
-//!   cameras it needs, mosaic, fill, Poisson solve. Its printed split: "sampling" includes the
-//!   per-sample colour map; "colour" is the raw seam jump, plus on frame 0 the estimate of the
-//!   colour transfer (once per clip) and its application;
+//!   cameras it needs, Poisson solve with the holes taken from the still texture (as
+//!   `build_textures` and `reanimate` do with the dataset's `still_texture.png`). Its printed
+//!   split: "sampling" includes the per-sample colour map; "colour" is the raw seam jump, plus
+//!   on frame 0 the estimate of the colour transfer (once per clip) and its application;
+//! - `facetex/frame_smooth_fill`: the same without a still texture: the holes take the smooth
+//!   fill of the mosaic, which costs a mosaic and a fill per frame on top;
 //! - `facetex/label_clip`: costs and windowed alpha-expansion of a clip of `CLIP` frames,
 //!   reported per clip (divide by `CLIP` for the amortised per-frame share; the frames are
 //!   rendered once beforehand and lent to `label_clip`, so neither rendering nor copying
@@ -54,6 +57,9 @@ fn bench(c: &mut Criterion) {
     let poses: Vec<Pose> = (0..CLIP).map(|f| actor.pose(f)).collect();
     let mut builder = TextureBuilder::new(&actor.mesh, &actor.rig, size, TextureConfig::default())
         .expect("builder");
+    builder
+        .set_still_texture(actor.still_texture(size))
+        .expect("still texture");
     let labels = builder
         .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
         .expect("labels");
@@ -109,38 +115,27 @@ fn bench(c: &mut Criterion) {
         std::process::exit(0);
     }
 
-    let mut g = c.benchmark_group("facetex/frame");
-    g.sample_size(20);
-    g.throughput(Throughput::Elements((size * size) as u64));
-    let mut split: Vec<[f64; 3]> = Vec::new();
-    g.bench_function(BenchmarkId::from_parameter(&id), |b| {
-        let mut f = 0;
-        b.iter(|| {
-            let r = builder
-                .texture_frame(&poses[f], &frames[f], &labels.labels[f])
-                .expect("frame");
-            f = (f + 1) % CLIP;
-            split.push([r.sampling_s, r.colour_s, r.blend_s]);
-            black_box(r)
-        });
-    });
-    g.finish();
-    // Medians of the split over every timed frame (all reuse the clip's colour transfer).
-    if !split.is_empty() {
-        let median = |k: usize| {
-            let mut v: Vec<f64> = split.iter().map(|s| s[k]).collect();
-            v.sort_by(f64::total_cmp);
-            1e3 * v[v.len() / 2]
-        };
-        eprintln!(
-            "facetex/frame median split over {} frames: sampling {:.1} ms, colour {:.1} ms, \
-             mosaic + fill + Poisson {:.1} ms",
-            split.len(),
-            median(0),
-            median(1),
-            median(2)
-        );
-    }
+    frame_group(
+        c,
+        "facetex/frame",
+        &id,
+        &mut builder,
+        &poses,
+        &frames,
+        &labels.labels,
+    );
+    let mut smooth = TextureBuilder::new(&actor.mesh, &actor.rig, size, TextureConfig::default())
+        .expect("builder");
+    frame_group(
+        c,
+        "facetex/frame_smooth_fill",
+        &id,
+        &mut smooth,
+        &poses,
+        &frames,
+        &labels.labels,
+    );
+    drop(smooth);
 
     let mut g = c.benchmark_group("facetex/label_clip");
     g.sample_size(10);
@@ -213,6 +208,51 @@ fn bench(c: &mut Criterion) {
         });
     });
     g.finish();
+}
+
+/// Times `TextureBuilder::texture_frame` over the clip's frames in turn and prints the median
+/// split of the timed frames (all reuse the clip's colour transfer after the first).
+fn frame_group(
+    c: &mut Criterion,
+    group: &str,
+    id: &str,
+    builder: &mut TextureBuilder,
+    poses: &[Pose],
+    frames: &[Vec<Image>],
+    labels: &[Vec<u16>],
+) {
+    let size = builder.texel_map().width;
+    let mut g = c.benchmark_group(group);
+    g.sample_size(20);
+    g.throughput(Throughput::Elements((size * size) as u64));
+    let mut split: Vec<[f64; 3]> = Vec::new();
+    g.bench_function(BenchmarkId::from_parameter(id), |b| {
+        let mut f = 0;
+        b.iter(|| {
+            let r = builder
+                .texture_frame(&poses[f], &frames[f], &labels[f])
+                .expect("frame");
+            f = (f + 1) % poses.len();
+            split.push([r.sampling_s, r.colour_s, r.blend_s]);
+            black_box(r)
+        });
+    });
+    g.finish();
+    if !split.is_empty() {
+        let median = |k: usize| {
+            let mut v: Vec<f64> = split.iter().map(|s| s[k]).collect();
+            v.sort_by(f64::total_cmp);
+            1e3 * v[v.len() / 2]
+        };
+        eprintln!(
+            "{group} median split over {} frames: sampling {:.1} ms, colour {:.1} ms, \
+             mosaic + fill + Poisson {:.1} ms",
+            split.len(),
+            median(0),
+            median(1),
+            median(2)
+        );
+    }
 }
 
 criterion_group!(benches, bench);

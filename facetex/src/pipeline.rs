@@ -422,20 +422,25 @@ impl TextureBuilder {
 
         let t2 = Instant::now();
         rep.seam_jump_before = layers_jump(&self.seam_pairs, layers, &self.texel_labels)?;
-        // The mosaic is read only by the fill (its seen texels) and without the Poisson step.
+        // The mosaic (and the seen mask) are read only by the smooth fill and without the
+        // Poisson step.
         let need_mosaic = self.still.is_none() || self.poisson.is_none();
         if need_mosaic {
             mosaic_from_layers_into(layers, &self.texel_labels, &mut self.mosaic)?;
         }
-        seen_mask_into(&self.valid, &self.texel_labels, &mut self.seen)?;
+        // The seen mask is read by the smooth fill and without the Poisson step; with both a
+        // still texture and the Poisson step, the step counts the holes itself.
+        if need_mosaic {
+            seen_mask_into(&self.valid, &self.texel_labels, &mut self.seen)?;
+            rep.hole_texels = self
+                .map
+                .tri
+                .iter()
+                .zip(self.seen.iter())
+                .filter(|&(&t, &s)| t != facecore::NO_TRIANGLE && !s)
+                .count();
+        }
         let seen = &self.seen;
-        rep.hole_texels = self
-            .map
-            .tri
-            .iter()
-            .zip(seen.iter())
-            .filter(|&(&t, &s)| t != facecore::NO_TRIANGLE && !s)
-            .count();
         match &self.still {
             // Read in place below (no per-frame copy).
             Some(_) => {}
@@ -449,6 +454,9 @@ impl TextureBuilder {
                 let fill = self.still.as_ref().unwrap_or(&self.fill);
                 let r =
                     p.conceal_into(layers, &self.valid, &self.texel_labels, fill, &mut self.out)?;
+                // The graph's nodes are the texels in a chart, its holes those of them whose
+                // label's camera does not see them: the same count.
+                rep.hole_texels = r.hole_texels;
                 rep.poisson = Some(r);
             }
             None => {

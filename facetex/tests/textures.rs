@@ -231,6 +231,17 @@ fn triangles_seen_by_no_camera_are_filled() {
             "the back of the head is seen by no camera: {holes} holes"
         );
         let map = b.texel_map();
+        // The report's count against the last frame's own validity masks: a texel of a chart
+        // is a hole when its label is none or its label's camera does not see it.
+        let (_, valid) = b.layers();
+        let counted = (0..SIZE * SIZE)
+            .filter(|&i| {
+                let l = labels[i];
+                map.tri[i] != NO_TRIANGLE
+                    && (l == NO_LABEL || !valid[l as usize][[i / SIZE, i % SIZE]])
+            })
+            .count();
+        assert_eq!(holes, counted, "hole count (still texture: {use_still})");
         let hole = Array2::from_shape_fn((SIZE, SIZE), |(r, c)| {
             let i = r * SIZE + c;
             map.tri[i] != NO_TRIANGLE && labels[i] == NO_LABEL
