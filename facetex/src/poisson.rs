@@ -32,7 +32,9 @@
 //! with `L` the graph Laplacian. Its matrix depends only on the graph, so it is factorised once
 //! (`L + εI = P Lₗ Lₗᵀ Pᵀ`, supernodal Cholesky with an approximate-minimum-degree ordering,
 //! from `faer`) and every frame costs one forward and one backward triangular solve with the
-//! three channels as three columns (one pass over the factor instead of three). The unknown actually solved for is the
+//! three channels as three columns (one pass over the factor instead of three), in single
+//! precision with the factor rounded to `f32` (the solves are bound by reading the factor; the
+//! tests bound the difference to the double-precision solve by 10⁻⁵ of the solution). The unknown actually solved for is the
 //! **correction** `C = T − F`:
 //!
 //! ```text
@@ -218,8 +220,9 @@ struct Scratch {
     /// The effective label of every node.
     label: Vec<u16>,
     coarse_label: Vec<u16>,
-    /// The three channels' right-hand sides, then solutions, column-major.
-    rhs: Vec<f64>,
+    /// The three channels' right-hand sides, then solutions, column-major (single precision:
+    /// see `Factor::solve32`).
+    rhs: Vec<f32>,
     /// The coarse labels and solution laid out for the up-sampling.
     lookup: coarse::Lookup,
     mem: MemBuffer,
@@ -268,7 +271,7 @@ impl std::fmt::Debug for SeamPoisson {
 
 /// Runs `f(i)` for every index, writing the three results into the three thirds of `out` (three
 /// columns, column-major); in parallel when asked (and the `rayon` feature is on).
-fn for_each_node3(parallel: bool, out: &mut [f64], f: impl Fn(usize) -> [f64; 3] + Sync) {
+fn for_each_node3(parallel: bool, out: &mut [f32], f: impl Fn(usize) -> [f64; 3] + Sync) {
     let n = out.len() / 3;
     let (r0, rest) = out.split_at_mut(n);
     let (r1, r2) = rest.split_at_mut(n);
@@ -280,14 +283,14 @@ fn for_each_node3(parallel: bool, out: &mut [f64], f: impl Fn(usize) -> [f64; 3]
             .zip(r2.par_iter_mut())
             .enumerate()
             .for_each(|(i, ((x0, x1), x2))| {
-                let v = f(i);
+                let v = f(i).map(|v| v as f32);
                 (*x0, *x1, *x2) = (v[0], v[1], v[2]);
             });
         return;
     }
     let _ = parallel;
     for i in 0..r0.len() {
-        let v = f(i);
+        let v = f(i).map(|v| v as f32);
         (r0[i], r1[i], r2[i]) = (v[0], v[1], v[2]);
     }
 }
@@ -658,7 +661,7 @@ impl SeamPoisson {
         let seeds = &*seeds;
         join(
             parallel,
-            || self.factor.solve(rhs, mem),
+            || self.factor.solve32(rhs, mem),
             || {
                 if let Some(co) = coarse {
                     band.prepare(g, self.epsilon, co.f, seeds, parallel, |i| {
@@ -697,7 +700,7 @@ impl SeamPoisson {
                 }
                 let i = node as usize;
                 let corr = match &self.coarse {
-                    None => [x[i], x[nu + i], x[2 * nu + i]],
+                    None => [x[i], x[nu + i], x[2 * nu + i]].map(f64::from),
                     Some(co) => band
                         .value(i)
                         .unwrap_or_else(|| co.correction(r, c, g.chart_of[i], label[i], lk)),
@@ -713,7 +716,7 @@ impl SeamPoisson {
     }
 
     /// The right-hand side `Σ_{q~p} r_pq` of the exact system.
-    fn exact_rhs(&self, label: &[u16], src: &Sources<'_>, rhs: &mut [f64], parallel: bool) {
+    fn exact_rhs(&self, label: &[u16], src: &Sources<'_>, rhs: &mut [f32], parallel: bool) {
         for_each_node3(parallel, rhs, |i| self.node_rhs(i, label, src));
     }
 

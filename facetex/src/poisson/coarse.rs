@@ -104,7 +104,7 @@ impl Coarse {
         label: &[u16],
         coarse_label: &mut [u16],
         src: &Sources<'_>,
-        rhs: &mut [f64],
+        rhs: &mut [f32],
         parallel: bool,
     ) {
         for (cl, &r) in coarse_label.iter_mut().zip(&self.rep) {
@@ -264,7 +264,7 @@ impl Lookup {
 
     /// Fills the lookup from the coarse labels and the solution `x` (three columns of
     /// `graph.num_nodes()` values, column-major).
-    pub(super) fn update(&mut self, co: &Coarse, coarse_label: &[u16], x: &[f64]) {
+    pub(super) fn update(&mut self, co: &Coarse, coarse_label: &[u16], x: &[f32]) {
         let cg = &co.graph;
         let p = PAD as usize;
         let (pw, ph) = (cg.width + 2 * p, cg.height + 2 * p);
@@ -278,7 +278,7 @@ impl Lookup {
             let t = cg.texel_of[i] as usize;
             let off = (t / cg.width + p) * pw + t % cg.width + p;
             self.key[off] = Self::key(cg.chart_of[i], coarse_label[i]);
-            self.x[off] = [x[i], x[n + i], x[2 * n + i]];
+            self.x[off] = [x[i], x[n + i], x[2 * n + i]].map(f64::from);
         }
     }
 }

@@ -17,6 +17,12 @@ pub(super) struct Factor {
     pub(super) n: usize,
     symbolic: SymbolicCholesky<u32>,
     pub(super) values: Vec<f64>,
+    /// The same factor rounded to `f32`, for the per-frame solves: the triangular solves are
+    /// bound by reading the factor, so half the bytes is about half the time. The system's
+    /// condition number is at most `(2·deg_max + ε)/ε` (≈ 10³ for the default coarse `ε`),
+    /// so a single-precision solve keeps a correction to about 10⁻⁴ of its size — far below
+    /// the 8-bit quantisation of a written texture.
+    values32: Vec<f32>,
 }
 
 pub(super) fn factor_error(unknowns: usize, e: impl std::fmt::Debug) -> TexError {
@@ -92,14 +98,17 @@ impl Factor {
                 Default::default(),
             )
             .map_err(|e| factor_error(n, e))?;
+        let values32 = values.iter().map(|&v| v as f32).collect();
         Ok(Factor {
             n,
             symbolic,
             values,
+            values32,
         })
     }
 
-    /// Workspace of a solve of `columns` right-hand sides at once.
+    /// Workspace of a solve of `columns` right-hand sides at once (in `f64`, which also
+    /// serves the `f32` solve).
     pub(super) fn scratch(&self, columns: usize) -> Result<MemBuffer> {
         MemBuffer::try_new(
             self.symbolic
@@ -117,6 +126,19 @@ impl Factor {
         debug_assert!(self.n > 0 && x.len() % self.n == 0);
         let columns = x.len() / self.n;
         LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(x, self.n, columns),
+            Par::Seq,
+            MemStack::new(mem),
+        );
+    }
+
+    /// [`Factor::solve`] in single precision, with the factor rounded to `f32` (see the field
+    /// `values32`).
+    pub(super) fn solve32(&self, x: &mut [f32], mem: &mut MemBuffer) {
+        debug_assert!(self.n > 0 && x.len() % self.n == 0);
+        let columns = x.len() / self.n;
+        LltRef::new(&self.symbolic, &self.values32).solve_in_place_with_conj(
             Conj::No,
             MatMut::from_column_major_slice_mut(x, self.n, columns),
             Par::Seq,

@@ -287,6 +287,32 @@ fn the_factorised_solve_agrees_with_conjugate_gradients() {
 }
 
 #[test]
+fn the_single_precision_frame_solve_agrees_with_the_double_precision_one() {
+    // The per-frame solve reads the factor rounded to f32; against the f64 solve of the same
+    // right-hand sides (three columns, as a frame solves them) it must stay far below the
+    // 8-bit step of a written texture (1/255).
+    let mesh = two_chart_mesh();
+    let map = TexelMap::new(&mesh, 64, 64).expect("map");
+    let sp = SeamPoisson::new(&mesh, &map, &PoissonConfig::default()).expect("factorise");
+    let n = sp.factor.n;
+    let b: Vec<f64> = (0..3 * n)
+        .map(|i| ((i * 7919 % 211) as f64 / 105.0 - 1.0) * 0.05)
+        .collect();
+    let mut x64 = b.clone();
+    let mut mem = sp.factor.scratch(3).expect("scratch");
+    sp.factor.solve(&mut x64, &mut mem);
+    let mut x32: Vec<f32> = b.iter().map(|&v| v as f32).collect();
+    sp.factor.solve32(&mut x32, &mut mem);
+    let scale = x64.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let err = x64
+        .iter()
+        .zip(&x32)
+        .fold(0.0f64, |m, (a, b)| m.max((a - f64::from(*b)).abs()));
+    assert!(scale > 0.1, "a non-trivial solution (scale {scale})");
+    assert!(err < 1e-5 * scale, "max difference {err}, scale {scale}");
+}
+
+#[test]
 fn holes_take_the_fill_without_a_visible_jump() {
     let mesh = quad_mesh();
     let (h, w) = (64, 64);
