@@ -700,14 +700,14 @@ impl SeamPoisson {
                 }
                 let i = node as usize;
                 let corr = match &self.coarse {
-                    None => [x[i], x[nu + i], x[2 * nu + i]].map(f64::from),
+                    None => [x[i], x[nu + i], x[2 * nu + i]],
                     Some(co) => band
                         .value(i)
                         .unwrap_or_else(|| co.correction(r, c, g.chart_of[i], label[i], lk)),
                 };
                 let a = anchor_of(&src, label[i], t);
                 for k in 0..3 {
-                    o[k] = (f64::from(a[k]) + corr[k]) as f32;
+                    o[k] = a[k] + corr[k];
                 }
             }
         });

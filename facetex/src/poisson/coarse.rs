@@ -23,19 +23,19 @@ pub(super) struct Coarse {
     pub(super) rep: Vec<u32>,
     /// For every fine column, the coarse column left of its centre and the fraction towards
     /// the next one (see [`Coarse::correction`]).
-    col_split: Vec<(isize, f64)>,
+    col_split: Vec<(isize, f32)>,
     /// The same for every fine row.
-    row_split: Vec<(isize, f64)>,
+    row_split: Vec<(isize, f32)>,
 }
 
 /// The fine centre `i + ½` in the coordinates of a grid `f` times coarser,
 /// `x = (i + ½)/f − ½ = (2i + 1 − f) / 2f`, split into its integer part and fraction without a
 /// (libm) floor.
-fn split(i: usize, f: usize) -> (isize, f64) {
+fn split(i: usize, f: usize) -> (isize, f32) {
     let two_f = 2 * f as isize;
     let num = 2 * i as isize + 1 - f as isize;
     let i0 = num.div_euclid(two_f);
-    (i0, (num - i0 * two_f) as f64 / two_f as f64)
+    (i0, (num - i0 * two_f) as f32 / two_f as f32)
 }
 
 impl Coarse {
@@ -188,14 +188,14 @@ impl Coarse {
         chart: u32,
         l: u16,
         lk: &Lookup,
-    ) -> [f64; 3] {
+    ) -> [f32; 3] {
         let key = Lookup::key(chart, l);
         let pw = lk.pw as isize;
         // Padded texel index of coarse texel (cr, cc); the padding covers every offset below.
         let at = |cr: isize, cc: isize| ((cr + PAD) * pw + cc + PAD) as usize;
         let ((x0, fx), (y0, fy)) = (self.col_split[c], self.row_split[r]);
-        let mut acc = [0.0f64; 3];
-        let mut wsum = 0.0f64;
+        let mut acc = [0.0f32; 3];
+        let mut wsum = 0.0f32;
         let base = at(y0, x0);
         for (off, wt) in [
             (base, (1.0 - fx) * (1.0 - fy)),
@@ -217,14 +217,14 @@ impl Coarse {
             let inv = 1.0 / wsum;
             return acc.map(|a| a * inv);
         }
-        let (xf, yf) = (x0 as f64 + fx, y0 as f64 + fy);
+        let (xf, yf) = (x0 as f32 + fx, y0 as f32 + fy);
         let (cr, cc) = (yf.round() as isize, xf.round() as isize);
-        let mut best: Option<(f64, usize)> = None;
+        let mut best: Option<(f32, usize)> = None;
         for dy in -UPSAMPLE_SEARCH_RADIUS..=UPSAMPLE_SEARCH_RADIUS {
             for dx in -UPSAMPLE_SEARCH_RADIUS..=UPSAMPLE_SEARCH_RADIUS {
                 let off = at(cr + dy, cc + dx);
                 if lk.key[off] == key {
-                    let d = ((cr + dy) as f64 - yf).powi(2) + ((cc + dx) as f64 - xf).powi(2);
+                    let d = ((cr + dy) as f32 - yf).powi(2) + ((cc + dx) as f32 - xf).powi(2);
                     if best.is_none_or(|(bd, _)| d < bd) {
                         best = Some((d, off));
                     }
@@ -253,7 +253,7 @@ pub(super) struct Lookup {
     /// `chart << 16 | label` of every padded coarse texel, [`NO_KEY`] outside the graph.
     key: Vec<u64>,
     /// The coarse correction of every padded coarse texel (0 outside the graph).
-    x: Vec<[f64; 3]>,
+    x: Vec<[f32; 3]>,
 }
 
 impl Lookup {
@@ -278,7 +278,7 @@ impl Lookup {
             let t = cg.texel_of[i] as usize;
             let off = (t / cg.width + p) * pw + t % cg.width + p;
             self.key[off] = Self::key(cg.chart_of[i], coarse_label[i]);
-            self.x[off] = [x[i], x[n + i], x[2 * n + i]].map(f64::from);
+            self.x[off] = [x[i], x[n + i], x[2 * n + i]];
         }
     }
 }

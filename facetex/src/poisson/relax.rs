@@ -46,12 +46,12 @@ pub(super) struct Band {
     nb_start: Vec<u32>,
     nb: Vec<u32>,
     /// Right-hand side plus the sum of the fixed neighbours outside the band.
-    rhs: Vec<[f64; 3]>,
+    rhs: Vec<[f32; 3]>,
     /// `1 / (deg + ε)` of every band node.
-    inv: Vec<f64>,
+    inv: Vec<f32>,
     /// The band's values, and the next sweep's.
-    x: Vec<[f64; 3]>,
-    next: Vec<[f64; 3]>,
+    x: Vec<[f32; 3]>,
+    next: Vec<[f32; 3]>,
 }
 
 impl Band {
@@ -123,14 +123,14 @@ impl Band {
         self.rhs.resize(m, [0.0; 3]);
         for_each_chunk(parallel, &mut self.rhs, &mut [], |k0, rhs, _: &mut [()]| {
             for (o, r) in rhs.iter_mut().enumerate() {
-                *r = node_rhs(nodes[k0 + o] as usize);
+                *r = node_rhs(nodes[k0 + o] as usize).map(|v| v as f32);
             }
         });
         self.inv.clear();
         self.inv.extend(
             nodes
                 .iter()
-                .map(|&i| 1.0 / (g.neighbours(i as usize).len() as f64 + epsilon)),
+                .map(|&i| (1.0 / (g.neighbours(i as usize).len() as f64 + epsilon)) as f32),
         );
     }
 
@@ -143,7 +143,7 @@ impl Band {
         g: &TexelGraph,
         f: usize,
         parallel: bool,
-        upsampled: impl Fn(usize) -> [f64; 3] + Sync,
+        upsampled: impl Fn(usize) -> [f32; 3] + Sync,
     ) {
         let sweeps = SWEEPS_PER_F * f;
         let m = self.nodes.len();
@@ -194,7 +194,7 @@ impl Band {
 
     /// The relaxed correction of node `i` if it lies in the last band.
     #[inline]
-    pub(super) fn value(&self, i: usize) -> Option<[f64; 3]> {
+    pub(super) fn value(&self, i: usize) -> Option<[f32; 3]> {
         let k = *self.local.get(i)?;
         (k != OUTSIDE).then(|| self.x[k as usize])
     }
