@@ -88,10 +88,35 @@ impl<'a> Pixels<'a> {
         let y = y.clamp(0.0, (h - 1) as f64);
         let x0 = (x as usize).min(w.saturating_sub(2));
         let y0 = (y as usize).min(h.saturating_sub(2));
-        let x1 = (x0 + 1).min(w - 1);
-        let y1 = (y0 + 1).min(h - 1);
         let fx = (x - x0 as f64) as f32;
         let fy = (y - y0 as f64) as f32;
+        let d = &self.data;
+        if w < 2 || h < 2 {
+            return self.sample_small(x0, y0, fx, fy);
+        }
+        // The two pixels of each row are adjacent: one slice of six values per row (two bounds
+        // checks instead of twelve), the same arithmetic as `sample_small`.
+        let i0 = (y0 * w + x0) * 3;
+        let i1 = i0 + w * 3;
+        let (Some(t), Some(b)) = (d.get(i0..i0 + 6), d.get(i1..i1 + 6)) else {
+            return self.sample_small(x0, y0, fx, fy);
+        };
+        let mut out = [0.0f32; 3];
+        for k in 0..3 {
+            let top = t[k] + (t[3 + k] - t[k]) * fx;
+            let bot = b[k] + (b[3 + k] - b[k]) * fx;
+            out[k] = top + (bot - top) * fy;
+        }
+        out
+    }
+
+    /// [`Pixels::sample`] at the pixel `(x0, y0)` and the fractions `(fx, fy)` for any size
+    /// (images narrower or lower than two pixels repeat their last column or row).
+    #[cold]
+    fn sample_small(&self, x0: usize, y0: usize, fx: f32, fy: f32) -> [f32; 3] {
+        let (w, h) = (self.width, self.height);
+        let x1 = (x0 + 1).min(w - 1);
+        let y1 = (y0 + 1).min(h - 1);
         let d = &self.data;
         let (i00, i01) = ((y0 * w + x0) * 3, (y0 * w + x1) * 3);
         let (i10, i11) = ((y1 * w + x0) * 3, (y1 * w + x1) * 3);
@@ -102,6 +127,101 @@ impl<'a> Pixels<'a> {
             out[k] = top + (bot - top) * fy;
         }
         out
+    }
+}
+
+/// The camera coordinates of every vertex (`world`) in every camera of `rig`, camera-major:
+/// entry `c · n + v` for `n` vertices. The per-texel kernels combine a triangle's corners
+/// here with the texel's barycentrics ([`texel_camera_point`]) instead of transforming the
+/// texel's world point: both frames are affine, so the point is the same up to rounding
+/// (≈ 1e-16 relative, ≪ 1e-9 px), at a fraction of the work.
+fn camera_points_into(rig: &Rig, world: &[Point3<f64>], out: &mut Vec<[f64; 3]>) {
+    out.clear();
+    for cam in &rig.cameras {
+        out.extend(world.iter().map(|p| {
+            let q = cam.to_camera(p);
+            [q.x, q.y, q.z]
+        }));
+    }
+}
+
+/// [`camera_points_into`] into a new buffer.
+fn camera_points(rig: &Rig, world: &[Point3<f64>]) -> Vec<[f64; 3]> {
+    let mut out = Vec::with_capacity(rig.len() * world.len());
+    camera_points_into(rig, world, &mut out);
+    out
+}
+
+/// The camera-space point of a texel with barycentrics `b` in the triangle whose corners in
+/// that camera are `k` (the one arithmetic of every sampling kernel and mask).
+#[inline]
+fn texel_camera_point(k: &[[f64; 3]; 3], b: [f32; 3]) -> [f64; 3] {
+    let (b0, b1, b2) = (f64::from(b[0]), f64::from(b[1]), f64::from(b[2]));
+    [
+        k[0][0] * b0 + k[1][0] * b1 + k[2][0] * b2,
+        k[0][1] * b0 + k[1][1] * b1 + k[2][1] * b2,
+        k[0][2] * b0 + k[1][2] * b1 + k[2][2] * b2,
+    ]
+}
+
+/// The pinhole of one camera (eq. 2) for the per-texel kernels.
+#[derive(Clone, Copy)]
+struct Pinhole {
+    c: [f64; 2],
+    f: [f64; 2],
+}
+
+impl Pinhole {
+    fn new(cam: &facecore::Camera) -> Self {
+        Pinhole {
+            c: [cam.principal.x, cam.principal.y],
+            f: [cam.focal.x, cam.focal.y],
+        }
+    }
+
+    /// Pixel coordinates of the camera-space point `q` (`q.z > 0`).
+    #[inline]
+    fn project(&self, q: [f64; 3]) -> (f64, f64) {
+        (
+            self.c[0] - self.f[0] * q[0] / q[2],
+            self.c[1] - self.f[1] * q[1] / q[2],
+        )
+    }
+}
+
+/// The corners of one triangle in one camera, cached along a run of texels of that triangle.
+struct Corners<'a> {
+    mesh: &'a TriMesh,
+    /// Camera coordinates of every vertex in this camera.
+    points: &'a [[f64; 3]],
+    tri: u32,
+    k: [[f64; 3]; 3],
+}
+
+impl<'a> Corners<'a> {
+    fn new(mesh: &'a TriMesh, points: &'a [[f64; 3]]) -> Self {
+        Corners {
+            mesh,
+            points,
+            tri: NO_TRIANGLE,
+            k: [[0.0; 3]; 3],
+        }
+    }
+
+    /// The camera-space point of a texel of triangle `t` (not [`NO_TRIANGLE`]) with
+    /// barycentrics `b`.
+    #[inline]
+    fn point(&mut self, t: u32, b: [f32; 3]) -> [f64; 3] {
+        if t != self.tri {
+            self.tri = t;
+            let v = self.mesh.triangles[t as usize];
+            self.k = [
+                self.points[v[0] as usize],
+                self.points[v[1] as usize],
+                self.points[v[2] as usize],
+            ];
+        }
+        texel_camera_point(&self.k, b)
     }
 }
 
@@ -136,8 +256,9 @@ fn layout_error() -> TexError {
     }
 }
 
-/// The surface point of texel index `i` at the pose whose world vertices are `world`.
-#[inline]
+/// The surface point of texel index `i` at the pose whose world vertices are `world` (the
+/// tests' reference for the kernels' camera-space points).
+#[cfg(test)]
 fn texel_point(
     mesh: &TriMesh,
     map: &TexelMap,
@@ -251,31 +372,34 @@ pub(crate) fn sample_layers_impl(
     let (h, w) = (map.height, map.width);
     layers.resize_with(rig.len(), || Image::zeros((h, w, CHANNELS)));
     valid.resize_with(rig.len(), || Array2::from_elem((h, w), false));
+    let cam_pts = camera_points(rig, world);
+    let nv = world.len();
     for (c, cam) in rig.cameras.iter().enumerate() {
         ensure_image(&mut layers[c], h, w);
         ensure_mask(&mut valid[c], h, w);
         let pixels = Pixels::new(&images[c]);
+        let pin = Pinhole::new(cam);
+        let pts = &cam_pts[c * nv..(c + 1) * nv];
         let (Some(px), Some(m)) = (layers[c].as_slice_mut(), valid[c].as_slice_mut()) else {
             return Err(layout_error());
         };
         for_rows(px, m, w, parallel, |r, row, mrow| {
+            let mut corners = Corners::new(mesh, pts);
             for col in 0..w {
                 let i = r * w + col;
                 let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
                 mrow[col] = false;
                 o.fill(0.0);
-                let Some((t, p)) = texel_point(mesh, map, world, i) else {
-                    continue;
-                };
-                if !vis.is_visible(t, c) {
+                let t = map.tri[i];
+                if t == NO_TRIANGLE || !vis.is_visible(t as usize, c) {
                     continue;
                 }
-                let q = cam.to_camera(&p);
-                if q.z <= facecore::camera::MIN_DEPTH {
+                let q = corners.point(t, map.bary[i]);
+                if q[2] <= facecore::camera::MIN_DEPTH {
                     continue;
                 }
-                let u = cam.project_camera(&q);
-                o.copy_from_slice(&pixels.sample(u.x, u.y));
+                let (x, y) = pin.project(q);
+                o.copy_from_slice(&pixels.sample(x, y));
                 mrow[col] = true;
             }
         });
@@ -317,6 +441,8 @@ pub(crate) fn valid_masks_impl(
     check_visibility(mesh, rig, vis)?;
     let (h, w) = (map.height, map.width);
     let n_cam = rig.len();
+    let cam_pts = camera_points(rig, world);
+    let nv = world.len();
     // Per triangle and camera: 0 not visible, 1 visible and every corner in front by a margin
     // far beyond any rounding of the barycentric combination, 2 visible, decide per texel.
     let state: Vec<u8> = (0..mesh.num_triangles() * n_cam)
@@ -325,8 +451,7 @@ pub(crate) fn valid_masks_impl(
             if !vis.is_visible(t, c) {
                 return 0;
             }
-            let cam = &rig.cameras[c];
-            let z = mesh.triangles[t].map(|v| cam.to_camera(&world[v as usize]).z);
+            let z = mesh.triangles[t].map(|v| cam_pts[c * nv + v as usize][2]);
             let (lo, hi) = (z[0].min(z[1]).min(z[2]), z[0].max(z[1]).max(z[2]));
             if lo > facecore::camera::MIN_DEPTH + 1e-3 * hi.abs().max(1.0) {
                 1
@@ -348,23 +473,18 @@ pub(crate) fn valid_masks_impl(
         }
     }
     let run = |r: usize, masks: &mut Vec<&mut [bool]>| {
-        for col in 0..w {
-            let i = r * w + col;
-            let t = map.tri[i];
-            if t == NO_TRIANGLE {
-                for m in masks.iter_mut() {
-                    m[col] = false;
-                }
-                continue;
-            }
-            let st = &state[t as usize * n_cam..(t as usize + 1) * n_cam];
-            for ((m, &s), cam) in masks.iter_mut().zip(st).zip(&rig.cameras) {
-                m[col] = match s {
-                    1 => true,
-                    2 => texel_point(mesh, map, world, i)
-                        .is_some_and(|(_, p)| cam.to_camera(&p).z > facecore::camera::MIN_DEPTH),
-                    _ => false,
-                };
+        let tris = &map.tri[r * w..(r + 1) * w];
+        for (c, m) in masks.iter_mut().enumerate() {
+            let mut corners = Corners::new(mesh, &cam_pts[c * nv..(c + 1) * nv]);
+            for (col, (o, &t)) in m.iter_mut().zip(tris).enumerate() {
+                *o = t != NO_TRIANGLE
+                    && match state[t as usize * n_cam + c] {
+                        1 => true,
+                        2 => {
+                            corners.point(t, map.bary[r * w + col])[2] > facecore::camera::MIN_DEPTH
+                        }
+                        _ => false,
+                    };
             }
         }
     };
@@ -505,56 +625,55 @@ pub(crate) fn sample_needed_impl(
     }
     // A fresh (zeroed) buffer needs no clearing at all, whatever `written` says.
     let written = if fresh { Some(need) } else { written };
+    let cam_pts = camera_points(rig, world);
+    let nv = world.len();
+    let pins: Vec<Pinhole> = rig.cameras.iter().map(Pinhole::new).collect();
     // One camera at a time along the row, so that a core writes one or two output streams at
     // once: the layers are equally sized allocations, and eight streams a whole number of pages
     // apart, written texel by texel in step, conflict in the cache (measured 15–25 % slower).
-    // The surface points of the row are computed once, before the cameras.
+    // Each texel's point in the camera is its triangle's corners there (cached along runs of
+    // one triangle) combined with its barycentrics.
     let run = |r: usize, row: &mut Vec<&mut [f32]>| {
         let (raw, mapped) = row.split_at_mut(n_cam);
-        let points: Vec<Option<Point3<f64>>> = (0..w)
-            .map(|col| {
-                let i = r * w + col;
-                if need[i] == 0 {
-                    None
-                } else {
-                    texel_point(mesh, map, world, i).map(|(_, p)| p)
-                }
-            })
-            .collect();
-        for (c, cam) in rig.cameras.iter().enumerate() {
+        let span = r * w..(r + 1) * w;
+        let needs = &need[span.clone()];
+        let olds = written.map(|p| &p[span.clone()]);
+        let tris = &map.tri[span.clone()];
+        let barys = &map.bary[span.clone()];
+        for (c, (pin, px)) in pins.iter().zip(&pixels).enumerate() {
             let bit = crate::poisson::camera_bit(c as u16);
-            let mask = &masks[c][r * w..(r + 1) * w];
-            let needs = &need[r * w..(r + 1) * w];
+            let mask = &masks[c][span.clone()];
+            let mut corners = Corners::new(mesh, &cam_pts[c * nv..(c + 1) * nv]);
+            let raw = &mut *raw[c];
+            let mut mapped = mapped.get_mut(c);
             for col in 0..w {
-                let i = r * w + col;
                 let bits = needs[col];
-                let old = written.map_or(u64::MAX, |p| p[i]);
+                let old = olds.map_or(u64::MAX, |p| p[col]);
                 if (bits | old) & bit == 0 {
                     continue;
                 }
                 let o = col * CHANNELS..(col + 1) * CHANNELS;
-                let want = bits & bit != 0 && mask[col];
-                let sample = match points[col] {
-                    Some(p) if want => {
-                        let q = cam.to_camera(&p);
-                        (q.z > facecore::camera::MIN_DEPTH).then(|| {
-                            let u = cam.project_camera(&q);
-                            pixels[c].sample(u.x, u.y)
-                        })
-                    }
-                    _ => None,
+                let t = tris[col];
+                let sample = if bits & bit != 0 && mask[col] && t != NO_TRIANGLE {
+                    let q = corners.point(t, barys[col]);
+                    (q[2] > facecore::camera::MIN_DEPTH).then(|| {
+                        let (x, y) = pin.project(q);
+                        px.sample(x, y)
+                    })
+                } else {
+                    None
                 };
                 match sample {
                     Some(v) => {
-                        raw[c][o.clone()].copy_from_slice(&v);
-                        if let Some(m) = mapper {
-                            mapped[c][o].copy_from_slice(&m.map(c, v));
+                        raw[o.clone()].copy_from_slice(&v);
+                        if let (Some(m), Some(out)) = (mapper, mapped.as_deref_mut()) {
+                            out[o].copy_from_slice(&m.map(c, v));
                         }
                     }
                     None => {
-                        raw[c][o.clone()].fill(0.0);
-                        if !mapped.is_empty() {
-                            mapped[c][o].fill(0.0);
+                        raw[o.clone()].fill(0.0);
+                        if let Some(out) = mapped.as_deref_mut() {
+                            out[o].fill(0.0);
                         }
                     }
                 }
@@ -698,6 +817,9 @@ pub fn sample_mosaic_into(
     ensure_image(out, h, w);
     ensure_mask(valid, h, w);
     let pixels: Vec<Pixels<'_>> = images.iter().map(Pixels::new).collect();
+    let pins: Vec<Pinhole> = rig.cameras.iter().map(Pinhole::new).collect();
+    let cam_pts = camera_points(rig, world);
+    let nv = world.len();
     let (Some(px), Some(m)) = (out.as_slice_mut(), valid.as_slice_mut()) else {
         return Err(layout_error());
     };
@@ -707,20 +829,20 @@ pub fn sample_mosaic_into(
             let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
             mrow[col] = false;
             o.fill(0.0);
-            let l = labels[i];
-            if l == NO_LABEL {
+            let (l, t) = (labels[i], map.tri[i]);
+            if l == NO_LABEL || t == NO_TRIANGLE {
                 continue;
             }
-            let Some((_, p)) = texel_point(mesh, map, world, i) else {
-                continue;
-            };
-            let cam = &rig.cameras[l as usize];
-            let q = cam.to_camera(&p);
-            if q.z <= facecore::camera::MIN_DEPTH {
+            let l = l as usize;
+            let pts = &cam_pts[l * nv..(l + 1) * nv];
+            let v = mesh.triangles[t as usize];
+            let k = [pts[v[0] as usize], pts[v[1] as usize], pts[v[2] as usize]];
+            let q = texel_camera_point(&k, map.bary[i]);
+            if q[2] <= facecore::camera::MIN_DEPTH {
                 continue;
             }
-            let u = cam.project_camera(&q);
-            o.copy_from_slice(&pixels[l as usize].sample(u.x, u.y));
+            let (x, y) = pins[l].project(q);
+            o.copy_from_slice(&pixels[l].sample(x, y));
             mrow[col] = true;
         }
     });
