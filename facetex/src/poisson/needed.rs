@@ -24,6 +24,12 @@ pub fn camera_bit(c: u16) -> u64 {
     if c < 64 { 1u64 << c } else { u64::MAX }
 }
 
+/// Elements per task of the parallel passes of [`SeamPoisson::mark_needed_cameras`] (fixed,
+/// so the split does not depend on the threads; large enough that a task costs more than its
+/// scheduling).
+#[cfg(feature = "rayon")]
+const NEED_CHUNK: usize = 1 << 14;
+
 impl SeamPoisson {
     /// ORs into `need` (one camera bitmask per texel, row-major, [`camera_bit`]) every camera
     /// whose layer [`SeamPoisson::conceal_into`] reads at that texel for these `valid` masks
@@ -65,32 +71,54 @@ impl SeamPoisson {
                 NO_CAMERA
             }
         };
-        let fine = |t: usize, m: &mut u64| {
-            let node = g.node_of[t];
-            let own = eff(t);
-            if own != NO_CAMERA {
-                *m |= camera_bit(own);
-            }
-            if node == NOT_IN_GRAPH {
-                return;
-            }
-            for &j in g.neighbours(node as usize) {
-                let lj = eff(g.texel_of[j as usize] as usize);
-                if lj != own && lj != NO_CAMERA {
-                    *m |= camera_bit(lj);
-                }
+        // The effective label of every graph node, once: each is read by its own texel and by
+        // every neighbour's, so the fine pass below reads one contiguous table instead of the
+        // labels and a mask per neighbour.
+        let mut eff_node = vec![NO_CAMERA; g.texel_of.len()];
+        let fill = |j0: usize, out: &mut [u16]| {
+            for (e, &t) in out.iter_mut().zip(&g.texel_of[j0..]) {
+                *e = eff(t as usize);
             }
         };
+        let fine = |t0: usize, out: &mut [u64], eff_node: &[u16]| {
+            for (m, t) in out.iter_mut().zip(t0..) {
+                let node = g.node_of[t];
+                if node == NOT_IN_GRAPH {
+                    let own = eff(t);
+                    if own != NO_CAMERA {
+                        *m |= camera_bit(own);
+                    }
+                    continue;
+                }
+                let own = eff_node[node as usize];
+                let mut bits = if own != NO_CAMERA { camera_bit(own) } else { 0 };
+                for &j in g.neighbours(node as usize) {
+                    let lj = eff_node[j as usize];
+                    if lj != own && lj != NO_CAMERA {
+                        bits |= camera_bit(lj);
+                    }
+                }
+                *m |= bits;
+            }
+        };
+        // Fixed chunks, each element written from read-only inputs: the same bits whatever the
+        // threads.
         #[cfg(feature = "rayon")]
         {
             use rayon::prelude::*;
-            need.par_iter_mut()
+            eff_node
+                .par_chunks_mut(NEED_CHUNK)
                 .enumerate()
-                .for_each(|(t, m)| fine(t, m));
+                .for_each(|(k, out)| fill(k * NEED_CHUNK, out));
+            let eff_node = &eff_node;
+            need.par_chunks_mut(NEED_CHUNK)
+                .enumerate()
+                .for_each(|(k, out)| fine(k * NEED_CHUNK, out, eff_node));
         }
         #[cfg(not(feature = "rayon"))]
-        for (t, m) in need.iter_mut().enumerate() {
-            fine(t, m);
+        {
+            fill(0, &mut eff_node);
+            fine(0, need, &eff_node);
         }
         if let Some(co) = &self.coarse {
             let clabel: Vec<u16> = co
@@ -100,7 +128,7 @@ impl SeamPoisson {
                     if r == NOT_IN_GRAPH {
                         PASSIVE
                     } else {
-                        eff(g.texel_of[r as usize] as usize)
+                        eff_node[r as usize]
                     }
                 })
                 .collect();
