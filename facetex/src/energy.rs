@@ -44,12 +44,12 @@
 use std::collections::VecDeque;
 
 use facecore::mesh::SharedEdge;
-use facecore::nalgebra::Point3;
+use facecore::nalgebra::{Point3, Vector3};
 use facecore::{Image, Pose, Rig, TriMesh};
 
 use crate::error::{Result, TexError};
 use crate::expansion::{ExpansionConfig, Mrf, alpha_expansion};
-use crate::mosaic::{NO_LABEL, check_images, sample_rgb};
+use crate::mosaic::{NO_LABEL, check_images};
 use crate::visibility::{Visibility, VisibilityBuffers, VisibilityConfig, compute_visibility_into};
 
 /// Settings of the labelling energy and its windows (see the [module docs](self)).
@@ -191,10 +191,80 @@ pub fn normalised_edge_lengths(mesh: &TriMesh, edges: &[SharedEdge]) -> Vec<f64>
     }
 }
 
+/// Reusable scratch of [`seam_costs_with`]: the camera coordinates of every posed vertex in
+/// every camera, the edges' colour profiles, and flat copies of images that are not in
+/// standard layout.
+#[derive(Debug, Clone, Default)]
+pub struct SeamScratch {
+    /// `cam_pts[v · L + c]`: vertex `v` in camera `c`'s frame (eq. 2).
+    cam_pts: Vec<Vector3<f64>>,
+    /// Per edge: whether some pair of distinct cameras can meet at it (else it costs 0).
+    paired: Vec<bool>,
+    /// Colour profiles, camera-major: `profile[(c · E + e) · K + k]`.
+    profile: Vec<[f32; 3]>,
+    /// Row-major copies of the images that are not contiguous (usually none).
+    copies: Vec<Vec<f32>>,
+}
+
+impl SeamScratch {
+    /// Empty scratch (it grows on first use).
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+/// A camera image as a row-major `h × w × 3` slice, sampled like [`crate::mosaic::sample_rgb`].
+#[derive(Clone, Copy)]
+struct Flat<'a> {
+    data: &'a [f32],
+    width: usize,
+    height: usize,
+}
+
+impl Flat<'_> {
+    /// Bilinear sample at `(x, y)` clamped into the image: the arithmetic of
+    /// [`facecore::image::sample_bilinear_clamped`] (so the same colours as [`crate::mosaic::sample_rgb`]) on
+    /// a flat slice, without a view or per-channel index checks.
+    #[inline]
+    fn sample(&self, x: f64, y: f64) -> [f32; 3] {
+        let (w, h) = (self.width, self.height);
+        let x = x.clamp(0.0, (w - 1) as f64);
+        let y = y.clamp(0.0, (h - 1) as f64);
+        // Truncation is `floor` here (both are clamped to ≥ 0), without a libm call.
+        let x0 = (x as usize).min(w.saturating_sub(2));
+        let y0 = (y as usize).min(h.saturating_sub(2));
+        let x1 = (x0 + 1).min(w - 1);
+        let y1 = (y0 + 1).min(h - 1);
+        let fx = (x - x0 as f64) as f32;
+        let fy = (y - y0 as f64) as f32;
+        let (i00, i01) = ((y0 * w + x0) * 3, (y0 * w + x1) * 3);
+        let (i10, i11) = ((y1 * w + x0) * 3, (y1 * w + x1) * 3);
+        let d = self.data;
+        let (p00, p01, p10, p11) = (
+            &d[i00..i00 + 3],
+            &d[i01..i01 + 3],
+            &d[i10..i10 + 3],
+            &d[i11..i11 + 3],
+        );
+        let mut out = [0.0f32; 3];
+        for k in 0..3 {
+            let top = p00[k] + (p01[k] - p00[k]) * fx;
+            let bot = p10[k] + (p11[k] - p10[k]) * fx;
+            out[k] = top + (bot - top) * fy;
+        }
+        out
+    }
+}
+
+/// Largest number of cameras whose pair distances [`seam_costs_with`] memoises on the stack;
+/// larger rigs compute each ordered pair's distance (the same values).
+const STACK_CAMERAS: usize = 8;
+
 /// Seam integrals `Π_e / λ` (eq. 19, Potts form) of every shared edge into `out`.
 ///
 /// `world` are the posed vertices, `vis` the frame's visibility, `images` one per camera
-/// (checked by the caller).
+/// (checked by the caller). Allocates its scratch: see [`seam_costs_with`].
 #[allow(clippy::too_many_arguments)]
 pub fn seam_costs_into(
     rig: &Rig,
@@ -207,69 +277,186 @@ pub fn seam_costs_into(
     seam_floor: f64,
     out: &mut Vec<f32>,
 ) {
+    seam_costs_with(
+        rig,
+        edges,
+        edge_len,
+        world,
+        vis,
+        images,
+        samples,
+        seam_floor,
+        &mut SeamScratch::new(),
+        out,
+    );
+}
+
+/// [`seam_costs_into`] with caller-owned scratch (nothing is allocated once it has grown).
+///
+/// Every edge is sampled once per camera that sees one of its triangles (a colour profile of
+/// `K` samples per camera), and the camera pairs are combined from those profiles, each
+/// unordered pair's distance computed once. The profiles are taken **camera by camera** (one
+/// image at a time in the caches and the TLB: the four 1280×720 images of a frame are 44 MB
+/// between them, and interleaving their reads edge by edge missed on nearly every sample).
+/// The vertices are taken into every camera's frame once per frame; a sample point's camera
+/// coordinates are interpolated along the edge (the map is affine, so this is the projection
+/// of the interpolated world point up to rounding). Edges whose triangles have no pair of
+/// distinct cameras (`c_a` seeing `a`, `c_b` seeing `b`) cost 0 and are not sampled.
+///
+/// With the `rayon` feature the edges are cut into fixed chunks, each written by one task:
+/// the result does not depend on the threads.
+#[allow(clippy::too_many_arguments)]
+pub fn seam_costs_with(
+    rig: &Rig,
+    edges: &[SharedEdge],
+    edge_len: &[f64],
+    world: &[Point3<f64>],
+    vis: &Visibility,
+    images: &[Image],
+    samples: usize,
+    seam_floor: f64,
+    scratch: &mut SeamScratch,
+    out: &mut Vec<f32>,
+) {
+    let (nc, ne, k) = (rig.len(), edges.len(), samples);
     out.clear();
-    out.resize(edges.len(), 0.0);
-    let nc = rig.len();
-    let one = |cols: &mut Vec<[f32; 3]>, e: &SharedEdge, len: f64| -> f32 {
+    out.resize(ne, 0.0);
+    let SeamScratch {
+        cam_pts,
+        paired,
+        profile,
+        copies,
+    } = scratch;
+    cam_pts.clear();
+    cam_pts.extend(
+        world
+            .iter()
+            .flat_map(|p| rig.cameras.iter().map(move |cam| cam.to_camera(p))),
+    );
+    copies.resize_with(images.len(), Vec::new);
+    for (img, copy) in images.iter().zip(copies.iter_mut()) {
+        copy.clear();
+        if img.as_slice().is_none() {
+            copy.extend(img.iter().copied());
+        }
+    }
+    let flats: Vec<Flat<'_>> = images
+        .iter()
+        .zip(copies.iter())
+        .map(|(img, copy)| {
+            let (height, width, _) = img.dim();
+            Flat {
+                data: img.as_slice().unwrap_or(copy),
+                width,
+                height,
+            }
+        })
+        .collect();
+    paired.clear();
+    paired.extend(edges.iter().map(|e| {
         let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
-        let p = world[e.vertices[0] as usize];
-        let q = world[e.vertices[1] as usize];
-        // Colours of the edge samples in every camera that sees a or b.
-        cols.clear();
-        cols.resize(nc * samples, [0.0; 3]);
-        let mut any_pair = false;
-        for c in 0..nc {
-            if !(vis.is_visible(a, c) || vis.is_visible(b, c)) {
+        let va = &vis.visible[a * nc..(a + 1) * nc];
+        let vb = &vis.visible[b * nc..(b + 1) * nc];
+        // A pair exists unless one side sees nothing, or both see the same single camera.
+        let (na, nb) = (
+            va.iter().filter(|&&v| v).count(),
+            vb.iter().filter(|&&v| v).count(),
+        );
+        !(na == 0 || nb == 0 || (na == 1 && nb == 1 && va == vb))
+    }));
+    profile.clear();
+    profile.resize(nc * ne * k, [0.0; 3]);
+    let fractions: Vec<f64> = (0..k).map(|i| (i as f64 + 0.5) / k as f64).collect();
+    let (cam_pts, paired) = (&cam_pts[..], &paired[..]);
+    // Profiles of the edges `first..` of one camera into `plane` (`K` colours per edge).
+    let sample_chunk = |c: usize, first: usize, plane: &mut [[f32; 3]]| {
+        let (cam, img) = (&rig.cameras[c], flats[c]);
+        for (i, prof) in plane.chunks_exact_mut(k).enumerate() {
+            let ei = first + i;
+            let e = &edges[ei];
+            let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
+            if !(paired[ei] && (vis.visible[a * nc + c] || vis.visible[b * nc + c])) {
                 continue;
             }
-            let cam = &rig.cameras[c];
-            for k in 0..samples {
-                let s = (k as f64 + 0.5) / samples as f64;
-                let x = p + (q - p) * s;
-                let u = cam.project_camera(&cam.to_camera(&x));
-                cols[c * samples + k] = sample_rgb(&images[c], u.x, u.y);
+            let (p, q) = (e.vertices[0] as usize, e.vertices[1] as usize);
+            let (cp, cq) = (cam_pts[p * nc + c], cam_pts[q * nc + c]);
+            let dq = cq - cp;
+            for (col, &s) in prof.iter_mut().zip(&fractions) {
+                let u = cam.project_camera(&(cp + dq * s));
+                *col = img.sample(u.x, u.y);
             }
         }
-        let (mut sum, mut pairs) = (0.0f64, 0usize);
-        for ca in 0..nc {
-            if !vis.is_visible(a, ca) {
-                continue;
+    };
+    // Mean distance of the profiles over the ordered pairs (c_a sees a, c_b sees b,
+    // c_a ≠ c_b), each unordered pair's distance computed once (it is symmetric bit for bit).
+    let combine = |profile: &[[f32; 3]], ei: usize, len: f64| -> f32 {
+        if !paired[ei] {
+            return 0.0;
+        }
+        let e = &edges[ei];
+        let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
+        let va = &vis.visible[a * nc..(a + 1) * nc];
+        let vb = &vis.visible[b * nc..(b + 1) * nc];
+        let prof = |c: usize| &profile[(c * ne + ei) * k..(c * ne + ei + 1) * k];
+        let dist = |ca: usize, cb: usize| -> f64 {
+            let mut d = 0.0f64;
+            for (x, y) in prof(ca).iter().zip(prof(cb)) {
+                let dd: f32 = (0..3).map(|i| (x[i] - y[i]) * (x[i] - y[i])).sum();
+                d += f64::from(dd.sqrt());
             }
-            for cb in 0..nc {
-                if cb == ca || !vis.is_visible(b, cb) {
-                    continue;
-                }
-                any_pair = true;
-                let mut d = 0.0f64;
-                for k in 0..samples {
-                    let (x, y) = (cols[ca * samples + k], cols[cb * samples + k]);
-                    let dd: f32 = (0..3).map(|i| (x[i] - y[i]) * (x[i] - y[i])).sum();
-                    d += f64::from(dd.sqrt());
-                }
-                sum += d / samples as f64;
+            d / k as f64
+        };
+        let mut pair = [[f64::NAN; STACK_CAMERAS]; STACK_CAMERAS];
+        let (mut sum, mut pairs) = (0.0f64, 0usize);
+        for ca in (0..nc).filter(|&c| va[c]) {
+            for cb in (0..nc).filter(|&c| c != ca && vb[c]) {
+                sum += if nc <= STACK_CAMERAS {
+                    let (lo, hi) = (ca.min(cb), ca.max(cb));
+                    if pair[lo][hi].is_nan() {
+                        pair[lo][hi] = dist(lo, hi);
+                    }
+                    pair[lo][hi]
+                } else {
+                    dist(ca, cb)
+                };
                 pairs += 1;
             }
-        }
-        if !any_pair {
-            return 0.0;
         }
         (len * (sum / pairs as f64 + seam_floor)) as f32
     };
     #[cfg(feature = "rayon")]
     {
         use rayon::prelude::*;
-        out.par_iter_mut()
-            .zip(edges.par_iter().zip(edge_len.par_iter()))
-            .for_each_init(Vec::new, |cols, (o, (e, &l))| *o = one(cols, e, l));
+        for (c, plane) in profile.chunks_exact_mut(ne * k).enumerate() {
+            plane
+                .par_chunks_mut(SEAM_EDGES_PER_TASK * k)
+                .enumerate()
+                .for_each(|(j, chunk)| sample_chunk(c, j * SEAM_EDGES_PER_TASK, chunk));
+        }
+        let profile = &profile[..];
+        out.par_chunks_mut(SEAM_EDGES_PER_TASK)
+            .enumerate()
+            .for_each(|(j, chunk)| {
+                for (i, o) in chunk.iter_mut().enumerate() {
+                    let ei = j * SEAM_EDGES_PER_TASK + i;
+                    *o = combine(profile, ei, edge_len[ei]);
+                }
+            });
     }
     #[cfg(not(feature = "rayon"))]
     {
-        let mut cols = Vec::new();
-        for (o, (e, &l)) in out.iter_mut().zip(edges.iter().zip(edge_len)) {
-            *o = one(&mut cols, e, l);
+        for (c, plane) in profile.chunks_exact_mut(ne * k).enumerate() {
+            sample_chunk(c, 0, plane);
+        }
+        for (ei, o) in out.iter_mut().enumerate() {
+            *o = combine(profile, ei, edge_len[ei]);
         }
     }
 }
+
+/// Edges in one parallel task of the seam term (each edge is cheap).
+#[cfg(feature = "rayon")]
+const SEAM_EDGES_PER_TASK: usize = 1024;
 
 /// Figures of a clip's labelling.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -319,6 +506,7 @@ pub struct Labeller {
     edge_len: Vec<f64>,
     buffers: VisibilityBuffers,
     vis: Visibility,
+    seam_scratch: SeamScratch,
 }
 
 impl Labeller {
@@ -345,6 +533,7 @@ impl Labeller {
             edge_len,
             buffers: VisibilityBuffers::new(),
             vis: Visibility::default(),
+            seam_scratch: SeamScratch::new(),
         })
     }
 
@@ -392,7 +581,7 @@ impl Labeller {
         }
         out.num_cameras = self.rig.len();
         data_costs_into(&self.vis, &mut out.data);
-        seam_costs_into(
+        seam_costs_with(
             &self.rig,
             &self.edges,
             &self.edge_len,
@@ -401,6 +590,7 @@ impl Labeller {
             images,
             self.cfg.edge_samples,
             self.cfg.seam_floor,
+            &mut self.seam_scratch,
             &mut out.seam,
         );
         Ok(())
@@ -408,6 +598,14 @@ impl Labeller {
 
     /// Labels frames `costs` jointly; `prior` are the labels of the frame before the first
     /// (tied by the temporal term). Returns one label vector per frame and the cycles used.
+    ///
+    /// A triangle-frame that only one camera sees has its label fixed; it gets no MRF node,
+    /// and its seam and temporal edges to the others become unary costs of those (`w` on every
+    /// label but the fixed one). This is exact: every labelling has the energy of the full
+    /// problem less a constant, and alpha-expansion never made such a node a variable anyway
+    /// (it turned exactly these edges into the same unary terms in every move), so the moves
+    /// are the full problem's. The expansion starts from each node's cheapest label by its
+    /// own costs (data and prior), as on the full problem.
     ///
     /// # Errors
     /// Errors of [`Mrf::new`] and [`alpha_expansion`] (none for costs from
@@ -420,13 +618,23 @@ impl Labeller {
         let nt = self.mesh.num_triangles();
         let nc = self.rig.len();
         let (lambda, eta) = (self.cfg.lambda, self.cfg.eta);
-        // Node numbering: frame-major over the seen triangles.
+        // Per triangle-frame (frame-major): its MRF node, or `u32::MAX` when it has none; and
+        // its label when that is fixed (one camera sees it), else `NO_LABEL`.
         let mut node: Vec<u32> = vec![u32::MAX; costs.len() * nt];
+        let mut fixed: Vec<u16> = vec![NO_LABEL; costs.len() * nt];
         let mut unary = Vec::new();
+        let mut init = Vec::new();
         let mut n = 0u32;
+        let mut row = vec![0.0f64; nc];
         for (f, fc) in costs.iter().enumerate() {
             for t in 0..nt {
-                if !fc.seen(t) {
+                let d = &fc.data[t * nc..(t + 1) * nc];
+                let mut feasible = d.iter().enumerate().filter(|(_, x)| x.is_finite());
+                let Some((first, _)) = feasible.next() else {
+                    continue; // seen by no camera
+                };
+                if feasible.next().is_none() {
+                    fixed[f * nt + t] = first as u16;
                     continue;
                 }
                 node[f * nt + t] = n;
@@ -436,58 +644,92 @@ impl Labeller {
                 } else {
                     None
                 };
-                for c in 0..nc {
-                    let d = fc.data[t * nc + c];
-                    let mut u = if d.is_finite() {
-                        f64::from(d)
+                for (c, (&dc, u)) in d.iter().zip(row.iter_mut()).enumerate() {
+                    *u = if dc.is_finite() {
+                        f64::from(dc)
                     } else {
                         f64::INFINITY
                     };
                     if prev.is_some_and(|p| p as usize != c) {
-                        u += eta;
+                        *u += eta;
                     }
-                    unary.push(u);
                 }
+                // The cheapest label, the first on ties (as `Mrf::argmin_unary`).
+                let mut best = 0;
+                for (c, &u) in row.iter().enumerate() {
+                    if u < row[best] {
+                        best = c;
+                    }
+                }
+                init.push(best as u16);
+                unary.extend_from_slice(&row);
             }
         }
         let mut edges = Vec::new();
+        // An edge of weight `w` between triangle-frames `i` and `j`: an MRF edge, a unary term
+        // on the free end when the other is fixed, nothing when both are fixed.
+        let mut couple = |i: usize, j: usize, w: f64, unary: &mut Vec<f64>| {
+            let (a, b) = (node[i], node[j]);
+            match (a != u32::MAX, b != u32::MAX) {
+                (true, true) => edges.push((a, b, w)),
+                (true, false) | (false, true) => {
+                    let (v, l) = if a != u32::MAX {
+                        (a, fixed[j])
+                    } else {
+                        (b, fixed[i])
+                    };
+                    if l != NO_LABEL {
+                        let r = &mut unary[v as usize * nc..(v as usize + 1) * nc];
+                        for (c, u) in r.iter_mut().enumerate() {
+                            if c != l as usize {
+                                *u += w;
+                            }
+                        }
+                    }
+                }
+                (false, false) => {}
+            }
+        };
         for (f, fc) in costs.iter().enumerate() {
             for (e, &w) in self.edges.iter().zip(&fc.seam) {
-                let (a, b) = (
-                    node[f * nt + e.triangles[0] as usize],
-                    node[f * nt + e.triangles[1] as usize],
-                );
                 let w = lambda * f64::from(w);
-                if a != u32::MAX && b != u32::MAX && w > 0.0 {
-                    edges.push((a, b, w));
+                if w > 0.0 {
+                    couple(
+                        f * nt + e.triangles[0] as usize,
+                        f * nt + e.triangles[1] as usize,
+                        w,
+                        &mut unary,
+                    );
                 }
             }
             if f + 1 < costs.len() && eta > 0.0 {
                 for t in 0..nt {
-                    let (a, b) = (node[f * nt + t], node[(f + 1) * nt + t]);
-                    if a != u32::MAX && b != u32::MAX {
-                        edges.push((a, b, eta));
-                    }
+                    couple(f * nt + t, (f + 1) * nt + t, eta, &mut unary);
                 }
             }
         }
-        let mrf = Mrf::new(n as usize, nc, unary, edges)?;
-        let sol = alpha_expansion(&mrf, None, &self.cfg.expansion)?;
+        let (sol, cycles, converged) = if n == 0 {
+            (Vec::new(), 0, true)
+        } else {
+            let mrf = Mrf::new(n as usize, nc, unary, edges)?;
+            let sol = alpha_expansion(&mrf, Some(&init), &self.cfg.expansion)?;
+            (sol.labels, sol.cycles, sol.converged)
+        };
         let labels = (0..costs.len())
             .map(|f| {
                 (0..nt)
                     .map(|t| {
                         let v = node[f * nt + t];
                         if v == u32::MAX {
-                            NO_LABEL
+                            fixed[f * nt + t]
                         } else {
-                            sol.labels[v as usize]
+                            sol[v as usize]
                         }
                     })
                     .collect()
             })
             .collect();
-        Ok((labels, sol.cycles, sol.converged))
+        Ok((labels, cycles, converged))
     }
 
     /// Unary and seam parts of a frame's energy under `labels`.
@@ -608,6 +850,123 @@ mod tests {
             visible: areas.iter().flat_map(|a| a.map(|x| x > 0.0)).collect(),
             area: areas.iter().flat_map(|a| *a).collect(),
         }
+    }
+
+    /// The seam term as eq. (19) states it, one pair at a time: every sample point is taken
+    /// into the camera from its world position and sampled with [`sample_rgb`].
+    fn seam_reference(
+        rig: &Rig,
+        edges: &[SharedEdge],
+        edge_len: &[f64],
+        world: &[Point3<f64>],
+        vis: &Visibility,
+        images: &[Image],
+        samples: usize,
+        seam_floor: f64,
+    ) -> Vec<f64> {
+        let nc = rig.len();
+        let colour = |c: usize, e: &SharedEdge, k: usize| {
+            let (p, q) = (world[e.vertices[0] as usize], world[e.vertices[1] as usize]);
+            let x = p + (q - p) * ((k as f64 + 0.5) / samples as f64);
+            let cam = &rig.cameras[c];
+            let u = cam.project_camera(&cam.to_camera(&x));
+            crate::mosaic::sample_rgb(&images[c], u.x, u.y)
+        };
+        edges
+            .iter()
+            .zip(edge_len)
+            .map(|(e, &len)| {
+                let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
+                let (mut sum, mut pairs) = (0.0, 0usize);
+                for ca in (0..nc).filter(|&c| vis.is_visible(a, c)) {
+                    for cb in (0..nc).filter(|&c| c != ca && vis.is_visible(b, c)) {
+                        let d: f64 = (0..samples)
+                            .map(|k| {
+                                let (x, y) = (colour(ca, e, k), colour(cb, e, k));
+                                let dd: f32 = (0..3).map(|i| (x[i] - y[i]).powi(2)).sum();
+                                f64::from(dd.sqrt())
+                            })
+                            .sum();
+                        sum += d / samples as f64;
+                        pairs += 1;
+                    }
+                }
+                if pairs == 0 {
+                    0.0
+                } else {
+                    len * (sum / pairs as f64 + seam_floor)
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn seam_term_from_edge_profiles_equals_the_pairwise_definition() {
+        use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+        let actor = SyntheticActor::new(
+            SyntheticConfig {
+                triangles: 2_000,
+                image_width: 160,
+                image_height: 120,
+                camera_gains: true,
+                ..SyntheticConfig::default()
+            }
+            .with_frames_per_clip(2),
+        )
+        .expect("actor");
+        let cfg = EnergyConfig::default();
+        let mut lab = Labeller::new(&actor.mesh, &actor.rig, cfg.clone()).expect("labeller");
+        let images = actor.render(1);
+        let mut fc = FrameCosts::default();
+        lab.frame_costs_into(1, &actor.pose(1), &images, &mut fc)
+            .expect("costs");
+        let reference = seam_reference(
+            &actor.rig,
+            &lab.edges,
+            &lab.edge_len,
+            &lab.buffers.world,
+            &lab.vis,
+            &images,
+            cfg.edge_samples,
+            cfg.seam_floor,
+        );
+        let (mut zero, mut cut) = (0usize, 0usize);
+        for (&got, &want) in fc.seam.iter().zip(&reference) {
+            assert_relative_eq!(f64::from(got), want, max_relative = 1e-5, epsilon = 1e-9);
+            if want == 0.0 {
+                zero += 1;
+            } else {
+                cut += 1;
+            }
+        }
+        // Both kinds of edge occur: with no camera pair (cost 0) and with one.
+        assert!(
+            zero > 0 && cut > 0,
+            "{zero} edges without a pair, {cut} with"
+        );
+        // A non-standard-layout image (a transposed copy) gives the same colours.
+        let odd: Vec<Image> = images
+            .iter()
+            .map(|im| {
+                let mut t = Image::zeros((im.dim().1, im.dim().0, 3));
+                t.assign(&im.view().permuted_axes([1, 0, 2]));
+                t.permuted_axes([1, 0, 2])
+            })
+            .collect();
+        assert!(odd.iter().all(|im| im.as_slice().is_none()));
+        let mut seam = Vec::new();
+        seam_costs_into(
+            &actor.rig,
+            &lab.edges,
+            &lab.edge_len,
+            &lab.buffers.world,
+            &lab.vis,
+            &odd,
+            cfg.edge_samples,
+            cfg.seam_floor,
+            &mut seam,
+        );
+        assert_eq!(seam, fc.seam);
     }
 
     #[test]
