@@ -49,7 +49,7 @@ use facecore::{Image, Pose, Rig, TriMesh};
 
 use crate::error::{Result, TexError};
 use crate::expansion::{ExpansionConfig, Mrf, alpha_expansion};
-use crate::mosaic::{NO_LABEL, check_images};
+use crate::mosaic::{NO_LABEL, PARALLEL, check_images};
 use crate::visibility::{Visibility, VisibilityBuffers, VisibilityConfig, compute_visibility_into};
 
 /// Settings of the labelling energy and its windows (see the [module docs](self)).
@@ -318,6 +318,26 @@ pub fn seam_costs_with(
     scratch: &mut SeamScratch,
     out: &mut Vec<f32>,
 ) {
+    seam_costs_impl(
+        rig, edges, edge_len, world, vis, images, samples, seam_floor, scratch, out, PARALLEL,
+    );
+}
+
+/// [`seam_costs_with`], in fixed chunks of edges in parallel or serially (same result).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn seam_costs_impl(
+    rig: &Rig,
+    edges: &[SharedEdge],
+    edge_len: &[f64],
+    world: &[Point3<f64>],
+    vis: &Visibility,
+    images: &[Image],
+    samples: usize,
+    seam_floor: f64,
+    scratch: &mut SeamScratch,
+    out: &mut Vec<f32>,
+    parallel: bool,
+) {
     let (nc, ne, k) = (rig.len(), edges.len(), samples);
     out.clear();
     out.resize(ne, 0.0);
@@ -425,7 +445,7 @@ pub fn seam_costs_with(
         (len * (sum / pairs as f64 + seam_floor)) as f32
     };
     #[cfg(feature = "rayon")]
-    {
+    if parallel {
         use rayon::prelude::*;
         for (c, plane) in profile.chunks_exact_mut(ne * k).enumerate() {
             plane
@@ -442,15 +462,14 @@ pub fn seam_costs_with(
                     *o = combine(profile, ei, edge_len[ei]);
                 }
             });
+        return;
     }
-    #[cfg(not(feature = "rayon"))]
-    {
-        for (c, plane) in profile.chunks_exact_mut(ne * k).enumerate() {
-            sample_chunk(c, 0, plane);
-        }
-        for (ei, o) in out.iter_mut().enumerate() {
-            *o = combine(profile, ei, edge_len[ei]);
-        }
+    let _ = parallel;
+    for (c, plane) in profile.chunks_exact_mut(ne * k).enumerate() {
+        sample_chunk(c, 0, plane);
+    }
+    for (ei, o) in out.iter_mut().enumerate() {
+        *o = combine(profile, ei, edge_len[ei]);
     }
 }
 
@@ -967,6 +986,24 @@ mod tests {
             &mut seam,
         );
         assert_eq!(seam, fc.seam);
+        // Serial and parallel give the same bits.
+        for parallel in [false, true] {
+            let mut seam = Vec::new();
+            seam_costs_impl(
+                &actor.rig,
+                &lab.edges,
+                &lab.edge_len,
+                &lab.buffers.world,
+                &lab.vis,
+                &images,
+                cfg.edge_samples,
+                cfg.seam_floor,
+                &mut SeamScratch::new(),
+                &mut seam,
+                parallel,
+            );
+            assert_eq!(seam, fc.seam, "parallel = {parallel}");
+        }
     }
 
     #[test]
