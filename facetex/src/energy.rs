@@ -257,9 +257,10 @@ impl Flat<'_> {
     }
 }
 
-/// Largest number of cameras whose pair distances [`seam_costs_with`] memoises on the stack;
-/// larger rigs compute each ordered pair's distance (the same values).
-const STACK_CAMERAS: usize = 8;
+/// Largest number of cameras whose pair distances [`seam_costs_with`] memoises on the stack
+/// (a table that every edge initialises, so kept small); larger rigs compute each ordered
+/// pair's distance (the same values).
+const STACK_CAMERAS: usize = 4;
 
 /// Seam integrals `Π_e / λ` (eq. 19, Potts form) of every shared edge into `out`.
 ///
@@ -384,8 +385,13 @@ pub(crate) fn seam_costs_impl(
         );
         !(na == 0 || nb == 0 || (na == 1 && nb == 1 && va == vb))
     }));
-    profile.clear();
-    profile.resize(nc * ne * k, [0.0; 3]);
+    // Only the entries of sampled (edge, camera) pairs are ever read, and every frame writes
+    // them before the combination reads them: no need to clear 3.4 MB (1280×720×4 bench) per
+    // frame, only to size the buffer.
+    if profile.len() != nc * ne * k {
+        profile.clear();
+        profile.resize(nc * ne * k, [0.0; 3]);
+    }
     let fractions: Vec<f64> = (0..k).map(|i| (i as f64 + 0.5) / k as f64).collect();
     let (cam_pts, paired) = (&cam_pts[..], &paired[..]);
     // Profiles of the edges `first..` of one camera into `plane` (`K` colours per edge).
@@ -935,8 +941,11 @@ mod tests {
         .expect("actor");
         let cfg = EnergyConfig::default();
         let mut lab = Labeller::new(&actor.mesh, &actor.rig, cfg.clone()).expect("labeller");
-        let images = actor.render(1);
+        // Frame 0 first, so that frame 1 runs on reused scratch (nothing stale may leak).
         let mut fc = FrameCosts::default();
+        lab.frame_costs_into(0, &actor.pose(0), &actor.render(0), &mut fc)
+            .expect("costs");
+        let images = actor.render(1);
         lab.frame_costs_into(1, &actor.pose(1), &images, &mut fc)
             .expect("costs");
         let reference = seam_reference(
