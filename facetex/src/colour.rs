@@ -195,6 +195,81 @@ impl ColourMapper {
     }
 }
 
+/// Samples per block of [`ColourMapper::map_batch`].
+const MAP_BLOCK: usize = 64;
+
+impl ColourMapper {
+    /// [`ColourMapper::map`] of every sample of `v` in place: the same values, computed a block
+    /// of samples at a time channel by channel so that the logarithms, exponentials and matrix
+    /// products vectorise (the per-sample map is most of the sampling's arithmetic).
+    pub fn map_batch(&self, cam: usize, v: &mut [[f32; 3]]) {
+        let Some(Some(pm)) = self.maps.get(cam) else {
+            return;
+        };
+        for blk in v.chunks_mut(MAP_BLOCK) {
+            let n = blk.len();
+            let mut ch = [[0.0f32; MAP_BLOCK]; 3];
+            for (j, x) in blk.iter().enumerate() {
+                for k in 0..3 {
+                    ch[k][j] = x[k];
+                }
+            }
+            let out = match self.space {
+                ColourSpace::Rgb => affine_block(&pm.k, Some(&pm.c), &ch, n),
+                ColourSpace::LAlphaBeta => {
+                    let mut l = affine_block(&self.lms, None, &ch, n);
+                    for row in &mut l {
+                        for x in &mut row[..n] {
+                            *x = ln_f32(x.max(LMS_FLOOR));
+                        }
+                    }
+                    let mut y = affine_block(&pm.k, Some(&pm.c), &l, n);
+                    for row in &mut y {
+                        for x in &mut row[..n] {
+                            *x = exp_f32(*x);
+                        }
+                    }
+                    affine_block(&self.lms_inv, None, &y, n)
+                }
+            };
+            for (j, x) in blk.iter_mut().enumerate() {
+                for k in 0..3 {
+                    x[k] = if self.clamp {
+                        out[k][j].clamp(0.0, 1.0)
+                    } else {
+                        out[k][j]
+                    };
+                }
+            }
+        }
+    }
+}
+
+/// `m · v (+ c)` for the first `n` samples of a block held channel by channel, each output
+/// summed in the order of [`mul3`] and then offset, as [`ColourMapper::map`] does: the same
+/// values.
+#[inline]
+fn affine_block(
+    m: &[[f32; 3]; 3],
+    c: Option<&[f32; 3]>,
+    v: &[[f32; MAP_BLOCK]; 3],
+    n: usize,
+) -> [[f32; MAP_BLOCK]; 3] {
+    let mut out = [[0.0f32; MAP_BLOCK]; 3];
+    for (r, o) in out.iter_mut().enumerate() {
+        let (m0, m1, m2) = (m[r][0], m[r][1], m[r][2]);
+        for j in 0..n {
+            o[j] = m0 * v[0][j] + m1 * v[1][j] + m2 * v[2][j];
+        }
+        if let Some(c) = c {
+            for x in &mut o[..n] {
+                *x += c[r];
+            }
+        }
+    }
+    out
+}
+
 /// `ln 2` split into a part exact in `f32` products with small integers and the rest.
 const LN2_HI: f32 = 0.693_145_75;
 /// The rest of `ln 2` after [`LN2_HI`].
@@ -211,12 +286,12 @@ const ROUND_MAGIC: f32 = 12_582_912.0;
 fn ln_f32(x: f32) -> f32 {
     debug_assert!(x.is_normal() && x > 0.0);
     let bits = x.to_bits();
-    let mut e = ((bits >> 23) & 0xff) as i32 - 127;
-    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
-    if m > std::f32::consts::SQRT_2 {
-        m *= 0.5;
-        e += 1;
-    }
+    let e = ((bits >> 23) & 0xff) as i32 - 127;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    // Selects, not a branch, so that a loop of these vectorises.
+    let big = m > std::f32::consts::SQRT_2;
+    let m = if big { m * 0.5 } else { m };
+    let e = e + i32::from(big);
     let f = m - 1.0;
     let s = f / (2.0 + f);
     let z = s * s;
@@ -233,14 +308,18 @@ fn ln_f32(x: f32) -> f32 {
 #[inline]
 fn exp_f32(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * std::f32::consts::LOG2_E + ROUND_MAGIC) - ROUND_MAGIC;
+    let t = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
+    let n = t - ROUND_MAGIC;
+    // `n` as an integer from the bits of `t` (same exponent as ROUND_MAGIC, ulp 1), not by a
+    // saturating float-to-int cast, which keeps a loop of these from vectorising.
+    let ni = t.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
     let r = (x - n * LN2_HI) - n * LN2_LO;
     let p = 1.0
         + r * (1.0
             + r * (1.0 / 2.0
                 + r * (1.0 / 6.0
                     + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r / 5040.0))))));
-    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    p * f32::from_bits(((ni + 127) as u32) << 23)
 }
 
 fn mat(m: [[f64; 3]; 3]) -> Matrix3<f64> {
@@ -778,6 +857,54 @@ mod tests {
         )
         .expect("estimate");
         assert!(mean_abs(&cm.apply(1, &u), &t, &valid[0]) < 1e-3);
+    }
+
+    #[test]
+    fn the_batched_map_gives_the_per_sample_values_bit_for_bit() {
+        // Both spaces, clamped and not, the reference camera (identity) and a matched one;
+        // inputs across and beyond [0, 1] (clamping, the LMS floor) and a batch length that is
+        // not a multiple of the block.
+        let (h, w) = (32, 40);
+        let t = texture(h, w);
+        let b = gain_offset(&t, [0.8, 0.95, 1.1], [0.02, -0.01, 0.03]);
+        let valid = vec![
+            Array2::from_elem((h, w), true),
+            Array2::from_elem((h, w), true),
+        ];
+        let samples: Vec<[f32; 3]> = (0..157)
+            .map(|i| {
+                let f = |k: usize| ((i * (7 + 2 * k) + 3 * k) % 41) as f32 / 30.0 - 0.1;
+                [f(0), f(1), f(2)]
+            })
+            .collect();
+        for space in [ColourSpace::Rgb, ColourSpace::LAlphaBeta] {
+            for clamp in [false, true] {
+                let cm = ColourMatch::estimate_with(
+                    &[t.clone(), b.clone()],
+                    &valid,
+                    &ColourConfig {
+                        reference: Some(0),
+                        space,
+                        clamp,
+                        ..ColourConfig::default()
+                    },
+                )
+                .expect("estimate");
+                let m = cm.mapper();
+                for cam in 0..2 {
+                    let mut batch = samples.clone();
+                    m.map_batch(cam, &mut batch);
+                    for (x, y) in samples.iter().zip(&batch) {
+                        let one = m.map(cam, *x);
+                        assert_eq!(
+                            one.map(f32::to_bits),
+                            y.map(f32::to_bits),
+                            "{space:?}, clamp {clamp}, camera {cam}, input {x:?}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

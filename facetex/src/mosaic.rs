@@ -558,6 +558,9 @@ pub fn sample_needed_into(
 /// are not sampled now. The output is the same as [`sample_needed_into`]'s; it costs the
 /// writes of the texels that change instead of all `2 × cameras` full images.
 #[allow(clippy::too_many_arguments)]
+/// Samples per batch of the colour map in [`sample_needed_impl`].
+const BATCH: usize = 64;
+
 pub(crate) fn sample_needed_impl(
     mesh: &TriMesh,
     map: &TexelMap,
@@ -636,6 +639,7 @@ pub(crate) fn sample_needed_impl(
     let run = |r: usize, row: &mut Vec<&mut [f32]>| {
         let (raw, mapped) = row.split_at_mut(n_cam);
         let span = r * w..(r + 1) * w;
+        let mut sampled: Vec<u32> = Vec::with_capacity(w);
         let needs = &need[span.clone()];
         let olds = written.map(|p| &p[span.clone()]);
         let tris = &map.tri[span.clone()];
@@ -646,6 +650,8 @@ pub(crate) fn sample_needed_impl(
             let mut corners = Corners::new(mesh, &cam_pts[c * nv..(c + 1) * nv]);
             let raw = &mut *raw[c];
             let mut mapped = mapped.get_mut(c);
+            // Columns sampled in this row, colour mapped together after the row.
+            sampled.clear();
             for col in 0..w {
                 let bits = needs[col];
                 let old = olds.map_or(u64::MAX, |p| p[col]);
@@ -665,16 +671,28 @@ pub(crate) fn sample_needed_impl(
                 };
                 match sample {
                     Some(v) => {
-                        raw[o.clone()].copy_from_slice(&v);
-                        if let (Some(m), Some(out)) = (mapper, mapped.as_deref_mut()) {
-                            out[o].copy_from_slice(&m.map(c, v));
-                        }
+                        raw[o].copy_from_slice(&v);
+                        sampled.push(col as u32);
                     }
                     None => {
                         raw[o.clone()].fill(0.0);
                         if let Some(out) = mapped.as_deref_mut() {
                             out[o].fill(0.0);
                         }
+                    }
+                }
+            }
+            if let (Some(m), Some(out)) = (mapper, mapped) {
+                for cols in sampled.chunks(BATCH) {
+                    let mut v = [[0.0f32; CHANNELS]; BATCH];
+                    for (x, &col) in v.iter_mut().zip(cols) {
+                        let o = col as usize * CHANNELS;
+                        x.copy_from_slice(&raw[o..o + CHANNELS]);
+                    }
+                    m.map_batch(c, &mut v[..cols.len()]);
+                    for (x, &col) in v.iter().zip(cols) {
+                        let o = col as usize * CHANNELS;
+                        out[o..o + CHANNELS].copy_from_slice(x);
                     }
                 }
             }
