@@ -111,6 +111,12 @@ impl WeightParams {
         if self.span <= 0.0 {
             return self.tau.clamp(0.0, 1.0);
         }
+        self.ramp(speed)
+    }
+
+    /// [`WeightParams::alpha`] of a window of more than one frame (`span > 0`).
+    #[inline(always)]
+    pub(crate) fn ramp(&self, speed: f32) -> f32 {
         let s = speed.clamp(0.0, 1.0);
         let d = (self.slow + s * (self.fast - self.slow)).min(self.span);
         (0.5 + self.offset / d).clamp(0.0, 1.0)
@@ -254,8 +260,11 @@ pub fn dissolve_into(
     Ok(())
 }
 
-/// One row of [`dissolve_into`] for `CH` channels: one weight and one branch per texel (the
-/// values of [`lerp_exact`] per channel).
+/// Texels per block of [`dissolve_row`]: the weights of a block are computed first (a loop that
+/// vectorises), then the blend of the block ([`dissolve_block`]).
+const DISSOLVE_BLOCK: usize = 64;
+
+/// One row of [`dissolve_into`] for `CH` channels, in blocks of [`DISSOLVE_BLOCK`] texels.
 #[inline(always)]
 fn dissolve_row<const CH: usize>(
     wp: &WeightParams,
@@ -267,13 +276,89 @@ fn dissolve_row<const CH: usize>(
 ) {
     let n = row.len();
     let (o, i) = (&o[r * n..(r + 1) * n], &i[r * n..(r + 1) * n]);
-    for (((dst, o), i), &s) in row
-        .chunks_exact_mut(CH)
-        .zip(o.chunks_exact(CH))
-        .zip(i.chunks_exact(CH))
-        .zip(speed)
+    let mut al = [0.0f32; DISSOLVE_BLOCK];
+    for (((dst, o), i), s) in row
+        .chunks_mut(CH * DISSOLVE_BLOCK)
+        .zip(o.chunks(CH * DISSOLVE_BLOCK))
+        .zip(i.chunks(CH * DISSOLVE_BLOCK))
+        .zip(speed.chunks(DISSOLVE_BLOCK))
     {
-        dissolve_texel(dst, o, i, wp.alpha(s));
+        let al = &mut al[..s.len()];
+        if wp.span <= 0.0 {
+            al.fill(wp.tau.clamp(0.0, 1.0));
+        } else {
+            for (a, &s) in al.iter_mut().zip(s) {
+                *a = wp.ramp(s);
+            }
+        }
+        dissolve_block::<CH>(dst, o, i, al);
+    }
+}
+
+/// The smallest and the largest of `a` (`(+∞, −∞)` when empty); exact, so in any order.
+#[inline(always)]
+pub(crate) fn weight_range(a: &[f32]) -> (f32, f32) {
+    a.iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+            (if v < lo { v } else { lo }, if v > hi { v } else { hi })
+        })
+}
+
+/// [`dissolve_texel`] over a block of texels (`CH` interleaved channels in `dst`, `o`, `i`, one
+/// weight per texel in `alpha`), with the same value at every texel. A block whose weights all
+/// lie strictly inside `(0, 1)` — or that is all 0 or all 1 — has no per-texel test: its lerp
+/// runs over the flat channel values, so it vectorises.
+#[inline(always)]
+pub(crate) fn dissolve_block<const CH: usize>(
+    dst: &mut [f32],
+    o: &[f32],
+    i: &[f32],
+    alpha: &[f32],
+) {
+    debug_assert!(dst.len() == alpha.len() * CH && o.len() == dst.len() && i.len() == dst.len());
+    let (lo, hi) = weight_range(alpha);
+    if hi <= 0.0 {
+        dst.copy_from_slice(o);
+    } else if lo >= 1.0 {
+        dst.copy_from_slice(i);
+    } else if lo > 0.0 && hi < 1.0 {
+        // Four texels at a time: their weights spread over the `4 · CH` channel values first.
+        const T: usize = 4;
+        let mut dc = dst.chunks_exact_mut(T * CH);
+        let mut oc = o.chunks_exact(T * CH);
+        let mut ic = i.chunks_exact(T * CH);
+        let mut ac = alpha.chunks_exact(T);
+        for (((d, o), i), a) in (&mut dc).zip(&mut oc).zip(&mut ic).zip(&mut ac) {
+            let mut aa = [0.0f32; 16];
+            for t in 0..T {
+                for k in 0..CH {
+                    aa[t * CH + k] = a[t];
+                }
+            }
+            for j in 0..T * CH {
+                d[j] = o[j] + aa[j] * (i[j] - o[j]);
+            }
+        }
+        for (((d, o), i), &a) in dc
+            .into_remainder()
+            .chunks_exact_mut(CH)
+            .zip(oc.remainder().chunks_exact(CH))
+            .zip(ic.remainder().chunks_exact(CH))
+            .zip(ac.remainder())
+        {
+            for k in 0..CH {
+                d[k] = o[k] + a * (i[k] - o[k]);
+            }
+        }
+    } else {
+        for (((d, o), i), &a) in dst
+            .chunks_exact_mut(CH)
+            .zip(o.chunks_exact(CH))
+            .zip(i.chunks_exact(CH))
+            .zip(alpha)
+        {
+            dissolve_texel(d, o, i, a);
+        }
     }
 }
 

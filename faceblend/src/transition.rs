@@ -26,8 +26,8 @@ use facecore::{FrameSource, Image, TransitionStep};
 use ndarray::{Array2, Array3};
 
 use crate::dissolve::{
-    DissolveConfig, Schedule, WeightParams, check_progress, dissolve_texel, inverse_duration,
-    lerp_exact,
+    DissolveConfig, Schedule, WeightParams, check_progress, dissolve_block, inverse_duration,
+    lerp_exact, weight_range,
 };
 use crate::error::{BlendError, Result};
 use crate::registration::{
@@ -35,8 +35,8 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::warp::{
-    Cell, Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped,
-    warp,
+    Cell, LANES, Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field,
+    sample_clamped, warp,
 };
 
 /// Configuration of a transition.
@@ -75,6 +75,9 @@ pub struct TransitionBlender {
     runs: Vec<Vec<(usize, usize)>>,
     dissolve: DissolveConfig,
     registration: Option<Registration>,
+    /// Blend with the per-channel reference kernel (`blend_row_dyn`) whatever the channel
+    /// count: set by the tests that check the specialised kernels against it.
+    generic_kernel: bool,
 }
 
 /// Texels this far outside the validity mask are still warped, so a bilinear texture lookup at
@@ -213,6 +216,7 @@ impl TransitionBlender {
             runs: vec![vec![(0, w)]; h],
             dissolve: cfg.dissolve,
             registration: None,
+            generic_kernel: false,
         })
     }
 
@@ -317,7 +321,11 @@ impl TransitionBlender {
             schedule,
         };
         // Textures of 2²² texels a side or more take the general path (the samplers' limit).
-        let ch = if fits_sampler(w, h) { ch } else { 0 };
+        let ch = if fits_sampler(w, h) && !self.generic_kernel {
+            ch
+        } else {
+            0
+        };
         match ch {
             1 => for_rows(out_s, w, |r, row| blend_row::<1>(&ctx, r, &runs[r], row)),
             3 => for_rows(out_s, w * 3, |r, row| {
@@ -453,6 +461,14 @@ const BLOCK_OFFSETS: [f32; BLOCK] = {
 };
 
 /// [`blend_row`] with the weight `alpha(1 / D)` of the frame.
+///
+/// Texels go in blocks of [`BLOCK`]: the weights of the block first, then its sample cells (both
+/// arithmetic only, so those loops vectorise), then the taps and the blend. Which frames a block
+/// samples is decided once per block from its smallest and largest weight: a block whose
+/// dissolve has not started (all α = 0) samples the outgoing frame only, a finished one (all
+/// α = 1) the incoming frame only, a block strictly inside its ramp blends without a per-texel
+/// test; only a block that straddles an end decides per texel. Each texel's value is the same
+/// in every case: `o` at α ≤ 0, `i` at α ≥ 1, `o + α (i − o)` between.
 #[inline(always)]
 fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
     ctx: &RowCtx<'_>,
@@ -476,50 +492,79 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
     for &(c0, c1) in runs.iter().chain(std::iter::once(&(w, w))) {
         let c0 = c0.max(c);
         // Filler: the unwarped dissolve.
-        for (((dst, o), i), &d) in row[c * CH..c0 * CH]
-            .chunks_exact_mut(CH)
-            .zip(o_row[c * CH..c0 * CH].chunks_exact(CH))
-            .zip(i_row[c * CH..c0 * CH].chunks_exact(CH))
-            .zip(&dr[c..c0])
-        {
-            dissolve_texel(dst, o, i, alpha(d));
+        let mut b0 = c;
+        while b0 < c0 {
+            let n = (c0 - b0).min(BLOCK);
+            let mut al = [0.0f32; BLOCK];
+            for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
+                *a = alpha(d);
+            }
+            let span = b0 * CH..(b0 + n) * CH;
+            dissolve_block::<CH>(
+                &mut row[span.clone()],
+                &o_row[span.clone()],
+                &i_row[span],
+                &al[..n],
+            );
+            b0 += n;
         }
         let c1 = c1.max(c0);
-        // Warped texels, in blocks: the sample cells of both frames first (arithmetic only, so
-        // that loop vectorises), then the taps and the blend.
         let mut b0 = c0;
         while b0 < c1 {
             let n = (c1 - b0).min(BLOCK);
             let (fb, eb) = (&fr[2 * b0..2 * (b0 + n)], &ir[2 * b0..2 * (b0 + n)]);
+            let mut al = [0.0f32; BLOCK];
+            for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
+                *a = alpha(d);
+            }
+            let al = &al[..n];
+            let (lo, hi) = weight_range(al);
+            let xb = b0 as f32;
+            let dst = &mut row[b0 * CH..(b0 + n) * CH];
             let mut co = [Cell::default(); BLOCK];
             let mut ci = [Cell::default(); BLOCK];
-            let xb = b0 as f32;
-            for (((co, ci), (f, e)), &dx) in co
-                .iter_mut()
-                .zip(&mut ci)
-                .zip(fb.chunks_exact(2).zip(eb.chunks_exact(2)))
-                .zip(&BLOCK_OFFSETS)
-            {
-                let x = xb + dx;
-                *co = so.cell(x + p * f[0], y + p * f[1]);
-                *ci = si.cell(x + q * e[0], y + q * e[1]);
+            if lo < 1.0 {
+                for ((co, f), &dx) in co.iter_mut().zip(fb.chunks_exact(2)).zip(&BLOCK_OFFSETS) {
+                    *co = so.cell(xb + dx + p * f[0], y + p * f[1]);
+                }
             }
-            for (((dst, &d), co), ci) in row[b0 * CH..(b0 + n) * CH]
-                .chunks_exact_mut(CH)
-                .zip(&dr[b0..b0 + n])
-                .zip(&co)
-                .zip(&ci)
-            {
-                let a = alpha(d);
-                if a <= 0.0 {
-                    dst.copy_from_slice(&so.sample_cell(co));
-                } else if a >= 1.0 {
-                    dst.copy_from_slice(&si.sample_cell(ci));
-                } else {
-                    let vo = so.sample_cell(co);
-                    let vi = si.sample_cell(ci);
-                    for k in 0..CH {
-                        dst[k] = vo[k] + a * (vi[k] - vo[k]);
+            if hi > 0.0 {
+                for ((ci, e), &dx) in ci.iter_mut().zip(eb.chunks_exact(2)).zip(&BLOCK_OFFSETS) {
+                    *ci = si.cell(xb + dx + q * e[0], y + q * e[1]);
+                }
+            }
+            if hi <= 0.0 {
+                for (dst, co) in dst.chunks_exact_mut(CH).zip(&co) {
+                    store::<CH>(dst, &so.sample_lanes(co));
+                }
+            } else if lo >= 1.0 {
+                for (dst, ci) in dst.chunks_exact_mut(CH).zip(&ci) {
+                    store::<CH>(dst, &si.sample_lanes(ci));
+                }
+            } else if lo > 0.0 && hi < 1.0 {
+                for (((dst, &a), co), ci) in dst.chunks_exact_mut(CH).zip(al).zip(&co).zip(&ci) {
+                    let vo = so.sample_lanes(co);
+                    let vi = si.sample_lanes(ci);
+                    let mut v = [0.0f32; LANES];
+                    for k in 0..LANES {
+                        v[k] = vo[k] + a * (vi[k] - vo[k]);
+                    }
+                    store::<CH>(dst, &v);
+                }
+            } else {
+                for (((dst, &a), co), ci) in dst.chunks_exact_mut(CH).zip(al).zip(&co).zip(&ci) {
+                    if a <= 0.0 {
+                        store::<CH>(dst, &so.sample_lanes(co));
+                    } else if a >= 1.0 {
+                        store::<CH>(dst, &si.sample_lanes(ci));
+                    } else {
+                        let vo = so.sample_lanes(co);
+                        let vi = si.sample_lanes(ci);
+                        let mut v = [0.0f32; LANES];
+                        for k in 0..LANES {
+                            v[k] = vo[k] + a * (vi[k] - vo[k]);
+                        }
+                        store::<CH>(dst, &v);
                     }
                 }
             }
@@ -527,6 +572,12 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
         }
         c = c1;
     }
+}
+
+/// The first `CH` lanes of `v` into `dst` (`CH ≤ LANES`).
+#[inline(always)]
+fn store<const CH: usize>(dst: &mut [f32], v: &[f32; LANES]) {
+    dst.copy_from_slice(&v[..CH]);
 }
 
 /// [`blend_row`] for any channel count.
@@ -556,6 +607,55 @@ fn blend_row_dyn(ctx: &RowCtx<'_>, ch: usize, r: usize, runs: &[(usize, usize)],
         }
         for k in 0..ch {
             row[c * ch + k] = lerp_exact(so[k], si[k], a);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_pair::{ProceduralTexture, SmoothField, blob_mask};
+    use crate::{WarpRamp, window_steps};
+
+    /// The specialised 1-, 3- and 4-channel kernels (blocks, four-lane taps, per-block frame
+    /// choice) give the reference kernel's frame bit for bit: masked and unmasked, with speed
+    /// maps that put blocks on both sides of and across the ends of the ramp, at every step of
+    /// short and long windows.
+    #[test]
+    fn specialised_kernels_match_the_reference_bit_for_bit() {
+        let (w, h) = (150, 23);
+        for (ch, seed) in [(1usize, 3u64), (3, 5), (4, 9)] {
+            let tex = ProceduralTexture::new(seed, ch);
+            let (a, b) = (
+                tex.render(w, h),
+                ProceduralTexture::new(seed + 1, ch).render(w, h),
+            );
+            let field = SmoothField::random(w, 4.0, seed).dense(w, h);
+            let speed = SpeedMap::from_mask(&blob_mask(w, h, 0.3), 2.0).expect("valid mask");
+            let mask = blob_mask(w, h, 0.5);
+            let mut bl =
+                TransitionBlender::from_field(field, ch, &speed, &TransitionConfig::default())
+                    .expect("valid");
+            for masked in [false, true] {
+                if masked {
+                    bl.runs = mask_runs(&mask, WARP_MARGIN);
+                }
+                for len in [1usize, 7, 60] {
+                    for st in &window_steps(0, 1, 0, len, WarpRamp::Linear) {
+                        bl.generic_kernel = false;
+                        let fast = bl.blend(&a, &b, st).expect("shapes");
+                        bl.generic_kernel = true;
+                        let slow = bl.blend(&a, &b, st).expect("shapes");
+                        assert!(
+                            fast.iter()
+                                .zip(&slow)
+                                .all(|(x, y)| x.to_bits() == y.to_bits()),
+                            "{ch} channels, masked {masked}, step {} of {len}",
+                            st.step
+                        );
+                    }
+                }
+            }
         }
     }
 }
