@@ -118,7 +118,10 @@ impl WeightParams {
     #[inline(always)]
     pub(crate) fn ramp(&self, speed: f32) -> f32 {
         let s = speed.clamp(0.0, 1.0);
-        let d = (self.slow + s * (self.fast - self.slow)).min(self.span);
+        let d = self.slow + s * (self.fast - self.slow);
+        // A select, not `f32::min` (NaN-aware, scalar on the baseline target): the same value
+        // for the finite `d` here, and the weight loops vectorise.
+        let d = if d < self.span { d } else { self.span };
         (0.5 + self.offset / d).clamp(0.0, 1.0)
     }
 }
@@ -146,7 +149,13 @@ impl Schedule {
         match self {
             Schedule::Constant(a) => a,
             Schedule::Ramp { offset, inv_span } => {
-                (0.5 + offset * inv_duration.max(inv_span)).clamp(0.0, 1.0)
+                // A select rather than `f32::max`, as in [`WeightParams::ramp`].
+                let v = if inv_duration > inv_span {
+                    inv_duration
+                } else {
+                    inv_span
+                };
+                (0.5 + offset * v).clamp(0.0, 1.0)
             }
         }
     }
@@ -264,6 +273,9 @@ pub fn dissolve_into(
 /// vectorises), then the blend of the block ([`dissolve_block`]).
 const DISSOLVE_BLOCK: usize = 64;
 
+/// The most channels [`dissolve_block`] takes (`CH ≤ 4`).
+const MAX_FLAT_CHANNELS: usize = 4;
+
 /// One row of [`dissolve_into`] for `CH` channels, in blocks of [`DISSOLVE_BLOCK`] texels.
 #[inline(always)]
 fn dissolve_row<const CH: usize>(
@@ -305,7 +317,8 @@ pub(crate) fn weight_range(a: &[f32]) -> (f32, f32) {
 }
 
 /// [`dissolve_texel`] over a block of texels (`CH` interleaved channels in `dst`, `o`, `i`, one
-/// weight per texel in `alpha`), with the same value at every texel. A block whose weights all
+/// weight per texel in `alpha`, at most [`DISSOLVE_BLOCK`] texels of at most
+/// [`MAX_FLAT_CHANNELS`] channels), with the same value at every texel. A block whose weights all
 /// lie strictly inside `(0, 1)` — or that is all 0 or all 1 — has no per-texel test: its lerp
 /// runs over the flat channel values, so it vectorises.
 #[inline(always)]
@@ -316,6 +329,7 @@ pub(crate) fn dissolve_block<const CH: usize>(
     alpha: &[f32],
 ) {
     debug_assert!(dst.len() == alpha.len() * CH && o.len() == dst.len() && i.len() == dst.len());
+    debug_assert!(CH <= MAX_FLAT_CHANNELS && alpha.len() <= DISSOLVE_BLOCK);
     let (lo, hi) = weight_range(alpha);
     if hi <= 0.0 {
         dst.copy_from_slice(o);
@@ -329,7 +343,7 @@ pub(crate) fn dissolve_block<const CH: usize>(
         let mut ic = i.chunks_exact(T * CH);
         let mut ac = alpha.chunks_exact(T);
         for (((d, o), i), a) in (&mut dc).zip(&mut oc).zip(&mut ic).zip(&mut ac) {
-            let mut aa = [0.0f32; 16];
+            let mut aa = [0.0f32; T * MAX_FLAT_CHANNELS];
             for t in 0..T {
                 for k in 0..CH {
                     aa[t * CH + k] = a[t];

@@ -533,30 +533,33 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
                     *ci = si.cell(xb + dx + q * e[0], y + q * e[1]);
                 }
             }
+            // Four lanes are written per texel (the fourth is overwritten by the next texel's
+            // first channel), into a staging block, so that the taps stay whole vector loads.
+            let mut stage = [0.0f32; BLOCK * LANES + LANES];
             if hi <= 0.0 {
-                for (dst, co) in dst.chunks_exact_mut(CH).zip(&co) {
-                    store::<CH>(dst, &so.sample_lanes(co));
+                for (j, co) in co[..n].iter().enumerate() {
+                    put(&mut stage, j * CH, &so.sample_lanes(co));
                 }
             } else if lo >= 1.0 {
-                for (dst, ci) in dst.chunks_exact_mut(CH).zip(&ci) {
-                    store::<CH>(dst, &si.sample_lanes(ci));
+                for (j, ci) in ci[..n].iter().enumerate() {
+                    put(&mut stage, j * CH, &si.sample_lanes(ci));
                 }
             } else if lo > 0.0 && hi < 1.0 {
-                for (((dst, &a), co), ci) in dst.chunks_exact_mut(CH).zip(al).zip(&co).zip(&ci) {
+                for (j, ((&a, co), ci)) in al.iter().zip(&co).zip(&ci).enumerate() {
                     let vo = so.sample_lanes(co);
                     let vi = si.sample_lanes(ci);
                     let mut v = [0.0f32; LANES];
                     for k in 0..LANES {
                         v[k] = vo[k] + a * (vi[k] - vo[k]);
                     }
-                    store::<CH>(dst, &v);
+                    put(&mut stage, j * CH, &v);
                 }
             } else {
-                for (((dst, &a), co), ci) in dst.chunks_exact_mut(CH).zip(al).zip(&co).zip(&ci) {
-                    if a <= 0.0 {
-                        store::<CH>(dst, &so.sample_lanes(co));
+                for (j, ((&a, co), ci)) in al.iter().zip(&co).zip(&ci).enumerate() {
+                    let v = if a <= 0.0 {
+                        so.sample_lanes(co)
                     } else if a >= 1.0 {
-                        store::<CH>(dst, &si.sample_lanes(ci));
+                        si.sample_lanes(ci)
                     } else {
                         let vo = so.sample_lanes(co);
                         let vi = si.sample_lanes(ci);
@@ -564,20 +567,22 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
                         for k in 0..LANES {
                             v[k] = vo[k] + a * (vi[k] - vo[k]);
                         }
-                        store::<CH>(dst, &v);
-                    }
+                        v
+                    };
+                    put(&mut stage, j * CH, &v);
                 }
             }
+            dst.copy_from_slice(&stage[..n * CH]);
             b0 += n;
         }
         c = c1;
     }
 }
 
-/// The first `CH` lanes of `v` into `dst` (`CH ≤ LANES`).
+/// The four lanes of `v` into `stage` from `at` on.
 #[inline(always)]
-fn store<const CH: usize>(dst: &mut [f32], v: &[f32; LANES]) {
-    dst.copy_from_slice(&v[..CH]);
+fn put(stage: &mut [f32], at: usize, v: &[f32; LANES]) {
+    stage[at..at + LANES].copy_from_slice(v);
 }
 
 /// [`blend_row`] for any channel count.
