@@ -309,7 +309,7 @@ fn dissolve_row<const CH: usize>(
 
 /// The smallest and the largest of `a` (`(+∞, −∞)` when empty); exact, so in any order.
 #[inline(always)]
-pub(crate) fn weight_range(a: &[f32]) -> (f32, f32) {
+fn weight_range(a: &[f32]) -> (f32, f32) {
     a.iter()
         .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
             (if v < lo { v } else { lo }, if v > hi { v } else { hi })

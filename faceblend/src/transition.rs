@@ -27,7 +27,7 @@ use ndarray::{Array2, Array3};
 
 use crate::dissolve::{
     DissolveConfig, Schedule, WeightParams, check_progress, dissolve_block, inverse_duration,
-    lerp_exact, weight_range,
+    lerp_exact,
 };
 use crate::error::{BlendError, Result};
 use crate::registration::{
@@ -35,8 +35,8 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::warp::{
-    Cell, LANES, Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field,
-    sample_clamped, warp,
+    Cell, Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped,
+    warp,
 };
 
 /// Configuration of a transition.
@@ -462,13 +462,13 @@ const BLOCK_OFFSETS: [f32; BLOCK] = {
 
 /// [`blend_row`] with the weight `alpha(1 / D)` of the frame.
 ///
-/// Texels go in blocks of [`BLOCK`]: the weights of the block first, then its sample cells (both
-/// arithmetic only, so those loops vectorise), then the taps and the blend. Which frames a block
-/// samples is decided once per block from its smallest and largest weight: a block whose
-/// dissolve has not started (all α = 0) samples the outgoing frame only, a finished one (all
-/// α = 1) the incoming frame only, a block strictly inside its ramp blends without a per-texel
-/// test; only a block that straddles an end decides per texel. Each texel's value is the same
-/// in every case: `o` at α ≤ 0, `i` at α ≥ 1, `o + α (i − o)` between.
+/// The filler goes in blocks of [`BLOCK`] texels through [`dissolve_block`] (the weights of a
+/// block first, then a lerp without a per-texel test wherever the whole block is strictly
+/// inside its ramp, or a copy where it is all 0 or all 1). Warped texels go in blocks too: the
+/// sample cells of both frames first (arithmetic only, so that loop vectorises), then the taps
+/// and the blend, which samples one frame only where α = 0 or α = 1. (Tried and dropped: the
+/// per-block frame choice and four-lane taps for the warped texels; fewer instructions, but
+/// 10–20% slower serially.)
 #[inline(always)]
 fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
     ctx: &RowCtx<'_>,
@@ -509,80 +509,48 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
             b0 += n;
         }
         let c1 = c1.max(c0);
+        // Warped texels, in blocks: the sample cells of both frames first (arithmetic only, so
+        // that loop vectorises), then the taps and the blend.
         let mut b0 = c0;
         while b0 < c1 {
             let n = (c1 - b0).min(BLOCK);
             let (fb, eb) = (&fr[2 * b0..2 * (b0 + n)], &ir[2 * b0..2 * (b0 + n)]);
-            let mut al = [0.0f32; BLOCK];
-            for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
-                *a = alpha(d);
-            }
-            let al = &al[..n];
-            let (lo, hi) = weight_range(al);
-            let xb = b0 as f32;
-            let dst = &mut row[b0 * CH..(b0 + n) * CH];
             let mut co = [Cell::default(); BLOCK];
             let mut ci = [Cell::default(); BLOCK];
-            if lo < 1.0 {
-                for ((co, f), &dx) in co.iter_mut().zip(fb.chunks_exact(2)).zip(&BLOCK_OFFSETS) {
-                    *co = so.cell(xb + dx + p * f[0], y + p * f[1]);
-                }
+            let xb = b0 as f32;
+            for (((co, ci), (f, e)), &dx) in co
+                .iter_mut()
+                .zip(&mut ci)
+                .zip(fb.chunks_exact(2).zip(eb.chunks_exact(2)))
+                .zip(&BLOCK_OFFSETS)
+            {
+                let x = xb + dx;
+                *co = so.cell(x + p * f[0], y + p * f[1]);
+                *ci = si.cell(x + q * e[0], y + q * e[1]);
             }
-            if hi > 0.0 {
-                for ((ci, e), &dx) in ci.iter_mut().zip(eb.chunks_exact(2)).zip(&BLOCK_OFFSETS) {
-                    *ci = si.cell(xb + dx + q * e[0], y + q * e[1]);
-                }
-            }
-            // Four lanes are written per texel (the fourth is overwritten by the next texel's
-            // first channel), into a staging block, so that the taps stay whole vector loads.
-            let mut stage = [0.0f32; BLOCK * LANES + LANES];
-            if hi <= 0.0 {
-                for (j, co) in co[..n].iter().enumerate() {
-                    put(&mut stage, j * CH, &so.sample_lanes(co));
-                }
-            } else if lo >= 1.0 {
-                for (j, ci) in ci[..n].iter().enumerate() {
-                    put(&mut stage, j * CH, &si.sample_lanes(ci));
-                }
-            } else if lo > 0.0 && hi < 1.0 {
-                for (j, ((&a, co), ci)) in al.iter().zip(&co).zip(&ci).enumerate() {
-                    let vo = so.sample_lanes(co);
-                    let vi = si.sample_lanes(ci);
-                    let mut v = [0.0f32; LANES];
-                    for k in 0..LANES {
-                        v[k] = vo[k] + a * (vi[k] - vo[k]);
+            for (((dst, &d), co), ci) in row[b0 * CH..(b0 + n) * CH]
+                .chunks_exact_mut(CH)
+                .zip(&dr[b0..b0 + n])
+                .zip(&co)
+                .zip(&ci)
+            {
+                let a = alpha(d);
+                if a <= 0.0 {
+                    dst.copy_from_slice(&so.sample_cell(co));
+                } else if a >= 1.0 {
+                    dst.copy_from_slice(&si.sample_cell(ci));
+                } else {
+                    let vo = so.sample_cell(co);
+                    let vi = si.sample_cell(ci);
+                    for k in 0..CH {
+                        dst[k] = vo[k] + a * (vi[k] - vo[k]);
                     }
-                    put(&mut stage, j * CH, &v);
-                }
-            } else {
-                for (j, ((&a, co), ci)) in al.iter().zip(&co).zip(&ci).enumerate() {
-                    let v = if a <= 0.0 {
-                        so.sample_lanes(co)
-                    } else if a >= 1.0 {
-                        si.sample_lanes(ci)
-                    } else {
-                        let vo = so.sample_lanes(co);
-                        let vi = si.sample_lanes(ci);
-                        let mut v = [0.0f32; LANES];
-                        for k in 0..LANES {
-                            v[k] = vo[k] + a * (vi[k] - vo[k]);
-                        }
-                        v
-                    };
-                    put(&mut stage, j * CH, &v);
                 }
             }
-            dst.copy_from_slice(&stage[..n * CH]);
             b0 += n;
         }
         c = c1;
     }
-}
-
-/// The four lanes of `v` into `stage` from `at` on.
-#[inline(always)]
-fn put(stage: &mut [f32], at: usize, v: &[f32; LANES]) {
-    stage[at..at + LANES].copy_from_slice(v);
 }
 
 /// [`blend_row`] for any channel count.
@@ -622,8 +590,8 @@ mod tests {
     use crate::test_pair::{ProceduralTexture, SmoothField, blob_mask};
     use crate::{WarpRamp, window_steps};
 
-    /// The specialised 1-, 3- and 4-channel kernels (blocks, four-lane taps, per-block frame
-    /// choice) give the reference kernel's frame bit for bit: masked and unmasked, with speed
+    /// The specialised 1-, 3- and 4-channel kernels (blocks, block-wise filler dissolve) give
+    /// the reference kernel's frame bit for bit: masked and unmasked, with speed
     /// maps that put blocks on both sides of and across the ends of the ramp, at every step of
     /// short and long windows.
     #[test]

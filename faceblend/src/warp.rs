@@ -138,54 +138,6 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
     /// The bilinear sample of a [`Sampler::cell`].
     #[inline(always)]
     pub(crate) fn sample_cell(&self, c: &Cell) -> [f32; CH] {
-        let mut out = [0.0f32; CH];
-        if CH == 3 || CH == 4 {
-            let v = self.sample_lanes(c);
-            out.copy_from_slice(&v[..CH]);
-            return out;
-        }
-        self.sample_cell_scalar(c)
-    }
-
-    /// [`Sampler::sample_cell`] in [`LANES`] lanes, the first `CH` of which hold the sample (the
-    /// same values); for `CH` of 3 or 4, the four taps are loaded as four-lane chunks (one
-    /// vector load each) and interpolated lane-wise. The lanes past `CH` hold a neighbour's
-    /// channels mixed alike (finite, unused). Texels whose last chunk would run past the image
-    /// (the bottom-right cell) take the scalar path.
-    #[inline(always)]
-    pub(crate) fn sample_lanes(&self, c: &Cell) -> [f32; LANES] {
-        debug_assert!(c.x0 >= 0 && c.y0 >= 0);
-        let i00 = (c.y0 as usize * self.w + c.x0 as usize) * CH;
-        let i10 = i00 + self.w * CH;
-        if (CH == 3 || CH == 4) && i10 + CH + LANES <= self.src.len() {
-            let (fx, fy) = (c.fx, c.fy);
-            let (gx, gy) = (1.0 - fx, 1.0 - fy);
-            let lanes = |at: usize| -> [f32; LANES] {
-                let mut v = [0.0f32; LANES];
-                v.copy_from_slice(&self.src[at..at + LANES]);
-                v
-            };
-            let (a, b) = (lanes(i00), lanes(i00 + CH));
-            let (cc, d) = (lanes(i10), lanes(i10 + CH));
-            let mut out = [0.0f32; LANES];
-            for k in 0..LANES {
-                let t = a[k] * gx + b[k] * fx;
-                let u = cc[k] * gx + d[k] * fx;
-                out[k] = t * gy + u * fy;
-            }
-            out
-        } else {
-            let s = self.sample_cell_scalar(c);
-            let mut out = [0.0f32; LANES];
-            let n = CH.min(LANES);
-            out[..n].copy_from_slice(&s[..n]);
-            out
-        }
-    }
-
-    /// [`Sampler::sample_cell`] one channel at a time.
-    #[inline(always)]
-    fn sample_cell_scalar(&self, c: &Cell) -> [f32; CH] {
         debug_assert!(c.x0 >= 0 && c.y0 >= 0);
         let i00 = (c.y0 as usize * self.w + c.x0 as usize) * CH;
         let i10 = i00 + self.w * CH;
@@ -201,10 +153,6 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
         out
     }
 }
-
-/// Lanes of [`Sampler::sample_lanes`]: one SSE vector of `f32`, which holds a texel of up to
-/// four channels.
-pub(crate) const LANES: usize = 4;
 
 /// Sides from this many texels on are too large for [`Sampler`] (its [`floor_small`]).
 pub(crate) const SAMPLER_MAX_SIDE: usize = 1 << 22;
