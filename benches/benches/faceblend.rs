@@ -24,6 +24,20 @@
 //! 1.07 s -> 0.81 / 0.87 s. Registration: grey, pyramid and gradients on slices, `GᵀG` in
 //! 2 × 2 vertex blocks with `μLᵀL` applied as `L(Lx)` (serial CG), texels located from
 //! per-column tables. Blend: sample cells without saturating casts (vectorised), bit-identical.
+//!
+//! Issue #5, branch h-blend4 (base 40e4db7): the dissolve — `dissolve_into` and the blend's
+//! unwarped filler — weighs blocks of 64 texels first, then lerps a block that lies strictly
+//! inside its ramp without a per-texel test (copies an all-0 / all-1 block); weights use
+//! selects, not the NaN-aware `f32::min`/`max`. Bit-identical output. Load average 4–12 on the
+//! 2 cores all session, so wall-clock criterion A/B was noise (medians swapped sign from run to
+//! run); the repeatable figures: callgrind, one 1024² frame, serial: dissolve_into 46.2 M ->
+//! 22.0 M instructions; serial min-of-30 wall time of a mid-window frame, interleaved, a
+//! driver calling `blend_into` on this bench's pair: 11.3 ms -> 9.7–10.0 ms; dissolve
+//! 4.2 -> 2.2 ms. Two threads (min of 40): mid 11.0–12.1 -> 8.6–9.1 ms, dissolve
+//! 4.5–5.0 -> 3.3–3.8 ms, a 60-frame window 533 -> 486 ms. NumPy's `dissolve.py 1024` in the
+//! same minutes: 6.0–23.6 ms a frame. Tried and dropped: a per-block frame choice and
+//! four-lane (one vector load per tap) bilinear taps for the warped texels — fewer
+//! instructions, 10–20 % slower.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
