@@ -26,7 +26,7 @@ use facecore::{FrameSource, Image, TransitionStep};
 use ndarray::{Array2, Array3};
 
 use crate::dissolve::{
-    DissolveConfig, Schedule, WeightParams, check_progress, dissolve_texel, inverse_duration,
+    DissolveConfig, Schedule, WeightParams, check_progress, dissolve_block, inverse_duration,
     lerp_exact,
 };
 use crate::error::{BlendError, Result};
@@ -75,6 +75,9 @@ pub struct TransitionBlender {
     runs: Vec<Vec<(usize, usize)>>,
     dissolve: DissolveConfig,
     registration: Option<Registration>,
+    /// Blend with the per-channel reference kernel (`blend_row_dyn`) whatever the channel
+    /// count: set by the tests that check the specialised kernels against it.
+    generic_kernel: bool,
 }
 
 /// Texels this far outside the validity mask are still warped, so a bilinear texture lookup at
@@ -213,6 +216,7 @@ impl TransitionBlender {
             runs: vec![vec![(0, w)]; h],
             dissolve: cfg.dissolve,
             registration: None,
+            generic_kernel: false,
         })
     }
 
@@ -317,7 +321,11 @@ impl TransitionBlender {
             schedule,
         };
         // Textures of 2²² texels a side or more take the general path (the samplers' limit).
-        let ch = if fits_sampler(w, h) { ch } else { 0 };
+        let ch = if fits_sampler(w, h) && !self.generic_kernel {
+            ch
+        } else {
+            0
+        };
         match ch {
             1 => for_rows(out_s, w, |r, row| blend_row::<1>(&ctx, r, &runs[r], row)),
             3 => for_rows(out_s, w * 3, |r, row| {
@@ -453,6 +461,14 @@ const BLOCK_OFFSETS: [f32; BLOCK] = {
 };
 
 /// [`blend_row`] with the weight `alpha(1 / D)` of the frame.
+///
+/// The filler goes in blocks of [`BLOCK`] texels through [`dissolve_block`] (the weights of a
+/// block first, then a lerp without a per-texel test wherever the whole block is strictly
+/// inside its ramp, or a copy where it is all 0 or all 1). Warped texels go in blocks too: the
+/// sample cells of both frames first (arithmetic only, so that loop vectorises), then the taps
+/// and the blend, which samples one frame only where α = 0 or α = 1. (Tried and dropped: the
+/// per-block frame choice and four-lane taps for the warped texels; fewer instructions, but
+/// 10–20% slower serially.)
 #[inline(always)]
 fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
     ctx: &RowCtx<'_>,
@@ -476,13 +492,21 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
     for &(c0, c1) in runs.iter().chain(std::iter::once(&(w, w))) {
         let c0 = c0.max(c);
         // Filler: the unwarped dissolve.
-        for (((dst, o), i), &d) in row[c * CH..c0 * CH]
-            .chunks_exact_mut(CH)
-            .zip(o_row[c * CH..c0 * CH].chunks_exact(CH))
-            .zip(i_row[c * CH..c0 * CH].chunks_exact(CH))
-            .zip(&dr[c..c0])
-        {
-            dissolve_texel(dst, o, i, alpha(d));
+        let mut b0 = c;
+        while b0 < c0 {
+            let n = (c0 - b0).min(BLOCK);
+            let mut al = [0.0f32; BLOCK];
+            for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
+                *a = alpha(d);
+            }
+            let span = b0 * CH..(b0 + n) * CH;
+            dissolve_block::<CH>(
+                &mut row[span.clone()],
+                &o_row[span.clone()],
+                &i_row[span],
+                &al[..n],
+            );
+            b0 += n;
         }
         let c1 = c1.max(c0);
         // Warped texels, in blocks: the sample cells of both frames first (arithmetic only, so
@@ -556,6 +580,55 @@ fn blend_row_dyn(ctx: &RowCtx<'_>, ch: usize, r: usize, runs: &[(usize, usize)],
         }
         for k in 0..ch {
             row[c * ch + k] = lerp_exact(so[k], si[k], a);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_pair::{ProceduralTexture, SmoothField, blob_mask};
+    use crate::{WarpRamp, window_steps};
+
+    /// The specialised 1-, 3- and 4-channel kernels (blocks, block-wise filler dissolve) give
+    /// the reference kernel's frame bit for bit: masked and unmasked, with speed
+    /// maps that put blocks on both sides of and across the ends of the ramp, at every step of
+    /// short and long windows.
+    #[test]
+    fn specialised_kernels_match_the_reference_bit_for_bit() {
+        let (w, h) = (150, 23);
+        for (ch, seed) in [(1usize, 3u64), (3, 5), (4, 9)] {
+            let tex = ProceduralTexture::new(seed, ch);
+            let (a, b) = (
+                tex.render(w, h),
+                ProceduralTexture::new(seed + 1, ch).render(w, h),
+            );
+            let field = SmoothField::random(w, 4.0, seed).dense(w, h);
+            let speed = SpeedMap::from_mask(&blob_mask(w, h, 0.3), 2.0).expect("valid mask");
+            let mask = blob_mask(w, h, 0.5);
+            let mut bl =
+                TransitionBlender::from_field(field, ch, &speed, &TransitionConfig::default())
+                    .expect("valid");
+            for masked in [false, true] {
+                if masked {
+                    bl.runs = mask_runs(&mask, WARP_MARGIN);
+                }
+                for len in [1usize, 7, 60] {
+                    for st in &window_steps(0, 1, 0, len, WarpRamp::Linear) {
+                        bl.generic_kernel = false;
+                        let fast = bl.blend(&a, &b, st).expect("shapes");
+                        bl.generic_kernel = true;
+                        let slow = bl.blend(&a, &b, st).expect("shapes");
+                        assert!(
+                            fast.iter()
+                                .zip(&slow)
+                                .all(|(x, y)| x.to_bits() == y.to_bits()),
+                            "{ch} channels, masked {masked}, step {} of {len}",
+                            st.step
+                        );
+                    }
+                }
+            }
         }
     }
 }
