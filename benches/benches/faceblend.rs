@@ -32,7 +32,7 @@
 //! 2 cores all session, so wall-clock criterion A/B was noise (medians swapped sign from run to
 //! run); the repeatable figures: callgrind, one 1024² frame, serial: dissolve_into 46.2 M ->
 //! 22.0 M instructions; serial min-of-30 wall time of a mid-window frame, interleaved, a
-//! driver calling `blend_into` on this bench's pair: 11.3 ms -> 9.7–10.0 ms; dissolve
+//! driver calling `blend_into` on this bench's pair: 10.9–11.3 ms -> 9.7–10.0 ms; dissolve
 //! 4.2 -> 2.2 ms. Two threads (min of 40): mid 11.0–12.1 -> 8.6–9.1 ms, dissolve
 //! 4.5–5.0 -> 3.3–3.8 ms, a 60-frame window 533 -> 486 ms. NumPy's `dissolve.py 1024` in the
 //! same minutes: 6.0–23.6 ms a frame. Tried and dropped: a per-block frame choice and
