@@ -49,7 +49,7 @@ use facecore::{Image, Pose, Rig, TriMesh};
 
 use crate::error::{Result, TexError};
 use crate::expansion::{ExpansionConfig, Mrf, alpha_expansion};
-use crate::mosaic::{NO_LABEL, PARALLEL, check_images};
+use crate::mosaic::{NO_LABEL, PARALLEL, Pixels, check_images};
 use crate::visibility::{Visibility, VisibilityBuffers, VisibilityConfig, compute_visibility_into};
 
 /// Settings of the labelling energy and its windows (see the [module docs](self)).
@@ -192,8 +192,7 @@ pub fn normalised_edge_lengths(mesh: &TriMesh, edges: &[SharedEdge]) -> Vec<f64>
 }
 
 /// Reusable scratch of [`seam_costs_with`]: the camera coordinates of every posed vertex in
-/// every camera, the edges' colour profiles, and flat copies of images that are not in
-/// standard layout.
+/// every camera and the edges' colour profiles.
 #[derive(Debug, Clone, Default)]
 pub struct SeamScratch {
     /// `cam_pts[v · L + c]`: vertex `v` in camera `c`'s frame (eq. 2).
@@ -202,8 +201,6 @@ pub struct SeamScratch {
     paired: Vec<bool>,
     /// Colour profiles, camera-major: `profile[(c · E + e) · K + k]`.
     profile: Vec<[f32; 3]>,
-    /// Row-major copies of the images that are not contiguous (usually none).
-    copies: Vec<Vec<f32>>,
 }
 
 impl SeamScratch {
@@ -211,49 +208,6 @@ impl SeamScratch {
     #[must_use]
     pub fn new() -> Self {
         Self::default()
-    }
-}
-
-/// A camera image as a row-major `h × w × 3` slice, sampled like [`crate::mosaic::sample_rgb`].
-#[derive(Clone, Copy)]
-struct Flat<'a> {
-    data: &'a [f32],
-    width: usize,
-    height: usize,
-}
-
-impl Flat<'_> {
-    /// Bilinear sample at `(x, y)` clamped into the image: the arithmetic of
-    /// [`facecore::image::sample_bilinear_clamped`] (so the same colours as [`crate::mosaic::sample_rgb`]) on
-    /// a flat slice, without a view or per-channel index checks.
-    #[inline]
-    fn sample(&self, x: f64, y: f64) -> [f32; 3] {
-        let (w, h) = (self.width, self.height);
-        let x = x.clamp(0.0, (w - 1) as f64);
-        let y = y.clamp(0.0, (h - 1) as f64);
-        // Truncation is `floor` here (both are clamped to ≥ 0), without a libm call.
-        let x0 = (x as usize).min(w.saturating_sub(2));
-        let y0 = (y as usize).min(h.saturating_sub(2));
-        let x1 = (x0 + 1).min(w - 1);
-        let y1 = (y0 + 1).min(h - 1);
-        let fx = (x - x0 as f64) as f32;
-        let fy = (y - y0 as f64) as f32;
-        let (i00, i01) = ((y0 * w + x0) * 3, (y0 * w + x1) * 3);
-        let (i10, i11) = ((y1 * w + x0) * 3, (y1 * w + x1) * 3);
-        let d = self.data;
-        let (p00, p01, p10, p11) = (
-            &d[i00..i00 + 3],
-            &d[i01..i01 + 3],
-            &d[i10..i10 + 3],
-            &d[i11..i11 + 3],
-        );
-        let mut out = [0.0f32; 3];
-        for k in 0..3 {
-            let top = p00[k] + (p01[k] - p00[k]) * fx;
-            let bot = p10[k] + (p11[k] - p10[k]) * fx;
-            out[k] = top + (bot - top) * fy;
-        }
-        out
     }
 }
 
@@ -346,7 +300,6 @@ pub(crate) fn seam_costs_impl(
         cam_pts,
         paired,
         profile,
-        copies,
     } = scratch;
     cam_pts.clear();
     cam_pts.extend(
@@ -354,25 +307,7 @@ pub(crate) fn seam_costs_impl(
             .iter()
             .flat_map(|p| rig.cameras.iter().map(move |cam| cam.to_camera(p))),
     );
-    copies.resize_with(images.len(), Vec::new);
-    for (img, copy) in images.iter().zip(copies.iter_mut()) {
-        copy.clear();
-        if img.as_slice().is_none() {
-            copy.extend(img.iter().copied());
-        }
-    }
-    let flats: Vec<Flat<'_>> = images
-        .iter()
-        .zip(copies.iter())
-        .map(|(img, copy)| {
-            let (height, width, _) = img.dim();
-            Flat {
-                data: img.as_slice().unwrap_or(copy),
-                width,
-                height,
-            }
-        })
-        .collect();
+    let pixels: Vec<Pixels<'_>> = images.iter().map(Pixels::new).collect();
     paired.clear();
     paired.extend(edges.iter().map(|e| {
         let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
@@ -396,7 +331,7 @@ pub(crate) fn seam_costs_impl(
     let (cam_pts, paired) = (&cam_pts[..], &paired[..]);
     // Profiles of the edges `first..` of one camera into `plane` (`K` colours per edge).
     let sample_chunk = |c: usize, first: usize, plane: &mut [[f32; 3]]| {
-        let (cam, img) = (&rig.cameras[c], flats[c]);
+        let (cam, img) = (&rig.cameras[c], &pixels[c]);
         for (i, prof) in plane.chunks_exact_mut(k).enumerate() {
             let ei = first + i;
             let e = &edges[ei];

@@ -62,15 +62,17 @@ pub fn check_images(rig: &Rig, images: &[Image]) -> Result<()> {
     Ok(())
 }
 
-/// A camera image as a row-major slice (borrowed when the array is in standard layout).
-struct Pixels<'a> {
+/// A camera image as a row-major slice (borrowed when the array is in standard layout), sampled
+/// bilinearly like [`sample_rgb`] (the sampling kernels here and the seam term of
+/// [`crate::energy`]).
+pub(crate) struct Pixels<'a> {
     data: std::borrow::Cow<'a, [f32]>,
     width: usize,
     height: usize,
 }
 
 impl<'a> Pixels<'a> {
-    fn new(img: &'a Image) -> Self {
+    pub(crate) fn new(img: &'a Image) -> Self {
         let (height, width, _) = img.dim();
         Pixels {
             data: flat(img),
@@ -82,7 +84,7 @@ impl<'a> Pixels<'a> {
     /// Bilinear sample of the three channels at `(x, y)` (pixel centres at integers), the
     /// coordinates clamped into the image.
     #[inline]
-    fn sample(&self, x: f64, y: f64) -> [f32; 3] {
+    pub(crate) fn sample(&self, x: f64, y: f64) -> [f32; 3] {
         let (w, h) = (self.width, self.height);
         let x = x.clamp(0.0, (w - 1) as f64);
         let y = y.clamp(0.0, (h - 1) as f64);
@@ -551,6 +553,9 @@ pub fn sample_needed_into(
     )
 }
 
+/// Samples per batch of the colour map in [`sample_needed_impl`].
+const BATCH: usize = 64;
+
 /// [`sample_needed_into`] into buffers whose non-zero texels are known: with `written`, the
 /// caller promises that every texel of `layers` (and of the colour output) whose bit `c` is
 /// clear in `written` is already 0 for camera `c` (e.g. `written` is the `need` of the
@@ -558,9 +563,6 @@ pub fn sample_needed_into(
 /// are not sampled now. The output is the same as [`sample_needed_into`]'s; it costs the
 /// writes of the texels that change instead of all `2 × cameras` full images.
 #[allow(clippy::too_many_arguments)]
-/// Samples per batch of the colour map in [`sample_needed_impl`].
-const BATCH: usize = 64;
-
 pub(crate) fn sample_needed_impl(
     mesh: &TriMesh,
     map: &TexelMap,

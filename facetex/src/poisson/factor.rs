@@ -123,22 +123,25 @@ impl Factor {
     ///
     /// `mem` must come from [`Factor::scratch`] with at least as many columns.
     pub(super) fn solve(&self, x: &mut [f64], mem: &mut MemBuffer) {
-        debug_assert!(self.n > 0 && x.len() % self.n == 0);
-        let columns = x.len() / self.n;
-        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(x, self.n, columns),
-            Par::Seq,
-            MemStack::new(mem),
-        );
+        self.solve_with(&self.values, x, mem);
     }
 
     /// [`Factor::solve`] in single precision, with the factor rounded to `f32` (see the field
     /// `values32`).
     pub(super) fn solve32(&self, x: &mut [f32], mem: &mut MemBuffer) {
+        self.solve_with(&self.values32, x, mem);
+    }
+
+    /// The two triangular solves with the factor's structure and `values` of either precision.
+    fn solve_with<T: faer::traits::ComplexField>(
+        &self,
+        values: &[T],
+        x: &mut [T],
+        mem: &mut MemBuffer,
+    ) {
         debug_assert!(self.n > 0 && x.len() % self.n == 0);
         let columns = x.len() / self.n;
-        LltRef::new(&self.symbolic, &self.values32).solve_in_place_with_conj(
+        LltRef::new(&self.symbolic, values).solve_in_place_with_conj(
             Conj::No,
             MatMut::from_column_major_slice_mut(x, self.n, columns),
             Par::Seq,
