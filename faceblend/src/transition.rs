@@ -35,8 +35,7 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::warp::{
-    Cell, Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped,
-    warp,
+    Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped, warp,
 };
 
 /// Configuration of a transition.
@@ -321,7 +320,8 @@ impl TransitionBlender {
             schedule,
         };
         // Textures of 2²² texels a side or more take the general path (the samplers' limit).
-        let ch = if fits_sampler(w, h) && !self.generic_kernel {
+        // The block kernels' texel indices are `i32`.
+        let ch = if fits_sampler(w, h) && w * h <= i32::MAX as usize && !self.generic_kernel {
             ch
         } else {
             0
@@ -488,6 +488,9 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
     let si = Sampler::<CH>::new(ctx.i, w, h);
     let (p, q) = (ctx.p, ctx.q);
     let y = r as f32;
+    // `w · h ≤ i32::MAX` (checked by the caller), so texel indices fit an `i32`.
+    let wi = w as i32;
+    let (mut ko, mut ki) = (Cells::default(), Cells::default());
     let mut c = 0;
     for &(c0, c1) in runs.iter().chain(std::iter::once(&(w, w))) {
         let c0 = c0.max(c);
@@ -515,33 +518,23 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
         while b0 < c1 {
             let n = (c1 - b0).min(BLOCK);
             let (fb, eb) = (&fr[2 * b0..2 * (b0 + n)], &ir[2 * b0..2 * (b0 + n)]);
-            let mut co = [Cell::default(); BLOCK];
-            let mut ci = [Cell::default(); BLOCK];
             let xb = b0 as f32;
-            for (((co, ci), (f, e)), &dx) in co
-                .iter_mut()
-                .zip(&mut ci)
-                .zip(fb.chunks_exact(2).zip(eb.chunks_exact(2)))
-                .zip(&BLOCK_OFFSETS)
-            {
-                let x = xb + dx;
-                *co = so.cell(x + p * f[0], y + p * f[1]);
-                *ci = si.cell(x + q * e[0], y + q * e[1]);
-            }
-            for (((dst, &d), co), ci) in row[b0 * CH..(b0 + n) * CH]
+            ko.fill(&so, fb, p, xb, y, wi);
+            ki.fill(&si, eb, q, xb, y, wi);
+            for (((dst, &d), (to, fo, go)), (ti, fi, gi)) in row[b0 * CH..(b0 + n) * CH]
                 .chunks_exact_mut(CH)
                 .zip(&dr[b0..b0 + n])
-                .zip(&co)
-                .zip(&ci)
+                .zip(ko.iter())
+                .zip(ki.iter())
             {
                 let a = alpha(d);
                 if a <= 0.0 {
-                    dst.copy_from_slice(&so.sample_cell(co));
+                    dst.copy_from_slice(&so.sample_texel(to, fo, go));
                 } else if a >= 1.0 {
-                    dst.copy_from_slice(&si.sample_cell(ci));
+                    dst.copy_from_slice(&si.sample_texel(ti, fi, gi));
                 } else {
-                    let vo = so.sample_cell(co);
-                    let vi = si.sample_cell(ci);
+                    let vo = so.sample_texel(to, fo, go);
+                    let vi = si.sample_texel(ti, fi, gi);
                     for k in 0..CH {
                         dst[k] = vo[k] + a * (vi[k] - vo[k]);
                     }
@@ -550,6 +543,64 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
             b0 += n;
         }
         c = c1;
+    }
+}
+
+/// The sample cells of a block of warped texels, structure-of-arrays: the top-left texel index
+/// `y0 · w + x0` and the fractions of each (see [`Sampler::cell`]), so that the loop that fills
+/// them vectorises without interleaving and a tap needs no index arithmetic beyond a multiply.
+struct Cells {
+    t: [u32; BLOCK],
+    fx: [f32; BLOCK],
+    fy: [f32; BLOCK],
+}
+
+impl Default for Cells {
+    fn default() -> Self {
+        Cells {
+            t: [0; BLOCK],
+            fx: [0.0; BLOCK],
+            fy: [0.0; BLOCK],
+        }
+    }
+}
+
+impl Cells {
+    /// `(t, fx, fy)` of each cell.
+    #[inline(always)]
+    fn iter(&self) -> impl Iterator<Item = (u32, f32, f32)> + '_ {
+        self.t
+            .iter()
+            .zip(&self.fx)
+            .zip(&self.fy)
+            .map(|((&t, &fx), &fy)| (t, fx, fy))
+    }
+
+    /// The cells of `s` at `(xb + j + scale · f[2j], y + scale · f[2j + 1])` for the
+    /// `f.len() / 2 ≤ BLOCK` texels of a block starting at column `xb` (`wi` the width).
+    #[inline(always)]
+    fn fill<const CH: usize>(
+        &mut self,
+        s: &Sampler<'_, CH>,
+        f: &[f32],
+        scale: f32,
+        xb: f32,
+        y: f32,
+        wi: i32,
+    ) {
+        for ((((t, fx), fy), f), &dx) in self
+            .t
+            .iter_mut()
+            .zip(&mut self.fx)
+            .zip(&mut self.fy)
+            .zip(f.chunks_exact(2))
+            .zip(&BLOCK_OFFSETS)
+        {
+            let c = s.cell(xb + dx + scale * f[0], y + scale * f[1]);
+            *t = (c.y0 * wi + c.x0) as u32;
+            *fx = c.fx;
+            *fy = c.fy;
+        }
     }
 }
 
