@@ -491,6 +491,7 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
     // `w · h ≤ i32::MAX` (checked by the caller), so texel indices fit an `i32`.
     let wi = w as i32;
     let (mut ko, mut ki) = (Cells::default(), Cells::default());
+    let mut al = [0.0f32; BLOCK];
     let mut c = 0;
     for &(c0, c1) in runs.iter().chain(std::iter::once(&(w, w))) {
         let c0 = c0.max(c);
@@ -498,7 +499,6 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
         let mut b0 = c;
         while b0 < c0 {
             let n = (c0 - b0).min(BLOCK);
-            let mut al = [0.0f32; BLOCK];
             for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
                 *a = alpha(d);
             }
@@ -521,20 +521,22 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
             let xb = b0 as f32;
             ko.fill(&so, fb, p, xb, y, wi);
             ki.fill(&si, eb, q, xb, y, wi);
-            for (((dst, &d), (to, fo, go)), (ti, fi, gi)) in row[b0 * CH..(b0 + n) * CH]
+            for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
+                *a = alpha(d);
+            }
+            for (((dst, &a), co), ci) in row[b0 * CH..(b0 + n) * CH]
                 .chunks_exact_mut(CH)
-                .zip(&dr[b0..b0 + n])
+                .zip(&al)
                 .zip(ko.iter())
                 .zip(ki.iter())
             {
-                let a = alpha(d);
                 if a <= 0.0 {
-                    dst.copy_from_slice(&so.sample_texel(to, fo, go));
+                    dst.copy_from_slice(&so.sample_texel(co.0, co.1, co.2, co.3, co.4));
                 } else if a >= 1.0 {
-                    dst.copy_from_slice(&si.sample_texel(ti, fi, gi));
+                    dst.copy_from_slice(&si.sample_texel(ci.0, ci.1, ci.2, ci.3, ci.4));
                 } else {
-                    let vo = so.sample_texel(to, fo, go);
-                    let vi = si.sample_texel(ti, fi, gi);
+                    let vo = so.sample_texel(co.0, co.1, co.2, co.3, co.4);
+                    let vi = si.sample_texel(ci.0, ci.1, ci.2, ci.3, ci.4);
                     for k in 0..CH {
                         dst[k] = vo[k] + a * (vi[k] - vo[k]);
                     }
@@ -552,7 +554,11 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
 struct Cells {
     t: [u32; BLOCK],
     fx: [f32; BLOCK],
+    /// `1 − fx`.
+    gx: [f32; BLOCK],
     fy: [f32; BLOCK],
+    /// `1 − fy`.
+    gy: [f32; BLOCK],
 }
 
 impl Default for Cells {
@@ -560,20 +566,24 @@ impl Default for Cells {
         Cells {
             t: [0; BLOCK],
             fx: [0.0; BLOCK],
+            gx: [0.0; BLOCK],
             fy: [0.0; BLOCK],
+            gy: [0.0; BLOCK],
         }
     }
 }
 
 impl Cells {
-    /// `(t, fx, fy)` of each cell.
+    /// `(t, fx, gx, fy, gy)` of each cell.
     #[inline(always)]
-    fn iter(&self) -> impl Iterator<Item = (u32, f32, f32)> + '_ {
+    fn iter(&self) -> impl Iterator<Item = (u32, f32, f32, f32, f32)> + '_ {
         self.t
             .iter()
             .zip(&self.fx)
+            .zip(&self.gx)
             .zip(&self.fy)
-            .map(|((&t, &fx), &fy)| (t, fx, fy))
+            .zip(&self.gy)
+            .map(|((((&t, &fx), &gx), &fy), &gy)| (t, fx, gx, fy, gy))
     }
 
     /// The cells of `s` at `(xb + j + scale · f[2j], y + scale · f[2j + 1])` for the
@@ -588,18 +598,22 @@ impl Cells {
         y: f32,
         wi: i32,
     ) {
-        for ((((t, fx), fy), f), &dx) in self
+        for ((((((t, fx), gx), fy), gy), f), &dx) in self
             .t
             .iter_mut()
             .zip(&mut self.fx)
+            .zip(&mut self.gx)
             .zip(&mut self.fy)
+            .zip(&mut self.gy)
             .zip(f.chunks_exact(2))
             .zip(&BLOCK_OFFSETS)
         {
             let c = s.cell(xb + dx + scale * f[0], y + scale * f[1]);
             *t = (c.y0 * wi + c.x0) as u32;
             *fx = c.fx;
+            *gx = 1.0 - c.fx;
             *fy = c.fy;
+            *gy = 1.0 - c.fy;
         }
     }
 }

@@ -156,11 +156,12 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
 
 impl<const CH: usize> Sampler<'_, CH> {
     /// [`Sampler::sample_cell`] of the cell whose top-left texel is `t00 = y0 · w + x0` (a
-    /// texel index, not a value index), fractions `(fx, fy)`: the same arithmetic, so the same
-    /// value. The index is a `u32`, so the tap offsets cannot overflow and a tap row costs one
-    /// bound check.
+    /// texel index, not a value index), fractions `(fx, fy)` and their complements `gx = 1 −
+    /// fx`, `gy = 1 − fy` (computed by the caller, e.g. in a vectorised loop): the same
+    /// arithmetic, so the same value. The index is a `u32`, so the tap offsets cannot overflow
+    /// and a tap row costs one bound check.
     #[inline(always)]
-    pub(crate) fn sample_texel(&self, t00: u32, fx: f32, fy: f32) -> [f32; CH] {
+    pub(crate) fn sample_texel(&self, t00: u32, fx: f32, gx: f32, fy: f32, gy: f32) -> [f32; CH] {
         let t00 = t00 as usize;
         // `w < 2²²` (see [`Sampler::new`]), so the `u32` is exact; as a `u32`, the sum
         // provably does not overflow and the slice checks drop their overflow tests.
@@ -170,9 +171,9 @@ impl<const CH: usize> Sampler<'_, CH> {
         let top = &self.src[i00..i00 + 2 * CH];
         let mut out = [0.0f32; CH];
         for k in 0..CH {
-            let t = top[k] * (1.0 - fx) + top[CH + k] * fx;
-            let b = bot[k] * (1.0 - fx) + bot[CH + k] * fx;
-            out[k] = t * (1.0 - fy) + b * fy;
+            let t = top[k] * gx + top[CH + k] * fx;
+            let b = bot[k] * gx + bot[CH + k] * fx;
+            out[k] = t * gy + b * fy;
         }
         out
     }
