@@ -503,7 +503,7 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
                 *a = alpha(d);
             }
             let span = b0 * CH..(b0 + n) * CH;
-            dissolve_block::<CH>(
+            filler_block::<CH>(
                 &mut row[span.clone()],
                 &o_row[span.clone()],
                 &i_row[span],
@@ -616,6 +616,13 @@ impl Cells {
             *gy = 1.0 - c.fy;
         }
     }
+}
+
+/// [`dissolve_block`] outside the row kernel: compiled on its own, its lerp vectorises (inlined
+/// into the row kernel it did not).
+#[inline(never)]
+fn filler_block<const CH: usize>(dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]) {
+    dissolve_block::<CH>(dst, o, i, alpha);
 }
 
 /// [`blend_row`] for any channel count.
