@@ -38,6 +38,26 @@
 //! same minutes: 6.0–23.6 ms a frame. Tried and dropped: a per-block frame choice and
 //! four-lane (one vector load per tap) bilinear taps for the warped texels — fewer
 //! instructions, 10–20 % slower.
+//!
+//! Issue #5, branch h-blend5 (base 7f78a4a): the warped texels' cells are structure-of-arrays —
+//! a `u32` texel index, `fx`, `1 − fx`, `fy`, `1 − fy` per texel, filled by the vectorised loop
+//! — so a tap row has one bound check and no index or weight arithmetic, the warped block's
+//! weights come from a vectorised loop, and the filler's `dissolve_block` is compiled out of
+//! line (inlined into the row kernel its lerp had stayed scalar). Bit-identical output
+//! (`profile_1024 blend` fingerprint 21b9d0ce05ac6d8d before and after). Callgrind, serial:
+//! 10 mid-window 1024² frames 1164 M -> 923 M instructions (−21 %); a whole 60-frame window
+//! at 512² 1504 M -> 1229 M (−18 %). Wall clock, interleaved (base, new, base, new, …; three
+//! rounds of `--warm-up-time 1 --measurement-time 4`), load average 4.6–9.8 on the 2 cores,
+//! so 3–4× the quiet figures: mid_window/1024 24.1 / 27.1 / 20.1 ms -> 21.6 / 18.9 / 17.6 ms
+//! (median 0.78×); window_60_frames/1024 1.03 / 1.18 / 0.93 s -> 0.95 / 1.09 / 1.23 s and
+//! dissolve_only/1024 3.9 / 6.6 / 5.1 ms -> 6.8 / 6.7 / 7.9 ms (noise at that load; the dissolve
+//! code did not change). Tried and dropped: `i16` fixed-point fields (8 bytes a texel for both,
+//! sample positions off by at most 2⁻¹³ px here) — 3.4 MB less traffic a frame but +4 % instructions (the
+//! decode), no wall-clock gain visible at load 5; four-lane taps again (LLVM drops the unused
+//! lane and splits into 2 + 1 lanes, +17 % instructions); the warped taps out of line (+2.7 %);
+//! 32 rows a rayon task instead of 8 (no difference visible); skipping a frame's cells in blocks
+//! where its weight is 0 (−0.4 %). The issue's 0.70× goal is not reached: 0.79× in instructions,
+//! and the quiet-sitting wall figure against the 5 ms target is still to be taken.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
