@@ -51,7 +51,9 @@
 //! so 3–4× the quiet figures: mid_window/1024 24.1 / 27.1 / 20.1 ms -> 21.6 / 18.9 / 17.6 ms
 //! (median 0.78×); window_60_frames/1024 1.03 / 1.18 / 0.93 s -> 0.95 / 1.09 / 1.23 s and
 //! dissolve_only/1024 3.9 / 6.6 / 5.1 ms -> 6.8 / 6.7 / 7.9 ms (noise at that load; the dissolve
-//! code did not change). Tried and dropped: `i16` fixed-point fields (8 bytes a texel for both,
+//! code did not change). Serial, `profile_1024 blend 1` (a 60-frame window) alternated five
+//! times, load 6.9–7.1: per frame, median wall 28.0 -> 21.7 ms, median CPU 18.7 -> 14.2 ms
+//! (0.77×, 0.76×). Tried and dropped: `i16` fixed-point fields (8 bytes a texel for both,
 //! sample positions off by at most 2⁻¹³ px here) — 3.4 MB less traffic a frame but +4 % instructions (the
 //! decode), no wall-clock gain visible at load 5; four-lane taps again (LLVM drops the unused
 //! lane and splits into 2 + 1 lanes, +17 % instructions); the warped taps out of line (+2.7 %);
