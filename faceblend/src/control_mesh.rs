@@ -28,6 +28,11 @@ use crate::error::{BlendError, Result, check_positive};
 /// The neighbour offsets `(di, dj)` of a vertex along the triangulation's edges.
 pub const EDGE_OFFSETS: [(isize, isize); 6] = [(0, -1), (0, 1), (-1, 0), (1, 0), (-1, -1), (1, 1)];
 
+/// The offsets `(di, dj)` of a Laplacian row's entries (the vertex and its edge neighbours) in
+/// ascending vertex order, the order of [`ControlMesh::laplacian`]'s CSR rows.
+const ROW_OFFSETS: [(isize, isize); 7] =
+    [(-1, -1), (-1, 0), (0, -1), (0, 0), (0, 1), (1, 0), (1, 1)];
+
 /// A regular triangulated control mesh over a `width × height` texture.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlMesh {
@@ -272,6 +277,84 @@ impl ControlMesh {
         }
         tri.to_csr()
     }
+
+    /// The entries of row `v` of [`ControlMesh::laplacian`], in its (ascending) column order:
+    /// `(u, L_vu)`.
+    fn laplacian_row(&self, v: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+        let (i, j) = ((v / self.cols) as isize, (v % self.cols) as isize);
+        let deg = self.neighbours(v).count() as f64;
+        ROW_OFFSETS.iter().filter_map(move |&(di, dj)| {
+            let (ni, nj) = (i + di, j + dj);
+            (ni >= 0 && nj >= 0 && (ni as usize) < self.rows && (nj as usize) < self.cols).then(
+                || {
+                    let u = self.vertex(ni as usize, nj as usize);
+                    (u, if u == v { deg } else { -1.0 })
+                },
+            )
+        })
+    }
+
+    /// The sparsity pattern of [`ControlMesh::laplacian`] (CSR row pointers and column
+    /// indices), without building the matrix.
+    pub(crate) fn laplacian_pattern(&self) -> (Vec<usize>, Vec<u32>) {
+        let n = self.vertex_count();
+        let mut ptr = Vec::with_capacity(n + 1);
+        let mut col = Vec::with_capacity(7 * n);
+        ptr.push(0);
+        for v in 0..n {
+            col.extend(self.laplacian_row(v).map(|(u, _)| u as u32));
+            ptr.push(col.len());
+        }
+        (ptr, col)
+    }
+
+    /// `y = (L ⊗ I₂) x` for two interleaved components per vertex (`x[2v]`, `x[2v + 1]`),
+    /// by the mesh's stencil: the same products summed in the same order as a CSR product
+    /// with [`ControlMesh::laplacian`], hence the same values, without its index loads (the
+    /// interior rows vectorise).
+    ///
+    /// # Panics
+    /// When `x` or `y` does not hold two values per vertex.
+    pub(crate) fn apply_laplacian2(&self, x: &[f64], y: &mut [f64]) {
+        let (rows, cols) = (self.rows, self.cols);
+        assert!(
+            x.len() == 2 * rows * cols && y.len() == x.len(),
+            "two values per control vertex"
+        );
+        let general = |v: usize, y: &mut [f64]| {
+            let (mut s0, mut s1) = (0.0, 0.0);
+            for (u, a) in self.laplacian_row(v) {
+                s0 += a * x[2 * u];
+                s1 += a * x[2 * u + 1];
+            }
+            y[2 * v] = s0;
+            y[2 * v + 1] = s1;
+        };
+        let c2 = 2 * cols;
+        for i in 0..rows {
+            if i == 0 || i + 1 == rows || cols < 3 {
+                for j in 0..cols {
+                    general(i * cols + j, y);
+                }
+                continue;
+            }
+            general(i * cols, y);
+            // Interior vertices: all 6 neighbours, degree 6; `s + (−1)·x` is `s − x` exactly.
+            let (f0, f1) = (2 * (i * cols + 1), 2 * (i * cols + cols - 1));
+            let n = f1 - f0;
+            let (a, b, c) = (
+                &x[f0 - c2 - 2..][..n],
+                &x[f0 - c2..][..n],
+                &x[f0 - 2..][..n],
+            );
+            let (d, e) = (&x[f0..][..n], &x[f0 + 2..][..n]);
+            let (g, h) = (&x[f0 + c2..][..n], &x[f0 + c2 + 2..][..n]);
+            for (k, o) in y[f0..f1].iter_mut().enumerate() {
+                *o = (((((0.0 - a[k] - b[k]) - c[k]) + 6.0 * d[k]) - e[k]) - g[k]) - h[k];
+            }
+            general(i * cols + cols - 1, y);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -337,6 +420,35 @@ mod tests {
             assert_relative_eq!(s, 0.0, epsilon = 1e-12);
             for (u, &a) in row.iter() {
                 assert_relative_eq!(l.get(u, v).copied().unwrap_or(0.0), a);
+            }
+        }
+    }
+
+    #[test]
+    fn stencil_laplacian_matches_the_matrix_bit_for_bit() {
+        for (w, h, s) in [(50, 40, 10.0), (2, 2, 1.0), (9, 33, 4.0), (33, 9, 4.0)] {
+            let m = ControlMesh::new(w, h, s).expect("valid mesh");
+            let l = m.laplacian();
+            let n = m.vertex_count();
+            let x: Vec<f64> = (0..2 * n)
+                .map(|k| ((k * 37 % 101) as f64 - 50.0) / 7.0)
+                .collect();
+            let mut y = vec![0.0; 2 * n];
+            m.apply_laplacian2(&x, &mut y);
+            let (ptr, col) = m.laplacian_pattern();
+            assert_eq!(ptr, l.indptr().raw_storage());
+            let cols: Vec<usize> = col.iter().map(|&u| u as usize).collect();
+            assert_eq!(cols, l.indices());
+            for (v, row) in l.outer_iterator().enumerate() {
+                let (mut s0, mut s1) = (0.0f64, 0.0f64);
+                for (u, &a) in row.iter() {
+                    s0 += a * x[2 * u];
+                    s1 += a * x[2 * u + 1];
+                }
+                assert_eq!(
+                    (y[2 * v].to_bits(), y[2 * v + 1].to_bits()),
+                    (s0.to_bits(), s1.to_bits())
+                );
             }
         }
     }

@@ -41,7 +41,6 @@
 
 use facecore::Image;
 use ndarray::{Array2, Array3};
-use sprs::CsMat;
 
 use crate::control_mesh::{ControlMesh, MeshLocation};
 use crate::error::{BlendError, Result, check_positive};
@@ -285,21 +284,22 @@ struct System {
     diag_pos: Vec<usize>,
     /// `(LᵀL)_vv` per vertex, for the preconditioner.
     reg_diag: Vec<f64>,
-    /// `L`, vertex-sized.
-    lap: CsMat<f64>,
+    /// The mesh, whose stencil applies `L`.
+    mesh: ControlMesh,
 }
 
 impl System {
     fn new(mesh: &ControlMesh) -> Self {
         let nv = mesh.vertex_count();
-        let lap = mesh.laplacian();
         // Every vertex pair of a triangle is a vertex and one of its edge neighbours, which
         // is the pattern of L.
-        let bptr = lap.indptr().raw_storage().to_vec();
-        let bcol: Vec<u32> = lap.indices().iter().map(|&v| v as u32).collect();
-        let reg_diag = lap
-            .outer_iterator()
-            .map(|row| row.iter().map(|(_, &a)| a * a).sum())
+        let (bptr, bcol) = mesh.laplacian_pattern();
+        // (LᵀL)_vv = Σ_u L_uv² = deg(v)² + deg(v) (L symmetric, off-diagonal entries −1).
+        let reg_diag = (0..nv)
+            .map(|v| {
+                let deg = (bptr[v + 1] - bptr[v] - 1) as f64;
+                deg * deg + deg
+            })
             .collect();
         let find = |u: usize, v: usize| -> usize {
             let s = &bcol[bptr[u]..bptr[u + 1]];
@@ -333,7 +333,7 @@ impl System {
             tri_pos,
             diag_pos,
             reg_diag,
-            lap,
+            mesh: mesh.clone(),
         }
     }
 
@@ -344,17 +344,7 @@ impl System {
 
     /// `y = (L ⊗ I₂) x`.
     fn apply_lap(&self, x: &[f64], y: &mut [f64]) {
-        let (ind, val) = (self.lap.indices(), self.lap.data());
-        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
-            let (mut s0, mut s1) = (0.0, 0.0);
-            for k in self.bptr[u]..self.bptr[u + 1] {
-                let (v, a) = (ind[k], val[k]);
-                s0 += a * x[2 * v];
-                s1 += a * x[2 * v + 1];
-            }
-            yu[0] = s0;
-            yu[1] = s1;
-        }
+        self.mesh.apply_laplacian2(x, y);
     }
 
     /// `y = (LᵀL ⊗ I₂) x` with `tmp` (`n` values) for `L x`.
@@ -386,18 +376,15 @@ impl System {
         }
     }
 
-    /// `‖L Φ‖²` over both components.
-    fn reg_energy(&self, phi: &[[f64; 2]]) -> f64 {
-        let mut e = 0.0;
-        for row in self.lap.outer_iterator() {
-            let (mut sx, mut sy) = (0.0, 0.0);
-            for (u, &a) in row.iter() {
-                sx += a * phi[u][0];
-                sy += a * phi[u][1];
-            }
-            e += sx * sx + sy * sy;
-        }
-        e
+    /// `‖L Φ‖²` over both components, with `tmp` (`n` values) for `Φ` and `L Φ`.
+    fn reg_energy(&self, phi: &[[f64; 2]], tmp: &mut Vec<f64>) -> f64 {
+        tmp.clear();
+        tmp.extend(phi.iter().flat_map(|v| [v[0], v[1]]));
+        tmp.resize(2 * self.n, 0.0);
+        let (x, lx) = tmp.split_at_mut(self.n);
+        self.apply_lap(x, lx);
+        lx.chunks_exact(2)
+            .fold(0.0, |e, s| e + (s[0] * s[0] + s[1] * s[1]))
     }
 
     /// Preconditioned conjugate gradients on `(D + μ LᵀL ⊗ I₂) x = b` from `x = 0`; returns
@@ -818,6 +805,7 @@ pub fn register(
     let mut rhs = vec![0.0f64; sys.n];
     let mut delta = vec![0.0f64; sys.n];
     let mut kphi = vec![0.0f64; sys.n];
+    let mut ebuf = Vec::with_capacity(2 * sys.n);
     let diag_pos = &sys.diag_pos;
 
     for l in (0..levels).rev() {
@@ -854,7 +842,7 @@ pub fn register(
             });
             continue;
         }
-        let energy = |p: &Pass, phi_l: &[[f64; 2]]| -> f64 {
+        let energy = |p: &Pass, phi_l: &[[f64; 2]], buf: &mut Vec<f64>| -> f64 {
             // Normalise the data sum to the level's valid texels so texels leaving the image
             // do not look like an improvement.
             let data = if p.count > 0 {
@@ -862,7 +850,7 @@ pub fn register(
             } else {
                 f64::INFINITY
             };
-            data + mu * sys.reg_energy(phi_l)
+            data + mu * sys.reg_energy(phi_l, buf)
         };
         let max_iterations = if l == 0 {
             cfg.fine_iterations
@@ -870,7 +858,7 @@ pub fn register(
             cfg.iterations
         };
         let mut cur = lv.pass(&mesh, &phi_l, max_iterations > 0);
-        let mut e_cur = energy(&cur, &phi_l);
+        let mut e_cur = energy(&cur, &phi_l, &mut ebuf);
         let level_rms_before = rms(&cur);
         let mut iterations = 0;
         let mut cg_iterations = 0;
@@ -939,7 +927,7 @@ pub fn register(
                     .map(|(v, p)| [p[0] + frac * delta[2 * v], p[1] + frac * delta[2 * v + 1]])
                     .collect();
                 let pass = lv.pass(&mesh, &trial, need_next);
-                let e = energy(&pass, &trial);
+                let e = energy(&pass, &trial, &mut ebuf);
                 if e < e_cur {
                     phi_l = trial;
                     cur = pass;
