@@ -6,6 +6,7 @@
 //! `Array3` per texel (or per tap), which was a third of a 1024² registration.
 
 use facecore::Image;
+use facecore::image::gaussian_kernel;
 
 /// A row-major `h × w` plane of one channel.
 #[derive(Debug, Clone, PartialEq)]
@@ -68,32 +69,80 @@ pub(crate) fn prepare_grey(img: &Image, mask: &[bool], normalise: bool) -> (Plan
 
 /// The levels of a plane, finest first, as `facecore::image::Pyramid::new` builds them
 /// (Gaussian blur of σ = 1, then the mean of each 2 × 2 block; no level is halved once a side
-/// is under 16 texels). Level 0 is `plane` itself.
+/// is under 16 texels), up to the rounding of the fused filter of [`halve`]. Level 0 is
+/// `plane` itself.
 pub(crate) fn grey_pyramid(plane: Plane, levels: usize) -> Vec<Plane> {
     let mut out = vec![plane];
     while out.len() < levels.max(1) {
         let last = &out[out.len() - 1];
-        let (w, h) = (last.w, last.h);
-        if h < 16 || w < 16 {
+        if last.h < 16 || last.w < 16 {
             break;
         }
-        let blurred = crate::filters::blur_slice(&last.data, w, h, PYRAMID_SIGMA);
-        let (h2, w2) = ((h / 2).max(1), (w / 2).max(1));
-        let mut data = vec![0.0f32; w2 * h2];
-        for (r, row) in data.chunks_exact_mut(w2).enumerate() {
-            let (r0, r1) = ((2 * r).min(h - 1), (2 * r + 1).min(h - 1));
-            let (b0, b1) = (
-                &blurred[r0 * w..(r0 + 1) * w],
-                &blurred[r1 * w..(r1 + 1) * w],
-            );
-            for (c, v) in row.iter_mut().enumerate() {
-                let (c0, c1) = ((2 * c).min(w - 1), (2 * c + 1).min(w - 1));
-                *v = 0.25 * (b0[c0] + b0[c1] + b1[c0] + b1[c1]);
-            }
-        }
-        out.push(Plane { w: w2, h: h2, data });
+        let next = halve(last);
+        out.push(next);
     }
     out
+}
+
+/// One pyramid step: the blur of σ = [`PYRAMID_SIGMA`] (replicated borders) followed by the
+/// mean of each 2 × 2 block, fused. The blur is separable and the mean is a pair sum along each
+/// axis, so the step is one 8-tap filter `k'ₜ = ½ (kₜ + kₜ₋₁)` evaluated at every second texel
+/// of each axis, with the borders replicated as before: the same sums in exact arithmetic for
+/// a third of the multiply-adds of blurring every texel, and no full-size intermediate planes.
+///
+/// # Panics
+/// When a side is under 2 texels (the pyramid stops at 16).
+fn halve(p: &Plane) -> Plane {
+    let (w, h) = (p.w, p.h);
+    assert!(
+        w >= 2 && h >= 2,
+        "a pyramid level has at least 2 × 2 texels"
+    );
+    let (w2, h2) = (w / 2, h / 2);
+    let k = gaussian_kernel(PYRAMID_SIGMA);
+    let r = k.len() / 2;
+    // k'ₜ for t = 0..=2r+1, at offsets t − r from the even texel of each pair.
+    let kk: Vec<f32> = (0..=k.len())
+        .map(|t| {
+            let a = if t < k.len() { k[t] } else { 0.0 };
+            let b = if t >= 1 { k[t - 1] } else { 0.0 };
+            0.5 * (a + b)
+        })
+        .collect();
+    // Horizontal: every source row, every second column.
+    let mut tmp = vec![0.0f32; w2 * h];
+    let hpass = |y: usize, out: &mut [f32]| {
+        let row = &p.data[y * w..(y + 1) * w];
+        for (c, o) in out.iter_mut().enumerate() {
+            let x0 = 2 * c;
+            let mut acc = 0.0f32;
+            if x0 >= r && x0 + kk.len() - r <= w {
+                for (&kv, &v) in kk.iter().zip(&row[x0 - r..x0 - r + kk.len()]) {
+                    acc += kv * v;
+                }
+            } else {
+                for (t, &kv) in kk.iter().enumerate() {
+                    let xx = (x0 + t).saturating_sub(r).min(w - 1);
+                    acc += kv * row[xx];
+                }
+            }
+            *o = acc;
+        }
+    };
+    crate::warp::for_rows(&mut tmp, w2, hpass);
+    // Vertical: every second row, accumulating whole rows (cache friendly).
+    let mut data = vec![0.0f32; w2 * h2];
+    let vpass = |y: usize, out_row: &mut [f32]| {
+        for (t, &kv) in kk.iter().enumerate() {
+            let yy = (2 * y + t).saturating_sub(r).min(h - 1);
+            let src_row = &tmp[yy * w2..(yy + 1) * w2];
+            for (o, &s) in out_row.iter_mut().zip(src_row) {
+                *o += kv * s;
+            }
+        }
+    };
+    crate::warp::for_rows(&mut data, w2, vpass);
+    Plane { w: w2, h: h2, data }
 }
 
 /// Halves a `h × w` mask to `h2 × w2`: a coarse texel is valid when all of its (up to) 2 × 2
