@@ -27,17 +27,26 @@ const LUMA: [f32; 3] = [0.299, 0.587, 0.114];
 pub(crate) fn grey_plane(img: &Image) -> Plane {
     let (h, w, ch) = img.dim();
     let src = crate::warp::contiguous(img);
-    let data = match ch {
-        1 => src.to_vec(),
-        3 => src
-            .chunks_exact(3)
-            .map(|p| LUMA[0] * p[0] + LUMA[1] * p[1] + LUMA[2] * p[2])
-            .collect(),
-        _ => src
-            .chunks_exact(ch)
-            .map(|p| p.iter().copied().sum::<f32>() / ch as f32)
-            .collect(),
-    };
+    if ch == 1 {
+        return Plane {
+            w,
+            h,
+            data: src.to_vec(),
+        };
+    }
+    let mut data = vec![0.0f32; w * h];
+    crate::warp::for_rows(&mut data, w, |r, row| {
+        let px = src[r * w * ch..(r + 1) * w * ch].chunks_exact(ch);
+        if ch == 3 {
+            for (o, p) in row.iter_mut().zip(px) {
+                *o = LUMA[0] * p[0] + LUMA[1] * p[1] + LUMA[2] * p[2];
+            }
+        } else {
+            for (o, p) in row.iter_mut().zip(px) {
+                *o = p.iter().copied().sum::<f32>() / ch as f32;
+            }
+        }
+    });
     Plane { w, h, data }
 }
 
@@ -181,7 +190,7 @@ pub(crate) fn with_gradients(p: &Plane) -> Vec<f32> {
             (i, _) => (i - 1, i + 1, 0.5),
         }
     };
-    for (r, row) in out.chunks_exact_mut(3 * w).enumerate() {
+    crate::warp::for_rows(&mut out, 3 * w, |r, row| {
         let (ru, rd, sy) = taps(r, h);
         let cur = &p.data[r * w..(r + 1) * w];
         let up = &p.data[ru * w..(ru + 1) * w];
@@ -192,7 +201,7 @@ pub(crate) fn with_gradients(p: &Plane) -> Vec<f32> {
             t[1] = (cur[cr] - cur[cl]) * sx;
             t[2] = (down[c] - up[c]) * sy;
         }
-    }
+    });
     out
 }
 
