@@ -517,13 +517,19 @@ impl Level {
             let (mut cost, mut count) = (0.0f64, 0usize);
             let mut smp = [0.0f32; 3];
             let cols = mesh.cols();
+            // Hoisted integer-to-float conversions (`usize as f64` is several instructions on
+            // the baseline x86-64 target); the texel column as a float counts up exactly.
+            let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
             for y in y0..y1 {
-                let vu = ((y as f64 + 0.5) * self.inv_scale - 0.5) / s;
+                let yf = y as f64;
+                let mut xf = -1.0f64;
+                let vu = ((yf + 0.5) * self.inv_scale - 0.5) / s;
                 // The row's cell row and fraction, as `ControlMesh::locate_units` has them.
                 let ci = (vu.max(0.0) as usize).min(mesh.rows() - 2);
                 debug_assert_eq!(ci, i, "texel row in its band's cell row");
                 let fy = (vu - ci as f64).clamp(0.0, 1.0);
                 for x in 0..w {
+                    xf += 1.0;
                     let idx = y * w + x;
                     if !self.mask[idx] {
                         continue;
@@ -549,15 +555,17 @@ impl Level {
                         d[0] += loc.weights[k] * phi_l[loc.vertices[k]][0];
                         d[1] += loc.weights[k] * phi_l[loc.vertices[k]][1];
                     }
-                    let px = x as f64 + d[0];
-                    let py = y as f64 + d[1];
-                    if !(px >= 0.0 && py >= 0.0 && px <= (w - 1) as f64 && py <= (h - 1) as f64) {
+                    let px = xf + d[0];
+                    let py = yf + d[1];
+                    if !(px >= 0.0 && py >= 0.0 && px <= xmax && py <= ymax) {
                         continue;
                     }
                     // Nearest texel: `round` of a non-negative value (a library call on the
                     // baseline x86-64 target; adding ½ and truncating differs only within an
-                    // ulp of a half-integer).
-                    let (rx, ry) = ((px + 0.5) as usize, (py + 0.5) as usize);
+                    // ulp of a half-integer). Through `i64`: one truncating conversion, where
+                    // `as usize` from a float is a two-way branch for values from 2⁶³ on; the
+                    // values are in `[0.5, side)`, so both give the same integer.
+                    let (rx, ry) = ((px + 0.5) as i64 as usize, (py + 0.5) as i64 as usize);
                     let (rx, ry) = (rx.min(w - 1), ry.min(h - 1));
                     if !self.mask[ry * w + rx] {
                         continue;
