@@ -321,9 +321,23 @@ impl ControlMesh {
             x.len() == 2 * rows * cols && y.len() == x.len(),
             "two values per control vertex"
         );
-        let general = |v: usize, y: &mut [f64]| {
+        // A border vertex: its row's entries (at most 7, in column order), then the sums.
+        let general = |i: usize, j: usize, y: &mut [f64]| {
+            let mut us = [0usize; 7];
+            let mut m = 0;
+            for &(di, dj) in &ROW_OFFSETS {
+                let (ni, nj) = (i as isize + di, j as isize + dj);
+                if ni >= 0 && nj >= 0 && (ni as usize) < rows && (nj as usize) < cols {
+                    us[m] = ni as usize * cols + nj as usize;
+                    m += 1;
+                }
+            }
+            let v = i * cols + j;
+            // Every entry but the vertex itself is an edge neighbour.
+            let deg = (m - 1) as f64;
             let (mut s0, mut s1) = (0.0, 0.0);
-            for (u, a) in self.laplacian_row(v) {
+            for &u in &us[..m] {
+                let a = if u == v { deg } else { -1.0 };
                 s0 += a * x[2 * u];
                 s1 += a * x[2 * u + 1];
             }
@@ -334,11 +348,11 @@ impl ControlMesh {
         for i in 0..rows {
             if i == 0 || i + 1 == rows || cols < 3 {
                 for j in 0..cols {
-                    general(i * cols + j, y);
+                    general(i, j, y);
                 }
                 continue;
             }
-            general(i * cols, y);
+            general(i, 0, y);
             // Interior vertices: all 6 neighbours, degree 6; `s + (−1)·x` is `s − x` exactly.
             let (f0, f1) = (2 * (i * cols + 1), 2 * (i * cols + cols - 1));
             let n = f1 - f0;
@@ -349,10 +363,11 @@ impl ControlMesh {
             );
             let (d, e) = (&x[f0..][..n], &x[f0 + 2..][..n]);
             let (g, h) = (&x[f0 + c2..][..n], &x[f0 + c2 + 2..][..n]);
-            for (k, o) in y[f0..f1].iter_mut().enumerate() {
-                *o = (((((0.0 - a[k] - b[k]) - c[k]) + 6.0 * d[k]) - e[k]) - g[k]) - h[k];
+            let o = &mut y[f0..f1];
+            for k in 0..n {
+                o[k] = (((((0.0 - a[k] - b[k]) - c[k]) + 6.0 * d[k]) - e[k]) - g[k]) - h[k];
             }
-            general(i * cols + cols - 1, y);
+            general(i, cols - 1, y);
         }
     }
 }
