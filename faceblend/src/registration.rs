@@ -362,10 +362,11 @@ impl System {
             // Four independent sums (the x and y columns of the blocks apart), so the adds
             // do not wait on each other.
             let (mut s0, mut s1, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0);
-            for k in self.bptr[u]..self.bptr[u + 1] {
-                let v = self.bcol[k] as usize;
-                let (x0, x1) = (x[2 * v], x[2 * v + 1]);
-                let b = &data[4 * k..4 * k + 4];
+            let (k0, k1) = (self.bptr[u], self.bptr[u + 1]);
+            // Zipped slices: one bounds check per block instead of four.
+            for (b, &v) in data[4 * k0..4 * k1].chunks_exact(4).zip(&self.bcol[k0..k1]) {
+                let xv = &x[2 * v as usize..2 * v as usize + 2];
+                let (x0, x1) = (xv[0], xv[1]);
                 s0 += b[0] * x0;
                 t0 += b[1] * x1;
                 s1 += b[2] * x0;
@@ -456,7 +457,7 @@ struct Pass {
     cost: f64,
     count: usize,
     /// Per band, `2·cells_x` triangle accumulators (empty when not requested).
-    acc: Vec<Vec<f64>>,
+    acc: Vec<Vec<[f64; ACC]>>,
 }
 
 impl Level {
@@ -507,9 +508,9 @@ impl Level {
         let cx = mesh.cols() - 1;
         let s = mesh.spacing();
         let (w, h) = (self.w, self.h);
-        let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<f64>) {
+        let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<[f64; ACC]>) {
             let mut acc = if normal_equations {
-                vec![0.0f64; 2 * cx * ACC]
+                vec![[0.0f64; ACC]; 2 * cx]
             } else {
                 Vec::new()
             };
@@ -592,7 +593,8 @@ impl Level {
                         ];
                         let t = loc.triangle - base;
                         debug_assert!(t < 2 * cx, "texel in its band's cell row");
-                        let a = &mut acc[t * ACC..(t + 1) * ACC];
+                        // A fixed-size array: the 27 updates need no bounds checks.
+                        let a = &mut acc[t];
                         let mut k = 0;
                         for p in 0..6 {
                             for q in p..6 {
@@ -607,12 +609,12 @@ impl Level {
             (cost, count, acc)
         };
         #[cfg(feature = "rayon")]
-        let results: Vec<(f64, usize, Vec<f64>)> = {
+        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = {
             use rayon::prelude::*;
             self.bands.par_iter().map(band).collect()
         };
         #[cfg(not(feature = "rayon"))]
-        let results: Vec<(f64, usize, Vec<f64>)> = self.bands.iter().map(band).collect();
+        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = self.bands.iter().map(band).collect();
         let mut pass = Pass {
             cost: 0.0,
             count: 0,
@@ -881,7 +883,7 @@ pub fn register(
             for (bi, &(i, _, _)) in lv.bands.iter().enumerate() {
                 let acc = &cur.acc[bi];
                 for tl in 0..2 * cx {
-                    let a = &acc[tl * ACC..(tl + 1) * ACC];
+                    let a = &acc[tl];
                     if a[0] == 0.0 && a[3] == 0.0 && a[5] == 0.0 && a[6] == 0.0 {
                         // No texel (or no gradient) in this triangle.
                         if a.iter().all(|&v| v == 0.0) {
