@@ -41,7 +41,6 @@
 
 use facecore::Image;
 use ndarray::{Array2, Array3};
-use sprs::CsMat;
 
 use crate::control_mesh::{ControlMesh, MeshLocation};
 use crate::error::{BlendError, Result, check_positive};
@@ -285,21 +284,22 @@ struct System {
     diag_pos: Vec<usize>,
     /// `(LᵀL)_vv` per vertex, for the preconditioner.
     reg_diag: Vec<f64>,
-    /// `L`, vertex-sized.
-    lap: CsMat<f64>,
+    /// The mesh, whose stencil applies `L`.
+    mesh: ControlMesh,
 }
 
 impl System {
     fn new(mesh: &ControlMesh) -> Self {
         let nv = mesh.vertex_count();
-        let lap = mesh.laplacian();
         // Every vertex pair of a triangle is a vertex and one of its edge neighbours, which
         // is the pattern of L.
-        let bptr = lap.indptr().raw_storage().to_vec();
-        let bcol: Vec<u32> = lap.indices().iter().map(|&v| v as u32).collect();
-        let reg_diag = lap
-            .outer_iterator()
-            .map(|row| row.iter().map(|(_, &a)| a * a).sum())
+        let (bptr, bcol) = mesh.laplacian_pattern();
+        // (LᵀL)_vv = Σ_u L_uv² = deg(v)² + deg(v) (L symmetric, off-diagonal entries −1).
+        let reg_diag = (0..nv)
+            .map(|v| {
+                let deg = (bptr[v + 1] - bptr[v] - 1) as f64;
+                deg * deg + deg
+            })
             .collect();
         let find = |u: usize, v: usize| -> usize {
             let s = &bcol[bptr[u]..bptr[u + 1]];
@@ -333,7 +333,7 @@ impl System {
             tri_pos,
             diag_pos,
             reg_diag,
-            lap,
+            mesh: mesh.clone(),
         }
     }
 
@@ -344,17 +344,7 @@ impl System {
 
     /// `y = (L ⊗ I₂) x`.
     fn apply_lap(&self, x: &[f64], y: &mut [f64]) {
-        let (ind, val) = (self.lap.indices(), self.lap.data());
-        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
-            let (mut s0, mut s1) = (0.0, 0.0);
-            for k in self.bptr[u]..self.bptr[u + 1] {
-                let (v, a) = (ind[k], val[k]);
-                s0 += a * x[2 * v];
-                s1 += a * x[2 * v + 1];
-            }
-            yu[0] = s0;
-            yu[1] = s1;
-        }
+        self.mesh.apply_laplacian2(x, y);
     }
 
     /// `y = (LᵀL ⊗ I₂) x` with `tmp` (`n` values) for `L x`.
@@ -372,10 +362,11 @@ impl System {
             // Four independent sums (the x and y columns of the blocks apart), so the adds
             // do not wait on each other.
             let (mut s0, mut s1, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0);
-            for k in self.bptr[u]..self.bptr[u + 1] {
-                let v = self.bcol[k] as usize;
-                let (x0, x1) = (x[2 * v], x[2 * v + 1]);
-                let b = &data[4 * k..4 * k + 4];
+            let (k0, k1) = (self.bptr[u], self.bptr[u + 1]);
+            // Zipped slices: one bounds check per block instead of four.
+            for (b, &v) in data[4 * k0..4 * k1].chunks_exact(4).zip(&self.bcol[k0..k1]) {
+                let xv = &x[2 * v as usize..2 * v as usize + 2];
+                let (x0, x1) = (xv[0], xv[1]);
                 s0 += b[0] * x0;
                 t0 += b[1] * x1;
                 s1 += b[2] * x0;
@@ -386,18 +377,15 @@ impl System {
         }
     }
 
-    /// `‖L Φ‖²` over both components.
-    fn reg_energy(&self, phi: &[[f64; 2]]) -> f64 {
-        let mut e = 0.0;
-        for row in self.lap.outer_iterator() {
-            let (mut sx, mut sy) = (0.0, 0.0);
-            for (u, &a) in row.iter() {
-                sx += a * phi[u][0];
-                sy += a * phi[u][1];
-            }
-            e += sx * sx + sy * sy;
-        }
-        e
+    /// `‖L Φ‖²` over both components, with `tmp` (`n` values) for `Φ` and `L Φ`.
+    fn reg_energy(&self, phi: &[[f64; 2]], tmp: &mut Vec<f64>) -> f64 {
+        tmp.clear();
+        tmp.extend(phi.iter().flat_map(|v| [v[0], v[1]]));
+        tmp.resize(2 * self.n, 0.0);
+        let (x, lx) = tmp.split_at_mut(self.n);
+        self.apply_lap(x, lx);
+        lx.chunks_exact(2)
+            .fold(0.0, |e, s| e + (s[0] * s[0] + s[1] * s[1]))
     }
 
     /// Preconditioned conjugate gradients on `(D + μ LᵀL ⊗ I₂) x = b` from `x = 0`; returns
@@ -469,7 +457,7 @@ struct Pass {
     cost: f64,
     count: usize,
     /// Per band, `2·cells_x` triangle accumulators (empty when not requested).
-    acc: Vec<Vec<f64>>,
+    acc: Vec<Vec<[f64; ACC]>>,
 }
 
 impl Level {
@@ -520,9 +508,9 @@ impl Level {
         let cx = mesh.cols() - 1;
         let s = mesh.spacing();
         let (w, h) = (self.w, self.h);
-        let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<f64>) {
+        let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<[f64; ACC]>) {
             let mut acc = if normal_equations {
-                vec![0.0f64; 2 * cx * ACC]
+                vec![[0.0f64; ACC]; 2 * cx]
             } else {
                 Vec::new()
             };
@@ -530,13 +518,19 @@ impl Level {
             let (mut cost, mut count) = (0.0f64, 0usize);
             let mut smp = [0.0f32; 3];
             let cols = mesh.cols();
+            // Hoisted integer-to-float conversions (`usize as f64` is several instructions on
+            // the baseline x86-64 target); the texel column as a float counts up exactly.
+            let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
             for y in y0..y1 {
-                let vu = ((y as f64 + 0.5) * self.inv_scale - 0.5) / s;
+                let yf = y as f64;
+                let mut xf = -1.0f64;
+                let vu = ((yf + 0.5) * self.inv_scale - 0.5) / s;
                 // The row's cell row and fraction, as `ControlMesh::locate_units` has them.
                 let ci = (vu.max(0.0) as usize).min(mesh.rows() - 2);
                 debug_assert_eq!(ci, i, "texel row in its band's cell row");
                 let fy = (vu - ci as f64).clamp(0.0, 1.0);
                 for x in 0..w {
+                    xf += 1.0;
                     let idx = y * w + x;
                     if !self.mask[idx] {
                         continue;
@@ -562,15 +556,17 @@ impl Level {
                         d[0] += loc.weights[k] * phi_l[loc.vertices[k]][0];
                         d[1] += loc.weights[k] * phi_l[loc.vertices[k]][1];
                     }
-                    let px = x as f64 + d[0];
-                    let py = y as f64 + d[1];
-                    if !(px >= 0.0 && py >= 0.0 && px <= (w - 1) as f64 && py <= (h - 1) as f64) {
+                    let px = xf + d[0];
+                    let py = yf + d[1];
+                    if !(px >= 0.0 && py >= 0.0 && px <= xmax && py <= ymax) {
                         continue;
                     }
                     // Nearest texel: `round` of a non-negative value (a library call on the
                     // baseline x86-64 target; adding ½ and truncating differs only within an
-                    // ulp of a half-integer).
-                    let (rx, ry) = ((px + 0.5) as usize, (py + 0.5) as usize);
+                    // ulp of a half-integer). Through `i64`: one truncating conversion, where
+                    // `as usize` from a float is a two-way branch for values from 2⁶³ on; the
+                    // values are in `[0.5, side)`, so both give the same integer.
+                    let (rx, ry) = ((px + 0.5) as i64 as usize, (py + 0.5) as i64 as usize);
                     let (rx, ry) = (rx.min(w - 1), ry.min(h - 1));
                     if !self.mask[ry * w + rx] {
                         continue;
@@ -597,7 +593,8 @@ impl Level {
                         ];
                         let t = loc.triangle - base;
                         debug_assert!(t < 2 * cx, "texel in its band's cell row");
-                        let a = &mut acc[t * ACC..(t + 1) * ACC];
+                        // A fixed-size array: the 27 updates need no bounds checks.
+                        let a = &mut acc[t];
                         let mut k = 0;
                         for p in 0..6 {
                             for q in p..6 {
@@ -612,12 +609,12 @@ impl Level {
             (cost, count, acc)
         };
         #[cfg(feature = "rayon")]
-        let results: Vec<(f64, usize, Vec<f64>)> = {
+        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = {
             use rayon::prelude::*;
             self.bands.par_iter().map(band).collect()
         };
         #[cfg(not(feature = "rayon"))]
-        let results: Vec<(f64, usize, Vec<f64>)> = self.bands.iter().map(band).collect();
+        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = self.bands.iter().map(band).collect();
         let mut pass = Pass {
             cost: 0.0,
             count: 0,
@@ -818,6 +815,7 @@ pub fn register(
     let mut rhs = vec![0.0f64; sys.n];
     let mut delta = vec![0.0f64; sys.n];
     let mut kphi = vec![0.0f64; sys.n];
+    let mut ebuf = Vec::with_capacity(2 * sys.n);
     let diag_pos = &sys.diag_pos;
 
     for l in (0..levels).rev() {
@@ -854,7 +852,7 @@ pub fn register(
             });
             continue;
         }
-        let energy = |p: &Pass, phi_l: &[[f64; 2]]| -> f64 {
+        let energy = |p: &Pass, phi_l: &[[f64; 2]], buf: &mut Vec<f64>| -> f64 {
             // Normalise the data sum to the level's valid texels so texels leaving the image
             // do not look like an improvement.
             let data = if p.count > 0 {
@@ -862,7 +860,7 @@ pub fn register(
             } else {
                 f64::INFINITY
             };
-            data + mu * sys.reg_energy(phi_l)
+            data + mu * sys.reg_energy(phi_l, buf)
         };
         let max_iterations = if l == 0 {
             cfg.fine_iterations
@@ -870,7 +868,7 @@ pub fn register(
             cfg.iterations
         };
         let mut cur = lv.pass(&mesh, &phi_l, max_iterations > 0);
-        let mut e_cur = energy(&cur, &phi_l);
+        let mut e_cur = energy(&cur, &phi_l, &mut ebuf);
         let level_rms_before = rms(&cur);
         let mut iterations = 0;
         let mut cg_iterations = 0;
@@ -885,7 +883,7 @@ pub fn register(
             for (bi, &(i, _, _)) in lv.bands.iter().enumerate() {
                 let acc = &cur.acc[bi];
                 for tl in 0..2 * cx {
-                    let a = &acc[tl * ACC..(tl + 1) * ACC];
+                    let a = &acc[tl];
                     if a[0] == 0.0 && a[3] == 0.0 && a[5] == 0.0 && a[6] == 0.0 {
                         // No texel (or no gradient) in this triangle.
                         if a.iter().all(|&v| v == 0.0) {
@@ -939,7 +937,7 @@ pub fn register(
                     .map(|(v, p)| [p[0] + frac * delta[2 * v], p[1] + frac * delta[2 * v + 1]])
                     .collect();
                 let pass = lv.pass(&mesh, &trial, need_next);
-                let e = energy(&pass, &trial);
+                let e = energy(&pass, &trial, &mut ebuf);
                 if e < e_cur {
                     phi_l = trial;
                     cur = pass;
