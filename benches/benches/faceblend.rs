@@ -60,6 +60,19 @@
 //! 32 rows a rayon task instead of 8 (no difference visible); skipping a frame's cells in blocks
 //! where its weight is 0 (−0.4 %). The issue's 0.70× goal is not reached: 0.79× in instructions,
 //! and the quiet-sitting wall figure against the 5 ms target is still to be taken.
+//!
+//! Issue #5, branch h-reg5 (base 7f78a4a), registration: `L(Lx)` in CG by the mesh's 7-point
+//! stencil instead of a CSR product (same products in the same order: bit-identical, tested
+//! against `laplacian()`); the pyramid's σ = 1 blur and 2 × 2 mean fused into one 8-tap filter
+//! evaluated only where a texel is kept (rounding within the 1e-5 pyramid test); grey and
+//! gradients row-parallel; cheaper conversions and no bounds checks in the texel pass and the
+//! CG block product. EPE 0.0172 px, rms 0.0457 -> 0.0037, 14 GN iterations, per level (level,
+//! GN, CG) [(3,3,44), (2,5,62), (1,5,62), (0,1,10)] before and after. Callgrind of `register`
+//! (serial driver, the bench pair): 1786 M -> 1313 M instructions (0.735×). Interleaved
+//! criterion, load 6.7–7.2: 315.6 / 225.4 / 277.0 ms -> 240.6 / 169.0 / 162.7 ms (median
+//! 0.75×); DIS medium (`flow.py 1024`) in the same minutes: median 231 ms. Tried and dropped:
+//! a block-Jacobi CG preconditioner (178 -> 166 CG iterations, −0.6 % instructions), f32
+//! accumulators (more instructions).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
