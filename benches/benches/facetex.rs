@@ -2,6 +2,10 @@
 //! into a 1024² texture (the issue's target: < 100 ms per frame).
 //!
 //! Groups:
+//! - `facetex/clip`: the whole per-frame texture of the issue — `TextureBuilder::build_clip`
+//!   on the clip of `CLIP` frames end to end (labelling, then every frame's texture; frames
+//!   lent, not cloned; emit does nothing), reported per clip: divide by `CLIP`. Its printed
+//!   split is the median labelling and texturing time per frame;
 //! - `facetex/frame`: one texture frame after labelling — `TextureBuilder::texture_frame`,
 //!   mosaic first: visibility, validity, each texel sampled (and colour mapped) only from the
 //!   cameras it needs, Poisson solve with the holes taken from the still texture (as
@@ -19,7 +23,8 @@
 //!   comparison).
 //!
 //! Set `FACETEX_BENCH_SMALL=1` for 640×360 views into a 512² texture (quick runs), and
-//! `FACETEX_BENCH_FRAMES=n` to texture `n` frames untimed and exit (instruction counts).
+//! `FACETEX_BENCH_FRAMES=n` to texture `n` frames untimed and exit (instruction counts;
+//! `FACETEX_BENCH_CLIPS=n` labels the clip `n` times, `FACETEX_BENCH_BUILDS=n` builds it).
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -63,6 +68,12 @@ fn bench(c: &mut Criterion) {
     let labels = builder
         .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
         .expect("labels");
+    let r = &labels.report;
+    eprintln!(
+        "facetex clip labels: energy {:.6} = unary {:.6} + seam {:.6} + temporal {:.6}, \
+         flicker {:.5}, {} windows, {} cycles",
+        r.energy, r.unary, r.seam, r.temporal, r.label_flicker, r.windows, r.cycles
+    );
     let id = format!("{w}x{h}x4_to_{size}");
     // One frame's own split of the time (the bench below times the whole frame).
     for f in 0..2 {
@@ -113,6 +124,55 @@ fn bench(c: &mut Criterion) {
             );
         }
         std::process::exit(0);
+    }
+
+    // FACETEX_BENCH_BUILDS=n: the same for n whole clips (`build_clip`, both passes).
+    if let Some(n) = std::env::var("FACETEX_BENCH_BUILDS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        for _ in 0..n {
+            black_box(
+                builder
+                    .build_clip(&poses, |i| Ok(frames[i].as_slice()), |_| Ok(()), |_, _| {})
+                    .expect("clip"),
+            );
+        }
+        std::process::exit(0);
+    }
+
+    // The whole per-frame figure of the issue: both passes of `build_clip` on the clip
+    // (frames lent, emit does nothing); divide by `CLIP`.
+    let mut g = c.benchmark_group("facetex/clip");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(CLIP as u64));
+    let mut split: Vec<[f64; 2]> = Vec::new();
+    g.bench_function(
+        BenchmarkId::from_parameter(format!("{id}_{CLIP}frames")),
+        |b| {
+            b.iter(|| {
+                let r = builder
+                    .build_clip(&poses, |i| Ok(frames[i].as_slice()), |_| Ok(()), |_, _| {})
+                    .expect("clip");
+                split.push([r.labelling_s, r.texturing_s]);
+                black_box(r)
+            });
+        },
+    );
+    g.finish();
+    if !split.is_empty() {
+        let median = |k: usize| {
+            let mut v: Vec<f64> = split.iter().map(|s| s[k]).collect();
+            v.sort_by(f64::total_cmp);
+            1e3 * v[v.len() / 2] / CLIP as f64
+        };
+        eprintln!(
+            "facetex/clip median split over {} clips, per frame: labelling {:.1} ms, \
+             texturing {:.1} ms",
+            split.len(),
+            median(0),
+            median(1)
+        );
     }
 
     frame_group(

@@ -503,17 +503,19 @@ impl TextureBuilder {
 
     /// Builds the textures of a clip of `poses.len()` frames (see the [module docs](self)).
     ///
-    /// `frames(i)` returns the images of frame `i` of the clip (one per camera, in rig order);
-    /// it is called twice per frame, once per pass, in increasing order. `emit` receives every
+    /// `frames(i)` returns the images of frame `i` of the clip (one per camera, in rig order),
+    /// owned (`Vec<Image>`, e.g. freshly read) or borrowed (`&[Image]`, frames already in
+    /// memory: nothing is copied); it is called twice per frame, once per pass, in increasing
+    /// order. `emit` receives every
     /// finished frame in order; `progress(stage, i)` reports the passes.
     ///
     /// # Errors
     /// [`TexError::PoseCount`] for no poses; whatever `frames` or `emit` return; the errors of
     /// [`Labeller::label_clip`] and [`TextureBuilder::texture_frame`].
-    pub fn build_clip(
+    pub fn build_clip<I: AsRef<[Image]>>(
         &mut self,
         poses: &[Pose],
-        mut frames: impl FnMut(usize) -> Result<Vec<Image>>,
+        mut frames: impl FnMut(usize) -> Result<I>,
         mut emit: impl FnMut(FrameOutput<'_>) -> Result<()>,
         mut progress: impl FnMut(Stage, usize),
     ) -> Result<ClipReport> {
@@ -553,7 +555,7 @@ impl TextureBuilder {
             let t = Instant::now();
             let images = frames(i)?;
             read2 += t.elapsed().as_secs_f64();
-            let rep = self.texture_frame(pose, &images, tri_labels)?;
+            let rep = self.texture_frame(pose, images.as_ref(), tri_labels)?;
             drop(images);
             report.seam_jump_raw += rep.seam_jump_raw;
             report.seam_jump_before += rep.seam_jump_before;
