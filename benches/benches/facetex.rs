@@ -146,15 +146,34 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("facetex/clip");
     g.sample_size(10);
     g.throughput(Throughput::Elements(CLIP as u64));
-    let mut split: Vec<[f64; 2]> = Vec::new();
+    // Per clip: labelling and texturing per frame; frame 0's sampling, colour, blend (it
+    // estimates the colour transfer) and the same summed over the other frames, per frame.
+    let mut split: Vec<[f64; 8]> = Vec::new();
     g.bench_function(
         BenchmarkId::from_parameter(format!("{id}_{CLIP}frames")),
         |b| {
             b.iter(|| {
+                let mut s = [0.0f64; 8];
                 let r = builder
-                    .build_clip(&poses, |i| Ok(frames[i].as_slice()), |_| Ok(()), |_, _| {})
+                    .build_clip(
+                        &poses,
+                        |i| Ok(frames[i].as_slice()),
+                        |out| {
+                            let k = if out.frame == 0 { 2 } else { 5 };
+                            s[k] += out.report.sampling_s;
+                            s[k + 1] += out.report.colour_s;
+                            s[k + 2] += out.report.blend_s;
+                            Ok(())
+                        },
+                        |_, _| {},
+                    )
                     .expect("clip");
-                split.push([r.labelling_s, r.texturing_s]);
+                s[0] = r.labelling_s / CLIP as f64;
+                s[1] = r.texturing_s / CLIP as f64;
+                for x in &mut s[5..] {
+                    *x /= (CLIP - 1) as f64;
+                }
+                split.push(s);
                 black_box(r)
             });
         },
@@ -164,14 +183,21 @@ fn bench(c: &mut Criterion) {
         let median = |k: usize| {
             let mut v: Vec<f64> = split.iter().map(|s| s[k]).collect();
             v.sort_by(f64::total_cmp);
-            1e3 * v[v.len() / 2] / CLIP as f64
+            1e3 * v[v.len() / 2]
         };
         eprintln!(
             "facetex/clip median split over {} clips, per frame: labelling {:.1} ms, \
-             texturing {:.1} ms",
+             texturing {:.1} ms; frame 0: sampling {:.1}, colour {:.1}, blend {:.1} ms; \
+             frames 1..: sampling {:.1}, colour {:.1}, blend {:.1} ms",
             split.len(),
             median(0),
-            median(1)
+            median(1),
+            median(2),
+            median(3),
+            median(4),
+            median(5),
+            median(6),
+            median(7)
         );
     }
 
