@@ -452,6 +452,11 @@ pub struct LabelReport {
 pub struct ClipLabels {
     /// `labels[frame][triangle]`.
     pub labels: Vec<Vec<u16>>,
+    /// `visible[frame]`: every frame's visibility flags ([`Visibility::visible`], triangle-major,
+    /// `triangles × cameras`), kept from the costs so that pass 2 need not rasterize the frame
+    /// again ([`crate::TextureBuilder::texture_frame_with_visibility`]). One byte per triangle
+    /// and camera a frame.
+    pub visible: Vec<Vec<bool>>,
     /// The energy and flicker figures.
     pub report: LabelReport,
 }
@@ -736,6 +741,7 @@ impl Labeller {
             ..Default::default()
         };
         let mut labels: Vec<Vec<u16>> = Vec::with_capacity(n);
+        let mut visible: Vec<Vec<bool>> = Vec::with_capacity(n);
         let mut cache: VecDeque<FrameCosts> = VecDeque::new();
         let mut cache_start = 0usize;
         let mut s = 0usize;
@@ -746,6 +752,7 @@ impl Labeller {
                 let images = frames(f)?;
                 let mut fc = FrameCosts::default();
                 self.frame_costs_into(f, &poses[f], images.as_ref(), &mut fc)?;
+                visible.push(self.vis.visible.clone());
                 cache.push_back(fc);
                 progress(f);
             }
@@ -794,7 +801,11 @@ impl Labeller {
             0.0
         };
         report.energy = report.unary + report.seam + report.temporal;
-        Ok(ClipLabels { labels, report })
+        Ok(ClipLabels {
+            labels,
+            visible,
+            report,
+        })
     }
 }
 

@@ -302,6 +302,36 @@ impl TextureBuilder {
         images: &[Image],
         tri_labels: &[u16],
     ) -> Result<FrameReport> {
+        self.texture_frame_impl(pose, images, tri_labels, None)
+    }
+
+    /// [`TextureBuilder::texture_frame`] with the frame's visibility flags already known
+    /// (`visible`, triangle-major `triangles × cameras` as [`Visibility::visible`], e.g.
+    /// [`ClipLabels::visible`] from pass 1, computed with this builder's
+    /// [`EnergyConfig::visibility`] at the same pose): the frame is not rasterized again. The
+    /// result is [`TextureBuilder::texture_frame`]'s for those flags.
+    ///
+    /// # Errors
+    /// As [`TextureBuilder::texture_frame`]; [`TexError::InvalidParameter`] when `visible` does
+    /// not hold one flag per triangle and camera.
+    pub fn texture_frame_with_visibility(
+        &mut self,
+        pose: &Pose,
+        images: &[Image],
+        tri_labels: &[u16],
+        visible: &[bool],
+    ) -> Result<FrameReport> {
+        self.texture_frame_impl(pose, images, tri_labels, Some(visible))
+    }
+
+    /// [`TextureBuilder::texture_frame`], rasterizing the visibility unless it is given.
+    fn texture_frame_impl(
+        &mut self,
+        pose: &Pose,
+        images: &[Image],
+        tri_labels: &[u16],
+        visible: Option<&[bool]>,
+    ) -> Result<FrameReport> {
         let mut rep = FrameReport::default();
         check_images(&self.rig, images)?;
         if tri_labels.len() != self.mesh.num_triangles() {
@@ -311,14 +341,37 @@ impl TextureBuilder {
             });
         }
         let t0 = Instant::now();
-        compute_visibility_into(
-            &self.mesh,
-            &self.rig,
-            pose,
-            &self.cfg.energy.visibility,
-            &mut self.vis_buffers,
-            &mut self.vis,
-        )?;
+        match visible {
+            None => compute_visibility_into(
+                &self.mesh,
+                &self.rig,
+                pose,
+                &self.cfg.energy.visibility,
+                &mut self.vis_buffers,
+                &mut self.vis,
+            )?,
+            Some(flags) => {
+                let (nt, nc) = (self.mesh.num_triangles(), self.rig.len());
+                if flags.len() != nt * nc {
+                    return Err(TexError::InvalidParameter {
+                        name: "visible",
+                        message: format!(
+                            "{} visibility flags for {nt} triangles × {nc} cameras: give the \
+                             frame's flags from pass 1 (ClipLabels::visible)",
+                            flags.len()
+                        ),
+                    });
+                }
+                self.vis_buffers.pose_into(&self.mesh, pose)?;
+                // Pass 2 reads the flags only (the areas are pass 1's data term).
+                self.vis.num_triangles = nt;
+                self.vis.num_cameras = nc;
+                self.vis.visible.clear();
+                self.vis.visible.extend_from_slice(flags);
+                self.vis.area.clear();
+                self.vis.area.resize(nt * nc, 0.0);
+            }
+        }
         for (t, &l) in tri_labels.iter().enumerate() {
             if l != NO_LABEL
                 && (l as usize >= self.rig.len() || !self.vis.is_visible(t, l as usize))
@@ -551,11 +604,18 @@ impl TextureBuilder {
         self.reset_colour();
         let t1 = Instant::now();
         let mut read2 = 0.0;
-        for (i, (pose, tri_labels)) in poses.iter().zip(&labels.labels).enumerate() {
+        // Pass 2 reuses every frame's visibility from pass 1 instead of rasterizing it again.
+        for (i, ((pose, tri_labels), visible)) in poses
+            .iter()
+            .zip(&labels.labels)
+            .zip(&labels.visible)
+            .enumerate()
+        {
             let t = Instant::now();
             let images = frames(i)?;
             read2 += t.elapsed().as_secs_f64();
-            let rep = self.texture_frame(pose, images.as_ref(), tri_labels)?;
+            let rep =
+                self.texture_frame_with_visibility(pose, images.as_ref(), tri_labels, visible)?;
             drop(images);
             report.seam_jump_raw += rep.seam_jump_raw;
             report.seam_jump_before += rep.seam_jump_before;
@@ -805,4 +865,134 @@ pub fn seam_jump(img: &Image, labels: &[u16]) -> f64 {
         .iter()
         .fold((0.0f64, 0usize), |(s, k), &(rs, rn)| (s + rs, k + rn));
     if n == 0 { 0.0 } else { sum / n as f64 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+
+    const SIZE: usize = 128;
+
+    fn actor() -> SyntheticActor {
+        SyntheticActor::new(
+            SyntheticConfig {
+                triangles: 2_000,
+                texture_size: SIZE,
+                image_width: 160,
+                image_height: 120,
+                camera_gains: true,
+                ..SyntheticConfig::default()
+            }
+            .with_frames_per_clip(3),
+        )
+        .expect("actor")
+    }
+
+    /// A report without its timings.
+    fn figures(r: &FrameReport) -> FrameReport {
+        FrameReport {
+            sampling_s: 0.0,
+            colour_s: 0.0,
+            blend_s: 0.0,
+            ..r.clone()
+        }
+    }
+
+    /// `build_clip` (pass 2 reusing pass 1's visibility) gives the textures, labels, layers
+    /// and figures of `label_clip` followed by `texture_frame` on every frame (which
+    /// rasterizes the visibility again), bit for bit; the kept flags are the frame's own.
+    #[test]
+    fn build_clip_reusing_pass_one_visibility_equals_texture_frame() {
+        let a = actor();
+        let poses: Vec<Pose> = (0..3).map(|f| a.pose(f)).collect();
+        let frames: Vec<Vec<Image>> = (0..3).map(|f| a.render(f)).collect();
+        let mut clip = Vec::new();
+        let mut b =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        let report = b
+            .build_clip(
+                &poses,
+                |i| Ok(frames[i].as_slice()),
+                |out| {
+                    clip.push((
+                        out.texture.clone(),
+                        out.texel_labels.to_vec(),
+                        out.layers.to_vec(),
+                        out.valid.to_vec(),
+                        figures(out.report),
+                    ));
+                    Ok(())
+                },
+                |_, _| {},
+            )
+            .expect("clip");
+        assert_eq!(report.frames, 3);
+
+        let mut b =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        let labels = b
+            .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
+            .expect("labels");
+        assert_eq!(labels.report, report.labelling);
+        assert_eq!(labels.visible.len(), 3);
+        for (f, (pose, images)) in poses.iter().zip(&frames).enumerate() {
+            let vis = crate::visibility::compute_visibility(
+                &a.mesh,
+                &a.rig,
+                pose,
+                &b.config().energy.visibility,
+            )
+            .expect("visibility");
+            assert_eq!(labels.visible[f], vis.visible, "frame {f}");
+            let r = b
+                .texture_frame(pose, images, &labels.labels[f])
+                .expect("frame");
+            let (tex, lab, layers, valid, rep) = &clip[f];
+            assert_eq!(b.texture(), tex, "frame {f}");
+            assert_eq!(b.texel_labels(), lab.as_slice(), "frame {f}");
+            assert_eq!(b.layers().0, layers.as_slice(), "frame {f}");
+            assert_eq!(b.layers().1, valid.as_slice(), "frame {f}");
+            assert_eq!(&figures(&r), rep, "frame {f}");
+        }
+    }
+
+    /// The twin given the flags gives `texture_frame`'s result; flags of the wrong length are
+    /// a typed error.
+    #[test]
+    fn texture_frame_with_visibility_equals_texture_frame() {
+        let a = actor();
+        let poses: Vec<Pose> = (0..2).map(|f| a.pose(f)).collect();
+        let frames: Vec<Vec<Image>> = (0..2).map(|f| a.render(f)).collect();
+        let mut b =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        let labels = b
+            .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
+            .expect("labels");
+        let mut twin =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        for f in 0..2 {
+            let r = b
+                .texture_frame(&poses[f], &frames[f], &labels.labels[f])
+                .expect("frame");
+            let s = twin
+                .texture_frame_with_visibility(
+                    &poses[f],
+                    &frames[f],
+                    &labels.labels[f],
+                    &labels.visible[f],
+                )
+                .expect("frame");
+            assert_eq!(figures(&r), figures(&s), "frame {f}");
+            assert_eq!(b.texture(), twin.texture(), "frame {f}");
+        }
+        let short = &labels.visible[0][1..];
+        assert!(matches!(
+            twin.texture_frame_with_visibility(&poses[0], &frames[0], &labels.labels[0], short),
+            Err(TexError::InvalidParameter {
+                name: "visible",
+                ..
+            })
+        ));
+    }
 }

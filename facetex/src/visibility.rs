@@ -163,6 +163,18 @@ impl VisibilityBuffers {
     pub fn new() -> Self {
         Self::default()
     }
+
+    /// Only the posed vertices of [`compute_visibility_into`] (the same `world`, bit for bit),
+    /// for a caller that already holds the frame's visibility.
+    ///
+    /// # Errors
+    /// [`TexError::Core`] for a pose whose weights do not match the mesh's blendshapes or hold
+    /// non-finite numbers.
+    pub fn pose_into(&mut self, mesh: &TriMesh, pose: &Pose) -> Result<()> {
+        pose.validate(mesh.blendshapes.len())?;
+        posed_vertices_into(mesh, pose, &mut self.deformed, &mut self.world);
+        Ok(())
+    }
 }
 
 /// The z-buffer of one camera for the visibility test, with its per-view scratch and results.
