@@ -651,6 +651,13 @@ fn mask_layout_error() -> TexError {
     }
 }
 
+/// Samples per batch of the colour map in [`apply_needed_into`].
+const APPLY_BATCH: usize = 64;
+
+/// Row bands of [`apply_needed_into`] (a few per core).
+#[cfg(feature = "rayon")]
+const APPLY_BANDS: usize = 16;
+
 /// Maps the sampled texels of every camera's raw layer (`need` bit and `valid`) by its colour
 /// map into `matched` (resized like `layers`); every other texel is 0.
 fn apply_needed_into(
@@ -675,22 +682,53 @@ fn apply_needed_into(
             return Err(mask_layout_error());
         }
         let bit = camera_bit(c as u16);
-        let row = |r: usize, d: &mut [f32]| {
+        // Each row alone: the sampled texels mapped a batch at a time (`map_batch` gives
+        // `map`'s bits), the others 0.
+        let row = |r: usize, d: &mut [f32], cols: &mut Vec<u32>| {
+            cols.clear();
             for (col, o) in d.chunks_exact_mut(CHANNELS).enumerate() {
                 let i = r * w + col;
                 if need[i] & bit != 0 && m[i] {
-                    let s = &src[i * CHANNELS..(i + 1) * CHANNELS];
-                    o.copy_from_slice(&mapper.map(c, [s[0], s[1], s[2]]));
+                    cols.push(col as u32);
                 } else {
                     o.fill(0.0);
                 }
             }
+            let mut v = [[0.0f32; CHANNELS]; APPLY_BATCH];
+            for chunk in cols.chunks(APPLY_BATCH) {
+                for (x, &col) in v.iter_mut().zip(chunk) {
+                    let s = (r * w + col as usize) * CHANNELS;
+                    x.copy_from_slice(&src[s..s + CHANNELS]);
+                }
+                mapper.map_batch(c, &mut v[..chunk.len()]);
+                for (x, &col) in v.iter().zip(chunk) {
+                    let o = col as usize * CHANNELS;
+                    d[o..o + CHANNELS].copy_from_slice(x);
+                }
+            }
         };
-        // Serial on purpose: on the bench frame (0.85 M texels at 1024²) this loop took 36 ms
-        // serially against 126–760 ms as a rayon row loop in the same process (2 loaded
-        // cores); it runs once per clip.
-        for (r, d) in dst.chunks_mut((w * CHANNELS).max(1)).enumerate() {
-            row(r, d);
+        let row_len = (w * CHANNELS).max(1);
+        // Coarse bands of rows, not per-row tasks (per-row rayon tasks lost to the serial
+        // loop on 2 loaded cores: 126–760 ms against 36 ms); every row is written alone.
+        #[cfg(feature = "rayon")]
+        {
+            use rayon::prelude::*;
+            let band = h.div_ceil(APPLY_BANDS).max(1);
+            dst.par_chunks_mut(band * row_len)
+                .enumerate()
+                .for_each(|(b, rows)| {
+                    let mut cols = Vec::with_capacity(w);
+                    for (k, d) in rows.chunks_mut(row_len).enumerate() {
+                        row(b * band + k, d, &mut cols);
+                    }
+                });
+        }
+        #[cfg(not(feature = "rayon"))]
+        {
+            let mut cols = Vec::with_capacity(w);
+            for (r, d) in dst.chunks_mut(row_len).enumerate() {
+                row(r, d, &mut cols);
+            }
         }
     }
     Ok(())
