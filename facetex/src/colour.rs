@@ -546,8 +546,10 @@ impl ColourMatch {
             let r = lr * stride;
             let l = &layers[c];
             for (j, o) in out.iter_mut().enumerate() {
-                let col = j * stride;
-                if masks[c][r * w + col] {
+                let i = r * w + j * stride;
+                // Only points some other camera also sees enter a pair's moments.
+                if masks[c][i] && masks.iter().enumerate().any(|(d, m)| d != c && m[i]) {
+                    let col = j * stride;
                     *o = forward(
                         cfg.space,
                         &lms,
