@@ -460,6 +460,7 @@ impl TextureBuilder {
                     &self.layers,
                     &self.valid,
                     &self.need,
+                    tracked.then_some(self.prev_need.as_slice()),
                     &mut self.matched,
                 )?;
                 self.colour = Some(cm);
@@ -659,20 +660,31 @@ const APPLY_BATCH: usize = 64;
 const APPLY_BANDS: usize = 16;
 
 /// Maps the sampled texels of every camera's raw layer (`need` bit and `valid`) by its colour
-/// map into `matched` (resized like `layers`); every other texel is 0.
+/// map into `matched` (resized like `layers`); every other texel is 0. With `written`, the
+/// caller promises that `matched` is already 0 for camera `c` wherever bit `c` of `written`
+/// is clear (e.g. the previous frame's `need`): those texels are not written again unless
+/// needed now.
 fn apply_needed_into(
     mapper: &ColourMapper,
     layers: &[Image],
     valid: &[Array2<bool>],
     need: &[u64],
+    written: Option<&[u64]>,
     matched: &mut Vec<Image>,
 ) -> Result<()> {
+    if written.is_some_and(|p| p.len() != need.len()) {
+        return Err(mask_layout_error());
+    }
     matched.resize_with(layers.len(), || Image::zeros((1, 1, CHANNELS)));
     for (c, ((layer, mask), out)) in layers.iter().zip(valid).zip(matched.iter_mut()).enumerate() {
         let (h, w, _) = layer.dim();
-        if out.dim() != layer.dim() || !out.is_standard_layout() {
+        // A new buffer is all zeros already.
+        let written = if out.dim() != layer.dim() || !out.is_standard_layout() {
             *out = Image::zeros(layer.dim());
-        }
+            Some(need)
+        } else {
+            written
+        };
         let (Some(src), Some(m), Some(dst)) =
             (layer.as_slice(), mask.as_slice(), out.as_slice_mut())
         else {
@@ -690,7 +702,7 @@ fn apply_needed_into(
                 let i = r * w + col;
                 if need[i] & bit != 0 && m[i] {
                     cols.push(col as u32);
-                } else {
+                } else if written.is_none_or(|p| (p[i] | need[i]) & bit != 0) {
                     o.fill(0.0);
                 }
             }
