@@ -302,6 +302,36 @@ impl TextureBuilder {
         images: &[Image],
         tri_labels: &[u16],
     ) -> Result<FrameReport> {
+        self.texture_frame_impl(pose, images, tri_labels, None)
+    }
+
+    /// [`TextureBuilder::texture_frame`] with the frame's visibility flags already known
+    /// (`visible`, triangle-major `triangles × cameras` as [`Visibility::visible`], e.g.
+    /// [`ClipLabels::visible`] from pass 1, computed with this builder's
+    /// [`EnergyConfig::visibility`] at the same pose): the frame is not rasterized again. The
+    /// result is [`TextureBuilder::texture_frame`]'s for those flags.
+    ///
+    /// # Errors
+    /// As [`TextureBuilder::texture_frame`]; [`TexError::InvalidParameter`] when `visible` does
+    /// not hold one flag per triangle and camera.
+    pub fn texture_frame_with_visibility(
+        &mut self,
+        pose: &Pose,
+        images: &[Image],
+        tri_labels: &[u16],
+        visible: &[bool],
+    ) -> Result<FrameReport> {
+        self.texture_frame_impl(pose, images, tri_labels, Some(visible))
+    }
+
+    /// [`TextureBuilder::texture_frame`], rasterizing the visibility unless it is given.
+    fn texture_frame_impl(
+        &mut self,
+        pose: &Pose,
+        images: &[Image],
+        tri_labels: &[u16],
+        visible: Option<&[bool]>,
+    ) -> Result<FrameReport> {
         let mut rep = FrameReport::default();
         check_images(&self.rig, images)?;
         if tri_labels.len() != self.mesh.num_triangles() {
@@ -311,14 +341,37 @@ impl TextureBuilder {
             });
         }
         let t0 = Instant::now();
-        compute_visibility_into(
-            &self.mesh,
-            &self.rig,
-            pose,
-            &self.cfg.energy.visibility,
-            &mut self.vis_buffers,
-            &mut self.vis,
-        )?;
+        match visible {
+            None => compute_visibility_into(
+                &self.mesh,
+                &self.rig,
+                pose,
+                &self.cfg.energy.visibility,
+                &mut self.vis_buffers,
+                &mut self.vis,
+            )?,
+            Some(flags) => {
+                let (nt, nc) = (self.mesh.num_triangles(), self.rig.len());
+                if flags.len() != nt * nc {
+                    return Err(TexError::InvalidParameter {
+                        name: "visible",
+                        message: format!(
+                            "{} visibility flags for {nt} triangles × {nc} cameras: give the \
+                             frame's flags from pass 1 (ClipLabels::visible)",
+                            flags.len()
+                        ),
+                    });
+                }
+                self.vis_buffers.pose_into(&self.mesh, pose)?;
+                // Pass 2 reads the flags only (the areas are pass 1's data term).
+                self.vis.num_triangles = nt;
+                self.vis.num_cameras = nc;
+                self.vis.visible.clear();
+                self.vis.visible.extend_from_slice(flags);
+                self.vis.area.clear();
+                self.vis.area.resize(nt * nc, 0.0);
+            }
+        }
         for (t, &l) in tri_labels.iter().enumerate() {
             if l != NO_LABEL
                 && (l as usize >= self.rig.len() || !self.vis.is_visible(t, l as usize))
@@ -407,6 +460,7 @@ impl TextureBuilder {
                     &self.layers,
                     &self.valid,
                     &self.need,
+                    tracked.then_some(self.prev_need.as_slice()),
                     &mut self.matched,
                 )?;
                 self.colour = Some(cm);
@@ -503,17 +557,19 @@ impl TextureBuilder {
 
     /// Builds the textures of a clip of `poses.len()` frames (see the [module docs](self)).
     ///
-    /// `frames(i)` returns the images of frame `i` of the clip (one per camera, in rig order);
-    /// it is called twice per frame, once per pass, in increasing order. `emit` receives every
+    /// `frames(i)` returns the images of frame `i` of the clip (one per camera, in rig order),
+    /// owned (`Vec<Image>`, e.g. freshly read) or borrowed (`&[Image]`, frames already in
+    /// memory: nothing is copied); it is called twice per frame, once per pass, in increasing
+    /// order. `emit` receives every
     /// finished frame in order; `progress(stage, i)` reports the passes.
     ///
     /// # Errors
     /// [`TexError::PoseCount`] for no poses; whatever `frames` or `emit` return; the errors of
     /// [`Labeller::label_clip`] and [`TextureBuilder::texture_frame`].
-    pub fn build_clip(
+    pub fn build_clip<I: AsRef<[Image]>>(
         &mut self,
         poses: &[Pose],
-        mut frames: impl FnMut(usize) -> Result<Vec<Image>>,
+        mut frames: impl FnMut(usize) -> Result<I>,
         mut emit: impl FnMut(FrameOutput<'_>) -> Result<()>,
         mut progress: impl FnMut(Stage, usize),
     ) -> Result<ClipReport> {
@@ -549,11 +605,18 @@ impl TextureBuilder {
         self.reset_colour();
         let t1 = Instant::now();
         let mut read2 = 0.0;
-        for (i, (pose, tri_labels)) in poses.iter().zip(&labels.labels).enumerate() {
+        // Pass 2 reuses every frame's visibility from pass 1 instead of rasterizing it again.
+        for (i, ((pose, tri_labels), visible)) in poses
+            .iter()
+            .zip(&labels.labels)
+            .zip(&labels.visible)
+            .enumerate()
+        {
             let t = Instant::now();
             let images = frames(i)?;
             read2 += t.elapsed().as_secs_f64();
-            let rep = self.texture_frame(pose, &images, tri_labels)?;
+            let rep =
+                self.texture_frame_with_visibility(pose, images.as_ref(), tri_labels, visible)?;
             drop(images);
             report.seam_jump_raw += rep.seam_jump_raw;
             report.seam_jump_before += rep.seam_jump_before;
@@ -589,21 +652,39 @@ fn mask_layout_error() -> TexError {
     }
 }
 
+/// Samples per batch of the colour map in [`apply_needed_into`].
+const APPLY_BATCH: usize = 64;
+
+/// Row bands of [`apply_needed_into`] (a few per core).
+#[cfg(feature = "rayon")]
+const APPLY_BANDS: usize = 16;
+
 /// Maps the sampled texels of every camera's raw layer (`need` bit and `valid`) by its colour
-/// map into `matched` (resized like `layers`); every other texel is 0.
+/// map into `matched` (resized like `layers`); every other texel is 0. With `written`, the
+/// caller promises that `matched` is already 0 for camera `c` wherever bit `c` of `written`
+/// is clear (e.g. the previous frame's `need`): those texels are not written again unless
+/// needed now.
 fn apply_needed_into(
     mapper: &ColourMapper,
     layers: &[Image],
     valid: &[Array2<bool>],
     need: &[u64],
+    written: Option<&[u64]>,
     matched: &mut Vec<Image>,
 ) -> Result<()> {
+    if written.is_some_and(|p| p.len() != need.len()) {
+        return Err(mask_layout_error());
+    }
     matched.resize_with(layers.len(), || Image::zeros((1, 1, CHANNELS)));
     for (c, ((layer, mask), out)) in layers.iter().zip(valid).zip(matched.iter_mut()).enumerate() {
         let (h, w, _) = layer.dim();
-        if out.dim() != layer.dim() || !out.is_standard_layout() {
+        // A new buffer is all zeros already.
+        let written = if out.dim() != layer.dim() || !out.is_standard_layout() {
             *out = Image::zeros(layer.dim());
-        }
+            Some(need)
+        } else {
+            written
+        };
         let (Some(src), Some(m), Some(dst)) =
             (layer.as_slice(), mask.as_slice(), out.as_slice_mut())
         else {
@@ -613,22 +694,53 @@ fn apply_needed_into(
             return Err(mask_layout_error());
         }
         let bit = camera_bit(c as u16);
-        let row = |r: usize, d: &mut [f32]| {
+        // Each row alone: the sampled texels mapped a batch at a time (`map_batch` gives
+        // `map`'s bits), the others 0.
+        let row = |r: usize, d: &mut [f32], cols: &mut Vec<u32>| {
+            cols.clear();
             for (col, o) in d.chunks_exact_mut(CHANNELS).enumerate() {
                 let i = r * w + col;
                 if need[i] & bit != 0 && m[i] {
-                    let s = &src[i * CHANNELS..(i + 1) * CHANNELS];
-                    o.copy_from_slice(&mapper.map(c, [s[0], s[1], s[2]]));
-                } else {
+                    cols.push(col as u32);
+                } else if written.is_none_or(|p| (p[i] | need[i]) & bit != 0) {
                     o.fill(0.0);
                 }
             }
+            let mut v = [[0.0f32; CHANNELS]; APPLY_BATCH];
+            for chunk in cols.chunks(APPLY_BATCH) {
+                for (x, &col) in v.iter_mut().zip(chunk) {
+                    let s = (r * w + col as usize) * CHANNELS;
+                    x.copy_from_slice(&src[s..s + CHANNELS]);
+                }
+                mapper.map_batch(c, &mut v[..chunk.len()]);
+                for (x, &col) in v.iter().zip(chunk) {
+                    let o = col as usize * CHANNELS;
+                    d[o..o + CHANNELS].copy_from_slice(x);
+                }
+            }
         };
-        // Serial on purpose: on the bench frame (0.85 M texels at 1024²) this loop took 36 ms
-        // serially against 126–760 ms as a rayon row loop in the same process (2 loaded
-        // cores); it runs once per clip.
-        for (r, d) in dst.chunks_mut((w * CHANNELS).max(1)).enumerate() {
-            row(r, d);
+        let row_len = (w * CHANNELS).max(1);
+        // Coarse bands of rows, not per-row tasks (per-row rayon tasks lost to the serial
+        // loop on 2 loaded cores: 126–760 ms against 36 ms); every row is written alone.
+        #[cfg(feature = "rayon")]
+        {
+            use rayon::prelude::*;
+            let band = h.div_ceil(APPLY_BANDS).max(1);
+            dst.par_chunks_mut(band * row_len)
+                .enumerate()
+                .for_each(|(b, rows)| {
+                    let mut cols = Vec::with_capacity(w);
+                    for (k, d) in rows.chunks_mut(row_len).enumerate() {
+                        row(b * band + k, d, &mut cols);
+                    }
+                });
+        }
+        #[cfg(not(feature = "rayon"))]
+        {
+            let mut cols = Vec::with_capacity(w);
+            for (r, d) in dst.chunks_mut(row_len).enumerate() {
+                row(r, d, &mut cols);
+            }
         }
     }
     Ok(())
@@ -803,4 +915,134 @@ pub fn seam_jump(img: &Image, labels: &[u16]) -> f64 {
         .iter()
         .fold((0.0f64, 0usize), |(s, k), &(rs, rn)| (s + rs, k + rn));
     if n == 0 { 0.0 } else { sum / n as f64 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+
+    const SIZE: usize = 128;
+
+    fn actor() -> SyntheticActor {
+        SyntheticActor::new(
+            SyntheticConfig {
+                triangles: 2_000,
+                texture_size: SIZE,
+                image_width: 160,
+                image_height: 120,
+                camera_gains: true,
+                ..SyntheticConfig::default()
+            }
+            .with_frames_per_clip(3),
+        )
+        .expect("actor")
+    }
+
+    /// A report without its timings.
+    fn figures(r: &FrameReport) -> FrameReport {
+        FrameReport {
+            sampling_s: 0.0,
+            colour_s: 0.0,
+            blend_s: 0.0,
+            ..r.clone()
+        }
+    }
+
+    /// `build_clip` (pass 2 reusing pass 1's visibility) gives the textures, labels, layers
+    /// and figures of `label_clip` followed by `texture_frame` on every frame (which
+    /// rasterizes the visibility again), bit for bit; the kept flags are the frame's own.
+    #[test]
+    fn build_clip_reusing_pass_one_visibility_equals_texture_frame() {
+        let a = actor();
+        let poses: Vec<Pose> = (0..3).map(|f| a.pose(f)).collect();
+        let frames: Vec<Vec<Image>> = (0..3).map(|f| a.render(f)).collect();
+        let mut clip = Vec::new();
+        let mut b =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        let report = b
+            .build_clip(
+                &poses,
+                |i| Ok(frames[i].as_slice()),
+                |out| {
+                    clip.push((
+                        out.texture.clone(),
+                        out.texel_labels.to_vec(),
+                        out.layers.to_vec(),
+                        out.valid.to_vec(),
+                        figures(out.report),
+                    ));
+                    Ok(())
+                },
+                |_, _| {},
+            )
+            .expect("clip");
+        assert_eq!(report.frames, 3);
+
+        let mut b =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        let labels = b
+            .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
+            .expect("labels");
+        assert_eq!(labels.report, report.labelling);
+        assert_eq!(labels.visible.len(), 3);
+        for (f, (pose, images)) in poses.iter().zip(&frames).enumerate() {
+            let vis = crate::visibility::compute_visibility(
+                &a.mesh,
+                &a.rig,
+                pose,
+                &b.config().energy.visibility,
+            )
+            .expect("visibility");
+            assert_eq!(labels.visible[f], vis.visible, "frame {f}");
+            let r = b
+                .texture_frame(pose, images, &labels.labels[f])
+                .expect("frame");
+            let (tex, lab, layers, valid, rep) = &clip[f];
+            assert_eq!(b.texture(), tex, "frame {f}");
+            assert_eq!(b.texel_labels(), lab.as_slice(), "frame {f}");
+            assert_eq!(b.layers().0, layers.as_slice(), "frame {f}");
+            assert_eq!(b.layers().1, valid.as_slice(), "frame {f}");
+            assert_eq!(&figures(&r), rep, "frame {f}");
+        }
+    }
+
+    /// The twin given the flags gives `texture_frame`'s result; flags of the wrong length are
+    /// a typed error.
+    #[test]
+    fn texture_frame_with_visibility_equals_texture_frame() {
+        let a = actor();
+        let poses: Vec<Pose> = (0..2).map(|f| a.pose(f)).collect();
+        let frames: Vec<Vec<Image>> = (0..2).map(|f| a.render(f)).collect();
+        let mut b =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        let labels = b
+            .label_clip(&poses, |i| Ok(frames[i].as_slice()), |_| {})
+            .expect("labels");
+        let mut twin =
+            TextureBuilder::new(&a.mesh, &a.rig, SIZE, TextureConfig::default()).expect("builder");
+        for f in 0..2 {
+            let r = b
+                .texture_frame(&poses[f], &frames[f], &labels.labels[f])
+                .expect("frame");
+            let s = twin
+                .texture_frame_with_visibility(
+                    &poses[f],
+                    &frames[f],
+                    &labels.labels[f],
+                    &labels.visible[f],
+                )
+                .expect("frame");
+            assert_eq!(figures(&r), figures(&s), "frame {f}");
+            assert_eq!(b.texture(), twin.texture(), "frame {f}");
+        }
+        let short = &labels.visible[0][1..];
+        assert!(matches!(
+            twin.texture_frame_with_visibility(&poses[0], &frames[0], &labels.labels[0], short),
+            Err(TexError::InvalidParameter {
+                name: "visible",
+                ..
+            })
+        ));
+    }
 }
