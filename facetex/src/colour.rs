@@ -426,10 +426,6 @@ pub fn sample_stride(height: usize, width: usize) -> usize {
         .max(1)
 }
 
-/// Lattice rows per parallel task of the statistics' colour conversion.
-#[cfg(feature = "rayon")]
-const LATTICE_ROWS_PER_TASK: usize = 32;
-
 /// Sums for means and variances of 3 channels.
 #[derive(Clone, Copy, Default)]
 struct Moments {
@@ -486,15 +482,7 @@ impl ColourMatch {
     ) -> Result<ColourMatch> {
         check_layers(layers, valid)?;
         let n_cam = layers.len();
-        // Flat masks (the builder's are in standard layout; others are copied once).
-        let masks: Vec<std::borrow::Cow<'_, [bool]>> = valid
-            .iter()
-            .map(|m| match m.as_slice() {
-                Some(s) => std::borrow::Cow::Borrowed(s),
-                None => std::borrow::Cow::Owned(m.iter().copied().collect()),
-            })
-            .collect();
-        let counts: Vec<usize> = masks
+        let counts: Vec<usize> = valid
             .iter()
             .map(|m| m.iter().filter(|&&v| v).count())
             .collect();
@@ -510,86 +498,34 @@ impl ColourMatch {
                 .max_by_key(|&c| (counts[c], n_cam - c))
                 .unwrap_or(0),
         };
-        // Overlap counts (over every texel; integers, so the pairs may run in any order).
-        let pairs: Vec<(usize, usize)> = (0..n_cam)
-            .flat_map(|a| (a + 1..n_cam).map(move |b| (a, b)))
-            .collect();
-        let count_pair = |&(a, b): &(usize, usize)| {
-            masks[a]
-                .iter()
-                .zip(masks[b].iter())
-                .filter(|(x, y)| **x && **y)
-                .count()
-        };
-        #[cfg(feature = "rayon")]
-        let shared: Vec<usize> = {
-            use rayon::prelude::*;
-            pairs.par_iter().map(count_pair).collect()
-        };
-        #[cfg(not(feature = "rayon"))]
-        let shared: Vec<usize> = pairs.iter().map(count_pair).collect();
+        // Overlap counts (over every texel).
         let mut overlap = vec![vec![0usize; n_cam]; n_cam];
-        for (&(a, b), &n) in pairs.iter().zip(&shared) {
-            overlap[a][b] = n;
-            overlap[b][a] = n;
+        for a in 0..n_cam {
+            for b in a + 1..n_cam {
+                let n = valid[a]
+                    .iter()
+                    .zip(valid[b].iter())
+                    .filter(|(x, y)| **x && **y)
+                    .count();
+                overlap[a][b] = n;
+                overlap[b][a] = n;
+            }
         }
         let lms = to_f32(&mat(RGB_TO_LMS));
         let q = to_f32(&lab_q());
         let (h, w, _) = layers[0].dim();
         let stride = sample_stride(h, w);
-        // Every camera's value in the matching space at every lattice point it sees (row by
-        // row of the lattice, in parallel: each value is computed alone), so that the pairs
-        // below only add them up, in lattice order as before.
-        let lattice_cols = w.div_ceil(stride);
-        let lattice_rows = h.div_ceil(stride);
-        let forward_row = |c: usize, lr: usize, out: &mut [[f32; 3]]| {
-            let r = lr * stride;
-            let l = &layers[c];
-            for (j, o) in out.iter_mut().enumerate() {
-                let i = r * w + j * stride;
-                // Only points some other camera also sees enter a pair's moments.
-                if masks[c][i] && masks.iter().enumerate().any(|(d, m)| d != c && m[i]) {
-                    let col = j * stride;
-                    *o = forward(
-                        cfg.space,
-                        &lms,
-                        &q,
-                        [l[[r, col, 0]], l[[r, col, 1]], l[[r, col, 2]]],
-                    );
-                }
-            }
-        };
-        let mut values: Vec<Vec<[f32; 3]>> =
-            vec![vec![[0.0f32; 3]; lattice_rows * lattice_cols]; n_cam];
-        #[cfg(feature = "rayon")]
-        {
-            use rayon::prelude::*;
-            values.par_iter_mut().enumerate().for_each(|(c, v)| {
-                v.par_chunks_mut(lattice_cols.max(1))
-                    .enumerate()
-                    .with_min_len(LATTICE_ROWS_PER_TASK)
-                    .for_each(|(lr, row)| forward_row(c, lr, row));
-            });
-        }
-        #[cfg(not(feature = "rayon"))]
-        for (c, v) in values.iter_mut().enumerate() {
-            for (lr, row) in v.chunks_mut(lattice_cols.max(1)).enumerate() {
-                forward_row(c, lr, row);
-            }
-        }
         // Moments of cameras `c` and `p` in the matching space over the texels both see, on
         // the lattice of every `stride`-th row and column.
         let pair_moments = |c: usize, p: usize| {
             let (mut mc, mut mp) = (Moments::default(), Moments::default());
-            let (vc, vp) = (&values[c], &values[p]);
-            for lr in 0..lattice_rows {
-                let r = lr * stride;
-                for j in 0..lattice_cols {
-                    let i = r * w + j * stride;
-                    if masks[c][i] && masks[p][i] {
-                        let k = lr * lattice_cols + j;
-                        mc.add(vc[k]);
-                        mp.add(vp[k]);
+            let (lc, lp) = (&layers[c], &layers[p]);
+            for r in (0..h).step_by(stride) {
+                for col in (0..w).step_by(stride) {
+                    if valid[c][[r, col]] && valid[p][[r, col]] {
+                        let px = |l: &Image| [l[[r, col, 0]], l[[r, col, 1]], l[[r, col, 2]]];
+                        mc.add(forward(cfg.space, &lms, &q, px(lc)));
+                        mp.add(forward(cfg.space, &lms, &q, px(lp)));
                     }
                 }
             }
