@@ -97,10 +97,7 @@ fn bench(c: &mut Criterion) {
     // FACETEX_BENCH_FRAMES=n: time nothing, texture n frames and stop (for counting
     // instructions with `perf stat -e instructions:u`, which the load on a shared machine
     // does not change: subtract the count of n = 0).
-    if let Some(n) = std::env::var("FACETEX_BENCH_FRAMES")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
+    if let Some(n) = env_count("FACETEX_BENCH_FRAMES") {
         for k in 0..n {
             let f = 1 + k % (CLIP - 1);
             black_box(
@@ -112,10 +109,7 @@ fn bench(c: &mut Criterion) {
         std::process::exit(0);
     }
     // FACETEX_BENCH_CLIPS=n: the same for n labellings of the clip.
-    if let Some(n) = std::env::var("FACETEX_BENCH_CLIPS")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
+    if let Some(n) = env_count("FACETEX_BENCH_CLIPS") {
         for _ in 0..n {
             black_box(
                 builder
@@ -127,10 +121,7 @@ fn bench(c: &mut Criterion) {
     }
 
     // FACETEX_BENCH_BUILDS=n: the same for n whole clips (`build_clip`, both passes).
-    if let Some(n) = std::env::var("FACETEX_BENCH_BUILDS")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
+    if let Some(n) = env_count("FACETEX_BENCH_BUILDS") {
         for _ in 0..n {
             black_box(
                 builder
@@ -180,11 +171,7 @@ fn bench(c: &mut Criterion) {
     );
     g.finish();
     if !split.is_empty() {
-        let median = |k: usize| {
-            let mut v: Vec<f64> = split.iter().map(|s| s[k]).collect();
-            v.sort_by(f64::total_cmp);
-            1e3 * v[v.len() / 2]
-        };
+        let median = |k: usize| median_ms(&split, k);
         eprintln!(
             "facetex/clip median split over {} clips, per frame: labelling {:.1} ms, \
              texturing {:.1} ms; frame 0: sampling {:.1}, colour {:.1}, blend {:.1} ms; \
@@ -296,6 +283,19 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
+/// The count in environment variable `name`, if it is set to one.
+fn env_count(name: &str) -> Option<usize> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
+/// The median of column `k` of per-run splits (seconds), in milliseconds. `split` is not
+/// empty.
+fn median_ms<const N: usize>(split: &[[f64; N]], k: usize) -> f64 {
+    let mut v: Vec<f64> = split.iter().map(|s| s[k]).collect();
+    v.sort_by(f64::total_cmp);
+    1e3 * v[v.len() / 2]
+}
+
 /// Times `TextureBuilder::texture_frame` over the clip's frames in turn and prints the median
 /// split of the timed frames (all reuse the clip's colour transfer after the first).
 fn frame_group(
@@ -325,11 +325,7 @@ fn frame_group(
     });
     g.finish();
     if !split.is_empty() {
-        let median = |k: usize| {
-            let mut v: Vec<f64> = split.iter().map(|s| s[k]).collect();
-            v.sort_by(f64::total_cmp);
-            1e3 * v[v.len() / 2]
-        };
+        let median = |k: usize| median_ms(&split, k);
         eprintln!(
             "{group} median split over {} frames: sampling {:.1} ms, colour {:.1} ms, \
              mosaic + fill + Poisson {:.1} ms",

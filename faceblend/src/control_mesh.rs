@@ -278,20 +278,20 @@ impl ControlMesh {
         tri.to_csr()
     }
 
-    /// The entries of row `v` of [`ControlMesh::laplacian`], in its (ascending) column order:
-    /// `(u, L_vu)`.
-    fn laplacian_row(&self, v: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
-        let (i, j) = ((v / self.cols) as isize, (v % self.cols) as isize);
-        let deg = self.neighbours(v).count() as f64;
-        ROW_OFFSETS.iter().filter_map(move |&(di, dj)| {
-            let (ni, nj) = (i + di, j + dj);
-            (ni >= 0 && nj >= 0 && (ni as usize) < self.rows && (nj as usize) < self.cols).then(
-                || {
-                    let u = self.vertex(ni as usize, nj as usize);
-                    (u, if u == v { deg } else { -1.0 })
-                },
-            )
-        })
+    /// The columns of row `v = i · cols + j` of [`ControlMesh::laplacian`] (the vertex and its
+    /// edge neighbours), in its ascending order: the first `m` of the array.
+    #[inline]
+    fn laplacian_row(&self, i: usize, j: usize) -> ([usize; 7], usize) {
+        let mut us = [0usize; 7];
+        let mut m = 0;
+        for &(di, dj) in &ROW_OFFSETS {
+            let (ni, nj) = (i as isize + di, j as isize + dj);
+            if ni >= 0 && nj >= 0 && (ni as usize) < self.rows && (nj as usize) < self.cols {
+                us[m] = ni as usize * self.cols + nj as usize;
+                m += 1;
+            }
+        }
+        (us, m)
     }
 
     /// The sparsity pattern of [`ControlMesh::laplacian`] (CSR row pointers and column
@@ -302,7 +302,8 @@ impl ControlMesh {
         let mut col = Vec::with_capacity(7 * n);
         ptr.push(0);
         for v in 0..n {
-            col.extend(self.laplacian_row(v).map(|(u, _)| u as u32));
+            let (us, m) = self.laplacian_row(v / self.cols, v % self.cols);
+            col.extend(us[..m].iter().map(|&u| u as u32));
             ptr.push(col.len());
         }
         (ptr, col)
@@ -323,15 +324,7 @@ impl ControlMesh {
         );
         // A border vertex: its row's entries (at most 7, in column order), then the sums.
         let general = |i: usize, j: usize, y: &mut [f64]| {
-            let mut us = [0usize; 7];
-            let mut m = 0;
-            for &(di, dj) in &ROW_OFFSETS {
-                let (ni, nj) = (i as isize + di, j as isize + dj);
-                if ni >= 0 && nj >= 0 && (ni as usize) < rows && (nj as usize) < cols {
-                    us[m] = ni as usize * cols + nj as usize;
-                    m += 1;
-                }
-            }
+            let (us, m) = self.laplacian_row(i, j);
             let v = i * cols + j;
             // Every entry but the vertex itself is an edge neighbour.
             let deg = (m - 1) as f64;

@@ -383,10 +383,9 @@ pub(crate) fn compute_visibility_impl(
     parallel: bool,
 ) -> Result<()> {
     cfg.validate()?;
-    pose.validate(mesh.blendshapes.len())?;
+    buffers.pose_into(mesh, pose)?;
     let nc = rig.len();
     let nt = mesh.num_triangles();
-    posed_vertices_into(mesh, pose, &mut buffers.deformed, &mut buffers.world);
     buffers.views.resize_with(nc, DepthView::default);
     let needed =
         (cfg.min_visible_fraction * SAMPLE_BARYCENTRICS.len() as f64 - 1e-9).ceil() as usize;
