@@ -73,6 +73,23 @@
 //! 0.75×); DIS medium (`flow.py 1024`) in the same minutes: median 231 ms. Tried and dropped:
 //! a block-Jacobi CG preconditioner (178 -> 166 CG iterations, −0.6 % instructions), f32
 //! accumulators (more instructions).
+//!
+//! Issue #5, 2026-12-15 (lead): the blend reads ahead. Perf of a serial mid-window frame put a
+//! third of the kernel's samples on the arithmetic right after the bottom-row taps: where the
+//! field's vertical component crosses a whole texel the taps jump to the next source row, the
+//! hardware prefetcher loses its stream, and the first touches of each source row miss one
+//! after another between the arithmetic. `warm_row` now reads one value per cache line of the
+//! row `⌈max(p·d_y⁺, (1 − p)·e_y⁺)⌉ + 1` below the current one in both frames before the row is
+//! blended, so those misses come together (output bit-identical: `profile_1024 blend`
+//! fingerprint 4431619cad28108c at 512² before and after). Interleaved A/B of a driver that
+//! blends the bench's mid-window frame 45 times (best of three medians of 15), two threads,
+//! with every other process on the machine stopped for the run: eight rounds, median of the
+//! rounds 7.6 -> 6.3 ms (0.83×; 7 of 8 rounds faster); a second sitting 6.2 -> 5.45 ms (0.88×).
+//! The machine's own speed drifted by up to 2× between rounds, so only the pairs mean anything.
+//! Tried and dropped: warming in 64-texel pieces inside the block loop (no better than the
+//! whole row); warming the whole window at the start of every rayon band (no gain); four-lane
+//! taps with `wide::f32x4` (bit-identical, but +0.8 % instructions under callgrind: LLVM
+//! already does the first two channels in one vector).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
