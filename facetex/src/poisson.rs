@@ -643,31 +643,30 @@ impl SeamPoisson {
                 NO_CAMERA
             }
         });
-        // The label changes and the right-hand side need only the labels; the band's set-up
-        // needs only the changes, the coarse solve only the right side: each pair runs side
-        // by side (both halves are deterministic on their own).
+        // The label changes and then the band's set-up (which needs only the changes) run
+        // beside the right-hand side and then the coarse solve (which needs only the right
+        // side): the two serial parts, the band's growth and the triangular solves, thus sit
+        // on different threads; both halves are deterministic on their own.
         let coarse = self.coarse.as_ref();
         let label = &s.label;
         let (seeds, changes, band) = (&mut s.seeds, &mut s.changes, &mut s.band);
         let (rhs, coarse_label, mem) = (&mut s.rhs, &mut s.coarse_label, &mut s.mem);
         let (holes, ()) = join(
             parallel,
-            || label_changes(g, label, parallel, seeds, changes),
-            || match coarse {
-                None => self.exact_rhs(label, &src, rhs, parallel),
-                Some(co) => co.rhs(g, label, coarse_label, &src, rhs, parallel),
-            },
-        );
-        let seeds = &*seeds;
-        join(
-            parallel,
-            || self.factor.solve32(rhs, mem),
             || {
+                let holes = label_changes(g, label, parallel, seeds, changes);
                 if let Some(co) = coarse {
-                    band.prepare(g, self.epsilon, co.f, seeds, parallel, |i| {
-                        self.node_rhs(i, label, &src)
-                    });
+                    band.prepare(g, self.epsilon, co.f, seeds);
+                    band.prepare_rhs(parallel, |i| self.node_rhs(i, label, &src));
                 }
+                holes
+            },
+            || {
+                match coarse {
+                    None => self.exact_rhs(label, &src, rhs, parallel),
+                    Some(co) => co.rhs(g, label, coarse_label, &src, rhs, parallel),
+                }
+                self.factor.solve32(rhs, mem);
             },
         );
         if let Some(co) = coarse {
@@ -679,7 +678,7 @@ impl SeamPoisson {
                 let t = g.texel_of[j] as usize;
                 co.correction(t / w, t % w, g.chart_of[j], label[j], lk)
             };
-            s.band.relax(g, co.f, parallel, upsampled);
+            s.band.relax(co.f, parallel, upsampled);
         }
         // Result: T = F + C (C up-sampled and relaxed when coarse), the fill outside the
         // charts; the up-sampling is done here, texel by texel, rather than into a buffer.
@@ -690,22 +689,32 @@ impl SeamPoisson {
             unreachable!("a standard-layout image")
         };
         let (label, lk, x, band) = (&s.label, &s.lookup, &s.rhs, &s.band);
+        let layers: Vec<&[f32]> = src.layers.iter().map(|l| &**l).collect();
         for_each_row(parallel, dst, 3 * w, |r, row| {
-            for (c, o) in row.chunks_exact_mut(3).enumerate() {
-                let t = r * w + c;
-                let node = g.node_of[t];
+            let t0 = r * w;
+            let nodes = &g.node_of[t0..t0 + w];
+            let fills = &src.fill[3 * t0..3 * (t0 + w)];
+            let texels = row.chunks_exact_mut(3).zip(fills.chunks_exact(3));
+            for (c, ((o, fl), &node)) in texels.zip(nodes).enumerate() {
                 if node == NOT_IN_GRAPH {
-                    o.copy_from_slice(&src.fill[3 * t..3 * t + 3]);
+                    o.copy_from_slice(fl);
                     continue;
                 }
                 let i = node as usize;
+                let l = label[i];
                 let corr = match &self.coarse {
                     None => [x[i], x[nu + i], x[2 * nu + i]],
                     Some(co) => band
                         .value(i)
-                        .unwrap_or_else(|| co.correction(r, c, g.chart_of[i], label[i], lk)),
+                        .unwrap_or_else(|| co.correction(r, c, g.chart_of[i], l, lk)),
                 };
-                let a = anchor_of(&src, label[i], t);
+                // The anchor: the texel's camera sample, or the fill for a hole.
+                let a = if l == NO_CAMERA {
+                    fl
+                } else {
+                    let t = t0 + c;
+                    &layers[l as usize][3 * t..3 * t + 3]
+                };
                 for k in 0..3 {
                     o[k] = a[k] + corr[k];
                 }

@@ -21,11 +21,42 @@ pub(super) struct Coarse {
     children: Vec<u32>,
     /// The fine node nearest the centre of every coarse node's block, or `NOT_IN_GRAPH`.
     pub(super) rep: Vec<u32>,
-    /// For every fine column, the coarse column left of its centre and the fraction towards
-    /// the next one (see [`Coarse::correction`]).
-    col_split: Vec<(isize, f32)>,
-    /// The same for every fine row.
-    row_split: Vec<(isize, f32)>,
+    /// For every fine column, the coarse column left of its centre, the fraction towards
+    /// the next one (see [`Coarse::correction`]) and its part `c mod f` of the phase.
+    col_split: Vec<(isize, f32, usize)>,
+    /// The same for every fine row (phase part `(r mod f) · f`).
+    row_split: Vec<(isize, f32, usize)>,
+    /// The renormalised bilinear weights of [`Coarse::correction`] for every phase
+    /// `(r mod f) · f + (c mod f)` of a fine texel and every mask of its four coarse texels
+    /// that share its key (bit `b` for the `b`-th of the four): the weights (0 for a texel
+    /// outside the mask) and the inverse of their sum. The fraction of a fine centre depends
+    /// only on the phase, so this replaces per-texel weight arithmetic by a table look-up with
+    /// the same `f32` values.
+    weights: Vec<[([f32; 4], f32); 16]>,
+}
+
+/// The weights of [`Coarse::weights`] for the fractions `(fx, fy)`.
+fn phase_weights(fx: f32, fy: f32) -> [([f32; 4], f32); 16] {
+    let wts = [
+        (1.0 - fx) * (1.0 - fy),
+        fx * (1.0 - fy),
+        (1.0 - fx) * fy,
+        fx * fy,
+    ];
+    let mut table = [([0.0f32; 4], 0.0f32); 16];
+    for (mask, entry) in table.iter_mut().enumerate().skip(1) {
+        let mut wsum = 0.0f32;
+        for (b, &wt) in wts.iter().enumerate() {
+            if mask & (1 << b) != 0 {
+                // A floor keeps a texel exactly on a coarse centre well defined.
+                let wt = wt.max(1e-9);
+                wsum += wt;
+                entry.0[b] = wt;
+            }
+        }
+        entry.1 = 1.0 / wsum;
+    }
+    table
 }
 
 /// The fine centre `i + ½` in the coordinates of a grid `f` times coarser,
@@ -80,14 +111,28 @@ impl Coarse {
             children_start.push(children.len() as u32);
             rep.push(best.map_or(NOT_IN_GRAPH, |(_, n)| n));
         }
+        let weights = (0..f * f)
+            .map(|p| phase_weights(split(p % f, f).1, split(p / f, f).1))
+            .collect();
         Ok(Coarse {
             f,
             graph,
             children_start,
             children,
             rep,
-            col_split: (0..w).map(|c| split(c, f)).collect(),
-            row_split: (0..h).map(|r| split(r, f)).collect(),
+            col_split: (0..w)
+                .map(|c| {
+                    let (c0, fx) = split(c, f);
+                    (c0, fx, c % f)
+                })
+                .collect(),
+            row_split: (0..h)
+                .map(|r| {
+                    let (r0, fy) = split(r, f);
+                    (r0, fy, (r % f) * f)
+                })
+                .collect(),
+            weights,
         })
     }
 
@@ -193,28 +238,24 @@ impl Coarse {
         let pw = lk.pw as isize;
         // Padded texel index of coarse texel (cr, cc); the padding covers every offset below.
         let at = |cr: isize, cc: isize| ((cr + PAD) * pw + cc + PAD) as usize;
-        let ((x0, fx), (y0, fy)) = (self.col_split[c], self.row_split[r]);
-        let mut acc = [0.0f32; 3];
-        let mut wsum = 0.0f32;
+        let ((x0, fx, px), (y0, fy, py)) = (self.col_split[c], self.row_split[r]);
         let base = at(y0, x0);
-        for (off, wt) in [
-            (base, (1.0 - fx) * (1.0 - fy)),
-            (base + 1, fx * (1.0 - fy)),
-            (base + lk.pw, (1.0 - fx) * fy),
-            (base + lk.pw + 1, fx * fy),
-        ] {
-            if lk.key[off] == key {
-                // A floor keeps a texel exactly on a coarse centre well defined.
-                let wt = wt.max(1e-9);
-                wsum += wt;
+        let offs = [base, base + 1, base + lk.pw, base + lk.pw + 1];
+        let mut mask = 0usize;
+        for (b, &off) in offs.iter().enumerate() {
+            mask |= usize::from(lk.key[off] == key) << b;
+        }
+        if mask != 0 {
+            // Bilinear over the texels of the mask (an absent one has weight 0 and adds an
+            // exact zero, so the sums are those over the mask alone).
+            let (wts, inv) = &self.weights[py + px][mask];
+            let mut acc = [0.0f32; 3];
+            for (&wt, &off) in wts.iter().zip(&offs) {
                 let x = &lk.x[off];
                 for k in 0..3 {
                     acc[k] += wt * x[k];
                 }
             }
-        }
-        if wsum > 0.0 {
-            let inv = 1.0 / wsum;
             return acc.map(|a| a * inv);
         }
         let (xf, yf) = (x0 as f32 + fx, y0 as f32 + fy);

@@ -13,11 +13,14 @@
 //! texels outside keep the up-sampled value and act as the boundary), remove them. Jacobi
 //! reads only the previous sweep, so the result does not depend on the order or the threads.
 //!
-//! The band is solved as a small system of its own: its nodes get local indices, the links
-//! to nodes outside it (whose values the sweeps never change) are folded into the right-hand
-//! side once, and the sweeps read and write only the band's compact arrays. The per-node
-//! buffers (distance, local index) are reset only where the last band touched them, so a
-//! frame costs in proportion to its band, not to the texture.
+//! The band is solved as a small system of its own: its nodes get local indices in the order
+//! a breadth-first growth from the label changes finds them, its local graph is built during
+//! that same growth (one read of the fine adjacency per band node), the links to nodes
+//! outside it (whose values the sweeps never change) are folded into the right-hand side
+//! once, and the sweeps read and write only the band's compact arrays. The per-node local
+//! index is reset only where the last band touched it, so a frame costs in proportion to its
+//! band, not to the texture. Only the seeds (the nodes next to a label change) have a
+//! right-hand side of their own.
 
 use crate::texel_graph::TexelGraph;
 
@@ -36,15 +39,20 @@ const CHUNK: usize = 4096;
 /// Buffers of the relaxation, reused between frames.
 #[derive(Default)]
 pub(super) struct Band {
-    /// Graph distance of every node to the nearest label change, capped (`u8::MAX` = far).
-    dist: Vec<u8>,
     /// Local index of every node in the band, [`OUTSIDE`] elsewhere.
     local: Vec<u32>,
-    /// The band's nodes, ascending.
+    /// The band's nodes in breadth-first order: the seeds (ascending), then every further
+    /// link's ring in order of discovery. The Jacobi sweeps do not depend on the order.
     nodes: Vec<u32>,
+    /// How many of `nodes` are seeds.
+    seeds: usize,
     /// Local neighbours inside the band (CSR over the band's nodes).
     nb_start: Vec<u32>,
     nb: Vec<u32>,
+    /// Neighbours outside the band (node indices, CSR over the band's nodes, in adjacency
+    /// order): only the band's outer rim has any.
+    out_start: Vec<u32>,
+    out_nb: Vec<u32>,
     /// Right-hand side plus the sum of the fixed neighbours outside the band.
     rhs: Vec<[f32; 3]>,
     /// `1 / (deg + ε)` of every band node.
@@ -56,113 +64,111 @@ pub(super) struct Band {
 
 impl Band {
     /// Prepares the band of [`BAND_PER_F`]`·f` links around the changes of the effective
-    /// labels: `seeds` are the nodes with a neighbour of another label (ascending),
-    /// `node_rhs(i)` is node `i`'s right-hand side and `epsilon` the fine system's anchor
-    /// weight. Nothing here depends on the coarse solution, so it can run beside the solve;
-    /// [`Band::relax`] follows.
-    pub(super) fn prepare(
-        &mut self,
-        g: &TexelGraph,
-        epsilon: f64,
-        f: usize,
-        seeds: &[u32],
-        parallel: bool,
-        node_rhs: impl Fn(usize) -> [f64; 3] + Sync,
-    ) {
+    /// labels: `seeds` are the nodes with a neighbour of another label (ascending) and
+    /// `epsilon` is the fine system's anchor weight. This needs only the seeds, so it can run
+    /// beside the coarse right-hand side and solve; [`Band::prepare_rhs`] and then
+    /// [`Band::relax`] follow.
+    pub(super) fn prepare(&mut self, g: &TexelGraph, epsilon: f64, f: usize, seeds: &[u32]) {
         let n = g.num_nodes();
-        if self.dist.len() != n {
-            self.dist = vec![u8::MAX; n];
-            self.local = vec![OUTSIDE; n];
+        let (local, nodes) = (&mut self.local, &mut self.nodes);
+        if local.len() != n {
+            *local = vec![OUTSIDE; n];
         } else {
-            for &i in &self.nodes {
-                self.dist[i as usize] = u8::MAX;
-                self.local[i as usize] = OUTSIDE;
+            for &i in nodes.iter() {
+                local[i as usize] = OUTSIDE;
             }
         }
-        let radius = (BAND_PER_F * f).min(u8::MAX as usize - 1) as u8;
-        self.nodes.clear();
+        let radius = BAND_PER_F * f;
+        nodes.clear();
         for &i in seeds {
-            self.dist[i as usize] = 0;
-            self.nodes.push(i);
+            local[i as usize] = nodes.len() as u32;
+            nodes.push(i);
         }
-        // Breadth-first growth of the band.
+        self.seeds = seeds.len();
+        // Breadth-first growth of the band, building its local graph on the way: when a node
+        // is expanded, all its neighbours are in the band, so its row is complete. The nodes
+        // of the last level are not expanded; their neighbours not yet in the band are outside.
+        let (nb_start, nb, inv) = (&mut self.nb_start, &mut self.nb, &mut self.inv);
+        let (out_start, out_nb) = (&mut self.out_start, &mut self.out_nb);
+        nb_start.clear();
+        nb.clear();
+        out_start.clear();
+        out_nb.clear();
+        inv.clear();
+        nb_start.push(0);
+        out_start.push(0);
         let mut start = 0;
-        for d in 1..=radius {
-            let end = self.nodes.len();
+        for d in 1..=radius + 1 {
+            let grow = d <= radius;
+            let end = nodes.len();
             for k in start..end {
-                let i = self.nodes[k] as usize;
-                for &j in g.neighbours(i) {
-                    if self.dist[j as usize] == u8::MAX {
-                        self.dist[j as usize] = d;
-                        self.nodes.push(j);
+                let nbrs = g.neighbours(nodes[k] as usize);
+                for &j in nbrs {
+                    let lj = local[j as usize];
+                    if lj != OUTSIDE {
+                        nb.push(lj);
+                    } else if grow {
+                        let lj = nodes.len() as u32;
+                        local[j as usize] = lj;
+                        nodes.push(j);
+                        nb.push(lj);
+                    } else {
+                        out_nb.push(j);
                     }
                 }
+                nb_start.push(nb.len() as u32);
+                out_start.push(out_nb.len() as u32);
+                inv.push((1.0 / (nbrs.len() as f64 + epsilon)) as f32);
             }
             start = end;
         }
-        self.nodes.sort_unstable();
-        for (k, &i) in self.nodes.iter().enumerate() {
-            self.local[i as usize] = k as u32;
-        }
-        // The band's local graph.
-        let m = self.nodes.len();
-        self.nb_start.clear();
-        self.nb.clear();
-        self.nb_start.push(0);
-        for &i in &self.nodes {
-            for &j in g.neighbours(i as usize) {
-                let lj = self.local[j as usize];
-                if lj != OUTSIDE {
-                    self.nb.push(lj);
-                }
-            }
-            self.nb_start.push(self.nb.len() as u32);
-        }
+    }
+
+    /// The right-hand side of the band of the last [`Band::prepare`]: `node_rhs(i)` is node
+    /// `i`'s right-hand side, called for the seeds only: only a seed has a
+    /// neighbour of another label, so every other band node's right side is exactly zero.
+    pub(super) fn prepare_rhs(
+        &mut self,
+        parallel: bool,
+        node_rhs: impl Fn(usize) -> [f64; 3] + Sync,
+    ) {
         let nodes = &self.nodes;
         self.rhs.clear();
-        self.rhs.resize(m, [0.0; 3]);
-        for_each_chunk(parallel, &mut self.rhs, &mut [], |k0, rhs, _: &mut [()]| {
+        self.rhs.resize(nodes.len(), [0.0; 3]);
+        let seeds = &mut self.rhs[..self.seeds];
+        for_each_chunk(parallel, seeds, &mut [], |k0, rhs, _: &mut [()]| {
             for (o, r) in rhs.iter_mut().enumerate() {
                 *r = node_rhs(nodes[k0 + o] as usize).map(|v| v as f32);
             }
         });
-        self.inv.clear();
-        self.inv.extend(
-            nodes
-                .iter()
-                .map(|&i| (1.0 / (g.neighbours(i as usize).len() as f64 + epsilon)) as f32),
-        );
     }
 
-    /// Relaxes the fine correction on the band of the last [`Band::prepare`] with
+    /// Relaxes the fine correction on the band of the last [`Band::prepare_rhs`] with
     /// [`SWEEPS_PER_F`]`·f` Jacobi sweeps; `upsampled(i)` is node `i`'s correction up-sampled
     /// from the grid `f` times coarser (the start of the band's nodes and the fixed value of
     /// the others). The result is read with [`Band::value`].
     pub(super) fn relax(
         &mut self,
-        g: &TexelGraph,
         f: usize,
         parallel: bool,
         upsampled: impl Fn(usize) -> [f32; 3] + Sync,
     ) {
         let sweeps = SWEEPS_PER_F * f;
         let m = self.nodes.len();
-        let (nodes, local) = (&self.nodes, &self.local);
+        let (nodes, out_start, out_nb) = (&self.nodes, &self.out_start, &self.out_nb);
         self.x.clear();
         self.x.resize(m, [0.0; 3]);
         // The neighbours outside the band never change: fold them into the right side.
         for_each_chunk(parallel, &mut self.rhs, &mut self.x, |k0, rhs, x| {
             for (o, (r, xk)) in rhs.iter_mut().zip(x.iter_mut()).enumerate() {
-                let i = nodes[k0 + o] as usize;
-                for &j in g.neighbours(i) {
-                    if local[j as usize] == OUTSIDE {
-                        let v = upsampled(j as usize);
-                        for c in 0..3 {
-                            r[c] += v[c];
-                        }
+                let k = k0 + o;
+                for &j in &out_nb[out_start[k] as usize..out_start[k + 1] as usize] {
+                    let v = upsampled(j as usize);
+                    for c in 0..3 {
+                        r[c] += v[c];
                     }
                 }
-                *xk = upsampled(i);
+                *xk = upsampled(nodes[k] as usize);
             }
         });
         self.next.clear();
