@@ -112,6 +112,35 @@ impl<'a> Pixels<'a> {
         out
     }
 
+    /// [`Pixels::sample`] at an `f32` position, as the texture kernels sample (the position's
+    /// rounding, ≤ 6e-5 px at 1280 px, moves a sample by far less than 1e-3).
+    #[inline]
+    pub(crate) fn sample_f32(&self, x: f32, y: f32) -> [f32; 3] {
+        let (w, h) = (self.width, self.height);
+        if w < 2 || h < 2 {
+            return self.sample(f64::from(x), f64::from(y));
+        }
+        let x = x.clamp(0.0, (w - 1) as f32);
+        let y = y.clamp(0.0, (h - 1) as f32);
+        let x0 = (x as usize).min(w - 2);
+        let y0 = (y as usize).min(h - 2);
+        let fx = x - x0 as f32;
+        let fy = y - y0 as f32;
+        let i0 = (y0 * w + x0) * 3;
+        let i1 = i0 + w * 3;
+        let d = &self.data;
+        let (Some(t), Some(b)) = (d.get(i0..i0 + 6), d.get(i1..i1 + 6)) else {
+            return self.sample_small(x0, y0, fx, fy);
+        };
+        let mut out = [0.0f32; 3];
+        for k in 0..3 {
+            let top = t[k] + (t[3 + k] - t[k]) * fx;
+            let bot = b[k] + (b[3 + k] - b[k]) * fx;
+            out[k] = top + (bot - top) * fy;
+        }
+        out
+    }
+
     /// [`Pixels::sample`] at the pixel `(x0, y0)` and the fractions `(fx, fy)` for any size
     /// (images narrower or lower than two pixels repeat their last column or row).
     #[cold]
@@ -180,15 +209,6 @@ impl Pinhole {
             f: [cam.focal.x, cam.focal.y],
         }
     }
-
-    /// Pixel coordinates of the camera-space point `q` (`q.z > 0`).
-    #[inline]
-    fn project(&self, q: [f64; 3]) -> (f64, f64) {
-        (
-            self.c[0] - self.f[0] * q[0] / q[2],
-            self.c[1] - self.f[1] * q[1] / q[2],
-        )
-    }
 }
 
 /// The corners of one triangle in one camera, cached along a run of texels of that triangle.
@@ -224,6 +244,106 @@ impl<'a> Corners<'a> {
             ];
         }
         texel_camera_point(&self.k, b)
+    }
+}
+
+/// The pixel positions of the texels of one texture row in one camera, for the sampling
+/// kernels.
+///
+/// A texel's surface point is affine in its column inside one triangle (its barycentrics are
+/// affine in UV), so along a **run** (the maximal interval of the row's columns in one
+/// triangle) the camera-space point is stepped from the run's first texel to its last, both
+/// taken exactly from their barycentrics ([`texel_camera_point`]), instead of combining the
+/// corners per texel. The run is fixed by the row's triangles alone, so a texel's position does
+/// not depend on which other texels are sampled (the layers, the mosaic and the needed samples
+/// agree bit for bit). The stepped point differs from the per-texel combination by rounding
+/// only (the barycentrics are `f32`: ≈ 1e-7 relative, ≪ 1e-3 px).
+struct RowStepper<'a> {
+    mesh: &'a TriMesh,
+    /// Camera coordinates of every vertex in this camera.
+    points: &'a [[f64; 3]],
+    pin: Pinhole,
+    /// The row's triangles and barycentrics.
+    tris: &'a [u32],
+    barys: &'a [[f32; 3]],
+    /// The current run `start..end` (empty before the first), its first point and the step.
+    start: usize,
+    end: usize,
+    base: [f64; 3],
+    step: [f64; 3],
+    /// The run's corners in this camera (for the exact fallback).
+    k: [[f64; 3]; 3],
+}
+
+impl<'a> RowStepper<'a> {
+    fn new(
+        mesh: &'a TriMesh,
+        points: &'a [[f64; 3]],
+        pin: Pinhole,
+        tris: &'a [u32],
+        barys: &'a [[f32; 3]],
+    ) -> Self {
+        RowStepper {
+            mesh,
+            points,
+            pin,
+            tris,
+            barys,
+            start: 0,
+            end: 0,
+            base: [0.0; 3],
+            step: [0.0; 3],
+            k: [[0.0; 3]; 3],
+        }
+    }
+
+    /// Makes the run holding column `col` (whose triangle is not [`NO_TRIANGLE`]) current.
+    #[cold]
+    fn enter(&mut self, col: usize) {
+        let t = self.tris[col];
+        let mut start = col;
+        while start > 0 && self.tris[start - 1] == t {
+            start -= 1;
+        }
+        let mut end = col + 1;
+        while end < self.tris.len() && self.tris[end] == t {
+            end += 1;
+        }
+        let v = self.mesh.triangles[t as usize];
+        self.k = v.map(|i| self.points[i as usize]);
+        let a = texel_camera_point(&self.k, self.barys[start]);
+        let b = texel_camera_point(&self.k, self.barys[end - 1]);
+        let n = (end - 1 - start).max(1) as f64;
+        (self.start, self.end, self.base) = (start, end, a);
+        self.step = [(b[0] - a[0]) / n, (b[1] - a[1]) / n, (b[2] - a[2]) / n];
+    }
+
+    /// The pixel position of texel `col` of the row (its triangle is not [`NO_TRIANGLE`]), or
+    /// `None` when its surface point lies behind the camera.
+    #[inline]
+    fn position(&mut self, col: usize) -> Option<(f32, f32)> {
+        if col < self.start || col >= self.end {
+            self.enter(col);
+        }
+        let k = (col - self.start) as f64;
+        let mut q = [
+            self.base[0] + k * self.step[0],
+            self.base[1] + k * self.step[1],
+            self.base[2] + k * self.step[2],
+        ];
+        // Only a triangle crossing the camera plane could step behind it while the texel is in
+        // front: such a texel takes its exact point.
+        if q[2] <= facecore::camera::MIN_DEPTH {
+            q = texel_camera_point(&self.k, self.barys[col]);
+            if q[2] <= facecore::camera::MIN_DEPTH {
+                return None;
+            }
+        }
+        let iz = 1.0 / q[2];
+        Some((
+            (self.pin.c[0] - self.pin.f[0] * q[0] * iz) as f32,
+            (self.pin.c[1] - self.pin.f[1] * q[1] * iz) as f32,
+        ))
     }
 }
 
@@ -387,6 +507,9 @@ pub(crate) fn sample_layers_impl(
         };
         for_rows(px, m, w, parallel, |r, row, mrow| {
             let mut corners = Corners::new(mesh, pts);
+            let span = r * w..(r + 1) * w;
+            let mut stepper =
+                RowStepper::new(mesh, pts, pin, &map.tri[span.clone()], &map.bary[span]);
             for col in 0..w {
                 let i = r * w + col;
                 let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
@@ -396,12 +519,15 @@ pub(crate) fn sample_layers_impl(
                 if t == NO_TRIANGLE || !vis.is_visible(t as usize, c) {
                     continue;
                 }
-                let q = corners.point(t, map.bary[i]);
-                if q[2] <= facecore::camera::MIN_DEPTH {
+                // The mask tests the exact point (as `valid_masks_into`); the sample is taken
+                // at the stepped position (as `sample_needed_into`).
+                if corners.point(t, map.bary[i])[2] <= facecore::camera::MIN_DEPTH {
                     continue;
                 }
-                let (x, y) = pin.project(q);
-                o.copy_from_slice(&pixels.sample(x, y));
+                let Some((x, y)) = stepper.position(col) else {
+                    continue;
+                };
+                o.copy_from_slice(&pixels.sample_f32(x, y));
                 mrow[col] = true;
             }
         });
@@ -649,7 +775,8 @@ pub(crate) fn sample_needed_impl(
         for (c, (pin, px)) in pins.iter().zip(&pixels).enumerate() {
             let bit = crate::poisson::camera_bit(c as u16);
             let mask = &masks[c][span.clone()];
-            let mut corners = Corners::new(mesh, &cam_pts[c * nv..(c + 1) * nv]);
+            let mut stepper =
+                RowStepper::new(mesh, &cam_pts[c * nv..(c + 1) * nv], *pin, tris, barys);
             let raw = &mut *raw[c];
             let mut mapped = mapped.get_mut(c);
             // Columns sampled in this row, colour mapped together after the row.
@@ -663,11 +790,7 @@ pub(crate) fn sample_needed_impl(
                 let o = col * CHANNELS..(col + 1) * CHANNELS;
                 let t = tris[col];
                 let sample = if bits & bit != 0 && mask[col] && t != NO_TRIANGLE {
-                    let q = corners.point(t, barys[col]);
-                    (q[2] > facecore::camera::MIN_DEPTH).then(|| {
-                        let (x, y) = pin.project(q);
-                        px.sample(x, y)
-                    })
+                    stepper.position(col).map(|(x, y)| px.sample_f32(x, y))
                 } else {
                     None
                 };
@@ -844,6 +967,22 @@ pub fn sample_mosaic_into(
         return Err(layout_error());
     };
     for_rows(px, m, w, PARALLEL, |r, row, mrow| {
+        let span = r * w..(r + 1) * w;
+        // One stepper per camera: a texel's position is the layer's (see `RowStepper`).
+        let mut steppers: Vec<RowStepper<'_>> = pins
+            .iter()
+            .enumerate()
+            .map(|(c, &pin)| {
+                let pts = &cam_pts[c * nv..(c + 1) * nv];
+                RowStepper::new(
+                    mesh,
+                    pts,
+                    pin,
+                    &map.tri[span.clone()],
+                    &map.bary[span.clone()],
+                )
+            })
+            .collect();
         for col in 0..w {
             let i = r * w + col;
             let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
@@ -857,12 +996,13 @@ pub fn sample_mosaic_into(
             let pts = &cam_pts[l * nv..(l + 1) * nv];
             let v = mesh.triangles[t as usize];
             let k = [pts[v[0] as usize], pts[v[1] as usize], pts[v[2] as usize]];
-            let q = texel_camera_point(&k, map.bary[i]);
-            if q[2] <= facecore::camera::MIN_DEPTH {
+            if texel_camera_point(&k, map.bary[i])[2] <= facecore::camera::MIN_DEPTH {
                 continue;
             }
-            let (x, y) = pins[l].project(q);
-            o.copy_from_slice(&pixels[l].sample(x, y));
+            let Some((x, y)) = steppers[l].position(col) else {
+                continue;
+            };
+            o.copy_from_slice(&pixels[l].sample_f32(x, y));
             mrow[col] = true;
         }
     });
