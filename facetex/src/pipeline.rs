@@ -34,7 +34,7 @@ use crate::mosaic::{
     CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_needed_impl,
     texel_labels_into, valid_masks_into,
 };
-use crate::poisson::{PoissonConfig, SeamPoisson, camera_bit};
+use crate::poisson::{FrameLabels, PoissonConfig, SeamPoisson, camera_bit};
 use crate::visibility::{Visibility, VisibilityBuffers, compute_visibility_into};
 
 /// Settings of the texture builder.
@@ -167,6 +167,9 @@ pub struct TextureBuilder {
     prev_need: Vec<u64>,
     /// Whether the layers' non-zero texels are known to lie inside `prev_need`.
     need_tracked: bool,
+    /// This frame's effective labels and their changes, shared by the need marking and the
+    /// Poisson step.
+    frame_labels: FrameLabels,
     seen: Array2<bool>,
     mosaic: Image,
     fill: Image,
@@ -217,6 +220,7 @@ impl TextureBuilder {
             need: Vec::new(),
             prev_need: Vec::new(),
             need_tracked: false,
+            frame_labels: FrameLabels::default(),
             seen: Array2::from_elem((texture_size, texture_size), false),
             mosaic: z(),
             fill: z(),
@@ -408,7 +412,13 @@ impl TextureBuilder {
                     .iter()
                     .map(|m| m.as_slice().ok_or_else(mask_layout_error))
                     .collect::<Result<_>>()?;
-                p.mark_needed_cameras(&masks, &self.texel_labels, &mut self.need)?;
+                p.frame_labels_into(&masks, &self.texel_labels, &mut self.frame_labels)?;
+                p.mark_needed_from(
+                    &self.frame_labels,
+                    &masks,
+                    &self.texel_labels,
+                    &mut self.need,
+                )?;
             }
             None => {
                 for (n, &l) in self.need.iter_mut().zip(&self.texel_labels) {
@@ -506,8 +516,14 @@ impl TextureBuilder {
         match &self.poisson {
             Some(p) => {
                 let fill = self.still.as_ref().unwrap_or(&self.fill);
-                let r =
-                    p.conceal_into(layers, &self.valid, &self.texel_labels, fill, &mut self.out)?;
+                let r = p.conceal_labelled_into(
+                    &self.frame_labels,
+                    layers,
+                    &self.valid,
+                    &self.texel_labels,
+                    fill,
+                    &mut self.out,
+                )?;
                 // The graph's nodes are the texels in a chart, its holes those of them whose
                 // label's camera does not see them: the same count.
                 rep.hole_texels = r.hole_texels;

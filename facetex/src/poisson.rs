@@ -101,6 +101,7 @@ use crate::error::{Result, TexError};
 use crate::texel_graph::{NOT_IN_GRAPH, TexelGraph};
 use coarse::Coarse;
 use factor::Factor;
+pub(crate) use needed::FrameLabels;
 pub use needed::camera_bit;
 
 /// Label of a texel that no camera provides.
@@ -597,9 +598,41 @@ impl SeamPoisson {
         Ok((h, w))
     }
 
+    /// [`SeamPoisson::conceal_into`] with the frame's effective labels and their changes
+    /// already known (`frame`: [`SeamPoisson::frame_labels_into`] of the same `valid` and
+    /// `labels`, e.g. from the need marking): they are not derived again. The same result.
+    pub(crate) fn conceal_labelled_into(
+        &self,
+        frame: &FrameLabels,
+        layers: &[Image],
+        valid: &[Array2<bool>],
+        labels: &[u16],
+        fill: &Image,
+        out: &mut Image,
+    ) -> Result<PoissonReport> {
+        let parallel = cfg!(feature = "rayon");
+        self.conceal_with(Some(frame), layers, valid, labels, fill, out, parallel)
+    }
+
     /// [`SeamPoisson::conceal_into`], in parallel or serially (same result either way).
     fn conceal_impl(
         &self,
+        layers: &[Image],
+        valid: &[Array2<bool>],
+        labels: &[u16],
+        fill: &Image,
+        out: &mut Image,
+        parallel: bool,
+    ) -> Result<PoissonReport> {
+        self.conceal_with(None, layers, valid, labels, fill, out, parallel)
+    }
+
+    /// [`SeamPoisson::conceal_impl`], taking the effective labels and their changes from
+    /// `frame` when given ([`SeamPoisson::conceal_labelled_into`]).
+    #[allow(clippy::too_many_arguments)]
+    fn conceal_with(
+        &self,
+        frame: Option<&FrameLabels>,
         layers: &[Image],
         valid: &[Array2<bool>],
         labels: &[u16],
@@ -633,16 +666,20 @@ impl SeamPoisson {
         let Some(s) = guard.as_mut() else {
             unreachable!("scratch was just created")
         };
-        // Effective labels of the texels.
-        map_nodes(parallel, &mut s.label, |i| {
-            let t = g.texel_of[i] as usize;
-            let l = labels[t];
-            if l != NO_CAMERA && src.sees(l, t) {
-                l
-            } else {
-                NO_CAMERA
-            }
-        });
+        // Effective labels of the texels (given, or derived here).
+        let given = frame.filter(|f| f.label.len() == n);
+        match given {
+            Some(f) => s.label.copy_from_slice(&f.label),
+            None => map_nodes(parallel, &mut s.label, |i| {
+                let t = g.texel_of[i] as usize;
+                let l = labels[t];
+                if l != NO_CAMERA && src.sees(l, t) {
+                    l
+                } else {
+                    NO_CAMERA
+                }
+            }),
+        }
         // The label changes and the right-hand side need only the labels; the band's set-up
         // needs only the changes, the coarse solve only the right side: each pair runs side
         // by side (both halves are deterministic on their own).
@@ -652,7 +689,14 @@ impl SeamPoisson {
         let (rhs, coarse_label, mem) = (&mut s.rhs, &mut s.coarse_label, &mut s.mem);
         let (holes, ()) = join(
             parallel,
-            || label_changes(g, label, parallel, seeds, changes),
+            || match given {
+                Some(f) => {
+                    seeds.clone_from(&f.seeds);
+                    changes.clone_from(&f.changes);
+                    f.holes
+                }
+                None => label_changes(g, label, parallel, seeds, changes),
+            },
             || match coarse {
                 None => self.exact_rhs(label, &src, rhs, parallel),
                 Some(co) => co.rhs(g, label, coarse_label, &src, rhs, parallel),
