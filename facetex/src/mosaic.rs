@@ -313,9 +313,13 @@ impl<'a> RowStepper<'a> {
         self.k = v.map(|i| self.points[i as usize]);
         let a = texel_camera_point(&self.k, self.barys[start]);
         let b = texel_camera_point(&self.k, self.barys[end - 1]);
-        let n = (end - 1 - start).max(1) as f64;
+        let inv = 1.0 / (end - 1 - start).max(1) as f64;
         (self.start, self.end, self.base) = (start, end, a);
-        self.step = [(b[0] - a[0]) / n, (b[1] - a[1]) / n, (b[2] - a[2]) / n];
+        self.step = [
+            (b[0] - a[0]) * inv,
+            (b[1] - a[1]) * inv,
+            (b[2] - a[2]) * inv,
+        ];
     }
 
     /// The pixel position of texel `col` of the row (its triangle is not [`NO_TRIANGLE`]), or
@@ -429,6 +433,12 @@ where
 
 /// Checks that `world` and `map` belong to `mesh`.
 fn check_geometry(mesh: &TriMesh, map: &TexelMap, world: &[Point3<f64>]) -> Result<()> {
+    check_world(mesh, world)?;
+    check_map(mesh, map)
+}
+
+/// Checks that `world` holds one posed vertex per vertex of `mesh`.
+fn check_world(mesh: &TriMesh, world: &[Point3<f64>]) -> Result<()> {
     if world.len() != mesh.num_vertices() {
         return Err(TexError::InvalidParameter {
             name: "world",
@@ -439,6 +449,11 @@ fn check_geometry(mesh: &TriMesh, map: &TexelMap, world: &[Point3<f64>]) -> Resu
             ),
         });
     }
+    Ok(())
+}
+
+/// Checks that `map` names only triangles of `mesh` (a scan of every texel).
+fn check_map(mesh: &TriMesh, map: &TexelMap) -> Result<()> {
     if map
         .tri
         .iter()
@@ -552,10 +567,13 @@ pub fn valid_masks_into(
     vis: &Visibility,
     valid: &mut Vec<Array2<bool>>,
 ) -> Result<()> {
-    valid_masks_impl(mesh, map, rig, world, vis, valid, PARALLEL)
+    valid_masks_impl(mesh, map, rig, world, vis, valid, PARALLEL, false)
 }
 
-/// [`valid_masks_into`], in parallel bands or serially (same result either way).
+/// [`valid_masks_into`], in parallel bands or serially (same result either way). With
+/// `map_checked`, the caller built `map` from `mesh` (the builder's own map), so its per-texel
+/// triangles are not checked again.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn valid_masks_impl(
     mesh: &TriMesh,
     map: &TexelMap,
@@ -564,8 +582,12 @@ pub(crate) fn valid_masks_impl(
     vis: &Visibility,
     valid: &mut Vec<Array2<bool>>,
     parallel: bool,
+    map_checked: bool,
 ) -> Result<()> {
-    check_geometry(mesh, map, world)?;
+    check_world(mesh, world)?;
+    if !map_checked {
+        check_map(mesh, map)?;
+    }
     check_visibility(mesh, rig, vis)?;
     let (h, w) = (map.height, map.width);
     let n_cam = rig.len();
@@ -675,7 +697,7 @@ pub fn sample_needed_into(
     layers: &mut Vec<Image>,
 ) -> Result<()> {
     sample_needed_impl(
-        mesh, map, rig, world, images, valid, need, None, colour, layers,
+        mesh, map, rig, world, images, valid, need, None, colour, layers, false,
     )
 }
 
@@ -687,7 +709,8 @@ const BATCH: usize = 64;
 /// clear in `written` is already 0 for camera `c` (e.g. `written` is the `need` of the
 /// previous call on the same buffers), so only those are cleared that were written before and
 /// are not sampled now. The output is the same as [`sample_needed_into`]'s; it costs the
-/// writes of the texels that change instead of all `2 × cameras` full images.
+/// writes of the texels that change instead of all `2 × cameras` full images. With
+/// `map_checked`, as in [`valid_masks_impl`].
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn sample_needed_impl(
     mesh: &TriMesh,
@@ -700,9 +723,13 @@ pub(crate) fn sample_needed_impl(
     written: Option<&[u64]>,
     colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
     layers: &mut Vec<Image>,
+    map_checked: bool,
 ) -> Result<()> {
     check_images(rig, images)?;
-    check_geometry(mesh, map, world)?;
+    check_world(mesh, world)?;
+    if !map_checked {
+        check_map(mesh, map)?;
+    }
     let (h, w) = (map.height, map.width);
     let n_cam = rig.len();
     if valid.len() != n_cam || valid.iter().any(|m| m.dim() != (h, w)) || need.len() != h * w {
@@ -1192,8 +1219,8 @@ mod tests {
         assert!(v1[0].iter().filter(|&&v| v).count() > 500);
         // The masks alone, in bands or serially, are the sampled layers' masks.
         let (mut m1, mut m2) = (Vec::new(), Vec::new());
-        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m1, true).expect("parallel");
-        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m2, false).expect("serial");
+        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m1, true, false).expect("parallel");
+        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m2, false, true).expect("serial");
         assert_eq!(m1, v1);
         assert_eq!(m2, v1);
     }
@@ -1236,6 +1263,7 @@ mod tests {
                 written,
                 Some((&mapper, &mut matched)),
                 &mut layers,
+                false,
             )
             .expect("tracked");
             let (mut l2, mut m2) = (Vec::new(), Vec::new());

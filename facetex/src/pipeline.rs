@@ -31,8 +31,8 @@ use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 use crate::error::{Result, TexError};
 use crate::fill::{FillScratch, seen_mask_into, smooth_fill_with};
 use crate::mosaic::{
-    CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_needed_impl,
-    texel_labels_into, valid_masks_into,
+    CHANNELS, NO_LABEL, PARALLEL, check_images, mosaic_from_layers_into, sample_needed_impl,
+    texel_labels_into, valid_masks_impl,
 };
 use crate::poisson::{FrameLabels, PoissonConfig, SeamPoisson, camera_bit};
 use crate::visibility::{Visibility, VisibilityBuffers, compute_visibility_into};
@@ -387,13 +387,16 @@ impl TextureBuilder {
             }
         }
         texel_labels_into(&self.map, tri_labels, &mut self.texel_labels);
-        valid_masks_into(
+        // The map was built from the mesh in `new`: it is not checked again per frame.
+        valid_masks_impl(
             &self.mesh,
             &self.map,
             &self.rig,
             &self.vis_buffers.world,
             &self.vis,
             &mut self.valid,
+            PARALLEL,
+            true,
         )?;
         // Mosaic first: which camera every texel needs — its own, and near label changes
         // whatever the Poisson seam term reads; all cameras on the colour lattice when the
@@ -454,6 +457,7 @@ impl TextureBuilder {
             tracked.then_some(self.prev_need.as_slice()),
             mapper.as_ref().map(|m| (m, &mut self.matched)),
             &mut self.layers,
+            true,
         )?;
         rep.sampling_s = t0.elapsed().as_secs_f64();
 
