@@ -1190,6 +1190,66 @@ mod tests {
         assert_eq!(mv, valid[1]);
     }
 
+    /// The stepped, `f32`-positioned samples of the layers stay within 1e-4 of sampling every
+    /// texel at its exact surface point in `f64` (the arithmetic before the stepping), on the
+    /// synthetic actor's textured views.
+    #[test]
+    fn stepped_samples_match_exact_per_texel_samples() {
+        use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+        let a = SyntheticActor::new(SyntheticConfig {
+            triangles: 2_000,
+            texture_size: 256,
+            image_width: 320,
+            image_height: 240,
+            ..SyntheticConfig::default()
+        })
+        .expect("actor");
+        let pose = a.pose(0);
+        let images = a.render(0);
+        let map = TexelMap::new(&a.mesh, 256, 256).expect("map");
+        let vis =
+            compute_visibility(&a.mesh, &a.rig, &pose, &VisibilityConfig::default()).expect("vis");
+        let (mut d, mut world) = (Vec::new(), Vec::new());
+        posed_vertices_into(&a.mesh, &pose, &mut d, &mut world);
+        let (mut layers, mut valid) = (Vec::new(), Vec::new());
+        sample_layers_into(
+            &a.mesh,
+            &map,
+            &a.rig,
+            &world,
+            &vis,
+            &images,
+            &mut layers,
+            &mut valid,
+        )
+        .expect("layers");
+        let cam_pts = camera_points(&a.rig, &world);
+        let nv = world.len();
+        let (mut worst, mut n) = (0.0f32, 0usize);
+        for (c, cam) in a.rig.cameras.iter().enumerate() {
+            let px = Pixels::new(&images[c]);
+            for i in 0..map.tri.len() {
+                let (r, col) = (i / map.width, i % map.width);
+                if !valid[c][[r, col]] {
+                    continue;
+                }
+                let v = a.mesh.triangles[map.tri[i] as usize];
+                let k = v.map(|j| cam_pts[c * nv + j as usize]);
+                let q = texel_camera_point(&k, map.bary[i]);
+                let x = cam.principal.x - cam.focal.x * q[0] / q[2];
+                let y = cam.principal.y - cam.focal.y * q[1] / q[2];
+                let want = px.sample(x, y);
+                for ch in 0..3 {
+                    worst = worst.max((layers[c][[r, col, ch]] - want[ch]).abs());
+                }
+                n += 1;
+            }
+        }
+        assert!(n > 10_000, "{n} samples");
+        eprintln!("largest difference to the exact per-texel sample: {worst:e} over {n} samples");
+        assert!(worst < 1e-4, "largest difference {worst}");
+    }
+
     #[test]
     fn serial_and_parallel_layers_agree() {
         let pose = Pose::from_axis_angle(
