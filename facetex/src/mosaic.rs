@@ -791,6 +791,12 @@ pub(crate) fn sample_needed_impl(
     // apart, written texel by texel in step, conflict in the cache (measured 15–25 % slower).
     // Each texel's point in the camera is its triangle's corners there (cached along runs of
     // one triangle) combined with its barycentrics.
+    // The bits of the cameras below 64 (each its own bit).
+    let low_cams = if n_cam >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << n_cam) - 1
+    };
     let run = |r: usize, row: &mut Vec<&mut [f32]>| {
         let (raw, mapped) = row.split_at_mut(n_cam);
         let span = r * w..(r + 1) * w;
@@ -799,6 +805,23 @@ pub(crate) fn sample_needed_impl(
         let olds = written.map(|p| &p[span.clone()]);
         let tris = &map.tri[span.clone()];
         let barys = &map.bary[span.clone()];
+        // One pass over the row lists, per camera, the columns it samples or clears (bit `c`
+        // of `need | written`), instead of every camera testing every column.
+        let mut todo: Vec<Vec<u32>> = vec![Vec::new(); n_cam];
+        for (col, &bits) in needs.iter().enumerate() {
+            let any = bits | olds.map_or(u64::MAX, |p| p[col]);
+            let mut b = any & low_cams;
+            while b != 0 {
+                todo[b.trailing_zeros() as usize].push(col as u32);
+                b &= b - 1;
+            }
+            if any != 0 {
+                // Cameras from 64 on share every bit (`camera_bit`).
+                for list in todo.iter_mut().skip(64) {
+                    list.push(col as u32);
+                }
+            }
+        }
         for (c, (pin, px)) in pins.iter().zip(&pixels).enumerate() {
             let bit = crate::poisson::camera_bit(c as u16);
             let mask = &masks[c][span.clone()];
@@ -808,12 +831,9 @@ pub(crate) fn sample_needed_impl(
             let mut mapped = mapped.get_mut(c);
             // Columns sampled in this row, colour mapped together after the row.
             sampled.clear();
-            for col in 0..w {
+            for &col in &todo[c] {
+                let col = col as usize;
                 let bits = needs[col];
-                let old = olds.map_or(u64::MAX, |p| p[col]);
-                if (bits | old) & bit == 0 {
-                    continue;
-                }
                 let o = col * CHANNELS..(col + 1) * CHANNELS;
                 let t = tris[col];
                 let sample = if bits & bit != 0 && mask[col] && t != NO_TRIANGLE {
