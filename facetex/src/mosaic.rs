@@ -92,21 +92,14 @@ impl<'a> Pixels<'a> {
         let y0 = (y as usize).min(h.saturating_sub(2));
         let fx = (x - x0 as f64) as f32;
         let fy = (y - y0 as f64) as f32;
+        let d = &self.data;
         if w < 2 || h < 2 {
             return self.sample_small(x0, y0, fx, fy);
         }
-        self.sample_cell(x0, y0, fx, fy)
-    }
-
-    /// The bilinear sample of the cell with top-left pixel `(x0, y0)` and fractions `(fx, fy)`
-    /// of an image at least 2 × 2: the two pixels of each row are adjacent, so one slice of
-    /// six values per row (two bounds checks instead of twelve), the same arithmetic as
-    /// [`Pixels::sample_small`].
-    #[inline(always)]
-    fn sample_cell(&self, x0: usize, y0: usize, fx: f32, fy: f32) -> [f32; 3] {
-        let i0 = (y0 * self.width + x0) * 3;
-        let i1 = i0 + self.width * 3;
-        let d = &self.data;
+        // The two pixels of each row are adjacent: one slice of six values per row (two bounds
+        // checks instead of twelve), the same arithmetic as `sample_small`.
+        let i0 = (y0 * w + x0) * 3;
+        let i1 = i0 + w * 3;
         let (Some(t), Some(b)) = (d.get(i0..i0 + 6), d.get(i1..i1 + 6)) else {
             return self.sample_small(x0, y0, fx, fy);
         };
@@ -131,7 +124,21 @@ impl<'a> Pixels<'a> {
         let y = y.clamp(0.0, (h - 1) as f32);
         let x0 = (x as usize).min(w - 2);
         let y0 = (y as usize).min(h - 2);
-        self.sample_cell(x0, y0, x - x0 as f32, y - y0 as f32)
+        let fx = x - x0 as f32;
+        let fy = y - y0 as f32;
+        let i0 = (y0 * w + x0) * 3;
+        let i1 = i0 + w * 3;
+        let d = &self.data;
+        let (Some(t), Some(b)) = (d.get(i0..i0 + 6), d.get(i1..i1 + 6)) else {
+            return self.sample_small(x0, y0, fx, fy);
+        };
+        let mut out = [0.0f32; 3];
+        for k in 0..3 {
+            let top = t[k] + (t[3 + k] - t[k]) * fx;
+            let bot = b[k] + (b[3 + k] - b[k]) * fx;
+            out[k] = top + (bot - top) * fy;
+        }
+        out
     }
 
     /// [`Pixels::sample`] at the pixel `(x0, y0)` and the fractions `(fx, fy)` for any size
