@@ -112,35 +112,6 @@ impl<'a> Pixels<'a> {
         out
     }
 
-    /// [`Pixels::sample`] at an `f32` position, as the texture kernels sample (the position's
-    /// rounding, ≤ 6e-5 px at 1280 px, moves a sample by far less than 1e-3).
-    #[inline]
-    pub(crate) fn sample_f32(&self, x: f32, y: f32) -> [f32; 3] {
-        let (w, h) = (self.width, self.height);
-        if w < 2 || h < 2 {
-            return self.sample(f64::from(x), f64::from(y));
-        }
-        let x = x.clamp(0.0, (w - 1) as f32);
-        let y = y.clamp(0.0, (h - 1) as f32);
-        let x0 = (x as usize).min(w - 2);
-        let y0 = (y as usize).min(h - 2);
-        let fx = x - x0 as f32;
-        let fy = y - y0 as f32;
-        let i0 = (y0 * w + x0) * 3;
-        let i1 = i0 + w * 3;
-        let d = &self.data;
-        let (Some(t), Some(b)) = (d.get(i0..i0 + 6), d.get(i1..i1 + 6)) else {
-            return self.sample_small(x0, y0, fx, fy);
-        };
-        let mut out = [0.0f32; 3];
-        for k in 0..3 {
-            let top = t[k] + (t[3 + k] - t[k]) * fx;
-            let bot = b[k] + (b[3 + k] - b[k]) * fx;
-            out[k] = top + (bot - top) * fy;
-        }
-        out
-    }
-
     /// [`Pixels::sample`] at the pixel `(x0, y0)` and the fractions `(fx, fy)` for any size
     /// (images narrower or lower than two pixels repeat their last column or row).
     #[cold]
@@ -209,6 +180,15 @@ impl Pinhole {
             f: [cam.focal.x, cam.focal.y],
         }
     }
+
+    /// Pixel coordinates of the camera-space point `q` (`q.z > 0`).
+    #[inline]
+    fn project(&self, q: [f64; 3]) -> (f64, f64) {
+        (
+            self.c[0] - self.f[0] * q[0] / q[2],
+            self.c[1] - self.f[1] * q[1] / q[2],
+        )
+    }
 }
 
 /// The corners of one triangle in one camera, cached along a run of texels of that triangle.
@@ -244,110 +224,6 @@ impl<'a> Corners<'a> {
             ];
         }
         texel_camera_point(&self.k, b)
-    }
-}
-
-/// The pixel positions of the texels of one texture row in one camera, for the sampling
-/// kernels.
-///
-/// A texel's surface point is affine in its column inside one triangle (its barycentrics are
-/// affine in UV), so along a **run** (the maximal interval of the row's columns in one
-/// triangle) the camera-space point is stepped from the run's first texel to its last, both
-/// taken exactly from their barycentrics ([`texel_camera_point`]), instead of combining the
-/// corners per texel. The run is fixed by the row's triangles alone, so a texel's position does
-/// not depend on which other texels are sampled (the layers, the mosaic and the needed samples
-/// agree bit for bit). The stepped point differs from the per-texel combination by rounding
-/// only (the barycentrics are `f32`: ≈ 1e-7 relative, ≪ 1e-3 px).
-struct RowStepper<'a> {
-    mesh: &'a TriMesh,
-    /// Camera coordinates of every vertex in this camera.
-    points: &'a [[f64; 3]],
-    pin: Pinhole,
-    /// The row's triangles and barycentrics.
-    tris: &'a [u32],
-    barys: &'a [[f32; 3]],
-    /// The current run `start..end` (empty before the first), its first point and the step.
-    start: usize,
-    end: usize,
-    base: [f64; 3],
-    step: [f64; 3],
-    /// The run's corners in this camera (for the exact fallback).
-    k: [[f64; 3]; 3],
-}
-
-impl<'a> RowStepper<'a> {
-    fn new(
-        mesh: &'a TriMesh,
-        points: &'a [[f64; 3]],
-        pin: Pinhole,
-        tris: &'a [u32],
-        barys: &'a [[f32; 3]],
-    ) -> Self {
-        RowStepper {
-            mesh,
-            points,
-            pin,
-            tris,
-            barys,
-            start: 0,
-            end: 0,
-            base: [0.0; 3],
-            step: [0.0; 3],
-            k: [[0.0; 3]; 3],
-        }
-    }
-
-    /// Makes the run holding column `col` (whose triangle is not [`NO_TRIANGLE`]) current.
-    #[cold]
-    fn enter(&mut self, col: usize) {
-        let t = self.tris[col];
-        let mut start = col;
-        while start > 0 && self.tris[start - 1] == t {
-            start -= 1;
-        }
-        let mut end = col + 1;
-        while end < self.tris.len() && self.tris[end] == t {
-            end += 1;
-        }
-        let v = self.mesh.triangles[t as usize];
-        self.k = v.map(|i| self.points[i as usize]);
-        let a = texel_camera_point(&self.k, self.barys[start]);
-        let b = texel_camera_point(&self.k, self.barys[end - 1]);
-        let inv = 1.0 / (end - 1 - start).max(1) as f64;
-        (self.start, self.end, self.base) = (start, end, a);
-        self.step = [
-            (b[0] - a[0]) * inv,
-            (b[1] - a[1]) * inv,
-            (b[2] - a[2]) * inv,
-        ];
-    }
-
-    /// The pixel position of texel `col` of the row (its triangle is not [`NO_TRIANGLE`]), or
-    /// `None` when its surface point lies behind the camera.
-    #[inline]
-    fn position(&mut self, col: usize) -> Option<(f32, f32)> {
-        if col < self.start || col >= self.end {
-            self.enter(col);
-        }
-        let k = (col - self.start) as f64;
-        let mut q = [
-            self.base[0] + k * self.step[0],
-            self.base[1] + k * self.step[1],
-            self.base[2] + k * self.step[2],
-        ];
-        // Only a triangle crossing the camera plane could step behind it while the texel is in
-        // front: such a texel takes its exact point.
-        if q[2] <= facecore::camera::MIN_DEPTH {
-            q = texel_camera_point(&self.k, self.barys[col]);
-            if q[2] <= facecore::camera::MIN_DEPTH {
-                return None;
-            }
-        }
-        let iz = 1.0 / q[2];
-        Some((
-            (self.pin.c[0] - self.pin.f[0] * q[0] * iz) as f32,
-            (self.pin.c[1] - self.pin.f[1] * q[1] * iz) as f32,
-        ))
     }
 }
 
@@ -433,12 +309,6 @@ where
 
 /// Checks that `world` and `map` belong to `mesh`.
 fn check_geometry(mesh: &TriMesh, map: &TexelMap, world: &[Point3<f64>]) -> Result<()> {
-    check_world(mesh, world)?;
-    check_map(mesh, map)
-}
-
-/// Checks that `world` holds one posed vertex per vertex of `mesh`.
-fn check_world(mesh: &TriMesh, world: &[Point3<f64>]) -> Result<()> {
     if world.len() != mesh.num_vertices() {
         return Err(TexError::InvalidParameter {
             name: "world",
@@ -449,11 +319,6 @@ fn check_world(mesh: &TriMesh, world: &[Point3<f64>]) -> Result<()> {
             ),
         });
     }
-    Ok(())
-}
-
-/// Checks that `map` names only triangles of `mesh` (a scan of every texel).
-fn check_map(mesh: &TriMesh, map: &TexelMap) -> Result<()> {
     if map
         .tri
         .iter()
@@ -522,9 +387,6 @@ pub(crate) fn sample_layers_impl(
         };
         for_rows(px, m, w, parallel, |r, row, mrow| {
             let mut corners = Corners::new(mesh, pts);
-            let span = r * w..(r + 1) * w;
-            let mut stepper =
-                RowStepper::new(mesh, pts, pin, &map.tri[span.clone()], &map.bary[span]);
             for col in 0..w {
                 let i = r * w + col;
                 let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
@@ -534,15 +396,12 @@ pub(crate) fn sample_layers_impl(
                 if t == NO_TRIANGLE || !vis.is_visible(t as usize, c) {
                     continue;
                 }
-                // The mask tests the exact point (as `valid_masks_into`); the sample is taken
-                // at the stepped position (as `sample_needed_into`).
-                if corners.point(t, map.bary[i])[2] <= facecore::camera::MIN_DEPTH {
+                let q = corners.point(t, map.bary[i]);
+                if q[2] <= facecore::camera::MIN_DEPTH {
                     continue;
                 }
-                let Some((x, y)) = stepper.position(col) else {
-                    continue;
-                };
-                o.copy_from_slice(&pixels.sample_f32(x, y));
+                let (x, y) = pin.project(q);
+                o.copy_from_slice(&pixels.sample(x, y));
                 mrow[col] = true;
             }
         });
@@ -567,13 +426,10 @@ pub fn valid_masks_into(
     vis: &Visibility,
     valid: &mut Vec<Array2<bool>>,
 ) -> Result<()> {
-    valid_masks_impl(mesh, map, rig, world, vis, valid, PARALLEL, false)
+    valid_masks_impl(mesh, map, rig, world, vis, valid, PARALLEL)
 }
 
-/// [`valid_masks_into`], in parallel bands or serially (same result either way). With
-/// `map_checked`, the caller built `map` from `mesh` (the builder's own map), so its per-texel
-/// triangles are not checked again.
-#[allow(clippy::too_many_arguments)]
+/// [`valid_masks_into`], in parallel bands or serially (same result either way).
 pub(crate) fn valid_masks_impl(
     mesh: &TriMesh,
     map: &TexelMap,
@@ -582,12 +438,8 @@ pub(crate) fn valid_masks_impl(
     vis: &Visibility,
     valid: &mut Vec<Array2<bool>>,
     parallel: bool,
-    map_checked: bool,
 ) -> Result<()> {
-    check_world(mesh, world)?;
-    if !map_checked {
-        check_map(mesh, map)?;
-    }
+    check_geometry(mesh, map, world)?;
     check_visibility(mesh, rig, vis)?;
     let (h, w) = (map.height, map.width);
     let n_cam = rig.len();
@@ -697,7 +549,7 @@ pub fn sample_needed_into(
     layers: &mut Vec<Image>,
 ) -> Result<()> {
     sample_needed_impl(
-        mesh, map, rig, world, images, valid, need, None, colour, layers, false,
+        mesh, map, rig, world, images, valid, need, None, colour, layers,
     )
 }
 
@@ -709,8 +561,7 @@ const BATCH: usize = 64;
 /// clear in `written` is already 0 for camera `c` (e.g. `written` is the `need` of the
 /// previous call on the same buffers), so only those are cleared that were written before and
 /// are not sampled now. The output is the same as [`sample_needed_into`]'s; it costs the
-/// writes of the texels that change instead of all `2 × cameras` full images. With
-/// `map_checked`, as in [`valid_masks_impl`].
+/// writes of the texels that change instead of all `2 × cameras` full images.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn sample_needed_impl(
     mesh: &TriMesh,
@@ -723,13 +574,9 @@ pub(crate) fn sample_needed_impl(
     written: Option<&[u64]>,
     colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
     layers: &mut Vec<Image>,
-    map_checked: bool,
 ) -> Result<()> {
     check_images(rig, images)?;
-    check_world(mesh, world)?;
-    if !map_checked {
-        check_map(mesh, map)?;
-    }
+    check_geometry(mesh, map, world)?;
     let (h, w) = (map.height, map.width);
     let n_cam = rig.len();
     if valid.len() != n_cam || valid.iter().any(|m| m.dim() != (h, w)) || need.len() != h * w {
@@ -791,12 +638,6 @@ pub(crate) fn sample_needed_impl(
     // apart, written texel by texel in step, conflict in the cache (measured 15–25 % slower).
     // Each texel's point in the camera is its triangle's corners there (cached along runs of
     // one triangle) combined with its barycentrics.
-    // The bits of the cameras below 64 (each its own bit).
-    let low_cams = if n_cam >= 64 {
-        u64::MAX
-    } else {
-        (1u64 << n_cam) - 1
-    };
     let run = |r: usize, row: &mut Vec<&mut [f32]>| {
         let (raw, mapped) = row.split_at_mut(n_cam);
         let span = r * w..(r + 1) * w;
@@ -805,39 +646,28 @@ pub(crate) fn sample_needed_impl(
         let olds = written.map(|p| &p[span.clone()]);
         let tris = &map.tri[span.clone()];
         let barys = &map.bary[span.clone()];
-        // One pass over the row lists, per camera, the columns it samples or clears (bit `c`
-        // of `need | written`), instead of every camera testing every column.
-        let mut todo: Vec<Vec<u32>> = vec![Vec::new(); n_cam];
-        for (col, &bits) in needs.iter().enumerate() {
-            let any = bits | olds.map_or(u64::MAX, |p| p[col]);
-            let mut b = any & low_cams;
-            while b != 0 {
-                todo[b.trailing_zeros() as usize].push(col as u32);
-                b &= b - 1;
-            }
-            if any != 0 {
-                // Cameras from 64 on share every bit (`camera_bit`).
-                for list in todo.iter_mut().skip(64) {
-                    list.push(col as u32);
-                }
-            }
-        }
         for (c, (pin, px)) in pins.iter().zip(&pixels).enumerate() {
             let bit = crate::poisson::camera_bit(c as u16);
             let mask = &masks[c][span.clone()];
-            let mut stepper =
-                RowStepper::new(mesh, &cam_pts[c * nv..(c + 1) * nv], *pin, tris, barys);
+            let mut corners = Corners::new(mesh, &cam_pts[c * nv..(c + 1) * nv]);
             let raw = &mut *raw[c];
             let mut mapped = mapped.get_mut(c);
             // Columns sampled in this row, colour mapped together after the row.
             sampled.clear();
-            for &col in &todo[c] {
-                let col = col as usize;
+            for col in 0..w {
                 let bits = needs[col];
+                let old = olds.map_or(u64::MAX, |p| p[col]);
+                if (bits | old) & bit == 0 {
+                    continue;
+                }
                 let o = col * CHANNELS..(col + 1) * CHANNELS;
                 let t = tris[col];
                 let sample = if bits & bit != 0 && mask[col] && t != NO_TRIANGLE {
-                    stepper.position(col).map(|(x, y)| px.sample_f32(x, y))
+                    let q = corners.point(t, barys[col]);
+                    (q[2] > facecore::camera::MIN_DEPTH).then(|| {
+                        let (x, y) = pin.project(q);
+                        px.sample(x, y)
+                    })
                 } else {
                     None
                 };
@@ -1014,22 +844,6 @@ pub fn sample_mosaic_into(
         return Err(layout_error());
     };
     for_rows(px, m, w, PARALLEL, |r, row, mrow| {
-        let span = r * w..(r + 1) * w;
-        // One stepper per camera: a texel's position is the layer's (see `RowStepper`).
-        let mut steppers: Vec<RowStepper<'_>> = pins
-            .iter()
-            .enumerate()
-            .map(|(c, &pin)| {
-                let pts = &cam_pts[c * nv..(c + 1) * nv];
-                RowStepper::new(
-                    mesh,
-                    pts,
-                    pin,
-                    &map.tri[span.clone()],
-                    &map.bary[span.clone()],
-                )
-            })
-            .collect();
         for col in 0..w {
             let i = r * w + col;
             let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
@@ -1043,13 +857,12 @@ pub fn sample_mosaic_into(
             let pts = &cam_pts[l * nv..(l + 1) * nv];
             let v = mesh.triangles[t as usize];
             let k = [pts[v[0] as usize], pts[v[1] as usize], pts[v[2] as usize]];
-            if texel_camera_point(&k, map.bary[i])[2] <= facecore::camera::MIN_DEPTH {
+            let q = texel_camera_point(&k, map.bary[i]);
+            if q[2] <= facecore::camera::MIN_DEPTH {
                 continue;
             }
-            let Some((x, y)) = steppers[l].position(col) else {
-                continue;
-            };
-            o.copy_from_slice(&pixels[l].sample_f32(x, y));
+            let (x, y) = pins[l].project(q);
+            o.copy_from_slice(&pixels[l].sample(x, y));
             mrow[col] = true;
         }
     });
@@ -1210,66 +1023,6 @@ mod tests {
         assert_eq!(mv, valid[1]);
     }
 
-    /// The stepped, `f32`-positioned samples of the layers stay within 1e-4 of sampling every
-    /// texel at its exact surface point in `f64` (the arithmetic before the stepping), on the
-    /// synthetic actor's textured views.
-    #[test]
-    fn stepped_samples_match_exact_per_texel_samples() {
-        use facecore::synthetic::{SyntheticActor, SyntheticConfig};
-        let a = SyntheticActor::new(SyntheticConfig {
-            triangles: 2_000,
-            texture_size: 256,
-            image_width: 320,
-            image_height: 240,
-            ..SyntheticConfig::default()
-        })
-        .expect("actor");
-        let pose = a.pose(0);
-        let images = a.render(0);
-        let map = TexelMap::new(&a.mesh, 256, 256).expect("map");
-        let vis =
-            compute_visibility(&a.mesh, &a.rig, &pose, &VisibilityConfig::default()).expect("vis");
-        let (mut d, mut world) = (Vec::new(), Vec::new());
-        posed_vertices_into(&a.mesh, &pose, &mut d, &mut world);
-        let (mut layers, mut valid) = (Vec::new(), Vec::new());
-        sample_layers_into(
-            &a.mesh,
-            &map,
-            &a.rig,
-            &world,
-            &vis,
-            &images,
-            &mut layers,
-            &mut valid,
-        )
-        .expect("layers");
-        let cam_pts = camera_points(&a.rig, &world);
-        let nv = world.len();
-        let (mut worst, mut n) = (0.0f32, 0usize);
-        for (c, cam) in a.rig.cameras.iter().enumerate() {
-            let px = Pixels::new(&images[c]);
-            for i in 0..map.tri.len() {
-                let (r, col) = (i / map.width, i % map.width);
-                if !valid[c][[r, col]] {
-                    continue;
-                }
-                let v = a.mesh.triangles[map.tri[i] as usize];
-                let k = v.map(|j| cam_pts[c * nv + j as usize]);
-                let q = texel_camera_point(&k, map.bary[i]);
-                let x = cam.principal.x - cam.focal.x * q[0] / q[2];
-                let y = cam.principal.y - cam.focal.y * q[1] / q[2];
-                let want = px.sample(x, y);
-                for ch in 0..3 {
-                    worst = worst.max((layers[c][[r, col, ch]] - want[ch]).abs());
-                }
-                n += 1;
-            }
-        }
-        assert!(n > 10_000, "{n} samples");
-        eprintln!("largest difference to the exact per-texel sample: {worst:e} over {n} samples");
-        assert!(worst < 1e-4, "largest difference {worst}");
-    }
-
     #[test]
     fn serial_and_parallel_layers_agree() {
         let pose = Pose::from_axis_angle(
@@ -1299,8 +1052,8 @@ mod tests {
         assert!(v1[0].iter().filter(|&&v| v).count() > 500);
         // The masks alone, in bands or serially, are the sampled layers' masks.
         let (mut m1, mut m2) = (Vec::new(), Vec::new());
-        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m1, true, false).expect("parallel");
-        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m2, false, true).expect("serial");
+        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m1, true).expect("parallel");
+        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m2, false).expect("serial");
         assert_eq!(m1, v1);
         assert_eq!(m2, v1);
     }
@@ -1343,7 +1096,6 @@ mod tests {
                 written,
                 Some((&mapper, &mut matched)),
                 &mut layers,
-                false,
             )
             .expect("tracked");
             let (mut l2, mut m2) = (Vec::new(), Vec::new());

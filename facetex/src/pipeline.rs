@@ -31,10 +31,10 @@ use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 use crate::error::{Result, TexError};
 use crate::fill::{FillScratch, seen_mask_into, smooth_fill_with};
 use crate::mosaic::{
-    CHANNELS, NO_LABEL, PARALLEL, check_images, mosaic_from_layers_into, sample_needed_impl,
-    texel_labels_into, valid_masks_impl,
+    CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_needed_impl,
+    texel_labels_into, valid_masks_into,
 };
-use crate::poisson::{FrameLabels, PoissonConfig, SeamPoisson, camera_bit};
+use crate::poisson::{PoissonConfig, SeamPoisson, camera_bit};
 use crate::visibility::{Visibility, VisibilityBuffers, compute_visibility_into};
 
 /// Settings of the texture builder.
@@ -167,9 +167,6 @@ pub struct TextureBuilder {
     prev_need: Vec<u64>,
     /// Whether the layers' non-zero texels are known to lie inside `prev_need`.
     need_tracked: bool,
-    /// This frame's effective labels and their changes, shared by the need marking and the
-    /// Poisson step.
-    frame_labels: FrameLabels,
     seen: Array2<bool>,
     mosaic: Image,
     fill: Image,
@@ -220,7 +217,6 @@ impl TextureBuilder {
             need: Vec::new(),
             prev_need: Vec::new(),
             need_tracked: false,
-            frame_labels: FrameLabels::default(),
             seen: Array2::from_elem((texture_size, texture_size), false),
             mosaic: z(),
             fill: z(),
@@ -387,16 +383,13 @@ impl TextureBuilder {
             }
         }
         texel_labels_into(&self.map, tri_labels, &mut self.texel_labels);
-        // The map was built from the mesh in `new`: it is not checked again per frame.
-        valid_masks_impl(
+        valid_masks_into(
             &self.mesh,
             &self.map,
             &self.rig,
             &self.vis_buffers.world,
             &self.vis,
             &mut self.valid,
-            PARALLEL,
-            true,
         )?;
         // Mosaic first: which camera every texel needs — its own, and near label changes
         // whatever the Poisson seam term reads; all cameras on the colour lattice when the
@@ -415,13 +408,7 @@ impl TextureBuilder {
                     .iter()
                     .map(|m| m.as_slice().ok_or_else(mask_layout_error))
                     .collect::<Result<_>>()?;
-                p.frame_labels_into(&masks, &self.texel_labels, &mut self.frame_labels)?;
-                p.mark_needed_from(
-                    &self.frame_labels,
-                    &masks,
-                    &self.texel_labels,
-                    &mut self.need,
-                )?;
+                p.mark_needed_cameras(&masks, &self.texel_labels, &mut self.need)?;
             }
             None => {
                 for (n, &l) in self.need.iter_mut().zip(&self.texel_labels) {
@@ -457,7 +444,6 @@ impl TextureBuilder {
             tracked.then_some(self.prev_need.as_slice()),
             mapper.as_ref().map(|m| (m, &mut self.matched)),
             &mut self.layers,
-            true,
         )?;
         rep.sampling_s = t0.elapsed().as_secs_f64();
 
@@ -520,14 +506,8 @@ impl TextureBuilder {
         match &self.poisson {
             Some(p) => {
                 let fill = self.still.as_ref().unwrap_or(&self.fill);
-                let r = p.conceal_labelled_into(
-                    &self.frame_labels,
-                    layers,
-                    &self.valid,
-                    &self.texel_labels,
-                    fill,
-                    &mut self.out,
-                )?;
+                let r =
+                    p.conceal_into(layers, &self.valid, &self.texel_labels, fill, &mut self.out)?;
                 // The graph's nodes are the texels in a chart, its holes those of them whose
                 // label's camera does not see them: the same count.
                 rep.hole_texels = r.hole_texels;

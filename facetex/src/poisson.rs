@@ -101,7 +101,6 @@ use crate::error::{Result, TexError};
 use crate::texel_graph::{NOT_IN_GRAPH, TexelGraph};
 use coarse::Coarse;
 use factor::Factor;
-pub(crate) use needed::FrameLabels;
 pub use needed::camera_bit;
 
 /// Label of a texel that no camera provides.
@@ -598,41 +597,9 @@ impl SeamPoisson {
         Ok((h, w))
     }
 
-    /// [`SeamPoisson::conceal_into`] with the frame's effective labels and their changes
-    /// already known (`frame`: [`SeamPoisson::frame_labels_into`] of the same `valid` and
-    /// `labels`, e.g. from the need marking): they are not derived again. The same result.
-    pub(crate) fn conceal_labelled_into(
-        &self,
-        frame: &FrameLabels,
-        layers: &[Image],
-        valid: &[Array2<bool>],
-        labels: &[u16],
-        fill: &Image,
-        out: &mut Image,
-    ) -> Result<PoissonReport> {
-        let parallel = cfg!(feature = "rayon");
-        self.conceal_with(Some(frame), layers, valid, labels, fill, out, parallel)
-    }
-
     /// [`SeamPoisson::conceal_into`], in parallel or serially (same result either way).
     fn conceal_impl(
         &self,
-        layers: &[Image],
-        valid: &[Array2<bool>],
-        labels: &[u16],
-        fill: &Image,
-        out: &mut Image,
-        parallel: bool,
-    ) -> Result<PoissonReport> {
-        self.conceal_with(None, layers, valid, labels, fill, out, parallel)
-    }
-
-    /// [`SeamPoisson::conceal_impl`], taking the effective labels and their changes from
-    /// `frame` when given ([`SeamPoisson::conceal_labelled_into`]).
-    #[allow(clippy::too_many_arguments)]
-    fn conceal_with(
-        &self,
-        frame: Option<&FrameLabels>,
         layers: &[Image],
         valid: &[Array2<bool>],
         labels: &[u16],
@@ -666,25 +633,20 @@ impl SeamPoisson {
         let Some(s) = guard.as_mut() else {
             unreachable!("scratch was just created")
         };
-        // Effective labels of the texels (given, or derived here).
-        let given = frame.filter(|f| f.label.len() == n);
-        match given {
-            Some(f) => s.label.copy_from_slice(&f.label),
-            None => map_nodes(parallel, &mut s.label, |i| {
-                let t = g.texel_of[i] as usize;
-                let l = labels[t];
-                if l != NO_CAMERA && src.sees(l, t) {
-                    l
-                } else {
-                    NO_CAMERA
-                }
-            }),
-        }
-        // The label changes (given, or found here) and then the band's set-up (which needs
-        // only the changes) run beside the right-hand side and then the coarse solve (which
-        // needs only the right side): the two serial parts, the band's growth and the
-        // triangular solves, thus sit on different threads; both halves are deterministic on
-        // their own.
+        // Effective labels of the texels.
+        map_nodes(parallel, &mut s.label, |i| {
+            let t = g.texel_of[i] as usize;
+            let l = labels[t];
+            if l != NO_CAMERA && src.sees(l, t) {
+                l
+            } else {
+                NO_CAMERA
+            }
+        });
+        // The label changes and then the band's set-up (which needs only the changes) run
+        // beside the right-hand side and then the coarse solve (which needs only the right
+        // side): the two serial parts, the band's growth and the triangular solves, thus sit
+        // on different threads; both halves are deterministic on their own.
         let coarse = self.coarse.as_ref();
         let label = &s.label;
         let (seeds, changes, band) = (&mut s.seeds, &mut s.changes, &mut s.band);
@@ -692,14 +654,7 @@ impl SeamPoisson {
         let (holes, ()) = join(
             parallel,
             || {
-                let holes = match given {
-                    Some(f) => {
-                        seeds.clone_from(&f.seeds);
-                        changes.clone_from(&f.changes);
-                        f.holes
-                    }
-                    None => label_changes(g, label, parallel, seeds, changes),
-                };
+                let holes = label_changes(g, label, parallel, seeds, changes);
                 if let Some(co) = coarse {
                     band.prepare(g, self.epsilon, co.f, seeds);
                     band.prepare_rhs(parallel, |i| self.node_rhs(i, label, &src));
