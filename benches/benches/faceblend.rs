@@ -74,22 +74,19 @@
 //! a block-Jacobi CG preconditioner (178 -> 166 CG iterations, −0.6 % instructions), f32
 //! accumulators (more instructions).
 //!
-//! Issue #5, 2026-12-15 (lead): the blend reads ahead. Perf of a serial mid-window frame put a
-//! third of the kernel's samples on the arithmetic right after the bottom-row taps: where the
-//! field's vertical component crosses a whole texel the taps jump to the next source row, the
-//! hardware prefetcher loses its stream, and the first touches of each source row miss one
-//! after another between the arithmetic. `warm_row` now reads one value per cache line of the
-//! row `⌈max(p·d_y⁺, (1 − p)·e_y⁺)⌉ + 1` below the current one in both frames before the row is
-//! blended, so those misses come together (output bit-identical: `profile_1024 blend`
-//! fingerprint 4431619cad28108c at 512² before and after). Interleaved A/B of a driver that
-//! blends the bench's mid-window frame 45 times (best of three medians of 15), two threads,
-//! with every other process on the machine stopped for the run: eight rounds, median of the
-//! rounds 7.6 -> 6.3 ms (0.83×; 7 of 8 rounds faster); a second sitting 6.2 -> 5.45 ms (0.88×).
-//! The machine's own speed drifted by up to 2× between rounds, so only the pairs mean anything.
-//! Tried and dropped: warming in 64-texel pieces inside the block loop (no better than the
-//! whole row); warming the whole window at the start of every rayon band (no gain); four-lane
-//! taps with `wide::f32x4` (bit-identical, but +0.8 % instructions under callgrind: LLVM
-//! already does the first two channels in one vector).
+//! Issue #5, 2026-12-15 (lead), tried and dropped: reading ahead. Perf of a serial mid-window
+//! frame put a third of the kernel's samples on the arithmetic right after the bottom-row taps
+//! (where the field's vertical component crosses a whole texel the taps jump to the next source
+//! row). A sequential pass reading one value per cache line of the row
+//! `⌈max(p·d_y⁺, (1 − p)·e_y⁺)⌉ + 1` below, before each row (bit-identical output), ran 0.83×
+//! and 0.88× in an interleaved driver A/B with every other process on the machine stopped
+//! (eight rounds of 45 frames each), but this bench, interleaved in the quiet closing sitting,
+//! gave base / read-ahead 6.04 / 6.26, 6.80 / 6.48, 6.76 / 5.68, 4.44 / 4.58, 4.31 / 4.92 and
+//! 4.07 / 4.10 ms (median ratio 1.02): no gain, so it was reverted. Also dropped: warming in
+//! 64-texel pieces, warming the whole window at every band start, and four-lane taps with
+//! `wide::f32x4` (bit-identical, +0.8 % instructions under callgrind: LLVM already does two
+//! channels in one vector). The same sitting showed the machine itself running this bench at
+//! 4.1–6.8 ms within 20 minutes, unchanged code: the 5 ms target sits inside that spread.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};

@@ -23,7 +23,7 @@
 //! schedule — memory bounded by the texture size, never by a clip.
 
 use facecore::{FrameSource, Image, TransitionStep};
-use ndarray::{Array2, Array3, Axis};
+use ndarray::{Array2, Array3};
 
 use crate::dissolve::{
     DissolveConfig, Schedule, WeightParams, check_progress, dissolve_block, inverse_duration,
@@ -67,9 +67,6 @@ pub struct TransitionBlender {
     channels: usize,
     forward: Array3<f32>,
     inverse: Array3<f32>,
-    /// The largest downward displacement (`max(0, d_y)`, texels) of `forward` and of `inverse`:
-    /// how far below its own row a warped texel's taps reach (see [`warm_row`]).
-    reach_down: [f32; 2],
     /// `1 / D(s)` per texel (row-major), the frame-independent part of the dissolve.
     inv_duration: Vec<f32>,
     /// Per row, the column ranges `[c0, c1)` that are warped: the validity mask dilated by
@@ -203,8 +200,6 @@ impl TransitionBlender {
             return Err(BlendError::param("displacement field", v, "must be finite"));
         }
         let inverse = inverse_field(&field, cfg.inverse_iterations)?;
-        let down = |f: &Array3<f32>| f.index_axis(Axis(2), 1).fold(0.0f32, |m, &v| m.max(v));
-        let reach_down = [down(&field), down(&inverse)];
         let speed = speed.values().as_standard_layout().into_owned();
         let inv_duration = speed
             .iter()
@@ -216,7 +211,6 @@ impl TransitionBlender {
             channels,
             forward: field,
             inverse,
-            reach_down,
             inv_duration,
             runs: vec![vec![(0, w)]; h],
             dissolve: cfg.dissolve,
@@ -324,12 +318,6 @@ impl TransitionBlender {
             p,
             q,
             schedule,
-            // The bottom taps of row `r` lie at most `⌈reach⌉ + 1` rows below it; warm the row
-            // one further down, which the coming rows' taps reach first.
-            // (Saturating conversion; clamped to the texture by `warm_row`.)
-            warm_ahead: ((p * self.reach_down[0]).max(q * self.reach_down[1]).ceil() as usize)
-                .saturating_add(1)
-                .min(h),
         };
         // Textures of 2²² texels a side or more take the general path (the samplers' limit).
         // The block kernels' texel indices are `i32`.
@@ -434,31 +422,6 @@ struct RowCtx<'a> {
     p: f32,
     q: f32,
     schedule: Schedule,
-    /// Rows below the current one that [`warm_row`] reads ahead.
-    warm_ahead: usize,
-}
-
-/// Reads one value per cache line of row `r + ahead` (clamped) of both frames, before row `r`
-/// is blended: its result is discarded.
-///
-/// Where the field's vertical component crosses a whole texel, a row's bilinear taps jump to
-/// the next source row, which breaks the hardware prefetcher's streams; the taps' first touches
-/// of a source row then miss the cache one after another, interleaved with the arithmetic.
-/// This sequential pass takes those misses together, a few rows before the taps need the row
-/// (0.83–0.88× a mid-window 1024² frame in the A/B of the 2026-12-15 entry of the log in
-/// `benches/benches/faceblend.rs`). It changes no output value.
-#[inline(always)]
-fn warm_row<const CH: usize>(ctx: &RowCtx<'_>, r: usize) {
-    /// `f32` values per 64-byte cache line.
-    const LINE: usize = 16;
-    let (w, h) = (ctx.w, ctx.h);
-    let start = (r + ctx.warm_ahead).min(h - 1) * w * CH;
-    let (o, i) = (&ctx.o[start..start + w * CH], &ctx.i[start..start + w * CH]);
-    let mut acc = 0.0f32;
-    for (a, b) in o.iter().step_by(LINE).zip(i.iter().step_by(LINE)) {
-        acc += a + b;
-    }
-    std::hint::black_box(acc);
 }
 
 /// One output row for `CH` channels: warped samples inside `runs`, the unwarped dissolve of
@@ -516,9 +479,6 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
 ) {
     let (w, h) = (ctx.w, ctx.h);
     let base = r * w;
-    if !runs.is_empty() {
-        warm_row::<CH>(ctx, r);
-    }
     let fr = &ctx.fwd[2 * base..2 * (base + w)];
     let ir = &ctx.inv[2 * base..2 * (base + w)];
     let dr = &ctx.inv_duration[base..base + w];
@@ -701,14 +661,15 @@ mod tests {
     use super::*;
     use crate::test_pair::{ProceduralTexture, SmoothField, blob_mask};
     use crate::{WarpRamp, window_steps};
+    use ndarray::Axis;
 
     /// The specialised 1-, 3- and 4-channel kernels (blocks, block-wise filler dissolve) give
     /// the reference kernel's frame bit for bit: masked and unmasked, with speed
     /// maps that put blocks on both sides of and across the ends of the ramp, at every step of
     /// short and long windows.
-    /// A field that reaches far past the bottom of the texture (so [`warm_row`]'s read-ahead is
-    /// clamped, and its distance saturates) samples the clamped border: at warp progress 1 and
-    /// dissolve progress 0 every output row is the outgoing frame's last row.
+    /// A field that reaches far past the bottom of the texture samples the clamped border: at
+    /// warp progress 1 and dissolve progress 0 every output row is the outgoing frame's last
+    /// row (between rows, bilinearly, where it stays inside).
     #[test]
     fn fields_far_past_the_border_sample_the_clamped_edge() {
         let (w, h) = (20, 12);
