@@ -663,10 +663,6 @@ mod tests {
     use crate::{WarpRamp, window_steps};
     use ndarray::Axis;
 
-    /// The specialised 1-, 3- and 4-channel kernels (blocks, block-wise filler dissolve) give
-    /// the reference kernel's frame bit for bit: masked and unmasked, with speed
-    /// maps that put blocks on both sides of and across the ends of the ramp, at every step of
-    /// short and long windows.
     /// A field that reaches far past the bottom of the texture samples the clamped border: at
     /// warp progress 1 and dissolve progress 0 every output row is the outgoing frame's last
     /// row (between rows, bilinearly, where it stays inside).
@@ -707,6 +703,10 @@ mod tests {
         }
     }
 
+    /// The specialised 1-, 3- and 4-channel kernels (blocks, block-wise filler dissolve) give
+    /// the reference kernel's frame bit for bit: masked and unmasked, with speed
+    /// maps that put blocks on both sides of and across the ends of the ramp, at every step of
+    /// short and long windows.
     #[test]
     fn specialised_kernels_match_the_reference_bit_for_bit() {
         let (w, h) = (150, 23);

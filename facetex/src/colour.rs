@@ -245,6 +245,27 @@ impl ColourMapper {
     }
 }
 
+impl ColourMapper {
+    /// Maps the RGB texels at columns `cols` of the row `src` (interleaved, three values a
+    /// texel) by camera `cam`'s map into the same columns of `dst`, [`MAP_BLOCK`] at a time
+    /// through [`ColourMapper::map_batch`] (so [`ColourMapper::map`]'s bits). Other columns of
+    /// `dst` are not touched.
+    pub(crate) fn map_columns(&self, cam: usize, src: &[f32], cols: &[u32], dst: &mut [f32]) {
+        let mut v = [[0.0f32; 3]; MAP_BLOCK];
+        for chunk in cols.chunks(MAP_BLOCK) {
+            for (x, &col) in v.iter_mut().zip(chunk) {
+                let o = col as usize * 3;
+                x.copy_from_slice(&src[o..o + 3]);
+            }
+            self.map_batch(cam, &mut v[..chunk.len()]);
+            for (x, &col) in v.iter().zip(chunk) {
+                let o = col as usize * 3;
+                dst[o..o + 3].copy_from_slice(x);
+            }
+        }
+    }
+}
+
 /// `m · v (+ c)` for the first `n` samples of a block held channel by channel, each output
 /// summed in the order of [`mul3`] and then offset, as [`ColourMapper::map`] does: the same
 /// values.

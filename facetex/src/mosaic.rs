@@ -502,6 +502,18 @@ fn for_row_bands<T: Send, F>(rows: &mut [T], parallel: bool, f: F)
 where
     F: Fn(usize, &mut T) + Sync + Send,
 {
+    for_row_bands_with(rows, parallel, || (), |r, row, ()| f(r, row));
+}
+
+/// [`for_row_bands`] with a scratch value `init()` per band, lent to every row of the band.
+pub(crate) fn for_row_bands_with<T: Send, S, F>(
+    rows: &mut [T],
+    parallel: bool,
+    init: impl Fn() -> S + Sync + Send,
+    f: F,
+) where
+    F: Fn(usize, &mut T, &mut S) + Sync + Send,
+{
     #[cfg(feature = "rayon")]
     if parallel {
         use rayon::prelude::*;
@@ -509,15 +521,17 @@ where
         rows.par_chunks_mut(band)
             .enumerate()
             .for_each(|(b, chunk)| {
+                let mut scratch = init();
                 for (k, row) in chunk.iter_mut().enumerate() {
-                    f(b * band + k, row);
+                    f(b * band + k, row, &mut scratch);
                 }
             });
         return;
     }
     let _ = parallel;
+    let mut scratch = init();
     for (r, row) in rows.iter_mut().enumerate() {
-        f(r, row);
+        f(r, row, &mut scratch);
     }
 }
 
@@ -552,9 +566,6 @@ pub fn sample_needed_into(
         mesh, map, rig, world, images, valid, need, None, colour, layers,
     )
 }
-
-/// Samples per batch of the colour map in [`sample_needed_impl`].
-const BATCH: usize = 64;
 
 /// [`sample_needed_into`] into buffers whose non-zero texels are known: with `written`, the
 /// caller promises that every texel of `layers` (and of the colour output) whose bit `c` is
@@ -638,10 +649,10 @@ pub(crate) fn sample_needed_impl(
     // apart, written texel by texel in step, conflict in the cache (measured 15–25 % slower).
     // Each texel's point in the camera is its triangle's corners there (cached along runs of
     // one triangle) combined with its barycentrics.
-    let run = |r: usize, row: &mut Vec<&mut [f32]>| {
+    // `sampled`: the columns sampled in a row (one buffer per band of rows).
+    let run = |r: usize, row: &mut Vec<&mut [f32]>, sampled: &mut Vec<u32>| {
         let (raw, mapped) = row.split_at_mut(n_cam);
         let span = r * w..(r + 1) * w;
-        let mut sampled: Vec<u32> = Vec::with_capacity(w);
         let needs = &need[span.clone()];
         let olds = written.map(|p| &p[span.clone()]);
         let tris = &map.tri[span.clone()];
@@ -685,22 +696,11 @@ pub(crate) fn sample_needed_impl(
                 }
             }
             if let (Some(m), Some(out)) = (mapper, mapped) {
-                for cols in sampled.chunks(BATCH) {
-                    let mut v = [[0.0f32; CHANNELS]; BATCH];
-                    for (x, &col) in v.iter_mut().zip(cols) {
-                        let o = col as usize * CHANNELS;
-                        x.copy_from_slice(&raw[o..o + CHANNELS]);
-                    }
-                    m.map_batch(c, &mut v[..cols.len()]);
-                    for (x, &col) in v.iter().zip(cols) {
-                        let o = col as usize * CHANNELS;
-                        out[o..o + CHANNELS].copy_from_slice(x);
-                    }
-                }
+                m.map_columns(c, raw, sampled, out);
             }
         }
     };
-    for_row_bands(&mut rows, PARALLEL, run);
+    for_row_bands_with(&mut rows, PARALLEL, || Vec::with_capacity(w), run);
     Ok(())
 }
 

@@ -31,8 +31,8 @@ use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 use crate::error::{Result, TexError};
 use crate::fill::{FillScratch, seen_mask_into, smooth_fill_with};
 use crate::mosaic::{
-    CHANNELS, NO_LABEL, check_images, mosaic_from_layers_into, sample_needed_impl,
-    texel_labels_into, valid_masks_into,
+    CHANNELS, NO_LABEL, PARALLEL, check_images, for_row_bands_with, mosaic_from_layers_into,
+    sample_needed_impl, texel_labels_into, valid_masks_into,
 };
 use crate::poisson::{PoissonConfig, SeamPoisson, camera_bit};
 use crate::visibility::{Visibility, VisibilityBuffers, compute_visibility_into};
@@ -652,13 +652,6 @@ fn mask_layout_error() -> TexError {
     }
 }
 
-/// Samples per batch of the colour map in [`apply_needed_into`].
-const APPLY_BATCH: usize = 64;
-
-/// Row bands of [`apply_needed_into`] (a few per core).
-#[cfg(feature = "rayon")]
-const APPLY_BANDS: usize = 16;
-
 /// Maps the sampled texels of every camera's raw layer (`need` bit and `valid`) by its colour
 /// map into `matched` (resized like `layers`); every other texel is 0. With `written`, the
 /// caller promises that `matched` is already 0 for camera `c` wherever bit `c` of `written`
@@ -695,8 +688,11 @@ fn apply_needed_into(
         }
         let bit = camera_bit(c as u16);
         // Each row alone: the sampled texels mapped a batch at a time (`map_batch` gives
-        // `map`'s bits), the others 0.
-        let row = |r: usize, d: &mut [f32], cols: &mut Vec<u32>| {
+        // `map`'s bits), the others 0. Coarse bands of rows, not per-row tasks (per-row rayon
+        // tasks lost to the serial loop on 2 loaded cores: 126–760 ms against 36 ms).
+        let row_len = (w * CHANNELS).max(1);
+        let mut rows: Vec<&mut [f32]> = dst.chunks_mut(row_len).collect();
+        let row = |r: usize, d: &mut &mut [f32], cols: &mut Vec<u32>| {
             cols.clear();
             for (col, o) in d.chunks_exact_mut(CHANNELS).enumerate() {
                 let i = r * w + col;
@@ -706,42 +702,9 @@ fn apply_needed_into(
                     o.fill(0.0);
                 }
             }
-            let mut v = [[0.0f32; CHANNELS]; APPLY_BATCH];
-            for chunk in cols.chunks(APPLY_BATCH) {
-                for (x, &col) in v.iter_mut().zip(chunk) {
-                    let s = (r * w + col as usize) * CHANNELS;
-                    x.copy_from_slice(&src[s..s + CHANNELS]);
-                }
-                mapper.map_batch(c, &mut v[..chunk.len()]);
-                for (x, &col) in v.iter().zip(chunk) {
-                    let o = col as usize * CHANNELS;
-                    d[o..o + CHANNELS].copy_from_slice(x);
-                }
-            }
+            mapper.map_columns(c, &src[r * row_len..(r + 1) * row_len], cols, d);
         };
-        let row_len = (w * CHANNELS).max(1);
-        // Coarse bands of rows, not per-row tasks (per-row rayon tasks lost to the serial
-        // loop on 2 loaded cores: 126–760 ms against 36 ms); every row is written alone.
-        #[cfg(feature = "rayon")]
-        {
-            use rayon::prelude::*;
-            let band = h.div_ceil(APPLY_BANDS).max(1);
-            dst.par_chunks_mut(band * row_len)
-                .enumerate()
-                .for_each(|(b, rows)| {
-                    let mut cols = Vec::with_capacity(w);
-                    for (k, d) in rows.chunks_mut(row_len).enumerate() {
-                        row(b * band + k, d, &mut cols);
-                    }
-                });
-        }
-        #[cfg(not(feature = "rayon"))]
-        {
-            let mut cols = Vec::with_capacity(w);
-            for (r, d) in dst.chunks_mut(row_len).enumerate() {
-                row(r, d, &mut cols);
-            }
-        }
+        for_row_bands_with(&mut rows, PARALLEL, || Vec::with_capacity(w), row);
     }
     Ok(())
 }

@@ -689,7 +689,6 @@ impl SeamPoisson {
             unreachable!("a standard-layout image")
         };
         let (label, lk, x, band) = (&s.label, &s.lookup, &s.rhs, &s.band);
-        let layers: Vec<&[f32]> = src.layers.iter().map(|l| &**l).collect();
         for_each_row(parallel, dst, 3 * w, |r, row| {
             let t0 = r * w;
             let nodes = &g.node_of[t0..t0 + w];
@@ -708,13 +707,7 @@ impl SeamPoisson {
                         .value(i)
                         .unwrap_or_else(|| co.correction(r, c, g.chart_of[i], l, lk)),
                 };
-                // The anchor: the texel's camera sample, or the fill for a hole.
-                let a = if l == NO_CAMERA {
-                    fl
-                } else {
-                    let t = t0 + c;
-                    &layers[l as usize][3 * t..3 * t + 3]
-                };
+                let a = anchor_of(&src, l, t0 + c);
                 for k in 0..3 {
                     o[k] = a[k] + corr[k];
                 }
