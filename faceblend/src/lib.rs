@@ -67,6 +67,7 @@ mod pyramid;
 pub mod registration;
 pub mod speed_map;
 pub mod spread;
+mod taps;
 pub mod test_pair;
 pub mod transition;
 pub mod warp;

@@ -19,21 +19,23 @@
 //! validity mask (dilated by [`WARP_MARGIN`]) are warped — outside it a texture holds filler,
 //! which is dissolved in place ([`TransitionBlender::from_field`] has no mask and warps every
 //! texel). Bands of rows run in parallel with `rayon`; each output texel is computed the same way
-//! whatever the thread count. The blender holds the two fields, the speed map and the
-//! schedule — memory bounded by the texture size, never by a clip.
+//! whatever the thread count. On x86-64 processors with AVX2 (detected at run time), 3- and
+//! 4-channel frames take AVX2 taps that sample both frames in one 256-bit vector
+//! and give the portable kernel's output bit for bit. The blender holds the two fields, the speed
+//! map and the schedule — memory bounded by the texture size, never by a clip.
 
 use facecore::{FrameSource, Image, TransitionStep};
 use ndarray::{Array2, Array3};
 
 use crate::dissolve::{
-    DissolveConfig, Schedule, WeightParams, check_progress, dissolve_block, inverse_duration,
-    lerp_exact,
+    DissolveConfig, Schedule, WeightParams, check_progress, inverse_duration, lerp_exact,
 };
 use crate::error::{BlendError, Result};
 use crate::registration::{
     Registration, RegistrationConfig, RegistrationReport, check_inputs, register,
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
+use crate::taps::{Portable, Taps};
 use crate::warp::{
     Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped, warp,
 };
@@ -74,9 +76,22 @@ pub struct TransitionBlender {
     runs: Vec<Vec<(usize, usize)>>,
     dissolve: DissolveConfig,
     registration: Option<Registration>,
-    /// Blend with the per-channel reference kernel (`blend_row_dyn`) whatever the channel
-    /// count: set by the tests that check the specialised kernels against it.
-    generic_kernel: bool,
+    /// Which kernel blends: set by the tests that check the specialised kernels against the
+    /// reference.
+    kernel: Kernel,
+}
+
+/// The blend kernels, fastest first; all give the same output bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kernel {
+    /// The channel-specialised block kernel, with AVX2 taps where the processor has them.
+    Best,
+    /// The channel-specialised block kernel with portable taps (what `Best` is on a processor
+    /// without AVX2).
+    #[cfg(test)]
+    Portable,
+    /// The per-channel reference kernel (`blend_row_dyn`).
+    Reference,
 }
 
 /// Texels this far outside the validity mask are still warped, so a bilinear texture lookup at
@@ -215,7 +230,7 @@ impl TransitionBlender {
             runs: vec![vec![(0, w)]; h],
             dissolve: cfg.dissolve,
             registration: None,
-            generic_kernel: false,
+            kernel: Kernel::Best,
         })
     }
 
@@ -321,18 +336,33 @@ impl TransitionBlender {
         };
         // Textures of 2²² texels a side or more take the general path (the samplers' limit).
         // The block kernels' texel indices are `i32`.
-        let ch = if fits_sampler(w, h) && w * h <= i32::MAX as usize && !self.generic_kernel {
-            ch
-        } else {
-            0
-        };
+        let ch =
+            if fits_sampler(w, h) && w * h <= i32::MAX as usize && self.kernel != Kernel::Reference
+            {
+                ch
+            } else {
+                0
+            };
+        #[cfg(target_arch = "x86_64")]
+        if matches!(ch, 3 | 4) && self.kernel == Kernel::Best {
+            if let Some(simd) = pulp::x86::V3::try_new() {
+                if ch == 3 {
+                    avx2_rows::<3>(simd, out_s, &ctx, runs);
+                } else {
+                    avx2_rows::<4>(simd, out_s, &ctx, runs);
+                }
+                return Ok(());
+            }
+        }
         match ch {
-            1 => for_rows(out_s, w, |r, row| blend_row::<1>(&ctx, r, &runs[r], row)),
+            1 => for_rows(out_s, w, |r, row| {
+                blend_row::<1, _>(&ctx, r, &runs[r], row, Portable);
+            }),
             3 => for_rows(out_s, w * 3, |r, row| {
-                blend_row::<3>(&ctx, r, &runs[r], row)
+                blend_row::<3, _>(&ctx, r, &runs[r], row, Portable);
             }),
             4 => for_rows(out_s, w * 4, |r, row| {
-                blend_row::<4>(&ctx, r, &runs[r], row)
+                blend_row::<4, _>(&ctx, r, &runs[r], row, Portable);
             }),
             _ => for_rows(out_s, w * self.channels, |r, row| {
                 blend_row_dyn(&ctx, self.channels, r, &runs[r], row);
@@ -429,19 +459,67 @@ struct RowCtx<'a> {
 /// dissolve samples one frame only. The frame's schedule is matched once, so a frame of
 /// constant `α` (τ = 0, τ = 1) has no per-texel weight and branch at all.
 #[inline(always)]
-fn blend_row<const CH: usize>(
+fn blend_row<const CH: usize, T: Taps<CH>>(
     ctx: &RowCtx<'_>,
     r: usize,
     runs: &[(usize, usize)],
     row: &mut [f32],
+    taps: T,
 ) {
     match ctx.schedule {
-        Schedule::Constant(a) if a <= 0.0 => blend_row_with::<CH, _>(ctx, r, runs, row, |_| 0.0),
-        Schedule::Constant(a) if a >= 1.0 => blend_row_with::<CH, _>(ctx, r, runs, row, |_| 1.0),
-        Schedule::Constant(a) => blend_row_with::<CH, _>(ctx, r, runs, row, move |_| a),
-        ramp @ Schedule::Ramp { .. } => {
-            blend_row_with::<CH, _>(ctx, r, runs, row, move |d| ramp.alpha(d));
+        Schedule::Constant(a) if a <= 0.0 => {
+            blend_row_with::<CH, _, _>(ctx, r, runs, row, taps, |_| 0.0);
         }
+        Schedule::Constant(a) if a >= 1.0 => {
+            blend_row_with::<CH, _, _>(ctx, r, runs, row, taps, |_| 1.0);
+        }
+        Schedule::Constant(a) => blend_row_with::<CH, _, _>(ctx, r, runs, row, taps, move |_| a),
+        ramp @ Schedule::Ramp { .. } => {
+            blend_row_with::<CH, _, _>(ctx, r, runs, row, taps, move |d| ramp.alpha(d));
+        }
+    }
+}
+
+/// The rows of one output frame with [AVX2 taps](crate::taps::Avx2).
+#[cfg(target_arch = "x86_64")]
+fn avx2_rows<const CH: usize>(
+    simd: pulp::x86::V3,
+    out: &mut [f32],
+    ctx: &RowCtx<'_>,
+    runs: &[Vec<(usize, usize)>],
+) {
+    let taps = crate::taps::Avx2(simd);
+    for_rows(out, ctx.w * CH, |r, row| {
+        let op = Avx2Row::<CH> {
+            ctx,
+            r,
+            runs: &runs[r],
+            row,
+            taps,
+        };
+        pulp::Simd::vectorize(simd, op);
+    });
+}
+
+/// One output row with AVX2 taps, as a `pulp` operation: its `with_simd` is inlined into the
+/// AVX2-enabled function that `V3` runs it in (a closure's body would not be, and its
+/// intrinsics would stay function calls), so the whole row kernel is compiled with AVX2.
+#[cfg(target_arch = "x86_64")]
+struct Avx2Row<'a, 'c, const CH: usize> {
+    ctx: &'a RowCtx<'c>,
+    r: usize,
+    runs: &'a [(usize, usize)],
+    row: &'a mut [f32],
+    taps: crate::taps::Avx2,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const CH: usize> pulp::WithSimd for Avx2Row<'_, '_, CH> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        blend_row::<CH, _>(self.ctx, self.r, self.runs, self.row, self.taps);
     }
 }
 
@@ -470,11 +548,12 @@ const BLOCK_OFFSETS: [f32; BLOCK] = {
 /// per-block frame choice and four-lane taps for the warped texels; fewer instructions, but
 /// 10–20% slower serially.)
 #[inline(always)]
-fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
+fn blend_row_with<const CH: usize, T: Taps<CH>, A: Fn(f32) -> f32>(
     ctx: &RowCtx<'_>,
     r: usize,
     runs: &[(usize, usize)],
     row: &mut [f32],
+    taps: T,
     alpha: A,
 ) {
     let (w, h) = (ctx.w, ctx.h);
@@ -503,7 +582,7 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
                 *a = alpha(d);
             }
             let span = b0 * CH..(b0 + n) * CH;
-            filler_block::<CH>(
+            taps.filler(
                 &mut row[span.clone()],
                 &o_row[span.clone()],
                 &i_row[span],
@@ -531,15 +610,11 @@ fn blend_row_with<const CH: usize, A: Fn(f32) -> f32>(
                 .zip(ki.iter())
             {
                 if a <= 0.0 {
-                    dst.copy_from_slice(&so.sample_texel(co.0, co.1, co.2, co.3, co.4));
+                    dst.copy_from_slice(&taps.one(&so, co));
                 } else if a >= 1.0 {
-                    dst.copy_from_slice(&si.sample_texel(ci.0, ci.1, ci.2, ci.3, ci.4));
+                    dst.copy_from_slice(&taps.one(&si, ci));
                 } else {
-                    let vo = so.sample_texel(co.0, co.1, co.2, co.3, co.4);
-                    let vi = si.sample_texel(ci.0, ci.1, ci.2, ci.3, ci.4);
-                    for k in 0..CH {
-                        dst[k] = vo[k] + a * (vi[k] - vo[k]);
-                    }
+                    dst.copy_from_slice(&taps.both(&so, co, &si, ci, a));
                 }
             }
             b0 += n;
@@ -616,13 +691,6 @@ impl Cells {
             *gy = 1.0 - c.fy;
         }
     }
-}
-
-/// [`dissolve_block`] outside the row kernel: compiled on its own, its lerp vectorises (inlined
-/// into the row kernel it did not).
-#[inline(never)]
-fn filler_block<const CH: usize>(dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]) {
-    dissolve_block::<CH>(dst, o, i, alpha);
 }
 
 /// [`blend_row`] for any channel count.
@@ -728,17 +796,19 @@ mod tests {
                 }
                 for len in [1usize, 7, 60] {
                     for st in &window_steps(0, 1, 0, len, WarpRamp::Linear) {
-                        bl.generic_kernel = false;
-                        let fast = bl.blend(&a, &b, st).expect("shapes");
-                        bl.generic_kernel = true;
+                        bl.kernel = Kernel::Reference;
                         let slow = bl.blend(&a, &b, st).expect("shapes");
-                        assert!(
-                            fast.iter()
-                                .zip(&slow)
-                                .all(|(x, y)| x.to_bits() == y.to_bits()),
-                            "{ch} channels, masked {masked}, step {} of {len}",
-                            st.step
-                        );
+                        for kernel in [Kernel::Best, Kernel::Portable] {
+                            bl.kernel = kernel;
+                            let fast = bl.blend(&a, &b, st).expect("shapes");
+                            assert!(
+                                fast.iter()
+                                    .zip(&slow)
+                                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                                "{kernel:?}: {ch} channels, masked {masked}, step {} of {len}",
+                                st.step
+                            );
+                        }
                     }
                 }
             }

@@ -179,6 +179,19 @@ impl<const CH: usize> Sampler<'_, CH> {
     }
 }
 
+impl<const CH: usize> Sampler<'_, CH> {
+    /// The top and bottom tap rows of the cell whose top-left texel is `t00`: the `2 · CH`
+    /// values of texels `t00, t00 + 1` and of the two below.
+    #[inline(always)]
+    pub(crate) fn tap_rows(&self, t00: u32) -> (&[f32], &[f32]) {
+        // One bound check for both rows: the cell's span from its top-left to its bottom-right.
+        let i00 = t00 as usize * CH;
+        let stride = self.w * CH;
+        let cell = &self.src[i00..i00 + stride + 2 * CH];
+        (&cell[..2 * CH], &cell[stride..])
+    }
+}
+
 /// Sides from this many texels on are too large for [`Sampler`] (its [`floor_small`]).
 pub(crate) const SAMPLER_MAX_SIDE: usize = 1 << 22;
 

@@ -1,0 +1,203 @@
+//! The bilinear taps of a warped texel in the transition blend, in two engines that give the
+//! same value bit for bit: the portable one (plain `f32` arithmetic, which the compiler lays out
+//! as it can) and, on x86-64 processors with AVX2 (detected at run time through `pulp`'s `V3`
+//! token), one that holds a channel quadruple of the outgoing frame and one of the incoming frame
+//! in the two halves of a 256-bit vector, so one instruction does a tap step of both frames.
+//!
+//! Both evaluate, per channel, `t = top₀·(1 − fx) + top₁·fx`, `b = bot₀·(1 − fx) + bot₁·fx`,
+//! `v = t·(1 − fy) + b·fy`, and the dissolve `vo + α·(vi − vo)`: the same IEEE operations in the
+//! same order (no fused multiply-add), hence the same bits.
+
+use crate::dissolve::dissolve_block;
+use crate::warp::Sampler;
+
+/// A warped texel's sample cell: the top-left texel index and `(fx, 1 − fx, fy, 1 − fy)`.
+pub(crate) type Cell5 = (u32, f32, f32, f32, f32);
+
+/// How a warped texel is sampled, and how a block of unwarped filler is dissolved.
+pub(crate) trait Taps<const CH: usize>: Copy {
+    /// [`dissolve_block`] of the filler texels `o`, `i` with weights `alpha` into `dst`.
+    fn filler(self, dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]);
+    /// The bilinear sample of `s` at cell `c`.
+    fn one(self, s: &Sampler<'_, CH>, c: Cell5) -> [f32; CH];
+    /// `vo + a · (vi − vo)` for `vo`, `vi` the samples of `so` at `co` and `si` at `ci`.
+    fn both(
+        self,
+        so: &Sampler<'_, CH>,
+        co: Cell5,
+        si: &Sampler<'_, CH>,
+        ci: Cell5,
+        a: f32,
+    ) -> [f32; CH];
+}
+
+/// Plain `f32` arithmetic, any channel count.
+#[derive(Clone, Copy)]
+pub(crate) struct Portable;
+
+/// [`dissolve_block`] outside the row kernel: compiled on its own, its lerp vectorises (inlined
+/// into the row kernel it did not).
+#[inline(never)]
+fn filler_block<const CH: usize>(dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]) {
+    dissolve_block::<CH>(dst, o, i, alpha);
+}
+
+impl<const CH: usize> Taps<CH> for Portable {
+    #[inline(always)]
+    fn filler(self, dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]) {
+        filler_block::<CH>(dst, o, i, alpha);
+    }
+
+    #[inline(always)]
+    fn one(self, s: &Sampler<'_, CH>, c: Cell5) -> [f32; CH] {
+        s.sample_texel(c.0, c.1, c.2, c.3, c.4)
+    }
+
+    #[inline(always)]
+    fn both(
+        self,
+        so: &Sampler<'_, CH>,
+        co: Cell5,
+        si: &Sampler<'_, CH>,
+        ci: Cell5,
+        a: f32,
+    ) -> [f32; CH] {
+        let vo = so.sample_texel(co.0, co.1, co.2, co.3, co.4);
+        let vi = si.sample_texel(ci.0, ci.1, ci.2, ci.3, ci.4);
+        let mut out = [0.0f32; CH];
+        for k in 0..CH {
+            out[k] = vo[k] + a * (vi[k] - vo[k]);
+        }
+        out
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) use avx2::Avx2;
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Cell5, Taps, dissolve_block};
+    use crate::warp::Sampler;
+    use core::arch::x86_64::{__m128, __m256};
+    use pulp::x86::V3;
+
+    /// AVX2 taps for 3 or 4 channels: lanes 0–3 hold the outgoing frame's quadruple, lanes 4–7
+    /// the incoming one's (for 3 channels the fourth lane is a neighbour's value, computed and
+    /// dropped). Only constructed from a detected [`V3`], and only used inside
+    /// [`V3::vectorize`], where the intrinsics compile to single instructions.
+    #[derive(Clone, Copy)]
+    pub(crate) struct Avx2(pub(crate) V3);
+
+    impl Avx2 {
+        /// The left and right texels of a tap row (`2 · CH` values) as quadruples: for 3
+        /// channels the left one's fourth lane is the right texel's first channel, and the right
+        /// one is read from two values earlier and rotated, so no read leaves the row.
+        #[inline(always)]
+        fn texels<const CH: usize>(self, t: &[f32]) -> (__m128, __m128) {
+            let x = self.0.sse;
+            if CH == 4 {
+                let l: __m128 = pulp::cast([t[0], t[1], t[2], t[3]]);
+                let r: __m128 = pulp::cast([t[4], t[5], t[6], t[7]]);
+                (l, r)
+            } else {
+                let l: __m128 = pulp::cast([t[0], t[1], t[2], t[3]]);
+                let r: __m128 = pulp::cast([t[2], t[3], t[4], t[5]]);
+                (l, x._mm_shuffle_ps::<0b11_11_10_01>(r, r))
+            }
+        }
+
+        #[inline(always)]
+        fn splat2(self, lo: f32, hi: f32) -> __m256 {
+            let s = self.0.sse;
+            self.0
+                .avx
+                ._mm256_set_m128(s._mm_set1_ps(hi), s._mm_set1_ps(lo))
+        }
+
+        #[inline(always)]
+        fn out<const CH: usize>(v: __m128) -> [f32; CH] {
+            let v: [f32; 4] = pulp::cast(v);
+            let mut out = [0.0f32; CH];
+            out.copy_from_slice(&v[..CH]);
+            out
+        }
+    }
+
+    /// [`dissolve_block`] as a `pulp` operation, so that it is compiled with AVX2 on its own.
+    struct Filler<'a, const CH: usize> {
+        dst: &'a mut [f32],
+        o: &'a [f32],
+        i: &'a [f32],
+        alpha: &'a [f32],
+    }
+
+    impl<const CH: usize> pulp::WithSimd for Filler<'_, CH> {
+        type Output = ();
+
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, _: S) {
+            dissolve_block::<CH>(self.dst, self.o, self.i, self.alpha);
+        }
+    }
+
+    impl<const CH: usize> Taps<CH> for Avx2 {
+        #[inline(always)]
+        fn filler(self, dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]) {
+            pulp::Simd::vectorize(self.0, Filler::<CH> { dst, o, i, alpha });
+        }
+
+        #[inline(always)]
+        fn one(self, s: &Sampler<'_, CH>, c: Cell5) -> [f32; CH] {
+            const { assert!(CH == 3 || CH == 4) };
+            let (t, fx, gx, fy, gy) = c;
+            let (top, bot) = s.tap_rows(t);
+            let ((tl, tr), (bl, br)) = (self.texels::<CH>(top), self.texels::<CH>(bot));
+            let x = self.0.sse;
+            let (fx, gx, fy, gy) = (
+                x._mm_set1_ps(fx),
+                x._mm_set1_ps(gx),
+                x._mm_set1_ps(fy),
+                x._mm_set1_ps(gy),
+            );
+            let top = x._mm_add_ps(x._mm_mul_ps(tl, gx), x._mm_mul_ps(tr, fx));
+            let bot = x._mm_add_ps(x._mm_mul_ps(bl, gx), x._mm_mul_ps(br, fx));
+            Self::out(x._mm_add_ps(x._mm_mul_ps(top, gy), x._mm_mul_ps(bot, fy)))
+        }
+
+        #[inline(always)]
+        fn both(
+            self,
+            so: &Sampler<'_, CH>,
+            co: Cell5,
+            si: &Sampler<'_, CH>,
+            ci: Cell5,
+            a: f32,
+        ) -> [f32; CH] {
+            const { assert!(CH == 3 || CH == 4) };
+            let (ot, ob) = so.tap_rows(co.0);
+            let (it, ib) = si.tap_rows(ci.0);
+            let ((otl, otr), (obl, obr)) = (self.texels::<CH>(ot), self.texels::<CH>(ob));
+            let ((itl, itr), (ibl, ibr)) = (self.texels::<CH>(it), self.texels::<CH>(ib));
+            let pair = |lo, hi| self.0.avx._mm256_set_m128(hi, lo);
+            let fx = self.splat2(co.1, ci.1);
+            let gx = self.splat2(co.2, ci.2);
+            let fy = self.splat2(co.3, ci.3);
+            let gy = self.splat2(co.4, ci.4);
+            let y = self.0.avx;
+            let top = y._mm256_add_ps(
+                y._mm256_mul_ps(pair(otl, itl), gx),
+                y._mm256_mul_ps(pair(otr, itr), fx),
+            );
+            let bot = y._mm256_add_ps(
+                y._mm256_mul_ps(pair(obl, ibl), gx),
+                y._mm256_mul_ps(pair(obr, ibr), fx),
+            );
+            let v = y._mm256_add_ps(y._mm256_mul_ps(top, gy), y._mm256_mul_ps(bot, fy));
+            let vo = y._mm256_castps256_ps128(v);
+            let vi = y._mm256_extractf128_ps::<1>(v);
+            let x = self.0.sse;
+            Self::out(x._mm_add_ps(vo, x._mm_mul_ps(x._mm_set1_ps(a), x._mm_sub_ps(vi, vo))))
+        }
+    }
+}
