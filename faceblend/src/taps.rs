@@ -11,22 +11,36 @@
 use crate::dissolve::dissolve_block;
 use crate::warp::Sampler;
 
-/// A warped texel's sample cell: the top-left texel index and `(fx, 1 − fx, fy, 1 − fy)`.
-pub(crate) type Cell5 = (u32, f32, f32, f32, f32);
+/// A warped texel's sample cell: the top-left texel index `t` and the weights
+/// `w = [1 − fx, fx, 1 − fy, fy]`.
+#[derive(Clone, Copy)]
+pub(crate) struct Cell {
+    pub(crate) t: u32,
+    pub(crate) w: [f32; 4],
+}
+
+impl Cell {
+    /// The bilinear sample of `s` at this cell, portably.
+    #[inline(always)]
+    fn sample<const CH: usize>(self, s: &Sampler<'_, CH>) -> [f32; CH] {
+        let [gx, fx, gy, fy] = self.w;
+        s.sample_texel(self.t, fx, gx, fy, gy)
+    }
+}
 
 /// How a warped texel is sampled, and how a block of unwarped filler is dissolved.
 pub(crate) trait Taps<const CH: usize>: Copy {
     /// [`dissolve_block`] of the filler texels `o`, `i` with weights `alpha` into `dst`.
     fn filler(self, dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]);
     /// The bilinear sample of `s` at cell `c`.
-    fn one(self, s: &Sampler<'_, CH>, c: Cell5) -> [f32; CH];
+    fn one(self, s: &Sampler<'_, CH>, c: Cell) -> [f32; CH];
     /// `vo + a · (vi − vo)` for `vo`, `vi` the samples of `so` at `co` and `si` at `ci`.
     fn both(
         self,
         so: &Sampler<'_, CH>,
-        co: Cell5,
+        co: Cell,
         si: &Sampler<'_, CH>,
-        ci: Cell5,
+        ci: Cell,
         a: f32,
     ) -> [f32; CH];
 }
@@ -49,21 +63,20 @@ impl<const CH: usize> Taps<CH> for Portable {
     }
 
     #[inline(always)]
-    fn one(self, s: &Sampler<'_, CH>, c: Cell5) -> [f32; CH] {
-        s.sample_texel(c.0, c.1, c.2, c.3, c.4)
+    fn one(self, s: &Sampler<'_, CH>, c: Cell) -> [f32; CH] {
+        c.sample(s)
     }
 
     #[inline(always)]
     fn both(
         self,
         so: &Sampler<'_, CH>,
-        co: Cell5,
+        co: Cell,
         si: &Sampler<'_, CH>,
-        ci: Cell5,
+        ci: Cell,
         a: f32,
     ) -> [f32; CH] {
-        let vo = so.sample_texel(co.0, co.1, co.2, co.3, co.4);
-        let vi = si.sample_texel(ci.0, ci.1, ci.2, ci.3, ci.4);
+        let (vo, vi) = (co.sample(so), ci.sample(si));
         let mut out = [0.0f32; CH];
         for k in 0..CH {
             out[k] = vo[k] + a * (vi[k] - vo[k]);
@@ -77,9 +90,9 @@ pub(crate) use avx2::Avx2;
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Cell5, Taps, dissolve_block};
+    use super::{Cell, Taps};
     use crate::warp::Sampler;
-    use core::arch::x86_64::{__m128, __m256};
+    use core::arch::x86_64::__m128;
     use pulp::x86::V3;
 
     /// AVX2 taps for 3 or 4 channels: lanes 0–3 hold the outgoing frame's quadruple, lanes 4–7
@@ -108,14 +121,6 @@ mod avx2 {
         }
 
         #[inline(always)]
-        fn splat2(self, lo: f32, hi: f32) -> __m256 {
-            let s = self.0.sse;
-            self.0
-                .avx
-                ._mm256_set_m128(s._mm_set1_ps(hi), s._mm_set1_ps(lo))
-        }
-
-        #[inline(always)]
         fn out<const CH: usize>(v: __m128) -> [f32; CH] {
             let v: [f32; 4] = pulp::cast(v);
             let mut out = [0.0f32; CH];
@@ -124,41 +129,25 @@ mod avx2 {
         }
     }
 
-    /// [`dissolve_block`] as a `pulp` operation, so that it is compiled with AVX2 on its own.
-    struct Filler<'a, const CH: usize> {
-        dst: &'a mut [f32],
-        o: &'a [f32],
-        i: &'a [f32],
-        alpha: &'a [f32],
-    }
-
-    impl<const CH: usize> pulp::WithSimd for Filler<'_, CH> {
-        type Output = ();
-
-        #[inline(always)]
-        fn with_simd<S: pulp::Simd>(self, _: S) {
-            dissolve_block::<CH>(self.dst, self.o, self.i, self.alpha);
-        }
-    }
-
     impl<const CH: usize> Taps<CH> for Avx2 {
+        /// The portable filler: compiled with AVX2, its lerp came out scalar.
         #[inline(always)]
         fn filler(self, dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]) {
-            pulp::Simd::vectorize(self.0, Filler::<CH> { dst, o, i, alpha });
+            super::filler_block::<CH>(dst, o, i, alpha);
         }
 
         #[inline(always)]
-        fn one(self, s: &Sampler<'_, CH>, c: Cell5) -> [f32; CH] {
+        fn one(self, s: &Sampler<'_, CH>, c: Cell) -> [f32; CH] {
             const { assert!(CH == 3 || CH == 4) };
-            let (t, fx, gx, fy, gy) = c;
-            let (top, bot) = s.tap_rows(t);
+            let (top, bot) = s.tap_rows(c.t);
             let ((tl, tr), (bl, br)) = (self.texels::<CH>(top), self.texels::<CH>(bot));
             let x = self.0.sse;
-            let (fx, gx, fy, gy) = (
-                x._mm_set1_ps(fx),
-                x._mm_set1_ps(gx),
-                x._mm_set1_ps(fy),
-                x._mm_set1_ps(gy),
+            let w: __m128 = pulp::cast(c.w);
+            let (gx, fx, gy, fy) = (
+                x._mm_shuffle_ps::<0x00>(w, w),
+                x._mm_shuffle_ps::<0x55>(w, w),
+                x._mm_shuffle_ps::<0xaa>(w, w),
+                x._mm_shuffle_ps::<0xff>(w, w),
             );
             let top = x._mm_add_ps(x._mm_mul_ps(tl, gx), x._mm_mul_ps(tr, fx));
             let bot = x._mm_add_ps(x._mm_mul_ps(bl, gx), x._mm_mul_ps(br, fx));
@@ -169,22 +158,25 @@ mod avx2 {
         fn both(
             self,
             so: &Sampler<'_, CH>,
-            co: Cell5,
+            co: Cell,
             si: &Sampler<'_, CH>,
-            ci: Cell5,
+            ci: Cell,
             a: f32,
         ) -> [f32; CH] {
             const { assert!(CH == 3 || CH == 4) };
-            let (ot, ob) = so.tap_rows(co.0);
-            let (it, ib) = si.tap_rows(ci.0);
+            let (ot, ob) = so.tap_rows(co.t);
+            let (it, ib) = si.tap_rows(ci.t);
             let ((otl, otr), (obl, obr)) = (self.texels::<CH>(ot), self.texels::<CH>(ob));
             let ((itl, itr), (ibl, ibr)) = (self.texels::<CH>(it), self.texels::<CH>(ib));
-            let pair = |lo, hi| self.0.avx._mm256_set_m128(hi, lo);
-            let fx = self.splat2(co.1, ci.1);
-            let gx = self.splat2(co.2, ci.2);
-            let fy = self.splat2(co.3, ci.3);
-            let gy = self.splat2(co.4, ci.4);
             let y = self.0.avx;
+            let pair = |lo, hi| y._mm256_set_m128(hi, lo);
+            let w = pair(pulp::cast(co.w), pulp::cast(ci.w));
+            let (gx, fx, gy, fy) = (
+                y._mm256_shuffle_ps::<0x00>(w, w),
+                y._mm256_shuffle_ps::<0x55>(w, w),
+                y._mm256_shuffle_ps::<0xaa>(w, w),
+                y._mm256_shuffle_ps::<0xff>(w, w),
+            );
             let top = y._mm256_add_ps(
                 y._mm256_mul_ps(pair(otl, itl), gx),
                 y._mm256_mul_ps(pair(otr, itr), fx),

@@ -35,7 +35,7 @@ use crate::registration::{
     Registration, RegistrationConfig, RegistrationReport, check_inputs, register,
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
-use crate::taps::{Portable, Taps};
+use crate::taps::{Cell, Portable, Taps};
 use crate::warp::{
     Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped, warp,
 };
@@ -623,42 +623,28 @@ fn blend_row_with<const CH: usize, T: Taps<CH>, A: Fn(f32) -> f32>(
     }
 }
 
-/// The sample cells of a block of warped texels, structure-of-arrays: the top-left texel index
-/// `y0 · w + x0` and the fractions of each (see [`Sampler::cell`]), so that the loop that fills
-/// them vectorises without interleaving and a tap needs no index arithmetic beyond a multiply.
+/// The sample cells of a block of warped texels: the top-left texel index `y0 · w + x0` of each
+/// (see [`Sampler::cell`]) and its weights `[1 − fx, fx, 1 − fy, fy]` side by side, so that the
+/// taps take them as one vector, and the loop that fills them vectorises.
 struct Cells {
     t: [u32; BLOCK],
-    fx: [f32; BLOCK],
-    /// `1 − fx`.
-    gx: [f32; BLOCK],
-    fy: [f32; BLOCK],
-    /// `1 − fy`.
-    gy: [f32; BLOCK],
+    w: [[f32; 4]; BLOCK],
 }
 
 impl Default for Cells {
     fn default() -> Self {
         Cells {
             t: [0; BLOCK],
-            fx: [0.0; BLOCK],
-            gx: [0.0; BLOCK],
-            fy: [0.0; BLOCK],
-            gy: [0.0; BLOCK],
+            w: [[0.0; 4]; BLOCK],
         }
     }
 }
 
 impl Cells {
-    /// `(t, fx, gx, fy, gy)` of each cell.
+    /// The cells, in order.
     #[inline(always)]
-    fn iter(&self) -> impl Iterator<Item = (u32, f32, f32, f32, f32)> + '_ {
-        self.t
-            .iter()
-            .zip(&self.fx)
-            .zip(&self.gx)
-            .zip(&self.fy)
-            .zip(&self.gy)
-            .map(|((((&t, &fx), &gx), &fy), &gy)| (t, fx, gx, fy, gy))
+    fn iter(&self) -> impl Iterator<Item = Cell> + '_ {
+        self.t.iter().zip(&self.w).map(|(&t, &w)| Cell { t, w })
     }
 
     /// The cells of `s` at `(xb + j + scale · f[2j], y + scale · f[2j + 1])` for the
@@ -673,22 +659,16 @@ impl Cells {
         y: f32,
         wi: i32,
     ) {
-        for ((((((t, fx), gx), fy), gy), f), &dx) in self
+        for (((t, w), f), &dx) in self
             .t
             .iter_mut()
-            .zip(&mut self.fx)
-            .zip(&mut self.gx)
-            .zip(&mut self.fy)
-            .zip(&mut self.gy)
+            .zip(&mut self.w)
             .zip(f.chunks_exact(2))
             .zip(&BLOCK_OFFSETS)
         {
             let c = s.cell(xb + dx + scale * f[0], y + scale * f[1]);
             *t = (c.y0 * wi + c.x0) as u32;
-            *fx = c.fx;
-            *gx = 1.0 - c.fx;
-            *fy = c.fy;
-            *gy = 1.0 - c.fy;
+            *w = [1.0 - c.fx, c.fx, 1.0 - c.fy, c.fy];
         }
     }
 }
