@@ -87,6 +87,23 @@
 //! `wide::f32x4` (bit-identical, +0.8 % instructions under callgrind: LLVM already does two
 //! channels in one vector). The same sitting showed the machine itself running this bench at
 //! 4.1–6.8 ms within 20 minutes, unchanged code: the 5 ms target sits inside that spread.
+//!
+//! Issue #5, 2026-12-15 afternoon (lead): AVX2 taps through `pulp`'s run-time `V3` token. Perf of
+//! the portable kernel showed about 120 instructions a warped texel (two channels in a vector,
+//! the third scalar). Now the outgoing and incoming frames' channel quadruples share one 256-bit
+//! vector, a cell's weights `[1 − fx, fx, 1 − fy, fy]` are one load and four shuffles, and a
+//! cell's two tap rows take one bound check; about 65 instructions a texel, bit-identical.
+//! Serial instructions per mid-window 1024² frame (callgrind, a driver blending this bench's
+//! frame): 95.5 M -> 69.1 M (taps) -> 59.2 M (weights). Criterion, interleaved base (f83095e) /
+//! new (3622df3), 12:55–13:00 UTC, load ≈ 2 (the benches themselves): mid_window/1024 3.81 /
+//! 2.90, 3.72 / 3.36, 4.01 / 4.12 ms; window_60_frames/1024 202 / 160, 197 / 159, 235 / 204 ms;
+//! dissolve_only 1.53 / 1.73, 1.61 / 1.52, 1.73 / 1.87 ms (unchanged code); `dissolve.py 1024`
+//! 5.90, 5.61, 6.60 ms a frame. Six earlier rounds (12:25, noisier): 3.63–7.10 ms (median 4.96)
+//! -> 3.37–4.81 ms (median 4.24). Tried and dropped: the whole row kernel under AVX2 without
+//! explicit taps (instructions −1 %: LLVM keeps the same layout); the filler dissolve compiled
+//! with AVX2 (its lerp came out scalar); reading the row ahead again (no difference visible in
+//! five rounds). What is left: about a fifth of the kernel's samples wait on the bottom-row taps
+//! (the source row each output row touches first).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
