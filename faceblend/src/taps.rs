@@ -28,21 +28,18 @@ impl Cell {
     }
 }
 
+/// A frame and the cell to sample it at.
+pub(crate) type Tap<'a, const CH: usize> = (&'a Sampler<'a, CH>, Cell);
+
 /// How a warped texel is sampled, and how a block of unwarped filler is dissolved.
 pub(crate) trait Taps<const CH: usize>: Copy {
     /// [`dissolve_block`] of the filler texels `o`, `i` with weights `alpha` into `dst`.
     fn filler(self, dst: &mut [f32], o: &[f32], i: &[f32], alpha: &[f32]);
     /// The bilinear sample of `s` at cell `c`.
     fn one(self, s: &Sampler<'_, CH>, c: Cell) -> [f32; CH];
-    /// `vo + a · (vi − vo)` for `vo`, `vi` the samples of `so` at `co` and `si` at `ci`.
-    fn both(
-        self,
-        so: &Sampler<'_, CH>,
-        co: Cell,
-        si: &Sampler<'_, CH>,
-        ci: Cell,
-        a: f32,
-    ) -> [f32; CH];
+    /// `vo + a · (vi − vo)` for `vo`, `vi` the samples of the outgoing and incoming frames
+    /// at their cells.
+    fn both(self, o: Tap<'_, CH>, i: Tap<'_, CH>, a: f32) -> [f32; CH];
 }
 
 /// Plain `f32` arithmetic, any channel count.
@@ -68,14 +65,7 @@ impl<const CH: usize> Taps<CH> for Portable {
     }
 
     #[inline(always)]
-    fn both(
-        self,
-        so: &Sampler<'_, CH>,
-        co: Cell,
-        si: &Sampler<'_, CH>,
-        ci: Cell,
-        a: f32,
-    ) -> [f32; CH] {
+    fn both(self, (so, co): Tap<'_, CH>, (si, ci): Tap<'_, CH>, a: f32) -> [f32; CH] {
         let (vo, vi) = (co.sample(so), ci.sample(si));
         let mut out = [0.0f32; CH];
         for k in 0..CH {
@@ -90,7 +80,7 @@ pub(crate) use avx2::Avx2;
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Cell, Taps};
+    use super::{Cell, Tap, Taps};
     use crate::warp::Sampler;
     use core::arch::x86_64::__m128;
     use pulp::x86::V3;
@@ -155,14 +145,7 @@ mod avx2 {
         }
 
         #[inline(always)]
-        fn both(
-            self,
-            so: &Sampler<'_, CH>,
-            co: Cell,
-            si: &Sampler<'_, CH>,
-            ci: Cell,
-            a: f32,
-        ) -> [f32; CH] {
+        fn both(self, (so, co): Tap<'_, CH>, (si, ci): Tap<'_, CH>, a: f32) -> [f32; CH] {
             const { assert!(CH == 3 || CH == 4) };
             let (ot, ob) = so.tap_rows(co.t);
             let (it, ib) = si.tap_rows(ci.t);

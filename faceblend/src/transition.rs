@@ -614,7 +614,7 @@ fn blend_row_with<const CH: usize, T: Taps<CH>, A: Fn(f32) -> f32>(
                 } else if a >= 1.0 {
                     dst.copy_from_slice(&taps.one(&si, ci));
                 } else {
-                    dst.copy_from_slice(&taps.both(&so, co, &si, ci, a));
+                    dst.copy_from_slice(&taps.both((&so, co), (&si, ci), a));
                 }
             }
             b0 += n;
