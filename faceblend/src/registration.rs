@@ -215,8 +215,13 @@ impl Registration {
     }
 }
 
-/// Damping floor of the Gauss-Newton step, relative to the mean data diagonal.
-const DAMPING_FLOOR: f64 = 0.25;
+/// Damping floor of the Gauss-Newton step, relative to the mean data diagonal. 0.25 (until
+/// 2026-12-15) held the vertices of flat, textureless regions back so much that five steps a
+/// level left them far from the fixed point: on OpenCV's own `flow.py` pair (astronaut, ≤ 5 px
+/// field; `benches/peer_pair.py`) the end-point error was 0.345 px against DIS medium's 0.187.
+/// At 0.01 it is 0.134 px (0.03: 0.150, 0.1: 0.221), the known-warp test pairs gain 8–20 %, the
+/// conjugate-gradient solves take about twice the iterations (registration ≈ 1.2× the time).
+const DAMPING_FLOOR: f64 = 0.01;
 
 /// Minimum number of valid texels for a registration.
 pub const MIN_VALID_TEXELS: usize = 16;
@@ -909,8 +914,8 @@ pub fn register(
                 *r -= mu * k;
             }
             // Levenberg-Marquardt damping of the step where a vertex collects little data
-            // (outside the mask, flat texture): its diagonal is raised to a floor of a quarter
-            // of the mean data diagonal. It changes the path, not the fixed point (it acts on
+            // (outside the mask, flat texture): its diagonal is raised to a floor of
+            // `DAMPING_FLOOR` times the mean data diagonal. It changes the path, not the fixed point (it acts on
             // δ, not on Φ), and keeps the CG solve well conditioned.
             let data_diag: Vec<f64> = diag_pos.iter().map(|&k| data[k]).collect();
             let mean_data = data_diag.iter().sum::<f64>() / sys.n as f64;

@@ -1,0 +1,184 @@
+//! Registers two textures (eq. 21) and reports the residuals, the iterations and, given the
+//! ground truth, the end-point error — e.g. on the peers' own `flow.py` pair, written by
+//! `benches/peer_pair.py`, for a comparison with OpenCV's DIS on the very same images.
+//!
+//! ```text
+//! register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32]
+//!               [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N]
+//!               [--cg-tolerance T]
+//! ```
+//!
+//! The options override [`RegistrationConfig`]'s defaults.
+//!
+//! `FIRST` is `T_first`, `LAST` is `T_last`; the field `d` found satisfies
+//! `T_first(x) ≈ T_last(x + d(x))`. `TRUTH` and `FIELD` are little-endian `f32`, row-major
+//! `(height, width, 2)`, `(x, y)` per texel. `MASK` marks the valid texels (non-zero); all are
+//! valid without it. The end-point error is reported over the valid texels and over the
+//! interior (16 texels from the border dropped, as `flow.py` does).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use faceblend::facecore::image::{load_image, write_atomic};
+use faceblend::ndarray::{Array2, Array3};
+use faceblend::test_pair::mean_endpoint_error;
+use faceblend::{RegistrationConfig, register};
+
+struct Args {
+    first: PathBuf,
+    last: PathBuf,
+    truth: Option<PathBuf>,
+    mask: Option<PathBuf>,
+    out: Option<PathBuf>,
+    cfg: RegistrationConfig,
+}
+
+const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T]";
+
+fn parse() -> Result<Args, String> {
+    let mut it = std::env::args().skip(1);
+    let mut pos = Vec::new();
+    let (mut truth, mut mask, mut out) = (None, None, None);
+    let mut cfg = RegistrationConfig::default();
+    while let Some(a) = it.next() {
+        let mut value = |name: &str| it.next().ok_or(format!("{name} needs a value; {USAGE}"));
+        match a.as_str() {
+            "--truth" => truth = Some(PathBuf::from(value("--truth")?)),
+            "--mask" => mask = Some(PathBuf::from(value("--mask")?)),
+            "--out" => out = Some(PathBuf::from(value("--out")?)),
+            "--spacing" => {
+                cfg.spacing = value("--spacing")?
+                    .parse()
+                    .map_err(|e| format!("--spacing: {e}"))?;
+            }
+            "--lambda" => {
+                cfg.lambda = value("--lambda")?
+                    .parse()
+                    .map_err(|e| format!("--lambda: {e}"))?;
+            }
+            "--iterations" => {
+                cfg.iterations = value("--iterations")?
+                    .parse()
+                    .map_err(|e| format!("--iterations: {e}"))?;
+            }
+            "--fine-iterations" => {
+                cfg.fine_iterations = value("--fine-iterations")?
+                    .parse()
+                    .map_err(|e| format!("--fine-iterations: {e}"))?;
+            }
+            "--cg-tolerance" => {
+                cfg.cg_tolerance = value("--cg-tolerance")?
+                    .parse()
+                    .map_err(|e| format!("--cg-tolerance: {e}"))?;
+            }
+            "--levels" => {
+                cfg.levels = value("--levels")?
+                    .parse()
+                    .map_err(|e| format!("--levels: {e}"))?;
+            }
+            "-h" | "--help" => return Err(USAGE.into()),
+            _ if a.starts_with("--") => return Err(format!("unknown option {a}; {USAGE}")),
+            _ => pos.push(PathBuf::from(a)),
+        }
+    }
+    let [first, last] = <[PathBuf; 2]>::try_from(pos)
+        .map_err(|p| format!("two textures needed, {} given; {USAGE}", p.len()))?;
+    Ok(Args {
+        first,
+        last,
+        truth,
+        mask,
+        out,
+        cfg,
+    })
+}
+
+/// A `(h, w, 2)` field from little-endian `f32` bytes.
+fn read_field(path: &PathBuf, h: usize, w: usize) -> Result<Array3<f32>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if bytes.len() != h * w * 2 * 4 {
+        return Err(format!(
+            "{}: {} bytes, a {w}×{h} field of (x, y) f32 pairs has {}",
+            path.display(),
+            bytes.len(),
+            h * w * 8
+        ));
+    }
+    let v: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    Array3::from_shape_vec((h, w, 2), v).map_err(|e| e.to_string())
+}
+
+fn run() -> Result<(), String> {
+    let a = parse()?;
+    let first = load_image(&a.first).map_err(|e| e.to_string())?;
+    let last = load_image(&a.last).map_err(|e| e.to_string())?;
+    let (h, w, _) = first.dim();
+    let mask = match &a.mask {
+        Some(p) => {
+            let m = load_image(p).map_err(|e| e.to_string())?;
+            if (m.dim().0, m.dim().1) != (h, w) {
+                return Err(format!(
+                    "{}: {}×{} mask for {w}×{h} textures",
+                    p.display(),
+                    m.dim().1,
+                    m.dim().0
+                ));
+            }
+            Array2::from_shape_fn((h, w), |(r, c)| m[[r, c, 0]] > 0.0)
+        }
+        None => Array2::from_elem((h, w), true),
+    };
+    let t = Instant::now();
+    let reg = register(&last, &first, &mask, &a.cfg).map_err(|e| e.to_string())?;
+    let secs = t.elapsed().as_secs_f64();
+    let r = &reg.report;
+    println!(
+        "{w}×{h}: registered in {:.1} ms, {} Gauss-Newton iterations, rms {:.5} -> {:.5}",
+        secs * 1e3,
+        r.iterations,
+        r.rms_before,
+        r.rms_after
+    );
+    for l in &r.levels {
+        println!(
+            "  level {}: {} GN, {} CG iterations, stop {:?}",
+            l.level, l.iterations, l.cg_iterations, l.stop
+        );
+    }
+    let field = reg.field();
+    if let Some(p) = &a.truth {
+        let truth = read_field(p, h, w)?;
+        let zero = Array3::zeros(truth.dim());
+        let interior = Array2::from_shape_fn((h, w), |(r, c)| {
+            mask[[r, c]]
+                && (16..h.saturating_sub(16)).contains(&r)
+                && (16..w.saturating_sub(16)).contains(&c)
+        });
+        println!(
+            "end-point error {:.4} px (interior {:.4} px; zero field {:.4} px)",
+            mean_endpoint_error(&field, &truth, &mask),
+            mean_endpoint_error(&field, &truth, &interior),
+            mean_endpoint_error(&zero, &truth, &mask)
+        );
+    }
+    if let Some(p) = &a.out {
+        let bytes: Vec<u8> = field.iter().flat_map(|v| v.to_le_bytes()).collect();
+        write_atomic(p, &bytes).map_err(|e| e.to_string())?;
+        println!("field written to {}", p.display());
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("register_pair: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
