@@ -104,6 +104,13 @@
 //! with AVX2 (its lerp came out scalar); reading the row ahead again (no difference visible in
 //! five rounds). What is left: about a fifth of the kernel's samples wait on the bottom-row taps
 //! (the source row each output row touches first).
+//!
+//! Issue #5, 2026-12-15 (lead), registration: the Gauss-Newton damping floor 0.25 -> 0.01 of
+//! the mean data diagonal. Found by registering the peers' own `flow.py` pair
+//! (`benches/peer_pair.py`, `register_pair` example): end-point error 0.345 px against DIS
+//! medium's 0.187, the error in the flattest blocks; now 0.134 px. This bench's pair: EPE
+//! 0.0172 -> 0.0137 px, CG iterations per level (3, 2, 1, 0) 44/62/62/10 -> 96/132/148/27;
+//! registration/1024 interleaved, 13:25 UTC: 102.7 / 94.9 / 115.6 ms -> 118.5 / 126.2 / 124.3 ms.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
