@@ -36,47 +36,31 @@ struct Args {
 
 const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T]";
 
+/// The value of option `name` as a number.
+fn number<T: std::str::FromStr>(name: &str, v: String) -> Result<T, String>
+where
+    T::Err: std::fmt::Display,
+{
+    v.parse().map_err(|e| format!("{name} {v}: {e}"))
+}
+
 fn parse() -> Result<Args, String> {
     let mut it = std::env::args().skip(1);
     let mut pos = Vec::new();
     let (mut truth, mut mask, mut out) = (None, None, None);
     let mut cfg = RegistrationConfig::default();
     while let Some(a) = it.next() {
-        let mut value = |name: &str| it.next().ok_or(format!("{name} needs a value; {USAGE}"));
+        let mut value = || it.next().ok_or(format!("{a} needs a value; {USAGE}"));
         match a.as_str() {
-            "--truth" => truth = Some(PathBuf::from(value("--truth")?)),
-            "--mask" => mask = Some(PathBuf::from(value("--mask")?)),
-            "--out" => out = Some(PathBuf::from(value("--out")?)),
-            "--spacing" => {
-                cfg.spacing = value("--spacing")?
-                    .parse()
-                    .map_err(|e| format!("--spacing: {e}"))?;
-            }
-            "--lambda" => {
-                cfg.lambda = value("--lambda")?
-                    .parse()
-                    .map_err(|e| format!("--lambda: {e}"))?;
-            }
-            "--iterations" => {
-                cfg.iterations = value("--iterations")?
-                    .parse()
-                    .map_err(|e| format!("--iterations: {e}"))?;
-            }
-            "--fine-iterations" => {
-                cfg.fine_iterations = value("--fine-iterations")?
-                    .parse()
-                    .map_err(|e| format!("--fine-iterations: {e}"))?;
-            }
-            "--cg-tolerance" => {
-                cfg.cg_tolerance = value("--cg-tolerance")?
-                    .parse()
-                    .map_err(|e| format!("--cg-tolerance: {e}"))?;
-            }
-            "--levels" => {
-                cfg.levels = value("--levels")?
-                    .parse()
-                    .map_err(|e| format!("--levels: {e}"))?;
-            }
+            "--truth" => truth = Some(PathBuf::from(value()?)),
+            "--mask" => mask = Some(PathBuf::from(value()?)),
+            "--out" => out = Some(PathBuf::from(value()?)),
+            "--spacing" => cfg.spacing = number(&a, value()?)?,
+            "--lambda" => cfg.lambda = number(&a, value()?)?,
+            "--levels" => cfg.levels = number(&a, value()?)?,
+            "--iterations" => cfg.iterations = number(&a, value()?)?,
+            "--fine-iterations" => cfg.fine_iterations = number(&a, value()?)?,
+            "--cg-tolerance" => cfg.cg_tolerance = number(&a, value()?)?,
             "-h" | "--help" => return Err(USAGE.into()),
             _ if a.starts_with("--") => return Err(format!("unknown option {a}; {USAGE}")),
             _ => pos.push(PathBuf::from(a)),
@@ -132,6 +116,8 @@ fn run() -> Result<(), String> {
         }
         None => Array2::from_elem((h, w), true),
     };
+    // Read before the long work, so that a wrong file fails at once.
+    let truth = a.truth.as_ref().map(|p| read_field(p, h, w)).transpose()?;
     let t = Instant::now();
     let reg = register(&last, &first, &mask, &a.cfg).map_err(|e| e.to_string())?;
     let secs = t.elapsed().as_secs_f64();
@@ -150,8 +136,7 @@ fn run() -> Result<(), String> {
         );
     }
     let field = reg.field();
-    if let Some(p) = &a.truth {
-        let truth = read_field(p, h, w)?;
+    if let Some(truth) = truth {
         let zero = Array3::zeros(truth.dim());
         let interior = Array2::from_shape_fn((h, w), |(r, c)| {
             mask[[r, c]]
