@@ -915,8 +915,8 @@ pub fn register(
             }
             // Levenberg-Marquardt damping of the step where a vertex collects little data
             // (outside the mask, flat texture): its diagonal is raised to a floor of
-            // `DAMPING_FLOOR` times the mean data diagonal. It changes the path, not the fixed point (it acts on
-            // δ, not on Φ), and keeps the CG solve well conditioned.
+            // `DAMPING_FLOOR` times the mean data diagonal. It changes the path, not the fixed
+            // point (it acts on δ, not on Φ), and keeps the CG solve well conditioned.
             let data_diag: Vec<f64> = diag_pos.iter().map(|&k| data[k]).collect();
             let mean_data = data_diag.iter().sum::<f64>() / sys.n as f64;
             let floor = DAMPING_FLOOR * mean_data;

@@ -19,15 +19,6 @@ pub(crate) struct Cell {
     pub(crate) w: [f32; 4],
 }
 
-impl Cell {
-    /// The bilinear sample of `s` at this cell, portably.
-    #[inline(always)]
-    fn sample<const CH: usize>(self, s: &Sampler<'_, CH>) -> [f32; CH] {
-        let [gx, fx, gy, fy] = self.w;
-        s.sample_texel(self.t, fx, gx, fy, gy)
-    }
-}
-
 /// A frame and the cell to sample it at.
 pub(crate) type Tap<'a, const CH: usize> = (&'a Sampler<'a, CH>, Cell);
 
@@ -61,12 +52,12 @@ impl<const CH: usize> Taps<CH> for Portable {
 
     #[inline(always)]
     fn one(self, s: &Sampler<'_, CH>, c: Cell) -> [f32; CH] {
-        c.sample(s)
+        s.sample_texel(c.t, c.w)
     }
 
     #[inline(always)]
     fn both(self, (so, co): Tap<'_, CH>, (si, ci): Tap<'_, CH>, a: f32) -> [f32; CH] {
-        let (vo, vi) = (co.sample(so), ci.sample(si));
+        let (vo, vi) = (so.sample_texel(co.t, co.w), si.sample_texel(ci.t, ci.w));
         let mut out = [0.0f32; CH];
         for k in 0..CH {
             out[k] = vo[k] + a * (vi[k] - vo[k]);
@@ -98,15 +89,12 @@ mod avx2 {
         /// one is read from two values earlier and rotated, so no read leaves the row.
         #[inline(always)]
         fn texels<const CH: usize>(self, t: &[f32]) -> (__m128, __m128) {
-            let x = self.0.sse;
+            let l: __m128 = pulp::cast([t[0], t[1], t[2], t[3]]);
             if CH == 4 {
-                let l: __m128 = pulp::cast([t[0], t[1], t[2], t[3]]);
-                let r: __m128 = pulp::cast([t[4], t[5], t[6], t[7]]);
-                (l, r)
+                (l, pulp::cast([t[4], t[5], t[6], t[7]]))
             } else {
-                let l: __m128 = pulp::cast([t[0], t[1], t[2], t[3]]);
                 let r: __m128 = pulp::cast([t[2], t[3], t[4], t[5]]);
-                (l, x._mm_shuffle_ps::<0b11_11_10_01>(r, r))
+                (l, self.0.sse._mm_shuffle_ps::<0b11_11_10_01>(r, r))
             }
         }
 

@@ -156,19 +156,12 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
 
 impl<const CH: usize> Sampler<'_, CH> {
     /// [`Sampler::sample_cell`] of the cell whose top-left texel is `t00 = y0 · w + x0` (a
-    /// texel index, not a value index), fractions `(fx, fy)` and their complements `gx = 1 −
-    /// fx`, `gy = 1 − fy` (computed by the caller, e.g. in a vectorised loop): the same
-    /// arithmetic, so the same value. The index is a `u32`, so the tap offsets cannot overflow
-    /// and a tap row costs one bound check.
+    /// texel index, not a value index) and weights `w = [1 − fx, fx, 1 − fy, fy]` (computed by
+    /// the caller, e.g. in a vectorised loop): the same arithmetic, so the same value.
     #[inline(always)]
-    pub(crate) fn sample_texel(&self, t00: u32, fx: f32, gx: f32, fy: f32, gy: f32) -> [f32; CH] {
-        let t00 = t00 as usize;
-        // `w < 2²²` (see [`Sampler::new`]), so the `u32` is exact; as a `u32`, the sum
-        // provably does not overflow and the slice checks drop their overflow tests.
-        let i10 = (t00 + self.w as u32 as usize) * CH;
-        let i00 = t00 * CH;
-        let bot = &self.src[i10..i10 + 2 * CH];
-        let top = &self.src[i00..i00 + 2 * CH];
+    pub(crate) fn sample_texel(&self, t00: u32, w: [f32; 4]) -> [f32; CH] {
+        let [gx, fx, gy, fy] = w;
+        let (top, bot) = self.tap_rows(t00);
         let mut out = [0.0f32; CH];
         for k in 0..CH {
             let t = top[k] * gx + top[CH + k] * fx;
@@ -177,14 +170,13 @@ impl<const CH: usize> Sampler<'_, CH> {
         }
         out
     }
-}
 
-impl<const CH: usize> Sampler<'_, CH> {
     /// The top and bottom tap rows of the cell whose top-left texel is `t00`: the `2 · CH`
-    /// values of texels `t00, t00 + 1` and of the two below.
+    /// values of texels `t00, t00 + 1` and of the two below. The index is a `u32`, so the
+    /// offsets cannot overflow, and both rows take one bound check: the cell's span from its
+    /// top-left to its bottom-right.
     #[inline(always)]
     pub(crate) fn tap_rows(&self, t00: u32) -> (&[f32], &[f32]) {
-        // One bound check for both rows: the cell's span from its top-left to its bottom-right.
         let i00 = t00 as usize * CH;
         let stride = self.w * CH;
         let cell = &self.src[i00..i00 + stride + 2 * CH];
