@@ -116,6 +116,23 @@ pub enum CoreError {
 /// `Result` with [`CoreError`].
 pub type Result<T> = std::result::Result<T, CoreError>;
 
+/// The error a user's callback returns (a frame reader, an output sink, a progress hook that
+/// can fail): any error, boxed, so that `?` works inside the closure on whatever it calls —
+/// a `CoreError`, an I/O error, another crate's error — without type annotations.
+///
+/// The convention of all the crates: a callback returns `Result<T, BoxError>`, and the crate's
+/// error enum wraps what it returned in a `Callback { source }` variant, so the cause is kept,
+/// never stringified.
+///
+/// ```
+/// fn read(i: usize) -> Result<Vec<f32>, facecore::BoxError> {
+///     let text = std::fs::read_to_string(format!("/nonexistent/{i}.txt"))?; // io::Error
+///     Ok(text.split_whitespace().map(str::parse).collect::<Result<_, _>>()?) // ParseFloatError
+/// }
+/// assert!(read(0).is_err());
+/// ```
+pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
 impl CoreError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         CoreError::Io {

@@ -53,7 +53,7 @@ pub mod texel_map;
 pub use camera::{Camera, CameraId};
 pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
 pub use dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
-pub use error::{CoreError, Result};
+pub use error::{BoxError, CoreError, Result};
 pub use image::Image;
 pub use mesh::{Blendshape, TriMesh, TriangleId};
 pub use pose::Pose;
