@@ -83,5 +83,7 @@ pub use speed_map::{AutoSpeedConfig, SpeedMap};
 pub use spread::{WarpRamp, check_window, window_steps};
 pub use transition::{TransitionBlender, TransitionConfig};
 
+/// The `facecore` this crate is built on, and its `nalgebra` and `ndarray`: use these paths
+/// (`faceblend::ndarray::Array2`, …) rather than adding your own versions, so the types match.
 pub use facecore;
-pub use ndarray;
+pub use facecore::{nalgebra, ndarray};

@@ -54,7 +54,7 @@ pub use camera::{Camera, CameraId};
 pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
 pub use dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
 pub use error::{BoxError, CoreError, Result};
-pub use image::Image;
+pub use image::{BitDepth, Image, load_image, load_rgb, save_png};
 pub use mesh::{Blendshape, TriMesh, TriangleId};
 pub use pose::Pose;
 pub use raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex};

@@ -64,7 +64,10 @@ pub mod transition_points;
 pub use clips::{Clip, ClipDatabase, Jump};
 pub use cost::{ClipCostMatrix, TransitionCost, ZeroCost};
 pub use error::{GraphError, Result};
+/// The `facecore` this crate is built on, and its `nalgebra` and `ndarray`: use these paths
+/// (`facegraph::ndarray::Array2`, …) rather than adding your own versions, so the types match.
 pub use facecore;
+pub use facecore::{nalgebra, ndarray};
 pub use graph::MotionGraph;
 pub use live::{LiveConfig, LivePlan, ReplanReport};
 pub use planner::{Plan, PlannedItem, Planner, PlannerConfig, Segment, Window, WindowRule};

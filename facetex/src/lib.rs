@@ -77,3 +77,8 @@ pub use pipeline::{ClipReport, FrameOutput, FrameReport, Stage, TextureBuilder, 
 pub use poisson::{NO_CAMERA, PoissonConfig, PoissonReport, SeamPoisson};
 pub use texel_graph::TexelGraph;
 pub use visibility::{Visibility, VisibilityConfig};
+
+/// The `facecore` this crate is built on, and its `nalgebra` and `ndarray`: use these paths
+/// (`facetex::ndarray::Array2`, …) rather than adding your own versions, so the types match.
+pub use facecore;
+pub use facecore::{nalgebra, ndarray};

@@ -11,23 +11,32 @@ use facetex::{ExpansionConfig, Mrf, alpha_expansion};
 /// Allowed excess over the reference energy (relative).
 const TOLERANCE: f64 = 0.01;
 
-/// The instance file, found from the workspace root (`../shared/peers/mrf`).
-fn instance(name: &str) -> Option<PathBuf> {
+/// The 20k-node instance ships with the crate's tests (1.4 MB), so it always checks.
+fn shipped(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+/// The larger instances stay in the peers' folder beside the checkout (`../shared/peers/mrf`);
+/// their tests are `#[ignore]`d and fail with a message when asked for without the file.
+fn shared(name: &str) -> PathBuf {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../shared/peers/mrf")
         .join(name);
-    if path.exists() {
-        Some(path)
-    } else {
-        println!("skipping: {} is missing", path.display());
-        None
-    }
+    assert!(
+        path.exists(),
+        "{} is missing: this test needs the peers' MRF instances beside the checkout \
+         (../shared/peers/mrf), as CI has them",
+        path.display()
+    );
+    path
 }
 
-fn check(name: &str, reference: f64) {
-    let Some(path) = instance(name) else {
-        return;
-    };
+fn check(path: &std::path::Path, reference: f64) {
+    let name = path
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
     let file = File::open(&path).expect("instance opens");
     let mrf = Mrf::read_text(BufReader::new(file)).expect("instance parses");
     let start = std::time::Instant::now();
@@ -56,10 +65,11 @@ fn check(name: &str, reference: f64) {
 
 #[test]
 fn shared_instance_t20000_l4() {
-    check("mrf_T20000_L4.txt", 4830.741760);
+    check(&shipped("mrf_T20000_L4.txt"), 4830.741760);
 }
 
 #[test]
+#[ignore = "needs ../shared/peers/mrf/mrf_T100000_L8.txt (10 MB, not shipped); .ci/run runs it"]
 fn shared_instance_t100000_l8() {
-    check("mrf_T100000_L8.txt", 11256.751038);
+    check(&shared("mrf_T100000_L8.txt"), 11256.751038);
 }

@@ -88,4 +88,7 @@ pub use score::{ReprojectionError, vertex_reprojection_error};
 pub use sequence::SequenceOptions;
 pub use tracker::{Evaluation, Tracker};
 
+/// The `facecore` this crate is built on, and its `nalgebra` and `ndarray`: use these paths
+/// (`facetrack::ndarray::Array2`, …) rather than adding your own versions, so the types match.
 pub use facecore;
+pub use facecore::{nalgebra, ndarray};
