@@ -3,7 +3,8 @@
 //! ```text
 //! DIR/mesh.obj                 proxy head mesh with UVs (vertex order = fiducial/blendshape order)
 //! DIR/jaw.obj                  optional jaw blendshape target (same topology)
-//! DIR/rig.json                 calibrated cameras, OpenCV convention (see [`crate::rig`])
+//! DIR/rig.json                 calibrated cameras, OpenCV convention, optional frame rate
+//!                              (see [`crate::rig`])
 //! DIR/clips.txt                `label first last` per line, frames inclusive, `#` comments
 //! DIR/frames/<camera>/NNNNNN.png   8- or 16-bit PNG per camera and frame (6 digits)
 //! DIR/fiducials.json           optional keyframe fiducials (see [`Keyframe`])
@@ -59,6 +60,9 @@ pub struct Dataset {
     pub keyframes: Vec<Keyframe>,
     /// Number of frames present for every camera (`0..num_frames`).
     pub num_frames: usize,
+    /// The capture's frame rate in frames per second, from `rig.json`'s `"fps"`; `None` when the
+    /// file does not give it (a user of the footage must then assume one, and should say so).
+    pub fps: Option<f64>,
 }
 
 /// File name of frame `f` in a camera folder.
@@ -94,7 +98,7 @@ impl Dataset {
             let target = load_obj(&jaw)?;
             mesh.add_blendshape_from_target("jaw", &target)?;
         }
-        let rig = Rig::load(root.join("rig.json"))?;
+        let (rig, fps) = Rig::load_with_fps(root.join("rig.json"))?;
         let clips_path = root.join("clips.txt");
         let text =
             std::fs::read_to_string(&clips_path).map_err(|e| CoreError::io(&clips_path, e))?;
@@ -205,6 +209,7 @@ impl Dataset {
             clips,
             keyframes,
             num_frames,
+            fps,
         })
     }
 
@@ -289,7 +294,7 @@ pub struct DatasetWriter {
 
 impl DatasetWriter {
     /// Creates the folder and writes `mesh.obj`, `jaw.obj` (the first blendshape, if any),
-    /// `rig.json` and `clips.txt`.
+    /// `rig.json` (without a frame rate) and `clips.txt`.
     ///
     /// # Errors
     /// I/O errors.
@@ -298,6 +303,21 @@ impl DatasetWriter {
         mesh: &TriMesh,
         rig: &Rig,
         clips: &[ClipSpan],
+    ) -> Result<Self> {
+        DatasetWriter::create_with_fps(root, mesh, rig, clips, None)
+    }
+
+    /// As [`DatasetWriter::create`], with the capture's frame rate in `rig.json` (left out when
+    /// `None`).
+    ///
+    /// # Errors
+    /// I/O errors.
+    pub fn create_with_fps(
+        root: impl AsRef<Path>,
+        mesh: &TriMesh,
+        rig: &Rig,
+        clips: &[ClipSpan],
+        fps: Option<f64>,
     ) -> Result<Self> {
         let root = root.as_ref().to_path_buf();
         for cam in &rig.cameras {
@@ -308,7 +328,7 @@ impl DatasetWriter {
         if !mesh.blendshapes.is_empty() {
             save_blendshape_obj(root.join("jaw.obj"), mesh, 0)?;
         }
-        rig.save(root.join("rig.json"))?;
+        rig.save_with_fps(root.join("rig.json"), fps)?;
         write_atomic(
             root.join("clips.txt"),
             format_clip_annotations(clips).as_bytes(),

@@ -4,11 +4,14 @@
 //! {"cameras": [{"name": "cam0", "width": 1280, "height": 720,
 //!               "K": [[f, 0, cx], [0, f, cy], [0, 0, 1]],
 //!               "R": [[...], [...], [...]], "t": [x, y, z],
-//!               "distortion": [0, 0, 0, 0, 0]}]}
+//!               "distortion": [0, 0, 0, 0, 0]}],
+//!  "fps": 30}
 //! ```
 //! `x_cam = R·X + t`, `pixel = K·x_cam / z`, pixel centres at integer coordinates, world units
 //! those of `mesh.obj`. `distortion` (OpenCV's `k1 k2 p1 p2 [k3 …]`) is optional and must be
-//! zero: undistort the frames before using them. Internally every camera is converted to the
+//! zero: undistort the frames before using them. `fps`, the capture's frame rate (frames per
+//! second, shared by all cameras), is optional ([`Rig::load_with_fps`]; the rig itself does not
+//! keep it). Internally every camera is converted to the
 //! paper's form (eq. 1–2, see [`crate::camera`]).
 
 use std::path::Path;
@@ -44,6 +47,8 @@ struct CameraJson {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct RigJson {
     cameras: Vec<CameraJson>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fps: Option<f64>,
 }
 
 fn mat(m: &[[f64; 3]; 3]) -> Matrix3<f64> {
@@ -124,6 +129,16 @@ impl Rig {
     /// for non-finite values, non-positive focal lengths, a non-rotation `R`, non-zero
     /// distortion.
     pub fn from_json_str(text: &str, path: &Path) -> Result<Self> {
+        Rig::from_json_str_with_fps(text, path).map(|(rig, _)| rig)
+    }
+
+    /// Parses `rig.json` text with its optional frame rate `fps` (`path` only names the source
+    /// in errors).
+    ///
+    /// # Errors
+    /// As [`Rig::from_json_str`]; [`CoreError::Dataset`] for an `fps` that is not a positive,
+    /// finite number.
+    pub fn from_json_str_with_fps(text: &str, path: &Path) -> Result<(Self, Option<f64>)> {
         let doc: RigJson = serde_json::from_str(text).map_err(|source| CoreError::Json {
             path: path.to_path_buf(),
             source,
@@ -158,7 +173,27 @@ impl Rig {
                 &Vector3::new(c.t[0], c.t[1], c.t[2]),
             )?);
         }
-        Rig::new(cams)
+        if let Some(fps) = doc.fps
+            && !(fps.is_finite() && fps > 0.0)
+        {
+            return Err(CoreError::Dataset {
+                path: path.to_path_buf(),
+                message: format!(
+                    "\"fps\": {fps} is not a frame rate: give frames per second (> 0) or leave it out"
+                ),
+            });
+        }
+        Ok((Rig::new(cams)?, doc.fps))
+    }
+
+    /// Reads `rig.json` with its optional frame rate (see [`Rig::from_json_str_with_fps`]).
+    ///
+    /// # Errors
+    /// [`CoreError::Io`], and as [`Rig::from_json_str_with_fps`].
+    pub fn load_with_fps(path: impl AsRef<Path>) -> Result<(Self, Option<f64>)> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
+        Rig::from_json_str_with_fps(&text, path)
     }
 
     /// Reads `rig.json`.
@@ -174,7 +209,14 @@ impl Rig {
     /// The `rig.json` text of this rig.
     #[must_use]
     pub fn to_json_string(&self) -> String {
+        self.to_json_string_with_fps(None)
+    }
+
+    /// The `rig.json` text of this rig with the capture's frame rate (left out when `None`).
+    #[must_use]
+    pub fn to_json_string_with_fps(&self, fps: Option<f64>) -> String {
         let doc = RigJson {
+            fps,
             cameras: self
                 .cameras
                 .iter()
@@ -200,6 +242,62 @@ impl Rig {
     /// # Errors
     /// [`CoreError::Io`] when the file cannot be written.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
-        write_atomic(path, self.to_json_string().as_bytes())
+        self.save_with_fps(path, None)
+    }
+
+    /// Writes `rig.json` with the capture's frame rate (left out when `None`), atomically.
+    ///
+    /// # Errors
+    /// [`CoreError::Io`] when the file cannot be written.
+    pub fn save_with_fps(&self, path: impl AsRef<Path>, fps: Option<f64>) -> Result<()> {
+        write_atomic(path, self.to_json_string_with_fps(fps).as_bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+    use nalgebra::Point3;
+
+    fn rig() -> Rig {
+        let cam = Camera::look_at(
+            "cam0",
+            64,
+            48,
+            Point3::new(0.0, 0.0, 1.0),
+            Point3::origin(),
+            Vector3::y(),
+            0.8,
+        )
+        .expect("camera");
+        Rig::new(vec![cam]).expect("rig")
+    }
+
+    /// `fps` is written when given, read back exactly, absent when not given, and refused when it
+    /// is not a frame rate.
+    #[test]
+    fn the_frame_rate_round_trips_and_is_validated() {
+        let p = Path::new("rig.json");
+        let r = rig();
+        let (back, fps) =
+            Rig::from_json_str_with_fps(&r.to_json_string_with_fps(Some(59.94)), p).expect("read");
+        assert_eq!(back.len(), 1);
+        assert_eq!(fps, Some(59.94));
+        let (_, none) = Rig::from_json_str_with_fps(&r.to_json_string(), p).expect("read");
+        assert_eq!(none, None);
+        for bad in ["0", "-30", "1e999"] {
+            let text = r
+                .to_json_string_with_fps(Some(1.0))
+                .replace("\"fps\": 1.0", &format!("\"fps\": {bad}"));
+            assert!(text.contains(bad), "{text}");
+            assert!(
+                matches!(
+                    Rig::from_json_str_with_fps(&text, p),
+                    Err(CoreError::Dataset { .. } | CoreError::Json { .. })
+                ),
+                "fps {bad} accepted"
+            );
+        }
     }
 }

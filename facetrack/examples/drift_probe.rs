@@ -5,7 +5,7 @@
 //! `cargo run --release -p facetrack --example drift_probe -- [W H FRAMES]`
 
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
-use facetrack::{SequenceOptions, TrackError, Tracker, TrackerConfig, vertex_reprojection_error};
+use facetrack::{SequenceOptions, Tracker, TrackerConfig, vertex_reprojection_error};
 
 fn main() {
     let args: Vec<usize> = std::env::args()
@@ -52,7 +52,7 @@ fn main() {
                     vertex_reprojection_error(&actor.mesh, &actor.rig, &actor.pose(f), p).mean_px
                 });
                 indep.borrow_mut().push(e);
-                Ok::<_, TrackError>(images)
+                Ok(images)
             },
             &SequenceOptions::default(),
             |_, _, _| {},

@@ -2,10 +2,10 @@
 //!
 //! Errors are for input that cannot be used as given (wrong camera count, wrong image sizes,
 //! unknown fiducial vertices, too few fiducials, non-finite poses, a bad configuration). A frame
-//! that cannot be tracked is *not* an error: it is a [`crate::FrameReport`] whose verdict says
+//! that cannot be tracked is *not* an error: it is a [`crate::TrackReport`] whose verdict says
 //! [`crate::Verdict::Lost`] and why.
 
-use facecore::CoreError;
+use facecore::{BoxError, CoreError};
 
 /// Everything that can go wrong in `facetrack`: each variant says what to fix.
 #[non_exhaustive]
@@ -120,6 +120,51 @@ pub enum TrackError {
         /// What is wrong.
         message: String,
     },
+    /// A callback of the caller (a frame reader) failed; `source` is its error, unchanged.
+    #[error("a callback failed: {source}")]
+    Callback {
+        /// What the callback returned.
+        source: BoxError,
+    },
+    /// Frames were lost and [`crate::LostFramePolicy::Fail`] asks for an error rather than a
+    /// substitute pose.
+    #[error(
+        "{} frames lost ({}): choose LostFramePolicy::Interpolate or HoldLast to fill them, or add a keyframe near them",
+        frames.len(), frame_list(frames)
+    )]
+    LostFrames {
+        /// The lost frames, in capture order.
+        frames: Vec<usize>,
+    },
+    /// Every tracked frame of a capture was lost: nothing but the keyframes has a pose.
+    #[error(
+        "all {tracked} tracked frames were lost (first reason: {reason}): check the keyframe's fiducials, that the frames are the capture's and that the rig matches them"
+    )]
+    AllFramesLost {
+        /// Frames tracked (all but the keyframes).
+        tracked: usize,
+        /// Why the first of them was lost.
+        reason: String,
+    },
+    /// A keyframe is outside the capture or given twice.
+    #[error("keyframe at frame {frame}: {message}")]
+    InvalidKeyframe {
+        /// The keyframe's frame.
+        frame: usize,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The first few frames of a list, for messages.
+fn frame_list(frames: &[usize]) -> String {
+    const SHOWN: usize = 10;
+    let head: Vec<String> = frames.iter().take(SHOWN).map(ToString::to_string).collect();
+    if frames.len() > SHOWN {
+        format!("{}, …", head.join(", "))
+    } else {
+        head.join(", ")
+    }
 }
 
 /// `Result` with [`TrackError`].

@@ -16,9 +16,10 @@
 //! | `A_{u,c}` (eq. 8–12) | [`jacobian`] |
 //! | normal equations (eq. 13–14) | [`normal_equations`] |
 //! | Gauss-Newton loop, pyramid, damping | [`tracker`] |
-//! | per-frame report, lost frames | [`report`] |
-//! | clips from a keyframe, re-anchoring | [`sequence`] |
-//! | vertex reprojection error against ground truth | [`score`] |
+//! | per-frame report, lost reasons | [`report`] |
+//! | a run of frames from a keyframe, re-anchoring, lost-frame rules | [`sequence`] |
+//! | a whole capture from its keyframes, lost-frame policy | [`capture`] |
+//! | vertex reprojection error and tracking score against ground truth | [`score`] |
 //!
 //! # Example
 //! Fit a keyframe pose to fiducial points (here exact projections of a known pose):
@@ -52,8 +53,30 @@
 //! Tracking then runs as
 //! `tracker.init_from_fiducials(&keyframe, &frames_at_keyframe)?` (or
 //! [`Tracker::set_keyframe`] with a known pose), followed by
-//! `tracker.track(&frames, &previous_pose)?` per frame or [`Tracker::track_sequence`] for a clip;
-//! see the `track` example of the workspace.
+//! `tracker.track(&frames, &previous_pose)?` per frame, [`Tracker::track_sequence`] for a run of
+//! frames, or — the usual call — [`Tracker::track_capture`] for every frame of a capture from its
+//! keyframes, with a [`LostFramePolicy`]:
+//! ```no_run
+//! # fn main() -> Result<(), facecore::BoxError> {
+//! use facetrack::{CaptureOptions, Tracker, TrackerConfig, TrackingScore};
+//! let ds = facecore::Dataset::open("capture")?;
+//! let mut tracker = Tracker::new(&ds.mesh, &ds.rig, TrackerConfig::default())?;
+//! let capture = tracker.track_capture(
+//!     ds.num_frames,
+//!     ds.keyframes.iter().cloned(),
+//!     |f| Ok(ds.read_frame(f)?),
+//!     &CaptureOptions::default(),
+//!     |p| eprint!("\r{}/{}", p.done, p.total),
+//! )?;
+//! println!("lost frames: {:?}", capture.lost());
+//! if let Some(truth) = ds.ground_truth()? {
+//!     let score = TrackingScore::of_capture(&ds.mesh, &ds.rig, &capture, &truth);
+//!     println!("{:.3} px", score.mean_px);
+//! }
+//! # Ok(()) }
+//! ```
+//! Callbacks (frame readers) return `Result<_, facecore::BoxError>`, so `?` works inside them on
+//! any error; what they return comes back as [`TrackError::Callback`].
 //!
 //! # Conventions
 //! Those of `facecore` (camera eq. 1–2, pixel centres at integers, poses model → world). The
@@ -67,6 +90,7 @@
 //!   path (per-camera sums are added in camera order).
 #![deny(missing_docs)]
 
+pub mod capture;
 pub mod config;
 pub mod error;
 pub mod fiducials;
@@ -79,13 +103,18 @@ pub mod score;
 pub mod sequence;
 pub mod tracker;
 
+pub use capture::{
+    CaptureFrame, CaptureKeyframe, CaptureOptions, CaptureProgress, CaptureReport, KeyframeInit,
+    LostFramePolicy, PoseSource, interpolate_pose,
+};
 pub use config::{RobustLoss, TrackerConfig};
 pub use error::{Result, TrackError};
 pub use report::{
-    FrameReport, KeyframeFit, LevelReport, LostReason, SequenceReport, TrackedFrame, Verdict,
+    KeyframeFit, LevelReport, LostReason, SequenceReport, TrackReport, TrackedFrame, Verdict,
 };
-pub use score::{ReprojectionError, vertex_reprojection_error};
+pub use score::{DriftWindows, ReprojectionError, TrackingScore, vertex_reprojection_error};
 pub use sequence::SequenceOptions;
 pub use tracker::{Evaluation, Tracker};
 
 pub use facecore;
+pub use facecore::{nalgebra, ndarray};

@@ -20,6 +20,29 @@ pub enum LostReason {
         /// What gave it away.
         message: String,
     },
+    /// A blendshape weight left its valid range ([`crate::SequenceOptions::blend_range`]): the
+    /// solver explained the images with an impossible expression.
+    WeightOutOfRange {
+        /// Index of the blendshape in the mesh.
+        index: usize,
+        /// The weight found.
+        value: f64,
+        /// Smallest valid weight.
+        min: f64,
+        /// Largest valid weight.
+        max: f64,
+    },
+    /// The photometric residual jumped above the running median of the frames tracked before it
+    /// ([`crate::SequenceOptions::jump_threshold`]): a wrong local minimum, or a frame that is
+    /// not of this capture.
+    ResidualJump {
+        /// The frame's root-mean-square residual (intensity units).
+        residual: f64,
+        /// The running median it was compared with.
+        median: f64,
+        /// The threshold it exceeded.
+        threshold: f64,
+    },
 }
 
 /// The verdict on one frame.
@@ -32,7 +55,7 @@ pub enum Verdict {
     Stopped,
     /// The frame is a keyframe: its pose comes from fiducials, not from tracking.
     Keyframe,
-    /// The frame could not be tracked; [`FrameReport::pose`] is `None`.
+    /// The frame could not be tracked; [`TrackReport::pose`] is `None`.
     Lost(LostReason),
 }
 
@@ -55,7 +78,7 @@ pub struct LevelReport {
 
 /// The result of tracking one multi-view frame.
 #[derive(Debug, Clone, PartialEq)]
-pub struct FrameReport {
+pub struct TrackReport {
     /// The tracked pose; `None` when the frame is lost (never a silently wrong pose).
     pub pose: Option<Pose>,
     /// The last estimate, also for lost frames (for diagnostics only).
@@ -74,7 +97,29 @@ pub struct FrameReport {
     pub levels: Vec<LevelReport>,
 }
 
-impl FrameReport {
+impl TrackReport {
+    /// The report of a keyframe whose pose came from fiducials (no tracking, no residual).
+    #[must_use]
+    pub fn keyframe(pose: Pose) -> Self {
+        TrackReport {
+            pose: Some(pose.clone()),
+            estimate: pose,
+            verdict: Verdict::Keyframe,
+            iterations: 0,
+            residual_rms: 0.0,
+            inlier_fraction: 1.0,
+            pixels: 0,
+            levels: Vec::new(),
+        }
+    }
+
+    /// Marks a tracked frame lost for `reason`: its pose becomes `None` (the estimate is kept for
+    /// diagnostics).
+    pub fn mark_lost(&mut self, reason: LostReason) {
+        self.pose = None;
+        self.verdict = Verdict::Lost(reason);
+    }
+
     /// Whether the frame was tracked (converged, stopped or keyframe).
     #[must_use]
     pub fn is_tracked(&self) -> bool {
@@ -105,7 +150,7 @@ pub struct TrackedFrame {
     /// Frame index in the footage.
     pub frame: usize,
     /// Its report.
-    pub report: FrameReport,
+    pub report: TrackReport,
 }
 
 /// The result of [`crate::Tracker::track_sequence`].

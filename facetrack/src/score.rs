@@ -1,14 +1,22 @@
-//! Scoring a tracked pose against ground truth: vertex reprojection error in pixels.
+//! Scoring tracked poses against ground truth: vertex reprojection error in pixels and
+//! blendshape weight error.
 //!
 //! For every camera, the mesh vertices visible at the true pose (inside the image and not hidden
 //! by the mesh itself, by the z-buffer of the true pose) are projected at the true and the
-//! estimated pose; the error is the pixel distance between the two projections. This is the
-//! figure of the quality targets and of `track_report.json`.
+//! estimated pose; the error is the pixel distance between the two projections
+//! ([`vertex_reprojection_error`] for one frame). [`TrackingScore`] gathers it over the frames of
+//! a capture with the weight errors and the drift windows. Pixels make the figure independent of
+//! the capture's world unit.
+
+use std::borrow::Borrow;
 
 use facecore::camera::MIN_DEPTH;
 use facecore::nalgebra::Point3;
+use facecore::pose::PoseFile;
 use facecore::raster::{RasterBuffer, rasterize_view};
 use facecore::{Pose, Rig, TriMesh};
+
+use crate::capture::CaptureReport;
 
 /// Depth tolerance of the visibility test, as a fraction of the mesh's bounding-box diagonal.
 const VISIBILITY_TOLERANCE: f64 = 0.01;
@@ -84,5 +92,131 @@ pub fn vertex_reprojection_error(
         mean_px: if count > 0 { sum / count as f64 } else { 0.0 },
         max_px: max,
         count,
+    }
+}
+
+/// Tracking error of a run of poses against ground truth (see the module docs).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TrackingScore {
+    /// Mean vertex reprojection error over every (visible vertex, camera) pair of every scored
+    /// frame, pixels.
+    pub mean_px: f64,
+    /// Largest vertex reprojection error of any visible vertex in any camera and frame, pixels.
+    pub max_px: f64,
+    /// Largest per-frame mean, pixels (the worst frame).
+    pub worst_frame_px: f64,
+    /// Per scored frame: `(frame, mean vertex reprojection error in pixels)`, in the order given.
+    pub per_frame_px: Vec<(usize, f64)>,
+    /// Per blendshape `k`: mean `|λ_k − λ*_k|` over the scored frames.
+    pub weight_mean_abs_err: Vec<f64>,
+    /// Per blendshape `k`: largest `|λ_k − λ*_k|`.
+    pub weight_max_abs_err: Vec<f64>,
+    /// Frames scored.
+    pub frames: usize,
+}
+
+/// Mean reprojection error of the first and the last frames of a scored run (drift).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriftWindows {
+    /// Frames per window.
+    pub window: usize,
+    /// Mean of the per-frame means of the first `window` scored frames, pixels.
+    pub first_px: f64,
+    /// Mean of the per-frame means of the last `window` scored frames, pixels.
+    pub last_px: f64,
+}
+
+impl TrackingScore {
+    /// Scores `(frame, estimate, truth)` triples.
+    #[must_use]
+    pub fn new<E, T>(
+        mesh: &TriMesh,
+        rig: &Rig,
+        pairs: impl IntoIterator<Item = (usize, E, T)>,
+    ) -> Self
+    where
+        E: Borrow<Pose>,
+        T: Borrow<Pose>,
+    {
+        let mut s = TrackingScore::default();
+        let (mut sum, mut count) = (0.0, 0usize);
+        for (frame, est, truth) in pairs {
+            let (est, truth) = (est.borrow(), truth.borrow());
+            let e = vertex_reprojection_error(mesh, rig, truth, est);
+            sum += e.mean_px * e.count as f64;
+            count += e.count;
+            s.max_px = s.max_px.max(e.max_px);
+            s.worst_frame_px = s.worst_frame_px.max(e.mean_px);
+            s.per_frame_px.push((frame, e.mean_px));
+            let k = est.blend.len().min(truth.blend.len());
+            s.weight_mean_abs_err
+                .resize(k.max(s.weight_mean_abs_err.len()), 0.0);
+            s.weight_max_abs_err
+                .resize(k.max(s.weight_max_abs_err.len()), 0.0);
+            for (i, (a, b)) in est.blend.iter().zip(&truth.blend).enumerate() {
+                let d = (a - b).abs();
+                s.weight_mean_abs_err[i] += d;
+                s.weight_max_abs_err[i] = s.weight_max_abs_err[i].max(d);
+            }
+            s.frames += 1;
+        }
+        let n = s.frames.max(1) as f64;
+        for w in &mut s.weight_mean_abs_err {
+            *w /= n;
+        }
+        s.mean_px = if count > 0 { sum / count as f64 } else { 0.0 };
+        s
+    }
+
+    /// Scores `(frame, estimate)` pairs against the poses of a ground-truth file; frames the file
+    /// has no pose for are skipped.
+    #[must_use]
+    pub fn against<'a>(
+        mesh: &TriMesh,
+        rig: &Rig,
+        estimates: impl IntoIterator<Item = (usize, &'a Pose)>,
+        truth: &PoseFile,
+    ) -> Self {
+        TrackingScore::new(
+            mesh,
+            rig,
+            estimates
+                .into_iter()
+                .filter_map(|(f, p)| truth.pose_at(f).map(|t| (f, p, t))),
+        )
+    }
+
+    /// Scores every frame's pose of a tracked capture, lost frames' substitutes included (they
+    /// are the poses the later stages use), against a ground-truth file.
+    #[must_use]
+    pub fn of_capture(
+        mesh: &TriMesh,
+        rig: &Rig,
+        capture: &CaptureReport,
+        truth: &PoseFile,
+    ) -> Self {
+        TrackingScore::against(
+            mesh,
+            rig,
+            capture.frames.iter().map(|f| (f.frame, &f.pose)),
+            truth,
+        )
+    }
+
+    /// The mean error of the first and last `window` scored frames (fewer when the run is shorter
+    /// than two windows); `None` when nothing was scored.
+    #[must_use]
+    pub fn drift(&self, window: usize) -> Option<DriftWindows> {
+        let n = self.per_frame_px.len();
+        if n == 0 {
+            return None;
+        }
+        let w = window.min(n / 2).max(1);
+        let mean = |s: &[(usize, f64)]| s.iter().map(|e| e.1).sum::<f64>() / s.len() as f64;
+        Some(DriftWindows {
+            window: w,
+            first_px: mean(&self.per_frame_px[..w]),
+            last_px: mean(&self.per_frame_px[n - w..]),
+        })
     }
 }

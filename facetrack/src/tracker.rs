@@ -19,7 +19,7 @@ use crate::jacobian::{pixel_row, world_gradient};
 use crate::normal_equations::NormalEquations;
 use crate::pyramid::GreyPyramid;
 use crate::render::{KeyframeView, OcclusionTest, interpolate, sample_keyframe};
-use crate::report::{FrameReport, KeyframeFit, LevelReport, LostReason, Verdict};
+use crate::report::{KeyframeFit, LevelReport, LostReason, TrackReport, Verdict};
 
 /// Vertices used to measure how far a step moves the mesh (for the convergence test).
 const SHIFT_SAMPLES: usize = 256;
@@ -397,7 +397,7 @@ impl Tracker {
     /// [`TrackError::NoKeyframe`]; [`TrackError::CameraCount`], [`TrackError::ImageSize`],
     /// [`TrackError::InvalidImage`] for frames that do not fit the rig;
     /// [`TrackError::InvalidPose`] for a non-finite or malformed seed.
-    pub fn track(&mut self, frames: &[Image], seed: &Pose) -> Result<FrameReport> {
+    pub fn track(&mut self, frames: &[Image], seed: &Pose) -> Result<TrackReport> {
         if self.keyframe.is_none() {
             return Err(TrackError::NoKeyframe);
         }
@@ -443,7 +443,7 @@ impl Tracker {
             (None, LevelEnd::Converged) => Verdict::Converged,
             (None, _) => Verdict::Stopped,
         };
-        Ok(FrameReport {
+        Ok(TrackReport {
             pose: lost.is_none().then(|| pose.clone()),
             estimate: pose,
             verdict,

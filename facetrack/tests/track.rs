@@ -30,7 +30,7 @@ fn track_clip(actor: &SyntheticActor, n: usize) -> (Vec<(f64, f64)>, f64, Vec<us
         .track_sequence(
             1..=n,
             &kf_pose,
-            |f| Ok::<_, TrackError>(actor.render(f)),
+            |f| Ok(actor.render(f)),
             &SequenceOptions::default(),
             |_, _, _| {},
         )
@@ -104,7 +104,7 @@ fn a_300_frame_sequence_does_not_drift() {
         .track_sequence(
             1..300,
             &kf_pose,
-            |f| Ok::<_, TrackError>(a.render(f)),
+            |f| Ok(a.render(f)),
             &SequenceOptions::default(),
             |_, _, _| {},
         )
@@ -438,3 +438,8 @@ fn tracking_the_keyframe_itself_returns_its_pose() {
     assert_relative_eq!(p.blend[0], truth.blend[0], epsilon = 0.01);
     assert!(vertex_reprojection_error(&a.mesh, &a.rig, &truth, &truth).mean_px < 1e-12);
 }
+
+#[path = "track/capture.rs"]
+mod capture;
+#[path = "track/units.rs"]
+mod units;

@@ -10,7 +10,7 @@ use crate::image::BitDepth;
 use crate::pose::PoseFile;
 
 impl SyntheticActor {
-    /// Writes the whole capture to `dir`: mesh, jaw blendshape, rig, clips, every camera's
+    /// Writes the whole capture to `dir`: mesh, jaw blendshape, rig (with the frame rate), clips, every camera's
     /// frames (8-bit PNG), the keyframe fiducials of frame 0, the ground-truth poses and a still
     /// texture of `still_size²` texels. `progress(done, total)` is called after each frame.
     ///
@@ -25,7 +25,13 @@ impl SyntheticActor {
         still_size: usize,
         mut progress: impl FnMut(usize, usize),
     ) -> Result<()> {
-        let writer = DatasetWriter::create(dir.as_ref(), &self.mesh, &self.rig, &self.clips)?;
+        let writer = DatasetWriter::create_with_fps(
+            dir.as_ref(),
+            &self.mesh,
+            &self.rig,
+            &self.clips,
+            Some(self.config.fps),
+        )?;
         writer.write_fiducials(&[self.keyframe(0)])?;
         let n = self.num_frames();
         let poses: Vec<_> = (0..n).map(|f| self.pose(f)).collect();
@@ -58,6 +64,7 @@ mod tests {
         assert_eq!(calls.len(), n);
         let ds = Dataset::open(&dir)?;
         assert_eq!(ds.rig.cameras.len(), actor.rig.cameras.len());
+        assert_eq!(ds.fps, Some(actor.config.fps));
         assert_eq!(ds.spans(), actor.clips);
         let truth = ds.ground_truth()?.map(|p| p.frames.len());
         assert_eq!(truth, Some(n));
