@@ -3,24 +3,23 @@
 //!
 //! ```sh
 //! cargo run --release --example track -- --dataset DIR [--out poses.json] [--keyframe N]
+//!     [--lost interpolate|hold|fail]
 //! ```
-//! The keyframe is the first entry of `DIR/fiducials.json` (or `--keyframe N` to choose another
-//! one by frame). Its pose is fitted to the fiducials, then the clip is tracked forward and
-//! backward from it. Poses are written in the schema of `groundtruth.json` (default
-//! `DIR/poses.json`; lost frames are left out and listed); with ground truth the figures are
-//! printed and written to `track_report.json` beside the poses.
+//! Every keyframe of `DIR/fiducials.json` is fitted to its fiducials and every frame is tracked
+//! from the nearer keyframe (`--keyframe N`: from that keyframe alone). Lost frames get a pose by
+//! the `--lost` policy (default: interpolated between the nearest good frames) and are listed.
+//! Poses are written in the schema of `groundtruth.json` (default `DIR/poses.json`); with ground
+//! truth the figures are printed and written to `track_report.json` beside the poses.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
+use facecore::Dataset;
 use facecore::pose::PoseFile;
-use facecore::{Dataset, Pose};
-use facetrack::{
-    SequenceOptions, TrackedFrame, Tracker, TrackerConfig, Verdict, vertex_reprojection_error,
-};
+use facetrack::{CaptureOptions, LostFramePolicy, Tracker, TrackerConfig, TrackingScore};
 use indicatif::{ProgressBar, ProgressStyle};
 
-const USAGE: &str = "usage: track --dataset DIR [--out poses.json] [--keyframe FRAME]";
+const USAGE: &str = "usage: track --dataset DIR [--out poses.json] [--keyframe FRAME] [--lost interpolate|hold|fail]";
 /// Frames of the drift windows (first and last frames tracked).
 const DRIFT_WINDOW: usize = 30;
 
@@ -28,11 +27,13 @@ struct Args {
     dataset: PathBuf,
     out: Option<PathBuf>,
     keyframe: Option<usize>,
+    lost: LostFramePolicy,
 }
 
 fn parse_args() -> Result<Args, String> {
     let mut args = std::env::args().skip(1);
     let (mut dataset, mut out, mut keyframe) = (None, None, None);
+    let mut lost = LostFramePolicy::default();
     while let Some(a) = args.next() {
         let mut value = |name: &str| args.next().ok_or(format!("{name} needs a value\n{USAGE}"));
         match a.as_str() {
@@ -45,6 +46,14 @@ fn parse_args() -> Result<Args, String> {
                         .map_err(|_| format!("--keyframe: '{v}' is not a frame number"))?,
                 );
             }
+            "--lost" => {
+                lost = match value("--lost")?.as_str() {
+                    "interpolate" => LostFramePolicy::Interpolate,
+                    "hold" => LostFramePolicy::HoldLast,
+                    "fail" => LostFramePolicy::Fail,
+                    v => return Err(format!("--lost: '{v}' is not interpolate, hold or fail")),
+                }
+            }
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
         }
@@ -53,6 +62,7 @@ fn parse_args() -> Result<Args, String> {
         dataset: dataset.ok_or(format!("--dataset is required\n{USAGE}"))?,
         out,
         keyframe,
+        lost,
     })
 }
 
@@ -66,167 +76,121 @@ fn main() {
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let args = parse_args()?;
     let ds = Dataset::open(&args.dataset)?;
-    let kf = match args.keyframe {
-        Some(f) => ds
-            .keyframes
-            .iter()
-            .find(|k| k.frame == f)
-            .ok_or(format!("fiducials.json has no keyframe at frame {f}"))?,
-        None => ds.keyframes.first().ok_or(
-            "the dataset has no fiducials.json: tracking needs a keyframe with fiducial points",
-        )?,
+    let keyframes: Vec<_> = match args.keyframe {
+        Some(f) => vec![
+            ds.keyframes
+                .iter()
+                .find(|k| k.frame == f)
+                .ok_or(format!("fiducials.json has no keyframe at frame {f}"))?
+                .clone(),
+        ],
+        None => ds.keyframes.clone(),
+    };
+    if keyframes.is_empty() {
+        return Err(
+            "the dataset has no fiducials.json: tracking needs a keyframe with fiducial points"
+                .into(),
+        );
     }
-    .clone();
+    let out = args.out.unwrap_or_else(|| ds.root.join("poses.json"));
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty())
+        && !dir.is_dir()
+    {
+        return Err(format!("--out: folder {} does not exist", dir.display()).into());
+    }
     let mut tracker = Tracker::new(&ds.mesh, &ds.rig, TrackerConfig::default())?;
-    let kf_frames = ds.read_frame(kf.frame)?;
-    let fit = tracker.init_from_fiducials(&kf, &kf_frames)?;
-    println!(
-        "keyframe {}: {} fiducials, reprojection rms {:.3} px, max {:.3} px ({} iterations)",
-        kf.frame,
-        kf.points.len(),
-        fit.rms_px,
-        fit.max_px,
-        fit.iterations
-    );
-    let n = ds.num_frames;
-    let bar = ProgressBar::new(n as u64);
+    let bar = ProgressBar::new(ds.num_frames as u64);
     bar.set_style(ProgressStyle::with_template(
         "{bar:40} {pos}/{len} frames, {per_sec}, eta {eta} {msg}",
     )?);
-    bar.inc(1);
-    let anchors = SequenceOptions {
-        anchors: ds
-            .keyframes
-            .iter()
-            .filter(|k| k.frame != kf.frame)
-            .cloned()
-            .collect(),
-    };
     let started = Instant::now();
-    let mut progress = |_done: usize, frame: usize, rep: &facetrack::FrameReport| {
-        bar.inc(1);
-        if !rep.is_tracked() {
-            bar.set_message(format!("frame {frame} lost"));
-        }
+    let options = CaptureOptions {
+        lost_policy: args.lost,
+        ..CaptureOptions::default()
     };
-    let forward = tracker.track_sequence(
-        kf.frame + 1..n,
-        &fit.pose,
-        |f| ds.read_frame(f),
-        &anchors,
-        &mut progress,
-    )?;
-    // Backward from the keyframe (re-installing it: anchors may have moved the reference).
-    tracker.set_keyframe(&kf_frames, &fit.pose)?;
-    let backward = tracker.track_sequence(
-        (0..kf.frame).rev(),
-        &fit.pose,
-        |f| ds.read_frame(f),
-        &anchors,
-        &mut progress,
+    let capture = tracker.track_capture(
+        ds.num_frames,
+        keyframes,
+        |f| Ok(ds.read_frame(f)?),
+        &options,
+        |p| {
+            bar.set_position(p.done as u64);
+            if !p.report.is_tracked() {
+                bar.set_message(format!("frame {} lost", p.frame));
+            }
+        },
     )?;
     bar.finish();
     let secs = started.elapsed().as_secs_f64();
-    let keyframe_report = TrackedFrame {
-        frame: kf.frame,
-        report: facetrack::FrameReport {
-            pose: Some(fit.pose.clone()),
-            estimate: fit.pose.clone(),
-            verdict: Verdict::Keyframe,
-            iterations: 0,
-            residual_rms: 0.0,
-            inlier_fraction: 1.0,
-            pixels: 0,
-            levels: Vec::new(),
-        },
-    };
-    let mut frames: Vec<TrackedFrame> = backward
-        .frames
-        .into_iter()
-        .chain([keyframe_report])
-        .chain(forward.frames)
-        .collect();
-    frames.sort_by_key(|f| f.frame);
-    let tracked: Vec<&TrackedFrame> = frames
-        .iter()
-        .filter(|f| f.report.verdict != Verdict::Keyframe)
-        .collect();
-    let lost: Vec<usize> = frames
-        .iter()
-        .filter(|f| !f.report.is_tracked())
-        .map(|f| f.frame)
-        .collect();
-    let mean_iterations = tracked
-        .iter()
-        .map(|f| f.report.iterations as f64)
-        .sum::<f64>()
-        / tracked.len().max(1) as f64;
+    for k in &capture.keyframes {
+        if let Some(fit) = &k.fit {
+            println!(
+                "keyframe {}: reprojection rms {:.3} px, max {:.3} px ({} iterations)",
+                k.frame, fit.rms_px, fit.max_px, fit.iterations
+            );
+        }
+    }
+    let lost = capture.lost();
     println!(
-        "tracked {} frames in {secs:.1} s ({:.1} fps including frame reading), {mean_iterations:.2} Gauss-Newton iterations per frame, {} lost",
-        tracked.len(),
-        tracked.len() as f64 / secs,
+        "tracked {} frames in {secs:.1} s ({:.1} fps including frame reading), {:.2} Gauss-Newton iterations per frame, {} lost",
+        capture.tracked(),
+        capture.tracked() as f64 / secs,
+        capture.mean_iterations(),
         lost.len()
     );
-    if !lost.is_empty() {
-        println!("lost frames: {lost:?}");
+    for f in lost.iter().map(|&f| &capture.frames[f]) {
+        println!(
+            "frame {} lost ({:?}), pose {:?}",
+            f.frame, f.report.verdict, f.source
+        );
     }
-    let out = args.out.unwrap_or_else(|| ds.root.join("poses.json"));
-    let poses: Vec<(usize, &Pose)> = frames
-        .iter()
-        .filter_map(|f| f.report.pose.as_ref().map(|p| (f.frame, p)))
-        .collect();
-    PoseFile::from_poses(poses.iter().copied()).save(&out)?;
+    let poses = capture.poses();
+    PoseFile::from_poses(poses.iter().enumerate()).save(&out)?;
     println!("wrote {}", out.display());
 
     let Some(truth) = ds.ground_truth()? else {
         return Ok(());
     };
-    let mut per_frame = Vec::new();
-    let (mut max_px, mut jaw_sum, mut jaw_max, mut jaw_n) = (0.0f64, 0.0, 0.0f64, 0usize);
-    for f in &frames {
-        let (Some(p), Some(t)) = (f.report.pose.as_ref(), truth.pose_at(f.frame)) else {
-            continue;
-        };
-        let e = vertex_reprojection_error(&ds.mesh, &ds.rig, &t, p);
-        max_px = max_px.max(e.max_px);
-        per_frame.push((f.frame, e.mean_px));
-        for (a, b) in p.blend.iter().zip(&t.blend) {
-            let d = (a - b).abs();
-            jaw_sum += d;
-            jaw_max = jaw_max.max(d);
-            jaw_n += 1;
-        }
-    }
-    let mean_px = per_frame.iter().map(|e| e.1).sum::<f64>() / per_frame.len().max(1) as f64;
-    let jaw_abs_err = jaw_sum / jaw_n.max(1) as f64;
-    let w = DRIFT_WINDOW.min(per_frame.len() / 2).max(1);
-    let window = |s: &[(usize, f64)]| s.iter().map(|e| e.1).sum::<f64>() / s.len().max(1) as f64;
-    let (first, last) = (
-        window(&per_frame[..w.min(per_frame.len())]),
-        window(&per_frame[per_frame.len().saturating_sub(w)..]),
-    );
+    let score = TrackingScore::of_capture(&ds.mesh, &ds.rig, &capture, &truth);
+    let drift = score.drift(DRIFT_WINDOW);
+    let jaw = score.weight_mean_abs_err.first().copied().unwrap_or(0.0);
+    let jaw_max = score.weight_max_abs_err.first().copied().unwrap_or(0.0);
     let report = serde_json::json!({
-        "mean_reprojection_px": mean_px,
-        "max_reprojection_px": max_px,
-        "jaw_abs_err": jaw_abs_err,
+        "mean_reprojection_px": score.mean_px,
+        "max_reprojection_px": score.max_px,
+        "worst_frame_px": score.worst_frame_px,
+        "jaw_abs_err": jaw,
         "jaw_max_err": jaw_max,
-        "mean_iterations": mean_iterations,
+        "mean_iterations": capture.mean_iterations(),
         "lost_frames": lost.len(),
         "lost_frame_indices": lost,
-        "frames": frames.len(),
-        "keyframe": kf.frame,
-        "keyframe_fiducial_rms_px": fit.rms_px,
-        "drift_window": w,
-        "first_window_mean_px": first,
-        "last_window_mean_px": last,
+        "lost_policy": format!("{:?}", capture.lost_policy),
+        "frames": capture.frames.len(),
+        "keyframes": capture.keyframes.iter().map(|k| k.frame).collect::<Vec<_>>(),
+        "keyframe_fiducial_rms_px": capture.keyframes.iter().map(|k| k.fit.as_ref().map(|f| f.rms_px)).collect::<Vec<_>>(),
+        "drift_window": drift.map(|d| d.window),
+        "first_window_mean_px": drift.map(|d| d.first_px),
+        "last_window_mean_px": drift.map(|d| d.last_px),
         "seconds": secs,
-        "per_frame_mean_px": per_frame.iter().map(|e| e.1).collect::<Vec<f64>>(),
+        "per_frame_mean_px": score.per_frame_px.iter().map(|e| e.1).collect::<Vec<f64>>(),
     });
     println!(
-        "vs ground truth: mean {mean_px:.4} px, max {max_px:.4} px, jaw |err| mean {jaw_abs_err:.4} (max {jaw_max:.4}); drift: first {w} {first:.4} px, last {w} {last:.4} px"
+        "vs ground truth ({} frames): mean {:.4} px, max {:.4} px, jaw |err| mean {jaw:.4} (max {jaw_max:.4})",
+        score.frames, score.mean_px, score.max_px
     );
+    if let Some(d) = drift {
+        println!(
+            "drift: first {w} {:.4} px, last {w} {:.4} px",
+            d.first_px,
+            d.last_px,
+            w = d.window
+        );
+    }
     let report_path = out.with_file_name("track_report.json");
-    std::fs::write(&report_path, serde_json::to_string_pretty(&report)?)?;
+    facecore::image::write_atomic(
+        &report_path,
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
     println!("wrote {}", report_path.display());
     Ok(())
 }

@@ -124,7 +124,8 @@ impl Default for PipelineConfig {
 pub struct TrackingReport {
     /// Frames tracked.
     pub frames: usize,
-    /// Mean vertex reprojection error against ground truth, pixels (NaN without it).
+    /// Mean vertex reprojection error against ground truth over every visible vertex of every
+    /// frame, pixels (NaN without it).
     pub mean_reprojection_px: f64,
     /// Largest per-frame mean reprojection error, pixels.
     pub max_reprojection_px: f64,
@@ -132,9 +133,11 @@ pub struct TrackingReport {
     pub jaw_abs_err: f64,
     /// Mean Gauss-Newton iterations per frame.
     pub mean_iterations: f64,
-    /// Frames reported lost.
+    /// Frames reported lost (their poses interpolated between the nearest good frames).
     pub lost_frames: usize,
-    /// Keyframe fiducial RMS, pixels.
+    /// The lost frames.
+    pub lost: Vec<usize>,
+    /// Largest keyframe fiducial RMS, pixels.
     pub keyframe_rms_px: f64,
 }
 
@@ -391,74 +394,35 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     };
     report.timings.dataset_s = t.elapsed().as_secs_f64();
 
-    // 2. Tracking, from the keyframe forwards (and backwards to frame 0).
+    // 2. Tracking: every frame from the nearer keyframe, lost frames interpolated.
     let t = Instant::now();
     let mesh: &TriMesh = &ds.mesh;
     let mut tracker = facetrack::Tracker::new(mesh, &ds.rig, facetrack::TrackerConfig::default())?;
-    let kf_images = ds.read_frame(keyframe.frame)?;
-    let fit = tracker.init_from_fiducials(&keyframe, &kf_images)?;
-    report.tracking.keyframe_rms_px = fit.rms_px;
-    let mut poses: Vec<Option<Pose>> = vec![None; ds.num_frames];
-    poses[keyframe.frame] = Some(fit.pose.clone());
     let pb = bar(cfg.quiet, ds.num_frames, "tracking");
-    let mut iterations = 0usize;
-    let mut lost = 0usize;
-    let forward: Vec<usize> = (keyframe.frame + 1..ds.num_frames).collect();
-    let backward: Vec<usize> = (0..keyframe.frame).rev().collect();
-    for frames in [forward, backward] {
-        if frames.is_empty() {
-            continue;
-        }
-        let seq = tracker.track_sequence(
-            frames,
-            &fit.pose,
-            |f| ds.read_frame(f),
-            &facetrack::SequenceOptions::default(),
-            |_, _, _| pb.inc(1),
-        )?;
-        for tf in &seq.frames {
-            iterations += tf.report.iterations;
-            if !tf.report.is_tracked() {
-                lost += 1;
-            }
-            // A lost frame keeps the last good estimate for texturing, and is counted.
-            poses[tf.frame] = Some(
-                tf.report
-                    .pose
-                    .clone()
-                    .unwrap_or_else(|| tf.report.estimate.clone()),
-            );
-        }
-    }
+    let capture = tracker.track_capture(
+        ds.num_frames,
+        ds.keyframes.iter().cloned(),
+        |f| Ok(ds.read_frame(f)?),
+        &facetrack::CaptureOptions::default(),
+        |p| pb.set_position(p.done as u64),
+    )?;
     pb.finish();
-    let poses: Vec<Pose> = poses
-        .into_iter()
-        .map(|p| p.unwrap_or_else(|| fit.pose.clone()))
-        .collect();
+    let poses = capture.poses();
+    report.tracking.keyframe_rms_px = capture
+        .keyframes
+        .iter()
+        .filter_map(|k| k.fit.as_ref().map(|f| f.rms_px))
+        .fold(0.0, f64::max);
     report.tracking.frames = poses.len();
-    report.tracking.lost_frames = lost;
-    report.tracking.mean_iterations =
-        iterations as f64 / (poses.len().saturating_sub(1)).max(1) as f64;
+    report.tracking.lost = capture.lost();
+    report.tracking.lost_frames = report.tracking.lost.len();
+    report.tracking.mean_iterations = capture.mean_iterations();
     PoseFile::from_poses(poses.iter().enumerate()).save(cfg.out.join("poses.json"))?;
     if let Some(gt) = ds.ground_truth()? {
-        let (mut sum, mut max, mut jaw, mut n) = (0.0, 0.0f64, 0.0, 0usize);
-        for (f, p) in poses.iter().enumerate() {
-            if let Some(truth) = gt.pose_at(f) {
-                let e = facetrack::vertex_reprojection_error(mesh, &ds.rig, &truth, p);
-                sum += e.mean_px;
-                max = max.max(e.mean_px);
-                jaw += truth
-                    .blend
-                    .first()
-                    .zip(p.blend.first())
-                    .map_or(0.0, |(a, b)| (a - b).abs());
-                n += 1;
-            }
-        }
-        let n = n.max(1) as f64;
-        report.tracking.mean_reprojection_px = sum / n;
-        report.tracking.max_reprojection_px = max;
-        report.tracking.jaw_abs_err = jaw / n;
+        let score = facetrack::TrackingScore::of_capture(mesh, &ds.rig, &capture, &gt);
+        report.tracking.mean_reprojection_px = score.mean_px;
+        report.tracking.max_reprojection_px = score.worst_frame_px;
+        report.tracking.jaw_abs_err = score.weight_mean_abs_err.first().copied().unwrap_or(0.0);
     } else {
         report.tracking.mean_reprojection_px = f64::NAN;
     }
