@@ -1,5 +1,6 @@
-//! facegraph benchmarks: planning long requests over a 100-clip database, per-frame lookup, and
-//! automatic transition points over distance matrices up to 10k × 10k.
+//! facegraph benchmarks: planning long requests over a 100-clip database, per-frame lookup,
+//! automatic transition points over distance matrices up to 10k × 10k (target: under 1 s at
+//! 10k), and the loop-point search of one clip at 10k frames.
 
 use std::hint::black_box;
 
@@ -7,7 +8,8 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use facegraph::facecore::{ClipSpan, Label};
 use facegraph::planner::frame_label_clip;
 use facegraph::{
-    Amount, ClipDatabase, Planner, PlannerConfig, Request, TransitionPointConfig, transition_points,
+    Amount, ClipDatabase, ClipDistances, ClipLoops, LoopConfig, Planner, PlannerConfig, Request,
+    TransitionPointConfig, transition_points,
 };
 
 const LABELS: [&str; 10] = [
@@ -131,5 +133,24 @@ fn bench_transition_points(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_plan, bench_transition_points);
+fn bench_loop_points(c: &mut Criterion) {
+    let mut g = c.benchmark_group("facegraph/loop_points");
+    g.sample_size(10);
+    let cfg = LoopConfig::default();
+    for n in [10_000usize] {
+        let d = ClipDistances::from_matrix(n, distance_matrix(n)).expect("matrix");
+        g.throughput(Throughput::Elements((n * n) as u64));
+        g.bench_with_input(BenchmarkId::new("frames", n), &d, |b, d| {
+            b.iter(|| ClipLoops::from_distances(black_box(d), &cfg).expect("loops"))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_plan,
+    bench_transition_points,
+    bench_loop_points
+);
 criterion_main!(benches);

@@ -12,6 +12,7 @@ use facecore::schedule::{FrameRef, ScheduledClip};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{GraphError, Result};
+use crate::loops::ClipLoops;
 use crate::transition_points::TransitionCandidate;
 
 /// One clip of the database.
@@ -67,6 +68,8 @@ pub struct ClipDatabase {
     clips: Vec<Clip>,
     footage: Vec<usize>,
     jumps: Vec<Jump>,
+    #[serde(default)]
+    loops: Vec<Option<ClipLoops>>,
 }
 
 impl ClipDatabase {
@@ -289,6 +292,59 @@ impl ClipDatabase {
             }
         }
         added
+    }
+
+    /// Gives clip `clip` its loop candidates (see [`crate::loops`]); the planner then loops it
+    /// at its best point instead of end to start. Replaces earlier ones.
+    ///
+    /// # Errors
+    /// [`GraphError::InvalidConfig`] when there is no clip `clip` or the candidates were found
+    /// for another number of frames.
+    pub fn set_loops(&mut self, clip: usize, loops: ClipLoops) -> Result<()> {
+        let Some(c) = self.clips.get(clip) else {
+            return Err(GraphError::InvalidConfig {
+                name: "loops",
+                message: format!(
+                    "clip {clip} does not exist (the database has {})",
+                    self.clips.len()
+                ),
+            });
+        };
+        if loops.frames != c.len() {
+            return Err(GraphError::InvalidConfig {
+                name: "loops",
+                message: format!(
+                    "loops found over {} frames for clip {clip} ('{}') of {} frames; compute them from that clip's own frames",
+                    loops.frames,
+                    c.label(),
+                    c.len()
+                ),
+            });
+        }
+        if loops
+            .candidates
+            .iter()
+            .any(|p| p.from >= c.len() || p.to >= p.from)
+        {
+            return Err(GraphError::InvalidConfig {
+                name: "loops",
+                message: format!(
+                    "clip {clip}: a loop point lies outside its {} frames or does not go back",
+                    c.len()
+                ),
+            });
+        }
+        if self.loops.len() < self.clips.len() {
+            self.loops.resize(self.clips.len(), None);
+        }
+        self.loops[clip] = Some(loops);
+        Ok(())
+    }
+
+    /// The loop candidates of clip `clip`, if set.
+    #[must_use]
+    pub fn loops(&self, clip: usize) -> Option<&ClipLoops> {
+        self.loops.get(clip).and_then(Option::as_ref)
     }
 
     /// The registered jumps.

@@ -105,9 +105,11 @@ pub enum GraphError {
         /// The output frame rate.
         fps: f64,
     },
-    /// A non-loopable label cannot fill the requested duration with its clips.
+    /// A label that may not loop cannot fill the requested duration with its clips
+    /// ([`crate::PlannerConfig::loop_to_fill`] off, or transitions of the label onto itself
+    /// forbidden).
     #[error(
-        "request item {item} ('{label}'): {requested} frames requested but its clips hold only {available}; make '{label}' loopable (PlannerConfig::loopable), annotate more clips or ask for less"
+        "request item {item} ('{label}'): {requested} frames requested but its clips hold only {available}; let the planner loop them (PlannerConfig::loop_to_fill, on by default), make '{label}' loopable (PlannerConfig::loopable), annotate more clips or ask for less"
     )]
     DurationTooLong {
         /// 0-based index of the request item.

@@ -8,11 +8,13 @@
 //! [`facecore::Schedule`]: for every output frame the source clip frame and, inside a window,
 //! the incoming frame with warp and dissolve progress, which `faceblend` executes and a game
 //! engine can play from JSON. Beyond the paper it finds transition points inside clips from a
-//! frame-distance matrix ([`transition_points()`], video textures) and re-plans while playing
+//! frame-distance matrix ([`transition_points()`], video textures), loops a clip at its best
+//! loop point so that any duration comes from any clip ([`loops`]), and re-plans while playing
 //! ([`LivePlan`]).
 //!
 //! Pipeline: annotations + request → **facegraph** → `Schedule` → faceblend → renderer.
-//! facegraph never looks at images: transition costs come as data ([`TransitionCost`]).
+//! facegraph looks at images only to compare downsampled frames ([`ClipDistances`]); transition
+//! costs come as data ([`TransitionCost`]).
 //!
 //! # Example
 //! ```
@@ -24,7 +26,7 @@
 //!             surprise 500 579\n";
 //! let db = ClipDatabase::from_annotations_text(text, 600)?;
 //! let request = Request::parse("neutral:1s smile talk:2s surprise neutral:1s")?;
-//! let planner = Planner::new(&db, PlannerConfig { fps: 30.0, ..Default::default() });
+//! let planner = Planner::new(&db, PlannerConfig::at_fps(30.0));
 //! let plan = planner.plan_detailed(&request)?;
 //! // `neutral:1s` owns exactly 30 output frames at 30 fps, `talk:2s` exactly 60.
 //! assert_eq!(plan.items[0].frames, 30);
@@ -48,26 +50,34 @@
 //!   schedule.
 //!
 //! # Features
-//! - `rayon` (default): parallel transition-point search; results are identical without it.
+//! - `rayon` (default): parallel transition-point search and frame distances; results are
+//!   identical without it.
 #![deny(missing_docs)]
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod clips;
 pub mod cost;
+pub mod distances;
 pub mod error;
 pub mod graph;
 pub mod live;
+pub mod loops;
 pub mod planner;
 pub mod request;
 pub mod transition_points;
 
 pub use clips::{Clip, ClipDatabase, Jump};
 pub use cost::{ClipCostMatrix, TransitionCost, ZeroCost};
+pub use distances::{CacheStatus, ClipDistances, DistanceConfig};
 pub use error::{GraphError, Result};
 pub use facecore;
 pub use graph::MotionGraph;
 pub use live::{LiveConfig, LivePlan, ReplanReport};
-pub use planner::{Plan, PlannedItem, Planner, PlannerConfig, Segment, Window, WindowRule};
+pub use loops::{ClipLoops, LoopConfig, LoopPoint};
+pub use planner::{
+    LoopReport, Plan, PlanSummary, PlannedItem, Planner, PlannerConfig, Segment, ShortenedWindow,
+    Window, WindowRule,
+};
 pub use request::{Amount, Request, RequestItem};
 pub use transition_points::{
     Threshold, TransitionCandidate, TransitionPointConfig, transition_points,

@@ -189,6 +189,8 @@ impl<'p, 'a> LivePlan<'p, 'a> {
             b.segs[k].2 = exit_len;
             b.wins.truncate(k);
             b.wins.push((l, rule));
+            b.looped.truncate(k);
+            b.looped.push(false);
             b.items.truncate(seg.item + 1);
             if let Some(it) = b.items.last_mut() {
                 it.interrupted = true;

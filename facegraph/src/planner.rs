@@ -7,7 +7,9 @@
 //! `P`'s frame `entry_P + len_P − L + k` and the incoming frame is `Q`'s `entry_Q + k`. After the
 //! window `Q` continues from its frame `entry_Q + L`. [`facecore::Transition::from`] is `P`'s
 //! last frame in the window (`entry_P + len_P − 1`) and `to` is `Q`'s first (`entry_Q`): the
-//! registration pair of eq. (21). A loop of a clip onto itself is such a window too.
+//! registration pair of eq. (21). A loop of a clip onto itself is such a window too; a loop at a
+//! clip's loop point `(a, b)` ([`crate::loops`]) is laid out in phase, with `from = a`, `to = b`
+//! shown together at the window's middle step ([`Window::looped`]).
 //!
 //! Progress at step `k` of a window of length `L`, with `τ = (k + 1)/(L + 1)`:
 //! - dissolve progress `τ` (linear, strictly inside (0, 1));
@@ -18,7 +20,9 @@
 //! paper §5.1). A window between clips of `N_out` and `N_in` frames has length
 //! `L = min(n, ⌊N_out/2⌋, ⌊N_in/2⌋, T_out, T_in)`, where `T` is the frame target of a duration
 //! item on that side (no term for items played once or repeated): halving keeps a clip's two
-//! windows apart, and the `T` terms let a short duration hold its windows. Two further
+//! windows apart, and the `T` terms let a short duration hold its windows. A loop window at a
+//! loop point is `L = min(n, max_window, T)` instead ([`crate::ClipLoops::max_window`],
+//! [`WindowRule::LoopPoint`]). Two further
 //! shortenings exist: a loop window inside a duration item is reduced one frame at a time when
 //! the item's clips cannot otherwise hold the duration ([`WindowRule::LoopFit`]), and
 //! re-planning while playing ([`crate::live`]) caps a window by the frames left in the current
@@ -36,9 +40,12 @@
 //! # Durations, loops and chains
 //! A duration item plays clips of its label one after another until the duration is filled and
 //! leaves the last one early (a mid-clip exit) where the duration ends. For a loopable label
-//! ([`PlannerConfig::loopable`]) the next clip may be the same clip again (a loop, end to start);
-//! for other labels each clip is used at most once per item (a chain), and when all of them
-//! together are too short the plan fails with [`GraphError::DurationTooLong`]. Among the clips of
+//! ([`PlannerConfig::loopable`]) the next clip may be the same clip again (a loop); for other
+//! labels each clip is used at most once per item (a chain), and when all of them together are
+//! too short the last one loops ([`PlannerConfig::loop_to_fill`], on by default; off, the plan
+//! fails with [`GraphError::DurationTooLong`]). A clip with a loop point loops at it, in phase, and
+//! a play ending at a loop point is never cut shorter (its window is shortened instead, which
+//! keeps it in phase); a clip without one loops end to start. Among the clips of
 //! a label the planner takes the cheapest transition ([`crate::cost`]), ties by database order;
 //! the first item starts with its label's first clip.
 
@@ -50,6 +57,7 @@ use crate::clips::ClipDatabase;
 use crate::cost::{TransitionCost, ZeroCost, rank};
 use crate::error::{GraphError, Result};
 use crate::graph::MotionGraph;
+use crate::loops::LoopPoint;
 use crate::request::{Amount, Request};
 
 /// The paper's window: 60 frames…
@@ -57,11 +65,16 @@ pub const PAPER_WINDOW_FRAMES: usize = 60;
 /// …at 59 fps (§6).
 pub const PAPER_FPS: f64 = 59.0;
 
+/// Frames a loop's exit may move before its loop point (a phase error of as many frames in
+/// that window) to make a duration exact, before loop windows are shortened instead.
+pub const MAX_PHASE_ERROR: usize = 2;
+
 /// Planner settings; the defaults are the paper's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlannerConfig {
-    /// Output frame rate (59 fps in the paper).
-    pub fps: f64,
+    /// Output frame rate, normally the capture's (`facecore::Dataset`'s). `None`: unknown, the
+    /// paper's 59 fps is assumed and [`Plan::fps_assumed`] says so.
+    pub fps: Option<f64>,
     /// Transition window at [`PlannerConfig::window_reference_fps`] (60 frames).
     pub window_frames: usize,
     /// Frame rate at which `window_frames` holds (59 fps); the window scales with `fps`.
@@ -70,12 +83,16 @@ pub struct PlannerConfig {
     pub loopable: Vec<Label>,
     /// Label transitions that are not allowed (`(from, to)`); everything else is.
     pub forbidden: Vec<(Label, Label)>,
+    /// A duration longer than all clips of a label that is not loopable loops them once each
+    /// has played, instead of failing with [`GraphError::DurationTooLong`] (default `true`).
+    /// Clips with loop points ([`ClipDatabase::set_loops`]) loop at them, others end to start.
+    pub loop_to_fill: bool,
 }
 
 impl Default for PlannerConfig {
     fn default() -> Self {
         Self {
-            fps: PAPER_FPS,
+            fps: None,
             window_frames: PAPER_WINDOW_FRAMES,
             window_reference_fps: PAPER_FPS,
             loopable: ["neutral", "idle"]
@@ -83,22 +100,39 @@ impl Default for PlannerConfig {
                 .filter_map(|s| Label::new(s).ok())
                 .collect(),
             forbidden: Vec::new(),
+            loop_to_fill: true,
         }
     }
 }
 
 impl PlannerConfig {
+    /// The default configuration at `fps`.
+    #[must_use]
+    pub fn at_fps(fps: f64) -> Self {
+        Self {
+            fps: Some(fps),
+            ..Self::default()
+        }
+    }
+
+    /// The output frame rate used: [`PlannerConfig::fps`], or [`PAPER_FPS`] when unknown.
+    #[must_use]
+    pub fn frame_rate(&self) -> f64 {
+        self.fps.unwrap_or(PAPER_FPS)
+    }
+
     /// The window length `n = round(window_frames · fps / window_reference_fps)`.
     #[must_use]
     pub fn window_len(&self) -> usize {
-        (self.window_frames as f64 * self.fps / self.window_reference_fps).round() as usize
+        (self.window_frames as f64 * self.frame_rate() / self.window_reference_fps).round() as usize
     }
 
     fn validate(&self) -> Result<()> {
-        if !(self.fps.is_finite() && self.fps > 0.0) {
+        let fps = self.frame_rate();
+        if !(fps.is_finite() && fps > 0.0) {
             return Err(GraphError::InvalidConfig {
                 name: "fps",
-                message: format!("{} is not a positive frame rate", self.fps),
+                message: format!("{fps} is not a positive frame rate"),
             });
         }
         if !(self.window_reference_fps.is_finite() && self.window_reference_fps > 0.0) {
@@ -124,6 +158,9 @@ pub enum WindowRule {
     LoopFit,
     /// Capped by the frames left in the current clip when re-planning while playing.
     LiveCut,
+    /// A loop window capped by the room around its loop point:
+    /// [`crate::ClipLoops::max_window`] is below `n`.
+    LoopPoint,
 }
 
 /// One stretch of a clip in a plan.
@@ -150,6 +187,44 @@ pub struct Window {
     pub rule: WindowRule,
     /// Its index in [`Schedule::transitions`], `None` for a cut.
     pub transition: Option<usize>,
+    /// Whether it is an in-phase loop of a clip at its loop point ([`crate::loops`]).
+    pub looped: bool,
+}
+
+/// How one clip was looped in a plan: the figures of its loop point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopReport {
+    /// Clip index in the database.
+    pub clip: usize,
+    /// Its label.
+    pub label: Label,
+    /// The loop point played.
+    pub point: LoopPoint,
+    /// Loop windows of this clip in the plan (hard cuts at the loop point included).
+    pub loops: usize,
+    /// The shortest of those windows, frames.
+    pub min_window: usize,
+    /// The most frames a loop's exit was moved before its point so that a duration comes out
+    /// exact (0: every loop in phase; at most [`MAX_PHASE_ERROR`] unless the windows could not
+    /// be shortened any further).
+    pub max_phase_error: usize,
+    /// The clip's own frame-to-frame change (mean of `D(k, k+1)`).
+    pub frame_change: f64,
+    /// `point.jump / frame_change`: the loop's jump against an ordinary frame step.
+    pub jump_ratio: f64,
+}
+
+/// A window shorter than `n`, for the plan report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShortenedWindow {
+    /// Index of the window in [`Plan::windows`].
+    pub window: usize,
+    /// Clip before and after it.
+    pub clips: (usize, usize),
+    /// Its length (0: a hard cut).
+    pub len: usize,
+    /// Why.
+    pub rule: WindowRule,
 }
 
 /// One item as planned: a requested one, or a label inserted on a graph path.
@@ -184,6 +259,63 @@ pub struct Plan {
     pub windows: Vec<Window>,
     /// The default window `n` used.
     pub window_len: usize,
+    /// Whether the frame rate was unknown and the paper's 59 fps assumed
+    /// ([`PlannerConfig::fps`] was `None`).
+    pub fps_assumed: bool,
+    /// Per clip looped at its loop point, in clip order.
+    pub loops: Vec<LoopReport>,
+}
+
+/// What a plan report needs to say about a plan, without its frames (serde).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PlanSummary {
+    /// Output frame rate used.
+    pub fps: f64,
+    /// Whether it was assumed (unknown frame rate), see [`Plan::fps_assumed`].
+    pub fps_assumed: bool,
+    /// The default window `n`.
+    pub window_len: usize,
+    /// Output frames.
+    pub frames: usize,
+    /// Transitions (windows of at least one frame).
+    pub transitions: usize,
+    /// Per looped clip, its loop's jump against its own frame-to-frame change.
+    pub loops: Vec<LoopReport>,
+    /// Windows shorter than `n`, and why.
+    pub shortened_windows: Vec<ShortenedWindow>,
+}
+
+impl Plan {
+    /// The plan's figures for a report.
+    #[must_use]
+    pub fn summary(&self) -> PlanSummary {
+        PlanSummary {
+            fps: self.schedule.fps,
+            fps_assumed: self.fps_assumed,
+            window_len: self.window_len,
+            frames: self.schedule.len(),
+            transitions: self.schedule.transitions.len(),
+            loops: self.loops.clone(),
+            shortened_windows: self.shortened_windows(),
+        }
+    }
+
+    /// The windows shorter than [`Plan::window_len`] and why (a clip shorter than the window, a
+    /// short duration, a loop point near the clip's ends, ...).
+    #[must_use]
+    pub fn shortened_windows(&self) -> Vec<ShortenedWindow> {
+        self.windows
+            .iter()
+            .enumerate()
+            .filter(|(_, w)| w.len < self.window_len)
+            .map(|(k, w)| ShortenedWindow {
+                window: k,
+                clips: (self.segments[k].clip, self.segments[k + 1].clip),
+                len: w.len,
+                rule: w.rule,
+            })
+            .collect()
+    }
 }
 
 /// The label clip owning output frame `recipe` (see the module docs): the incoming clip from
@@ -238,6 +370,8 @@ impl Spec {
 struct Layout {
     segs: Vec<(usize, usize, usize)>,
     internal: Vec<(usize, WindowRule)>,
+    /// Whether internal window `k` is a loop at a loop point.
+    looped: Vec<bool>,
     out: (usize, WindowRule),
 }
 
@@ -257,6 +391,8 @@ pub struct Planner<'a> {
     config: PlannerConfig,
     graph: MotionGraph,
     loopable: Vec<bool>,
+    /// The loop point of each clip, chosen for the window `n` (see [`crate::loops`]).
+    loops: Vec<Option<LoopPoint>>,
     cost: Box<dyn TransitionCost + 'a>,
 }
 
@@ -279,11 +415,16 @@ impl<'a> Planner<'a> {
             .iter()
             .map(|l| config.loopable.contains(l))
             .collect();
+        let n = config.window_len();
+        let loops = (0..db.len())
+            .map(|c| db.loops(c).and_then(|l| l.best(n)))
+            .collect();
         Self {
             db,
             config,
             graph,
             loopable,
+            loops,
             cost: Box::new(ZeroCost),
         }
     }
@@ -390,7 +531,7 @@ impl<'a> Planner<'a> {
                     let frames = match item.amount {
                         Amount::Frames(n) => n,
                         Amount::Seconds(s) if s.is_finite() && s > 0.0 => {
-                            (s * self.config.fps).round() as usize
+                            (s * self.config.frame_rate()).round() as usize
                         }
                         _ => 0,
                     };
@@ -404,7 +545,7 @@ impl<'a> Planner<'a> {
                             label: item.label.clone(),
                             seconds,
                             frames,
-                            fps: self.config.fps,
+                            fps: self.config.frame_rate(),
                         });
                     }
                     Kind::Hold(frames)
@@ -491,7 +632,10 @@ impl<'a> Planner<'a> {
         best.map(|b| b.1)
     }
 
-    /// The next play of an item's label after clip `x` (`used`: clips already played).
+    /// The next play of an item's label after clip `x` (`used`: clips already played). A
+    /// duration item of a label that is not loopable chains unused clips first; once all have
+    /// played it loops ([`PlannerConfig::loop_to_fill`]): `x` itself when it has a loop point,
+    /// the cheapest clip otherwise.
     fn next_play(&self, spec: &Spec, x: usize, used: &[usize]) -> Option<usize> {
         if !self.graph.allowed(spec.label, spec.label) {
             return None;
@@ -500,16 +644,43 @@ impl<'a> Planner<'a> {
             clip: x,
             frame: self.clip_len(x) - 1,
         };
-        let may_reuse = match spec.kind {
-            Kind::Hold(_) => self.loopable[spec.label],
-            _ => true,
-        };
         let cands = self.graph.clips_of(spec.label).iter().copied();
-        if may_reuse {
-            self.best_next(last, cands)
-        } else {
-            self.best_next(last, cands.filter(|c| !used.contains(c)))
+        let chain = matches!(spec.kind, Kind::Hold(_)) && !self.loopable[spec.label];
+        if !chain {
+            return self.best_next(last, cands);
         }
+        if let Some(c) = self.best_next(last, cands.clone().filter(|c| !used.contains(c))) {
+            return Some(c);
+        }
+        if !self.config.loop_to_fill {
+            return None;
+        }
+        if self.loops[x].is_some() {
+            return Some(x);
+        }
+        self.best_next(last, cands)
+    }
+
+    /// The loop point of clip `clip` the planner uses, if it has one.
+    #[must_use]
+    pub fn loop_point(&self, clip: usize) -> Option<LoopPoint> {
+        self.loops.get(clip).copied().flatten()
+    }
+
+    /// The window of a loop of `clip` at `p`: `min(n, max_window, cap)` and why.
+    fn loop_window(&self, clip: usize, p: &LoopPoint, cap: Option<usize>) -> (usize, WindowRule) {
+        let n = self.window_n();
+        let room = self.db.loops(clip).map_or(0, |l| l.max_window(p));
+        let base = n.min(room);
+        let capped = base.min(cap.unwrap_or(usize::MAX));
+        let rule = if capped < base {
+            WindowRule::DurationTooShort
+        } else if base < n {
+            WindowRule::LoopPoint
+        } else {
+            WindowRule::Full
+        };
+        (capped, rule)
     }
 
     /// Lays out `specs`, the first starting with clip `first.0` at frame `first.1` after an
@@ -556,10 +727,12 @@ impl<'a> Planner<'a> {
                 b.segs.push((c, e, len, item));
                 if k + 1 < layout.segs.len() {
                     b.wins.push(layout.internal[k]);
+                    b.looped.push(layout.looped[k]);
                 }
             }
             if next.is_some() {
                 b.wins.push(layout.out);
+                b.looped.push(false);
             }
             entry = 0;
             l_in = layout.out.0;
@@ -619,6 +792,7 @@ impl<'a> Planner<'a> {
                 }
                 Ok(Layout {
                     segs,
+                    looped: vec![false; internal.len()],
                     internal,
                     out,
                 })
@@ -627,6 +801,11 @@ impl<'a> Planner<'a> {
         }
     }
 
+    /// Lays out a duration item of `t` frames. Plays are whole clips except the last, which
+    /// leaves mid-clip where the duration ends; a play that loops its clip at a loop point
+    /// ([`crate::loops`]) ends and the next one starts at the in-phase frames of that loop, and
+    /// is never cut shorter (a shorter loop window keeps it in phase instead).
+    #[allow(clippy::too_many_arguments)]
     fn layout_hold(
         &self,
         spec: &Spec,
@@ -638,14 +817,33 @@ impl<'a> Planner<'a> {
         out_for: &dyn Fn(usize) -> (usize, WindowRule),
     ) -> Result<Layout> {
         let cap = Some(t);
+        // The loop point of the window after play k (plays[k] == plays[k + 1] with a loop
+        // point, entered no later than its early frame).
+        let loop_after = |plays: &[usize], k: usize| -> Option<LoopPoint> {
+            let c = plays[k];
+            let p = self.loops[c]?;
+            (plays.get(k + 1) == Some(&c) && (k > 0 || entry <= p.to)).then_some(p)
+        };
+        // Source frames play k may use, given the windows so far and m plays in all.
+        let range = |plays: &[usize], internal: &[(usize, WindowRule)], k: usize, m: usize| {
+            let start = match k {
+                0 => entry,
+                _ => loop_after(plays, k - 1).map_or(0, |p| p.to - internal[k - 1].0 / 2),
+            };
+            let end = match loop_after(plays, k) {
+                Some(p) if k + 1 < m => p.from + internal[k].0.div_ceil(2),
+                _ => self.clip_len(plays[k]),
+            };
+            start..end
+        };
         // Find the fewest plays m whose frames can hold the target.
         let mut internal: Vec<(usize, WindowRule)> = Vec::new();
-        let mut hi_sum = self.clip_len(plays[0]) - entry;
-        let mut w_sum = 0usize;
         let mut m = 1;
         let (out, target) = loop {
             let out = out_for(plays[m - 1]);
+            let w_sum: usize = internal.iter().map(|w| w.0).sum();
             let target = t + l_in / 2 + out.0.div_ceil(2) + w_sum;
+            let hi_sum: usize = (0..m).map(|k| range(plays, &internal, k, m).len()).sum();
             if hi_sum >= target {
                 break (out, target);
             }
@@ -664,15 +862,22 @@ impl<'a> Planner<'a> {
                     }
                 }
             }
-            let w = self.window(plays[m - 1], plays[m], cap, cap);
+            let w = match loop_after(plays, m - 1) {
+                Some(p) => self.loop_window(plays[m - 1], &p, cap),
+                None => self.window(plays[m - 1], plays[m], cap, cap),
+            };
             internal.push(w);
-            w_sum += w.0;
-            hi_sum += self.clip_len(plays[m]);
             m += 1;
         };
-        let hi = |k: usize| self.clip_len(plays[k]) - if k == 0 { entry } else { 0 };
+        let rigid = |k: usize| k + 1 < m && loop_after(plays, k).is_some();
         let mut target = target;
+        // Frames a play ending at a loop point may give (moving its exit before the point, a
+        // phase error of as many frames in that loop window) before windows are shortened.
+        let mut phase_cap = MAX_PHASE_ERROR;
         loop {
+            let ranges: Vec<std::ops::Range<usize>> =
+                (0..m).map(|k| range(plays, &internal, k, m)).collect();
+            let hi = |k: usize| ranges[k].len();
             // Lengths: all plays full except the last, which takes the rest.
             let mut lens: Vec<usize> = (0..m).map(hi).collect();
             let before: usize = lens[..m - 1].iter().sum();
@@ -687,7 +892,8 @@ impl<'a> Planner<'a> {
             // before it (e.g. a one-frame clip last).
             lens[m - 1] = target.saturating_sub(before).max(lo(m - 1, &internal));
             let mut deficit = before + lens[m - 1] - target;
-            for k in (0..m - 1).rev() {
+            // Plays that do not loop give first, the latest first.
+            for k in (0..m - 1).rev().filter(|&k| !rigid(k)) {
                 if deficit == 0 {
                     break;
                 }
@@ -695,7 +901,24 @@ impl<'a> Planner<'a> {
                 lens[k] -= give;
                 deficit -= give;
             }
-            if deficit == 0 {
+            // Then loops, a frame each in turn from the latest, at most `phase_cap` each.
+            let mut given = vec![0usize; m];
+            while deficit > 0 {
+                let mut gave = false;
+                for k in (0..m - 1).rev().filter(|&k| rigid(k)) {
+                    if deficit > 0 && given[k] < phase_cap && lens[k] > lo(k, &internal) {
+                        lens[k] -= 1;
+                        given[k] += 1;
+                        deficit -= 1;
+                        gave = true;
+                    }
+                }
+                if !gave {
+                    break;
+                }
+            }
+            let held = (0..m).all(|k| lens[k] >= lo(k, &internal));
+            if deficit == 0 && held {
                 if (0..m).any(|k| lens[k] > hi(k)) {
                     // Only a late entry (re-planning) can leave a clip too short here.
                     return Err(GraphError::CannotFit {
@@ -705,25 +928,36 @@ impl<'a> Planner<'a> {
                     });
                 }
                 let segs = (0..m)
-                    .map(|k| (plays[k], if k == 0 { entry } else { 0 }, lens[k]))
+                    .map(|k| (plays[k], ranges[k].start, lens[k]))
                     .collect();
                 return Ok(Layout {
                     segs,
+                    looped: (0..m - 1).map(rigid).collect(),
                     internal,
                     out,
                 });
             }
-            // Shorten the last loop window that is not yet zero, one frame at a time.
-            let Some(w) = internal.iter_mut().rev().find(|w| w.0 > 0) else {
+            // Shorten the longest window inside the item (the last of equals), one frame at a
+            // time, so that several loops share the shortening.
+            let longest = internal
+                .iter()
+                .enumerate()
+                .filter(|(_, w)| w.0 > 0)
+                .max_by_key(|&(k, w)| (w.0, k))
+                .map(|(k, _)| k);
+            if let Some(w) = longest.map(|k| &mut internal[k]) {
+                w.0 -= 1;
+                w.1 = WindowRule::LoopFit;
+                target -= 1;
+            } else if phase_cap < usize::MAX && (0..m).any(rigid) {
+                phase_cap = usize::MAX;
+            } else {
                 return Err(GraphError::CannotFit {
                     item,
                     label: self.graph.labels()[spec.label].clone(),
                     frames: t,
                 });
-            };
-            w.0 -= 1;
-            w.1 = WindowRule::LoopFit;
-            target -= 1;
+            }
         }
     }
 
@@ -762,16 +996,23 @@ impl<'a> Planner<'a> {
             }
             if let Some(&(len, rule)) = b.wins.get(k) {
                 let next = &segments[k + 1];
+                // A loop at a loop point registers the two frames its middle step shows.
+                let looped = b.looped.get(k).copied().unwrap_or(false);
+                let (from, to) = if looped {
+                    (s.entry + s.len - len + len / 2, next.entry + len / 2)
+                } else {
+                    (s.entry + s.len - 1, next.entry)
+                };
                 let index = if len > 0 {
                     let index = transitions.len();
                     transitions.push(Transition {
                         from: FrameRef {
                             clip: s.clip,
-                            frame: s.entry + s.len - 1,
+                            frame: from,
                         },
                         to: FrameRef {
                             clip: next.clip,
-                            frame: next.entry,
+                            frame: to,
                         },
                         start: s.start + s.len - len,
                         len,
@@ -804,6 +1045,7 @@ impl<'a> Planner<'a> {
                     len,
                     rule,
                     transition: index,
+                    looped,
                 });
             }
         }
@@ -824,16 +1066,51 @@ impl<'a> Planner<'a> {
         }
         Plan {
             schedule: Schedule {
-                fps: self.config.fps,
+                fps: self.config.frame_rate(),
                 clips: self.db.scheduled_clips(),
                 frames,
                 transitions,
             },
+            loops: self.loop_reports(&segments, &windows),
             items,
             segments,
             windows,
             window_len: n,
+            fps_assumed: self.config.fps.is_none(),
         }
+    }
+
+    /// Per clip looped at its loop point: the loop's figures.
+    fn loop_reports(&self, segments: &[Segment], windows: &[Window]) -> Vec<LoopReport> {
+        let mut out: Vec<LoopReport> = Vec::new();
+        for (k, w) in windows.iter().enumerate().filter(|(_, w)| w.looped) {
+            let s = &segments[k];
+            let clip = s.clip;
+            let (Some(point), Some(loops)) = (self.loops[clip], self.db.loops(clip)) else {
+                continue;
+            };
+            // Frames the exit was moved before the point (see `layout_hold`).
+            let phase_error = (point.from + w.len.div_ceil(2)).saturating_sub(s.entry + s.len);
+            match out.iter_mut().find(|r| r.clip == clip) {
+                Some(r) => {
+                    r.loops += 1;
+                    r.min_window = r.min_window.min(w.len);
+                    r.max_phase_error = r.max_phase_error.max(phase_error);
+                }
+                None => out.push(LoopReport {
+                    clip,
+                    label: self.db.clips()[clip].label().clone(),
+                    point,
+                    loops: 1,
+                    min_window: w.len,
+                    max_phase_error: phase_error,
+                    frame_change: loops.frame_change,
+                    jump_ratio: loops.jump_ratio(&point),
+                }),
+            }
+        }
+        out.sort_by_key(|r| r.clip);
+        out
     }
 }
 
@@ -843,6 +1120,8 @@ impl<'a> Planner<'a> {
 pub(crate) struct Builder {
     pub segs: Vec<(usize, usize, usize, usize)>,
     pub wins: Vec<(usize, WindowRule)>,
+    /// `looped[k]`: window `k` is a loop at a loop point.
+    pub looped: Vec<bool>,
     pub items: Vec<PlannedItem>,
 }
 

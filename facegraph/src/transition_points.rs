@@ -65,6 +65,9 @@ pub struct TransitionPointConfig {
     pub threshold: Threshold,
     /// Keep at most this many, the cheapest (ties by `(from, to)`).
     pub max_candidates: Option<usize>,
+    /// Only jumps back in time (`to < from`), as loops need; halves the search.
+    #[serde(default)]
+    pub backward_only: bool,
 }
 
 impl Default for TransitionPointConfig {
@@ -75,6 +78,7 @@ impl Default for TransitionPointConfig {
             min_jump: 15,
             threshold: Threshold::FractionOfMean(0.25),
             max_candidates: None,
+            backward_only: false,
         }
     }
 }
@@ -295,7 +299,12 @@ fn search_block<T: Distance>(
         }
         let row = |ii: usize| &buf[(ii % ring) * n..(ii % ring + 1) * n];
         let cur = row(i);
-        for j in 0..n {
+        let cols = if config.backward_only {
+            0..(i + 1).saturating_sub(config.min_jump.max(1))
+        } else {
+            0..n
+        };
+        for j in cols {
             let v = cur[j];
             // NaN never passes (filtered values hold none, the threshold might).
             if v.partial_cmp(&thr) != Some(std::cmp::Ordering::Less)

@@ -124,9 +124,16 @@ fn check_plan(plan: &Plan, request: &Request, db: &ClipDatabase) -> Result<(), S
             return Err(format!("item {} plays {plays} clips, want {want:?}", it.0));
         }
     }
-    // 6. Windows: full, or shortened by the documented rule.
+    // 6. Windows: full, or shortened by the documented rule; loops in phase at their point.
     for (k, w) in plan.windows.iter().enumerate() {
         let (a, b) = (&plan.segments[k], &plan.segments[k + 1]);
+        if a.start + a.len - w.len != b.start {
+            return Err(format!("window {k} does not overlap its segments"));
+        }
+        if w.looped {
+            check_loop_window(plan, db, k)?;
+            continue;
+        }
         let cap = |seg: &facegraph::Segment| plan.items[seg.item].target.unwrap_or(usize::MAX);
         let base = n
             .min(db.clips()[a.clip].len() / 2)
@@ -138,14 +145,12 @@ fn check_plan(plan: &Plan, request: &Request, db: &ClipDatabase) -> Result<(), S
             WindowRule::DurationTooShort => w.len == rule && rule < base,
             WindowRule::LoopFit => w.len < rule && a.item == b.item,
             WindowRule::LiveCut => w.len <= rule,
+            _ => false,
         };
         if !ok {
             return Err(format!(
                 "window {k}: {w:?}, rule gives {rule} (base {base}, n {n})"
             ));
-        }
-        if a.start + a.len - w.len != b.start {
-            return Err(format!("window {k} does not overlap its segments"));
         }
         match w.transition {
             None if w.len == 0 => {}
@@ -167,22 +172,7 @@ fn check_plan(plan: &Plan, request: &Request, db: &ClipDatabase) -> Result<(), S
                 {
                     return Err(format!("transition {ti} {tr:?} does not match window {k}"));
                 }
-                let mut last_warp = 0.0;
-                for step in 0..tr.len {
-                    let r = &s.frames[tr.start + step];
-                    let ts = r.transition.as_ref().ok_or("window frame without step")?;
-                    let ok = ts.transition == ti
-                        && ts.step == step
-                        && ts.len == tr.len
-                        && ts.warp_progress > last_warp
-                        && ts.warp_progress < 1.0
-                        && ts.dissolve_progress > 0.0
-                        && ts.dissolve_progress < 1.0;
-                    if !ok {
-                        return Err(format!("bad step {step} of transition {ti}: {ts:?}"));
-                    }
-                    last_warp = ts.warp_progress;
-                }
+                check_steps(s, ti)?;
             }
             None => return Err(format!("window {k} of {} frames has no transition", w.len)),
         }
@@ -195,6 +185,148 @@ fn check_plan(plan: &Plan, request: &Request, db: &ClipDatabase) -> Result<(), S
         ));
     }
     Ok(())
+}
+
+/// The steps of transition `ti`: numbered, progress strictly inside (0, 1), warp increasing.
+fn check_steps(s: &Schedule, ti: usize) -> Result<(), String> {
+    let tr = &s.transitions[ti];
+    let mut last_warp = 0.0;
+    for step in 0..tr.len {
+        let r = &s.frames[tr.start + step];
+        let ts = r.transition.as_ref().ok_or("window frame without step")?;
+        let ok = ts.transition == ti
+            && ts.step == step
+            && ts.len == tr.len
+            && ts.warp_progress > last_warp
+            && ts.warp_progress < 1.0
+            && ts.dissolve_progress > 0.0
+            && ts.dissolve_progress < 1.0;
+        if !ok {
+            return Err(format!("bad step {step} of transition {ti}: {ts:?}"));
+        }
+        last_warp = ts.warp_progress;
+    }
+    Ok(())
+}
+
+/// A loop window `k`: one clip, its loop point `(a, b)` shown together at the middle step, both
+/// frames advancing together (in phase) through the window, registration pair `(a, b)`.
+fn check_loop_window(plan: &Plan, db: &ClipDatabase, k: usize) -> Result<(), String> {
+    let s = &plan.schedule;
+    let w = &plan.windows[k];
+    let (a, b) = (&plan.segments[k], &plan.segments[k + 1]);
+    let loops = db
+        .loops(a.clip)
+        .ok_or(format!("window {k}: loop of a clip without loops"))?;
+    let p = loops
+        .best(plan.window_len)
+        .ok_or(format!("window {k}: no loop point"))?;
+    if a.clip != b.clip {
+        return Err(format!("loop window {k} joins two clips"));
+    }
+    if w.len > plan.window_len || w.len > loops.max_window(&p) {
+        return Err(format!(
+            "loop window {k} of {} frames does not fit {p:?}",
+            w.len
+        ));
+    }
+    // (A whole-clip repeat whose ends happen to be the in-phase frames of the loop point is that
+    // loop too, with the rule of a clip too short.)
+    let ok_rule = match w.rule {
+        WindowRule::Full => w.len == plan.window_len,
+        WindowRule::LoopPoint => w.len == loops.max_window(&p) && w.len < plan.window_len,
+        WindowRule::ClipTooShort => w.len == db.clips()[a.clip].len() / 2,
+        WindowRule::DurationTooShort | WindowRule::LoopFit => w.len < plan.window_len,
+        _ => false,
+    };
+    if !ok_rule {
+        return Err(format!("loop window {k}: {w:?} for {p:?}"));
+    }
+    // The incoming play starts so that `to` shows at the middle step; the outgoing one ends
+    // at the in-phase frame or up to the reported phase error before it.
+    let exact_end = p.from + w.len.div_ceil(2);
+    let phase_error = exact_end.saturating_sub(a.entry + a.len);
+    let allowed = plan
+        .loops
+        .iter()
+        .find(|r| r.clip == a.clip)
+        .map_or(0, |r| r.max_phase_error);
+    if b.entry + w.len / 2 != p.to || a.entry + a.len > exact_end || phase_error > allowed {
+        return Err(format!("loop window {k} {w:?} is not centred on {p:?}"));
+    }
+    let Some(ti) = w.transition else {
+        return if w.len == 0 {
+            Ok(())
+        } else {
+            Err(format!("loop window {k} has no transition"))
+        };
+    };
+    let tr = &s.transitions[ti];
+    let want_from = FrameRef {
+        clip: a.clip,
+        frame: p.from - phase_error,
+    };
+    if tr.from != want_from
+        || tr.to
+            != (FrameRef {
+                clip: a.clip,
+                frame: p.to,
+            })
+        || tr.len != w.len
+        || tr.shortened != (w.len < plan.window_len)
+    {
+        return Err(format!("loop transition {tr:?} does not match {p:?}"));
+    }
+    for step in 0..tr.len {
+        let r = &s.frames[tr.start + step];
+        let inc = r
+            .transition
+            .as_ref()
+            .ok_or("loop frame without step")?
+            .incoming;
+        if r.primary.frame + phase_error != inc.frame + p.period() {
+            return Err(format!(
+                "loop window {k} step {step}: {:?} and {inc:?} are not in phase",
+                r.primary
+            ));
+        }
+    }
+    check_steps(s, ti)
+}
+
+/// Distances of a clip of `n` frames whose appearance turns round a circle every `period`
+/// frames with an amplitude that grows away from the clip's middle `c = n/2`:
+/// `xₖ = aₖ (cos 2πk/period, sin 2πk/period)`, `aₖ = 1 + 0.3 ((k − c)/n)²`, `D(i, j) = |xᵢ − xⱼ|`.
+/// Frames `i`, `j` look alike exactly when `i − j` is a multiple of the period and
+/// `i + j = 2c` (same phase, same amplitude).
+fn periodic_distances(n: usize, period: usize) -> facegraph::ClipDistances {
+    let c = n as f64 / 2.0;
+    let x: Vec<(f64, f64)> = (0..n)
+        .map(|k| {
+            let a = 1.0 + 0.3 * ((k as f64 - c) / n as f64).powi(2);
+            let t = std::f64::consts::TAU * k as f64 / period as f64;
+            (a * t.cos(), a * t.sin())
+        })
+        .collect();
+    let v = (0..n * n)
+        .map(|k| {
+            let (p, q) = (x[k / n], x[k % n]);
+            ((p.0 - q.0).hypot(p.1 - q.1)) as f32
+        })
+        .collect();
+    facegraph::ClipDistances::from_matrix(n, v).unwrap()
+}
+
+/// Gives every clip of `db` the loops of a periodic clip of its length.
+fn with_periodic_loops(mut db: ClipDatabase, period: usize) -> ClipDatabase {
+    for c in 0..db.len() {
+        let n = db.clips()[c].len();
+        let d = periodic_distances(n, period);
+        let loops =
+            facegraph::ClipLoops::from_distances(&d, &facegraph::LoopConfig::default()).unwrap();
+        db.set_loops(c, loops).unwrap();
+    }
+    db
 }
 
 const POOL: [&str; 6] = ["neutral", "idle", "smile", "talk", "blink", "surprise"];
@@ -229,7 +361,10 @@ fn arb_amount() -> impl Strategy<Value = Amount> {
 
 fn arb_case() -> impl Strategy<Value = (ClipDatabase, Request, f64)> {
     (
-        arb_db(),
+        (arb_db(), prop::option::of(12usize..40)).prop_map(|(db, period)| match period {
+            Some(p) => with_periodic_loops(db, p),
+            None => db,
+        }),
         prop::collection::vec((0usize..6, arb_amount()), 1..=8),
         prop::sample::select(vec![24.0, 30.0, 59.0, 60.0]),
     )
@@ -248,7 +383,7 @@ proptest! {
 
     #[test]
     fn plans_honour_every_property((db, request, fps) in arb_case()) {
-        let cfg = PlannerConfig { fps, ..Default::default() };
+        let cfg = PlannerConfig::at_fps(fps);
         let planner = Planner::new(&db, cfg.clone());
         match planner.plan_detailed(&request) {
             Ok(plan) => {
@@ -274,7 +409,7 @@ proptest! {
         (db, request, fps) in arb_case(),
         (db2_req, at_frac) in (prop::collection::vec((0usize..6, arb_amount()), 1..=4), 0.0f64..=1.0),
     ) {
-        let planner = Planner::new(&db, PlannerConfig { fps, ..Default::default() });
+        let planner = Planner::new(&db, PlannerConfig::at_fps(fps));
         let Ok(mut live) = LivePlan::new(&planner, &request, LiveConfig::default()) else {
             return Ok(());
         };
@@ -401,13 +536,7 @@ fn db4() -> ClipDatabase {
 fn the_lead_example_plans() {
     let db = db4();
     let request = Request::parse("neutral:1s smile talk:2s surprise neutral:1s").unwrap();
-    let planner = Planner::new(
-        &db,
-        PlannerConfig {
-            fps: 30.0,
-            ..Default::default()
-        },
-    );
+    let planner = Planner::new(&db, PlannerConfig::at_fps(30.0));
     let plan = planner.plan_detailed(&request).unwrap();
     check_plan(&plan, &request, &db).unwrap();
     let frames: Vec<usize> = plan.items.iter().map(|i| i.frames).collect();
@@ -437,10 +566,17 @@ fn loopable_clips_loop_end_to_start() {
     );
     assert_eq!(t.to, FrameRef { clip: 0, frame: 0 });
     assert_eq!((t.len, t.shortened), (60, false));
-    // Non-loopable and too long: an error that says so.
-    let e = planner
-        .plan(&Request::parse("smile:10s").unwrap())
-        .unwrap_err();
+    // Not loopable and too long: looped once its clip has played (by default) ...
+    let smile = Request::parse("smile:10s").unwrap();
+    let plan = planner.plan_detailed(&smile).unwrap();
+    check_plan(&plan, &smile, &db).unwrap();
+    assert_eq!(plan.items[0].frames, 590);
+    // ... or, with looping to fill off, an error that says so.
+    let strict = PlannerConfig {
+        loop_to_fill: false,
+        ..Default::default()
+    };
+    let e = Planner::new(&db, strict).plan(&smile).unwrap_err();
     assert!(
         matches!(e, GraphError::DurationTooLong { requested: 590, .. }),
         "{e}"
@@ -448,13 +584,10 @@ fn loopable_clips_loop_end_to_start() {
     // Unless made loopable.
     let cfg = PlannerConfig {
         loopable: vec![l("smile")],
+        loop_to_fill: false,
         ..Default::default()
     };
-    assert!(
-        Planner::new(&db, cfg)
-            .plan(&Request::parse("smile:10s").unwrap())
-            .is_ok()
-    );
+    assert!(Planner::new(&db, cfg).plan(&smile).is_ok());
 }
 
 #[test]
@@ -622,13 +755,7 @@ fn live_replanning_with_a_jump_switches_mid_clip() {
 #[test]
 fn schedule_json_round_trip() {
     let db = db4();
-    let planner = Planner::new(
-        &db,
-        PlannerConfig {
-            fps: 30.0,
-            ..Default::default()
-        },
-    );
+    let planner = Planner::new(&db, PlannerConfig::at_fps(30.0));
     let schedule = planner
         .plan(&Request::parse("neutral:1s smile talk:2s surprise neutral:1s").unwrap())
         .unwrap();
@@ -682,4 +809,217 @@ fn transition_points_feed_the_database() {
         let src = |r: FrameRef| db.clips()[r.clip].span.first + r.frame;
         assert_eq!(src(j.from).abs_diff(src(j.to)) % 50, 0);
     }
+}
+
+/// A talk clip of 36 frames between two neutral clips (the short clips of a real capture).
+fn short_talk_db() -> ClipDatabase {
+    ClipDatabase::from_annotations_text("neutral 0 119\ntalk 120 155\nneutral 156 275\n", 276)
+        .unwrap()
+}
+
+#[test]
+fn requests_3x_and_10x_a_clip_are_honoured_exactly() {
+    for (name, db) in [
+        ("end to start", short_talk_db()),
+        ("at loop points", with_periodic_loops(short_talk_db(), 12)),
+    ] {
+        for fps in [30.0, 59.0] {
+            let planner = Planner::new(&db, PlannerConfig::at_fps(fps));
+            for times in [3usize, 10] {
+                let frames = 36 * times;
+                let text = format!("neutral:1s talk:{frames}f neutral:1s");
+                let request = Request::parse(&text).unwrap();
+                let plan = planner
+                    .plan_detailed(&request)
+                    .unwrap_or_else(|e| panic!("{name}, {fps} fps, {text}: {e}"));
+                check_plan(&plan, &request, &db).unwrap_or_else(|e| panic!("{name}: {e}"));
+                let labels: Vec<&str> = plan.items.iter().map(|i| i.label.as_str()).collect();
+                assert_eq!(labels, ["neutral", "talk", "neutral"]);
+                assert_eq!(plan.items[1].frames, frames, "{name}, {fps} fps, {text}");
+                assert_eq!(plan.items[0].frames, fps as usize);
+                assert_eq!(plan.items[2].frames, fps as usize);
+                assert_eq!(plan.schedule.len(), frames + 2 * fps as usize);
+                if name == "at loop points" {
+                    // Talk loops at its point, reported with its figures.
+                    let r = plan.loops.iter().find(|r| r.clip == 1).unwrap();
+                    assert!(r.loops >= times - 1, "{r:?}");
+                    assert!(r.jump_ratio < 1.0, "{r:?}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_loop_jumps_less_than_the_naive_end_to_start_jump() {
+    // A clip of 100 frames repeating every 24 (see `periodic_distances`): the last frame
+    // (99 = 4·24 + 3) is 3 frames out of phase with the first. Exact matches are (62, 38),
+    // (74, 26), (86, 14); of those only (74, 26) holds the full 31-frame window at 30 fps
+    // (min(2·(100 − 74), 2·26 + 1, 48) = 48), so it is the loop to find.
+    let (n, period) = (100, 24);
+    let d = periodic_distances(n, period);
+    let loops =
+        facegraph::ClipLoops::from_distances(&d, &facegraph::LoopConfig::default()).unwrap();
+    let naive = f64::from(d.at(n - 1, 0));
+    let mut db = ClipDatabase::from_annotations_text("neutral 0 99\ntalk 100 199\n", 200).unwrap();
+    db.set_loops(1, loops.clone()).unwrap();
+    let planner = Planner::new(&db, PlannerConfig::at_fps(30.0));
+    let p = planner.loop_point(1).unwrap();
+    assert_eq!(p.period() % period, 0, "{p:?}");
+    assert!(p.from.abs_diff(74) <= 1 && p.to.abs_diff(26) <= 1, "{p:?}");
+    assert!(p.jump <= naive, "loop {p:?} against end → start {naive}");
+    assert!(loops.max_window(&p) >= 31, "{p:?}");
+    let request = Request::parse("neutral:1s talk:20s neutral:1s").unwrap();
+    let plan = planner.plan_detailed(&request).unwrap();
+    check_plan(&plan, &request, &db).unwrap();
+    assert_eq!(plan.items[1].frames, 600);
+    let r = &plan.loops[0];
+    assert_eq!((r.clip, r.point), (1, p));
+    assert!(r.loops >= 600 / p.period() - 1);
+    // Its jump against the clip's own change: a step of 1/24 turn at amplitude 1 to 1.075 is
+    // 2 sin(π/24) = 0.261 to 0.281.
+    let step = 2.0 * (std::f64::consts::PI / 24.0).sin();
+    assert!(
+        r.frame_change > step && r.frame_change < 1.075 * step + 1e-3,
+        "{r:?}"
+    );
+    assert!(r.jump_ratio < 0.1, "{r:?}");
+    assert!(r.jump_ratio < naive / r.frame_change);
+    // The duration is made exact by moving loop exits a frame or two, windows kept.
+    assert!(r.min_window >= 20, "{r:?}");
+    assert!(
+        r.max_phase_error <= facegraph::planner::MAX_PHASE_ERROR,
+        "{r:?}"
+    );
+    // The same request end to start (no loop points) jumps by the naive cost at every loop.
+    let plain = ClipDatabase::from_annotations_text("neutral 0 99\ntalk 100 199\n", 200).unwrap();
+    let plan = Planner::new(&plain, PlannerConfig::at_fps(30.0))
+        .plan_detailed(&request)
+        .unwrap();
+    check_plan(&plan, &request, &plain).unwrap();
+    assert!(plan.loops.is_empty());
+    let self_jumps: Vec<_> = plan
+        .schedule
+        .transitions
+        .iter()
+        .filter(|t| t.from.clip == 1 && t.to.clip == 1)
+        .collect();
+    assert!(!self_jumps.is_empty());
+    for t in self_jumps {
+        assert!(f64::from(d.at(t.from.frame, t.to.frame)) > p.jump);
+    }
+}
+
+#[test]
+fn a_clip_shorter_than_the_window_gets_a_shorter_window() {
+    // At 59 fps the window is 60 frames; the talk clip has 36, with or without loop points.
+    for db in [short_talk_db(), with_periodic_loops(short_talk_db(), 12)] {
+        let planner = Planner::new(&db, PlannerConfig::default());
+        for text in [
+            "neutral:1s talk neutral:1s",
+            "neutral:1s talk:3s neutral:1s",
+        ] {
+            let request = Request::parse(text).unwrap();
+            let plan = planner.plan_detailed(&request).unwrap();
+            check_plan(&plan, &request, &db).unwrap();
+            let short = plan.shortened_windows();
+            assert!(!short.is_empty(), "{text}");
+            for t in &plan.schedule.transitions {
+                if t.from.clip == 1 || t.to.clip == 1 {
+                    assert!(t.shortened && t.len < 60, "{t:?}");
+                }
+            }
+            assert!(short.iter().all(|w| matches!(
+                w.rule,
+                WindowRule::ClipTooShort | WindowRule::LoopPoint | WindowRule::LoopFit
+            )));
+        }
+    }
+    // A one-frame clip: hard cuts, still exact.
+    let db = ClipDatabase::from_annotations_text("neutral 0 99\ntalk 100 100\n", 101).unwrap();
+    let request = Request::parse("neutral:1s talk:2s neutral:1s").unwrap();
+    let plan = Planner::new(&db, PlannerConfig::default())
+        .plan_detailed(&request)
+        .unwrap();
+    check_plan(&plan, &request, &db).unwrap();
+    assert_eq!(plan.items[1].frames, 118);
+}
+
+#[test]
+fn the_frame_rate_says_when_it_is_assumed() {
+    let db = db4();
+    let request = Request::parse("neutral:1s").unwrap();
+    let assumed = Planner::new(&db, PlannerConfig::default())
+        .plan_detailed(&request)
+        .unwrap();
+    assert!(assumed.fps_assumed);
+    assert_eq!((assumed.schedule.fps, assumed.items[0].frames), (59.0, 59));
+    let given = Planner::new(&db, PlannerConfig::at_fps(25.0))
+        .plan_detailed(&request)
+        .unwrap();
+    assert!(!given.fps_assumed);
+    assert_eq!((given.schedule.fps, given.items[0].frames), (25.0, 25));
+}
+
+/// A fresh folder under the system's temp dir.
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("facegraph-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn a_stale_distance_cache_is_recomputed() {
+    use facegraph::facecore::image::{BitDepth, Image};
+    use facegraph::{CacheStatus, ClipDistances, DistanceConfig};
+    let dir = temp_dir("cache");
+    let span = ClipSpan::new(l("talk"), 10, 14).unwrap();
+    let mut clip = facegraph::facecore::TextureClip::create(&dir, &span, 32, 32).unwrap();
+    // Constant frames: D(i, j) = |vᵢ − vⱼ| exactly after any downsampling (up to 8-bit PNG).
+    let values = [0.0f32, 0.2, 0.4, 0.2];
+    for v in values {
+        clip.push_frame(&Image::from_elem((32, 32, 3), v), BitDepth::Sixteen)
+            .unwrap();
+    }
+    let cfg = DistanceConfig::default();
+    let (d, status) = ClipDistances::cached(&clip, &cfg).unwrap();
+    assert_eq!(status, CacheStatus::Computed);
+    approx::assert_relative_eq!(d.at(0, 2), 0.4, epsilon = 1e-3);
+    let (again, status) = ClipDistances::cached(&clip, &cfg).unwrap();
+    assert_eq!((status, &again), (CacheStatus::Read, &d));
+    // The clip gains a frame: the cache no longer matches its frame count.
+    clip.push_frame(&Image::from_elem((32, 32, 3), 1.0), BitDepth::Sixteen)
+        .unwrap();
+    let (d5, status) = ClipDistances::cached(&clip, &cfg).unwrap();
+    assert!(
+        matches!(&status, CacheStatus::Recomputed { reason } if reason.contains("4 frames")),
+        "{status:?}"
+    );
+    assert_eq!(d5.frames(), 5);
+    approx::assert_relative_eq!(d5.at(4, 0), 1.0, epsilon = 1e-3);
+    assert_eq!(
+        ClipDistances::cached(&clip, &cfg).unwrap().1,
+        CacheStatus::Read
+    );
+    // Another format version or a truncated file: recomputed too, never read.
+    let path = facegraph::distances::cache_path(&dir);
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes[8] = bytes[8].wrapping_add(1);
+    std::fs::write(&path, &bytes).unwrap();
+    let (d_v, status) = ClipDistances::cached(&clip, &cfg).unwrap();
+    assert!(matches!(&status, CacheStatus::Recomputed { reason } if reason.contains("version")));
+    assert_eq!(d_v, d5);
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() - 4]).unwrap();
+    let (d_t, status) = ClipDistances::cached(&clip, &cfg).unwrap();
+    assert!(matches!(status, CacheStatus::Recomputed { .. }));
+    assert_eq!(d_t, d5);
+    // Other halvings: another cache.
+    let coarse = DistanceConfig { halvings: 1 };
+    assert!(matches!(
+        ClipDistances::cached(&clip, &coarse).unwrap().1,
+        CacheStatus::Recomputed { .. }
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
 }
