@@ -220,6 +220,8 @@ pub struct Report {
     pub sequence: String,
     /// Output frame rate.
     pub fps: f64,
+    /// Planning: frame rate (and whether it was assumed), loops, shortened windows.
+    pub planning: facegraph::PlanSummary,
     /// Tracking.
     pub tracking: TrackingReport,
     /// Textures.
@@ -348,31 +350,31 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         }
     };
     let ds = Dataset::open(&ds_dir)?;
-    let fps = cfg.fps.unwrap_or(if actor.is_some() {
-        cfg.synthetic.fps
-    } else {
-        30.0
-    });
-    report.fps = fps;
-    let db = facegraph::ClipDatabase::from_spans(ds.spans(), ds.num_frames)?;
-    let planner = facegraph::Planner::new(
-        &db,
-        match cfg.transition_s {
-            // The window is given at the output rate itself.
-            Some(secs) => facegraph::PlannerConfig {
-                fps,
-                window_frames: (secs * fps).round().max(2.0) as usize,
-                window_reference_fps: fps,
-                ..facegraph::PlannerConfig::default()
-            },
-            None => facegraph::PlannerConfig {
-                fps,
-                ..facegraph::PlannerConfig::default()
-            },
+    // The frame rate: given, or the synthetic actor's; otherwise the planner assumes one and
+    // its report says so.
+    let planner_cfg = facegraph::PlannerConfig {
+        fps: cfg.fps.or(actor.as_ref().map(|_| cfg.synthetic.fps)),
+        ..facegraph::PlannerConfig::default()
+    };
+    let fps = planner_cfg.frame_rate();
+    let planner_cfg = match cfg.transition_s {
+        // The window is given at the output rate itself.
+        Some(secs) => facegraph::PlannerConfig {
+            window_frames: (secs * fps).round().max(2.0) as usize,
+            window_reference_fps: fps,
+            ..planner_cfg
         },
-    );
+        None => planner_cfg,
+    };
+    report.fps = fps;
+    let mut db = facegraph::ClipDatabase::from_spans(ds.spans(), ds.num_frames)?;
+    // Planning runs twice. Loop points need the clips' textures, which are built after
+    // tracking, so this first plan only says which clips to texture (it loops end to start);
+    // the final plan, once they are built, loops them at their loop points. Both choose clips
+    // the same way (loop points change only where a clip already played jumps back within
+    // itself), so the final plan plays no clip this one does not.
     let t_plan = Instant::now();
-    let schedule = planner.plan(&request)?;
+    let schedule = facegraph::Planner::new(&db, planner_cfg.clone()).plan(&request)?;
     report.timings.planning_s = t_plan.elapsed().as_secs_f64();
     let keyframe = ds.keyframes.first().cloned().ok_or_else(|| {
         PipelineError::Other(format!(
@@ -617,6 +619,16 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         lighting_gains: gains,
     };
     report.timings.textures_s = t.elapsed().as_secs_f64();
+
+    // The final plan: each textured clip's loop points, from its distance matrix on 1/8-size
+    // frames (cached in the clip's folder).
+    let t_plan = Instant::now();
+    let textured = clips_on_disk.iter().enumerate().filter(|(ci, _)| used[*ci]);
+    db.set_loops_from_clips(textured, &Default::default(), &Default::default())?;
+    let plan = facegraph::Planner::new(&db, planner_cfg).plan_detailed(&request)?;
+    report.planning = plan.summary();
+    let schedule = plan.schedule;
+    report.timings.planning_s += t_plan.elapsed().as_secs_f64();
 
     // 4. Blend, render and write the output frame by frame.
     let t = Instant::now();

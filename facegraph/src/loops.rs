@@ -15,7 +15,11 @@
 //! registration pair of the window ([`facecore::Transition::from`] / `to`) is `(a, b)`: both
 //! frames come from one take, so they need (almost) no warp. Such a window fits when
 //! `L ≤ min(2(N − a), 2b + 1, a − b)` for a clip of `N` frames ([`ClipLoops::max_window`]);
-//! the planner shortens it to that.
+//! the planner shortens it to that. Each loop adds exactly `a − b` output frames whatever `L`,
+//! so a duration may fall between two numbers of loops; the planner then ends a few loops up to
+//! [`crate::planner::MAX_PHASE_ERROR`] frames early (their two frames are that many frames out
+//! of phase, like a skipped frame) before it shortens loop windows, and the plan's
+//! [`crate::LoopReport::max_phase_error`] says by how much.
 //!
 //! # Choice
 //! A loop whose filtered cost is at most [`LoopConfig::accept`] times the clip's own
