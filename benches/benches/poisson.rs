@@ -18,7 +18,7 @@ use facecore::nalgebra::{Point2, Point3};
 use facecore::{Image, TexelMap, TriMesh};
 use facetex::colour::ColourMatch;
 use facetex::fill::smooth_fill;
-use facetex::{NO_CAMERA, PoissonConfig, SeamPoisson};
+use facetex::{NO_LABEL, PoissonConfig, SeamPoisson};
 use ndarray::{Array2, Array3};
 
 const CAMERAS: usize = 4;
@@ -96,7 +96,7 @@ fn frame(map: &TexelMap) -> Frame {
         .map(|t| {
             let tri = map.tri[t];
             if tri == facecore::NO_TRIANGLE || hole(t) {
-                NO_CAMERA
+                NO_LABEL
             } else {
                 ((tri as usize / 2 % SEGMENTS) * CAMERAS / SEGMENTS) as u16
             }
@@ -172,7 +172,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("fill");
     g.sample_size(10);
     g.throughput(Throughput::Elements((size * size) as u64));
-    let seen = Array2::from_shape_fn((size, size), |(r, c)| f.labels[r * size + c] != NO_CAMERA);
+    let seen = Array2::from_shape_fn((size, size), |(r, c)| f.labels[r * size + c] != NO_LABEL);
     g.bench_function(BenchmarkId::new("smooth", size), |b| {
         b.iter(|| smooth_fill(black_box(&f.layers[0]), &seen).expect("fill"))
     });

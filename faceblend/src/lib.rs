@@ -38,9 +38,9 @@
 //! # Ok::<(), faceblend::BlendError>(())
 //! ```
 //!
-//! Before any of that, [`lighting`] can bring every clip to one reference lighting with a
-//! per-channel gain ([`LightingGain`], beyond the paper): a lighting change between takes is
-//! otherwise carried by the dissolve and makes short transitions abrupt.
+//! A lighting change between takes is best removed before any of that, when the clips are
+//! built (`facetex`'s lighting normalisation); otherwise the dissolve carries it and short
+//! transitions become abrupt.
 //!
 //! # Conventions
 //! - Images are [`facecore::Image`]s (rows × columns × channels, `f32` in `[0, 1]`), texel
@@ -62,7 +62,6 @@ pub mod control_mesh;
 pub mod dissolve;
 pub mod error;
 pub mod filters;
-pub mod lighting;
 mod pyramid;
 pub mod registration;
 pub mod speed_map;
@@ -75,7 +74,6 @@ pub mod warp;
 pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
-pub use lighting::{LightingConfig, LightingGain};
 pub use registration::{
     Registration, RegistrationConfig, RegistrationReport, StopReason, register,
 };

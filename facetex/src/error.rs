@@ -142,6 +142,61 @@ pub enum TexError {
         /// The infeasible label.
         label: u16,
     },
+    /// A caller's callback (a frame source, a frame sink, a ground-truth source) returned an
+    /// error; it is kept whole as the source.
+    #[error("a callback failed: {source}")]
+    Callback {
+        /// What the callback returned.
+        source: facecore::BoxError,
+    },
+    /// A two-dimensional mask (rows × columns) has the wrong shape.
+    #[error("{what} is {found:?}, expected {expected:?} (rows × columns of the texture)")]
+    MaskSize {
+        /// Which mask.
+        what: &'static str,
+        /// Expected `[rows, columns]`.
+        expected: [usize; 2],
+        /// Shape found.
+        found: [usize; 2],
+    },
+    /// Too few texels to fit or score something.
+    #[error(
+        "{what}: {valid} texels, at least {required} are needed (do the masks overlap? is the texture large enough?)"
+    )]
+    TooFewTexels {
+        /// What was being fitted.
+        what: &'static str,
+        /// Texels available.
+        valid: usize,
+        /// Texels needed.
+        required: usize,
+    },
+    /// A clip cannot be given a folder of its own under the output directory.
+    #[error("clip {index} ('{label}'): {message}")]
+    ClipFolder {
+        /// The clip's index.
+        index: usize,
+        /// Its label.
+        label: String,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+    /// A clip names source frames that have no pose.
+    #[error(
+        "clip {index} ('{label}') covers frames {first}–{last}, but poses are given for {poses} frames: give one pose per source frame"
+    )]
+    ClipFrames {
+        /// The clip's index.
+        index: usize,
+        /// Its label.
+        label: String,
+        /// First source frame.
+        first: usize,
+        /// Last source frame.
+        last: usize,
+        /// Poses given.
+        poses: usize,
+    },
     /// Reading a file or stream failed.
     #[error("I/O error: {0}")]
     Io(#[from] std::io::Error),

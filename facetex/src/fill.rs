@@ -20,9 +20,9 @@ use facecore::Image;
 use ndarray::{Array2, Array3};
 
 use crate::error::{Result, TexError};
-use crate::poisson::NO_CAMERA;
+use crate::mosaic::NO_LABEL;
 
-/// The mask of texels seen by their label's camera (`labels` row-major, [`NO_CAMERA`] for
+/// The mask of texels seen by their label's camera (`labels` row-major, [`NO_LABEL`] for
 /// none): `valid[labels[p]][p]`.
 ///
 /// # Errors
@@ -67,7 +67,7 @@ pub fn seen_mask_into(
     if let Some((texel, &label)) = labels
         .iter()
         .enumerate()
-        .find(|&(_, &l)| l != NO_CAMERA && l as usize >= valid.len())
+        .find(|&(_, &l)| l != NO_LABEL && l as usize >= valid.len())
     {
         return Err(TexError::LabelOutOfRange {
             texel,
@@ -83,7 +83,7 @@ pub fn seen_mask_into(
         unreachable!("a standard-layout mask")
     };
     for (t, (o, &l)) in dst.iter_mut().zip(labels).enumerate() {
-        *o = l != NO_CAMERA && masks[l as usize][t];
+        *o = l != NO_LABEL && masks[l as usize][t];
     }
     Ok(())
 }
@@ -482,7 +482,7 @@ mod tests {
             Array2::from_shape_fn((2, 3), |(_, c)| c != 1),
             Array2::from_elem((2, 3), true),
         ];
-        let labels = [0, 0, 1, NO_CAMERA, 1, 0];
+        let labels = [0, 0, 1, NO_LABEL, 1, 0];
         let m = seen_mask(&valid, &labels).expect("mask");
         assert_eq!(
             m.iter().copied().collect::<Vec<_>>(),

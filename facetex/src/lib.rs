@@ -19,6 +19,9 @@
 //! | texel graph, Poisson seams | [`texel_graph`], [`poisson`] | §4.3 |
 //! | hole filling | [`fill`] | §4.3 |
 //! | the per-clip builder gluing them | [`pipeline`] | §4.3 |
+//! | lighting normalisation between clips | [`lighting`] | beyond the paper (§6–7) |
+//! | clips of a dataset built and written | [`clips`] | §4.3 |
+//! | scores against ground truth | [`score`] | — |
 //!
 //! # Example
 //! ```
@@ -44,10 +47,29 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
+//! A whole dataset folder, every clip written as a [`facecore::TextureClip`] with its lighting
+//! normalised, in one call ([`write_texture_clips`]):
+//! ```no_run
+//! use facetex::{ClipsConfig, ClipsJob, write_texture_clips};
+//!
+//! let ds = facecore::Dataset::open("capture")?;
+//! let poses = facecore::pose::PoseFile::load("capture/poses.json", ds.mesh.blendshapes.len())?;
+//! let poses: Vec<_> = (0..ds.num_frames).filter_map(|f| poses.pose_at(f)).collect();
+//! let spans = ds.spans();
+//! let job = ClipsJob { poses: &poses, spans: &spans, build: None, out_dir: "textures".as_ref() };
+//! let report = write_texture_clips(&ds, 512, ClipsConfig::default(), &job, None, |_| {})?;
+//! println!("{:?}", report.summary());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! # Conventions
 //! Those of `facecore` (camera eq. 1–2, pixel centres at integers, UV origin bottom-left,
 //! images `rows × columns × channels` in `[0, 1]`). Camera images and textures have 3 channels.
-//! Labels are camera indices in rig order (`u16`), [`NO_LABEL`] (`u16::MAX`) for none.
+//! Labels are camera indices in rig order (`u16`), [`NO_LABEL`] (`u16::MAX`) for none, in every
+//! stage. Callbacks return `Result<_, facecore::BoxError>` (as in every crate of the workspace)
+//! and come back as [`TexError::Callback`]. The `ndarray` and `nalgebra` of the public
+//! signatures are re-exported ([`ndarray`], [`nalgebra`]): use them rather than your own, so the
+//! versions agree.
 //! Everything is deterministic, with or without threads.
 //!
 //! # Features
@@ -55,25 +77,37 @@
 //!   steps; results are identical without it.
 #![deny(missing_docs)]
 
+pub mod clips;
 pub mod colour;
 pub mod energy;
 pub mod error;
 pub mod expansion;
 pub mod fill;
+pub mod lighting;
 pub mod maxflow;
 pub mod mosaic;
 pub mod pipeline;
 pub mod poisson;
+pub mod score;
 pub mod texel_graph;
 pub mod visibility;
 
+pub use clips::{
+    ClipEvent, ClipScores, ClipWriter, ClipsConfig, ClipsJob, ClipsReport, ClipsSummary, TruthFn,
+    WrittenClip, clip_dir, write_texture_clips,
+};
 pub use colour::{ColourConfig, ColourMatch, ColourSpace};
 pub use energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 pub use error::{Result, TexError};
 pub use expansion::{ExpansionConfig, Labelling, Mrf, alpha_expansion};
-pub use fill::smooth_fill;
+pub use facecore::{nalgebra, ndarray};
+pub use fill::{seen_mask, smooth_fill};
+pub use lighting::{LightingConfig, LightingGain};
 pub use mosaic::NO_LABEL;
-pub use pipeline::{ClipReport, FrameOutput, FrameReport, Stage, TextureBuilder, TextureConfig};
-pub use poisson::{NO_CAMERA, PoissonConfig, PoissonReport, SeamPoisson};
+pub use pipeline::{
+    ClipReport, FrameOutput, FrameReport, Stage, TextureBuilder, TextureConfig, seam_jump,
+};
+pub use poisson::{PoissonConfig, PoissonReport, SeamPoisson};
+pub use score::{PsnrMean, mean_abs_change, psnr_seen};
 pub use texel_graph::TexelGraph;
 pub use visibility::{Visibility, VisibilityConfig};

@@ -27,7 +27,9 @@ use crate::error::{Result, TexError};
 use crate::poisson::flat;
 use crate::visibility::Visibility;
 
-/// The label of a texel whose triangle no camera sees, or that lies outside every chart.
+/// The label "no camera": of a triangle no camera sees, of a texel outside every chart or
+/// whose triangle no camera sees, of a texel no camera provides in the seam system. The one
+/// name for it in every stage of the crate.
 pub const NO_LABEL: u16 = u16::MAX;
 
 /// Number of colour channels of camera images and textures.

@@ -24,7 +24,7 @@
 use std::time::Instant;
 
 use facecore::ndarray::Array2;
-use facecore::{Image, Pose, Rig, TexelMap, TriMesh};
+use facecore::{BoxError, Image, Pose, Rig, TexelMap, TriMesh};
 
 use crate::colour::{ColourMapper, ColourMatch, sample_stride};
 use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
@@ -269,17 +269,18 @@ impl TextureBuilder {
     }
 
     /// Pass 1 alone: labels a clip (see [`Labeller::label_clip`]; `frames` may return owned
-    /// or borrowed images).
+    /// or borrowed images, and any error: see [`TextureBuilder::build_clip`]).
     ///
     /// # Errors
-    /// As [`Labeller::label_clip`].
+    /// As [`Labeller::label_clip`]; [`TexError::Callback`] with what `frames` returned.
     pub fn label_clip<I: AsRef<[Image]>>(
         &mut self,
         poses: &[Pose],
-        frames: impl FnMut(usize) -> Result<I>,
+        mut frames: impl FnMut(usize) -> std::result::Result<I, BoxError>,
         progress: impl FnMut(usize),
     ) -> Result<ClipLabels> {
-        self.labeller.label_clip(poses, frames, progress)
+        self.labeller
+            .label_clip(poses, |i| frames(i).map_err(callback_error), progress)
     }
 
     /// Forgets the colour transfer estimated on the previous clip (the next frame estimates a
@@ -560,17 +561,23 @@ impl TextureBuilder {
     /// `frames(i)` returns the images of frame `i` of the clip (one per camera, in rig order),
     /// owned (`Vec<Image>`, e.g. freshly read) or borrowed (`&[Image]`, frames already in
     /// memory: nothing is copied); it is called twice per frame, once per pass, in increasing
-    /// order. `emit` receives every
-    /// finished frame in order; `progress(stage, i)` reports the passes.
+    /// order. `emit` receives every finished frame in order; `progress(stage, i)` reports the
+    /// passes.
+    ///
+    /// Both callbacks return `Result<_, facecore::BoxError>` (the convention of every crate of
+    /// the workspace), so `?` inside them converts any error — a `facecore`, a `faceblend` or
+    /// an I/O error — without annotations; what they return comes back as
+    /// [`TexError::Callback`] with the error kept whole as its source.
     ///
     /// # Errors
-    /// [`TexError::PoseCount`] for no poses; whatever `frames` or `emit` return; the errors of
-    /// [`Labeller::label_clip`] and [`TextureBuilder::texture_frame`].
+    /// [`TexError::PoseCount`] for no poses; [`TexError::Callback`] with whatever `frames` or
+    /// `emit` return; the errors of [`Labeller::label_clip`] and
+    /// [`TextureBuilder::texture_frame`].
     pub fn build_clip<I: AsRef<[Image]>>(
         &mut self,
         poses: &[Pose],
-        mut frames: impl FnMut(usize) -> Result<I>,
-        mut emit: impl FnMut(FrameOutput<'_>) -> Result<()>,
+        mut frames: impl FnMut(usize) -> std::result::Result<I, BoxError>,
+        mut emit: impl FnMut(FrameOutput<'_>) -> std::result::Result<(), BoxError>,
         mut progress: impl FnMut(Stage, usize),
     ) -> Result<ClipReport> {
         if poses.is_empty() {
@@ -588,7 +595,7 @@ impl TextureBuilder {
                 poses,
                 |i| {
                     let t = Instant::now();
-                    let r = frames(i);
+                    let r = frames(i).map_err(callback_error);
                     *reading += t.elapsed().as_secs_f64();
                     r
                 },
@@ -613,7 +620,7 @@ impl TextureBuilder {
             .enumerate()
         {
             let t = Instant::now();
-            let images = frames(i)?;
+            let images = frames(i).map_err(callback_error)?;
             read2 += t.elapsed().as_secs_f64();
             let rep =
                 self.texture_frame_with_visibility(pose, images.as_ref(), tri_labels, visible)?;
@@ -629,7 +636,8 @@ impl TextureBuilder {
                 layers: &self.layers,
                 valid: &self.valid,
                 report: &rep,
-            })?;
+            })
+            .map_err(callback_error)?;
             report.frames += 1;
             progress(Stage::Texturing, i);
         }
@@ -642,6 +650,11 @@ impl TextureBuilder {
         report.texturing_s = t1.elapsed().as_secs_f64() - read2;
         Ok(report)
     }
+}
+
+/// A callback's error, kept whole (see [`TextureBuilder::build_clip`]).
+pub(crate) fn callback_error(source: BoxError) -> TexError {
+    TexError::Callback { source }
 }
 
 /// The error for a mask that is not in standard layout (never happens for the builder's own).

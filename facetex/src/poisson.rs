@@ -17,7 +17,7 @@
 //!   layer of `q`'s camera if it sees `p`, otherwise `g_pq = 0`. Inside a label region this is
 //!   the mosaic's own gradient; across a label seam it is a within-camera gradient, so the
 //!   seam's jump is not part of the guidance and disappears. Where either texel is a **hole**
-//!   (its label is [`NO_CAMERA`], or its camera does not see it) both samples come from the
+//!   (its label is [`NO_LABEL`], or its camera does not see it) both samples come from the
 //!   `fill` image, so the fill is blended in by its own gradients;
 //! - the **anchor** `F` is the mosaic where a camera sees the texel and the fill elsewhere;
 //!   `ε` ([`PoissonConfig::epsilon`]) keeps the system positive definite and the result close
@@ -98,13 +98,11 @@ use ndarray::{Array2, Array3};
 
 use crate::colour::check_layers;
 use crate::error::{Result, TexError};
+use crate::mosaic::NO_LABEL;
 use crate::texel_graph::{NOT_IN_GRAPH, TexelGraph};
 use coarse::Coarse;
 use factor::Factor;
 pub use needed::camera_bit;
-
-/// Label of a texel that no camera provides.
-pub const NO_CAMERA: u16 = u16::MAX;
 
 /// Internal label of a coarse texel without fine texels of its chart: it drives nothing.
 const PASSIVE: u16 = u16::MAX - 1;
@@ -237,7 +235,7 @@ struct Scratch {
 /// fill for a hole.
 #[inline]
 fn anchor_of(src: &Sources<'_>, l: u16, t: usize) -> [f32; 3] {
-    if l == NO_CAMERA {
+    if l == NO_LABEL {
         src.fill(t)
     } else {
         src.layer(l, t)
@@ -366,7 +364,7 @@ fn label_changes(
         let (mut sd, mut ch, mut holes) = (Vec::new(), Vec::new(), 0usize);
         for i in c * NODE_CHUNK..((c + 1) * NODE_CHUNK).min(n) {
             let li = label[i];
-            holes += usize::from(li == NO_CAMERA);
+            holes += usize::from(li == NO_LABEL);
             let mut seed = false;
             for &j in g.neighbours(i) {
                 if label[j as usize] != li {
@@ -524,7 +522,7 @@ impl SeamPoisson {
     /// `H × W × 3` if needed); see the module docs.
     ///
     /// `layers[c]` is camera `c` in texture space, `valid[c]` the texels it sees, `labels` the
-    /// camera of every texel (row-major, [`NO_CAMERA`] for none), `fill` the texture for
+    /// camera of every texel (row-major, [`NO_LABEL`] for none), `fill` the texture for
     /// texels no camera sees (the still texture or [`crate::fill::smooth_fill`]). Only texels
     /// a camera sees are read from its layer.
     ///
@@ -586,7 +584,7 @@ impl SeamPoisson {
         if let Some((texel, &label)) = labels
             .iter()
             .enumerate()
-            .find(|&(_, &l)| l != NO_CAMERA && l as usize >= cams)
+            .find(|&(_, &l)| l != NO_LABEL && l as usize >= cams)
         {
             return Err(TexError::LabelOutOfRange {
                 texel,
@@ -620,7 +618,7 @@ impl SeamPoisson {
         let mut guard = self.scratch.lock().unwrap_or_else(|e| e.into_inner());
         if guard.as_ref().is_none_or(|s| s.label.len() != n) {
             *guard = Some(Scratch {
-                label: vec![NO_CAMERA; n],
+                label: vec![NO_LABEL; n],
                 coarse_label: vec![PASSIVE; nc],
                 rhs: vec![0.0; 3 * nu],
                 lookup: coarse::Lookup::default(),
@@ -637,10 +635,10 @@ impl SeamPoisson {
         map_nodes(parallel, &mut s.label, |i| {
             let t = g.texel_of[i] as usize;
             let l = labels[t];
-            if l != NO_CAMERA && src.sees(l, t) {
+            if l != NO_LABEL && src.sees(l, t) {
                 l
             } else {
-                NO_CAMERA
+                NO_LABEL
             }
         });
         // The label changes and then the band's set-up (which needs only the changes) run
@@ -730,7 +728,7 @@ impl SeamPoisson {
         let guidance = |a: usize, b: usize| -> [f32; 3] {
             let (la, lb) = (label[a], label[b]);
             let (ta, tb) = (g.texel_of[a] as usize, g.texel_of[b] as usize);
-            let (x, y) = if la == NO_CAMERA || lb == NO_CAMERA {
+            let (x, y) = if la == NO_LABEL || lb == NO_LABEL {
                 (src.fill(ta), src.fill(tb))
             } else if src.sees(la, tb) {
                 (src.layer(la, ta), src.layer(la, tb))
@@ -785,7 +783,7 @@ impl SeamPoisson {
                 before += f64::from((fa[k] - fb[k]).abs()) / 3.0;
                 after += f64::from((oa[k] - ob[k]).abs()) / 3.0;
             }
-            let acc = if la == NO_CAMERA || lb == NO_CAMERA {
+            let acc = if la == NO_LABEL || lb == NO_LABEL {
                 &mut s.hole
             } else {
                 &mut s.seam

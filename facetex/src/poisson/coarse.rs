@@ -3,7 +3,7 @@
 
 use facecore::{TexelMap, TriMesh};
 
-use super::{NO_CAMERA, PASSIVE, Sources, for_each_node3};
+use super::{NO_LABEL, PASSIVE, Sources, for_each_node3};
 use crate::error::{Result, TexError};
 use crate::texel_graph::{NOT_IN_GRAPH, TexelGraph};
 
@@ -166,7 +166,7 @@ impl Coarse {
             let mut cnt = 0u32;
             for &p in self.children(i) {
                 let t = fine.texel_of[p as usize] as usize;
-                let v = if cam == NO_CAMERA {
+                let v = if cam == NO_LABEL {
                     src.fill(t)
                 } else if src.sees(cam, t) {
                     src.layer(cam, t)
@@ -184,8 +184,8 @@ impl Coarse {
             let (a, b) = (i.min(j), i.max(j));
             let (la, lb) = (clabel[a], clabel[b]);
             let (fa, fb) = (value(la, a)?, value(lb, b)?);
-            let gab = if la == NO_CAMERA || lb == NO_CAMERA {
-                let (x, y) = (value(NO_CAMERA, a)?, value(NO_CAMERA, b)?);
+            let gab = if la == NO_LABEL || lb == NO_LABEL {
+                let (x, y) = (value(NO_LABEL, a)?, value(NO_LABEL, b)?);
                 [x[0] - y[0], x[1] - y[1], x[2] - y[2]]
             } else if let Some(y) = value(la, b) {
                 [fa[0] - y[0], fa[1] - y[1], fa[2] - y[2]]

@@ -12,7 +12,7 @@
 //! [`SeamPoisson::mark_needed_cameras`] ORs these cameras into one bitmask per texel (a
 //! superset is harmless: the values are pointwise samples, so what is read is unchanged).
 
-use super::{NO_CAMERA, PASSIVE, SeamPoisson};
+use super::{NO_LABEL, PASSIVE, SeamPoisson};
 use crate::error::{Result, TexError};
 use crate::texel_graph::NOT_IN_GRAPH;
 
@@ -65,16 +65,16 @@ impl SeamPoisson {
         // The effective label of a texel, as in `conceal_into`.
         let eff = |t: usize| -> u16 {
             let l = labels[t];
-            if l != NO_CAMERA && (l as usize) < valid.len() && valid[l as usize][t] {
+            if l != NO_LABEL && (l as usize) < valid.len() && valid[l as usize][t] {
                 l
             } else {
-                NO_CAMERA
+                NO_LABEL
             }
         };
         // The effective label of every graph node, once: each is read by its own texel and by
         // every neighbour's, so the fine pass below reads one contiguous table instead of the
         // labels and a mask per neighbour.
-        let mut eff_node = vec![NO_CAMERA; g.texel_of.len()];
+        let mut eff_node = vec![NO_LABEL; g.texel_of.len()];
         let fill = |j0: usize, out: &mut [u16]| {
             for (e, &t) in out.iter_mut().zip(&g.texel_of[j0..]) {
                 *e = eff(t as usize);
@@ -85,16 +85,16 @@ impl SeamPoisson {
                 let node = g.node_of[t];
                 if node == NOT_IN_GRAPH {
                     let own = eff(t);
-                    if own != NO_CAMERA {
+                    if own != NO_LABEL {
                         *m |= camera_bit(own);
                     }
                     continue;
                 }
                 let own = eff_node[node as usize];
-                let mut bits = if own != NO_CAMERA { camera_bit(own) } else { 0 };
+                let mut bits = if own != NO_LABEL { camera_bit(own) } else { 0 };
                 for &j in g.neighbours(node as usize) {
                     let lj = eff_node[j as usize];
-                    if lj != own && lj != NO_CAMERA {
+                    if lj != own && lj != NO_LABEL {
                         bits |= camera_bit(lj);
                     }
                 }
@@ -141,10 +141,10 @@ impl SeamPoisson {
                 for &j in cg.neighbours(i) {
                     let lj = clabel[j as usize];
                     if lj != li && lj != PASSIVE {
-                        if lj != NO_CAMERA {
+                        if lj != NO_LABEL {
                             bits |= camera_bit(lj);
                         }
-                        if li != NO_CAMERA {
+                        if li != NO_LABEL {
                             bits |= camera_bit(li);
                         }
                     }

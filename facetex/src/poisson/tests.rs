@@ -326,7 +326,7 @@ fn holes_take_the_fill_without_a_visible_jump() {
         (r - 30.0).powi(2) + (c - 34.0).powi(2) < 100.0
     };
     let labels: Vec<u16> = (0..h * w)
-        .map(|t| if hole(t) { NO_CAMERA } else { 0 })
+        .map(|t| if hole(t) { NO_LABEL } else { 0 })
         .collect();
     // A smooth fill from the mosaic: continuous already, nothing to conceal.
     let seen = seen_mask(&valid, &labels).expect("mask");
@@ -367,7 +367,7 @@ fn serial_and_parallel_agree() {
         .map(|t| match (t / w + t % w) % 17 {
             0..8 => 0,
             8..15 => 1,
-            _ => NO_CAMERA,
+            _ => NO_LABEL,
         })
         .collect();
     let fill = Array3::from_elem((h, w, 3), 0.5f32);

@@ -15,9 +15,13 @@
 //! expression). Multiplying every frame of the clip by `g` brings it to the reference lighting;
 //! what is left at a transition is expression and alignment, which §5.1–5.2 handle.
 //!
+//! [`crate::clips::ClipWriter`] applies it to every clip it writes when
+//! [`crate::clips::ClipsConfig::normalise_lighting`] is on (the default), with the first textured
+//! frame as the reference.
+//!
 //! ```
-//! use faceblend::lighting::{LightingConfig, LightingGain};
-//! use ndarray::{Array2, Array3};
+//! use facetex::lighting::{LightingConfig, LightingGain};
+//! use facetex::ndarray::{Array2, Array3};
 //!
 //! // A texture and the same texture under a light 20 % brighter with a warm tint.
 //! let t = Array3::from_shape_fn((32, 32, 3), |(r, c, k)| 0.2 + 0.01 * ((r + 2 * c + k) % 40) as f32);
@@ -31,13 +35,13 @@
 //! let mut u = t.clone();
 //! g.apply_in_place(&mut u);
 //! assert!(u.iter().zip(r.iter()).all(|(a, b)| (a - b).abs() < 1e-4));
-//! # Ok::<(), faceblend::BlendError>(())
+//! # Ok::<(), facetex::TexError>(())
 //! ```
 
 use facecore::Image;
 use ndarray::Array2;
 
-use crate::error::{BlendError, Result, check_positive};
+use crate::error::{Result, TexError};
 
 /// Settings of [`LightingGain::estimate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,18 +70,20 @@ impl LightingConfig {
     /// Checks the settings.
     ///
     /// # Errors
-    /// [`BlendError::InvalidParameter`] for an `outlier_factor` that is not positive (or
-    /// `f32::INFINITY`), or a `max_gain`
-    /// below 1 or not finite.
+    /// [`TexError::InvalidParameter`] for an `outlier_factor` that is not positive (or
+    /// `f32::INFINITY`), or a `max_gain` below 1 or not finite.
     pub fn validate(&self) -> Result<()> {
-        if self.outlier_factor != f32::INFINITY {
-            check_positive("outlier_factor", f64::from(self.outlier_factor), false)?;
+        let factor = self.outlier_factor;
+        if !(factor == f32::INFINITY || (factor.is_finite() && factor > 0.0)) {
+            return Err(TexError::InvalidParameter {
+                name: "outlier_factor",
+                message: format!("{factor}: must be positive (f32::INFINITY keeps every texel)"),
+            });
         }
         if !(self.max_gain.is_finite() && self.max_gain >= 1.0) {
-            return Err(BlendError::InvalidParameter {
+            return Err(TexError::InvalidParameter {
                 name: "max_gain",
-                value: self.max_gain.to_string(),
-                message: "must be finite and at least 1".into(),
+                message: format!("{}: must be finite and at least 1", self.max_gain),
             });
         }
         Ok(())
@@ -118,8 +124,8 @@ impl LightingGain {
     /// that is zero on every used texel keeps gain 1.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] when the images or masks
-    /// differ in shape; [`BlendError::EmptyMask`] when fewer than
+    /// [`TexError::LayerShape`] / [`TexError::MaskSize`] when the images or masks differ in
+    /// shape; [`TexError::TooFewTexels`] when fewer than
     /// [`LightingConfig::min_texels`] texels are valid in both; the errors of
     /// [`LightingConfig::validate`].
     pub fn estimate(
@@ -131,19 +137,12 @@ impl LightingGain {
     ) -> Result<LightingGain> {
         cfg.validate()?;
         let (h, w, ch) = reference.dim();
-        let dims = |(a, b): (usize, usize)| (b, a);
-        if (texture.dim().0, texture.dim().1) != (h, w) {
-            return Err(BlendError::size(
-                "lighting: texture",
-                (w, h),
-                (texture.dim().1, texture.dim().0),
-            ));
-        }
-        if texture.dim().2 != ch {
-            return Err(BlendError::ChannelMismatch {
-                what: "lighting: texture".into(),
-                expected: ch,
-                found: texture.dim().2,
+        let found = texture.dim();
+        if found != (h, w, ch) {
+            return Err(TexError::LayerShape {
+                what: "lighting: texture (against the reference)".into(),
+                expected: [h, w, ch],
+                found: [found.0, found.1, found.2],
             });
         }
         for (what, m) in [
@@ -151,7 +150,11 @@ impl LightingGain {
             ("lighting: mask", mask),
         ] {
             if m.dim() != (h, w) {
-                return Err(BlendError::size(what, (w, h), dims(m.dim())));
+                return Err(TexError::MaskSize {
+                    what,
+                    expected: [h, w],
+                    found: [m.dim().0, m.dim().1],
+                });
             }
         }
         // The texels valid in both, with finite values in every channel.
@@ -165,9 +168,8 @@ impl LightingGain {
             .map(|(rc, _)| rc)
             .collect();
         if used.len() < cfg.min_texels.max(1) {
-            return Err(BlendError::EmptyMask {
-                width: w,
-                height: h,
+            return Err(TexError::TooFewTexels {
+                what: "lighting: texels valid in both textures",
                 valid: used.len(),
                 required: cfg.min_texels.max(1),
             });
@@ -358,22 +360,22 @@ mod tests {
         let small = texture(8, 4);
         assert!(matches!(
             LightingGain::estimate(&t, &m, &small, &m, &cfg),
-            Err(BlendError::SizeMismatch { .. })
+            Err(TexError::LayerShape { .. })
         ));
         let grey = Array3::<f32>::zeros((16, 16, 1));
         assert!(matches!(
             LightingGain::estimate(&t, &m, &grey, &m, &cfg),
-            Err(BlendError::ChannelMismatch { .. })
+            Err(TexError::LayerShape { .. })
         ));
         let m8 = Array2::from_elem((8, 8), true);
         assert!(matches!(
             LightingGain::estimate(&t, &m8, &t, &m, &cfg),
-            Err(BlendError::SizeMismatch { .. })
+            Err(TexError::MaskSize { .. })
         ));
         let none = Array2::from_elem((16, 16), false);
         assert!(matches!(
             LightingGain::estimate(&t, &m, &t, &none, &cfg),
-            Err(BlendError::EmptyMask { valid: 0, .. })
+            Err(TexError::TooFewTexels { valid: 0, .. })
         ));
         let bad = LightingConfig {
             max_gain: f32::NAN,
@@ -381,7 +383,7 @@ mod tests {
         };
         assert!(matches!(
             LightingGain::estimate(&t, &m, &t, &m, &bad),
-            Err(BlendError::InvalidParameter {
+            Err(TexError::InvalidParameter {
                 name: "max_gain",
                 ..
             })

@@ -1,9 +1,9 @@
 //! Lighting normalisation on the synthetic actor: the fitted gain between two clips' true
 //! textures is the ratio of their true lights, although the expressions differ.
 
-use faceblend::{LightingConfig, LightingGain};
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
-use ndarray::Array2;
+use facetex::ndarray::Array2;
+use facetex::{LightingConfig, LightingGain};
 
 #[test]
 fn the_gain_between_clips_is_the_ratio_of_their_lights() {
