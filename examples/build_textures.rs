@@ -8,22 +8,22 @@
 //! Writes `OUT/<index>_<label>/000000.png …` with `clip.json` per clip (a
 //! `facecore::TextureClip`), `OUT/labels_contact_sheet.png` (per clip: its first texture frame
 //! beside its label map, one colour per camera, black where no camera sees the surface) and
-//! `OUT/textures_report.json` (energy, label flicker, seam jumps and timings per clip).
-//! Without `--poses` the dataset's `groundtruth.json` is used. `DIR/still_texture.png`, when
-//! present, fills the texels no camera sees.
+//! `OUT/textures_report.json` (energy, label flicker, seam jumps, lighting gain and timings
+//! per clip), all from one `facetex::write_texture_clips` call. Without `--poses` the dataset's
+//! `groundtruth.json` is used. `DIR/still_texture.png`, when present, fills the texels no camera
+//! sees. Every clip is brought to the lighting of the first clip's first frame.
 //!
 //! Where the true textures are known — `--truth TRUE_DIR`, or `DIR/true_textures/`, holding
 //! `NNNNNN.png` per source frame — the report also holds `psnr_db`: the mean PSNR of the
-//! textures against them over the texels seen by some camera.
+//! textures (before the lighting gain) against them over the texels seen by some camera; a
+//! missing truth frame is an error.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use facecore::clip::TextureClip;
-use facecore::image::{BitDepth, Image, load_rgb, psnr, save_png, write_atomic};
-use facecore::ndarray::Array2;
+use facecore::image::{BitDepth, Image, load_rgb, save_png, write_atomic};
 use facecore::{Dataset, Pose};
-use facetex::{NO_LABEL, Stage, TextureBuilder, TextureConfig};
+use facetex::{ClipEvent, ClipsConfig, ClipsJob, NO_LABEL, write_texture_clips};
 use indicatif::{ProgressBar, ProgressStyle};
 
 const USAGE: &str = "usage: build_textures --dataset DIR [--poses poses.json] --out OUT [--size 1024] [--truth TRUE_DIR] [--coarsening N]";
@@ -93,7 +93,8 @@ fn parse_args() -> Result<Args, String> {
     })
 }
 
-/// Bilinear resampling of an image to `size × size` (for a still texture of another size).
+/// Bilinear resampling of an image to `size × size` (true textures of another size, the
+/// contact sheet's tiles).
 fn resample(img: &Image, size: usize) -> Image {
     let (h, w, ch) = img.dim();
     let mut out = Image::zeros((size, size, ch));
@@ -135,141 +136,116 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             )
         })?,
     };
+    let spans = ds.spans();
+    // One pose per source frame; frames outside every clip are never read, so a pose file
+    // that leaves them out is fine.
+    let poses: Vec<Pose> = (0..ds.num_frames)
+        .map(|f| {
+            match (
+                pose_file.pose_at(f),
+                ds.clips.iter().find(|c| c.span.contains(f)),
+            ) {
+                (Some(p), _) => Ok(p),
+                (None, None) => Ok(Pose::identity(k)),
+                (None, Some(c)) => Err(format!(
+                    "no pose for frame {f} (clip '{}', clips.txt line {}) in the pose file",
+                    c.span.label, c.line
+                )),
+            }
+        })
+        .collect::<Result<_, _>>()?;
     let truth_dir = args
         .truth
         .clone()
         .or_else(|| Some(args.dataset.join("true_textures")).filter(|p| p.is_dir()));
-    std::fs::create_dir_all(&args.out)?;
-    let mut cfg = TextureConfig::default();
-    cfg.poisson.coarsening = args.coarsening;
-    let coarsening = cfg.poisson.coarsening_for(args.size, args.size);
-    let mut builder = TextureBuilder::new(&ds.mesh, &ds.rig, args.size, cfg)?;
-    if let Some(still) = ds.still_texture()? {
-        let still = if still.dim().0 == args.size && still.dim().1 == args.size {
-            still
-        } else {
-            resample(&still, args.size)
-        };
-        builder.set_still_texture(still)?;
-    }
-    let total: usize = ds.clips.iter().map(|c| c.span.len()).sum();
-    let bar = ProgressBar::new(2 * total as u64);
+    let mut cfg = ClipsConfig::default();
+    cfg.texture.poisson.coarsening = args.coarsening;
+    let coarsening = cfg.texture.poisson.coarsening_for(args.size, args.size);
+    let job = ClipsJob {
+        poses: &poses,
+        spans: &spans,
+        build: None,
+        out_dir: &args.out,
+    };
+    let bar = ProgressBar::new(2 * job.frames() as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:24} [{bar:40}] {pos}/{len} passes·frames ({eta})")
             .map_err(|e| e.to_string())?
             .progress_chars("=> "),
     );
-    let mut sheet_tiles: Vec<(Image, Image)> = Vec::new();
-    let mut clips_json = Vec::new();
-    let (mut psnr_sum, mut psnr_n) = (0.0f64, 0usize);
-    let (mut jump_before, mut jump_after, mut flicker, mut energy, mut frames_done) =
-        (0.0, 0.0, 0.0, 0.0, 0usize);
-    for (index, ann) in ds.clips.iter().enumerate() {
-        let span = &ann.span;
-        let poses: Vec<Pose> = (span.first..=span.last)
-            .map(|f| {
-                pose_file.pose_at(f).ok_or_else(|| {
-                    format!(
-                        "no pose for frame {f} (clip '{}', clips.txt line {}) in the pose file",
-                        span.label, ann.line
-                    )
-                })
+    // The true texture of a source frame, resized to the texture size when it has another.
+    let mut truth = truth_dir.map(|td| {
+        move |f: usize, size: usize| -> Result<Image, facecore::BoxError> {
+            let t = load_rgb(td.join(facecore::clip::frame_file_name(f)))?;
+            Ok(if t.dim() == (size, size, 3) {
+                t
+            } else {
+                resample(&t, size)
             })
-            .collect::<Result<_, _>>()?;
-        let dir = args.out.join(format!("{index:02}_{}", span.label));
-        let mut clip = TextureClip::create(&dir, span, args.size, args.size)?;
-        bar.set_message(format!("{index:02}_{}", span.label));
-        let mut first_tile = None;
-        let (mut clip_psnr, mut clip_psnr_n) = (0.0f64, 0usize);
-        let mut io_error: Option<facecore::CoreError> = None;
-        let report = builder.build_clip(
-            &poses,
-            |i| Ok(ds.read_frame(span.first + i)?),
-            |f| {
-                if let Err(e) = clip.push_frame(f.texture, BitDepth::Eight) {
-                    io_error = Some(e);
-                    return Err(facetex::TexError::InvalidParameter {
-                        name: "output",
-                        message: "writing a texture frame failed".into(),
-                    });
-                }
-                if f.frame == 0 {
-                    first_tile = Some((f.texture.clone(), label_image(f.texel_labels, args.size)));
-                }
-                if let Some(td) = &truth_dir {
-                    let p = td.join(facecore::clip::frame_file_name(span.first + f.frame));
-                    if let Ok(t) = load_rgb(&p) {
-                        let t = if t.dim() == f.texture.dim() {
-                            t
-                        } else {
-                            resample(&t, args.size)
-                        };
-                        let mask = Array2::from_shape_fn((args.size, args.size), |(r, c)| {
-                            f.texel_labels[r * args.size + c] != NO_LABEL
-                        });
-                        let v = psnr(&f.texture.view(), &t.view(), Some(&mask));
-                        if v.is_finite() {
-                            clip_psnr += v;
-                            clip_psnr_n += 1;
-                        }
-                    }
-                }
-                Ok(())
-            },
-            |_stage: Stage, _| bar.inc(1),
-        );
-        if let Some(e) = io_error {
-            return Err(e.into());
         }
-        let report = report?;
-        if let Some(t) = first_tile {
-            sheet_tiles.push(t);
-        }
-        let n = report.frames as f64;
-        jump_before += report.seam_jump_raw * n;
-        jump_after += report.seam_jump_after * n;
-        flicker += report.labelling.label_flicker * n;
-        energy += report.labelling.energy;
-        frames_done += report.frames;
-        psnr_sum += clip_psnr;
-        psnr_n += clip_psnr_n;
-        clips_json.push(serde_json::json!({
-            "clip": dir.file_name().map(|s| s.to_string_lossy().into_owned()),
-            "label": span.label.as_str(),
-            "first": span.first,
-            "last": span.last,
-            "frames": report.frames,
-            "energy": report.labelling.energy,
-            "energy_unary": report.labelling.unary,
-            "energy_seam": report.labelling.seam,
-            "energy_temporal": report.labelling.temporal,
-            "label_flicker": report.labelling.label_flicker,
-            "label_flicker_max": report.labelling.label_flicker_max,
-            "seam_jump_raw": report.seam_jump_raw,
-            "seam_jump_colour_matched": report.seam_jump_before,
-            "seam_jump_after": report.seam_jump_after,
-            "hole_texels": report.hole_texels,
-            "psnr_db": (clip_psnr_n > 0).then(|| clip_psnr / clip_psnr_n as f64),
-            "labelling_s": report.labelling_s,
-            "texturing_s": report.texturing_s,
-            "reading_s": report.reading_s,
-            "texturing_ms_per_frame": 1e3 * report.texturing_s / n.max(1.0),
-        }));
-    }
+    });
+    let mut sheet_tiles: Vec<(Image, Image)> = Vec::new();
+    let written = write_texture_clips(
+        &ds,
+        args.size,
+        cfg,
+        &job,
+        truth.as_mut().map(|t| t as &mut facetex::TruthFn<'_>),
+        |event| {
+            bar.inc(1);
+            if let ClipEvent::Written { clip, output } = event {
+                bar.set_message(format!("{clip:02}_{}", spans[clip].label));
+                if output.frame == 0 {
+                    let labels = label_image(output.texel_labels, args.size);
+                    sheet_tiles.push((output.texture.clone(), labels));
+                }
+            }
+        },
+    )?;
     bar.finish_with_message("done");
     write_contact_sheet(&args.out.join("labels_contact_sheet.png"), &sheet_tiles)?;
-    let nf = frames_done.max(1) as f64;
+    let clips_json: Vec<_> = written
+        .built()
+        .map(|(w, c)| {
+            let (span, r) = (&spans[w.index], &c.build);
+            serde_json::json!({
+                "clip": w.clip.dir.file_name().map(|s| s.to_string_lossy().into_owned()),
+                "label": span.label.as_str(),
+                "first": span.first,
+                "last": span.last,
+                "frames": r.frames,
+                "energy": r.labelling.energy,
+                "energy_unary": r.labelling.unary,
+                "energy_seam": r.labelling.seam,
+                "energy_temporal": r.labelling.temporal,
+                "label_flicker": r.labelling.label_flicker,
+                "label_flicker_max": r.labelling.label_flicker_max,
+                "seam_jump_raw": r.seam_jump_raw,
+                "seam_jump_colour_matched": r.seam_jump_before,
+                "seam_jump_after": r.seam_jump_after,
+                "hole_texels": r.hole_texels,
+                "lighting_gain": c.lighting.gains(),
+                "psnr_db": c.psnr.mean(),
+                "max_frame_change": c.max_frame_change,
+                "labelling_s": r.labelling_s,
+                "texturing_s": r.texturing_s,
+                "reading_s": r.reading_s,
+                "texturing_ms_per_frame": 1e3 * r.texturing_s / (r.frames.max(1) as f64),
+            })
+        })
+        .collect();
+    let summary = written.summary();
     let report = serde_json::json!({
         "dataset": args.dataset.display().to_string(),
         "poses": args.poses.as_ref().map_or("groundtruth.json".to_string(), |p| p.display().to_string()),
         "texture_size": args.size,
         "poisson_coarsening": coarsening,
-        "frames": frames_done,
-        "psnr_db": (psnr_n > 0).then(|| psnr_sum / psnr_n as f64),
-        "seam_jump_before": jump_before / nf,
-        "seam_jump_after": jump_after / nf,
-        "label_flicker": flicker / nf,
-        "energy": energy,
+        "frames": summary.frames,
+        "psnr_db": summary.psnr_db,
+        "seam_jump_before": summary.seam_jump_raw,
+        "seam_jump_after": summary.seam_jump_after,
+        "label_flicker": summary.label_flicker,
+        "energy": summary.energy,
         "clips": clips_json,
     });
     write_atomic(

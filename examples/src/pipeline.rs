@@ -88,7 +88,7 @@ pub struct PipelineConfig {
     /// about 1 s). Longer windows spread the warp and the dissolve over more frames.
     pub transition_s: Option<f64>,
     /// Bring every clip's textures to the lighting of the first clip textured, with one gain
-    /// per channel ([`faceblend::LightingGain`]), before they are written. A lighting change
+    /// per channel ([`facetex::LightingGain`]), before they are written. A lighting change
     /// between takes is otherwise left to the transitions' cross-dissolve. Default on.
     pub normalise_lighting: bool,
 }
@@ -162,7 +162,7 @@ pub struct TexturesReport {
     /// (the first textured; gain 1 for it, for clips not played, and without
     /// [`PipelineConfig::normalise_lighting`]). PSNR is measured before this gain, against the
     /// true texture under the clip's own lighting.
-    pub lighting_gains: Vec<[f32; 3]>,
+    pub lighting_gains: Vec<Vec<f32>>,
 }
 
 /// Transition figures.
@@ -248,11 +248,6 @@ fn bar(quiet: bool, len: usize, what: &str) -> ProgressBar {
 /// `a / b`, NaN when `b` is not positive.
 fn ratio(a: f64, b: f64) -> f64 {
     if b > 0.0 { a / b } else { f64::NAN }
-}
-
-/// A texel value as an 8-bit PNG stores it.
-fn quantise_8bit(v: f32) -> f32 {
-    f32::from(facecore::image::to_u8(v)) / 255.0
 }
 
 fn mean_abs_diff(a: &Image, b: &Image, mask: &Array2<bool>) -> f64 {
@@ -464,157 +459,53 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     }
     report.timings.tracking_s = t.elapsed().as_secs_f64();
 
-    // 3. Dynamic textures, one clip at a time.
+    // 3. Dynamic textures: every clip the schedule plays, lighting normalised, written to disk
+    // (the others as empty clips, so the schedule's clip indices still name their folders).
     let t = Instant::now();
     let size = cfg.texture_size;
-    // The Poisson correction is solved on a coarser grid from 512² up, chosen by size
-    // (facetex::PoissonConfig::coarsening = 0; the seam jump itself stays sharp).
-    let tex_cfg = facetex::TextureConfig::default();
-    let mut builder = facetex::TextureBuilder::new(mesh, &ds.rig, size, tex_cfg)?;
-    if let Some(still) = ds.still_texture()? {
-        let still = if still.shape()[0] == size && still.shape()[1] == size {
-            still
-        } else {
-            crate::render::resize_nearest(&still, size, size)
-        };
-        builder.set_still_texture(still)?;
-    }
-    let valid_mask = builder.texel_map().valid_mask();
-    let used: Vec<bool> = (0..ds.clips.len())
+    let spans = ds.spans();
+    let used: Vec<bool> = (0..spans.len())
         .map(|ci| {
             schedule.frames.iter().any(|r| {
                 r.primary.clip == ci || r.transition.as_ref().is_some_and(|t| t.incoming.clip == ci)
             })
         })
         .collect();
-    let total_frames: usize = ds
-        .clips
-        .iter()
-        .zip(&used)
-        .filter(|(_, u)| **u)
-        .map(|(a, _)| a.span.len())
-        .sum();
-    let pb = bar(cfg.quiet, 2 * total_frames, "textures");
-    let mut clips_on_disk = Vec::with_capacity(ds.clips.len());
-    let (mut psnr_sum, mut psnr_n) = (0.0, 0usize);
-    let (mut before, mut after, mut flicker, mut energy) = (0.0, 0.0, 0.0, 0.0);
-    let valid_for_change = builder.texel_map().valid_mask();
-    let mut clip_change = 0.0f64;
-    // The lighting reference: the first textured frame and the texels some camera saw in it.
-    let mut reference: Option<(Image, Array2<bool>)> = None;
-    let mut gains = vec![[1.0f32; 3]; ds.clips.len()];
-    for (ci, a) in ds.clips.iter().enumerate() {
-        let span = &a.span;
-        let dir = cfg
-            .out
-            .join("textures")
-            .join(format!("{ci:02}_{}", span.label));
-        let mut clip = TextureClip::create(&dir, span, size, size)?;
-        if !used[ci] {
-            // Not in the schedule: an empty clip keeps the indices aligned.
-            clips_on_disk.push(clip);
-            continue;
+    let tex_dir = cfg.out.join("textures");
+    let job = facetex::ClipsJob {
+        poses: &poses,
+        spans: &spans,
+        build: Some(&used),
+        out_dir: &tex_dir,
+    };
+    let tex_cfg = facetex::ClipsConfig {
+        normalise_lighting: cfg.normalise_lighting,
+        ..facetex::ClipsConfig::default()
+    };
+    let pb = bar(cfg.quiet, 2 * job.frames(), "textures");
+    // The synthetic actor's true textures score the clips.
+    let mut truth = actor.as_ref().map(|a| {
+        move |f: usize, size: usize| -> std::result::Result<Image, facecore::BoxError> {
+            Ok(a.texture(f, size))
         }
-        let clip_poses = &poses[span.first..=span.last];
-        let mut write_err = None;
-        let mut prev_written: Option<Image> = None;
-        let mut gain: Option<faceblend::LightingGain> = None;
-        let mut light_err = None;
-        let rep = builder.build_clip(
-            clip_poses,
-            |i| Ok(ds.read_frame(span.first + i)?),
-            |out| {
-                let seen = Array2::from_shape_fn((size, size), |(r, c)| {
-                    out.texel_labels[r * size + c] != facetex::NO_LABEL
-                });
-                if let Some(actor) = &actor {
-                    let truth = actor.texture(span.first + out.frame, size);
-                    let p = facecore::image::psnr(&out.texture.view(), &truth.view(), Some(&seen));
-                    if p.is_finite() {
-                        psnr_sum += p;
-                        psnr_n += 1;
-                    }
-                }
-                let texture = if cfg.normalise_lighting {
-                    let g = match (&gain, &reference) {
-                        (Some(g), _) => g.clone(),
-                        (None, None) => {
-                            // This clip's first frame is the reference.
-                            reference = Some((out.texture.clone(), seen.clone()));
-                            faceblend::LightingGain::identity(3)
-                        }
-                        (None, Some((r, rm))) => {
-                            match faceblend::LightingGain::estimate(
-                                r,
-                                rm,
-                                out.texture,
-                                &seen,
-                                &faceblend::LightingConfig::default(),
-                            ) {
-                                Ok(g) => g,
-                                Err(e) => {
-                                    light_err = Some(e);
-                                    faceblend::LightingGain::identity(3)
-                                }
-                            }
-                        }
-                    };
-                    let mut t = out.texture.clone();
-                    g.apply_in_place(&mut t);
-                    gain = Some(g);
-                    std::borrow::Cow::Owned(t)
-                } else {
-                    std::borrow::Cow::Borrowed(out.texture)
-                };
-                // The clip's own per-frame change, on the frame as it is written (8-bit).
-                let written = texture.mapv(quantise_8bit);
-                if let Some(p) = &prev_written {
-                    clip_change = clip_change.max(mean_abs_diff(&written, p, &valid_for_change));
-                }
-                prev_written = Some(written);
-                if let Err(e) = clip.push_frame(&texture, BitDepth::Eight) {
-                    write_err = Some(e);
-                }
-                Ok(())
-            },
-            |_, _| pb.inc(1),
-        )?;
-        if let Some(e) = write_err {
-            return Err(e.into());
-        }
-        if let Some(e) = light_err {
-            return Err(e.into());
-        }
-        if let Some(g) = &gain {
-            let v = g.gains();
-            gains[ci] = [v[0], v[1], v[2]];
-        }
-        before += rep.seam_jump_raw;
-        after += rep.seam_jump_after;
-        flicker += rep.labelling.label_flicker;
-        energy += rep.labelling.energy;
-        clips_on_disk.push(clip);
-    }
+    });
+    let truth = truth.as_mut().map(|t| t as &mut facetex::TruthFn<'_>);
+    let written = facetex::write_texture_clips(&ds, size, tex_cfg, &job, truth, |_| pb.inc(1))?;
     pb.finish();
-    let nclips = used.iter().filter(|u| **u).count().max(1) as f64;
+    let valid_mask = facecore::TexelMap::new(mesh, size, size)?.valid_mask();
+    let clips_on_disk = written.texture_clips();
+    let tex = written.summary();
+    let clip_change = tex.max_frame_change;
     report.textures = TexturesReport {
-        clips: used.iter().filter(|u| **u).count(),
-        frames: total_frames,
-        psnr_db: if psnr_n > 0 {
-            psnr_sum / psnr_n as f64
-        } else {
-            f64::NAN
-        },
-        seam_jump_before: before / nclips,
-        seam_jump_after: after / nclips,
-        seam_reduction: if after > 0.0 {
-            before / after
-        } else {
-            f64::INFINITY
-        },
-        label_flicker: flicker / nclips,
-        energy,
-        lighting_gains: gains,
+        clips: tex.clips,
+        frames: tex.frames,
+        psnr_db: tex.psnr_db.unwrap_or(f64::NAN),
+        seam_jump_before: tex.seam_jump_raw,
+        seam_jump_after: tex.seam_jump_after,
+        seam_reduction: tex.seam_reduction,
+        label_flicker: tex.label_flicker,
+        energy: tex.energy,
+        lighting_gains: tex.lighting_gains,
     };
     report.timings.textures_s = t.elapsed().as_secs_f64();
 

@@ -38,8 +38,8 @@ fn dataset(a: &SyntheticActor, dir: &Path) -> (Dataset, Vec<Pose>) {
 
 /// The clips written read back with the frames of their spans at the texture size, the clips
 /// not built are empty folders, and the PSNR over the texels some camera sees against the true
-/// texture is at least 28 dB (the final texture after colour matching and Poisson, at 96²
-/// texels from 240×180 views; the raw mosaic is scored at 35 dB in `textures.rs`).
+/// texture is at least 35 dB (38.4 measured: the final texture after colour matching and
+/// Poisson, at 96² texels from 240×180 views).
 #[test]
 fn clips_are_written_read_back_and_scored() {
     let a = actor();
@@ -89,7 +89,7 @@ fn clips_are_written_read_back_and_scored() {
     assert_eq!(summary.frames, job.frames());
     let psnr = summary.psnr_db.expect("scored");
     eprintln!("clip path: PSNR over seen texels {psnr:.2} dB, {summary:?}");
-    assert!(psnr >= 28.0, "PSNR {psnr:.2} dB < 28 dB");
+    assert!(psnr >= 35.0, "PSNR {psnr:.2} dB < 35 dB");
     assert!(summary.seam_jump_after < summary.seam_jump_raw);
     // Without lighting changes every gain is close to 1.
     for g in summary.lighting_gains.iter().flatten() {
@@ -99,8 +99,8 @@ fn clips_are_written_read_back_and_scored() {
 
 /// Two clips of the same frames, the second under a light 1.2 times as bright: with the
 /// normalisation its gain is 1/1.2 within 1 % and its frames as written come back to the
-/// first clip's within 0.5 grey levels (mean over the seen texels); without it they stay about
-/// 0.2 × brighter.
+/// first clip's within 0.5 grey levels (mean over the texels in the charts); without it they differ by
+/// about 0.05 (13 grey levels).
 #[test]
 fn lighting_normalisation_undoes_a_known_gain() {
     let a = actor();
@@ -170,7 +170,7 @@ fn lighting_normalisation_undoes_a_known_gain() {
     eprintln!("clip under 1.2× light against the reference: {d_on:.5} normalised, {d_off:.5} not");
     assert!(d_on < 0.5 / 255.0, "{d_on}");
     assert!(
-        d_off > 0.05,
+        d_off > 0.03,
         "{d_off}: the test's light change is too small to fail"
     );
 }
