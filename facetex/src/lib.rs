@@ -100,7 +100,6 @@ pub use colour::{ColourConfig, ColourMatch, ColourSpace};
 pub use energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 pub use error::{Result, TexError};
 pub use expansion::{ExpansionConfig, Labelling, Mrf, alpha_expansion};
-pub use facecore::{nalgebra, ndarray};
 pub use fill::{seen_mask, smooth_fill};
 pub use lighting::{LightingConfig, LightingGain};
 pub use mosaic::NO_LABEL;
