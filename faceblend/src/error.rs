@@ -1,6 +1,6 @@
 //! The error type of `faceblend`.
 
-use facecore::CoreError;
+use facecore::{CoreError, Label};
 
 /// Everything that can go wrong in `faceblend`; each variant says what to fix.
 #[non_exhaustive]
@@ -76,6 +76,127 @@ pub enum BlendError {
     #[error("invalid transition step: {message}")]
     InvalidStep {
         /// What is wrong.
+        message: String,
+    },
+    /// A schedule player was given another number of clips than the schedule names.
+    #[error(
+        "the schedule names {expected} clips but {found} frame sources were given: pass one \
+         source per `Schedule::clips` entry, in the same order"
+    )]
+    ClipCount {
+        /// `Schedule::clips.len()`.
+        expected: usize,
+        /// Sources given.
+        found: usize,
+    },
+    /// A schedule refers to a clip index it does not list.
+    #[error(
+        "{context} names clip {clip}, but the schedule lists only {clips} clips: re-plan the \
+         schedule against this clip database"
+    )]
+    UnknownClip {
+        /// Where the reference is (an output frame or a transition).
+        context: String,
+        /// The clip index named.
+        clip: usize,
+        /// `Schedule::clips.len()`.
+        clips: usize,
+    },
+    /// A schedule refers to a frame past the end of its clip.
+    #[error(
+        "{context} names frame {frame} of clip {clip} ('{label}'), which has {frames} frames: \
+         re-plan the schedule against this clip database"
+    )]
+    FrameOutOfRange {
+        /// Where the reference is (an output frame or a transition).
+        context: String,
+        /// The clip index.
+        clip: usize,
+        /// The clip's label.
+        label: Label,
+        /// The frame named.
+        frame: usize,
+        /// Frames in the clip.
+        frames: usize,
+    },
+    /// A schedule's output frame refers to a transition it does not list.
+    #[error(
+        "output frame {output_frame} names transition {transition}, but the schedule lists only \
+         {transitions}: re-plan the schedule"
+    )]
+    UnknownTransition {
+        /// The output frame.
+        output_frame: usize,
+        /// The transition index named.
+        transition: usize,
+        /// `Schedule::transitions.len()`.
+        transitions: usize,
+    },
+    /// A clip's frame source holds another number of frames than the schedule says.
+    #[error(
+        "clip {clip} ('{label}') has {found} frames but the schedule expects {expected}: pass \
+         the texture clip the schedule was planned with"
+    )]
+    ClipFrames {
+        /// The clip index.
+        clip: usize,
+        /// The clip's label.
+        label: Label,
+        /// Frames the schedule expects (`ScheduledClip::frames`).
+        expected: usize,
+        /// Frames the source holds.
+        found: usize,
+    },
+    /// A clip frame's size or channel count differs from the mask's size or the first clip's
+    /// channel count.
+    #[error(
+        "frame {frame} of clip {clip} ('{label}') is {found_width}×{found_height}×{found_channels}, \
+         expected {expected_width}×{expected_height}×{expected_channels} (the validity mask's \
+         size and the first clip's channels): build every clip at one texture size"
+    )]
+    ClipFrameSize {
+        /// The clip index.
+        clip: usize,
+        /// The clip's label.
+        label: Label,
+        /// The frame checked.
+        frame: usize,
+        /// Expected width (the mask's).
+        expected_width: usize,
+        /// Expected height (the mask's).
+        expected_height: usize,
+        /// Expected channels (the first clip's).
+        expected_channels: usize,
+        /// The frame's width.
+        found_width: usize,
+        /// The frame's height.
+        found_height: usize,
+        /// The frame's channels.
+        found_channels: usize,
+    },
+    /// An output frame past the end of the schedule was asked for.
+    #[error(
+        "output frame {frame} asked for, but the schedule has {frames} frames (0..{frames}): \
+         seek inside the schedule"
+    )]
+    SeekPastEnd {
+        /// The frame asked for.
+        frame: usize,
+        /// Frames in the schedule.
+        frames: usize,
+    },
+    /// Blend weights were asked for, but the player was given none.
+    #[error(
+        "no per-frame blendshape weights were given: call `SchedulePlayer::set_weights` with the \
+         clips' weights (e.g. `ClipWeights::from_spans`)"
+    )]
+    NoWeights,
+    /// Per-clip blendshape weights do not match the clips.
+    #[error("blendshape weights of clip {clip}: {message}")]
+    Weights {
+        /// The clip index.
+        clip: usize,
+        /// What is wrong and what to pass instead.
         message: String,
     },
     /// An error of `facecore` (file I/O, decoding).

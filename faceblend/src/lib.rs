@@ -63,8 +63,10 @@ pub mod dissolve;
 pub mod error;
 pub mod filters;
 pub mod lighting;
+pub mod player;
 mod pyramid;
 pub mod registration;
+pub mod score;
 pub mod speed_map;
 pub mod spread;
 mod taps;
@@ -76,9 +78,13 @@ pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
 pub use lighting::{LightingConfig, LightingGain};
+pub use player::{
+    ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, TransitionKey, chain_schedule,
+};
 pub use registration::{
     Registration, RegistrationConfig, RegistrationReport, StopReason, register,
 };
+pub use score::{ChangeFigures, ScoreConfig, TransitionScorer, TransitionScores};
 pub use speed_map::{AutoSpeedConfig, SpeedMap};
 pub use spread::{WarpRamp, check_window, window_steps};
 pub use transition::{TransitionBlender, TransitionConfig};
