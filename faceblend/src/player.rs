@@ -34,6 +34,7 @@ use ndarray::Array2;
 
 use crate::error::{BlendError, Result};
 use crate::registration::RegistrationReport;
+use crate::score::TransitionScorer;
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::transition::{TransitionBlender, TransitionConfig};
 
@@ -88,6 +89,10 @@ pub struct PlayerConfig {
     pub blenders: usize,
     /// Register the wanted transitions on a background thread. Default on.
     pub background: bool,
+    /// Register and warp each transition (eq. 21, spread over the window). Off gives a plain
+    /// speed-map dissolve of the unregistered frames — the baseline the paper improves on,
+    /// for comparisons. Default on.
+    pub warp: bool,
 }
 
 impl Default for PlayerConfig {
@@ -98,6 +103,7 @@ impl Default for PlayerConfig {
             frames: 6,
             blenders: 3,
             background: true,
+            warp: true,
         }
     }
 }
@@ -201,6 +207,7 @@ struct Shared<S> {
     mask: Array2<bool>,
     transition: TransitionConfig,
     speed: SpeedChoice,
+    warp: bool,
     state: Mutex<State>,
     changed: Condvar,
 }
@@ -284,10 +291,20 @@ fn lock(m: &Mutex<State>) -> MutexGuard<'_, State> {
 }
 
 impl<S: FrameSource> Shared<S> {
-    /// Registers one transition from its reference frames.
+    /// Registers one transition from its reference frames (or, without warping, makes the
+    /// plain dissolve's blender with a zero field).
     fn make(&self, key: TransitionKey) -> Result<TransitionBlender> {
         let a = read(&self.clips, key.from)?;
         let b = read(&self.clips, key.to)?;
+        if !self.warp {
+            let (h, w, ch) = a.dim();
+            let speed = match &self.speed {
+                SpeedChoice::Map(s) => s.clone(),
+                SpeedChoice::Automatic(auto) => SpeedMap::automatic(&a, &b, &self.mask, auto)?,
+            };
+            let zero = ndarray::Array3::zeros((h, w, 2));
+            return TransitionBlender::from_field(zero, ch, &speed, &self.transition);
+        }
         match &self.speed {
             SpeedChoice::Map(s) => TransitionBlender::new(&a, &b, &self.mask, s, &self.transition),
             SpeedChoice::Automatic(auto) => {
@@ -532,6 +549,7 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
             mask,
             transition: cfg.transition,
             speed: cfg.speed,
+            warp: cfg.warp,
             state: Mutex::new(State {
                 wanted: Vec::new(),
                 ready: Vec::new(),
@@ -858,6 +876,54 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         let mut out = Image::zeros((h, w, c));
         self.frame_into(k, &mut out)?;
         Ok(out)
+    }
+
+    /// Scores output frame `k` (`frame`, as [`SchedulePlayer::frame_into`] wrote it, or as it
+    /// was stored): its change from the previous frame pushed; at a window's first frame the
+    /// hard cut between the transition's reference frames and its registration residuals; at
+    /// a window's middle frame its ghosting against the two frames it blends. Push the frames
+    /// in playing order; push the clips' own frames with
+    /// [`TransitionScorer::push_clip_frame`].
+    ///
+    /// # Errors
+    /// [`BlendError::SeekPastEnd`] for `k ≥ len()`; a frame of another size than the mask;
+    /// whatever reading a clip frame or the registration fails with.
+    pub fn score_frame(
+        &mut self,
+        k: usize,
+        frame: &Image,
+        scorer: &mut TransitionScorer,
+    ) -> Result<()> {
+        let recipe = self
+            .schedule
+            .frames
+            .get(k)
+            .cloned()
+            .ok_or(BlendError::SeekPastEnd {
+                frame: k,
+                frames: self.schedule.len(),
+            })?;
+        scorer.push_output(&recipe, frame)?;
+        let Some(step) = &recipe.transition else {
+            return Ok(());
+        };
+        if step.step == 0 {
+            let tr = self.schedule.transitions[step.transition].clone();
+            let blender = self.blender(step.transition)?;
+            if let Some(r) = blender.report() {
+                scorer.push_registration(r);
+            }
+            let (a, b) = (self.clip_frame(tr.from)?, self.clip_frame(tr.to)?);
+            scorer.push_hard_cut(&a, &b)?;
+        }
+        if crate::score::is_middle(&recipe) {
+            let (a, b) = (
+                self.clip_frame(recipe.primary)?,
+                self.clip_frame(step.incoming)?,
+            );
+            scorer.push_middle(frame, &a, &b)?;
+        }
+        Ok(())
     }
 
     /// The blendshape weights of output frame `k` into `out`: the primary frame's tracked

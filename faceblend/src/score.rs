@@ -18,10 +18,11 @@
 //! A [`TransitionScorer`] takes the frames one at a time (the clips' frames as they are
 //! written, the output frames as they are played), so scoring never holds a clip in memory.
 
-use facecore::{FrameRecipe, Image};
+use facecore::{FrameRecipe, FrameSource, Image};
 use ndarray::Array2;
 
 use crate::error::{BlendError, Result};
+use crate::registration::RegistrationReport;
 
 /// Options of the scores.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,6 +33,12 @@ pub struct ScoreConfig {
     /// A block of the low-pass texture counts when at least this fraction of its texels is
     /// valid. Default 0.5.
     pub low_pass_coverage: f64,
+    /// Ghosting is measured on textures box-filtered to `1/ghosting_factor` of their size, so
+    /// that neither per-texel noise (which any blend of two noisy frames averages) nor the
+    /// warp's bilinear resampling (which softens single texels) passes for ghosting, while a
+    /// misaligned feature a few texels wide still does. Default 4; 1 measures the texture as
+    /// given.
+    pub ghosting_factor: usize,
 }
 
 impl Default for ScoreConfig {
@@ -39,6 +46,7 @@ impl Default for ScoreConfig {
         ScoreConfig {
             low_pass_factor: 8,
             low_pass_coverage: 0.5,
+            ghosting_factor: 4,
         }
     }
 }
@@ -75,6 +83,11 @@ pub struct TransitionScores {
     pub low_pass: ChangeFigures,
     /// Per transition scored (in the order pushed), the ghosting of its middle frame.
     pub ghosting: Vec<f64>,
+    /// Mean registration residual RMS before the warp, over the registrations pushed (NaN
+    /// without).
+    pub residual_before: f64,
+    /// The same after the warp.
+    pub residual_after: f64,
 }
 
 impl TransitionScores {
@@ -169,8 +182,8 @@ struct LowPass {
 }
 
 impl LowPass {
-    fn new(mask: &Array2<bool>, cfg: &ScoreConfig) -> Self {
-        let f = cfg.low_pass_factor.max(1);
+    fn new(mask: &Array2<bool>, factor: usize, coverage: f64) -> Self {
+        let f = factor.max(1);
         let (h, w) = mask.dim();
         let (bh, bw) = (h.div_ceil(f), w.div_ceil(f));
         let mut count = Array2::<usize>::zeros((bh, bw));
@@ -179,7 +192,7 @@ impl LowPass {
                 count[[r / f, c / f]] += 1;
             }
         }
-        let need = (cfg.low_pass_coverage * (f * f) as f64).max(1.0);
+        let need = (coverage * (f * f) as f64).max(1.0);
         let low_mask = count.mapv(|n| n as f64 >= need);
         let inv_count = ndarray::Zip::from(&count)
             .and(&low_mask)
@@ -247,6 +260,7 @@ struct Pair {
 pub struct TransitionScorer {
     mask: Array2<bool>,
     low: LowPass,
+    ghost: LowPass,
     full_max: Maxima,
     low_max: Maxima,
     /// The last clip frame pushed, with its clip.
@@ -255,6 +269,8 @@ pub struct TransitionScorer {
     out_prev: Option<(Pair, bool)>,
     output_frames: usize,
     ghosting: Vec<f64>,
+    /// Sums of the registration residuals before and after, and their count.
+    residuals: (f64, f64, usize),
 }
 
 impl TransitionScorer {
@@ -271,6 +287,13 @@ impl TransitionScorer {
                 "must be at least 1 (8 gives the 1/8-size texture)",
             ));
         }
+        if cfg.ghosting_factor == 0 {
+            return Err(BlendError::param(
+                "ghosting_factor",
+                0,
+                "must be at least 1 (1 measures the texture as given)",
+            ));
+        }
         if !(cfg.low_pass_coverage > 0.0 && cfg.low_pass_coverage <= 1.0) {
             return Err(BlendError::param(
                 "low_pass_coverage",
@@ -280,13 +303,15 @@ impl TransitionScorer {
         }
         Ok(TransitionScorer {
             mask: mask.clone(),
-            low: LowPass::new(mask, cfg),
+            low: LowPass::new(mask, cfg.low_pass_factor, cfg.low_pass_coverage),
+            ghost: LowPass::new(mask, cfg.ghosting_factor, cfg.low_pass_coverage),
             full_max: Maxima::default(),
             low_max: Maxima::default(),
             clip_prev: None,
             out_prev: None,
             output_frames: 0,
             ghosting: Vec::new(),
+            residuals: (0.0, 0.0, 0),
         })
     }
 
@@ -370,7 +395,7 @@ impl TransitionScorer {
     }
 
     /// The middle frame of a window (`blended`) with the two frames it blends: records its
-    /// [`ghosting`] figure.
+    /// [`ghosting`] figure on the `1/ghosting_factor`-size textures.
     ///
     /// # Errors
     /// [`BlendError::SizeMismatch`] for frames of another size than the mask.
@@ -383,8 +408,32 @@ impl TransitionScorer {
         self.check(blended, "blended middle frame")?;
         self.check(outgoing, "outgoing middle frame")?;
         self.check(incoming, "incoming middle frame")?;
-        self.ghosting
-            .push(ghosting(blended, outgoing, incoming, &self.mask));
+        let g = &self.ghost;
+        let (b, o, i) = (
+            g.apply(blended, &self.mask),
+            g.apply(outgoing, &self.mask),
+            g.apply(incoming, &self.mask),
+        );
+        self.ghosting.push(ghosting(&b, &o, &i, &g.mask));
+        Ok(())
+    }
+
+    /// A transition's registration report: its residuals enter the means.
+    pub fn push_registration(&mut self, report: &RegistrationReport) {
+        self.residuals.0 += report.rms_before;
+        self.residuals.1 += report.rms_after;
+        self.residuals.2 += 1;
+    }
+
+    /// Every frame of a clip, in order (a convenience over
+    /// [`TransitionScorer::push_clip_frame`]).
+    ///
+    /// # Errors
+    /// Whatever reading a frame fails with; a frame of another size than the mask.
+    pub fn push_clip(&mut self, clip: usize, source: &dyn FrameSource) -> Result<()> {
+        for f in 0..source.len() {
+            self.push_clip_frame(clip, &source.frame(f)?)?;
+        }
         Ok(())
     }
 
@@ -396,6 +445,8 @@ impl TransitionScorer {
             full: self.full_max.figures(),
             low_pass: self.low_max.figures(),
             ghosting: self.ghosting.clone(),
+            residual_before: ratio(self.residuals.0, self.residuals.2 as f64),
+            residual_after: ratio(self.residuals.1, self.residuals.2 as f64),
         }
     }
 }
@@ -418,7 +469,7 @@ mod tests {
     #[test]
     fn low_pass_of_a_constant_is_the_constant_and_averages_blocks() {
         let mask = Array2::from_elem((16, 16), true);
-        let lp = LowPass::new(&mask, &ScoreConfig::default());
+        let lp = LowPass::new(&mask, 8, 0.5);
         let img = Image::from_shape_fn((16, 16, 1), |(r, c, _)| (r * 16 + c) as f32);
         let low = lp.apply(&img, &mask);
         assert_eq!(low.dim(), (2, 2, 1));
