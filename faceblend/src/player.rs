@@ -357,6 +357,13 @@ fn worker<S: FrameSource>(shared: &Shared<S>) {
     }
 }
 
+/// The parts of a transition frame.
+struct Blend {
+    blender: Arc<TransitionBlender>,
+    incoming: Arc<Image>,
+    step: facecore::TransitionStep,
+}
+
 /// A decoded clip frame with the time it was last used.
 struct CachedFrame {
     at: FrameRef,
@@ -398,6 +405,8 @@ pub struct SchedulePlayer<S: FrameSource + Send + Sync + 'static> {
     clock: u64,
     /// `(width, height, channels)` of every frame.
     shape: (usize, usize, usize),
+    /// The buffer [`SchedulePlayer::frame_shared`] blends into.
+    blended: Arc<Image>,
     worker: Option<JoinHandle<()>>,
 }
 
@@ -580,6 +589,7 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
             frame_capacity: cfg.frames.max(2),
             clock: 0,
             shape,
+            blended: Arc::new(Image::zeros((0, 0, 0))),
             worker,
         };
         player.order = sorted_transitions(&player.schedule);
@@ -833,13 +843,9 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         Ok(image)
     }
 
-    /// Writes output frame `k` into `out` (reshaped to [`SchedulePlayer::frame_shape`] if it
-    /// has another shape). Any `k` in any order; the pixels depend on `k` only.
-    ///
-    /// # Errors
-    /// [`BlendError::SeekPastEnd`] for `k ≥ len()`; whatever reading a clip frame or the
-    /// transition's registration fails with.
-    pub fn frame_into(&mut self, k: usize, out: &mut Image) -> Result<()> {
+    /// What output frame `k` is made of: its primary frame and, inside a transition, the
+    /// blender, the incoming frame and the step.
+    fn sources(&mut self, k: usize) -> Result<(Arc<Image>, Option<Blend>)> {
         let recipe = self
             .schedule
             .frames
@@ -850,21 +856,60 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
                 frames: self.schedule.len(),
             })?;
         self.prefetch(k);
+        let primary = self.clip_frame(recipe.primary)?;
+        let Some(step) = recipe.transition else {
+            return Ok((primary, None));
+        };
+        let key = TransitionKey::of(&self.schedule.transitions[step.transition]);
+        let blender = self.blender_for(key)?;
+        let incoming = self.clip_frame(step.incoming)?;
+        Ok((
+            primary,
+            Some(Blend {
+                blender,
+                incoming,
+                step,
+            }),
+        ))
+    }
+
+    /// Writes output frame `k` into `out` (reshaped to [`SchedulePlayer::frame_shape`] if it
+    /// has another shape). Any `k` in any order; the pixels depend on `k` only.
+    ///
+    /// # Errors
+    /// [`BlendError::SeekPastEnd`] for `k ≥ len()`; whatever reading a clip frame or the
+    /// transition's registration fails with.
+    pub fn frame_into(&mut self, k: usize, out: &mut Image) -> Result<()> {
+        let (primary, blend) = self.sources(k)?;
         let (w, h, c) = self.shape;
         if out.dim() != (h, w, c) {
             *out = Image::zeros((h, w, c));
         }
-        let primary = self.clip_frame(recipe.primary)?;
-        match &recipe.transition {
+        match blend {
             None => out.assign(&*primary),
-            Some(step) => {
-                let key = TransitionKey::of(&self.schedule.transitions[step.transition]);
-                let blender = self.blender_for(key)?;
-                let incoming = self.clip_frame(step.incoming)?;
-                blender.blend_into(&primary, &incoming, step, out)?;
-            }
+            Some(b) => b.blender.blend_into(&primary, &b.incoming, &b.step, out)?,
         }
         Ok(())
+    }
+
+    /// Output frame `k` without a copy: outside a transition the cached clip frame itself,
+    /// inside one a buffer of the player's, blended in place (reused when the caller has
+    /// dropped the previous frame's `Arc`). The same pixels as [`SchedulePlayer::frame_into`].
+    ///
+    /// # Errors
+    /// As [`SchedulePlayer::frame_into`].
+    pub fn frame_shared(&mut self, k: usize) -> Result<Arc<Image>> {
+        let (primary, blend) = self.sources(k)?;
+        let Some(b) = blend else {
+            return Ok(primary);
+        };
+        let (w, h, c) = self.shape;
+        let buf = Arc::make_mut(&mut self.blended);
+        if buf.dim() != (h, w, c) {
+            *buf = Image::zeros((h, w, c));
+        }
+        b.blender.blend_into(&primary, &b.incoming, &b.step, buf)?;
+        Ok(Arc::clone(&self.blended))
     }
 
     /// Allocating twin of [`SchedulePlayer::frame_into`].
