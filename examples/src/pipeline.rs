@@ -13,9 +13,8 @@ use facecore::dataset::Dataset;
 use facecore::image::{BitDepth, Image, encode_png, save_png, write_atomic};
 use facecore::ndarray::Array2;
 use facecore::pose::PoseFile;
-use facecore::schedule::{FrameRecipe, Schedule};
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
-use facecore::{FrameSource, Pose, TextureClip, TriMesh};
+use facecore::{Pose, TextureClip, TriMesh};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
@@ -192,6 +191,41 @@ pub struct TransitionsReport {
     pub residual_before: f64,
     /// And after.
     pub residual_after: f64,
+    /// `max_change_ratio` on the 1/8-size low-pass texture, where per-texel noise cannot hide a
+    /// cut ([`faceblend::score`]).
+    pub low_pass_change_ratio: f64,
+    /// `max_change_ratio_played` on the low-pass texture.
+    pub low_pass_change_ratio_played: f64,
+    /// `hard_cut_ratio` on the low-pass texture.
+    pub low_pass_hard_cut_ratio: f64,
+    /// The smallest ghosting figure of the windows' middle frames (near 1: detail kept; a
+    /// plain dissolve of misaligned frames is clearly below 1).
+    pub ghosting_min: f64,
+    /// Their mean.
+    pub ghosting_mean: f64,
+}
+
+impl TransitionsReport {
+    /// The report of `count` transitions from faceblend's scores.
+    fn new(count: usize, s: &faceblend::TransitionScores) -> Self {
+        TransitionsReport {
+            count,
+            output_frames: s.output_frames,
+            max_change_in_transitions: s.full.max_in_transitions,
+            max_change_in_clips: s.full.max_in_clips,
+            max_change_ratio: s.full.ratio,
+            max_change_in_played_clips: s.full.max_in_played_clips,
+            max_change_ratio_played: s.full.ratio_played,
+            hard_cut_ratio: s.full.hard_cut_ratio,
+            residual_before: if count > 0 { s.residual_before } else { 0.0 },
+            residual_after: if count > 0 { s.residual_after } else { 0.0 },
+            low_pass_change_ratio: s.low_pass.ratio,
+            low_pass_change_ratio_played: s.low_pass.ratio_played,
+            low_pass_hard_cut_ratio: s.low_pass.hard_cut_ratio,
+            ghosting_min: s.min_ghosting(),
+            ghosting_mean: s.mean_ghosting(),
+        }
+    }
 }
 
 /// Seconds per stage.
@@ -244,30 +278,9 @@ fn bar(quiet: bool, len: usize, what: &str) -> ProgressBar {
     b
 }
 
-/// Mean absolute difference of two textures over a mask.
-/// `a / b`, NaN when `b` is not positive.
-fn ratio(a: f64, b: f64) -> f64 {
-    if b > 0.0 { a / b } else { f64::NAN }
-}
-
 /// A texel value as an 8-bit PNG stores it.
 fn quantise_8bit(v: f32) -> f32 {
     f32::from(facecore::image::to_u8(v)) / 255.0
-}
-
-fn mean_abs_diff(a: &Image, b: &Image, mask: &Array2<bool>) -> f64 {
-    let ch = a.shape()[2];
-    let mut s = 0.0f64;
-    let mut n = 0usize;
-    for ((r, c), &m) in mask.indexed_iter() {
-        if m {
-            for k in 0..ch {
-                s += f64::from((a[[r, c, k]] - b[[r, c, k]]).abs());
-            }
-            n += ch;
-        }
-    }
-    if n == 0 { 0.0 } else { s / n as f64 }
 }
 
 /// Makes the synthetic dataset in `dir`, or reuses it when `dir/synthetic.json` records the same
@@ -288,31 +301,6 @@ fn synthetic_dataset(dir: &Path, cfg: &SyntheticConfig, quiet: bool) -> Result<S
     pb.finish();
     write_atomic(marker, stamp.as_bytes())?;
     Ok(actor)
-}
-
-/// A cache of the last few decoded texture frames (the window reads each frame once or twice).
-struct FrameCache {
-    entries: Vec<((usize, usize), Image)>,
-}
-
-impl FrameCache {
-    fn get(&mut self, clips: &[TextureClip], clip: usize, frame: usize) -> Result<Image> {
-        if let Some((_, img)) = self.entries.iter().find(|(k, _)| *k == (clip, frame)) {
-            return Ok(img.clone());
-        }
-        let c = clips.get(clip).ok_or_else(|| {
-            PipelineError::Other(format!(
-                "schedule names clip {clip}, only {} exist",
-                clips.len()
-            ))
-        })?;
-        let img = c.frame(frame)?;
-        if self.entries.len() >= 4 {
-            self.entries.remove(0);
-        }
-        self.entries.push(((clip, frame), img.clone()));
-        Ok(img)
-    }
 }
 
 /// Runs the whole pipeline.
@@ -498,8 +486,10 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let mut clips_on_disk = Vec::with_capacity(ds.clips.len());
     let (mut psnr_sum, mut psnr_n) = (0.0, 0usize);
     let (mut before, mut after, mut flicker, mut energy) = (0.0, 0.0, 0.0, 0.0);
-    let valid_for_change = builder.texel_map().valid_mask();
-    let mut clip_change = 0.0f64;
+    // The transitions' scores: the clips' own per-frame change is taken as they are written.
+    let mut scorer =
+        faceblend::TransitionScorer::new(&valid_mask, &faceblend::ScoreConfig::default())?;
+    let mut score_err = None;
     // The lighting reference: the first textured frame and the texels some camera saw in it.
     let mut reference: Option<(Image, Array2<bool>)> = None;
     let mut gains = vec![[1.0f32; 3]; ds.clips.len()];
@@ -517,7 +507,6 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         }
         let clip_poses = &poses[span.first..=span.last];
         let mut write_err = None;
-        let mut prev_written: Option<Image> = None;
         let mut gain: Option<faceblend::LightingGain> = None;
         let mut light_err = None;
         let rep = builder.build_clip(
@@ -567,11 +556,9 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
                     std::borrow::Cow::Borrowed(out.texture)
                 };
                 // The clip's own per-frame change, on the frame as it is written (8-bit).
-                let written = texture.mapv(quantise_8bit);
-                if let Some(p) = &prev_written {
-                    clip_change = clip_change.max(mean_abs_diff(&written, p, &valid_for_change));
+                if let Err(e) = scorer.push_clip_frame(ci, &texture.mapv(quantise_8bit)) {
+                    score_err = Some(e);
                 }
-                prev_written = Some(written);
                 if let Err(e) = clip.push_frame(&texture, BitDepth::Eight) {
                     write_err = Some(e);
                 }
@@ -582,7 +569,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         if let Some(e) = write_err {
             return Err(e.into());
         }
-        if let Some(e) = light_err {
+        if let Some(e) = light_err.or(score_err.take()) {
             return Err(e.into());
         }
         if let Some(g) = &gain {
@@ -626,12 +613,18 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         std::fs::create_dir_all(d)
             .map_err(|e| PipelineError::Other(format!("cannot create {}: {e}", d.display())))?;
     }
-    let tcfg = faceblend::TransitionConfig::default();
-    let mut blenders: Vec<Option<faceblend::TransitionBlender>> =
-        (0..schedule.transitions.len()).map(|_| None).collect();
-    let mut cache = FrameCache {
-        entries: Vec::new(),
+    // The schedule player owns the blenders (registered ahead on a background thread) and the
+    // jaw of each output frame, found by clip index from the clips' source spans.
+    let player_cfg = faceblend::PlayerConfig {
+        speed: match speed_png {
+            Some(s) => faceblend::SpeedChoice::Map(s),
+            None => faceblend::SpeedChoice::default(),
+        },
+        ..faceblend::PlayerConfig::default()
     };
+    let mut player =
+        faceblend::SchedulePlayer::new(schedule.clone(), clips_on_disk, valid_mask, player_cfg)?;
+    player.set_weights(faceblend::ClipWeights::from_spans(&ds.spans(), &poses)?)?;
     let mut renderer = Renderer::default();
     let key_pose = poses[keyframe.frame].clone();
     let centre = mesh.centre();
@@ -645,54 +638,15 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     } else {
         None
     };
-    let mut prev: Option<Image> = None;
-    let (mut max_clip, mut max_trans) = (0.0f64, 0.0f64);
-    let (mut res_before, mut res_after) = (0.0, 0.0);
     let mut img = Image::zeros((cfg.render_height, cfg.render_width, 3));
-    let mut blended = Image::zeros((size, size, 3));
-    let mut hard_cut = 0.0f64;
-    for (k, recipe) in schedule.frames.iter().enumerate() {
-        let tex = output_texture(
-            recipe,
-            &schedule,
-            &clips_on_disk,
-            &mut cache,
-            &mut blenders,
-            &valid_mask,
-            speed_png.as_ref(),
-            &tcfg,
-            &mut blended,
-        )?;
-        if let Some(step) = &recipe.transition {
-            if step.step == 0 {
-                if let Some(Some(b)) = blenders.get(step.transition) {
-                    if let Some(r) = b.report() {
-                        res_before += r.rms_before;
-                        res_after += r.rms_after;
-                    }
-                }
-                let tr = &schedule.transitions[step.transition];
-                let a = cache.get(&clips_on_disk, tr.from.clip, tr.from.frame)?;
-                let b = cache.get(&clips_on_disk, tr.to.clip, tr.to.frame)?;
-                hard_cut = hard_cut.max(mean_abs_diff(&a, &b, &valid_mask));
-            }
-        }
-        if let Some(p) = &prev {
-            let d = mean_abs_diff(&tex, p, &valid_mask);
-            let in_transition = recipe.transition.is_some()
-                || schedule
-                    .frames
-                    .get(k.wrapping_sub(1))
-                    .is_some_and(|r| r.transition.is_some());
-            if in_transition {
-                max_trans = max_trans.max(d);
-            } else {
-                max_clip = max_clip.max(d);
-            }
-        }
+    let mut tex = Image::zeros((size, size, 3));
+    let mut jaw = Vec::new();
+    for k in 0..player.len() {
+        player.frame_into(k, &mut tex)?;
+        player.score_frame(k, &tex, &mut scorer)?;
         save_png(out_tex.join(format!("{k:06}.png")), &tex, BitDepth::Eight)?;
         // The jaw of the shown frame (dissolved towards the incoming one in a transition).
-        let jaw = frame_jaw(recipe, &ds, &poses, &db);
+        player.weights_into(k, &mut jaw)?;
         let world: Vec<_> = mesh
             .deformed(&jaw)
             .iter()
@@ -722,48 +676,14 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
                 cfg.render_height / 2,
             ))?;
         }
-        // A transition's blender (two dense fields and its registration) is dropped when its
-        // window ends, so memory does not grow with the number of transitions.
-        if let Some(step) = &recipe.transition {
-            if step.step + 1 >= step.len {
-                if let Some(b) = blenders.get_mut(step.transition) {
-                    *b = None;
-                }
-            }
-        }
-        prev = Some(tex);
         pb.inc(1);
     }
     pb.finish();
     if let Some(g) = gif {
         g.finish()?;
     }
-    let ntr = schedule.transitions.len().max(1) as f64;
-    report.transitions = TransitionsReport {
-        count: schedule.transitions.len(),
-        output_frames: schedule.len(),
-        max_change_in_transitions: max_trans,
-        max_change_in_clips: clip_change,
-        max_change_ratio: ratio(max_trans, clip_change),
-        max_change_in_played_clips: max_clip,
-        max_change_ratio_played: ratio(max_trans, max_clip),
-        hard_cut_ratio: ratio(hard_cut, clip_change),
-        residual_before: res_before / ntr,
-        residual_after: res_after / ntr,
-    };
-    transition_picture(
-        cfg,
-        &schedule,
-        &clips_on_disk,
-        &mut cache,
-        &mut blenders,
-        &valid_mask,
-        speed_png.as_ref(),
-        &tcfg,
-        mesh,
-        &key_pose,
-        &centre,
-    )?;
+    report.transitions = TransitionsReport::new(schedule.transitions.len(), &scorer.scores());
+    transition_picture(cfg, &mut player, mesh, &key_pose, &centre)?;
     report.timings.output_s = t.elapsed().as_secs_f64();
 
     // 5. Export for game engines.
@@ -784,7 +704,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         "frames": schedule.len(),
         "texture_size": size,
         "texture_frames": "../frames/textures/{frame:06}.png",
-        "jaw": (0..schedule.len()).map(|k| frame_jaw(&schedule.frames[k], &ds, &poses, &db).first().copied().unwrap_or(0.0)).collect::<Vec<_>>(),
+        "jaw": (0..player.len()).map(|k| player.weights(k).map(|w| w.first().copied().unwrap_or(0.0))).collect::<std::result::Result<Vec<_>, _>>()?,
         "clips": ds.clips.iter().enumerate().map(|(i, a)| serde_json::json!({"index": i, "label": a.span.label.as_str(), "first": a.span.first, "last": a.span.last, "folder": format!("../textures/{i:02}_{}", a.span.label)})).collect::<Vec<_>>(),
         "schedule": &schedule,
     });
@@ -805,125 +725,16 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     Ok(report)
 }
 
-/// The jaw weights of an output frame: the source frame's tracked weights, dissolved towards the
-/// incoming frame's inside a transition.
-fn frame_jaw(
-    recipe: &FrameRecipe,
-    ds: &Dataset,
-    poses: &[Pose],
-    db: &facegraph::ClipDatabase,
-) -> Vec<f64> {
-    let source = |clip: usize, frame: usize| -> Vec<f64> {
-        db.clip(clip)
-            .and_then(|c| {
-                ds.clips
-                    .iter()
-                    .find(|a| a.span.label == *c.label() && a.span.len() == c.len())
-                    .map(|a| a.span.first + frame)
-            })
-            .or_else(|| ds.clips.get(clip).map(|a| a.span.first + frame))
-            .and_then(|f| poses.get(f))
-            .map(|p| p.blend.clone())
-            .unwrap_or_default()
-    };
-    let a = source(recipe.primary.clip, recipe.primary.frame);
-    match &recipe.transition {
-        None => a,
-        Some(s) => {
-            let b = source(s.incoming.clip, s.incoming.frame);
-            let w = s.dissolve_progress;
-            a.iter()
-                .zip(b.iter().chain(std::iter::repeat(&0.0)))
-                .map(|(x, y)| x * (1.0 - w) + y * w)
-                .collect()
-        }
-    }
-}
-
-/// The output texture of one recipe: the clip frame, or the blend inside a transition (the
-/// transition's registration runs when its first frame comes).
-#[allow(clippy::too_many_arguments)]
-fn output_texture(
-    recipe: &FrameRecipe,
-    schedule: &Schedule,
-    clips: &[TextureClip],
-    cache: &mut FrameCache,
-    blenders: &mut [Option<faceblend::TransitionBlender>],
-    mask: &Array2<bool>,
-    speed: Option<&faceblend::SpeedMap>,
-    tcfg: &faceblend::TransitionConfig,
-    out: &mut Image,
-) -> Result<Image> {
-    let primary = cache.get(clips, recipe.primary.clip, recipe.primary.frame)?;
-    let Some(step) = &recipe.transition else {
-        return Ok(primary);
-    };
-    let blender = blender_for(
-        step.transition,
-        schedule,
-        clips,
-        cache,
-        blenders,
-        mask,
-        speed,
-        tcfg,
-    )?;
-    let incoming = cache.get(clips, step.incoming.clip, step.incoming.frame)?;
-    if out.dim() != primary.dim() {
-        *out = Image::zeros(primary.dim());
-    }
-    blender.blend_into(&primary, &incoming, step, out)?;
-    Ok(out.clone())
-}
-
-#[allow(clippy::too_many_arguments)]
-fn blender_for<'a>(
-    t: usize,
-    schedule: &Schedule,
-    clips: &[TextureClip],
-    cache: &mut FrameCache,
-    blenders: &'a mut [Option<faceblend::TransitionBlender>],
-    mask: &Array2<bool>,
-    speed: Option<&faceblend::SpeedMap>,
-    tcfg: &faceblend::TransitionConfig,
-) -> Result<&'a faceblend::TransitionBlender> {
-    if blenders[t].is_none() {
-        let tr = &schedule.transitions[t];
-        let a = cache.get(clips, tr.from.clip, tr.from.frame)?;
-        let b = cache.get(clips, tr.to.clip, tr.to.frame)?;
-        let blender = match speed {
-            Some(s) => faceblend::TransitionBlender::new(&a, &b, mask, s, tcfg)?,
-            None => faceblend::TransitionBlender::with_automatic_speed(
-                &a,
-                &b,
-                mask,
-                &faceblend::AutoSpeedConfig::default(),
-                tcfg,
-            )?,
-        };
-        blenders[t] = Some(blender);
-    }
-    blenders[t]
-        .as_ref()
-        .ok_or_else(|| PipelineError::Other("transition blender missing".into()))
-}
-
 /// `transition.png`: five frames across the first transition window, rendered from the front,
 /// hard cut (top) against the blended transition (bottom).
-#[allow(clippy::too_many_arguments)]
 fn transition_picture(
     cfg: &PipelineConfig,
-    schedule: &Schedule,
-    clips: &[TextureClip],
-    cache: &mut FrameCache,
-    blenders: &mut [Option<faceblend::TransitionBlender>],
-    mask: &Array2<bool>,
-    speed: Option<&faceblend::SpeedMap>,
-    tcfg: &faceblend::TransitionConfig,
+    player: &mut faceblend::SchedulePlayer<TextureClip>,
     mesh: &TriMesh,
     pose: &Pose,
     centre: &facecore::nalgebra::Point3<f64>,
 ) -> Result<()> {
+    let schedule = player.schedule().clone();
     let Some(tr) = schedule.transitions.first() else {
         return Ok(());
     };
@@ -937,27 +748,17 @@ fn transition_picture(
     let mut renderer = Renderer::default();
     let bg = Background::Colour([0.08, 0.09, 0.11]);
     let (mut cut_row, mut blend_row) = (Vec::new(), Vec::new());
-    let mut scratch = Image::zeros((1, 1, 3));
+    let mut blended = Image::zeros((1, 1, 3));
     for j in 0..5 {
         let k = tr.start + (j * (tr.len.saturating_sub(1))) / 4;
         let Some(recipe) = schedule.frames.get(k) else {
             continue;
         };
-        let blended = output_texture(
-            recipe,
-            schedule,
-            clips,
-            cache,
-            blenders,
-            mask,
-            speed,
-            tcfg,
-            &mut scratch,
-        )?;
+        player.frame_into(k, &mut blended)?;
         // A hard cut at the middle of the window: the outgoing frame before it, the incoming after.
         let cut = match &recipe.transition {
-            Some(s) if j >= 2 => cache.get(clips, s.incoming.clip, s.incoming.frame)?,
-            _ => cache.get(clips, recipe.primary.clip, recipe.primary.frame)?,
+            Some(s) if j >= 2 => player.clip_frame(s.incoming)?,
+            _ => player.clip_frame(recipe.primary)?,
         };
         let mut a = Image::zeros((256, 256, 3));
         renderer.render_into(&cam, mesh, &world, &cut, &bg, &mut a);

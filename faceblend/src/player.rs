@@ -843,18 +843,18 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         Ok(image)
     }
 
+    /// The recipe of output frame `k`.
+    fn recipe(&self, k: usize) -> Result<&facecore::FrameRecipe> {
+        self.schedule.frames.get(k).ok_or(BlendError::SeekPastEnd {
+            frame: k,
+            frames: self.schedule.len(),
+        })
+    }
+
     /// What output frame `k` is made of: its primary frame and, inside a transition, the
     /// blender, the incoming frame and the step.
     fn sources(&mut self, k: usize) -> Result<(Arc<Image>, Option<Blend>)> {
-        let recipe = self
-            .schedule
-            .frames
-            .get(k)
-            .cloned()
-            .ok_or(BlendError::SeekPastEnd {
-                frame: k,
-                frames: self.schedule.len(),
-            })?;
+        let recipe = self.recipe(k)?.clone();
         self.prefetch(k);
         let primary = self.clip_frame(recipe.primary)?;
         let Some(step) = recipe.transition else {
@@ -939,15 +939,7 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         frame: &Image,
         scorer: &mut TransitionScorer,
     ) -> Result<()> {
-        let recipe = self
-            .schedule
-            .frames
-            .get(k)
-            .cloned()
-            .ok_or(BlendError::SeekPastEnd {
-                frame: k,
-                frames: self.schedule.len(),
-            })?;
+        let recipe = self.recipe(k)?.clone();
         scorer.push_output(&recipe, frame)?;
         let Some(step) = &recipe.transition else {
             return Ok(());
@@ -980,10 +972,7 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
     /// [`BlendError::SeekPastEnd`] for `k ≥ len()`.
     pub fn weights_into(&self, k: usize, out: &mut Vec<f64>) -> Result<()> {
         let w = self.weights.as_ref().ok_or(BlendError::NoWeights)?;
-        let recipe = self.schedule.frames.get(k).ok_or(BlendError::SeekPastEnd {
-            frame: k,
-            frames: self.schedule.len(),
-        })?;
+        let recipe = self.recipe(k)?;
         out.clear();
         // References were checked against the weights in `set_weights` / `set_schedule`.
         let a = w.at(recipe.primary).unwrap_or(&[]);
