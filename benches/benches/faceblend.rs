@@ -115,8 +115,8 @@
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faceblend::test_pair::{mean_endpoint_error, warped_pair};
 use faceblend::{
-    DissolveConfig, RegistrationConfig, SpeedMap, TransitionBlender, TransitionConfig, WarpRamp,
-    dissolve_into, register, window_steps,
+    DissolveConfig, PlayerConfig, RegistrationConfig, SchedulePlayer, SpeedMap, TransitionBlender,
+    TransitionConfig, WarpRamp, chain_schedule, dissolve_into, register, window_steps,
 };
 
 const SIZES: [usize; 2] = [512, 1024];
@@ -233,5 +233,100 @@ fn setup(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, registration, blend_frame, setup);
+/// A clip of `frames` frames that are all `image`: each read is one copy of it, the cost of a
+/// frame from a decoded in-memory clip (`Vec<Image>` clones too), without holding 1024²
+/// frames by the dozen.
+struct Repeat {
+    image: facecore::Image,
+    frames: usize,
+}
+
+impl facecore::FrameSource for Repeat {
+    fn len(&self) -> usize {
+        self.frames
+    }
+    fn frame(&self, i: usize) -> facecore::Result<facecore::Image> {
+        if i < self.frames {
+            Ok(self.image.clone())
+        } else {
+            Err(facecore::CoreError::Clip {
+                message: format!("frame {i} of {}", self.frames),
+            })
+        }
+    }
+}
+
+/// The schedule player at 1024² (targets: a frame inside a transition ≤ 8 ms, outside ≤ 1 ms,
+/// a seek to a random frame inside a transition ≤ 10 ms once its registration exists). Three
+/// clips of 90 frames chained by 60-frame windows, the automatic speed map.
+fn schedule_player(c: &mut Criterion) {
+    const CLIP: usize = 90;
+    const WINDOW: usize = 60;
+    let mut group = c.benchmark_group("schedule_player");
+    group.sample_size(20);
+    let n = 1024;
+    let pair = warped_pair(n, 5.0, 3, 1);
+    let labels: Vec<_> = ["a", "b", "c"]
+        .iter()
+        .filter_map(|l| facecore::Label::new(*l).ok().map(|l| (l, CLIP)))
+        .collect();
+    let Ok(schedule) = chain_schedule(&labels, WINDOW, WarpRamp::Linear, 59.0) else {
+        return;
+    };
+    let clips: Vec<Repeat> = (0..3)
+        .map(|i| Repeat {
+            image: if i % 2 == 0 {
+                pair.last.clone()
+            } else {
+                pair.first.clone()
+            },
+            frames: CLIP,
+        })
+        .collect();
+    let cfg = PlayerConfig {
+        background: false,
+        ..PlayerConfig::default()
+    };
+    let Ok(mut player) = SchedulePlayer::new(schedule, clips, pair.mask.clone(), cfg) else {
+        return;
+    };
+    // Both registrations made before timing.
+    if player.blender(0).is_err() || player.blender(1).is_err() {
+        return;
+    }
+    let windows: Vec<(usize, usize)> = player
+        .schedule()
+        .transitions
+        .iter()
+        .map(|t| (t.start, t.len))
+        .collect();
+    let inside = windows[0].0 + WINDOW / 2;
+    let outside = windows[0].0 / 2;
+    let mut out = facecore::Image::zeros((n, n, 3));
+    group.throughput(Throughput::Elements((n * n) as u64));
+    group.bench_function(BenchmarkId::new("frame_inside_transition", n), |b| {
+        b.iter(|| player.frame_into(inside, &mut out));
+    });
+    group.bench_function(BenchmarkId::new("frame_outside_transition", n), |b| {
+        b.iter(|| player.frame_into(outside, &mut out));
+    });
+    group.bench_function(
+        BenchmarkId::new("frame_shared_outside_transition", n),
+        |b| {
+            b.iter(|| player.frame_shared(outside).map(|f| f.len()));
+        },
+    );
+    // Random frames of the two windows: clip frames are read again (two copies) and blended.
+    let mut rng = faceblend::test_pair::SplitMix64::new(3);
+    group.bench_function(BenchmarkId::new("seek_inside_transition", n), |b| {
+        b.iter(|| {
+            let (start, len) = windows[(rng.next_u64() % 2) as usize];
+            let k = start + (rng.next_u64() % len as u64) as usize;
+            player.frame_into(k, &mut out)
+        });
+    });
+    group.finish();
+}
+
+criterion_group!(benches, registration, blend_frame, setup, schedule_player);
 criterion_main!(benches);
