@@ -3,8 +3,8 @@
 //! `facecore` holds what every stage of video-based facial re-animation (Paier et al. 2015)
 //! shares: triangle meshes with UV seams and blendshapes (eq. 3), calibrated cameras with the
 //! projection of eq. (1)–(2) and its Jacobian (eq. 9), head poses, `f32` images with their
-//! filters and file I/O, one perspective-correct rasterizer, UV texel maps, clips and playback
-//! schedules. The algorithm crates (`facetrack`, `facetex`, `faceblend`, `facegraph`) depend on it
+//! filters and file I/O, one perspective-correct rasterizer with free-viewpoint rendering, UV
+//! texel maps, clips, playback schedules and the export for game engines. The algorithm crates (`facetrack`, `facetex`, `faceblend`, `facegraph`) depend on it
 //! and never on each other.
 //!
 //! # Conventions (written once, here)
@@ -44,6 +44,7 @@ pub mod mesh;
 pub mod obj;
 pub mod pose;
 pub mod raster;
+pub mod render;
 pub mod rig;
 pub mod schedule;
 #[cfg(feature = "synthetic")]
@@ -55,9 +56,10 @@ pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
 pub use dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
 pub use error::{BoxError, CoreError, Result};
 pub use image::Image;
-pub use mesh::{Blendshape, TriMesh, TriangleId};
+pub use mesh::{Blendshape, BoundingSphere, TriMesh, TriangleId};
 pub use pose::Pose;
 pub use raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex};
+pub use render::{Background, RenderOptions, Renderer, View};
 pub use rig::Rig;
 pub use schedule::{FrameRecipe, FrameRef, Schedule, Transition, TransitionStep};
 pub use texel_map::TexelMap;

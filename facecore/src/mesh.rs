@@ -38,6 +38,15 @@ pub struct TriMesh {
     pub blendshapes: Vec<Blendshape>,
 }
 
+/// A sphere enclosing every vertex of a mesh: the mesh's size in its own world units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundingSphere {
+    /// Centre, in model coordinates (the centre of the vertices' bounding box).
+    pub centre: Point3<f64>,
+    /// Radius: the largest distance of a vertex from `centre`; 0 for a single point.
+    pub radius: f64,
+}
+
 /// A mesh edge shared by two triangles, with the UV corners on either side.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SharedEdge {
@@ -243,6 +252,29 @@ impl TriMesh {
             hi = hi.sup(&p.coords);
         }
         Point3::from((lo + hi) * 0.5)
+    }
+
+    /// The bounding sphere of the base mesh: centred on [`TriMesh::centre`] (the pivot of a
+    /// pose's rotation), with the largest distance of a vertex from it as radius.
+    ///
+    /// Blendshape offsets are not included: the sphere measures the mesh's size, the unit in
+    /// which [`crate::render::View`] distances are given, and must not change with an
+    /// expression. It scales with the mesh, whatever its world unit.
+    #[must_use]
+    pub fn bounding_sphere(&self) -> BoundingSphere {
+        let centre = self.centre();
+        let radius = self
+            .positions
+            .iter()
+            .map(|p| (p - centre).norm())
+            .fold(0.0f64, f64::max);
+        BoundingSphere { centre, radius }
+    }
+
+    /// The radius of [`TriMesh::bounding_sphere`], in the mesh's world units.
+    #[must_use]
+    pub fn bounding_radius(&self) -> f64 {
+        self.bounding_sphere().radius
     }
 
     /// Edges shared by exactly two triangles (interior edges), in a deterministic order.

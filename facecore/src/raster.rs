@@ -3,7 +3,7 @@
 //! It returns, per pixel, the id of the nearest triangle, its perspective-correct barycentric
 //! coordinates and its camera depth. It serves visibility (`facetex`), rendering the keyframe at
 //! a pose (`facetrack`), UV-space texel maps ([`crate::texel_map`]) and free-viewpoint rendering
-//! ([`render_textured`]).
+//! ([`crate::render`], whose textured shading is [`shade_textured_into`] here).
 //!
 //! Pixels are sampled at their centres, which sit at integer coordinates. A pixel is covered when
 //! its centre lies inside the triangle or on an edge; the z-test (nearest wins, the first drawn on
@@ -14,6 +14,8 @@
 use nalgebra::Point3;
 
 use crate::camera::{Camera, MIN_DEPTH};
+use ndarray::ArrayView3;
+
 use crate::image::{Image, sample_bilinear_clamped};
 use crate::mesh::TriMesh;
 use crate::texel_map::uv_to_texel;
@@ -285,47 +287,68 @@ pub fn pixel_uv(mesh: &TriMesh, tri: u32, bary: &[f32; 3]) -> (f64, f64) {
     )
 }
 
-/// Shades a rasterized view by sampling `texture` (bilinear, perspective-correct UVs) into
-/// `out` (of the buffer's size and the texture's channel count); uncovered pixels take
-/// `background`.
+/// The texture colour of pixel `index` of a rasterized view: `texture` sampled bilinearly at
+/// the pixel's perspective-correct UV, into `out` (the texture's channel count). Returns
+/// `false` and leaves `out` untouched when no triangle covers the pixel.
+///
+/// This is the one textured-shading rule of the crate: [`shade_textured_into`] (and through it
+/// [`crate::render::Renderer`] and [`render_textured`]) applies it to every pixel.
 ///
 /// # Panics
-/// When `out`'s shape is not `(buf.height, buf.width, channels)` or `background` is shorter
-/// than the channel count.
-pub fn shade_textured_into(
+/// When `index` is outside the buffer or `out` is shorter than the texture's channel count.
+#[inline]
+pub fn sample_texture_at(
     mesh: &TriMesh,
     buf: &RasterBuffer,
-    texture: &Image,
-    background: &[f32],
-    out: &mut Image,
-) {
-    let ch = texture.shape()[2];
-    assert_eq!(out.dim(), (buf.height, buf.width, ch), "output image shape");
-    let (tw, th) = (texture.shape()[1], texture.shape()[0]);
+    index: usize,
+    texture: &ArrayView3<'_, f32>,
+    out: &mut [f32],
+) -> bool {
+    let t = buf.tri[index];
+    if t == NO_TRIANGLE {
+        return false;
+    }
+    let (th, tw, _) = texture.dim();
+    let (u, v) = pixel_uv(mesh, t, &buf.bary[index]);
+    let (x, y) = uv_to_texel(u, v, tw, th);
+    sample_bilinear_clamped(texture, x, y, out);
+    true
+}
+
+/// Shades the covered pixels of a rasterized view with [`sample_texture_at`] into `out`;
+/// pixels no triangle covers are left as they are, so fill the background first (a colour, an
+/// image: see [`crate::render::Background`]).
+///
+/// `out` may have another channel count than the texture: output channel `k` takes texture
+/// channel `min(k, channels − 1)`, so a grey texture shades every channel and the alpha of
+/// an RGBA texture is dropped from an RGB output.
+///
+/// # Panics
+/// When `out` is not `buf.height × buf.width` or `texture` has no channel (a broken contract;
+/// [`crate::render::Renderer`] validates its inputs and returns errors instead).
+pub fn shade_textured_into(mesh: &TriMesh, buf: &RasterBuffer, texture: &Image, out: &mut Image) {
+    let (h, w, och) = out.dim();
+    assert_eq!((h, w), (buf.height, buf.width), "output image size");
+    let tch = texture.shape()[2];
+    assert!(tch > 0, "the texture has no channel");
     let tv = texture.view();
-    let mut px = vec![0.0f32; ch];
-    for row in 0..buf.height {
-        for col in 0..buf.width {
-            let i = buf.index(row, col);
-            let t = buf.tri[i];
-            if t == NO_TRIANGLE {
-                for k in 0..ch {
-                    out[[row, col, k]] = background[k];
+    let mut px = vec![0.0f32; tch];
+    for row in 0..h {
+        for col in 0..w {
+            if sample_texture_at(mesh, buf, buf.index(row, col), &tv, &mut px) {
+                for k in 0..och {
+                    out[[row, col, k]] = px[k.min(tch - 1)];
                 }
-                continue;
-            }
-            let (u, v) = pixel_uv(mesh, t, &buf.bary[i]);
-            let (x, y) = uv_to_texel(u, v, tw, th);
-            sample_bilinear_clamped(&tv, x, y, &mut px);
-            for k in 0..ch {
-                out[[row, col, k]] = px[k];
             }
         }
     }
 }
 
 /// Renders a textured mesh whose world-space vertex positions are `world` from `cam`:
-/// perspective-correct texture sampling, back faces culled, `background` elsewhere.
+/// perspective-correct texture sampling, back faces culled, `background` elsewhere; the
+/// output has the texture's channel count. A thin allocating wrapper of
+/// [`shade_textured_into`]; [`crate::render::Renderer`] is the validating, buffer-reusing
+/// renderer with views in bounding radii.
 ///
 /// # Panics
 /// When `background` is shorter than the texture's channel count.
@@ -340,7 +363,8 @@ pub fn render_textured(
     let mut buf = RasterBuffer::new(cam.width, cam.height);
     let mut scratch = Vec::new();
     rasterize_view(cam, world, &mesh.triangles, &mut buf, &mut scratch);
-    let mut out = Image::zeros((cam.height, cam.width, texture.shape()[2]));
-    shade_textured_into(mesh, &buf, texture, background, &mut out);
+    let ch = texture.shape()[2];
+    let mut out = Image::from_shape_fn((cam.height, cam.width, ch), |(_, _, k)| background[k]);
+    shade_textured_into(mesh, &buf, texture, &mut out);
     out
 }
