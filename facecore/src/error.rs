@@ -35,6 +35,19 @@ pub enum CoreError {
         #[source]
         source: serde_json::Error,
     },
+    /// A versioned file (e.g. an export manifest) has a format or version this library does
+    /// not read.
+    #[error(
+        "{path}: format '{found}' is not supported; this library reads '{expected}' (write the file again with this version)"
+    )]
+    UnsupportedVersion {
+        /// The file concerned.
+        path: PathBuf,
+        /// The format and version found in the file.
+        found: String,
+        /// The format and version this library reads.
+        expected: String,
+    },
     /// An OBJ file is malformed.
     #[error("OBJ {path}, line {line}: {message}")]
     Obj {

@@ -240,3 +240,249 @@ pub fn save_obj_mtl(
     let obj = format_obj(mesh, &mesh.positions, Some((&mtl_name, name)));
     write_atomic(dir.join(format!("{name}.obj")), obj.as_bytes())
 }
+
+/// The `format` of an export [`Manifest`].
+pub const MANIFEST_FORMAT: &str = "facereanim-dynamic-texture";
+
+/// The `version` of the export [`Manifest`] this library writes and reads.
+///
+/// Version 1 was the untyped manifest of earlier releases (`"format":
+/// "facereanim-dynamic-texture/1"`, the jaw weight only); [`Manifest::load`] refuses it with
+/// [`CoreError::UnsupportedVersion`].
+pub const MANIFEST_VERSION: u32 = 2;
+
+/// The placeholder of the output frame index in [`Manifest::texture_frames`].
+pub const FRAME_PLACEHOLDER: &str = "{frame:06}";
+
+/// The mesh files of an export, relative to the manifest's folder.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ManifestMesh {
+    /// The glTF binary ([`save_glb`]), with the blendshapes as morph targets.
+    pub glb: String,
+    /// The OBJ ([`save_obj_mtl`]).
+    pub obj: String,
+    /// The names of the morph targets (the mesh's blendshapes), in the order of the weights
+    /// of [`Manifest::weights`] and of the glTF's targets.
+    pub morph_targets: Vec<String>,
+}
+
+/// A clip of the capture whose texture frames an export plays.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ManifestClip {
+    /// Index of the clip (the `clip` of the schedule's frame references).
+    pub index: usize,
+    /// Its expression label.
+    pub label: crate::clip::Label,
+    /// First source frame of the capture, inclusive.
+    pub first: usize,
+    /// Last source frame of the capture, inclusive.
+    pub last: usize,
+    /// The folder of its texture frames, relative to the manifest's folder.
+    pub folder: String,
+}
+
+/// What a game engine needs to play an exported re-animation: the mesh files, the output
+/// texture frames, the blendshape (morph-target) weights of every output frame, the clips and
+/// the schedule they were played by. Typed and versioned ([`MANIFEST_FORMAT`],
+/// [`MANIFEST_VERSION`]); written by [`Manifest::save`] as `manifest.json`.
+///
+/// ```
+/// use facecore::export::{Manifest, ManifestMesh};
+/// use facecore::Schedule;
+/// let schedule = Schedule { fps: 30.0, clips: vec![], frames: vec![], transitions: vec![] };
+/// let m = Manifest::new(
+///     ManifestMesh { glb: "head.glb".into(), obj: "head.obj".into(), morph_targets: vec!["jaw".into()] },
+///     256, "../frames/textures/{frame:06}.png".into(), vec![], vec![], schedule,
+/// )?;
+/// let dir = tempfile::tempdir()?;
+/// m.save(dir.path().join("manifest.json"))?;
+/// assert_eq!(Manifest::load(dir.path().join("manifest.json"))?, m);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Manifest {
+    /// Always [`MANIFEST_FORMAT`].
+    pub format: String,
+    /// Always [`MANIFEST_VERSION`].
+    pub version: u32,
+    /// The mesh files and morph-target names.
+    pub mesh: ManifestMesh,
+    /// Output frame rate, frames per second (the schedule's).
+    pub fps: f64,
+    /// Number of output frames.
+    pub frames: usize,
+    /// Width and height of the (square) texture frames, texels.
+    pub texture_size: usize,
+    /// The path of output texture frame `k`, relative to the manifest's folder, with
+    /// [`FRAME_PLACEHOLDER`] standing for `k` written with six digits
+    /// (see [`Manifest::texture_frame`]).
+    pub texture_frames: String,
+    /// Per output frame, the weight of every morph target, in the order of
+    /// [`ManifestMesh::morph_targets`].
+    pub weights: Vec<Vec<f64>>,
+    /// The clips of the capture.
+    pub clips: Vec<ManifestClip>,
+    /// The playback schedule (facegraph's output), one recipe per output frame.
+    pub schedule: crate::schedule::Schedule,
+}
+
+impl Manifest {
+    /// A manifest of the current format and version; the frame rate and frame count are the
+    /// schedule's.
+    ///
+    /// # Errors
+    /// As [`Manifest::validate`].
+    pub fn new(
+        mesh: ManifestMesh,
+        texture_size: usize,
+        texture_frames: String,
+        weights: Vec<Vec<f64>>,
+        clips: Vec<ManifestClip>,
+        schedule: crate::schedule::Schedule,
+    ) -> Result<Self> {
+        let m = Manifest {
+            format: MANIFEST_FORMAT.into(),
+            version: MANIFEST_VERSION,
+            mesh,
+            fps: schedule.fps,
+            frames: schedule.len(),
+            texture_size,
+            texture_frames,
+            weights,
+            clips,
+            schedule,
+        };
+        m.validate()?;
+        Ok(m)
+    }
+
+    /// Checks that the parts agree: the format and version, a positive frame rate, one weight
+    /// row per output frame and one weight per morph target (all finite), one schedule recipe
+    /// per frame, the frame placeholder in the texture pattern, clips numbered in order with
+    /// `first ≤ last`.
+    ///
+    /// # Errors
+    /// [`CoreError::UnsupportedVersion`] for another format or version;
+    /// [`CoreError::InvalidParameter`] (`manifest`) saying which part disagrees.
+    pub fn validate(&self) -> Result<()> {
+        check_format(Path::new("<manifest>"), &self.format, self.version)?;
+        let bad = |message: String| {
+            Err(CoreError::InvalidParameter {
+                name: "manifest",
+                message,
+            })
+        };
+        if !(self.fps.is_finite() && self.fps > 0.0) {
+            return bad(format!("fps {} must be positive", self.fps));
+        }
+        if self.schedule.len() != self.frames || self.weights.len() != self.frames {
+            return bad(format!(
+                "{} frames, but {} schedule recipes and {} weight rows",
+                self.frames,
+                self.schedule.len(),
+                self.weights.len()
+            ));
+        }
+        let n = self.mesh.morph_targets.len();
+        if let Some((k, row)) = self
+            .weights
+            .iter()
+            .enumerate()
+            .find(|(_, row)| row.len() != n || row.iter().any(|w| !w.is_finite()))
+        {
+            return bad(format!(
+                "frame {k} has weights {row:?}; {n} finite weights (one per morph target) are needed"
+            ));
+        }
+        if !self.texture_frames.contains(FRAME_PLACEHOLDER) {
+            return bad(format!(
+                "texture frame pattern '{}' lacks the placeholder {FRAME_PLACEHOLDER}",
+                self.texture_frames
+            ));
+        }
+        if self.texture_size == 0 {
+            return bad("texture size 0".into());
+        }
+        if let Some((i, c)) = self
+            .clips
+            .iter()
+            .enumerate()
+            .find(|(i, c)| c.index != *i || c.first > c.last)
+        {
+            return bad(format!(
+                "clip entry {i} has index {} and frames {}–{}; clips are numbered 0, 1, … in \
+                 order with first ≤ last",
+                c.index, c.first, c.last
+            ));
+        }
+        Ok(())
+    }
+
+    /// The path of output texture frame `k`, relative to the manifest's folder.
+    #[must_use]
+    pub fn texture_frame(&self, k: usize) -> String {
+        self.texture_frames
+            .replace(FRAME_PLACEHOLDER, &format!("{k:06}"))
+    }
+
+    /// Writes the manifest as pretty-printed JSON, atomically (validated first, so a
+    /// manifest that does not agree with itself is never written).
+    ///
+    /// # Errors
+    /// As [`Manifest::validate`]; [`CoreError::Io`] when the file cannot be written.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        self.validate()?;
+        let bytes = serde_json::to_vec_pretty(self).map_err(|source| CoreError::Json {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        write_atomic(path, &bytes)
+    }
+
+    /// Reads a manifest, checking its format and version before its fields, then
+    /// [`Manifest::validate`].
+    ///
+    /// # Errors
+    /// [`CoreError::Io`] when it cannot be read; [`CoreError::UnsupportedVersion`] for another
+    /// format or version; [`CoreError::Json`] for malformed JSON or missing fields; as
+    /// [`Manifest::validate`].
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read(path).map_err(|e| CoreError::io(path, e))?;
+        let json_err = |source| CoreError::Json {
+            path: path.to_path_buf(),
+            source,
+        };
+        let value: serde_json::Value = serde_json::from_slice(&text).map_err(json_err)?;
+        let format = value
+            .get("format")
+            .and_then(serde_json::Value::as_str)
+            .unwrap_or("<none>");
+        let version = value.get("version").and_then(serde_json::Value::as_u64);
+        match version.and_then(|v| u32::try_from(v).ok()) {
+            Some(v) => check_format(path, format, v)?,
+            None => {
+                return Err(CoreError::UnsupportedVersion {
+                    path: path.to_path_buf(),
+                    found: format!("{format} without a version"),
+                    expected: format!("{MANIFEST_FORMAT} version {MANIFEST_VERSION}"),
+                });
+            }
+        }
+        let m: Manifest = serde_json::from_value(value).map_err(json_err)?;
+        m.validate()?;
+        Ok(m)
+    }
+}
+
+fn check_format(path: &Path, format: &str, version: u32) -> Result<()> {
+    if format == MANIFEST_FORMAT && version == MANIFEST_VERSION {
+        return Ok(());
+    }
+    Err(CoreError::UnsupportedVersion {
+        path: path.to_path_buf(),
+        found: format!("{format} version {version}"),
+        expected: format!("{MANIFEST_FORMAT} version {MANIFEST_VERSION}"),
+    })
+}

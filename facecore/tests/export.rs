@@ -85,3 +85,132 @@ fn obj_mtl_export_reads_back() {
     let mtl = std::fs::read_to_string(dir.path().join("head.mtl")).expect("mtl");
     assert!(mtl.contains("map_Kd textures/000000.png"));
 }
+
+/// A schedule of two clips with a two-frame transition between them, by hand.
+fn two_clip_schedule() -> facecore::Schedule {
+    use facecore::schedule::{FrameRecipe, FrameRef, ScheduledClip, Transition, TransitionStep};
+    use facecore::{Label, Schedule};
+    let at = |clip, frame| FrameRef { clip, frame };
+    let plain = |clip, frame| FrameRecipe {
+        primary: at(clip, frame),
+        transition: None,
+    };
+    let step = |s: usize| FrameRecipe {
+        primary: at(0, 2 + s),
+        transition: Some(TransitionStep {
+            transition: 0,
+            incoming: at(1, s),
+            step: s,
+            len: 2,
+            warp_progress: 0.25 + 0.5 * s as f64,
+            dissolve_progress: 0.25 + 0.5 * s as f64,
+        }),
+    };
+    Schedule {
+        fps: 59.0,
+        clips: vec![
+            ScheduledClip {
+                label: Label::new("neutral").expect("label"),
+                frames: 4,
+                name: "neutral".into(),
+            },
+            ScheduledClip {
+                label: Label::new("smile").expect("label"),
+                frames: 3,
+                name: "smile".into(),
+            },
+        ],
+        frames: vec![plain(0, 0), plain(0, 1), step(0), step(1), plain(1, 2)],
+        transitions: vec![Transition {
+            from: at(0, 3),
+            to: at(1, 0),
+            start: 2,
+            len: 2,
+            shortened: false,
+        }],
+    }
+}
+
+fn manifest() -> facecore::export::Manifest {
+    use facecore::export::{Manifest, ManifestClip, ManifestMesh};
+    let schedule = two_clip_schedule();
+    let weights = (0..schedule.len())
+        .map(|k| vec![0.1 * k as f64, -0.05 * k as f64])
+        .collect();
+    let clips = [("neutral", 0, 3), ("smile", 4, 6)]
+        .iter()
+        .enumerate()
+        .map(|(index, &(label, first, last))| ManifestClip {
+            index,
+            label: facecore::Label::new(label).expect("label"),
+            first,
+            last,
+            folder: format!("../textures/{index:02}_{label}"),
+        })
+        .collect();
+    Manifest::new(
+        ManifestMesh {
+            glb: "head.glb".into(),
+            obj: "head.obj".into(),
+            morph_targets: vec!["jaw".into(), "brow".into()],
+        },
+        128,
+        "../frames/textures/{frame:06}.png".into(),
+        weights,
+        clips,
+        schedule,
+    )
+    .expect("manifest")
+}
+
+#[test]
+fn manifest_reads_back_and_refuses_other_versions() {
+    use facecore::CoreError;
+    use facecore::export::Manifest;
+    let dir = tempfile::tempdir().expect("tmp");
+    let m = manifest();
+    assert_eq!((m.frames, m.fps), (5, 59.0));
+    assert_eq!(m.texture_frame(3), "../frames/textures/000003.png");
+    let path = dir.path().join("manifest.json");
+    m.save(&path).expect("save");
+    let back = Manifest::load(&path).expect("load");
+    assert_eq!(back, m);
+    // Every morph target's weight of every frame survives, not only the jaw's.
+    assert_eq!(back.weights[4], vec![0.4, -0.2]);
+
+    // The untyped manifest of earlier releases, and a future version: refused by version.
+    let legacy = dir.path().join("legacy.json");
+    std::fs::write(
+        &legacy,
+        r#"{"format": "facereanim-dynamic-texture/1", "fps": 30, "frames": 0, "jaw": []}"#,
+    )
+    .expect("write");
+    assert!(matches!(
+        Manifest::load(&legacy),
+        Err(CoreError::UnsupportedVersion { .. })
+    ));
+    let mut future: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
+    future["version"] = serde_json::json!(3);
+    let future_path = dir.path().join("future.json");
+    std::fs::write(&future_path, future.to_string()).expect("write");
+    assert!(matches!(
+        Manifest::load(&future_path),
+        Err(CoreError::UnsupportedVersion { .. })
+    ));
+
+    // A manifest that disagrees with itself is neither written nor read.
+    let mut short = m.clone();
+    short.weights[1].pop();
+    let short_path = dir.path().join("short.json");
+    assert!(matches!(
+        short.save(&short_path),
+        Err(CoreError::InvalidParameter {
+            name: "manifest",
+            ..
+        })
+    ));
+    assert!(!short_path.exists());
+    std::fs::write(&short_path, serde_json::to_vec(&short).expect("json")).expect("write");
+    assert!(Manifest::load(&short_path).is_err());
+}
