@@ -176,14 +176,14 @@ impl View {
         if !self.yaw_deg.is_finite() {
             return bad(format!("yaw {} must be a finite angle", self.yaw_deg));
         }
-        if !(self.pitch_deg.abs() <= MAX_PITCH_DEG) {
+        if self.pitch_deg.is_nan() || self.pitch_deg.abs() > MAX_PITCH_DEG {
             return bad(format!(
                 "pitch {}° must lie within ±{MAX_PITCH_DEG}° (at ±90° the camera's roll is \
                  undefined)",
                 self.pitch_deg
             ));
         }
-        if !(self.distance > MIN_DISTANCE) {
+        if self.distance.is_nan() || self.distance <= MIN_DISTANCE {
             return bad(format!(
                 "distance {} is at or inside the head: it is measured in bounding radii of the \
                  mesh, use more than {MIN_DISTANCE} (e.g. {} for a portrait)",
@@ -191,7 +191,7 @@ impl View {
                 Self::FRONT_DISTANCE
             ));
         }
-        if !(self.distance <= MAX_DISTANCE) {
+        if self.distance > MAX_DISTANCE {
             return bad(format!(
                 "distance {} bounding radii is too far (at most {MAX_DISTANCE}; the head would \
                  cover a few pixels)",
@@ -663,6 +663,77 @@ mod synthetic_tests {
             assert!((r - 0.1261).abs() < 0.0013, "bounding radius {r} m");
             assert!((View::FRONT_DISTANCE * r / 0.45 - 1.0).abs() < 0.01);
             assert!((View::ORBIT_DISTANCE * r / 0.55 - 1.0).abs() < 0.01);
+        }
+    }
+
+    /// The pictures themselves: the default front and orbit views of the synthetic head match
+    /// renders from the former metric cameras (0.45 m and 0.55 m from the head centre, built
+    /// here with `Camera::look_at` as the examples did) in silhouette and content.
+    #[test]
+    fn default_views_frame_the_synthetic_head_as_the_former_metric_views() {
+        let a = actor();
+        let pose = a.pose(0);
+        let texture = a.texture(0, 128);
+        let opts = RenderOptions {
+            width: 256,
+            height: 256,
+            ..RenderOptions::default()
+        };
+        let mut renderer = Renderer::new();
+        let world: Vec<_> = a
+            .mesh
+            .deformed(&pose.blend)
+            .iter()
+            .map(|p| pose.transform(p))
+            .collect();
+        for (view, metres) in [(View::front(), 0.45), (View::orbit(0.0, 35.0), 0.55)] {
+            let new = renderer
+                .render(&a.mesh, &pose, &view, &texture, &opts)
+                .expect("render");
+            let target = pose.transform(&a.mesh.centre());
+            let old_cam = Camera::look_at(
+                "former",
+                256,
+                256,
+                target + pose.rotation * view.direction() * metres,
+                target,
+                pose.rotation * Vector3::y(),
+                35f64.to_radians(),
+            )
+            .expect("camera");
+            let mut old = Image::zeros((0, 0, 3));
+            renderer
+                .render_camera_into(
+                    &old_cam,
+                    &a.mesh,
+                    &world,
+                    &texture,
+                    &Background::default(),
+                    &mut old,
+                )
+                .expect("render");
+            let head = |img: &Image| {
+                img.outer_iter()
+                    .flat_map(|row| {
+                        row.outer_iter()
+                            .map(|px| (px[0] - DEFAULT_BACKGROUND[0]).abs() > 1e-4)
+                            .collect::<Vec<_>>()
+                    })
+                    .filter(|&c| c)
+                    .count() as f64
+            };
+            let (hn, ho) = (head(&new), head(&old));
+            assert!(
+                (hn / ho - 1.0).abs() < 0.02,
+                "{metres} m: {hn} against {ho} head pixels"
+            );
+            let mean = new
+                .iter()
+                .zip(old.iter())
+                .map(|(x, y)| f64::from((x - y).abs()))
+                .sum::<f64>()
+                / new.len() as f64;
+            assert!(mean < 2.0 / 255.0, "{metres} m: mean difference {mean}");
         }
     }
 
