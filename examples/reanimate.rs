@@ -5,6 +5,9 @@
 //!     [--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG]
 //!     [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation] [--no-gif]
 //! ```
+//! `--view yaw,pitch,distance` is in degrees and bounding radii of the mesh (e.g. `20,5,4`;
+//! the orbit circles at 4.36 radii, the front view of `transition.png` is at 3.57), so the same
+//! view frames a head in any world unit.
 //! `--no-lighting-normalisation` keeps each clip's own lighting instead of bringing every clip
 //! to the first one's with a per-channel gain (then the transitions' dissolve carries it).
 //! Writes to `out/` (or `--out`): `reanimation.gif`, `frames/render/*.png` (the free-viewpoint
@@ -16,7 +19,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use examples::pipeline::{PipelineConfig, ViewMode, run};
-use examples::render::View;
+use facecore::render::View;
 
 const USAGE: &str = "usage: reanimate [--out DIR] [--dataset DIR] [--sequence \"neutral:1s smile talk:2s\"] \
 [--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG] [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation] [--no-gif]";
@@ -39,7 +42,11 @@ fn parse_args() -> Result<PipelineConfig, String> {
                     .parse()
                     .map_err(|_| format!("--texture-size '{v}' is not a whole number"))?;
             }
-            "--view" => cfg.view = ViewMode::Fixed(View::parse(&value("--view")?)?),
+            "--view" => {
+                cfg.view = ViewMode::Fixed(
+                    View::parse(&value("--view")?).map_err(|e| format!("--view: {e}"))?,
+                );
+            }
             "--orbit" => cfg.view = ViewMode::Orbit,
             "--fps" => {
                 let v = value("--fps")?;

@@ -19,7 +19,10 @@ use facecore::{FrameSource, Pose, TextureClip, TriMesh};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use crate::render::{Background, Renderer, View, side_by_side, stacked};
+use facecore::export::{Manifest, ManifestClip, ManifestMesh};
+use facecore::render::{RenderOptions, Renderer, View, check_render_size};
+
+use crate::render::{side_by_side, stacked};
 
 /// Every way the pipeline can fail, each saying which stage and what to fix.
 #[derive(Debug, thiserror::Error)]
@@ -51,11 +54,17 @@ pub type Result<T> = std::result::Result<T, PipelineError>;
 /// The virtual camera of the output renders.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ViewMode {
-    /// A fixed view.
+    /// A fixed view (distance in bounding radii of the mesh).
     Fixed(View),
-    /// An orbit around the head over the whole output.
+    /// An orbit around the head over the whole output ([`View::orbit`], ±[`ORBIT_YAW_DEG`]).
     Orbit,
 }
+
+/// The yaw amplitude of the orbit view, degrees.
+pub const ORBIT_YAW_DEG: f64 = 35.0;
+
+/// The size of each picture of `transition.png`, pixels.
+const TRANSITION_PICTURE_SIZE: usize = 256;
 
 /// Options of a run; `Default` is the no-argument `reanimate`.
 #[derive(Debug, Clone)]
@@ -334,8 +343,12 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
             cfg.texture_size
         )));
     }
-    // Validate the request before any long work.
+    // Validate the request and the view before any long work.
     let request = facegraph::Request::parse(&cfg.sequence)?;
+    if let ViewMode::Fixed(v) = &cfg.view {
+        v.validate()?;
+    }
+    check_render_size(cfg.render_width, cfg.render_height)?;
 
     // 1. The dataset.
     let t = Instant::now();
@@ -475,7 +488,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         let still = if still.shape()[0] == size && still.shape()[1] == size {
             still
         } else {
-            crate::render::resize_nearest(&still, size, size)
+            facecore::image::resize_bilinear(&still.view(), size, size)?
         };
         builder.set_still_texture(still)?;
     }
@@ -632,10 +645,13 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let mut cache = FrameCache {
         entries: Vec::new(),
     };
-    let mut renderer = Renderer::default();
+    let mut renderer = Renderer::new();
     let key_pose = poses[keyframe.frame].clone();
-    let centre = mesh.centre();
-    let background = Background::Colour([0.08, 0.09, 0.11]);
+    let render_opts = RenderOptions {
+        width: cfg.render_width,
+        height: cfg.render_height,
+        ..RenderOptions::default()
+    };
     let pb = bar(cfg.quiet, schedule.len(), "output");
     let mut gif = if cfg.gif {
         Some(crate::render::GifWriter::create(
@@ -691,36 +707,28 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
             }
         }
         save_png(out_tex.join(format!("{k:06}.png")), &tex, BitDepth::Eight)?;
-        // The jaw of the shown frame (dissolved towards the incoming one in a transition).
-        let jaw = frame_jaw(recipe, &ds, &poses, &db);
-        let world: Vec<_> = mesh
-            .deformed(&jaw)
-            .iter()
-            .map(|p| key_pose.transform(p))
-            .collect();
+        // The head at the keyframe's pose with the jaw of the shown frame (dissolved towards
+        // the incoming one in a transition).
+        let shown = Pose {
+            blend: frame_jaw(recipe, &ds, &poses, &db),
+            ..key_pose.clone()
+        };
         let view = match cfg.view {
             ViewMode::Fixed(v) => v,
-            ViewMode::Orbit => View::orbit(k as f64 / schedule.len().max(1) as f64, 35.0, 0.55),
+            ViewMode::Orbit => View::orbit(k as f64 / schedule.len().max(1) as f64, ORBIT_YAW_DEG),
         };
-        let cam = view.camera(
-            &key_pose,
-            &centre,
-            cfg.render_width,
-            cfg.render_height,
-            35.0,
-        )?;
-        renderer.render_into(&cam, mesh, &world, &tex, &background, &mut img);
+        renderer.render_into(mesh, &shown, &view, &tex, &render_opts, &mut img)?;
         save_png(
             out_render.join(format!("{k:06}.png")),
             &img,
             BitDepth::Eight,
         )?;
         if let Some(g) = gif.as_mut() {
-            g.push(&crate::render::resize_nearest(
-                &img,
-                cfg.render_width / 2,
-                cfg.render_height / 2,
-            ))?;
+            g.push(&facecore::image::resize_bilinear(
+                &img.view(),
+                (cfg.render_width / 2).max(1),
+                (cfg.render_height / 2).max(1),
+            )?)?;
         }
         // A transition's blender (two dense fields and its registration) is dropped when its
         // window ends, so memory does not grow with the number of transitions.
@@ -762,7 +770,6 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         &tcfg,
         mesh,
         &key_pose,
-        &centre,
     )?;
     report.timings.output_s = t.elapsed().as_secs_f64();
 
@@ -777,23 +784,44 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         Some(&encode_png(&first, BitDepth::Eight)?),
         "head",
     )?;
-    let manifest = serde_json::json!({
-        "format": "facereanim-dynamic-texture/1",
-        "mesh": {"glb": "head.glb", "obj": "head.obj", "morph_targets": mesh.blendshapes.iter().map(|b| b.name.clone()).collect::<Vec<_>>()},
-        "fps": fps,
-        "frames": schedule.len(),
-        "texture_size": size,
-        "texture_frames": "../frames/textures/{frame:06}.png",
-        "jaw": (0..schedule.len()).map(|k| frame_jaw(&schedule.frames[k], &ds, &poses, &db).first().copied().unwrap_or(0.0)).collect::<Vec<_>>(),
-        "clips": ds.clips.iter().enumerate().map(|(i, a)| serde_json::json!({"index": i, "label": a.span.label.as_str(), "first": a.span.first, "last": a.span.last, "folder": format!("../textures/{i:02}_{}", a.span.label)})).collect::<Vec<_>>(),
-        "schedule": &schedule,
-    });
-    write_atomic(
-        export.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest)
-            .unwrap_or_default()
-            .as_bytes(),
-    )?;
+    let morph_targets: Vec<String> = mesh.blendshapes.iter().map(|b| b.name.clone()).collect();
+    let weights = schedule
+        .frames
+        .iter()
+        .map(|recipe| {
+            let mut w = frame_jaw(recipe, &ds, &poses, &db);
+            w.resize(morph_targets.len(), 0.0);
+            w
+        })
+        .collect();
+    let clips = ds
+        .clips
+        .iter()
+        .enumerate()
+        .map(|(index, a)| ManifestClip {
+            index,
+            label: a.span.label.clone(),
+            first: a.span.first,
+            last: a.span.last,
+            folder: format!("../textures/{index:02}_{}", a.span.label),
+        })
+        .collect();
+    Manifest::new(
+        ManifestMesh {
+            glb: "head.glb".into(),
+            obj: "head.obj".into(),
+            morph_targets,
+        },
+        size,
+        format!(
+            "../frames/textures/{}.png",
+            facecore::export::FRAME_PLACEHOLDER
+        ),
+        weights,
+        clips,
+        schedule.clone(),
+    )?
+    .save(export.join("manifest.json"))?;
     report.timings.export_s = t.elapsed().as_secs_f64();
     report.timings.total_s = t_all.elapsed().as_secs_f64();
     write_atomic(
@@ -922,20 +950,21 @@ fn transition_picture(
     tcfg: &faceblend::TransitionConfig,
     mesh: &TriMesh,
     pose: &Pose,
-    centre: &facecore::nalgebra::Point3<f64>,
 ) -> Result<()> {
     let Some(tr) = schedule.transitions.first() else {
         return Ok(());
     };
-    let cam = View {
-        yaw_deg: 0.0,
-        pitch_deg: 0.0,
-        distance: 0.45,
-    }
-    .camera(pose, centre, 256, 256, 35.0)?;
-    let world: Vec<_> = mesh.positions.iter().map(|p| pose.transform(p)).collect();
-    let mut renderer = Renderer::default();
-    let bg = Background::Colour([0.08, 0.09, 0.11]);
+    // The head at the keyframe's pose, jaw closed, from the front.
+    let pose = Pose {
+        blend: Vec::new(),
+        ..pose.clone()
+    };
+    let opts = RenderOptions {
+        width: TRANSITION_PICTURE_SIZE,
+        height: TRANSITION_PICTURE_SIZE,
+        ..RenderOptions::default()
+    };
+    let mut renderer = Renderer::new();
     let (mut cut_row, mut blend_row) = (Vec::new(), Vec::new());
     let mut scratch = Image::zeros((1, 1, 3));
     for j in 0..5 {
@@ -959,12 +988,8 @@ fn transition_picture(
             Some(s) if j >= 2 => cache.get(clips, s.incoming.clip, s.incoming.frame)?,
             _ => cache.get(clips, recipe.primary.clip, recipe.primary.frame)?,
         };
-        let mut a = Image::zeros((256, 256, 3));
-        renderer.render_into(&cam, mesh, &world, &cut, &bg, &mut a);
-        let mut b = Image::zeros((256, 256, 3));
-        renderer.render_into(&cam, mesh, &world, &blended, &bg, &mut b);
-        cut_row.push(a);
-        blend_row.push(b);
+        cut_row.push(renderer.render(mesh, &pose, &View::front(), &cut, &opts)?);
+        blend_row.push(renderer.render(mesh, &pose, &View::front(), &blended, &opts)?);
     }
     let top = side_by_side(&cut_row.iter().collect::<Vec<_>>(), 4);
     let bottom = side_by_side(&blend_row.iter().collect::<Vec<_>>(), 4);

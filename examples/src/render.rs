@@ -1,175 +1,9 @@
-//! Free-viewpoint rendering of the re-animated head and the pictures the examples write.
+//! The pictures the examples write: images side by side and stacked, and the animated GIF.
+//! (Free-viewpoint rendering itself is `facecore::render`.)
 
 use std::path::Path;
 
-use facecore::camera::Camera;
-use facecore::image::{Image, sample_bilinear_clamped, to_u8};
-use facecore::nalgebra::{Point3, Vector3};
-use facecore::raster::{NO_TRIANGLE, RasterBuffer, pixel_uv, rasterize_view};
-use facecore::texel_map::uv_to_texel;
-use facecore::{Pose, TriMesh};
-
-/// Where the virtual camera is: yaw and pitch in degrees about the head centre, distance in
-/// world units.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct View {
-    /// Rotation about the vertical axis, degrees (0 = in front of the face).
-    pub yaw_deg: f64,
-    /// Elevation, degrees (positive = from above).
-    pub pitch_deg: f64,
-    /// Distance from the head centre.
-    pub distance: f64,
-}
-
-impl View {
-    /// Parses `yaw,pitch,distance`.
-    ///
-    /// # Errors
-    /// A message saying what is wrong.
-    pub fn parse(s: &str) -> Result<View, String> {
-        let v: Vec<f64> = s
-            .split(',')
-            .map(|x| x.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .map_err(|_| format!("--view '{s}': expected three numbers yaw,pitch,distance"))?;
-        if v.len() != 3 || !v.iter().all(|x| x.is_finite()) || v[2] <= 0.0 {
-            return Err(format!(
-                "--view '{s}': expected yaw,pitch,distance with distance > 0"
-            ));
-        }
-        Ok(View {
-            yaw_deg: v[0],
-            pitch_deg: v[1],
-            distance: v[2],
-        })
-    }
-
-    /// The orbit view at phase `t ∈ [0, 1)`: a full swing from −`amplitude` to +`amplitude` yaw
-    /// and back, with a gentle pitch.
-    #[must_use]
-    pub fn orbit(t: f64, amplitude_deg: f64, distance: f64) -> View {
-        let a = (2.0 * std::f64::consts::PI * t).sin();
-        let b = (4.0 * std::f64::consts::PI * t).sin();
-        View {
-            yaw_deg: amplitude_deg * a,
-            pitch_deg: 8.0 * b,
-            distance,
-        }
-    }
-
-    /// The camera of this view around a head whose pose is `pose` (the face looks along the
-    /// model's +z axis) and whose model centre is `centre`.
-    ///
-    /// # Errors
-    /// A camera error when the view degenerates.
-    pub fn camera(
-        &self,
-        pose: &Pose,
-        centre: &Point3<f64>,
-        width: usize,
-        height: usize,
-        fov_deg: f64,
-    ) -> facecore::Result<Camera> {
-        let (yaw, pitch) = (self.yaw_deg.to_radians(), self.pitch_deg.to_radians());
-        let dir_model = Vector3::new(
-            yaw.sin() * pitch.cos(),
-            pitch.sin(),
-            yaw.cos() * pitch.cos(),
-        );
-        let target = pose.transform(centre);
-        let dir = pose.rotation * dir_model;
-        let up = pose.rotation * Vector3::y();
-        Camera::look_at(
-            "view",
-            width,
-            height,
-            target + dir * self.distance,
-            target,
-            up,
-            fov_deg.to_radians(),
-        )
-    }
-}
-
-/// Renders `mesh` with vertex positions `world` from `cam`, sampling `texture` perspective-
-/// correctly, over `background` (a colour, or an image of the camera's size).
-#[derive(Debug)]
-pub struct Renderer {
-    buf: RasterBuffer,
-    scratch: Vec<facecore::raster::ScreenVertex>,
-}
-
-/// What lies behind the head.
-#[derive(Debug, Clone)]
-pub enum Background {
-    /// A flat colour.
-    Colour([f32; 3]),
-    /// An image of the output size.
-    Image(Image),
-}
-
-impl Default for Renderer {
-    fn default() -> Self {
-        Renderer {
-            buf: RasterBuffer::new(1, 1),
-            scratch: Vec::new(),
-        }
-    }
-}
-
-impl Renderer {
-    /// Renders one frame into `out` (3 channels, the camera's size; resized when needed).
-    pub fn render_into(
-        &mut self,
-        cam: &Camera,
-        mesh: &TriMesh,
-        world: &[Point3<f64>],
-        texture: &Image,
-        background: &Background,
-        out: &mut Image,
-    ) {
-        rasterize_view(
-            cam,
-            world,
-            &mesh.triangles,
-            &mut self.buf,
-            &mut self.scratch,
-        );
-        if out.dim() != (cam.height, cam.width, 3) {
-            *out = Image::zeros((cam.height, cam.width, 3));
-        }
-        let (tw, th) = (texture.shape()[1], texture.shape()[0]);
-        let tv = texture.view();
-        let tch = texture.shape()[2];
-        let mut px = [0.0f32; 4];
-        for r in 0..cam.height {
-            for c in 0..cam.width {
-                let i = self.buf.index(r, c);
-                let t = self.buf.tri[i];
-                if t == NO_TRIANGLE {
-                    let bg = match background {
-                        Background::Colour(col) => *col,
-                        Background::Image(img) => [
-                            img[[r, c, 0]],
-                            img[[r, c, 1.min(img.shape()[2] - 1)]],
-                            img[[r, c, 2.min(img.shape()[2] - 1)]],
-                        ],
-                    };
-                    for k in 0..3 {
-                        out[[r, c, k]] = bg[k];
-                    }
-                    continue;
-                }
-                let (u, v) = pixel_uv(mesh, t, &self.buf.bary[i]);
-                let (x, y) = uv_to_texel(u, v, tw, th);
-                sample_bilinear_clamped(&tv, x, y, &mut px[..tch]);
-                for k in 0..3 {
-                    out[[r, c, k]] = px[k.min(tch - 1)];
-                }
-            }
-        }
-    }
-}
+use facecore::image::{Image, to_u8};
 
 /// Places images side by side (same height; padded with black otherwise) with a gap.
 #[must_use]
@@ -215,39 +49,110 @@ pub fn stacked(images: &[&Image], gap: usize) -> Image {
     out
 }
 
-/// Nearest-neighbour resize (for previews and GIF frames).
-#[must_use]
-pub fn resize_nearest(img: &Image, width: usize, height: usize) -> Image {
-    let (h, w, ch) = img.dim();
-    Image::from_shape_fn((height, width, ch), |(r, c, k)| {
-        img[[(r * h / height).min(h - 1), (c * w / width).min(w - 1), k]]
-    })
+/// The shortest GIF frame delay browsers honour, centiseconds. Chrome, Firefox and Safari play
+/// a delay of 0 or 1 cs as 10 cs, so a 59 fps sequence written with 1 cs per frame would crawl
+/// at about 10 fps; with 2 cs a GIF plays at most 50 frames per second.
+pub const GIF_MIN_DELAY_CS: u64 = 2;
+
+/// What to do with the next frame of a sequence in an animated GIF (see [`GifClock`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GifStep {
+    /// Keep the frame. The frame kept before it (if any) is shown for `previous_delay_cs`.
+    Keep {
+        /// Delay of the previously kept frame, centiseconds (at least [`GIF_MIN_DELAY_CS`]).
+        previous_delay_cs: Option<u64>,
+    },
+    /// The frame would start less than [`GIF_MIN_DELAY_CS`] after the kept frame before it:
+    /// it replaces that frame, which is dropped.
+    Replace,
+}
+
+/// The GIF's clock: frame `k` of a sequence at `fps` falls at `round(100 k / fps)`
+/// centiseconds; a frame less than [`GIF_MIN_DELAY_CS`] after the last kept frame replaces it
+/// (frames are dropped down to at most 50 per second), and each kept frame shows until the
+/// next one starts. So the GIF lasts as long as the sequence, at any frame rate, and no delay is
+/// one browsers slow down.
+#[derive(Debug, Clone)]
+pub struct GifClock {
+    fps: f64,
+    pushed: usize,
+    kept_start_cs: Option<u64>,
+}
+
+impl GifClock {
+    /// A clock for a sequence at `fps` frames per second (positive).
+    #[must_use]
+    pub fn new(fps: f64) -> Self {
+        GifClock {
+            fps,
+            pushed: 0,
+            kept_start_cs: None,
+        }
+    }
+
+    fn time_cs(&self, k: usize) -> u64 {
+        (k as f64 * 100.0 / self.fps).round() as u64
+    }
+
+    /// The decision for the next frame of the sequence.
+    pub fn push(&mut self) -> GifStep {
+        let t = self.time_cs(self.pushed);
+        self.pushed += 1;
+        match self.kept_start_cs {
+            Some(start) if t < start + GIF_MIN_DELAY_CS => GifStep::Replace,
+            previous => {
+                self.kept_start_cs = Some(t);
+                GifStep::Keep {
+                    previous_delay_cs: previous.map(|p| t - p),
+                }
+            }
+        }
+    }
+
+    /// The delay of the last kept frame once the sequence ends (it shows until the
+    /// sequence's end), or `None` when no frame was pushed.
+    #[must_use]
+    pub fn last_delay_cs(&self) -> Option<u64> {
+        let end = self.time_cs(self.pushed);
+        self.kept_start_cs
+            .map(|start| end.saturating_sub(start).max(GIF_MIN_DELAY_CS))
+    }
 }
 
 /// An animated GIF written frame by frame to a temporary file beside its destination and
-/// renamed by [`GifWriter::finish`], so memory stays flat and no partial file is left behind.
+/// renamed by [`GifWriter::finish`], so memory stays flat (one frame is held back until its
+/// delay is known) and no partial file is left behind. Frames are timed by a [`GifClock`]:
+/// above 50 fps frames are dropped, since browsers slow shorter delays down to about 10 fps.
 pub struct GifWriter {
     enc: Option<image::codecs::gif::GifEncoder<std::io::BufWriter<std::fs::File>>>,
     tmp: std::path::PathBuf,
     path: std::path::PathBuf,
-    delay: image::Delay,
+    clock: GifClock,
+    pending: Option<image::RgbaImage>,
 }
 
 impl std::fmt::Debug for GifWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("GifWriter")
             .field("path", &self.path)
+            .field("clock", &self.clock)
             .finish()
     }
 }
 
 impl GifWriter {
-    /// Starts a looping GIF at `fps`.
+    /// Starts a looping GIF of a sequence at `fps`.
     ///
     /// # Errors
-    /// When the temporary file cannot be created.
+    /// When `fps` is not positive, or the temporary file cannot be created.
     pub fn create(path: &Path, fps: f64) -> facecore::Result<GifWriter> {
         use image::codecs::gif::{GifEncoder, Repeat};
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(facecore::CoreError::InvalidParameter {
+                name: "gif fps",
+                message: format!("{fps} must be a positive frame rate"),
+            });
+        }
         let tmp = facecore::image::temp_path(path);
         let file = std::fs::File::create(&tmp).map_err(|source| facecore::CoreError::Io {
             path: tmp.clone(),
@@ -263,11 +168,25 @@ impl GifWriter {
             enc: Some(enc),
             tmp,
             path: path.to_path_buf(),
-            delay: image::Delay::from_numer_denom_ms(1000, fps.max(1.0).round() as u32),
+            clock: GifClock::new(fps),
+            pending: None,
         })
     }
 
-    /// Appends a frame (3-channel image).
+    fn encode(&mut self, img: image::RgbaImage, delay_cs: u64) -> facecore::Result<()> {
+        let delay = image::Delay::from_numer_denom_ms(10 * delay_cs as u32, 1);
+        if let Some(enc) = self.enc.as_mut() {
+            enc.encode_frame(image::Frame::from_parts(img, 0, 0, delay))
+                .map_err(|source| facecore::CoreError::Image {
+                    path: self.tmp.clone(),
+                    source,
+                })?;
+        }
+        Ok(())
+    }
+
+    /// Appends the next frame of the sequence (3-channel image), or drops it (see
+    /// [`GifClock`]).
     ///
     /// # Errors
     /// When encoding fails.
@@ -288,25 +207,70 @@ impl GifWriter {
                 message: "buffer size".into(),
             }
         })?;
-        if let Some(enc) = self.enc.as_mut() {
-            enc.encode_frame(image::Frame::from_parts(img, 0, 0, self.delay))
-                .map_err(|source| facecore::CoreError::Image {
-                    path: self.tmp.clone(),
-                    source,
-                })?;
+        match self.clock.push() {
+            GifStep::Replace => self.pending = Some(img),
+            GifStep::Keep { previous_delay_cs } => {
+                if let (Some(prev), Some(d)) = (self.pending.take(), previous_delay_cs) {
+                    self.encode(prev, d)?;
+                }
+                self.pending = Some(img);
+            }
         }
         Ok(())
     }
 
-    /// Finishes the file and moves it into place.
+    /// Writes the last frame, finishes the file and moves it into place.
     ///
     /// # Errors
-    /// When flushing or renaming fails.
+    /// When encoding, flushing or renaming fails.
     pub fn finish(mut self) -> facecore::Result<()> {
+        if let (Some(last), Some(d)) = (self.pending.take(), self.clock.last_delay_cs()) {
+            self.encode(last, d)?;
+        }
         drop(self.enc.take());
         std::fs::rename(&self.tmp, &self.path).map_err(|source| facecore::CoreError::Io {
             path: self.path.clone(),
             source,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The delays of the kept frames of `n` frames at `fps`.
+    fn delays(fps: f64, n: usize) -> Vec<u64> {
+        let mut clock = GifClock::new(fps);
+        let mut out = Vec::new();
+        for _ in 0..n {
+            if let GifStep::Keep {
+                previous_delay_cs: Some(d),
+            } = clock.push()
+            {
+                out.push(d);
+            }
+        }
+        out.extend(clock.last_delay_cs());
+        out
+    }
+
+    #[test]
+    fn gif_frames_are_dropped_to_honoured_delays_and_keep_real_time() {
+        // 10 s at 59 fps (the paper's rate): no delay below 2 cs, at most 50 frames per second,
+        // and the GIF lasts exactly 10 s.
+        let d = delays(59.0, 590);
+        assert!(d.iter().all(|&v| v >= GIF_MIN_DELAY_CS), "{d:?}");
+        assert_eq!(d.iter().sum::<u64>(), 1000);
+        assert!(d.len() <= 500 && d.len() >= 390, "{} frames kept", d.len());
+        // 30 fps: every frame kept, 3 or 4 cs each, 10 s in all.
+        let d = delays(30.0, 300);
+        assert_eq!(d.len(), 300);
+        assert!(d.iter().all(|&v| v == 3 || v == 4), "{d:?}");
+        assert_eq!(d.iter().sum::<u64>(), 1000);
+        // 100 fps: every other frame, 2 cs each.
+        let d = delays(100.0, 1000);
+        assert_eq!(d, vec![2; 500]);
+        assert_eq!(delays(25.0, 0), Vec::<u64>::new());
     }
 }

@@ -1,7 +1,8 @@
 //! The whole pipeline at a small size, scored against the synthetic actor's ground truth.
 
 use examples::pipeline::{PipelineConfig, ViewMode, run};
-use examples::render::View;
+use facecore::export::Manifest;
+use facecore::render::View;
 use facecore::synthetic::SyntheticConfig;
 
 #[test]
@@ -11,10 +12,11 @@ fn end_to_end_reanimation_meets_its_quality_figures() {
         out: dir.path().to_path_buf(),
         sequence: "neutral:0.5s smile talk surprise neutral:0.5s".into(),
         texture_size: 128,
+        // 4 bounding radii: 0.5 m from the synthetic head.
         view: ViewMode::Fixed(View {
             yaw_deg: 20.0,
             pitch_deg: 5.0,
-            distance: 0.5,
+            distance: 4.0,
         }),
         render_width: 96,
         render_height: 96,
@@ -86,18 +88,18 @@ fn end_to_end_reanimation_meets_its_quality_figures() {
     ] {
         assert!(dir.path().join(f).is_file(), "{f} missing");
     }
-    let manifest: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("export/manifest.json")).expect("manifest"),
-    )
-    .expect("json");
-    assert_eq!(
-        manifest["frames"].as_u64(),
-        Some(r.transitions.output_frames as u64)
-    );
-    assert_eq!(
-        manifest["jaw"].as_array().map(Vec::len),
-        Some(r.transitions.output_frames)
-    );
+    let manifest = Manifest::load(dir.path().join("export/manifest.json")).expect("manifest");
+    assert_eq!(manifest.frames, r.transitions.output_frames);
+    assert_eq!(manifest.mesh.morph_targets, vec!["jaw".to_string()]);
+    assert_eq!(manifest.weights.len(), r.transitions.output_frames);
+    // The jaw moves over the output (the synthetic actor talks and smiles).
+    let jaw: Vec<f64> = manifest.weights.iter().map(|w| w[0]).collect();
+    let (lo, hi) = jaw
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    assert!(hi - lo > 0.1, "jaw range {lo}..{hi}");
 }
 
 #[test]
