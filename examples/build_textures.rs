@@ -93,25 +93,6 @@ fn parse_args() -> Result<Args, String> {
     })
 }
 
-/// Bilinear resampling of an image to `size × size` (true textures of another size, the
-/// contact sheet's tiles).
-fn resample(img: &Image, size: usize) -> Image {
-    let (h, w, ch) = img.dim();
-    let mut out = Image::zeros((size, size, ch));
-    let mut px = vec![0.0f32; ch];
-    for r in 0..size {
-        for c in 0..size {
-            let x = (c as f64 + 0.5) * w as f64 / size as f64 - 0.5;
-            let y = (r as f64 + 0.5) * h as f64 / size as f64 - 0.5;
-            facecore::image::sample_bilinear_clamped(&img.view(), x, y, &mut px);
-            for k in 0..ch {
-                out[[r, c, k]] = px[k];
-            }
-        }
-    }
-    out
-}
-
 /// The label map coloured per camera.
 fn label_image(labels: &[u16], size: usize) -> Image {
     Image::from_shape_fn((size, size, 3), |(r, c, k)| {
@@ -180,7 +161,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             Ok(if t.dim() == (size, size, 3) {
                 t
             } else {
-                resample(&t, size)
+                facecore::image::resize_bilinear(&t.view(), size, size)?
             })
         }
     });
@@ -267,7 +248,7 @@ fn write_contact_sheet(
     let mut sheet = Image::zeros((TILE * tiles.len(), 2 * TILE, 3));
     for (row, (tex, lab)) in tiles.iter().enumerate() {
         for (col, img) in [tex, lab].into_iter().enumerate() {
-            let small = resample(img, TILE);
+            let small = facecore::image::resize_bilinear(&img.view(), TILE, TILE)?;
             for r in 0..TILE {
                 for c in 0..TILE {
                     for k in 0..3 {

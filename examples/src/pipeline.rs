@@ -18,7 +18,10 @@ use facecore::{Pose, TextureClip, TriMesh};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use crate::render::{Background, Renderer, View, side_by_side, stacked};
+use facecore::export::{Manifest, ManifestClip, ManifestMesh};
+use facecore::render::{RenderOptions, Renderer, View, check_render_size};
+
+use crate::render::{side_by_side, stacked};
 
 /// Every way the pipeline can fail, each saying which stage and what to fix.
 #[derive(Debug, thiserror::Error)]
@@ -50,11 +53,17 @@ pub type Result<T> = std::result::Result<T, PipelineError>;
 /// The virtual camera of the output renders.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ViewMode {
-    /// A fixed view.
+    /// A fixed view (distance in bounding radii of the mesh).
     Fixed(View),
-    /// An orbit around the head over the whole output.
+    /// An orbit around the head over the whole output ([`View::orbit`], ±[`ORBIT_YAW_DEG`]).
     Orbit,
 }
+
+/// The yaw amplitude of the orbit view, degrees.
+pub const ORBIT_YAW_DEG: f64 = 35.0;
+
+/// The size of each picture of `transition.png`, pixels.
+const TRANSITION_PICTURE_SIZE: usize = 256;
 
 /// Options of a run; `Default` is the no-argument `reanimate`.
 #[derive(Debug, Clone)]
@@ -322,8 +331,12 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
             cfg.texture_size
         )));
     }
-    // Validate the request before any long work.
+    // Validate the request and the view before any long work.
     let request = facegraph::Request::parse(&cfg.sequence)?;
+    if let ViewMode::Fixed(v) = &cfg.view {
+        v.validate()?;
+    }
+    check_render_size(cfg.render_width, cfg.render_height)?;
 
     // 1. The dataset.
     let t = Instant::now();
@@ -500,10 +513,13 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let mut player =
         faceblend::SchedulePlayer::new(schedule.clone(), clips_on_disk, valid_mask, player_cfg)?;
     player.set_weights(faceblend::ClipWeights::from_spans(&ds.spans(), &poses)?)?;
-    let mut renderer = Renderer::default();
+    let mut renderer = Renderer::new();
     let key_pose = poses[keyframe.frame].clone();
-    let centre = mesh.centre();
-    let background = Background::Colour([0.08, 0.09, 0.11]);
+    let render_opts = RenderOptions {
+        width: cfg.render_width,
+        height: cfg.render_height,
+        ..RenderOptions::default()
+    };
     let pb = bar(cfg.quiet, schedule.len(), "output");
     let mut gif = if cfg.gif {
         Some(crate::render::GifWriter::create(
@@ -520,36 +536,29 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         player.frame_into(k, &mut tex)?;
         player.score_frame(k, &tex, &mut scorer)?;
         save_png(out_tex.join(format!("{k:06}.png")), &tex, BitDepth::Eight)?;
-        // The jaw of the shown frame (dissolved towards the incoming one in a transition).
+        // The head at the keyframe's pose with the weights of the shown frame (dissolved towards
+        // the incoming one in a transition), found by clip index from the clips' source spans.
         player.weights_into(k, &mut jaw)?;
-        let world: Vec<_> = mesh
-            .deformed(&jaw)
-            .iter()
-            .map(|p| key_pose.transform(p))
-            .collect();
+        let shown = Pose {
+            blend: jaw.clone(),
+            ..key_pose.clone()
+        };
         let view = match cfg.view {
             ViewMode::Fixed(v) => v,
-            ViewMode::Orbit => View::orbit(k as f64 / schedule.len().max(1) as f64, 35.0, 0.55),
+            ViewMode::Orbit => View::orbit(k as f64 / schedule.len().max(1) as f64, ORBIT_YAW_DEG),
         };
-        let cam = view.camera(
-            &key_pose,
-            &centre,
-            cfg.render_width,
-            cfg.render_height,
-            35.0,
-        )?;
-        renderer.render_into(&cam, mesh, &world, &tex, &background, &mut img);
+        renderer.render_into(mesh, &shown, &view, &tex, &render_opts, &mut img)?;
         save_png(
             out_render.join(format!("{k:06}.png")),
             &img,
             BitDepth::Eight,
         )?;
         if let Some(g) = gif.as_mut() {
-            g.push(&crate::render::resize_nearest(
-                &img,
-                cfg.render_width / 2,
-                cfg.render_height / 2,
-            ))?;
+            g.push(&facecore::image::resize_bilinear(
+                &img.view(),
+                (cfg.render_width / 2).max(1),
+                (cfg.render_height / 2).max(1),
+            )?)?;
         }
         pb.inc(1);
     }
@@ -558,7 +567,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         g.finish()?;
     }
     report.transitions = TransitionsReport::new(schedule.transitions.len(), &scorer.scores());
-    transition_picture(cfg, &mut player, mesh, &key_pose, &centre)?;
+    transition_picture(cfg, &mut player, mesh, &key_pose)?;
     report.timings.output_s = t.elapsed().as_secs_f64();
 
     // 5. Export for game engines.
@@ -572,23 +581,42 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         Some(&encode_png(&first, BitDepth::Eight)?),
         "head",
     )?;
-    let manifest = serde_json::json!({
-        "format": "facereanim-dynamic-texture/1",
-        "mesh": {"glb": "head.glb", "obj": "head.obj", "morph_targets": mesh.blendshapes.iter().map(|b| b.name.clone()).collect::<Vec<_>>()},
-        "fps": fps,
-        "frames": schedule.len(),
-        "texture_size": size,
-        "texture_frames": "../frames/textures/{frame:06}.png",
-        "jaw": (0..player.len()).map(|k| player.weights(k).map(|w| w.first().copied().unwrap_or(0.0))).collect::<std::result::Result<Vec<_>, _>>()?,
-        "clips": ds.clips.iter().enumerate().map(|(i, a)| serde_json::json!({"index": i, "label": a.span.label.as_str(), "first": a.span.first, "last": a.span.last, "folder": format!("../textures/{i:02}_{}", a.span.label)})).collect::<Vec<_>>(),
-        "schedule": &schedule,
-    });
-    write_atomic(
-        export.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest)
-            .unwrap_or_default()
-            .as_bytes(),
-    )?;
+    let morph_targets: Vec<String> = mesh.blendshapes.iter().map(|b| b.name.clone()).collect();
+    let weights = (0..player.len())
+        .map(|k| {
+            let mut w = player.weights(k)?;
+            w.resize(morph_targets.len(), 0.0);
+            Ok(w)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let clips = ds
+        .clips
+        .iter()
+        .enumerate()
+        .map(|(index, a)| ManifestClip {
+            index,
+            label: a.span.label.clone(),
+            first: a.span.first,
+            last: a.span.last,
+            folder: format!("../textures/{index:02}_{}", a.span.label),
+        })
+        .collect();
+    Manifest::new(
+        ManifestMesh {
+            glb: "head.glb".into(),
+            obj: "head.obj".into(),
+            morph_targets,
+        },
+        size,
+        format!(
+            "../frames/textures/{}.png",
+            facecore::export::FRAME_PLACEHOLDER
+        ),
+        weights,
+        clips,
+        schedule.clone(),
+    )?
+    .save(export.join("manifest.json"))?;
     report.timings.export_s = t.elapsed().as_secs_f64();
     report.timings.total_s = t_all.elapsed().as_secs_f64();
     write_atomic(
@@ -607,21 +635,22 @@ fn transition_picture(
     player: &mut faceblend::SchedulePlayer<TextureClip>,
     mesh: &TriMesh,
     pose: &Pose,
-    centre: &facecore::nalgebra::Point3<f64>,
 ) -> Result<()> {
     let schedule = player.schedule().clone();
     let Some(tr) = schedule.transitions.first() else {
         return Ok(());
     };
-    let cam = View {
-        yaw_deg: 0.0,
-        pitch_deg: 0.0,
-        distance: 0.45,
-    }
-    .camera(pose, centre, 256, 256, 35.0)?;
-    let world: Vec<_> = mesh.positions.iter().map(|p| pose.transform(p)).collect();
-    let mut renderer = Renderer::default();
-    let bg = Background::Colour([0.08, 0.09, 0.11]);
+    // The head at the keyframe's pose, jaw closed, from the front.
+    let pose = Pose {
+        blend: Vec::new(),
+        ..pose.clone()
+    };
+    let opts = RenderOptions {
+        width: TRANSITION_PICTURE_SIZE,
+        height: TRANSITION_PICTURE_SIZE,
+        ..RenderOptions::default()
+    };
+    let mut renderer = Renderer::new();
     let (mut cut_row, mut blend_row) = (Vec::new(), Vec::new());
     let mut blended = Image::zeros((1, 1, 3));
     for j in 0..5 {
@@ -635,12 +664,8 @@ fn transition_picture(
             Some(s) if j >= 2 => player.clip_frame(s.incoming)?,
             _ => player.clip_frame(recipe.primary)?,
         };
-        let mut a = Image::zeros((256, 256, 3));
-        renderer.render_into(&cam, mesh, &world, &cut, &bg, &mut a);
-        let mut b = Image::zeros((256, 256, 3));
-        renderer.render_into(&cam, mesh, &world, &blended, &bg, &mut b);
-        cut_row.push(a);
-        blend_row.push(b);
+        cut_row.push(renderer.render(mesh, &pose, &View::front(), &cut, &opts)?);
+        blend_row.push(renderer.render(mesh, &pose, &View::front(), &blended, &opts)?);
     }
     let top = side_by_side(&cut_row.iter().collect::<Vec<_>>(), 4);
     let bottom = side_by_side(&blend_row.iter().collect::<Vec<_>>(), 4);

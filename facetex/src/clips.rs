@@ -20,7 +20,7 @@
 
 use std::path::{Component, Path, PathBuf};
 
-use facecore::image::{BitDepth, sample_bilinear_clamped};
+use facecore::image::BitDepth;
 use facecore::{BoxError, ClipSpan, Dataset, Image, Pose, TextureClip};
 use ndarray::Array2;
 
@@ -282,7 +282,7 @@ impl<'d> ClipWriter<'d> {
             let still = if still.dim().0 == texture_size && still.dim().1 == texture_size {
                 still
             } else {
-                resize_bilinear(&still, texture_size, texture_size)
+                facecore::image::resize_bilinear(&still.view(), texture_size, texture_size)?
             };
             builder.set_still_texture(still)?;
         }
@@ -483,45 +483,9 @@ pub fn write_texture_clips(
     ClipWriter::new(dataset, texture_size, cfg)?.write_clips(job, truth, observe)
 }
 
-/// Bilinear resampling of `img` to `width × height` (pixel centres at integers, so the
-/// corners' centres map onto each other's half-texel grid and a constant image stays constant).
-// facecore has no resize yet; when it has one, this goes.
-fn resize_bilinear(img: &Image, width: usize, height: usize) -> Image {
-    let (h, w, ch) = img.dim();
-    let mut out = Image::zeros((height, width, ch));
-    let mut px = vec![0.0f32; ch];
-    let view = img.view();
-    for r in 0..height {
-        let y = (r as f64 + 0.5) * h as f64 / height as f64 - 0.5;
-        for c in 0..width {
-            let x = (c as f64 + 0.5) * w as f64 / width as f64 - 0.5;
-            sample_bilinear_clamped(&view, x, y, &mut px);
-            for (k, &v) in px.iter().enumerate() {
-                out[[r, c, k]] = v;
-            }
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use approx::assert_relative_eq;
-
-    #[test]
-    fn a_resize_keeps_constants_and_halves_averages() {
-        let flat = Image::from_elem((6, 4, 3), 0.3);
-        let r = resize_bilinear(&flat, 9, 5);
-        assert_eq!(r.dim(), (5, 9, 3));
-        assert!(r.iter().all(|&v| (v - 0.3).abs() < 1e-6));
-        // Halving a 2-periodic stripe pattern averages each pair of columns.
-        let stripes = Image::from_shape_fn((4, 8, 1), |(_, c, _)| (c % 2) as f32);
-        let half = resize_bilinear(&stripes, 4, 2);
-        for &v in &half {
-            assert_relative_eq!(v, 0.5, epsilon = 1e-6);
-        }
-    }
 
     #[test]
     fn clip_folders_are_named_from_plain_labels() {
