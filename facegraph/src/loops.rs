@@ -23,7 +23,8 @@
 //!
 //! # Choice
 //! A loop whose filtered cost is at most [`LoopConfig::accept`] times the clip's own
-//! frame-to-frame change (the mean of `D(k, k+1)`) jumps no more than an ordinary frame step.
+//! frame-to-frame change (the mean of `D(k, k+1)`) is acceptable: dissolved in phase, its jump
+//! changes the picture per frame about as much as the clip's own motion.
 //! Among those the planner takes the one that holds the longest window (up to its `n`), then the
 //! longest period (repetition is least visible), then the cheapest; when none is acceptable, the
 //! cheapest of all (ties: longer period).
@@ -44,7 +45,8 @@ pub struct LoopConfig {
     /// candidate, so every clip long enough gets a loop, good or not; the report says how good.
     pub points: TransitionPointConfig,
     /// A loop is acceptable when its cost is at most `accept ×` the clip's frame-to-frame change
-    /// (1.0).
+    /// (4.0: the window's fast regions dissolve in about 4 frames (paper §5.2), so such a jump
+    /// spread over them changes about as much per frame as the clip itself).
     pub accept: f64,
 }
 
@@ -57,7 +59,7 @@ impl Default for LoopConfig {
                 backward_only: true,
                 ..TransitionPointConfig::default()
             },
-            accept: 1.0,
+            accept: 4.0,
         }
     }
 }

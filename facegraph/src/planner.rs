@@ -817,20 +817,21 @@ impl<'a> Planner<'a> {
         out_for: &dyn Fn(usize) -> (usize, WindowRule),
     ) -> Result<Layout> {
         let cap = Some(t);
-        // The loop point of the window after play k (plays[k] == plays[k + 1] with a loop
-        // point, entered no later than its early frame).
-        let loop_after = |plays: &[usize], k: usize| -> Option<LoopPoint> {
-            let c = plays[k];
-            let p = self.loops[c]?;
-            (plays.get(k + 1) == Some(&c) && (k > 0 || entry <= p.to)).then_some(p)
-        };
+        // `looped[k]`: the loop point of the window after play k, when play k + 1 repeats the
+        // clip and play k reaches the point after its incoming window (decided as each window
+        // is added; shortening windows later keeps that true).
+        let mut looped: Vec<Option<LoopPoint>> = Vec::new();
         // Source frames play k may use, given the windows so far and m plays in all.
-        let range = |plays: &[usize], internal: &[(usize, WindowRule)], k: usize, m: usize| {
+        let range = |plays: &[usize],
+                     internal: &[(usize, WindowRule)],
+                     looped: &[Option<LoopPoint>],
+                     k: usize,
+                     m: usize| {
             let start = match k {
                 0 => entry,
-                _ => loop_after(plays, k - 1).map_or(0, |p| p.to - internal[k - 1].0 / 2),
+                _ => looped[k - 1].map_or(0, |p| p.to - internal[k - 1].0 / 2),
             };
-            let end = match loop_after(plays, k) {
+            let end = match looped.get(k).copied().flatten() {
                 Some(p) if k + 1 < m => p.from + internal[k].0.div_ceil(2),
                 _ => self.clip_len(plays[k]),
             };
@@ -843,7 +844,9 @@ impl<'a> Planner<'a> {
             let out = out_for(plays[m - 1]);
             let w_sum: usize = internal.iter().map(|w| w.0).sum();
             let target = t + l_in / 2 + out.0.div_ceil(2) + w_sum;
-            let hi_sum: usize = (0..m).map(|k| range(plays, &internal, k, m).len()).sum();
+            let hi_sum: usize = (0..m)
+                .map(|k| range(plays, &internal, &looped, k, m).len())
+                .sum();
             if hi_sum >= target {
                 break (out, target);
             }
@@ -862,21 +865,28 @@ impl<'a> Planner<'a> {
                     }
                 }
             }
-            let w = match loop_after(plays, m - 1) {
-                Some(p) => self.loop_window(plays[m - 1], &p, cap),
-                None => self.window(plays[m - 1], plays[m], cap, cap),
+            let k = m - 1;
+            let start = range(plays, &internal, &looped, k, m).start;
+            let w_in = if k == 0 { l_in } else { internal[k - 1].0 };
+            let point = self.loops[plays[k]]
+                .filter(|p| plays[k + 1] == plays[k] && start <= p.to && start + w_in <= p.from);
+            let w = match point {
+                Some(p) => self.loop_window(plays[k], &p, cap),
+                None => self.window(plays[k], plays[k + 1], cap, cap),
             };
             internal.push(w);
+            looped.push(point);
             m += 1;
         };
-        let rigid = |k: usize| k + 1 < m && loop_after(plays, k).is_some();
+        let rigid = |k: usize| k + 1 < m && looped[k].is_some();
         let mut target = target;
         // Frames a play ending at a loop point may give (moving its exit before the point, a
         // phase error of as many frames in that loop window) before windows are shortened.
         let mut phase_cap = MAX_PHASE_ERROR;
         loop {
-            let ranges: Vec<std::ops::Range<usize>> =
-                (0..m).map(|k| range(plays, &internal, k, m)).collect();
+            let ranges: Vec<std::ops::Range<usize>> = (0..m)
+                .map(|k| range(plays, &internal, &looped, k, m))
+                .collect();
             let hi = |k: usize| ranges[k].len();
             // Lengths: all plays full except the last, which takes the rest.
             let mut lens: Vec<usize> = (0..m).map(hi).collect();
