@@ -1,0 +1,167 @@
+//! The interactive player's headless core (the per-frame work of the window minus presenting):
+//! a scripted 60 s session at a 640×480 view with 1024² textures, transitions included, run
+//! on a real-time clock as the window runs it (registrations on the schedule player's
+//! background thread, the head holding until one is ready). Prints the frame-time percentiles
+//! p50 / p99 / max (target p99 ≤ 17 ms, 59 fps), then criterion medians of one tick inside and
+//! outside a transition window.
+//!
+//! `cargo bench -p benches --bench player`
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use examples::player::{
+    Action, Content, PackedClip, Session, SessionConfig, WaitPolicy, parse_script,
+};
+use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+use facegraph::{ClipDatabase, Planner, PlannerConfig};
+
+const TEXTURE: usize = 1024;
+const WIDTH: usize = 640;
+const HEIGHT: usize = 480;
+/// The paper's output rate (§6).
+const FPS: f64 = 59.0;
+const SESSION_S: f64 = 60.0;
+
+fn content() -> (SyntheticActor, Content<PackedClip>) {
+    let actor = SyntheticActor::new(
+        SyntheticConfig {
+            texture_size: TEXTURE,
+            ..SyntheticConfig::default()
+        }
+        .with_frames_per_clip(48),
+    )
+    .expect("actor");
+    let content = Content::from_synthetic(&actor, TEXTURE).expect("content");
+    (actor, content)
+}
+
+/// A click every 1.5 s through the labels, a queued label now and then, and a drag of the view.
+fn script() -> String {
+    let labels = ["smile", "talk", "surprise", "blink", "neutral"];
+    let mut s = String::new();
+    let mut t = 0.5;
+    let mut i = 0;
+    while t < SESSION_S {
+        let action = if i % 4 == 3 {
+            format!("queue {}", labels[(i + 2) % labels.len()])
+        } else {
+            labels[i % labels.len()].to_string()
+        };
+        s.push_str(&format!("{t:.2}s {action}; {:.2}s orbit 7; ", t + 0.7));
+        t += 1.5;
+        i += 1;
+    }
+    s
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn session_percentiles(content: &Content<PackedClip>, planner: &Planner<'_>) {
+    let config = SessionConfig {
+        width: WIDTH,
+        height: HEIGHT,
+        wait: WaitPolicy::Hold,
+        ..SessionConfig::default()
+    };
+    let mut session = Session::new(content, planner, None, config).expect("session");
+    let events = parse_script(&script()).expect("script");
+    let frame = Duration::from_secs_f64(1.0 / FPS);
+    let ticks = (SESSION_S * FPS) as usize;
+    let mut times = Vec::with_capacity(ticks);
+    let (mut in_window, mut held) = (0usize, 0usize);
+    let mut next = 0;
+    let start = Instant::now();
+    for i in 0..ticks {
+        let t = i as f64 / FPS;
+        while let Some(ev) = events.get(next).filter(|e| e.at_s <= t) {
+            let _ = session.apply(&ev.action);
+            next += 1;
+        }
+        let t0 = Instant::now();
+        session.tick(1.0 / FPS).expect("tick");
+        times.push(t0.elapsed().as_secs_f64() * 1e3);
+        let st = session.status();
+        held += usize::from(st.waiting);
+        in_window += usize::from(session.schedule().frames[st.frame].transition.is_some());
+        // The window presents at the display rate; the rest of the frame is the background
+        // registrations' time.
+        let due = start + frame * (i as u32 + 1);
+        if let Some(d) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+    let mut sorted = times.clone();
+    sorted.sort_by(f64::total_cmp);
+    println!(
+        "player session: {} ticks over {SESSION_S} s at {WIDTH}x{HEIGHT}, {TEXTURE}² textures: \
+         p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {in_window} ticks inside transition windows, \
+         {held} held waiting for a registration",
+        times.len(),
+        percentile(&sorted, 0.5),
+        percentile(&sorted, 0.99),
+        sorted.last().copied().unwrap_or(0.0),
+    );
+}
+
+fn bench(c: &mut Criterion) {
+    let (actor, content) = content();
+    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).expect("db");
+    let planner = Planner::new(
+        &db,
+        PlannerConfig {
+            fps: FPS,
+            ..PlannerConfig::default()
+        },
+    );
+    session_percentiles(&content, &planner);
+
+    // One tick at a fixed frame, inside and outside a window (registration made beforehand).
+    let config = SessionConfig {
+        width: WIDTH,
+        height: HEIGHT,
+        wait: WaitPolicy::Block,
+        ..SessionConfig::default()
+    };
+    let request = facegraph::Request::parse("smile talk").expect("request");
+    let mut session = Session::new(&content, &planner, Some(&request), config).expect("session");
+    let s = session.schedule().clone();
+    let inside = s.transitions.first().map_or(0, |t| t.start + t.len / 2);
+    let outside = s
+        .frames
+        .iter()
+        .position(|r| r.transition.is_none())
+        .unwrap_or(0);
+    let mut g = c.benchmark_group("player");
+    g.throughput(Throughput::Elements((WIDTH * HEIGHT) as u64));
+    for (name, k) in [
+        ("tick_inside_transition", inside),
+        ("tick_outside", outside),
+    ] {
+        session.seek(k);
+        session.apply(&Action::Pause).expect("pause");
+        session.tick(0.0).expect("warm");
+        g.bench_with_input(
+            BenchmarkId::new(name, format!("{WIDTH}x{HEIGHT}_tex{TEXTURE}")),
+            &k,
+            |b, _| {
+                b.iter(|| {
+                    session.tick(0.0).expect("tick");
+                    black_box(session.image());
+                });
+            },
+        );
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = bench
+}
+criterion_main!(benches);
