@@ -13,8 +13,12 @@ use facegraph::{ClipDatabase, Planner, PlannerConfig};
 const TEX: usize = 64;
 const FPS: f64 = 30.0;
 
-fn actor() -> SyntheticActor {
-    SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(24)).unwrap()
+/// The synthetic actor's clips (24 frames each) with their true textures, and its database.
+fn fixture() -> (Content<PackedClip>, ClipDatabase) {
+    let actor = SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(24)).unwrap();
+    let content = Content::from_synthetic(&actor, TEX).unwrap();
+    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    (content, db)
 }
 
 fn config() -> SessionConfig {
@@ -41,9 +45,7 @@ fn label_at(session: &Session<'_, '_, PackedClip>, k: usize) -> String {
 
 #[test]
 fn scripted_frames_are_the_schedule_players_frames() {
-    let actor = actor();
-    let content = Content::from_synthetic(&actor, TEX).unwrap();
-    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    let (content, db) = fixture();
     let planner = Planner::new(&db, planner_config());
     let mut session = Session::new(&content, &planner, None, config()).unwrap();
     let events = parse_script("0s smile; 1s talk; 1.5s orbit 30; 2s queue surprise").unwrap();
@@ -99,9 +101,7 @@ fn scripted_frames_are_the_schedule_players_frames() {
 
 #[test]
 fn a_click_reaches_its_label_within_one_window() {
-    let actor = actor();
-    let content = Content::from_synthetic(&actor, TEX).unwrap();
-    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    let (content, db) = fixture();
     let planner = Planner::new(&db, planner_config());
     let n = planner.config().window_len();
     let mut session = Session::new(&content, &planner, None, config()).unwrap();
@@ -128,9 +128,7 @@ fn a_click_reaches_its_label_within_one_window() {
 
 #[test]
 fn bad_requests_and_unknown_labels_change_nothing() {
-    let actor = actor();
-    let content = Content::from_synthetic(&actor, TEX).unwrap();
-    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    let (content, db) = fixture();
     let planner = Planner::new(&db, planner_config());
     let mut session = Session::new(&content, &planner, None, config()).unwrap();
     session.tick(1.0 / FPS).unwrap();
@@ -158,9 +156,7 @@ fn bad_requests_and_unknown_labels_change_nothing() {
 
 #[test]
 fn the_hard_cut_shows_unblended_clip_frames() {
-    let actor = actor();
-    let content = Content::from_synthetic(&actor, TEX).unwrap();
-    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    let (content, db) = fixture();
     let planner = Planner::new(&db, planner_config());
     let request = facegraph::Request::parse("smile talk").unwrap();
     let mut session = Session::new(&content, &planner, Some(&request), config()).unwrap();

@@ -17,8 +17,12 @@ use facegraph::{ClipDatabase, Planner, PlannerConfig};
 
 const FPS: f64 = 30.0;
 
-fn actor() -> SyntheticActor {
-    SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(24)).unwrap()
+/// The synthetic actor's clips (24 frames each) with their true textures, and its database.
+fn fixture() -> (Content<PackedClip>, ClipDatabase) {
+    let actor = SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(24)).unwrap();
+    let content = Content::from_synthetic(&actor, 64).unwrap();
+    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    (content, db)
 }
 
 fn config() -> SessionConfig {
@@ -40,9 +44,7 @@ fn label_at(app: &PlayerApp<'_, '_, PackedClip>, k: usize) -> String {
 
 #[test]
 fn clicking_a_label_plays_it_after_one_window() {
-    let actor = actor();
-    let content = Content::from_synthetic(&actor, 64).unwrap();
-    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    let (content, db) = fixture();
     let planner = Planner::new(
         &db,
         PlannerConfig {
@@ -82,9 +84,7 @@ fn clicking_a_label_plays_it_after_one_window() {
 
 #[test]
 fn a_bad_request_shows_its_error_and_playing_goes_on() {
-    let actor = actor();
-    let content = Content::from_synthetic(&actor, 64).unwrap();
-    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    let (content, db) = fixture();
     let planner = Planner::new(
         &db,
         PlannerConfig {
