@@ -107,7 +107,7 @@ fn run(a: Args) -> Result<(), PlayerError> {
     let planner = facegraph::Planner::new(
         &db,
         facegraph::PlannerConfig {
-            fps: folder.fps,
+            fps: Some(folder.fps),
             ..facegraph::PlannerConfig::default()
         },
     );

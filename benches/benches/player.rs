@@ -114,7 +114,7 @@ fn bench(c: &mut Criterion) {
     let planner = Planner::new(
         &db,
         PlannerConfig {
-            fps: FPS,
+            fps: Some(FPS),
             ..PlannerConfig::default()
         },
     );

@@ -349,10 +349,13 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         }
     };
     let ds = Dataset::open(&ds_dir)?;
-    // The frame rate: given, or the synthetic actor's; otherwise the planner assumes one and
-    // its report says so.
+    // The frame rate: given, or the dataset's (rig.json), or the synthetic actor's; otherwise
+    // the planner assumes one and its report says so.
     let planner_cfg = facegraph::PlannerConfig {
-        fps: cfg.fps.or(actor.as_ref().map(|_| cfg.synthetic.fps)),
+        fps: cfg
+            .fps
+            .or(ds.fps)
+            .or(actor.as_ref().map(|_| cfg.synthetic.fps)),
         ..facegraph::PlannerConfig::default()
     };
     let fps = planner_cfg.frame_rate();

@@ -32,7 +32,7 @@ fn config() -> SessionConfig {
 
 fn planner_config() -> PlannerConfig {
     PlannerConfig {
-        fps: FPS,
+        fps: Some(FPS),
         ..PlannerConfig::default()
     }
 }

@@ -48,7 +48,7 @@ fn clicking_a_label_plays_it_after_one_window() {
     let planner = Planner::new(
         &db,
         PlannerConfig {
-            fps: FPS,
+            fps: Some(FPS),
             ..PlannerConfig::default()
         },
     );
@@ -88,7 +88,7 @@ fn a_bad_request_shows_its_error_and_playing_goes_on() {
     let planner = Planner::new(
         &db,
         PlannerConfig {
-            fps: FPS,
+            fps: Some(FPS),
             ..PlannerConfig::default()
         },
     );
