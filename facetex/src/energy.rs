@@ -296,6 +296,11 @@ pub(crate) fn seam_costs_impl(
     let (nc, ne, k) = (rig.len(), edges.len(), samples);
     out.clear();
     out.resize(ne, 0.0);
+    // A mesh without shared edges (a triangle soup, a single triangle) has no seam term; and
+    // the per-camera planes below would be chunks of length zero.
+    if ne == 0 || k == 0 || nc == 0 {
+        return;
+    }
     let SeamScratch {
         cam_pts,
         paired,

@@ -312,3 +312,79 @@ fn bad_input_gives_typed_errors() {
     let r = b.build_clip(&[], |i| Ok(a.render(i)), |_| Ok(()), |_, _| {});
     assert!(matches!(r, Err(TexError::PoseCount { .. })), "{r:?}");
 }
+
+/// Triangles `pick` of the actor's mesh, each given its own three vertices and UVs: no edge is
+/// shared.
+fn triangle_soup(mesh: &facecore::TriMesh, pick: impl Iterator<Item = usize>) -> facecore::TriMesh {
+    let (mut p, mut uv, mut t, mut ut) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut from = Vec::new();
+    for f in pick {
+        let (tri, utri) = (mesh.triangles[f], mesh.uv_triangles[f]);
+        let base = p.len() as u32;
+        for k in 0..3 {
+            p.push(mesh.positions[tri[k] as usize]);
+            uv.push(mesh.uvs[utri[k] as usize]);
+            from.push(tri[k] as usize);
+        }
+        t.push([base, base + 1, base + 2]);
+        ut.push([base, base + 1, base + 2]);
+    }
+    let mut soup = facecore::TriMesh::new(p, uv, t, ut).expect("soup");
+    for b in &mesh.blendshapes {
+        soup.add_blendshape(facecore::Blendshape {
+            name: b.name.clone(),
+            offsets: from.iter().map(|&v| b.offsets[v]).collect(),
+        })
+        .expect("blendshape");
+    }
+    soup
+}
+
+#[test]
+fn meshes_without_shared_edges_are_textured_without_a_seam_term() {
+    let a = actor(config().with_frames_per_clip(1));
+    let nt = a.mesh.num_triangles();
+    let mut meshes = vec![triangle_soup(&a.mesh, 0..nt)];
+    // Single triangles around the head: some face a camera, some none.
+    meshes.extend((0..8).map(|j| triangle_soup(&a.mesh, std::iter::once(j * nt / 8))));
+    let mut textured = 0;
+    for mesh in &meshes {
+        assert!(mesh.shared_edges().is_empty());
+        for cfg in [mosaic_only(), TextureConfig::default()] {
+            // A single triangle may cover no texel centre: a typed error as well.
+            let mut b = match TextureBuilder::new(mesh, &a.rig, SIZE, cfg) {
+                Ok(b) => b,
+                Err(TexError::InvalidParameter { .. }) if mesh.num_triangles() == 1 => continue,
+                Err(e) => panic!("builder: {e:?}"),
+            };
+            let mut frames = 0;
+            let r = b.build_clip(
+                &poses(&a, 0..2),
+                |i| Ok(a.render(i)),
+                |f| {
+                    assert!(f.texture.iter().all(|v| v.is_finite()));
+                    frames += 1;
+                    Ok(())
+                },
+                |_, _| {},
+            );
+            // A triangle facing away from every camera gets the typed outcome.
+            match r {
+                Ok(rep) => {
+                    assert_eq!(frames, 2);
+                    assert!(rep.labelling.energy.is_finite());
+                    assert!(
+                        rep.labelling.seam.abs() < 1e-12,
+                        "no shared edge, no seam cost"
+                    );
+                    textured += 1;
+                }
+                Err(e) => assert!(matches!(e, TexError::HeadNotVisible { .. }), "{e:?}"),
+            }
+        }
+    }
+    assert!(
+        textured >= 4,
+        "the soup and some single triangles are textured: {textured}"
+    );
+}
