@@ -12,9 +12,11 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoreError, Result};
-use crate::image::{BitDepth, Image, check_size, load_image, save_png, write_atomic};
+use crate::image::{BitDepth, Image, check_size, load_image_sized, save_png, write_atomic};
 
-/// An expression label (`neutral`, `smile`, `talk`, …): non-empty, no white space or `:`.
+/// An expression label (`neutral`, `smile`, `talk`, …). Labels name folders on disk, so they
+/// are held to a safe set: 1 to 64 of `A–Z a–z 0–9 _ - .`, not starting with `.` (see
+/// [`crate::output::check_safe_name`]).
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub struct Label(String);
@@ -23,19 +25,11 @@ impl Label {
     /// Validates and wraps a label.
     ///
     /// # Errors
-    /// [`CoreError::Clip`] when it is empty or holds white space, `:` or `#`.
+    /// [`CoreError::UnsafeName`] when it is empty, too long, starts with `.` or holds a
+    /// character outside the safe set (white space, `/`, `\\`, `:`, `#`, non-ASCII, …).
     pub fn new(s: impl Into<String>) -> Result<Self> {
         let s = s.into();
-        if s.is_empty() {
-            return Err(CoreError::Clip {
-                message: "a label must not be empty".into(),
-            });
-        }
-        if s.chars().any(|c| c.is_whitespace() || c == ':' || c == '#') {
-            return Err(CoreError::Clip {
-                message: format!("label '{s}' must not contain white space, ':' or '#'"),
-            });
-        }
+        crate::output::check_safe_name("label", &s)?;
         Ok(Label(s))
     }
 
@@ -127,7 +121,7 @@ pub struct ClipAnnotation {
 /// field, a bad label or a reversed span.
 pub fn parse_clip_annotations(text: &str) -> Result<Vec<ClipAnnotation>> {
     let mut out = Vec::new();
-    for (i, raw) in text.lines().enumerate() {
+    for (i, raw) in strip_bom(text).lines().enumerate() {
         let line = i + 1;
         let content = raw.split('#').next().unwrap_or("").trim();
         if content.is_empty() {
@@ -157,6 +151,12 @@ pub fn parse_clip_annotations(text: &str) -> Result<Vec<ClipAnnotation>> {
         out.push(ClipAnnotation { span, line });
     }
     Ok(out)
+}
+
+/// `text` without a leading UTF-8 byte-order mark (editors on Windows write one).
+#[must_use]
+pub fn strip_bom(text: &str) -> &str {
+    text.strip_prefix('\u{feff}').unwrap_or(text)
 }
 
 /// Writes annotations in the `clips.txt` form.
@@ -213,6 +213,10 @@ pub struct ClipManifest {
     pub width: usize,
     /// Texture height.
     pub height: usize,
+    /// Whether the clip was finished ([`TextureClip::finish`]); a clip whose writing was
+    /// interrupted says `false` and is refused by [`TextureClip::open`].
+    #[serde(default)]
+    pub complete: bool,
 }
 
 /// A dynamic texture clip stored as a PNG sequence in a folder.
@@ -231,11 +235,13 @@ pub fn frame_file_name(i: usize) -> String {
 }
 
 impl TextureClip {
-    /// Creates (or empties the manifest of) a clip folder for writing frames of `width×height`.
+    /// Creates a clip folder for writing frames of `width×height`, or empties one: the manifest
+    /// is reset (incomplete, no frames) first, then frame files of an earlier clip are removed,
+    /// so old frames never pass for new ones.
     ///
     /// # Errors
     /// [`CoreError::Io`] when the folder cannot be created; [`CoreError::InvalidParameter`] for
-    /// a zero size.
+    /// a zero size; [`CoreError::TooLarge`] beyond [`crate::limits::MAX_TEXTURE_SIZE`].
     pub fn create(
         dir: impl AsRef<Path>,
         span: &ClipSpan,
@@ -248,6 +254,15 @@ impl TextureClip {
                 message: "width and height must be positive".into(),
             });
         }
+        for side in [width, height] {
+            if side > crate::limits::MAX_TEXTURE_SIZE {
+                return Err(CoreError::TooLarge {
+                    what: "texture clip size".into(),
+                    found: side as u64,
+                    limit: crate::limits::MAX_TEXTURE_SIZE as u64,
+                });
+            }
+        }
         let dir = dir.as_ref().to_path_buf();
         std::fs::create_dir_all(&dir).map_err(|e| CoreError::io(&dir, e))?;
         let clip = TextureClip {
@@ -259,23 +274,74 @@ impl TextureClip {
                 frames: 0,
                 width,
                 height,
+                complete: false,
             },
         };
         clip.write_manifest()?;
+        clip.remove_stale_frames()?;
         Ok(clip)
     }
 
-    /// Opens a clip folder written by [`TextureClip::create`].
+    /// Opens a finished clip folder written by [`TextureClip::create`].
     ///
     /// # Errors
-    /// [`CoreError::Io`] / [`CoreError::Json`] when `clip.json` is missing or malformed.
+    /// [`CoreError::Io`] / [`CoreError::Json`] when `clip.json` is missing or malformed;
+    /// [`CoreError::Clip`] when the clip was never finished (its writing was interrupted) or its
+    /// size is beyond [`crate::limits::MAX_TEXTURE_SIZE`].
     pub fn open(dir: impl AsRef<Path>) -> Result<Self> {
         let dir = dir.as_ref().to_path_buf();
         let path = dir.join("clip.json");
         let text = std::fs::read_to_string(&path).map_err(|e| CoreError::io(&path, e))?;
-        let manifest =
-            serde_json::from_str(&text).map_err(|source| CoreError::Json { path, source })?;
+        let manifest: ClipManifest = serde_json::from_str(strip_bom(&text))
+            .map_err(|source| CoreError::Json { path, source })?;
+        if !manifest.complete {
+            return Err(CoreError::Clip {
+                message: format!(
+                    "{}: the clip was not finished (its writing was interrupted); build it again",
+                    dir.display()
+                ),
+            });
+        }
+        let max = crate::limits::MAX_TEXTURE_SIZE;
+        if manifest.width == 0 || manifest.height == 0 || manifest.width.max(manifest.height) > max
+        {
+            return Err(CoreError::Clip {
+                message: format!(
+                    "{}: clip.json declares {}×{} texels; sizes are 1 to {max}",
+                    dir.display(),
+                    manifest.width,
+                    manifest.height
+                ),
+            });
+        }
         Ok(TextureClip { dir, manifest })
+    }
+
+    /// Marks the clip finished: the manifest, rewritten last, says `complete`.
+    ///
+    /// # Errors
+    /// I/O errors.
+    pub fn finish(&mut self) -> Result<()> {
+        self.manifest.complete = true;
+        self.write_manifest()
+    }
+
+    /// Removes `NNNNNN.png` files from frame [`ClipManifest::frames`] on.
+    fn remove_stale_frames(&self) -> Result<()> {
+        let rd = std::fs::read_dir(&self.dir).map_err(|e| CoreError::io(&self.dir, e))?;
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let stale = name
+                .strip_suffix(".png")
+                .filter(|stem| stem.len() == 6 && stem.bytes().all(|b| b.is_ascii_digit()))
+                .and_then(|stem| stem.parse::<usize>().ok())
+                .is_some_and(|i| i >= self.manifest.frames);
+            if stale {
+                let p = e.path();
+                std::fs::remove_file(&p).map_err(|err| CoreError::io(&p, err))?;
+            }
+        }
+        Ok(())
     }
 
     fn write_manifest(&self) -> Result<()> {
@@ -333,13 +399,11 @@ impl FrameSource for TextureClip {
                 ),
             });
         }
-        let img = load_image(self.frame_path(i))?;
-        check_size(
-            &img.view(),
+        load_image_sized(
+            self.frame_path(i),
             self.manifest.width,
             self.manifest.height,
             "texture frame",
-        )?;
-        Ok(img)
+        )
     }
 }

@@ -18,7 +18,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::clip::{ClipAnnotation, ClipSpan, format_clip_annotations, parse_clip_annotations};
 use crate::error::{CoreError, Result};
-use crate::image::{BitDepth, Image, check_size, load_image, load_rgb, save_png, write_atomic};
+use crate::image::{
+    BitDepth, Image, check_size, load_image_sized, load_rgb, save_png, to_rgb, write_atomic,
+};
 use crate::mesh::TriMesh;
 use crate::obj::{load_obj, save_blendshape_obj, save_obj};
 use crate::pose::PoseFile;
@@ -61,6 +63,18 @@ pub struct Dataset {
     pub num_frames: usize,
 }
 
+/// Parses `fiducials.json` text (`path` only names the source in errors); a leading UTF-8
+/// byte-order mark is skipped. Points are checked against the mesh and rig by [`Dataset::open`].
+///
+/// # Errors
+/// [`CoreError::Json`] for malformed JSON or missing fields.
+pub fn parse_fiducials(text: &str, path: &Path) -> Result<Vec<Keyframe>> {
+    serde_json::from_str(crate::clip::strip_bom(text)).map_err(|source| CoreError::Json {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// File name of frame `f` in a camera folder.
 #[must_use]
 pub fn frame_name(f: usize) -> String {
@@ -72,8 +86,11 @@ impl Dataset {
     ///
     /// # Errors
     /// [`CoreError::Dataset`] naming a missing file, a camera folder with missing frames, a gap
-    /// in the frame numbers, a fiducial naming an unknown camera or vertex, or a clip outside
-    /// the footage; errors of the mesh, rig and clip parsers.
+    /// in the frame numbers, a fiducial naming an unknown camera or vertex, a clip outside
+    /// the footage; [`CoreError::UnsafeName`] for a camera name that
+    /// is not a safe folder name; [`CoreError::TooLarge`] for a camera image beyond
+    /// [`crate::limits`]; [`CoreError::InvalidMesh`] for UVs that cover no texture area; errors
+    /// of the mesh, rig and clip parsers.
     pub fn open(root: impl AsRef<Path>) -> Result<Self> {
         let root = root.as_ref().to_path_buf();
         let ds_err = |message: String| CoreError::Dataset {
@@ -94,7 +111,18 @@ impl Dataset {
             let target = load_obj(&jaw)?;
             mesh.add_blendshape_from_target("jaw", &target)?;
         }
+        crate::obj::check_uv_layout(&mesh)?;
         let rig = Rig::load(root.join("rig.json"))?;
+        // Camera names become folder names (frames/<camera>/): a name such as `..` would read
+        // frames from anywhere.
+        for cam in &rig.cameras {
+            crate::output::check_safe_name("camera name", &cam.name)?;
+            crate::limits::check_image_size(
+                &format!("camera '{}'", cam.name),
+                cam.width,
+                cam.height,
+            )?;
+        }
         let clips_path = root.join("clips.txt");
         let text =
             std::fs::read_to_string(&clips_path).map_err(|e| CoreError::io(&clips_path, e))?;
@@ -165,11 +193,7 @@ impl Dataset {
         let fid = root.join("fiducials.json");
         let keyframes = if fid.is_file() {
             let text = std::fs::read_to_string(&fid).map_err(|e| CoreError::io(&fid, e))?;
-            let kf: Vec<Keyframe> =
-                serde_json::from_str(&text).map_err(|source| CoreError::Json {
-                    path: fid.clone(),
-                    source,
-                })?;
+            let kf = parse_fiducials(&text, &fid)?;
             for k in &kf {
                 for p in &k.points {
                     if rig.find(&p.camera).is_none() {
@@ -235,14 +259,14 @@ impl Dataset {
         (0..self.rig.len())
             .map(|c| {
                 let cam = &self.rig.cameras[c];
-                let img = load_rgb(self.frame_path(c, f))?;
-                check_size(
-                    &img.view(),
+                // The header is checked against the rig before any pixel is decoded.
+                let img = load_image_sized(
+                    self.frame_path(c, f),
                     cam.width,
                     cam.height,
                     &format!("frames/{}/{}", cam.name, frame_name(f)),
                 )?;
-                Ok(img)
+                Ok(to_rgb(img))
             })
             .collect()
     }
@@ -292,7 +316,7 @@ impl DatasetWriter {
     /// `rig.json` and `clips.txt`.
     ///
     /// # Errors
-    /// I/O errors.
+    /// [`CoreError::UnsafeName`] for a camera name that is not a safe folder name; I/O errors.
     pub fn create(
         root: impl AsRef<Path>,
         mesh: &TriMesh,
@@ -300,6 +324,9 @@ impl DatasetWriter {
         clips: &[ClipSpan],
     ) -> Result<Self> {
         let root = root.as_ref().to_path_buf();
+        for cam in &rig.cameras {
+            crate::output::check_safe_name("camera name", &cam.name)?;
+        }
         for cam in &rig.cameras {
             let d = root.join("frames").join(&cam.name);
             std::fs::create_dir_all(&d).map_err(|e| CoreError::io(&d, e))?;
@@ -391,7 +418,5 @@ pub fn load_sized(
     height: usize,
     what: &str,
 ) -> Result<Image> {
-    let img = load_image(path)?;
-    check_size(&img.view(), width, height, what)?;
-    Ok(img)
+    load_image_sized(path, width, height, what)
 }

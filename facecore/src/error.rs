@@ -111,6 +111,62 @@ pub enum CoreError {
         /// What is wrong.
         message: String,
     },
+    /// A size (option or image header) beyond its documented bound in [`crate::limits`].
+    #[error(
+        "{what}: {found} is beyond the limit {limit} (see facecore::limits); choose a smaller size"
+    )]
+    TooLarge {
+        /// What was too large.
+        what: String,
+        /// The size asked for.
+        found: u64,
+        /// The bound.
+        limit: u64,
+    },
+    /// The memory estimate of a job exceeds what the machine has free.
+    #[error(
+        "{what} needs about {needed_mib} MiB but only {available_mib} MiB are free; choose a smaller size"
+    )]
+    OutOfMemory {
+        /// The job.
+        what: String,
+        /// Estimated need, MiB.
+        needed_mib: u64,
+        /// Free memory, MiB.
+        available_mib: u64,
+    },
+    /// A label or camera name that would not be a safe single file-name component.
+    #[error(
+        "{what} '{name}' is not allowed: use 1 to {max_len} of the characters {allowed}, not starting with '.' (it names a folder)"
+    )]
+    UnsafeName {
+        /// What the name names (`label`, `camera name`).
+        what: &'static str,
+        /// The name as given (escaped).
+        name: String,
+        /// The characters allowed.
+        allowed: &'static str,
+        /// The longest name allowed.
+        max_len: usize,
+    },
+    /// An output path that would leave the output folder.
+    #[error(
+        "output path '{path}' is not inside the output folder {root}: use a relative path without '..'"
+    )]
+    OutsideOutput {
+        /// The output folder.
+        root: PathBuf,
+        /// The path asked for.
+        path: PathBuf,
+    },
+    /// An output folder that this tool did not create, or that is in use.
+    #[error("output folder {path}: {message}")]
+    OutputFolder {
+        /// The folder.
+        path: PathBuf,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
 }
 
 /// `Result` with [`CoreError`].

@@ -40,40 +40,115 @@ pub fn height(img: &ArrayView3<'_, f32>) -> usize {
     img.shape()[0]
 }
 
-/// Reads a PNG or JPEG (8 or 16 bit) into an [`Image`] with 1 channel (grey) or 3 (colour);
-/// an alpha channel is dropped.
+/// Width and height declared by an encoded image's header (PNG or JPEG), read without decoding
+/// the pixels.
 ///
 /// # Errors
-/// [`CoreError::Io`] or [`CoreError::Image`] when the file is missing or cannot be decoded.
-pub fn load_image(path: impl AsRef<Path>) -> Result<Image> {
-    let path = path.as_ref();
-    let reader = image::ImageReader::open(path)
-        .map_err(|e| CoreError::io(path, e))?
+/// [`CoreError::Image`] naming `path` when the format is unknown or the header is malformed.
+pub fn header_dimensions(bytes: &[u8], path: &Path) -> Result<(usize, usize)> {
+    let image_err = |source| CoreError::Image {
+        path: path.to_path_buf(),
+        source,
+    };
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| CoreError::io(path, e))?;
+    let (w, h) = reader.into_dimensions().map_err(image_err)?;
+    Ok((w as usize, h as usize))
+}
+
+/// Decodes an encoded PNG or JPEG (8 or 16 bit) into an [`Image`] with 1 channel (grey) or 3
+/// (colour); an alpha channel is dropped. The header is read first: its size is checked against
+/// `expected` (when given) and against [`crate::limits::MAX_IMAGE_PIXELS`] before any pixel is
+/// decoded, so a small file that declares a huge image costs nothing.
+///
+/// # Errors
+/// [`CoreError::ImageSize`] when the header disagrees with `expected`;
+/// [`CoreError::TooLarge`] beyond the pixel bound; [`CoreError::Image`] when the data cannot be
+/// decoded (truncated, corrupt, unknown format).
+pub fn decode_image(
+    bytes: &[u8],
+    path: &Path,
+    expected: Option<(usize, usize, &str)>,
+) -> Result<Image> {
+    let (w, h) = header_dimensions(bytes, path)?;
+    if let Some((ew, eh, what)) = expected {
+        if (w, h) != (ew, eh) {
+            return Err(CoreError::ImageSize {
+                what: what.to_string(),
+                expected_width: ew,
+                expected_height: eh,
+                found_width: w,
+                found_height: h,
+            });
+        }
+    }
+    crate::limits::check_image_size(&path.display().to_string(), w, h)?;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| CoreError::io(path, e))?;
+    // A second guard inside the decoder: it refuses to allocate beyond the bound either way.
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(crate::limits::MAX_IMAGE_SIDE as u32);
+    limits.max_image_height = Some(crate::limits::MAX_IMAGE_SIDE as u32);
+    limits.max_alloc = Some(crate::limits::MAX_DECODE_BYTES);
+    reader.limits(limits);
     let dynimg = reader.decode().map_err(|source| CoreError::Image {
         path: path.to_path_buf(),
         source,
     })?;
     let grey = !dynimg.color().has_color();
     let (w, h) = (dynimg.width() as usize, dynimg.height() as usize);
-    if grey {
-        let buf = dynimg.into_luma16();
-        let data: Vec<f32> = buf
-            .into_raw()
-            .into_iter()
-            .map(|v| f32::from(v) / 65535.0)
-            .collect();
-        Ok(Array3::from_shape_vec((h, w, 1), data).expect("shape matches decoded buffer"))
+    let (data, ch): (Vec<f32>, usize) = if grey {
+        let raw = dynimg.into_luma16().into_raw();
+        (raw.into_iter().map(|v| f32::from(v) / 65535.0).collect(), 1)
     } else {
-        let buf = dynimg.into_rgb16();
-        let data: Vec<f32> = buf
-            .into_raw()
-            .into_iter()
-            .map(|v| f32::from(v) / 65535.0)
-            .collect();
-        Ok(Array3::from_shape_vec((h, w, 3), data).expect("shape matches decoded buffer"))
+        let raw = dynimg.into_rgb16().into_raw();
+        (raw.into_iter().map(|v| f32::from(v) / 65535.0).collect(), 3)
+    };
+    Array3::from_shape_vec((h, w, ch), data).map_err(|_| CoreError::ImageSize {
+        what: format!("{} (decoded buffer)", path.display()),
+        expected_width: w,
+        expected_height: h,
+        found_width: 0,
+        found_height: 0,
+    })
+}
+
+/// Reads a PNG or JPEG (8 or 16 bit) into an [`Image`] with 1 channel (grey) or 3 (colour);
+/// an alpha channel is dropped. The header is checked before decoding (see [`decode_image`]).
+///
+/// # Errors
+/// [`CoreError::Io`] when the file is missing; as [`decode_image`].
+pub fn load_image(path: impl AsRef<Path>) -> Result<Image> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, e))?;
+    decode_image(&bytes, path, None)
+}
+
+/// Reads an image whose header must declare `width × height` (checked before decoding).
+///
+/// # Errors
+/// [`CoreError::ImageSize`] naming `what` when the size differs; as [`load_image`].
+pub fn load_image_sized(
+    path: impl AsRef<Path>,
+    width: usize,
+    height: usize,
+    what: &str,
+) -> Result<Image> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, e))?;
+    decode_image(&bytes, path, Some((width, height, what)))
+}
+
+/// Converts an image to 3 channels (grey is replicated).
+#[must_use]
+pub fn to_rgb(img: Image) -> Image {
+    if img.shape()[2] == 3 {
+        return img;
     }
+    let (h, w) = (img.shape()[0], img.shape()[1]);
+    Array3::from_shape_fn((h, w, 3), |(r, c, _)| img[[r, c, 0]])
 }
 
 /// Reads an image and converts it to 3 channels (grey is replicated).
@@ -81,12 +156,7 @@ pub fn load_image(path: impl AsRef<Path>) -> Result<Image> {
 /// # Errors
 /// As [`load_image`].
 pub fn load_rgb(path: impl AsRef<Path>) -> Result<Image> {
-    let img = load_image(path)?;
-    if img.shape()[2] == 3 {
-        return Ok(img);
-    }
-    let (h, w) = (img.shape()[0], img.shape()[1]);
-    Ok(Array3::from_shape_fn((h, w, 3), |(r, c, _)| img[[r, c, 0]]))
+    Ok(to_rgb(load_image(path)?))
 }
 
 /// Writes `bytes` to `path` atomically: to a temporary file beside it, then renamed.

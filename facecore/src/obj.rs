@@ -15,10 +15,17 @@ use crate::error::{CoreError, Result};
 use crate::image::write_atomic;
 use crate::mesh::TriMesh;
 
-/// Parses OBJ text (`path` only names the source in errors).
+/// Largest magnitude of a vertex or UV coordinate. Beyond it squared distances overflow and
+/// the rasterizer's and solvers' arithmetic loses every digit (a head in any unit from
+/// micrometres to kilometres stays far below).
+pub const MAX_COORDINATE: f64 = 1e9;
+
+/// Parses OBJ text (`path` only names the source in errors). A leading UTF-8 byte-order mark is
+/// skipped.
 ///
 /// # Errors
-/// [`CoreError::Obj`] with the line for a malformed number, a non-finite coordinate, an index
+/// [`CoreError::Obj`] with the line for a malformed number, a non-finite coordinate or one
+/// beyond [`MAX_COORDINATE`], an index
 /// out of range, a face with fewer than 3 corners or without texture indices, and for a file
 /// with no vertices, faces or UVs.
 pub fn parse_obj(text: &str, path: &Path) -> Result<TriMesh> {
@@ -32,7 +39,7 @@ pub fn parse_obj(text: &str, path: &Path) -> Result<TriMesh> {
     let mut triangles = Vec::new();
     let mut uv_triangles = Vec::new();
     let mut corners: Vec<(u32, u32)> = Vec::with_capacity(8);
-    for (i, raw) in text.lines().enumerate() {
+    for (i, raw) in crate::clip::strip_bom(text).lines().enumerate() {
         let line = i + 1;
         let content = raw.split('#').next().unwrap_or("").trim();
         let mut it = content.split_whitespace();
@@ -50,6 +57,14 @@ pub fn parse_obj(text: &str, path: &Path) -> Result<TriMesh> {
                         .map_err(|_| err(line, format!("'{s}' is not a number")))?;
                     if !x.is_finite() {
                         return Err(err(line, format!("coordinate '{s}' is not finite")));
+                    }
+                    if x.abs() > MAX_COORDINATE {
+                        return Err(err(
+                            line,
+                            format!(
+                                "coordinate {s} is beyond ±{MAX_COORDINATE:e}: the file is corrupt or in absurd units"
+                            ),
+                        ));
                     }
                     *v = x;
                 }
@@ -126,6 +141,36 @@ pub fn parse_obj(text: &str, path: &Path) -> Result<TriMesh> {
         ));
     }
     TriMesh::new(positions, uvs, triangles, uv_triangles)
+}
+
+/// Smallest total UV area (in the unit square) of a usable mesh: below it a 1024² texture would
+/// get fewer than about a hundred texels.
+pub const MIN_UV_AREA: f64 = 1e-4;
+
+/// Checks that the mesh's UVs give it a texture: the triangles' total UV area, clipped to the
+/// unit square, is at least [`MIN_UV_AREA`] (all UVs on one point or a line, or all outside
+/// `[0, 1]²`, are refused).
+///
+/// # Errors
+/// [`CoreError::InvalidMesh`] saying what is degenerate.
+pub fn check_uv_layout(mesh: &TriMesh) -> Result<()> {
+    let mut area = 0.0;
+    for t in &mesh.uv_triangles {
+        let [a, b, c] = t.map(|i| {
+            let p = mesh.uvs[i as usize];
+            Point2::new(p.x.clamp(0.0, 1.0), p.y.clamp(0.0, 1.0))
+        });
+        area += 0.5 * ((b - a).perp(&(c - a))).abs();
+    }
+    if area.is_finite() && area >= MIN_UV_AREA {
+        return Ok(());
+    }
+    Err(CoreError::InvalidMesh {
+        message: format!(
+            "the UV triangles cover {area:.2e} of the texture square (at least {MIN_UV_AREA:e} needed): \
+             the UVs are degenerate (one point, a line) or outside [0, 1]²; unwrap the mesh again"
+        ),
+    })
 }
 
 /// Reads an OBJ file (see [`parse_obj`]).

@@ -255,7 +255,17 @@ impl PoseFile {
     pub fn load(path: impl AsRef<Path>, k: usize) -> Result<Self> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
-        let file: PoseFile = serde_json::from_str(&text).map_err(|source| CoreError::Json {
+        Self::from_json_str(&text, path, k)
+    }
+
+    /// Parses and validates pose-file text (`path` only names the source in errors); a leading
+    /// UTF-8 byte-order mark is skipped.
+    ///
+    /// # Errors
+    /// [`CoreError::Json`] or [`CoreError::InvalidPose`] (with the frame).
+    pub fn from_json_str(text: &str, path: &Path, k: usize) -> Result<Self> {
+        let text = crate::clip::strip_bom(text);
+        let file: PoseFile = serde_json::from_str(text).map_err(|source| CoreError::Json {
             path: path.to_path_buf(),
             source,
         })?;

@@ -124,10 +124,13 @@ impl Rig {
     /// for non-finite values, non-positive focal lengths, a non-rotation `R`, non-zero
     /// distortion.
     pub fn from_json_str(text: &str, path: &Path) -> Result<Self> {
-        let doc: RigJson = serde_json::from_str(text).map_err(|source| CoreError::Json {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let doc: RigJson =
+            serde_json::from_str(crate::clip::strip_bom(text)).map_err(|source| {
+                CoreError::Json {
+                    path: path.to_path_buf(),
+                    source,
+                }
+            })?;
         let mut cams = Vec::with_capacity(doc.cameras.len());
         for c in &doc.cameras {
             if let Some(d) = &c.distortion {

@@ -166,6 +166,16 @@ impl SyntheticConfig {
         self
     }
 
+    /// [`SyntheticConfig::with_total_frames`] for a count a user gave: refused when it is 0 or
+    /// beyond [`crate::limits::MAX_FRAMES`] (instead of being raised to one frame per clip).
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidParameter`] for 0; [`CoreError::TooLarge`] beyond the bound.
+    pub fn try_with_total_frames(self, total: usize) -> Result<Self> {
+        crate::limits::check_frame_count("frame count", total)?;
+        Ok(self.with_total_frames(total))
+    }
+
     /// The same script scaled to about `total` frames (every clip at least 1 frame; the last
     /// clip takes the rounding).
     #[must_use]
@@ -215,21 +225,36 @@ impl SyntheticConfig {
                 ),
             );
         }
-        if !(16..=8192).contains(&self.texture_size) {
+        let (tmin, tmax) = (
+            crate::limits::MIN_TEXTURE_SIZE,
+            crate::limits::MAX_TEXTURE_SIZE,
+        );
+        if !(tmin..=tmax).contains(&self.texture_size) {
             return bad(
                 "texture_size",
-                format!("{} is outside 16–8192", self.texture_size),
+                format!("{} is outside {tmin}–{tmax}", self.texture_size),
             );
         }
-        if !(8..=16_384).contains(&self.image_width) || !(8..=16_384).contains(&self.image_height) {
+        if self.image_width < 8 || self.image_height < 8 {
             return bad(
                 "image size",
                 format!(
-                    "{}×{}: each side must lie in 8–16384",
+                    "{}×{}: each side must be at least 8",
                     self.image_width, self.image_height
                 ),
             );
         }
+        crate::limits::check_image_size(
+            "synthetic image size",
+            self.image_width,
+            self.image_height,
+        )?;
+        let frames: usize = self
+            .script
+            .iter()
+            .map(|c| c.frames)
+            .fold(0, usize::saturating_add);
+        crate::limits::check_frame_count("synthetic frames", frames)?;
         if !(self.fps.is_finite() && self.fps > 0.0) {
             return bad("fps", format!("{} must be positive", self.fps));
         }
