@@ -158,6 +158,8 @@ pub struct TrackerConfig {
     /// (320 × 180): every pixel up to 320 × 180, stride 4 at the finest level of 1280 × 720,
     /// stride 6 at 1920 × 1080.
     pub max_samples_per_view: usize,
+    /// How the keyframe fiducial fit is judged: outliers dropped, unreliable fits refused.
+    pub fiducial_check: crate::fiducials::FiducialCheck,
     /// Run the cameras in parallel (with the `rayon` feature; results are identical either way).
     /// Default true.
     pub parallel: bool,
@@ -187,6 +189,7 @@ impl Default for TrackerConfig {
             fiducial_iterations: 50,
             fiducial_blend_prior: 1.0,
             max_samples_per_view: 57_600,
+            fiducial_check: crate::fiducials::FiducialCheck::default(),
             parallel: true,
         }
     }
@@ -215,6 +218,7 @@ impl TrackerConfig {
         if self.max_iterations == 0 {
             return bad("max_iterations", "must be at least 1".into());
         }
+        self.fiducial_check.validate()?;
         let pos = [
             ("convergence_px", self.convergence_px),
             ("min_scale", self.min_scale),

@@ -101,6 +101,16 @@ pub enum TrackError {
         /// What was degenerate.
         message: String,
     },
+    /// The fiducials cannot give a reliable keyframe pose: their geometry (repeated points,
+    /// points on one spot or line) or the residual of the fit after dropping the outliers it
+    /// may drop.
+    #[error("the keyframe fiducials are unreliable: {reason}")]
+    UnreliableFiducials {
+        /// What is wrong and how to fix it.
+        reason: String,
+        /// Indices (in the keyframe's list) of the points dropped as outliers before giving up.
+        dropped: Vec<usize>,
+    },
     /// A pose is unusable (non-finite, not a rotation, wrong number of weights).
     #[error("invalid {what} pose: {message}")]
     InvalidPose {

@@ -8,6 +8,13 @@
 //! observes. The fit starts from a default pose in front of the rig — the mesh centre at the point
 //! nearest to all camera axes — and tries the 24 axis-aligned rotations (identity first), keeping
 //! the lowest error, so a mesh modelled in any axis convention is found.
+//!
+//! The fit is judged ([`FiducialCheck`]): points far outside their camera's image are dropped
+//! before fitting, then the worst point is dropped and the fit repeated while it misses by more
+//! than the outlier threshold (up to a fraction of the points); the dropped points are named in
+//! [`KeyframeFit::dropped`]. A repeated point, vertices on one spot or line, image points on
+//! one spot, or a residual still too large are refused with
+//! [`TrackError::UnreliableFiducials`] rather than returned as a pose.
 
 use facecore::camera::MIN_DEPTH;
 use facecore::nalgebra::{Matrix3, Point3, Vector3};
@@ -26,6 +33,8 @@ const COST_TOLERANCE: f64 = 1e-12;
 /// One validated fiducial: camera index, vertex index, observed pixel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Obs {
+    /// Position in the keyframe's list.
+    index: usize,
     cam: usize,
     vertex: usize,
     u: [f64; 2],
@@ -52,7 +61,20 @@ fn validate(mesh: &TriMesh, rig: &Rig, keyframe: &Keyframe) -> Result<Vec<Obs>> 
         if !p.uv.iter().all(|v| v.is_finite()) {
             return Err(TrackError::InvalidFiducial { index, uv: p.uv });
         }
+        if let Some(prev) = obs
+            .iter()
+            .find(|o: &&Obs| o.cam == cam.0 && o.vertex == p.vertex)
+        {
+            return Err(TrackError::UnreliableFiducials {
+                reason: format!(
+                    "fiducial {index} repeats fiducial {} (camera '{}', vertex {}); give each vertex once per camera",
+                    prev.index, p.camera, p.vertex
+                ),
+                dropped: Vec::new(),
+            });
+        }
         obs.push(Obs {
+            index,
             cam: cam.0,
             vertex: p.vertex,
             u: p.uv,
@@ -147,13 +169,195 @@ fn start_target(mesh: &TriMesh, rig: &Rig, obs: &[Obs]) -> Point3<f64> {
     Point3::from(cam.centre + cam.rotation.column(2).into_owned() * depth)
 }
 
-/// Fits a pose to a keyframe's fiducials (see the module docs). With `seed`, only that start is
-/// tried (re-anchoring near a known pose); otherwise the 24 axis-aligned starts.
+/// How a keyframe fiducial fit is judged; `Default` suits clicked points (a pixel or two of
+/// noise) on footage of any size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FiducialCheck {
+    /// A point is an outlier when its residual exceeds the larger of this, pixels, and
+    /// [`FiducialCheck::outlier_factor`] × the median residual. Default 8.
+    pub outlier_px: f64,
+    /// See [`FiducialCheck::outlier_px`]. Default 4.
+    pub outlier_factor: f64,
+    /// Largest fraction of the points that may be dropped as outliers. Default 0.25.
+    pub max_outlier_fraction: f64,
+    /// A fit whose RMS residual over the kept points exceeds this is refused, pixels.
+    /// Default 4.
+    pub max_rms_px: f64,
+    /// Smallest spread of the fiducial vertices on the mesh: the second largest over the largest
+    /// singular value of their centred positions (0 for points on a line). Default 0.05.
+    pub min_spread_ratio: f64,
+    /// Smallest RMS distance of a camera's points from their centroid, pixels, for every
+    /// camera with two points or more. Default 1.
+    pub min_image_spread_px: f64,
+    /// A point farther outside its camera's image than this fraction of the image's larger
+    /// side is dropped before fitting (no vertex seen by the camera projects there).
+    /// Default 0.5.
+    pub outside_margin: f64,
+}
+
+impl Default for FiducialCheck {
+    fn default() -> Self {
+        FiducialCheck {
+            outlier_px: 8.0,
+            outlier_factor: 4.0,
+            max_outlier_fraction: 0.25,
+            max_rms_px: 4.0,
+            min_spread_ratio: 0.05,
+            min_image_spread_px: 1.0,
+            outside_margin: 0.5,
+        }
+    }
+}
+
+impl FiducialCheck {
+    /// Checks every field's range.
+    ///
+    /// # Errors
+    /// [`TrackError::InvalidConfig`] naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let fields = [
+            ("fiducial_check.outlier_px", self.outlier_px),
+            ("fiducial_check.outlier_factor", self.outlier_factor),
+            ("fiducial_check.max_rms_px", self.max_rms_px),
+            ("fiducial_check.outside_margin", self.outside_margin),
+        ];
+        for (name, v) in fields {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(TrackError::InvalidConfig {
+                    name,
+                    message: format!("{v} must be positive and finite"),
+                });
+            }
+        }
+        let unit = [
+            (
+                "fiducial_check.max_outlier_fraction",
+                self.max_outlier_fraction,
+            ),
+            ("fiducial_check.min_spread_ratio", self.min_spread_ratio),
+        ];
+        for (name, v) in unit {
+            if !(0.0..1.0).contains(&v) {
+                return Err(TrackError::InvalidConfig {
+                    name,
+                    message: format!("{v} must lie in [0, 1)"),
+                });
+            }
+        }
+        if !(self.min_image_spread_px.is_finite() && self.min_image_spread_px >= 0.0) {
+            return Err(TrackError::InvalidConfig {
+                name: "fiducial_check.min_image_spread_px",
+                message: format!("{} must be non-negative", self.min_image_spread_px),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// How far `o` lies outside its camera's image, pixels (0 inside).
+fn outside_px(rig: &Rig, o: &Obs) -> f64 {
+    let cam = &rig.cameras[o.cam];
+    let d = |v: f64, n: usize| (-0.5 - v).max(v - (n as f64 - 0.5)).max(0.0);
+    d(o.u[0], cam.width).max(d(o.u[1], cam.height))
+}
+
+/// Refuses point sets whose geometry cannot fix a pose: too few equations, vertices on one spot
+/// or line, a camera's points on one spot.
+fn check_geometry(
+    mesh: &TriMesh,
+    rig: &Rig,
+    obs: &[Obs],
+    check: &FiducialCheck,
+    dropped: &[(usize, f64)],
+) -> Result<()> {
+    let unknowns = 6 + mesh.blendshapes.len();
+    if 2 * obs.len() < unknowns {
+        return Err(TrackError::TooFewFiducials {
+            found: obs.len(),
+            unknowns,
+        });
+    }
+    let refuse = |reason: String| TrackError::UnreliableFiducials {
+        reason,
+        dropped: dropped.iter().map(|d| d.0).collect(),
+    };
+    let n = obs.len() as f64;
+    let mean = obs
+        .iter()
+        .fold(Vector3::zeros(), |a, o| a + mesh.positions[o.vertex].coords)
+        / n;
+    let mut cov = Matrix3::zeros();
+    for o in obs {
+        let d = mesh.positions[o.vertex].coords - mean;
+        cov += d * d.transpose();
+    }
+    let mut eig: Vec<f64> = cov
+        .symmetric_eigenvalues()
+        .iter()
+        .map(|v| v.max(0.0))
+        .collect();
+    eig.sort_by(|a, b| b.total_cmp(a));
+    let ratio = if eig[0] > 0.0 {
+        (eig[1] / eig[0]).sqrt()
+    } else {
+        0.0
+    };
+    if ratio.is_nan() || ratio < check.min_spread_ratio {
+        return Err(refuse(format!(
+            "the fiducial vertices lie on one spot or line (spread ratio {ratio:.3}, at least {} needed); \
+             spread the points over the face",
+            check.min_spread_ratio
+        )));
+    }
+    for (c, cam) in rig.cameras.iter().enumerate() {
+        let pts: Vec<&Obs> = obs.iter().filter(|o| o.cam == c).collect();
+        if pts.len() < 2 {
+            continue;
+        }
+        let m = pts.len() as f64;
+        let (mx, my) = pts
+            .iter()
+            .fold((0.0, 0.0), |(x, y), o| (x + o.u[0] / m, y + o.u[1] / m));
+        let spread = (pts
+            .iter()
+            .map(|o| (o.u[0] - mx).powi(2) + (o.u[1] - my).powi(2))
+            .sum::<f64>()
+            / m)
+            .sqrt();
+        if spread.is_nan() || spread < check.min_image_spread_px {
+            return Err(refuse(format!(
+                "the {} points in camera '{}' lie within {spread:.2} px of each other; \
+                 they must be clicked on different features",
+                pts.len(),
+                cam.name
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Per-point reprojection errors at `pose`, pixels (infinite behind the camera).
+fn residuals(mesh: &TriMesh, rig: &Rig, obs: &[Obs], pose: &Pose) -> Vec<f64> {
+    obs.iter()
+        .map(|o| {
+            let w = pose.transform(&model_point(mesh, o.vertex, &pose.blend));
+            rig.cameras[o.cam].project(&w).map_or(f64::INFINITY, |u| {
+                ((u.x - o.u[0]).powi(2) + (u.y - o.u[1]).powi(2)).sqrt()
+            })
+        })
+        .collect()
+}
+
+/// Fits a pose to a keyframe's fiducials (see the module docs): outliers dropped and named,
+/// unreliable fits refused. With `seed`, only that start is tried (re-anchoring near a known
+/// pose); otherwise the 24 axis-aligned starts.
 ///
 /// # Errors
 /// [`TrackError::UnknownCamera`], [`TrackError::UnknownVertex`], [`TrackError::InvalidFiducial`],
 /// [`TrackError::TooFewFiducials`] (fewer than `(6 + K)/2` points), [`TrackError::InvalidPose`]
-/// for a bad seed, [`TrackError::SingularFiducials`] when no start gives a solvable system.
+/// for a bad seed, [`TrackError::SingularFiducials`] when no start gives a solvable system,
+/// [`TrackError::UnreliableFiducials`] for a repeated point, degenerate geometry, too many
+/// outliers or a residual above [`FiducialCheck::max_rms_px`].
 pub fn fit_fiducials(
     mesh: &TriMesh,
     rig: &Rig,
@@ -161,7 +365,79 @@ pub fn fit_fiducials(
     config: &TrackerConfig,
     seed: Option<&Pose>,
 ) -> Result<KeyframeFit> {
-    let obs = validate(mesh, rig, keyframe)?;
+    let check = &config.fiducial_check;
+    let all = validate(mesh, rig, keyframe)?;
+    let max_drop = (check.max_outlier_fraction * all.len() as f64).floor() as usize;
+    let mut dropped: Vec<(usize, f64)> = Vec::new();
+    let mut obs = Vec::with_capacity(all.len());
+    for o in all {
+        let cam = &rig.cameras[o.cam];
+        let off = outside_px(rig, &o);
+        if off > check.outside_margin * cam.width.max(cam.height) as f64 {
+            dropped.push((o.index, off));
+        } else {
+            obs.push(o);
+        }
+    }
+    if dropped.len() > max_drop {
+        return Err(TrackError::UnreliableFiducials {
+            reason: format!(
+                "{} of {} points lie far outside their camera's image (at most {max_drop} may be dropped); \
+                 check the u/v order, the camera names and the image size in rig.json",
+                dropped.len(),
+                obs.len() + dropped.len()
+            ),
+            dropped: dropped.iter().map(|d| d.0).collect(),
+        });
+    }
+    loop {
+        check_geometry(mesh, rig, &obs, check, &dropped)?;
+        let mut fit = fit_once(mesh, rig, &obs, config, seed)?;
+        let r = residuals(mesh, rig, &obs, &fit.pose);
+        let mut sorted = r.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        let threshold = check.outlier_px.max(check.outlier_factor * median);
+        let (worst, worst_px) = r
+            .iter()
+            .copied()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((0, 0.0));
+        let can_drop =
+            dropped.len() < max_drop && 2 * (obs.len() - 1) >= 6 + mesh.blendshapes.len();
+        if worst_px > threshold && can_drop {
+            dropped.push((obs[worst].index, worst_px));
+            obs.remove(worst);
+            continue;
+        }
+        if fit.rms_px.is_nan() || fit.rms_px > check.max_rms_px {
+            return Err(TrackError::UnreliableFiducials {
+                reason: format!(
+                    "the fit misses the points by {:.2} px RMS (max {:.2} px, point {}), more than {} px, \
+                     after dropping {} outliers; check the u/v order, the camera names and the vertex indices",
+                    fit.rms_px,
+                    fit.max_px,
+                    obs[worst].index,
+                    check.max_rms_px,
+                    dropped.len()
+                ),
+                dropped: dropped.iter().map(|d| d.0).collect(),
+            });
+        }
+        fit.dropped = dropped;
+        return Ok(fit);
+    }
+}
+
+/// One fit of the points `obs` (no judging).
+fn fit_once(
+    mesh: &TriMesh,
+    rig: &Rig,
+    obs: &[Obs],
+    config: &TrackerConfig,
+    seed: Option<&Pose>,
+) -> Result<KeyframeFit> {
     let k = mesh.blendshapes.len();
     let starts: Vec<Pose> = if let Some(s) = seed {
         s.validate(k).map_err(|e| TrackError::InvalidPose {
@@ -170,7 +446,7 @@ pub fn fit_fiducials(
         })?;
         vec![s.clone()]
     } else {
-        let target = start_target(mesh, rig, &obs);
+        let target = start_target(mesh, rig, obs);
         let m = mesh.centre();
         axis_rotations()
             .into_iter()
@@ -185,7 +461,7 @@ pub fn fit_fiducials(
     let mut best: Option<KeyframeFit> = None;
     let mut best_cost = f64::INFINITY;
     for start in starts {
-        if let Some((fit, cost)) = run_lm(mesh, rig, &obs, config, start) {
+        if let Some((fit, cost)) = run_lm(mesh, rig, obs, config, start) {
             if cost < best_cost {
                 best_cost = cost;
                 best = Some(fit);
@@ -341,6 +617,7 @@ fn run_lm(
             iterations,
             starts: 1,
             converged,
+            dropped: Vec::new(),
         },
         c,
     ))

@@ -97,6 +97,9 @@ pub struct KeyframeFit {
     pub starts: usize,
     /// Whether the winning start's last step was below tolerance.
     pub converged: bool,
+    /// The points dropped as outliers (index in the keyframe's list, residual in pixels when
+    /// it was dropped), in the order dropped; `rms_px` and `max_px` are over the others.
+    pub dropped: Vec<(usize, f64)>,
 }
 
 /// One frame of a tracked sequence.

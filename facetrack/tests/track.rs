@@ -438,3 +438,80 @@ fn tracking_the_keyframe_itself_returns_its_pose() {
     assert_relative_eq!(p.blend[0], truth.blend[0], epsilon = 0.01);
     assert!(vertex_reprojection_error(&a.mesh, &a.rig, &truth, &truth).mean_px < 1e-12);
 }
+
+/// The fiducial fit on hostile points: a few gross outliers are dropped and named, and point
+/// sets that cannot fix a pose are refused with a typed error instead of returning garbage.
+#[test]
+fn keyframe_fit_drops_a_few_outliers_and_refuses_unreliable_points() {
+    let a =
+        SyntheticActor::new(SyntheticConfig::small().with_image_size(1280, 720)).expect("actor");
+    let tracker = Tracker::new(&a.mesh, &a.rig, TrackerConfig::default()).expect("tracker");
+    let truth = a.pose(0);
+    let exact = noisy_fiducials(&a, 0, 16, 0.5, 4);
+    assert_eq!(exact.points.len(), 16);
+    let angle = |fit: &facetrack::KeyframeFit| fit.pose.angle_to(&truth).to_degrees();
+
+    // One point a million pixels off, one 200 px off, one 40 px off: all three dropped, named,
+    // and the pose as good as without them.
+    let mut bad = exact.clone();
+    bad.points[2].uv[0] += 1e6;
+    bad.points[7].uv[1] -= 200.0;
+    bad.points[11].uv[0] += 40.0;
+    let fit = tracker.fit_fiducials(&bad, None).expect("robust fit");
+    let mut dropped: Vec<usize> = fit.dropped.iter().map(|d| d.0).collect();
+    dropped.sort_unstable();
+    assert_eq!(dropped, vec![2, 7, 11], "{:?}", fit.dropped);
+    assert!(fit.rms_px < 2.0, "rms {}", fit.rms_px);
+    assert!(angle(&fit) < 1.0, "rotation error {}°", angle(&fit));
+    // Clean points drop nothing.
+    assert!(
+        tracker
+            .fit_fiducials(&exact, None)
+            .expect("fit")
+            .dropped
+            .is_empty()
+    );
+
+    let unreliable = |kf: &Keyframe, what: &str| match tracker.fit_fiducials(kf, None) {
+        Err(TrackError::UnreliableFiducials { .. }) => {}
+        other => panic!("{what}: expected UnreliableFiducials, got {other:?}"),
+    };
+    // Swapped u/v everywhere: no pose explains them.
+    let mut swapped = exact.clone();
+    for p in &mut swapped.points {
+        p.uv = [p.uv[1], p.uv[0]];
+    }
+    unreliable(&swapped, "swapped u/v");
+    // Too many outliers to drop (half the points shifted far).
+    let mut half = exact.clone();
+    for p in half.points.iter_mut().step_by(2) {
+        p.uv[0] += 150.0;
+    }
+    unreliable(&half, "half the points off");
+    // The same point repeated (the "60 copies" case).
+    let mut copies = exact.clone();
+    copies.points = vec![exact.points[0].clone(); 60];
+    unreliable(&copies, "one point repeated");
+    // Two distinct vertices only: collinear, whatever the cameras.
+    let (v0, v1) = (exact.points[0].vertex, exact.points[5].vertex);
+    let mut line = exact.clone();
+    line.points = a
+        .rig
+        .cameras
+        .iter()
+        .flat_map(|c| {
+            [v0, v1].map(|v| FiducialPoint {
+                camera: c.name.clone(),
+                vertex: v,
+                uv: [640.0 + v as f64 % 7.0, 360.0 + v as f64 % 5.0],
+            })
+        })
+        .collect();
+    unreliable(&line, "two vertices");
+    // Every point of a camera on one pixel.
+    let mut spot = exact.clone();
+    for p in &mut spot.points {
+        p.uv = [600.0, 300.0];
+    }
+    unreliable(&spot, "one pixel");
+}
