@@ -12,6 +12,10 @@
 //! Without `--poses` the dataset's `groundtruth.json` is used. `DIR/still_texture.png`, when
 //! present, fills the texels no camera sees.
 //!
+//! `OUT` is an output folder of this tool (`facecore::OutputDir`): a folder it did not create is
+//! refused, and a second run removes the first one's clips before writing its own. `--size` is
+//! bounded by `facecore::limits` (16 to 4096, and the memory estimate for the rig).
+//!
 //! Where the true textures are known — `--truth TRUE_DIR`, or `DIR/true_textures/`, holding
 //! `NNNNNN.png` per source frame — the report also holds `psnr_db`: the mean PSNR of the
 //! textures against them over the texels seen by some camera.
@@ -135,16 +139,42 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             )
         })?,
     };
+    if let Some(t) = &args.truth {
+        if !t.is_dir() {
+            return Err(format!(
+                "--truth {}: no such folder (it should hold NNNNNN.png per source frame)",
+                t.display()
+            )
+            .into());
+        }
+    }
     let truth_dir = args
         .truth
         .clone()
         .or_else(|| Some(args.dataset.join("true_textures")).filter(|p| p.is_dir()));
-    std::fs::create_dir_all(&args.out)?;
+    facecore::limits::check_texture_size(
+        args.size,
+        ds.rig.len(),
+        facecore::limits::available_memory_bytes(),
+    )?;
+    // Every pose of every clip, and the still texture, before any long work.
+    for ann in &ds.clips {
+        if let Some(f) = (ann.span.first..=ann.span.last).find(|&f| pose_file.pose_at(f).is_none())
+        {
+            return Err(format!(
+                "no pose for frame {f} (clip '{}', clips.txt line {}) in the pose file",
+                ann.span.label, ann.line
+            )
+            .into());
+        }
+    }
+    let still = ds.still_texture()?;
+    let out = facecore::OutputDir::create(&args.out, "build_textures")?;
     let mut cfg = TextureConfig::default();
     cfg.poisson.coarsening = args.coarsening;
     let coarsening = cfg.poisson.coarsening_for(args.size, args.size);
     let mut builder = TextureBuilder::new(&ds.mesh, &ds.rig, args.size, cfg)?;
-    if let Some(still) = ds.still_texture()? {
+    if let Some(still) = still {
         let still = if still.dim().0 == args.size && still.dim().1 == args.size {
             still
         } else {
@@ -176,7 +206,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 })
             })
             .collect::<Result<_, _>>()?;
-        let dir = args.out.join(format!("{index:02}_{}", span.label));
+        // The label is a safe folder name (checked when clips.txt was read).
+        let dir = out.claim_dir(format!("{index:02}_{}", span.label))?;
         let mut clip = TextureClip::create(&dir, span, args.size, args.size)?;
         bar.set_message(format!("{index:02}_{}", span.label));
         let mut first_tile = None;
@@ -222,6 +253,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             return Err(e.into());
         }
         let report = report?;
+        clip.finish()?;
         if let Some(t) = first_tile {
             sheet_tiles.push(t);
         }
@@ -257,7 +289,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         }));
     }
     bar.finish_with_message("done");
-    write_contact_sheet(&args.out.join("labels_contact_sheet.png"), &sheet_tiles)?;
+    write_contact_sheet(&out.claim_file("labels_contact_sheet.png")?, &sheet_tiles)?;
     let nf = frames_done.max(1) as f64;
     let report = serde_json::json!({
         "dataset": args.dataset.display().to_string(),
@@ -273,9 +305,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         "clips": clips_json,
     });
     write_atomic(
-        args.out.join("textures_report.json"),
+        out.claim_file("textures_report.json")?,
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
+    out.finish()?;
     println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(())
 }

@@ -5,6 +5,12 @@
 //!     [--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG]
 //!     [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation] [--no-gif]
 //! ```
+//! Bounds (`facecore::limits`, checked before any work): `--texture-size` 16 to 4096 and within
+//! the memory the machine has free; `--render-size` at most 16384 a side and 64 Mpixel;
+//! `--view` pitch within ±89° and distance between 1 and 1000 bounding radii of the head.
+//! `--out` must be new, empty or an earlier output of `reanimate`: the last run's files are
+//! removed before new ones are written, and a folder the tool did not create is never touched.
+//!
 //! `--no-lighting-normalisation` keeps each clip's own lighting instead of bringing every clip
 //! to the first one's with a per-channel gain (then the transitions' dissolve carries it).
 //! Writes to `out/` (or `--out`): `reanimation.gif`, `frames/render/*.png` (the free-viewpoint

@@ -10,7 +10,8 @@
 //! convention), `clips.txt`, `frames/<camera>/<frame:06>.png`, `fiducials.json` (the landmark
 //! vertices' projections at frame 0), `groundtruth.json` (the true pose of every frame),
 //! `still_texture.png` (the neutral, evenly lit texture) and `contact_sheet.png` (every camera at
-//! the middle frame of every clip).
+//! the middle frame of every clip). `DIR` must be new, empty or an earlier capture of this tool;
+//! it is written in a sibling folder and renamed into place when complete.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -60,7 +61,9 @@ fn parse_args() -> Result<Args, String> {
         }
     }
     if let Some(n) = frames {
-        config = config.with_total_frames(n);
+        config = config
+            .try_with_total_frames(n)
+            .map_err(|e| format!("--frames {n}: {e}"))?;
     }
     let out = out.ok_or_else(|| format!("--out DIR is required\n{USAGE}"))?;
     Ok(Args { out, config })
@@ -111,17 +114,20 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         "{msg:>10} [{elapsed_precise}] {wide_bar} {pos}/{len} frames ({per_sec}, eta {eta})",
     )?);
     bar.set_message("rendering");
-    actor.write_dataset(&args.out, actor.config.texture_size, |done, _| {
-        bar.set_position(done as u64);
+    // Staged into a fresh folder and renamed into place: a folder this tool did not write is
+    // never overwritten, and an interrupted capture never looks complete.
+    facecore::output::write_staged(&args.out, examples::pipeline::SYNTHETIC_TOOL, |dir| {
+        actor.write_dataset(dir, actor.config.texture_size, |done, _| {
+            bar.set_position(done as u64);
+        })?;
+        save_png(
+            dir.join("contact_sheet.png"),
+            &contact_sheet(&actor, 320),
+            BitDepth::Eight,
+        )
     })?;
     bar.finish_with_message("done");
     let n = actor.num_frames();
-
-    save_png(
-        args.out.join("contact_sheet.png"),
-        &contact_sheet(&actor, 320),
-        BitDepth::Eight,
-    )?;
     println!(
         "wrote {} frames × {} cameras ({}×{}) and ground truth to {}",
         n,

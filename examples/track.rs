@@ -77,6 +77,30 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         )?,
     }
     .clone();
+    // The output's folder must exist before the long work, not after it.
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| ds.root.join("poses.json"));
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !parent.is_dir() {
+        return Err(format!(
+            "--out {}: the folder {} does not exist; create it first",
+            out.display(),
+            parent.display()
+        )
+        .into());
+    }
+    if out.is_dir() {
+        return Err(format!(
+            "--out {} is a folder; give a file name such as poses.json",
+            out.display()
+        )
+        .into());
+    }
     let mut tracker = Tracker::new(&ds.mesh, &ds.rig, TrackerConfig::default())?;
     let kf_frames = ds.read_frame(kf.frame)?;
     let fit = tracker.init_from_fiducials(&kf, &kf_frames)?;
@@ -88,6 +112,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         fit.max_px,
         fit.iterations
     );
+    for (index, px) in &fit.dropped {
+        let p = &kf.points[*index];
+        println!(
+            "  dropped fiducial {index} (camera '{}', vertex {}): {px:.1} px off",
+            p.camera, p.vertex
+        );
+    }
     let n = ds.num_frames;
     let bar = ProgressBar::new(n as u64);
     bar.set_style(ProgressStyle::with_template(
@@ -170,7 +201,6 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     if !lost.is_empty() {
         println!("lost frames: {lost:?}");
     }
-    let out = args.out.unwrap_or_else(|| ds.root.join("poses.json"));
     let poses: Vec<(usize, &Pose)> = frames
         .iter()
         .filter_map(|f| f.report.pose.as_ref().map(|p| (f.frame, p)))
@@ -226,7 +256,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "vs ground truth: mean {mean_px:.4} px, max {max_px:.4} px, jaw |err| mean {jaw_abs_err:.4} (max {jaw_max:.4}); drift: first {w} {first:.4} px, last {w} {last:.4} px"
     );
     let report_path = out.with_file_name("track_report.json");
-    std::fs::write(&report_path, serde_json::to_string_pretty(&report)?)?;
+    facecore::image::write_atomic(
+        &report_path,
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
     println!("wrote {}", report_path.display());
     Ok(())
 }

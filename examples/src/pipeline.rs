@@ -270,24 +270,124 @@ fn mean_abs_diff(a: &Image, b: &Image, mask: &Array2<bool>) -> f64 {
     if n == 0 { 0.0 } else { s / n as f64 }
 }
 
-/// Makes the synthetic dataset in `dir`, or reuses it when `dir/synthetic.json` records the same
-/// configuration.
-fn synthetic_dataset(dir: &Path, cfg: &SyntheticConfig, quiet: bool) -> Result<SyntheticActor> {
-    let actor = SyntheticActor::new(cfg.clone())?;
-    let marker = dir.join("synthetic.json");
-    let stamp = format!("{cfg:?}");
-    if std::fs::read_to_string(&marker).ok().as_deref() == Some(stamp.as_str())
+/// The tool name in the marker of a synthetic capture folder.
+pub const SYNTHETIC_TOOL: &str = "synthetic_capture";
+
+/// Makes the synthetic dataset of `actor` in `dir`, or reuses it when `dir` is a complete capture
+/// of ours whose `synthetic.json` records the same configuration. The capture is staged and
+/// renamed into place ([`facecore::output::write_staged`]), so a folder that this tool did not
+/// write is never overwritten and an interrupted capture never looks complete.
+fn synthetic_dataset(dir: &Path, actor: &SyntheticActor, quiet: bool) -> Result<()> {
+    let stamp = format!("{:?}", actor.config);
+    if facecore::OutputDir::is_complete(dir, SYNTHETIC_TOOL)
+        && std::fs::read_to_string(dir.join("synthetic.json"))
+            .ok()
+            .as_deref()
+            == Some(stamp.as_str())
         && Dataset::open(dir).is_ok()
     {
-        return Ok(actor);
+        return Ok(());
     }
-    let pb = bar(quiet, actor.num_frames(), "capture");
-    actor.write_dataset(dir, cfg.texture_size.min(1024), |done, _| {
-        pb.set_position(done as u64);
+    facecore::output::write_staged(dir, SYNTHETIC_TOOL, |staging| {
+        let pb = bar(quiet, actor.num_frames(), "capture");
+        actor.write_dataset(staging, actor.config.texture_size.min(1024), |done, _| {
+            pb.set_position(done as u64);
+        })?;
+        pb.finish();
+        write_atomic(staging.join("synthetic.json"), stamp.as_bytes())
     })?;
-    pb.finish();
-    write_atomic(marker, stamp.as_bytes())?;
-    Ok(actor)
+    Ok(())
+}
+
+/// The largest distance of a vertex from the mesh's bounding-box centre.
+fn bounding_radius(mesh: &TriMesh) -> f64 {
+    let c = mesh.centre();
+    mesh.positions
+        .iter()
+        .map(|p| (p - c).norm())
+        .fold(0.0, f64::max)
+}
+
+/// Largest view distance, in bounding radii of the mesh (beyond it the head is a dot).
+pub const MAX_VIEW_DISTANCE_RADII: f64 = 1000.0;
+/// Largest |pitch| of a view, degrees (at 90° the view's up direction is undefined).
+pub const MAX_VIEW_PITCH_DEG: f64 = 89.0;
+
+impl PipelineConfig {
+    /// Checks every option that does not need the capture: the texture size against
+    /// [`facecore::limits`], the render size, the frame rate and transition length.
+    ///
+    /// # Errors
+    /// [`PipelineError::Core`] with the bound, or [`PipelineError::Other`] naming the option.
+    pub fn validate(&self) -> Result<()> {
+        facecore::limits::check_texture_size(self.texture_size, 0, None)?;
+        facecore::limits::check_image_size("--render-size", self.render_width, self.render_height)?;
+        if self.render_width < 8 || self.render_height < 8 {
+            return Err(PipelineError::Other(format!(
+                "--render-size {}x{}: at least 8x8",
+                self.render_width, self.render_height
+            )));
+        }
+        if let Some(f) = self.fps {
+            if !(f.is_finite() && f > 0.0 && f <= 1000.0) {
+                return Err(PipelineError::Other(format!(
+                    "--fps {f}: use a rate in (0, 1000]"
+                )));
+            }
+        }
+        if let Some(t) = self.transition_s {
+            if !(t.is_finite() && t > 0.0 && t <= 3600.0) {
+                return Err(PipelineError::Other(format!(
+                    "--transition {t}: use a positive number of seconds up to 3600"
+                )));
+            }
+        }
+        if let ViewMode::Fixed(v) = &self.view {
+            if !(v.yaw_deg.is_finite() && v.pitch_deg.is_finite() && v.distance.is_finite()) {
+                return Err(PipelineError::Other(format!("--view {v:?}: not finite")));
+            }
+            if v.pitch_deg.abs() > MAX_VIEW_PITCH_DEG {
+                return Err(PipelineError::Other(format!(
+                    "--view pitch {}°: use at most ±{MAX_VIEW_PITCH_DEG}° (straight above or below \
+                     leaves the view's up direction undefined)",
+                    v.pitch_deg
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks the options that depend on the capture: the view distance against the mesh's
+    /// size (outside the head, not absurdly far), the texture memory for the rig's cameras.
+    ///
+    /// # Errors
+    /// [`PipelineError::Other`] naming the option; [`PipelineError::Core`] for the memory
+    /// estimate ([`facecore::limits::check_texture_size`]).
+    pub fn validate_for(&self, mesh: &TriMesh, cameras: usize) -> Result<()> {
+        facecore::limits::check_texture_size(
+            self.texture_size,
+            cameras,
+            facecore::limits::available_memory_bytes(),
+        )?;
+        if let ViewMode::Fixed(v) = &self.view {
+            let r = bounding_radius(mesh);
+            if v.distance <= r {
+                return Err(PipelineError::Other(format!(
+                    "--view distance {} puts the camera inside the head (its bounding radius is {r:.4}); \
+                     use a larger distance",
+                    v.distance
+                )));
+            }
+            if v.distance > MAX_VIEW_DISTANCE_RADII * r {
+                return Err(PipelineError::Other(format!(
+                    "--view distance {} is more than {MAX_VIEW_DISTANCE_RADII} head radii ({r:.4}) away: \
+                     the head would be a dot; use a smaller distance",
+                    v.distance
+                )));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A cache of the last few decoded texture frames (the window reads each frame once or twice).
@@ -317,37 +417,66 @@ impl FrameCache {
 
 /// Runs the whole pipeline.
 ///
+/// The output folder is an [`facecore::OutputDir`]: a folder the tool did not create is refused,
+/// the last run's outputs are removed before new ones are written, and the run is marked
+/// complete last. Without a dataset, the synthetic capture in `out/dataset` is kept between runs
+/// (and never written over a folder the tool did not make).
+///
 /// # Errors
-/// A bad dataset, request or speed map is reported before any long work starts; later stages'
-/// errors name the stage.
+/// Every option ([`PipelineConfig::validate`], [`PipelineConfig::validate_for`]), the request,
+/// the dataset, its still texture and the speed map are checked before any long work starts
+/// and before the output folder is touched; later stages' errors name the stage.
 pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let t_all = Instant::now();
     let mut report = Report {
         sequence: cfg.sequence.clone(),
         ..Report::default()
     };
-    std::fs::create_dir_all(&cfg.out)
-        .map_err(|e| PipelineError::Other(format!("cannot create {}: {e}", cfg.out.display())))?;
-    if cfg.texture_size < 16 || cfg.texture_size > 8192 {
-        return Err(PipelineError::Other(format!(
-            "--texture-size {}: use 16 to 8192",
-            cfg.texture_size
-        )));
-    }
-    // Validate the request before any long work.
+    // Validate every option and input before any long work, and before the output folder
+    // (and so the last run's outputs) is touched.
+    cfg.validate()?;
     let request = facegraph::Request::parse(&cfg.sequence)?;
+    let (given, actor) = match &cfg.dataset {
+        Some(d) => (Some(Dataset::open(d)?), None),
+        None => (None, Some(SyntheticActor::new(cfg.synthetic.clone())?)),
+    };
+    match (&given, &actor) {
+        (Some(ds), _) => cfg.validate_for(&ds.mesh, ds.rig.len())?,
+        (None, Some(a)) => cfg.validate_for(&a.mesh, a.rig.len())?,
+        (None, None) => {}
+    }
+    if let Some(ds) = &given {
+        // A truncated or corrupt still texture fails here, not after tracking.
+        ds.still_texture()?;
+    }
+    let speed_png = match &cfg.speed_map {
+        Some(p) => Some(faceblend::SpeedMap::from_png(
+            p,
+            cfg.texture_size,
+            cfg.texture_size,
+            4.0,
+        )?),
+        None => None,
+    };
+    let out = facecore::OutputDir::create(&cfg.out, "reanimate")?;
 
     // 1. The dataset.
     let t = Instant::now();
-    let (ds_dir, actor) = match &cfg.dataset {
-        Some(d) => (d.clone(), None),
-        None => {
-            let d = cfg.out.join("dataset");
-            let a = synthetic_dataset(&d, &cfg.synthetic, cfg.quiet)?;
-            (d, Some(a))
+    let ds = match (given, &actor) {
+        (Some(ds), _) => ds,
+        (None, Some(a)) => {
+            // A cache kept between runs: not claimed, so a run never removes it.
+            let d = out.path("dataset")?;
+            synthetic_dataset(&d, a, cfg.quiet)?;
+            Dataset::open(&d)?
+        }
+        (None, None) => {
+            return Err(PipelineError::Other(
+                "no dataset and no synthetic actor".into(),
+            ));
         }
     };
-    let ds = Dataset::open(&ds_dir)?;
+    let ds_dir = ds.root.clone();
     let fps = cfg.fps.unwrap_or(if actor.is_some() {
         cfg.synthetic.fps
     } else {
@@ -380,15 +509,6 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
             ds_dir.display()
         ))
     })?;
-    let speed_png = match &cfg.speed_map {
-        Some(p) => Some(faceblend::SpeedMap::from_png(
-            p,
-            cfg.texture_size,
-            cfg.texture_size,
-            4.0,
-        )?),
-        None => None,
-    };
     report.timings.dataset_s = t.elapsed().as_secs_f64();
 
     // 2. Tracking, from the keyframe forwards (and backwards to frame 0).
@@ -439,7 +559,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     report.tracking.lost_frames = lost;
     report.tracking.mean_iterations =
         iterations as f64 / (poses.len().saturating_sub(1)).max(1) as f64;
-    PoseFile::from_poses(poses.iter().enumerate()).save(cfg.out.join("poses.json"))?;
+    PoseFile::from_poses(poses.iter().enumerate()).save(out.claim_file("poses.json")?)?;
     if let Some(gt) = ds.ground_truth()? {
         let (mut sum, mut max, mut jaw, mut n) = (0.0, 0.0f64, 0.0, 0usize);
         for (f, p) in poses.iter().enumerate() {
@@ -503,15 +623,15 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     // The lighting reference: the first textured frame and the texels some camera saw in it.
     let mut reference: Option<(Image, Array2<bool>)> = None;
     let mut gains = vec![[1.0f32; 3]; ds.clips.len()];
+    let textures_dir = out.claim_dir("textures")?;
     for (ci, a) in ds.clips.iter().enumerate() {
         let span = &a.span;
-        let dir = cfg
-            .out
-            .join("textures")
-            .join(format!("{ci:02}_{}", span.label));
+        // The label is a safe folder name (checked when clips.txt was read).
+        let dir = textures_dir.join(format!("{ci:02}_{}", span.label));
         let mut clip = TextureClip::create(&dir, span, size, size)?;
         if !used[ci] {
             // Not in the schedule: an empty clip keeps the indices aligned.
+            clip.finish()?;
             clips_on_disk.push(clip);
             continue;
         }
@@ -593,6 +713,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         after += rep.seam_jump_after;
         flicker += rep.labelling.label_flicker;
         energy += rep.labelling.energy;
+        clip.finish()?;
         clips_on_disk.push(clip);
     }
     pb.finish();
@@ -620,12 +741,8 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
 
     // 4. Blend, render and write the output frame by frame.
     let t = Instant::now();
-    let out_tex = cfg.out.join("frames").join("textures");
-    let out_render = cfg.out.join("frames").join("render");
-    for d in [&out_tex, &out_render] {
-        std::fs::create_dir_all(d)
-            .map_err(|e| PipelineError::Other(format!("cannot create {}: {e}", d.display())))?;
-    }
+    let out_tex = out.claim_dir("frames/textures")?;
+    let out_render = out.claim_dir("frames/render")?;
     let tcfg = faceblend::TransitionConfig::default();
     let mut blenders: Vec<Option<faceblend::TransitionBlender>> =
         (0..schedule.transitions.len()).map(|_| None).collect();
@@ -639,7 +756,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let pb = bar(cfg.quiet, schedule.len(), "output");
     let mut gif = if cfg.gif {
         Some(crate::render::GifWriter::create(
-            &cfg.out.join("reanimation.gif"),
+            &out.claim_file("reanimation.gif")?,
             fps,
         )?)
     } else {
@@ -751,6 +868,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
         residual_before: res_before / ntr,
         residual_after: res_after / ntr,
     };
+    out.claim_file("transition.png")?;
     transition_picture(
         cfg,
         &schedule,
@@ -768,7 +886,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
 
     // 5. Export for game engines.
     let t = Instant::now();
-    let export = cfg.out.join("export");
+    let export = out.claim_dir("export")?;
     facecore::export::save_obj_mtl(&export, "head", mesh, "../frames/textures/000000.png")?;
     let first = facecore::image::load_image(out_tex.join("000000.png"))?;
     facecore::export::save_glb(
@@ -797,11 +915,12 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     report.timings.export_s = t.elapsed().as_secs_f64();
     report.timings.total_s = t_all.elapsed().as_secs_f64();
     write_atomic(
-        cfg.out.join("report.json"),
+        out.claim_file("report.json")?,
         serde_json::to_string_pretty(&report)
             .unwrap_or_default()
             .as_bytes(),
     )?;
+    out.finish()?;
     Ok(report)
 }
 

@@ -122,3 +122,84 @@ fn bad_requests_fail_before_any_work() {
     };
     assert!(run(&missing).is_err());
 }
+
+#[test]
+fn bad_options_fail_before_any_work() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let base = PipelineConfig {
+        out: dir.path().join("out"),
+        quiet: true,
+        ..PipelineConfig::default()
+    };
+    let fixed = |yaw_deg, pitch_deg, distance| {
+        ViewMode::Fixed(View {
+            yaw_deg,
+            pitch_deg,
+            distance,
+        })
+    };
+    let bad = [
+        (
+            "gimbal",
+            PipelineConfig {
+                view: fixed(0.0, 90.0, 0.5),
+                ..base.clone()
+            },
+        ),
+        (
+            "inside the head",
+            PipelineConfig {
+                view: fixed(0.0, 0.0, 0.01),
+                ..base.clone()
+            },
+        ),
+        (
+            "far away",
+            PipelineConfig {
+                view: fixed(0.0, 0.0, 1e9),
+                ..base.clone()
+            },
+        ),
+        (
+            "texture size",
+            PipelineConfig {
+                texture_size: 100_000,
+                ..base.clone()
+            },
+        ),
+        (
+            "render size",
+            PipelineConfig {
+                render_width: 100_000,
+                render_height: 100_000,
+                ..base.clone()
+            },
+        ),
+        (
+            "fps",
+            PipelineConfig {
+                fps: Some(f64::NAN),
+                ..base.clone()
+            },
+        ),
+    ];
+    for (what, cfg) in bad {
+        assert!(run(&cfg).is_err(), "{what}");
+        assert!(!cfg.out.exists(), "{what}: nothing written");
+    }
+    // A folder the tool did not create is refused and left as it was.
+    let user = dir.path().join("user");
+    std::fs::create_dir_all(&user).expect("mkdir");
+    std::fs::write(user.join("precious.txt"), "mine").expect("write");
+    let cfg = PipelineConfig {
+        out: user.clone(),
+        ..base.clone()
+    };
+    let err = run(&cfg).expect_err("refused");
+    assert!(err.to_string().contains("did not write"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(user.join("precious.txt")).expect("read"),
+        "mine"
+    );
+    assert!(!user.join("dataset").exists());
+}
