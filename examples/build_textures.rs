@@ -13,6 +13,10 @@
 //! `groundtruth.json` is used. `DIR/still_texture.png`, when present, fills the texels no camera
 //! sees. Every clip is brought to the lighting of the first clip's first frame.
 //!
+//! `OUT` is an output folder of this tool (`facecore::OutputDir`): a folder it did not create is
+//! refused, and a second run removes the first one's clips before writing its own. `--size` is
+//! bounded by `facecore::limits` (16 to 4096, and the memory estimate for the rig).
+//!
 //! Where the true textures are known — `--truth TRUE_DIR`, or `DIR/true_textures/`, holding
 //! `NNNNNN.png` per source frame — the report also holds `psnr_db`: the mean PSNR of the
 //! textures (before the lighting gain) against them over the texels seen by some camera; a
@@ -117,6 +121,15 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             )
         })?,
     };
+    if let Some(t) = &args.truth {
+        if !t.is_dir() {
+            return Err(format!(
+                "--truth {}: no such folder (it should hold NNNNNN.png per source frame)",
+                t.display()
+            )
+            .into());
+        }
+    }
     let spans = ds.spans();
     // One pose per source frame; frames outside every clip are never read, so a pose file
     // that leaves them out is fine.
@@ -139,6 +152,22 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         .truth
         .clone()
         .or_else(|| Some(args.dataset.join("true_textures")).filter(|p| p.is_dir()));
+    facecore::limits::check_texture_size(
+        args.size,
+        ds.rig.len(),
+        facecore::limits::available_memory_bytes(),
+    )?;
+    // The still texture decodes, before any long work.
+    ds.still_texture()?;
+    let out = facecore::OutputDir::create(&args.out, "build_textures")?;
+    // Every clip's folder is this run's (the last run's are removed first).
+    for (index, span) in spans.iter().enumerate() {
+        out.claim_dir(facetex::clip_dir(
+            std::path::Path::new(""),
+            index,
+            &span.label,
+        )?)?;
+    }
     let mut cfg = ClipsConfig::default();
     cfg.texture.poisson.coarsening = args.coarsening;
     let coarsening = cfg.texture.poisson.coarsening_for(args.size, args.size);
@@ -184,7 +213,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         },
     )?;
     bar.finish_with_message("done");
-    write_contact_sheet(&args.out.join("labels_contact_sheet.png"), &sheet_tiles)?;
+    write_contact_sheet(&out.claim_file("labels_contact_sheet.png")?, &sheet_tiles)?;
     let clips_json: Vec<_> = written
         .built()
         .map(|(w, c)| {
@@ -230,9 +259,10 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         "clips": clips_json,
     });
     write_atomic(
-        args.out.join("textures_report.json"),
+        out.claim_file("textures_report.json")?,
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
+    out.finish()?;
     println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(())
 }

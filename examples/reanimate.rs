@@ -8,6 +8,12 @@
 //! `--view yaw,pitch,distance` is in degrees and bounding radii of the mesh (e.g. `20,5,4`;
 //! the orbit circles at 4.36 radii, the front view of `transition.png` is at 3.57), so the same
 //! view frames a head in any world unit.
+//! Bounds (`facecore::limits`, checked before any work): `--texture-size` 16 to 4096 and within
+//! the memory the machine has free; `--render-size` at most 16384 a side and 64 Mpixel;
+//! `--view` pitch within ±89° and distance between 1 and 1000 bounding radii of the head.
+//! `--out` must be new, empty or an earlier output of `reanimate`: the last run's files are
+//! removed before new ones are written, and a folder the tool did not create is never touched.
+//!
 //! `--no-lighting-normalisation` keeps each clip's own lighting instead of bringing every clip
 //! to the first one's with a per-channel gain (then the transitions' dissolve carries it).
 //! Writes to `out/` (or `--out`): `reanimation.gif`, `frames/render/*.png` (the free-viewpoint

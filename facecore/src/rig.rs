@@ -139,10 +139,13 @@ impl Rig {
     /// As [`Rig::from_json_str`]; [`CoreError::Dataset`] for an `fps` that is not a positive,
     /// finite number.
     pub fn from_json_str_with_fps(text: &str, path: &Path) -> Result<(Self, Option<f64>)> {
-        let doc: RigJson = serde_json::from_str(text).map_err(|source| CoreError::Json {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let doc: RigJson =
+            serde_json::from_str(crate::clip::strip_bom(text)).map_err(|source| {
+                CoreError::Json {
+                    path: path.to_path_buf(),
+                    source,
+                }
+            })?;
         let mut cams = Vec::with_capacity(doc.cameras.len());
         for c in &doc.cameras {
             if let Some(d) = &c.distortion {

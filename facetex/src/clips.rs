@@ -332,6 +332,8 @@ impl<'d> ClipWriter<'d> {
         for (index, (span, dir)) in job.spans.iter().zip(dirs).enumerate() {
             let mut clip = TextureClip::create(&dir, span, size, size)?;
             if !job.builds(index) {
+                // Finished empty: the schedule's indices still name its folder.
+                clip.finish()?;
                 report.clips.push(WrittenClip {
                     index,
                     clip,
@@ -340,6 +342,8 @@ impl<'d> ClipWriter<'d> {
                 continue;
             }
             let scores = self.write_clip(job, index, &mut clip, &mut truth, &mut observe)?;
+            // Marked complete last: an interrupted run never leaves a clip that looks whole.
+            clip.finish()?;
             report.clips.push(WrittenClip {
                 index,
                 clip,
