@@ -121,14 +121,14 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             )
         })?,
     };
-    if let Some(t) = &args.truth {
-        if !t.is_dir() {
-            return Err(format!(
-                "--truth {}: no such folder (it should hold NNNNNN.png per source frame)",
-                t.display()
-            )
-            .into());
-        }
+    if let Some(t) = &args.truth
+        && !t.is_dir()
+    {
+        return Err(format!(
+            "--truth {}: no such folder (it should hold NNNNNN.png per source frame)",
+            t.display()
+        )
+        .into());
     }
     let spans = ds.spans();
     // One pose per source frame; frames outside every clip are never read, so a pose file

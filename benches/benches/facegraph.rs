@@ -137,7 +137,8 @@ fn bench_loop_points(c: &mut Criterion) {
     let mut g = c.benchmark_group("facegraph/loop_points");
     g.sample_size(10);
     let cfg = LoopConfig::default();
-    for n in [10_000usize] {
+    {
+        let n = 10_000usize;
         let d = ClipDistances::from_matrix(n, distance_matrix(n)).expect("matrix");
         g.throughput(Throughput::Elements((n * n) as u64));
         g.bench_with_input(BenchmarkId::new("frames", n), &d, |b, d| {

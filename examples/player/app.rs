@@ -372,12 +372,12 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> PlayerApp<'p, 'a, S
             [pos2(xh, r.top()), pos2(xh, r.bottom())],
             Stroke::new(2.0, Color32::WHITE),
         );
-        if let Some(p) = resp.interact_pointer_pos() {
-            if resp.clicked() || resp.dragged() {
-                let t = ((p.x - r.left()) / r.width()).clamp(0.0, 1.0);
-                let k = from + (t * (to - from) as f32) as usize;
-                self.act(Action::Seek(k as f64 / fps));
-            }
+        if let Some(p) = resp.interact_pointer_pos()
+            && (resp.clicked() || resp.dragged())
+        {
+            let t = ((p.x - r.left()) / r.width()).clamp(0.0, 1.0);
+            let k = from + (t * (to - from) as f32) as usize;
+            self.act(Action::Seek(k as f64 / fps));
         }
     }
 }

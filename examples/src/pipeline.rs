@@ -336,19 +336,19 @@ impl PipelineConfig {
                 self.render_width, self.render_height
             )));
         }
-        if let Some(f) = self.fps {
-            if !(f.is_finite() && f > 0.0 && f <= 1000.0) {
-                return Err(PipelineError::Other(format!(
-                    "--fps {f}: use a rate in (0, 1000]"
-                )));
-            }
+        if let Some(f) = self.fps
+            && !(f.is_finite() && f > 0.0 && f <= 1000.0)
+        {
+            return Err(PipelineError::Other(format!(
+                "--fps {f}: use a rate in (0, 1000]"
+            )));
         }
-        if let Some(t) = self.transition_s {
-            if !(t.is_finite() && t > 0.0 && t <= 3600.0) {
-                return Err(PipelineError::Other(format!(
-                    "--transition {t}: use a positive number of seconds up to 3600"
-                )));
-            }
+        if let Some(t) = self.transition_s
+            && !(t.is_finite() && t > 0.0 && t <= 3600.0)
+        {
+            return Err(PipelineError::Other(format!(
+                "--transition {t}: use a positive number of seconds up to 3600"
+            )));
         }
         if let ViewMode::Fixed(v) = &self.view {
             // Finite, pitch within ±89°, distance outside the head and not absurdly far, in

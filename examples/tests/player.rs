@@ -15,9 +15,10 @@ const FPS: f64 = 30.0;
 
 /// The synthetic actor's clips (24 frames each) with their true textures, and its database.
 fn fixture() -> (Content<PackedClip>, ClipDatabase) {
-    let actor = SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(24)).unwrap();
-    let content = Content::from_synthetic(&actor, TEX).unwrap();
-    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    let actor =
+        SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(24)).expect("test step");
+    let content = Content::from_synthetic(&actor, TEX).expect("test step");
+    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).expect("test step");
     (content, db)
 }
 
@@ -47,14 +48,15 @@ fn label_at(session: &Session<'_, '_, PackedClip>, k: usize) -> String {
 fn scripted_frames_are_the_schedule_players_frames() {
     let (content, db) = fixture();
     let planner = Planner::new(&db, planner_config());
-    let mut session = Session::new(&content, &planner, None, config()).unwrap();
-    let events = parse_script("0s smile; 1s talk; 1.5s orbit 30; 2s queue surprise").unwrap();
+    let mut session = Session::new(&content, &planner, None, config()).expect("test step");
+    let events =
+        parse_script("0s smile; 1s talk; 1.5s orbit 30; 2s queue surprise").expect("test step");
     let mut textures = Vec::new();
     let report = run_headless(&mut session, &events, 150, |_, s| {
         textures.push(s.texture().clone());
         Ok(())
     })
-    .unwrap();
+    .expect("test step");
     assert!(report.rejected.is_empty(), "{:?}", report.rejected);
     // One output frame per tick, in order.
     assert_eq!(report.shown, (0..150).collect::<Vec<_>>());
@@ -62,7 +64,7 @@ fn scripted_frames_are_the_schedule_players_frames() {
     // an independent schedule player over it gives the same pixels.
     let schedule = session.schedule().clone();
     let mask = facecore::TexelMap::new(&content.mesh, TEX, TEX)
-        .unwrap()
+        .expect("test step")
         .valid_mask();
     let mut player = faceblend::SchedulePlayer::new(
         schedule.clone(),
@@ -73,11 +75,11 @@ fn scripted_frames_are_the_schedule_players_frames() {
             ..faceblend::PlayerConfig::default()
         },
     )
-    .unwrap();
+    .expect("test step");
     let mut expected = Image::zeros((TEX, TEX, 3));
     let mut in_transition = 0;
     for (i, k) in report.shown.iter().enumerate() {
-        player.frame_into(*k, &mut expected).unwrap();
+        player.frame_into(*k, &mut expected).expect("test step");
         let worst = expected
             .iter()
             .zip(textures[i].iter())
@@ -89,8 +91,8 @@ fn scripted_frames_are_the_schedule_players_frames() {
     assert!(in_transition > 0, "the session crossed no transition");
     // The labels asked for were played, in order.
     let labels: Vec<String> = (0..150).map(|k| label_at(&session, k)).collect();
-    let first_smile = labels.iter().position(|l| l == "smile").unwrap();
-    let first_talk = labels.iter().position(|l| l == "talk").unwrap();
+    let first_smile = labels.iter().position(|l| l == "smile").expect("test step");
+    let first_talk = labels.iter().position(|l| l == "talk").expect("test step");
     assert!(first_smile < first_talk);
     let queued_surprise = labels.iter().position(|l| l == "surprise");
     assert!(
@@ -104,16 +106,18 @@ fn a_click_reaches_its_label_within_one_window() {
     let (content, db) = fixture();
     let planner = Planner::new(&db, planner_config());
     let n = planner.config().window_len();
-    let mut session = Session::new(&content, &planner, None, config()).unwrap();
+    let mut session = Session::new(&content, &planner, None, config()).expect("test step");
     // Into the rest clip, then click mid-clip.
     for _ in 0..7 {
-        session.tick(1.0 / FPS).unwrap();
+        session.tick(1.0 / FPS).expect("test step");
     }
     let clicked = session.head();
-    session.apply(&Action::Play("surprise".into())).unwrap();
+    session
+        .apply(&Action::Play("surprise".into()))
+        .expect("test step");
     let reached = (clicked..session.schedule().len())
         .find(|&k| label_at(&session, k) == "surprise")
-        .unwrap();
+        .expect("test step");
     // The window starts at the next frame at the latest and lasts at most n frames; the label
     // owns the window's second half.
     assert!(
@@ -121,7 +125,7 @@ fn a_click_reaches_its_label_within_one_window() {
         "clicked at {clicked}, surprise from {reached}, window {n}"
     );
     while session.head() < reached {
-        session.tick(1.0 / FPS).unwrap();
+        session.tick(1.0 / FPS).expect("test step");
     }
     assert_eq!(session.status().label.as_str(), "surprise");
 }
@@ -130,27 +134,27 @@ fn a_click_reaches_its_label_within_one_window() {
 fn bad_requests_and_unknown_labels_change_nothing() {
     let (content, db) = fixture();
     let planner = Planner::new(&db, planner_config());
-    let mut session = Session::new(&content, &planner, None, config()).unwrap();
-    session.tick(1.0 / FPS).unwrap();
+    let mut session = Session::new(&content, &planner, None, config()).expect("test step");
+    session.tick(1.0 / FPS).expect("test step");
     let before = session.schedule().clone();
     for bad in [
         Action::Request("smile:xyz".into()),
         Action::Play("laugh".into()),
         Action::Queue("laugh".into()),
     ] {
-        let err = session.apply(&bad).unwrap_err();
+        let err = session.apply(&bad).expect_err("must fail");
         assert!(matches!(err, PlayerError::Graph(_)), "{bad:?}: {err}");
         assert_eq!(session.message(), Some(err.to_string().as_str()));
         assert_eq!(session.schedule(), &before);
     }
     // Still playing.
     let h = session.head();
-    session.tick(1.0 / FPS).unwrap();
+    session.tick(1.0 / FPS).expect("test step");
     assert_eq!(session.head(), h + 1);
     // A good request clears the message.
     session
         .apply(&Action::Request("smile talk".into()))
-        .unwrap();
+        .expect("test step");
     assert_eq!(session.message(), None);
 }
 
@@ -158,19 +162,20 @@ fn bad_requests_and_unknown_labels_change_nothing() {
 fn the_hard_cut_shows_unblended_clip_frames() {
     let (content, db) = fixture();
     let planner = Planner::new(&db, planner_config());
-    let request = facegraph::Request::parse("smile talk").unwrap();
-    let mut session = Session::new(&content, &planner, Some(&request), config()).unwrap();
-    session.apply(&Action::HardCut(true)).unwrap();
+    let request = facegraph::Request::parse("smile talk").expect("test step");
+    let mut session =
+        Session::new(&content, &planner, Some(&request), config()).expect("test step");
+    session.apply(&Action::HardCut(true)).expect("test step");
     let mut seen_window = false;
     for _ in 0..60 {
-        session.tick(1.0 / FPS).unwrap();
+        session.tick(1.0 / FPS).expect("test step");
         let r = session.schedule().frames[session.head()].clone();
         let f = match &r.transition {
             Some(t) if 2 * (t.step + 1) > t.len => t.incoming,
             _ => r.primary,
         };
         seen_window |= r.transition.is_some();
-        let truth = content.clips[f.clip].frame(f.frame).unwrap();
+        let truth = content.clips[f.clip].frame(f.frame).expect("test step");
         assert!(
             truth
                 .iter()

@@ -19,9 +19,10 @@ const FPS: f64 = 30.0;
 
 /// The synthetic actor's clips (24 frames each) with their true textures, and its database.
 fn fixture() -> (Content<PackedClip>, ClipDatabase) {
-    let actor = SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(24)).unwrap();
-    let content = Content::from_synthetic(&actor, 64).unwrap();
-    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).unwrap();
+    let actor =
+        SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(24)).expect("test step");
+    let content = Content::from_synthetic(&actor, 64).expect("test step");
+    let db = ClipDatabase::from_spans(actor.clips.clone(), actor.num_frames()).expect("test step");
     (content, db)
 }
 
@@ -53,7 +54,7 @@ fn clicking_a_label_plays_it_after_one_window() {
         },
     );
     let n = planner.config().window_len();
-    let session = Session::new(&content, &planner, None, config()).unwrap();
+    let session = Session::new(&content, &planner, None, config()).expect("test step");
     let app = PlayerApp::new(session, Clock::Fixed(1.0 / FPS), std::env::temp_dir());
     let mut harness = Harness::builder().with_size([900.0, 600.0]).build_ui_state(
         |ui, app: &mut PlayerApp<'_, '_, PackedClip>| app.show(ui),
@@ -92,7 +93,7 @@ fn a_bad_request_shows_its_error_and_playing_goes_on() {
             ..PlannerConfig::default()
         },
     );
-    let session = Session::new(&content, &planner, None, config()).unwrap();
+    let session = Session::new(&content, &planner, None, config()).expect("test step");
     let app = PlayerApp::new(session, Clock::Fixed(1.0 / FPS), std::env::temp_dir());
     let mut harness = Harness::builder().with_size([900.0, 600.0]).build_ui_state(
         |ui, app: &mut PlayerApp<'_, '_, PackedClip>| app.show(ui),

@@ -37,7 +37,7 @@ fn check(path: &std::path::Path, reference: f64) {
     let name = path
         .file_name()
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    let file = File::open(&path).expect("instance opens");
+    let file = File::open(path).expect("instance opens");
     let mrf = Mrf::read_text(BufReader::new(file)).expect("instance parses");
     let start = std::time::Instant::now();
     let out = alpha_expansion(&mrf, None, &ExpansionConfig::default()).expect("runs");

@@ -91,10 +91,10 @@ mod tests {
     #[test]
     fn packing_round_trips_8_bit_pixels_and_rejects_mixed_sizes() {
         let a = Image::from_shape_fn((4, 5, 3), |(r, c, k)| ((r * 15 + c * 3 + k) as f32) / 255.0);
-        let clip = PackedClip::pack(&vec![a.clone(), a.clone()]).unwrap();
+        let clip = PackedClip::pack(&vec![a.clone(), a.clone()]).expect("test step");
         assert_eq!(clip.len(), 2);
         assert_eq!(clip.size(), (5, 4));
-        let back = clip.frame(1).unwrap();
+        let back = clip.frame(1).expect("test step");
         assert!(back.iter().zip(a.iter()).all(|(x, y)| (x - y).abs() < 1e-6));
         assert!(clip.frame(2).is_err());
         let b = Image::zeros((3, 5, 3));

@@ -174,7 +174,7 @@ mod tests {
 
     #[test]
     fn the_issue_example_parses_in_order() {
-        let s = parse_script("0s smile; 2s talk; 3.5s orbit 30").unwrap();
+        let s = parse_script("0s smile; 2s talk; 3.5s orbit 30").expect("test step");
         assert_eq!(
             s,
             vec![
@@ -199,7 +199,7 @@ mod tests {
 
     #[test]
     fn events_sort_by_time_and_keep_order_on_ties() {
-        let s = parse_script("2s b; 500ms queue a; 2s request x:1s y;;").unwrap();
+        let s = parse_script("2s b; 500ms queue a; 2s request x:1s y;;").expect("test step");
         let times: Vec<f64> = s.iter().map(|e| e.at_s).collect();
         assert_eq!(times, vec![0.5, 2.0, 2.0]);
         assert_eq!(s[1].action, Action::Play("b".into()));

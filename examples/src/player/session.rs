@@ -490,7 +490,7 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
         let label = s
             .frames
             .get(self.head)
-            .map(|r| facegraph::planner::frame_label_clip(r))
+            .map(facegraph::planner::frame_label_clip)
             .and_then(|c| s.clips.get(c))
             .map_or_else(|| self.seq.rest().clone(), |c| c.label.clone());
         Status {
