@@ -7,3 +7,8 @@ pub mod cli;
 pub mod pipeline;
 pub mod player;
 pub mod render;
+
+/// The README's code blocks, compiled (and the self-contained ones run) as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+struct ReadmeDoctests;

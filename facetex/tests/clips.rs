@@ -157,7 +157,10 @@ fn lighting_normalisation_undoes_a_known_gain() {
     };
     let on = run(true);
     let gains = on.summary().lighting_gains;
-    assert!(gains[0].iter().all(|&g| (g - 1.0).abs() < 1e-6), "{gains:?}");
+    assert!(
+        gains[0].iter().all(|&g| (g - 1.0).abs() < 1e-6),
+        "{gains:?}"
+    );
     for &g in &gains[1] {
         assert!(
             (g * LIGHT - 1.0).abs() < 0.01,
