@@ -332,7 +332,9 @@ mod tests {
         assert_eq!(pos("a:0s"), 3);
         assert_eq!(pos("a:1.5f"), 3);
         assert_eq!(pos("a:1..2s"), 3);
-        assert_eq!(pos("ä #x"), 3);
+        // Labels are safe folder names (ASCII letters, digits, `_ - .`): `ä` is refused where it
+        // starts.
+        assert_eq!(pos("ä #x"), 1);
         assert!(matches!(
             Request::parse("   "),
             Err(GraphError::EmptyRequest)
