@@ -7,6 +7,7 @@ pub mod cli;
 pub mod pipeline;
 pub mod player;
 pub mod render;
+pub mod report;
 
 /// The README's code blocks, compiled (and the self-contained ones run) as doctests.
 #[cfg(doctest)]

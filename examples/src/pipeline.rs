@@ -42,9 +42,29 @@ pub enum PipelineError {
     /// Transition blending errors.
     #[error("blending: {0}")]
     Blend(#[from] faceblend::BlendError),
-    /// Anything else, with what to fix.
-    #[error("{0}")]
-    Other(String),
+    /// An option out of its range.
+    #[error("{option} {value}: {expected}")]
+    Option {
+        /// The command-line option (`--fps`, …).
+        option: &'static str,
+        /// The value given.
+        value: String,
+        /// What it should be.
+        expected: &'static str,
+    },
+    /// The dataset has no keyframe to start tracking from.
+    #[error("{dataset}: fiducials.json with at least one keyframe is needed to start tracking")]
+    NoKeyframe {
+        /// The dataset folder.
+        dataset: std::path::PathBuf,
+    },
+    /// `report.json` could not be serialised.
+    #[error("report.json: {source}")]
+    Report {
+        /// The serialisation error.
+        #[source]
+        source: serde_json::Error,
+    },
 }
 
 /// `Result` of the pipeline.
@@ -127,156 +147,7 @@ impl Default for PipelineConfig {
     }
 }
 
-/// Tracking figures.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct TrackingReport {
-    /// Frames tracked.
-    pub frames: usize,
-    /// Mean vertex reprojection error against ground truth over every visible vertex of every
-    /// frame, pixels (NaN without it).
-    pub mean_reprojection_px: f64,
-    /// Largest per-frame mean reprojection error, pixels.
-    pub max_reprojection_px: f64,
-    /// Mean |jaw − true jaw|.
-    pub jaw_abs_err: f64,
-    /// Mean Gauss-Newton iterations per frame.
-    pub mean_iterations: f64,
-    /// Frames reported lost (their poses interpolated between the nearest good frames).
-    pub lost_frames: usize,
-    /// The lost frames.
-    pub lost: Vec<usize>,
-    /// Largest keyframe fiducial RMS, pixels.
-    pub keyframe_rms_px: f64,
-}
-
-/// Texture figures.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct TexturesReport {
-    /// Clips built.
-    pub clips: usize,
-    /// Texture frames written.
-    pub frames: usize,
-    /// Mean PSNR of the mosaics against the true texture over texels some camera sees, dB
-    /// (NaN without ground truth).
-    pub psnr_db: f64,
-    /// Mean colour jump across label seams in the raw mosaic.
-    pub seam_jump_before: f64,
-    /// The same after colour matching and Poisson.
-    pub seam_jump_after: f64,
-    /// `seam_jump_before / seam_jump_after`.
-    pub seam_reduction: f64,
-    /// Mean fraction of triangles that change camera from one frame to the next.
-    pub label_flicker: f64,
-    /// Total labelling energy (eq. 15) over all clips.
-    pub energy: f64,
-    /// Per clip, the per-channel gain that brought it to the lighting of the reference clip
-    /// (the first textured; gain 1 for it, for clips not played, and without
-    /// [`PipelineConfig::normalise_lighting`]). PSNR is measured before this gain, against the
-    /// true texture under the clip's own lighting.
-    pub lighting_gains: Vec<Vec<f32>>,
-}
-
-/// Transition figures.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct TransitionsReport {
-    /// Transitions blended.
-    pub count: usize,
-    /// Output frames.
-    pub output_frames: usize,
-    /// Largest mean per-frame texture change inside transitions.
-    pub max_change_in_transitions: f64,
-    /// Largest mean per-frame texture change inside the clips themselves: over every pair of
-    /// consecutive frames of every clip the schedule plays, as written (8-bit).
-    pub max_change_in_clips: f64,
-    /// `max_change_in_transitions / max_change_in_clips`: how much more abrupt a transition is
-    /// than the clips' own motion (the issue's ≤ 1.5).
-    pub max_change_ratio: f64,
-    /// Largest mean per-frame change over the output frames outside transitions only (the
-    /// parts of the clips that are shown; a clip's fastest frames may fall inside a window).
-    pub max_change_in_played_clips: f64,
-    /// `max_change_in_transitions / max_change_in_played_clips`, the stricter reading.
-    pub max_change_ratio_played: f64,
-    /// The change of a hard cut (outgoing reference → incoming reference) over the largest
-    /// inside clips.
-    pub hard_cut_ratio: f64,
-    /// Mean registration residual RMS before the warp.
-    pub residual_before: f64,
-    /// And after.
-    pub residual_after: f64,
-    /// `max_change_ratio` on the 1/8-size low-pass texture, where per-texel noise cannot hide a
-    /// cut ([`faceblend::score`]).
-    pub low_pass_change_ratio: f64,
-    /// `max_change_ratio_played` on the low-pass texture.
-    pub low_pass_change_ratio_played: f64,
-    /// `hard_cut_ratio` on the low-pass texture.
-    pub low_pass_hard_cut_ratio: f64,
-    /// The smallest ghosting figure of the windows' middle frames (near 1: detail kept; a
-    /// plain dissolve of misaligned frames is clearly below 1).
-    pub ghosting_min: f64,
-    /// Their mean.
-    pub ghosting_mean: f64,
-}
-
-impl TransitionsReport {
-    /// The report of `count` transitions from faceblend's scores.
-    fn new(count: usize, s: &faceblend::TransitionScores) -> Self {
-        TransitionsReport {
-            count,
-            output_frames: s.output_frames,
-            max_change_in_transitions: s.full.max_in_transitions,
-            max_change_in_clips: s.full.max_in_clips,
-            max_change_ratio: s.full.ratio,
-            max_change_in_played_clips: s.full.max_in_played_clips,
-            max_change_ratio_played: s.full.ratio_played,
-            hard_cut_ratio: s.full.hard_cut_ratio,
-            residual_before: if count > 0 { s.residual_before } else { 0.0 },
-            residual_after: if count > 0 { s.residual_after } else { 0.0 },
-            low_pass_change_ratio: s.low_pass.ratio,
-            low_pass_change_ratio_played: s.low_pass.ratio_played,
-            low_pass_hard_cut_ratio: s.low_pass.hard_cut_ratio,
-            ghosting_min: s.min_ghosting(),
-            ghosting_mean: s.mean_ghosting(),
-        }
-    }
-}
-
-/// Seconds per stage.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct Timings {
-    /// Making or opening the dataset.
-    pub dataset_s: f64,
-    /// Tracking.
-    pub tracking_s: f64,
-    /// Dynamic textures.
-    pub textures_s: f64,
-    /// Planning.
-    pub planning_s: f64,
-    /// Blending, rendering and writing the output.
-    pub output_s: f64,
-    /// Export.
-    pub export_s: f64,
-    /// Whole run.
-    pub total_s: f64,
-}
-
-/// `report.json`.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct Report {
-    /// The request.
-    pub sequence: String,
-    /// Output frame rate.
-    pub fps: f64,
-    /// Planning: frame rate (and whether it was assumed), loops, shortened windows.
-    pub planning: facegraph::PlanSummary,
-    /// Tracking.
-    pub tracking: TrackingReport,
-    /// Textures.
-    pub textures: TexturesReport,
-    /// Transitions.
-    pub transitions: TransitionsReport,
-    /// Seconds per stage.
-    pub timings: Timings,
-}
+pub use crate::report::{Report, TexturesReport, Timings, TrackingReport, TransitionsReport};
 
 fn bar(quiet: bool, len: usize, what: &str) -> ProgressBar {
     if quiet {
@@ -326,29 +197,34 @@ impl PipelineConfig {
     /// [`facecore::limits`], the render size, the frame rate and transition length.
     ///
     /// # Errors
-    /// [`PipelineError::Core`] with the bound, or [`PipelineError::Other`] naming the option.
+    /// [`PipelineError::Core`] with the bound, or [`PipelineError::Option`] naming the option.
     pub fn validate(&self) -> Result<()> {
         facecore::limits::check_texture_size(self.texture_size, 0, None)?;
         facecore::limits::check_image_size("--render-size", self.render_width, self.render_height)?;
         if self.render_width < 8 || self.render_height < 8 {
-            return Err(PipelineError::Other(format!(
-                "--render-size {}x{}: at least 8x8",
-                self.render_width, self.render_height
-            )));
+            return Err(PipelineError::Option {
+                option: "--render-size",
+                value: format!("{}x{}", self.render_width, self.render_height),
+                expected: "at least 8x8",
+            });
         }
         if let Some(f) = self.fps
             && !(f.is_finite() && f > 0.0 && f <= 1000.0)
         {
-            return Err(PipelineError::Other(format!(
-                "--fps {f}: use a rate in (0, 1000]"
-            )));
+            return Err(PipelineError::Option {
+                option: "--fps",
+                value: f.to_string(),
+                expected: "a rate in (0, 1000] frames per second",
+            });
         }
         if let Some(t) = self.transition_s
             && !(t.is_finite() && t > 0.0 && t <= 3600.0)
         {
-            return Err(PipelineError::Other(format!(
-                "--transition {t}: use a positive number of seconds up to 3600"
-            )));
+            return Err(PipelineError::Option {
+                option: "--transition",
+                value: t.to_string(),
+                expected: "a positive number of seconds up to 3600",
+            });
         }
         if let ViewMode::Fixed(v) = &self.view {
             // Finite, pitch within ±89°, distance outside the head and not absurdly far, in
@@ -423,16 +299,14 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let t = Instant::now();
     let ds = match (given, &actor) {
         (Some(ds), _) => ds,
-        (None, Some(a)) => {
-            // A cache kept between runs: not claimed, so a run never removes it.
+        // No dataset given: the synthetic actor's capture, a cache kept between runs (not
+        // claimed, so a run never removes it).
+        _ => {
             let d = out.path("dataset")?;
-            synthetic_dataset(&d, a, cfg.quiet)?;
+            if let Some(a) = &actor {
+                synthetic_dataset(&d, a, cfg.quiet)?;
+            }
             Dataset::open(&d)?
-        }
-        (None, None) => {
-            return Err(PipelineError::Other(
-                "no dataset and no synthetic actor".into(),
-            ));
         }
     };
     let ds_dir = ds.root.clone();
@@ -465,12 +339,13 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let t_plan = Instant::now();
     let schedule = facegraph::Planner::new(&db, planner_cfg.clone()).plan(&request)?;
     report.timings.planning_s = t_plan.elapsed().as_secs_f64();
-    let keyframe = ds.keyframes.first().cloned().ok_or_else(|| {
-        PipelineError::Other(format!(
-            "{}: fiducials.json with one keyframe is needed to start tracking",
-            ds_dir.display()
-        ))
-    })?;
+    let keyframe = ds
+        .keyframes
+        .first()
+        .cloned()
+        .ok_or_else(|| PipelineError::NoKeyframe {
+            dataset: ds_dir.clone(),
+        })?;
     report.timings.dataset_s = t.elapsed().as_secs_f64();
 
     // 2. Tracking: every frame from the nearer keyframe, lost frames interpolated.
@@ -700,7 +575,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     write_atomic(
         out.claim_file("report.json")?,
         serde_json::to_string_pretty(&report)
-            .unwrap_or_default()
+            .map_err(|source| PipelineError::Report { source })?
             .as_bytes(),
     )?;
     out.finish()?;
