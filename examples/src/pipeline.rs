@@ -16,7 +16,6 @@ use facecore::pose::PoseFile;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
 use facecore::{Pose, TextureClip, TriMesh};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::Serialize;
 
 use facecore::export::{Manifest, ManifestClip, ManifestMesh};
 use facecore::render::{RenderOptions, Renderer, View};
