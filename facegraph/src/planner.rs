@@ -797,14 +797,27 @@ impl<'a> Planner<'a> {
                     out,
                 })
             }
-            Kind::Hold(t) => self.layout_hold(spec, item, t, plays, entry, l_in, &out_for),
+            Kind::Hold(t) => {
+                // In phase at the clips' loop points first; where those cannot hold the duration
+                // with the windows around it, plain end-to-start loops (which can shorten every
+                // window) rather than no plan.
+                let first = plays.clone();
+                match self.layout_hold(spec, item, t, plays, entry, l_in, &out_for, true) {
+                    Err(GraphError::CannotFit { .. }) => {
+                        *plays = first;
+                        self.layout_hold(spec, item, t, plays, entry, l_in, &out_for, false)
+                    }
+                    laid => laid,
+                }
+            }
         }
     }
 
     /// Lays out a duration item of `t` frames. Plays are whole clips except the last, which
     /// leaves mid-clip where the duration ends; a play that loops its clip at a loop point
     /// ([`crate::loops`]) ends and the next one starts at the in-phase frames of that loop, and
-    /// is never cut shorter (a shorter loop window keeps it in phase instead).
+    /// is never cut shorter (a shorter loop window keeps it in phase instead). Without
+    /// `at_loop_points`, a clip that repeats jumps from its end to its start.
     #[allow(clippy::too_many_arguments)]
     fn layout_hold(
         &self,
@@ -815,6 +828,7 @@ impl<'a> Planner<'a> {
         entry: usize,
         l_in: usize,
         out_for: &dyn Fn(usize) -> (usize, WindowRule),
+        at_loop_points: bool,
     ) -> Result<Layout> {
         let cap = Some(t);
         // `looped[k]`: the loop point of the window after play k, when play k + 1 repeats the
@@ -869,6 +883,7 @@ impl<'a> Planner<'a> {
             let start = range(plays, &internal, &looped, k, m).start;
             let w_in = if k == 0 { l_in } else { internal[k - 1].0 };
             let point = self.loops[plays[k]]
+                .filter(|_| at_loop_points)
                 .filter(|p| plays[k + 1] == plays[k] && start <= p.to && start + w_in <= p.from);
             let w = match point {
                 Some(p) => self.loop_window(plays[k], &p, cap),
