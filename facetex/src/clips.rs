@@ -499,12 +499,10 @@ mod tests {
             clip_dir(out, 3, &l).expect("dir"),
             Path::new("/tmp/x/03_smile")
         );
-        for bad in ["a/b", "..\\x"] {
-            let l = facecore::Label::new(bad).expect("label");
-            assert!(matches!(
-                clip_dir(out, 0, &l),
-                Err(TexError::ClipFolder { index: 0, .. })
-            ));
+        // A label that would leave the folder is refused where labels are made (a safe folder
+        // name), so `clip_dir` never sees one.
+        for bad in ["a/b", "..\\x", ".."] {
+            assert!(facecore::Label::new(bad).is_err(), "{bad}");
         }
     }
 }

@@ -230,23 +230,8 @@ fn bad_input_gets_typed_errors() {
         matches!(r, Err(TexError::InvalidParameter { name: "build", .. })),
         "{r:?}"
     );
-    let odd = [ClipSpan::new(Label::new("../up").expect("label"), 0, 1).expect("span")];
-    let r = write_texture_clips(
-        &ds,
-        SIZE,
-        cfg.clone(),
-        &ClipsJob {
-            poses: &poses,
-            spans: &odd,
-            ..job
-        },
-        None,
-        |_| {},
-    );
-    assert!(
-        matches!(r, Err(TexError::ClipFolder { index: 0, .. })),
-        "{r:?}"
-    );
+    // A label that names a folder outside the output cannot even be made.
+    assert!(Label::new("../up").is_err());
 
     let one = &spans[..1];
     let job = ClipsJob {
