@@ -260,7 +260,7 @@ impl facecore::FrameSource for Repeat {
 /// a seek to a random frame inside a transition ≤ 10 ms once its registration exists). Three
 /// clips of 90 frames chained by 60-frame windows, the automatic speed map.
 fn schedule_player(c: &mut Criterion) {
-    const CLIP: usize = 90;
+    const CLIP: usize = 150;
     const WINDOW: usize = 60;
     let mut group = c.benchmark_group("schedule_player");
     group.sample_size(20);
@@ -270,9 +270,7 @@ fn schedule_player(c: &mut Criterion) {
         .iter()
         .filter_map(|l| facecore::Label::new(*l).ok().map(|l| (l, CLIP)))
         .collect();
-    let Ok(schedule) = chain_schedule(&labels, WINDOW, WarpRamp::Linear, 59.0) else {
-        return;
-    };
+    let schedule = chain_schedule(&labels, WINDOW, WarpRamp::Linear, 59.0).expect("schedule");
     let clips: Vec<Repeat> = (0..3)
         .map(|i| Repeat {
             image: if i % 2 == 0 {
@@ -287,13 +285,11 @@ fn schedule_player(c: &mut Criterion) {
         background: false,
         ..PlayerConfig::default()
     };
-    let Ok(mut player) = SchedulePlayer::new(schedule, clips, pair.mask.clone(), cfg) else {
-        return;
-    };
+    let mut player =
+        SchedulePlayer::new(schedule, clips, pair.mask.clone(), cfg).expect("a valid schedule");
     // Both registrations made before timing.
-    if player.blender(0).is_err() || player.blender(1).is_err() {
-        return;
-    }
+    player.blender(0).expect("registration 0");
+    player.blender(1).expect("registration 1");
     let windows: Vec<(usize, usize)> = player
         .schedule()
         .transitions

@@ -2,7 +2,7 @@
 //!
 //! [`fuzz`] is a structure-aware fuzz harness on the stable toolchain for every parser and loader
 //! that reads user files: OBJ meshes, `rig.json`, `clips.txt`, `fiducials.json`, pose files,
-//! requests, the MRF text format and PNG headers ([`Target`]). It mutates valid inputs (byte
+//! requests, the MRF text format and PNG headers ([`fuzz::Target`]). It mutates valid inputs (byte
 //! flips, truncation, splicing, lines repeated or dropped, numbers replaced by NaN, infinities,
 //! huge, negative or overflowing values, path-like text), deterministically from a seed, runs
 //! the parser under `catch_unwind` and counts panics. A parser may accept or refuse an input;
