@@ -62,6 +62,7 @@ pub mod control_mesh;
 pub mod dissolve;
 pub mod error;
 pub mod filters;
+pub mod picture;
 pub mod player;
 mod pyramid;
 pub mod registration;
@@ -76,13 +77,16 @@ pub mod warp;
 pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
+pub use picture::transition_picture;
 pub use player::{
     ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, TransitionKey, chain_schedule,
 };
 pub use registration::{
     Registration, RegistrationConfig, RegistrationReport, StopReason, register,
 };
-pub use score::{ChangeFigures, ScoreConfig, TransitionScorer, TransitionScores};
+pub use score::{
+    ChangeFigures, ScoreConfig, TransitionScorer, TransitionScores, TransitionsSummary,
+};
 pub use speed_map::{AutoSpeedConfig, SpeedMap};
 pub use spread::{WarpRamp, check_window, window_steps};
 pub use transition::{TransitionBlender, TransitionConfig};

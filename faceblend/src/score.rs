@@ -108,6 +108,69 @@ impl TransitionScores {
     }
 }
 
+/// The figures of a played schedule's transitions in one flat record, for a run's report
+/// (`report.json`); non-finite figures serialise as `null`.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct TransitionsSummary {
+    /// Transitions in the schedule.
+    pub count: usize,
+    /// Output frames scored.
+    pub output_frames: usize,
+    /// [`ChangeFigures::max_in_transitions`] on the textures as given.
+    pub max_change_in_transitions: f64,
+    /// [`ChangeFigures::max_in_clips`]: over every pair of consecutive frames of every clip
+    /// pushed.
+    pub max_change_in_clips: f64,
+    /// [`ChangeFigures::ratio`]: how much more abrupt a transition is than the clips' own motion.
+    pub max_change_ratio: f64,
+    /// [`ChangeFigures::max_in_played_clips`].
+    pub max_change_in_played_clips: f64,
+    /// [`ChangeFigures::ratio_played`], the stricter reading.
+    pub max_change_ratio_played: f64,
+    /// [`ChangeFigures::hard_cut_ratio`].
+    pub hard_cut_ratio: f64,
+    /// Mean registration residual RMS before the warp (0 without transitions).
+    pub residual_before: f64,
+    /// And after.
+    pub residual_after: f64,
+    /// `max_change_ratio` on the low-pass texture, where per-texel noise cannot hide a cut.
+    pub low_pass_change_ratio: f64,
+    /// `max_change_ratio_played` on the low-pass texture.
+    pub low_pass_change_ratio_played: f64,
+    /// `hard_cut_ratio` on the low-pass texture.
+    pub low_pass_hard_cut_ratio: f64,
+    /// [`TransitionScores::min_ghosting`]: near 1 when detail is kept, clearly below 1 for a
+    /// plain dissolve of misaligned frames.
+    pub ghosting_min: f64,
+    /// [`TransitionScores::mean_ghosting`].
+    pub ghosting_mean: f64,
+}
+
+impl TransitionScores {
+    /// The flat record of these scores for a schedule of `count` transitions.
+    #[must_use]
+    pub fn summary(&self, count: usize) -> TransitionsSummary {
+        let residual = |r: f64| if count > 0 { r } else { 0.0 };
+        TransitionsSummary {
+            count,
+            output_frames: self.output_frames,
+            max_change_in_transitions: self.full.max_in_transitions,
+            max_change_in_clips: self.full.max_in_clips,
+            max_change_ratio: self.full.ratio,
+            max_change_in_played_clips: self.full.max_in_played_clips,
+            max_change_ratio_played: self.full.ratio_played,
+            hard_cut_ratio: self.full.hard_cut_ratio,
+            residual_before: residual(self.residual_before),
+            residual_after: residual(self.residual_after),
+            low_pass_change_ratio: self.low_pass.ratio,
+            low_pass_change_ratio_played: self.low_pass.ratio_played,
+            low_pass_hard_cut_ratio: self.low_pass.hard_cut_ratio,
+            ghosting_min: self.min_ghosting(),
+            ghosting_mean: self.mean_ghosting(),
+        }
+    }
+}
+
 /// `a / b`, NaN when `b` is not positive.
 fn ratio(a: f64, b: f64) -> f64 {
     if b > 0.0 { a / b } else { f64::NAN }

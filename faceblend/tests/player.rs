@@ -307,3 +307,61 @@ fn weights_follow_the_clip_index_not_label_and_length() {
     ));
     let _ = FrameRef { clip: 0, frame: 0 };
 }
+
+/// The transition picture: the hard cut's row shows the clips' own frames, the blended row the
+/// player's frames, each rendered from the front at the size asked, laid out in two rows.
+#[test]
+fn transition_picture_shows_the_cut_above_the_blend() {
+    use facecore::render::{RenderOptions, Renderer, View};
+    use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+    let actor = SyntheticActor::new(SyntheticConfig::small()).expect("actor");
+    let pose = actor.pose(0);
+    let mut p = player(2, config(false));
+    let (size, columns) = (24, 3);
+    let pic = faceblend::transition_picture(&mut p, 0, &actor.mesh, &pose, size, columns)
+        .expect("picture")
+        .expect("the schedule has a transition");
+    assert_eq!(pic.dim(), (2 * size + 8, columns * size + 2 * 4, 3));
+    let tr = p.schedule().transitions[0].clone();
+    let opts = RenderOptions {
+        width: size,
+        height: size,
+        ..RenderOptions::default()
+    };
+    let still = Pose {
+        blend: Vec::new(),
+        ..pose
+    };
+    let mut r = Renderer::new();
+    let first = p.schedule().frames[tr.start].clone();
+    let cut = r
+        .render(
+            &actor.mesh,
+            &still,
+            &View::front(),
+            &p.clip_frame(first.primary).expect("clip"),
+            &opts,
+        )
+        .expect("render");
+    let last = tr.start + tr.len - 1;
+    let blended = r
+        .render(
+            &actor.mesh,
+            &still,
+            &View::front(),
+            &p.frame(last).expect("frame"),
+            &opts,
+        )
+        .expect("render");
+    let tile = |row: usize, col: usize| {
+        let (r0, c0) = (row * (size + 8), col * (size + 4));
+        Image::from_shape_fn((size, size, 3), |(r, c, k)| pic[[r0 + r, c0 + c, k]])
+    };
+    assert_eq!(bits(&tile(0, 0)), bits(&cut));
+    assert_eq!(bits(&tile(1, columns - 1)), bits(&blended));
+    assert!(
+        faceblend::transition_picture(&mut p, 7, &actor.mesh, &still, size, columns)
+            .expect("no error")
+            .is_none()
+    );
+}

@@ -241,6 +241,84 @@ pub fn save_obj_mtl(
     write_atomic(dir.join(format!("{name}.obj")), obj.as_bytes())
 }
 
+/// The mesh files of [`write_export`], in its folder.
+pub const EXPORT_GLB: &str = "head.glb";
+
+/// The OBJ of [`write_export`] (with `head.mtl` beside it).
+pub const EXPORT_OBJ: &str = "head.obj";
+
+/// The manifest of [`write_export`].
+pub const EXPORT_MANIFEST: &str = "manifest.json";
+
+/// Writes the whole engine export of a re-animation into `dir`: [`EXPORT_OBJ`] (+ `.mtl`)
+/// showing the first output texture frame, [`EXPORT_GLB`] with that frame embedded and the
+/// blendshapes as morph targets, and [`EXPORT_MANIFEST`] ([`Manifest`]) naming every output
+/// texture frame by `texture_frames` (a pattern relative to `dir` with [`FRAME_PLACEHOLDER`]).
+/// `weights` holds each output frame's blendshape weights in the mesh's order; a row shorter
+/// than the mesh's blendshapes is padded with zeros (a shape nobody tracked stays at rest).
+/// Returns the manifest written.
+///
+/// # Errors
+/// [`Manifest::validate`]'s errors (e.g. one weight row per output frame, a row longer than
+/// the mesh's blendshapes); PNG encoding and I/O errors.
+pub fn write_export(
+    dir: impl AsRef<Path>,
+    mesh: &TriMesh,
+    first_texture: &crate::image::Image,
+    texture_frames: String,
+    mut weights: Vec<Vec<f64>>,
+    clips: Vec<ManifestClip>,
+    schedule: crate::schedule::Schedule,
+) -> Result<Manifest> {
+    let dir = dir.as_ref();
+    let morph_targets: Vec<String> = mesh.blendshapes.iter().map(|b| b.name.clone()).collect();
+    for row in &mut weights {
+        if row.len() < morph_targets.len() {
+            row.resize(morph_targets.len(), 0.0);
+        }
+    }
+    let manifest = Manifest::new(
+        ManifestMesh {
+            glb: EXPORT_GLB.into(),
+            obj: EXPORT_OBJ.into(),
+            morph_targets,
+        },
+        crate::image::width(&first_texture.view()),
+        texture_frames,
+        weights,
+        clips,
+        schedule,
+    )?;
+    let name = EXPORT_OBJ.trim_end_matches(".obj");
+    save_obj_mtl(dir, name, mesh, &manifest.texture_frame(0))?;
+    let png = crate::image::encode_png(first_texture, crate::image::BitDepth::Eight)?;
+    save_glb(dir.join(EXPORT_GLB), mesh, Some(&png), name)?;
+    manifest.save(dir.join(EXPORT_MANIFEST))?;
+    Ok(manifest)
+}
+
+impl ManifestClip {
+    /// The manifest's clips of a capture's `spans`, in order, the folder of clip `index`
+    /// given by `folder(index, label)` (relative to the manifest's folder).
+    #[must_use]
+    pub fn from_spans(
+        spans: &[crate::clip::ClipSpan],
+        folder: impl Fn(usize, &crate::clip::Label) -> String,
+    ) -> Vec<ManifestClip> {
+        spans
+            .iter()
+            .enumerate()
+            .map(|(index, s)| ManifestClip {
+                index,
+                label: s.label.clone(),
+                first: s.first,
+                last: s.last,
+                folder: folder(index, &s.label),
+            })
+            .collect()
+    }
+}
+
 /// The `format` of an export [`Manifest`].
 pub const MANIFEST_FORMAT: &str = "facereanim-dynamic-texture";
 

@@ -111,4 +111,64 @@ impl Schedule {
     pub fn duration_s(&self) -> f64 {
         self.frames.len() as f64 / self.fps
     }
+
+    /// Per clip of a database of `num_clips`, whether some output frame shows it (as its
+    /// primary frame or as a transition's incoming frame): the clips that need textures.
+    /// Clip indices past `num_clips` are ignored.
+    #[must_use]
+    pub fn clips_shown(&self, num_clips: usize) -> Vec<bool> {
+        let mut shown = vec![false; num_clips];
+        let refs = self.frames.iter().flat_map(|r| {
+            std::iter::once(r.primary.clip).chain(r.transition.as_ref().map(|t| t.incoming.clip))
+        });
+        for clip in refs {
+            if let Some(s) = shown.get_mut(clip) {
+                *s = true;
+            }
+        }
+        shown
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(clip: usize, frame: usize) -> FrameRef {
+        FrameRef { clip, frame }
+    }
+
+    #[test]
+    fn clips_shown_counts_the_incoming_clip_of_a_window_and_nothing_else() {
+        let step = TransitionStep {
+            transition: 0,
+            incoming: at(2, 0),
+            step: 0,
+            len: 1,
+            warp_progress: 0.0,
+            dissolve_progress: 0.0,
+        };
+        let schedule = Schedule {
+            fps: 30.0,
+            clips: Vec::new(),
+            frames: vec![
+                FrameRecipe {
+                    primary: at(0, 0),
+                    transition: None,
+                },
+                FrameRecipe {
+                    primary: at(0, 1),
+                    transition: Some(step),
+                },
+                // A clip index past the database is ignored, not a panic.
+                FrameRecipe {
+                    primary: at(9, 0),
+                    transition: None,
+                },
+            ],
+            transitions: Vec::new(),
+        };
+        assert_eq!(schedule.clips_shown(4), vec![true, false, true, false]);
+        assert!(schedule.clips_shown(0).is_empty());
+    }
 }

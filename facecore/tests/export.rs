@@ -214,3 +214,63 @@ fn manifest_reads_back_and_refuses_other_versions() {
     std::fs::write(&short_path, serde_json::to_vec(&short).expect("json")).expect("write");
     assert!(Manifest::load(&short_path).is_err());
 }
+
+/// The whole engine export: the three files, the manifest's weights padded to the mesh's
+/// blendshapes, the OBJ's material naming the first output frame, the clips from the spans.
+#[test]
+fn write_export_writes_obj_glb_and_manifest_that_agree() {
+    use facecore::clip::ClipSpan;
+    use facecore::export::{EXPORT_GLB, EXPORT_MANIFEST, Manifest, ManifestClip, write_export};
+    let dir = tempfile::tempdir().expect("tmp");
+    let mesh = seam_mesh();
+    let schedule = two_clip_schedule();
+    let label = |s: &str| facecore::Label::new(s).expect("label");
+    let spans = [
+        ClipSpan::new(label("neutral"), 0, 3).expect("span"),
+        ClipSpan::new(label("smile"), 4, 6).expect("span"),
+    ];
+    let clips = ManifestClip::from_spans(&spans, |i, l| format!("../textures/{i:02}_{l}"));
+    assert_eq!(clips[1].folder, "../textures/01_smile");
+    assert_eq!((clips[1].first, clips[1].last), (4, 6));
+    // Rows with no weight at all: the jaw is padded with 0, at rest.
+    let weights = vec![Vec::new(); schedule.len()];
+    let tex = Array3::from_elem((8, 8, 3), 0.25f32);
+    let m = write_export(
+        dir.path(),
+        &mesh,
+        &tex,
+        "frames/{frame:06}.png".into(),
+        weights,
+        clips,
+        schedule,
+    )
+    .expect("export");
+    assert_eq!(m.texture_size, 8);
+    assert_eq!(m.mesh.morph_targets, vec!["jaw".to_string()]);
+    assert!(m.weights.iter().all(|w| w == &vec![0.0]));
+    assert_eq!(
+        Manifest::load(dir.path().join(EXPORT_MANIFEST)).expect("load"),
+        m
+    );
+    let mtl = std::fs::read_to_string(dir.path().join("head.mtl")).expect("mtl");
+    assert!(mtl.contains("map_Kd frames/000000.png"), "{mtl}");
+    let glb = std::fs::read(dir.path().join(EXPORT_GLB)).expect("glb");
+    assert!(gltf::Gltf::from_slice(&glb).is_ok());
+
+    // A weight row longer than the mesh's blendshapes is refused, and nothing is written.
+    let other = tempfile::tempdir().expect("tmp");
+    let too_long = vec![vec![0.0, 1.0]; m.frames];
+    assert!(
+        write_export(
+            other.path(),
+            &mesh,
+            &tex,
+            "frames/{frame:06}.png".into(),
+            too_long,
+            Vec::new(),
+            m.schedule.clone(),
+        )
+        .is_err()
+    );
+    assert_eq!(std::fs::read_dir(other.path()).expect("dir").count(), 0);
+}

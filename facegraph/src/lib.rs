@@ -78,8 +78,8 @@ pub use graph::MotionGraph;
 pub use live::{LiveConfig, LivePlan, ReplanReport};
 pub use loops::{ClipLoops, LoopConfig, LoopPoint};
 pub use planner::{
-    LoopReport, Plan, PlanSummary, PlannedItem, Planner, PlannerConfig, Segment, ShortenedWindow,
-    Window, WindowRule,
+    LoopReport, MAX_FPS, MAX_WINDOW_S, Plan, PlanSummary, PlannedItem, Planner, PlannerConfig,
+    Segment, ShortenedWindow, Window, WindowRule,
 };
 pub use request::{Amount, Request, RequestItem};
 pub use transition_points::{

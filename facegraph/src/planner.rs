@@ -127,12 +127,40 @@ impl PlannerConfig {
         (self.window_frames as f64 * self.frame_rate() / self.window_reference_fps).round() as usize
     }
 
-    fn validate(&self) -> Result<()> {
+    /// This configuration with a transition window of `seconds` at the output rate itself:
+    /// `window_frames = round(seconds · fps)` (at least 2) at `window_reference_fps = fps`.
+    ///
+    /// # Errors
+    /// [`GraphError::InvalidConfig`] for a length that is not a positive number of seconds up
+    /// to [`MAX_WINDOW_S`], or an invalid frame rate ([`PlannerConfig::validate`]).
+    pub fn with_window_s(self, seconds: f64) -> Result<Self> {
+        self.validate()?;
+        if !(seconds.is_finite() && seconds > 0.0 && seconds <= MAX_WINDOW_S) {
+            return Err(GraphError::InvalidConfig {
+                name: "window",
+                message: format!(
+                    "{seconds} s is not a positive number of seconds up to {MAX_WINDOW_S}"
+                ),
+            });
+        }
         let fps = self.frame_rate();
-        if !(fps.is_finite() && fps > 0.0) {
+        Ok(Self {
+            window_frames: (seconds * fps).round().max(2.0) as usize,
+            window_reference_fps: fps,
+            ..self
+        })
+    }
+
+    /// Checks the frame rates: positive, finite and at most [`MAX_FPS`].
+    ///
+    /// # Errors
+    /// [`GraphError::InvalidConfig`] naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let fps = self.frame_rate();
+        if !(fps.is_finite() && fps > 0.0 && fps <= MAX_FPS) {
             return Err(GraphError::InvalidConfig {
                 name: "fps",
-                message: format!("{fps} is not a positive frame rate"),
+                message: format!("{fps} is not a frame rate in (0, {MAX_FPS}] frames per second"),
             });
         }
         if !(self.window_reference_fps.is_finite() && self.window_reference_fps > 0.0) {
@@ -144,6 +172,12 @@ impl PlannerConfig {
         Ok(())
     }
 }
+
+/// The largest output frame rate a planner accepts, frames per second.
+pub const MAX_FPS: f64 = 1000.0;
+
+/// The longest transition window [`PlannerConfig::with_window_s`] accepts, seconds.
+pub const MAX_WINDOW_S: f64 = 3600.0;
 
 /// Why a window has the length it has.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -1023,3 +1023,43 @@ fn a_stale_distance_cache_is_recomputed() {
     ));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_window_in_seconds_is_held_at_the_output_rate_and_checked() {
+    let cfg = PlannerConfig::at_fps(30.0).with_window_s(0.5).unwrap();
+    assert_eq!(cfg.window_len(), 15);
+    // The window is as long in seconds whatever the rate.
+    assert_eq!(
+        PlannerConfig::at_fps(60.0)
+            .with_window_s(0.5)
+            .unwrap()
+            .window_len(),
+        30
+    );
+    // A very short window still has two frames to blend.
+    assert_eq!(
+        PlannerConfig::at_fps(30.0)
+            .with_window_s(0.01)
+            .unwrap()
+            .window_len(),
+        2
+    );
+    for bad in [
+        0.0,
+        -1.0,
+        f64::NAN,
+        f64::INFINITY,
+        facegraph::MAX_WINDOW_S * 2.0,
+    ] {
+        assert!(matches!(
+            PlannerConfig::at_fps(30.0).with_window_s(bad),
+            Err(GraphError::InvalidConfig { name: "window", .. })
+        ));
+    }
+    for fps in [0.0, f64::NAN, facegraph::MAX_FPS * 2.0] {
+        assert!(matches!(
+            PlannerConfig::at_fps(fps).validate(),
+            Err(GraphError::InvalidConfig { name: "fps", .. })
+        ));
+    }
+}

@@ -147,8 +147,9 @@ pub struct ClipsReport {
     pub clips: Vec<WrittenClip>,
 }
 
-/// Means over the clips built (each clip counts once, whatever its length).
-#[derive(Debug, Clone, PartialEq, Default)]
+/// Means over the clips built (each clip counts once, whatever its length). Serialises as a
+/// run's report section (`None` and non-finite figures as `null`).
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
 pub struct ClipsSummary {
     /// Clips built.
     pub clips: usize,

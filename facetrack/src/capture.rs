@@ -19,6 +19,7 @@ use facecore::{BoxError, Image, Keyframe, Pose};
 
 use crate::error::{Result, TrackError};
 use crate::report::{KeyframeFit, TrackReport, Verdict};
+use crate::score::TrackingScore;
 use crate::sequence::SequenceOptions;
 use crate::tracker::Tracker;
 
@@ -180,6 +181,59 @@ impl CaptureReport {
             .map(|f| f.report.iterations)
             .sum();
         it as f64 / self.tracked().max(1) as f64
+    }
+}
+
+/// The figures of a tracked capture, for a run's report (`report.json`): what
+/// [`CaptureReport`] says of the whole capture, and its [`TrackingScore`] when the true poses
+/// are known. Errors are NaN without ground truth.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct CaptureSummary {
+    /// Frames of the capture.
+    pub frames: usize,
+    /// Mean vertex reprojection error against ground truth over every visible vertex of every
+    /// frame, pixels ([`TrackingScore::mean_px`]).
+    pub mean_reprojection_px: f64,
+    /// Largest per-frame mean reprojection error, pixels ([`TrackingScore::worst_frame_px`]).
+    pub max_reprojection_px: f64,
+    /// Mean `|λ₀ − λ*₀|` of the first blendshape (the jaw).
+    pub jaw_abs_err: f64,
+    /// Per blendshape, mean `|λ_k − λ*_k|` (eq. 3's weights).
+    pub weight_abs_err: Vec<f64>,
+    /// Mean Gauss-Newton iterations per tracked frame.
+    pub mean_iterations: f64,
+    /// Frames reported lost (their poses filled by [`CaptureReport::lost_policy`]).
+    pub lost_frames: usize,
+    /// The lost frames.
+    pub lost: Vec<usize>,
+    /// Largest keyframe fiducial RMS, pixels (0 when every keyframe pose was given).
+    pub keyframe_rms_px: f64,
+}
+
+impl CaptureReport {
+    /// The capture's figures, scored by `score` when the true poses are known.
+    #[must_use]
+    pub fn summary(&self, score: Option<&TrackingScore>) -> CaptureSummary {
+        let lost = self.lost();
+        CaptureSummary {
+            frames: self.frames.len(),
+            mean_reprojection_px: score.map_or(f64::NAN, |s| s.mean_px),
+            max_reprojection_px: score.map_or(f64::NAN, |s| s.worst_frame_px),
+            jaw_abs_err: score
+                .and_then(|s| s.weight_mean_abs_err.first().copied())
+                .unwrap_or(f64::NAN),
+            weight_abs_err: score
+                .map(|s| s.weight_mean_abs_err.clone())
+                .unwrap_or_default(),
+            mean_iterations: self.mean_iterations(),
+            lost_frames: lost.len(),
+            lost,
+            keyframe_rms_px: self
+                .keyframes
+                .iter()
+                .filter_map(|k| k.fit.as_ref().map(|f| f.rms_px))
+                .fold(0.0, f64::max),
+        }
     }
 }
 

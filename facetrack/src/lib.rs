@@ -104,8 +104,8 @@ pub mod sequence;
 pub mod tracker;
 
 pub use capture::{
-    CaptureFrame, CaptureKeyframe, CaptureOptions, CaptureProgress, CaptureReport, KeyframeInit,
-    LostFramePolicy, PoseSource, interpolate_pose,
+    CaptureFrame, CaptureKeyframe, CaptureOptions, CaptureProgress, CaptureReport, CaptureSummary,
+    KeyframeInit, LostFramePolicy, PoseSource, interpolate_pose,
 };
 pub use config::{RobustLoss, TrackerConfig};
 pub use error::{Result, TrackError};

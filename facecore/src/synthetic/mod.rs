@@ -32,6 +32,7 @@
 //! # Ok::<(), facecore::CoreError>(())
 //! ```
 
+mod cache;
 mod capture;
 pub mod expressions;
 pub mod head;
@@ -55,6 +56,7 @@ use crate::pose::{Pose, rotation_exp};
 use crate::raster::{RasterBuffer, ScreenVertex, rasterize_view};
 use crate::rig::Rig;
 
+pub use cache::{CONFIG_STAMP, SYNTHETIC_TOOL};
 pub use expressions::{Expression, ExpressionState, expression_state};
 pub use head::Landmark;
 use head::UnmodelledOffsets;
