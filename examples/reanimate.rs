@@ -113,8 +113,8 @@ fn main() -> ExitCode {
         );
         println!(
             "textures: {:.2} dB PSNR, seam jump {:.4} -> {:.4} ({:.1}x), flicker {:.4}",
-            r.textures.psnr_db,
-            r.textures.seam_jump_before,
+            r.textures.psnr_db.unwrap_or(f64::NAN),
+            r.textures.seam_jump_raw,
             r.textures.seam_jump_after,
             r.textures.seam_reduction,
             r.textures.label_flicker

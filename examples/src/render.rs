@@ -1,53 +1,9 @@
-//! The pictures the examples write: images side by side and stacked, and the animated GIF.
-//! (Free-viewpoint rendering itself is `facecore::render`.)
+//! The animated GIF the examples write. (Free-viewpoint rendering itself is
+//! `facecore::render`; side-by-side pictures are `facecore::image::side_by_side`.)
 
 use std::path::Path;
 
 use facecore::image::{Image, to_u8};
-
-/// Places images side by side (same height; padded with black otherwise) with a gap.
-#[must_use]
-pub fn side_by_side(images: &[&Image], gap: usize) -> Image {
-    let h = images.iter().map(|i| i.shape()[0]).max().unwrap_or(1);
-    let w: usize =
-        images.iter().map(|i| i.shape()[1]).sum::<usize>() + gap * images.len().saturating_sub(1);
-    let mut out = Image::zeros((h, w.max(1), 3));
-    let mut x0 = 0;
-    for img in images {
-        let ch = img.shape()[2];
-        for r in 0..img.shape()[0] {
-            for c in 0..img.shape()[1] {
-                for k in 0..3 {
-                    out[[r, x0 + c, k]] = img[[r, c, k.min(ch - 1)]];
-                }
-            }
-        }
-        x0 += img.shape()[1] + gap;
-    }
-    out
-}
-
-/// Stacks images vertically (same width; padded with black otherwise) with a gap.
-#[must_use]
-pub fn stacked(images: &[&Image], gap: usize) -> Image {
-    let w = images.iter().map(|i| i.shape()[1]).max().unwrap_or(1);
-    let h: usize =
-        images.iter().map(|i| i.shape()[0]).sum::<usize>() + gap * images.len().saturating_sub(1);
-    let mut out = Image::zeros((h.max(1), w, 3));
-    let mut y0 = 0;
-    for img in images {
-        let ch = img.shape()[2];
-        for r in 0..img.shape()[0] {
-            for c in 0..img.shape()[1] {
-                for k in 0..3 {
-                    out[[y0 + r, c, k]] = img[[r, c, k.min(ch - 1)]];
-                }
-            }
-        }
-        y0 += img.shape()[0] + gap;
-    }
-    out
-}
 
 /// The shortest GIF frame delay browsers honour, centiseconds. Chrome, Firefox and Safari play
 /// a delay of 0 or 1 cs as 10 cs, so a 59 fps sequence written with 1 cs per frame would crawl

@@ -41,7 +41,11 @@ fn end_to_end_reanimation_meets_its_quality_figures() {
         r.tracking.jaw_abs_err
     );
     // Mosaics against the true textures.
-    assert!(r.textures.psnr_db > 28.0, "PSNR {} dB", r.textures.psnr_db);
+    let psnr = r
+        .textures
+        .psnr_db
+        .expect("the synthetic actor has true textures");
+    assert!(psnr > 28.0, "PSNR {psnr} dB");
     assert!(
         r.textures.seam_reduction > 1.0,
         "seams not reduced: {}",
