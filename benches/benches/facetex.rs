@@ -1,8 +1,8 @@
 //! The whole per-frame dynamic texture of facetex on the synthetic actor: 4 views of 1280×720
-//! into a 1024² texture (the issue's target: < 100 ms per frame).
+//! into a 1024² texture (target: < 100 ms per frame).
 //!
 //! Groups:
-//! - `facetex/clip`: the whole per-frame texture of the issue — `TextureBuilder::build_clip`
+//! - `facetex/clip`: the whole per-frame texture — `TextureBuilder::build_clip`
 //!   on the clip of `CLIP` frames end to end (labelling, then every frame's texture; frames
 //!   lent, not cloned; emit does nothing), reported per clip: divide by `CLIP`. Its printed
 //!   split is the median labelling and texturing time per frame;
@@ -132,7 +132,7 @@ fn bench(c: &mut Criterion) {
         std::process::exit(0);
     }
 
-    // The whole per-frame figure of the issue: both passes of `build_clip` on the clip
+    // The whole per-frame figure: both passes of `build_clip` on the clip
     // (frames lent, emit does nothing); divide by `CLIP`.
     let mut g = c.benchmark_group("facetex/clip");
     g.sample_size(10);

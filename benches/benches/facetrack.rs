@@ -1,5 +1,5 @@
 //! facetrack: one multi-view frame (4 views) tracked against the keyframe, at 1280×720 and
-//! 1920×1080, and one Gauss-Newton iteration per pyramid level. Target (issue 3): < 66 ms per
+//! 1920×1080, and one Gauss-Newton iteration per pyramid level. Target: < 66 ms per
 //! 4-view 1280×720 frame on a 2-core machine (≥ 15 fps). Also the fiducial keyframe fit.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};

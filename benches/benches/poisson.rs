@@ -2,7 +2,7 @@
 //!
 //! The texture is that of a procedural cylinder unwrapped into two charts (two UV seams), which
 //! cover about 74 % of the texture: ≈ 0.19 M unknowns per channel at 512², ≈ 0.78 M at 1024²
-//! (the 0.6–0.8 M). Four cameras, labelled in vertical bands of triangles, each with
+//! (0.6–0.8 M expected). Four cameras, labelled in vertical bands of triangles, each with
 //! its own brightness offset; a hole texture-space disc that no camera sees.
 //!
 //! Groups: `poisson/factorise` (texel graph + symbolic + numeric Cholesky, once per mesh and

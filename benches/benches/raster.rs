@@ -1,5 +1,5 @@
 //! facecore's rasterizer: the synthetic head (12k triangles) into 4 views of 1280×720, and the
-//! UV texel map at 512² and 1024². Targets (issue 2): < 20 ms per multi-view frame, < 50 ms per
+//! UV texel map at 512² and 1024². Targets: < 20 ms per multi-view frame, < 50 ms per
 //! 1024² texel map on a 2-core machine.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};

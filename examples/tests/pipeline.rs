@@ -70,7 +70,7 @@ fn end_to_end_reanimation_meets_its_quality_figures() {
         r.transitions.count
     );
     // Blended transitions change far less per frame than a hard cut, and at most 1.5× the
-    // clips' own largest per-frame change (issue #5).
+    // clips' own largest per-frame change.
     assert!(
         r.transitions.max_change_ratio < r.transitions.hard_cut_ratio,
         "{:?}",

@@ -79,7 +79,7 @@ fn noisy_tracking_stays_below_half_a_pixel() {
     assert!(jaw < 0.02, "jaw error {jaw}");
 }
 
-/// Issue 3's drift criterion: a 300-frame sequence (the default script — neutral, blink, smile,
+/// The drift criterion: a 300-frame sequence (the default script — neutral, blink, smile,
 /// talk, surprise, neutral — with its head motion and a lighting change per clip) tracked from
 /// its keyframe: the mean vertex reprojection error of the last 30 frames at most 1.5× that of
 /// the first 30. Both windows are neutral, so the ratio compares like with like; and to show

@@ -10,6 +10,10 @@
 //!
 //! `cargo run --release -p tools --example fuzz -- --cases N` runs long campaigns; the crate's
 //! test runs a few thousand cases per parser.
+//!
+//! Two profiling probes sit beside it as examples: `profile_1024` times faceblend's two hot
+//! paths at 1024² outside criterion (for `perf` or `valgrind --tool=callgrind`), and
+//! `drift_probe` tells accumulated drift from per-frame bias in facetrack's sequence tracking.
 #![deny(missing_docs)]
 
 pub mod fuzz;

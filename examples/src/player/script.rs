@@ -173,7 +173,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_issue_example_parses_in_order() {
+    fn the_documented_example_parses_in_order() {
         let s = parse_script("0s smile; 2s talk; 3.5s orbit 30").expect("test step");
         assert_eq!(
             s,

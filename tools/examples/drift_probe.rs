@@ -2,7 +2,7 @@
 //! differ from the keyframe? Tracks a clip in sequence and, independently, every frame seeded
 //! with the previous frame's true pose (no history, hence no drift), and prints both per clip.
 //!
-//! `cargo run --release -p facetrack --example drift_probe -- [W H FRAMES]`
+//! `cargo run --release -p tools --example drift_probe -- [W H FRAMES]`
 
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
 use facetrack::{SequenceOptions, Tracker, TrackerConfig, vertex_reprojection_error};
