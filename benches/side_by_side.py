@@ -2,7 +2,7 @@
 """Our criterion benches beside the peer scripts of ../shared/peers, in one sitting.
 
 usage: python3 benches/side_by_side.py --peers DIR [--jobs poisson,labelling,flow,dissolve,reinhard,pnp]
-                                       [--measurement-time S] [--out FILE.md]
+                                       [--measurement-time S] [--out FILE.md] [--log docs/performance.md]
 
 DIR is a writable copy of ../shared/peers with its virtualenv installed (see its README):
     work=$(mktemp -d) && cp -r ../shared/peers "$work" && cd "$work/peers"
@@ -13,8 +13,14 @@ both see the same machine. Each line of the table gives the two medians and the 
 peer / ours (> 1: ours is faster). The jobs are close, not identical: the "what" column says
 what each side does. Run it on a quiet machine; the peer scripts record the other load they saw
 (`other_procs_cores_avg`), shown in the last column.
+
+--log FILE inserts the table into the performance log as a new dated section, newest first
+(before the log's first "## " heading), with the sitting's UTC times, the machine (cores,
+memory) and its load average before and after: the log's side-by-side figures are written by
+this script, not by hand.
 """
 import argparse
+import datetime
 import json
 import os
 import subprocess
@@ -100,13 +106,52 @@ def fmt(s):
     return f"{s * 1e3:.2f} ms" if s < 1 else f"{s:.2f} s"
 
 
+def machine():
+    """Cores and memory of this machine, as the log's sections state them."""
+    cores = os.cpu_count()
+    mem = ""
+    try:
+        with open("/proc/meminfo") as f:
+            kb = int(f.readline().split()[1])
+        mem = f", {kb / 2**20:.0f} GiB"
+    except (OSError, ValueError, IndexError):
+        pass
+    return f"{cores} cores{mem}"
+
+
+def load():
+    """The 1-, 5- and 15-minute load averages."""
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def log_section(path, jobs, started, load_before, table):
+    """Inserts a dated section holding `table` before the first "## " heading of `path`."""
+    ended = datetime.datetime.now(datetime.timezone.utc)
+    head = (f"## {started:%Y-%m-%d}: side by side with the peers ({jobs})\n\n"
+            f"Written by `python3 benches/side_by_side.py --jobs {jobs}` on {machine()}, "
+            f"{started:%H:%M}–{ended:%H:%M} UTC; load average (1/5/15 min) {load_before} before, "
+            f"{load()} after. Ratio = peer / ours (above 1: ours is faster).\n\n")
+    with open(path) as f:
+        text = f.read()
+    at = text.find("\n## ")
+    at = len(text) if at < 0 else at + 1
+    new = text[:at] + head + table + "\n\n" + text[at:]
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(new)
+    os.replace(tmp, path)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--peers", required=True)
     ap.add_argument("--jobs", default=",".join(JOBS))
     ap.add_argument("--measurement-time", type=float, default=8.0)
     ap.add_argument("--out")
+    ap.add_argument("--log", help="the performance log to add a dated section to")
     a = ap.parse_args()
+    started = datetime.datetime.now(datetime.timezone.utc)
+    load_before = load()
     rows = ["| what | peer | peer median | ours | our median | peer / ours | other load (cores) |",
             "|---|---|---|---|---|---|---|"]
     for job in a.jobs.split(","):
@@ -124,6 +169,8 @@ def main():
     if a.out:
         with open(a.out, "w") as f:
             f.write(table + "\n")
+    if a.log:
+        log_section(a.log, a.jobs, started, load_before, table)
 
 
 if __name__ == "__main__":
