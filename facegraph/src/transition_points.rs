@@ -136,23 +136,47 @@ fn valid(n: usize, m: usize) -> std::ops::Range<usize> {
     }
 }
 
-/// Filtered row `i` into `out` (length `n`; `+∞` outside the valid range, NaN mapped to `+∞`).
-fn filter_row<T: Distance>(d: &[T], n: usize, taps: &[(isize, f64)], i: usize, out: &mut [f64]) {
+/// Filtered row `i` into `out` (length `n`; `+∞` outside the valid range, NaN mapped to `+∞`),
+/// computed for the columns below `end` only (the others are left `+∞`). The taps of a column
+/// are summed in tap order, so a value does not depend on `end`.
+fn filter_row<T: Distance>(
+    d: &[T],
+    n: usize,
+    taps: &[(isize, f64)],
+    i: usize,
+    end: usize,
+    out: &mut [f64],
+) {
     let m = taps.len() / 2;
     let v = valid(n, m);
     out.fill(f64::INFINITY);
-    if !v.contains(&i) {
+    let (lo, hi) = (v.start, v.end.min(end));
+    if !v.contains(&i) || lo >= hi {
         return;
     }
-    let (lo, hi) = (v.start, v.end);
     let dst = &mut out[lo..hi];
-    dst.fill(0.0);
-    for &(k, w) in taps {
+    let src = |&(k, _): &(isize, f64)| {
         let row = (i as isize + k) as usize;
         let col0 = (lo as isize + k) as usize;
-        let src = &d[row * n + col0..row * n + col0 + (hi - lo)];
-        for (o, s) in dst.iter_mut().zip(src) {
-            *o += w * s.to_f64();
+        &d[row * n + col0..row * n + col0 + (hi - lo)]
+    };
+    if let [t0, t1, t2, t3] = taps {
+        // The default filter in one pass, summed in the same order as the general path.
+        let (s0, s1, s2, s3) = (src(t0), src(t1), src(t2), src(t3));
+        let w = [t0.1, t1.1, t2.1, t3.1];
+        for (j, o) in dst.iter_mut().enumerate() {
+            *o = 0.0
+                + w[0] * s0[j].to_f64()
+                + w[1] * s1[j].to_f64()
+                + w[2] * s2[j].to_f64()
+                + w[3] * s3[j].to_f64();
+        }
+    } else {
+        dst.fill(0.0);
+        for t in taps {
+            for (o, s) in dst.iter_mut().zip(src(t)) {
+                *o += t.1 * s.to_f64();
+            }
         }
     }
     for o in dst.iter_mut() {
@@ -176,7 +200,7 @@ pub fn filtered_distance<T: Distance>(
     let taps = taps(filter_half_width);
     let mut out = vec![0.0; n * n];
     for (i, row) in out.chunks_mut(n.max(1)).enumerate().take(n) {
-        filter_row(d, n, &taps, i, row);
+        filter_row(d, n, &taps, i, n, row);
     }
     Ok(out)
 }
@@ -274,7 +298,76 @@ pub fn transition_points_with<T: Distance>(
     Ok(out)
 }
 
-/// Local minima in rows `a..b`, using a ring buffer of `2r+1` filtered rows.
+/// Whether `v` at `(i, j)` is a local minimum of `rows` (the filtered rows `i − r ..= i + r`
+/// clipped to the matrix, `first` the index of the first): not above any neighbour, strictly
+/// below the earlier ones (row-major). The nearest neighbours are tried first, as they reject
+/// most values of a smooth matrix at once.
+fn is_local_min(rows: &[&[f64]], first: usize, i: usize, j: usize, r: usize, v: f64) -> bool {
+    let n = rows[0].len();
+    let beats = |ii: usize, jj: usize| {
+        let w = rows[ii - first][jj];
+        !(w < v || ((ii, jj) < (i, j) && w <= v))
+    };
+    let (j0, j1) = (j.saturating_sub(r), (j + r).min(n - 1));
+    let (i0, i1) = (first, first + rows.len() - 1);
+    // The 3 × 3 ring first, then the rest of the neighbourhood.
+    let near = |ii: usize, jj: usize| ii.abs_diff(i) <= 1 && jj.abs_diff(j) <= 1;
+    for ii in i.saturating_sub(1).max(i0)..=(i + 1).min(i1) {
+        for jj in j.saturating_sub(1).max(j0)..=(j + 1).min(j1) {
+            if (ii, jj) != (i, j) && !beats(ii, jj) {
+                return false;
+            }
+        }
+    }
+    if r <= 1 {
+        return true;
+    }
+    (i0..=i1).all(|ii| (j0..=j1).all(|jj| near(ii, jj) || beats(ii, jj)))
+}
+
+/// The largest `f64` below `t` (`−∞` for `−∞` and NaN, so nothing passes).
+fn below(t: f64) -> f64 {
+    if t.is_nan() || t == f64::NEG_INFINITY {
+        f64::NEG_INFINITY
+    } else if t == f64::INFINITY {
+        f64::MAX
+    } else if t == 0.0 {
+        -f64::from_bits(1)
+    } else if t > 0.0 {
+        f64::from_bits(t.to_bits() - 1)
+    } else {
+        f64::from_bits(t.to_bits() + 1)
+    }
+}
+
+/// `a.min(b)` for values that hold no NaN, in a form that vectorises.
+#[inline]
+fn min_no_nan(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
+}
+
+/// `near[j] = min(near[j], row[j − 1], row[j + 1])`, and `row[j]` too when `centre`, for
+/// `j < near.len() < row.len()` (neighbours outside the row are skipped).
+fn fold_min3(row: &[f64], near: &mut [f64], centre: bool) {
+    let end = near.len();
+    if end == 0 {
+        return;
+    }
+    for (o, &w) in near[1..].iter_mut().zip(&row[..end - 1]) {
+        *o = min_no_nan(*o, w);
+    }
+    for (o, &w) in near.iter_mut().zip(&row[1..]) {
+        *o = min_no_nan(*o, w);
+    }
+    if centre {
+        for (o, &w) in near.iter_mut().zip(row) {
+            *o = min_no_nan(*o, w);
+        }
+    }
+}
+
+/// Local minima in rows `a..b`, using a ring buffer of `2r+1` filtered rows. With
+/// `backward_only` a row is filtered only as far as its candidates and their neighbours reach.
 fn search_block<T: Distance>(
     d: &[T],
     n: usize,
@@ -286,7 +379,16 @@ fn search_block<T: Distance>(
 ) -> Vec<TransitionCandidate> {
     let r = config.neighbourhood;
     let ring = 2 * r + 1;
+    // The candidate columns of row `i`: all, or the frames at least `min_jump` earlier.
+    let cand_end = |i: usize| {
+        if config.backward_only {
+            (i + 1).saturating_sub(config.min_jump.max(1))
+        } else {
+            n
+        }
+    };
     let mut buf = vec![f64::INFINITY; ring * n];
+    let mut near = vec![f64::INFINITY; n];
     // Row `i` lives in slot `i % ring`; rows are computed in increasing order.
     let mut next_row = a.saturating_sub(r);
     let mut out = Vec::new();
@@ -294,40 +396,40 @@ fn search_block<T: Distance>(
         let need = (i + r).min(n - 1);
         while next_row <= need {
             let slot = next_row % ring;
-            filter_row(d, n, taps, next_row, &mut buf[slot * n..(slot + 1) * n]);
+            // A neighbour of rows up to `next_row + r`, read `r` columns past their candidates.
+            let end = (cand_end((next_row + r).min(n - 1)) + r).min(n);
+            filter_row(
+                d,
+                n,
+                taps,
+                next_row,
+                end,
+                &mut buf[slot * n..(slot + 1) * n],
+            );
             next_row += 1;
         }
-        let row = |ii: usize| &buf[(ii % ring) * n..(ii % ring + 1) * n];
-        let cur = row(i);
-        let cols = if config.backward_only {
-            0..(i + 1).saturating_sub(config.min_jump.max(1))
-        } else {
-            0..n
-        };
-        for j in cols {
+        let first = i.saturating_sub(r);
+        let rows: Vec<&[f64]> = (first..=need)
+            .map(|ii| &buf[(ii % ring) * n..(ii % ring + 1) * n])
+            .collect();
+        let cur = rows[i - first];
+        let end = cand_end(i);
+        // The minimum of the 8 nearest neighbours, in vectorised passes: a value above it is no
+        // local minimum, so the full test runs on few values.
+        // Seeded with the largest value below the threshold, so one test also applies it.
+        near[..end].fill(below(thr));
+        if r > 0 {
+            for ii in i.saturating_sub(1)..=(i + 1).min(n - 1) {
+                fold_min3(rows[ii - first], &mut near[..end], ii != i);
+            }
+        }
+        for j in 0..end {
             let v = cur[j];
-            // NaN never passes (filtered values hold none, the threshold might).
-            if v.partial_cmp(&thr) != Some(std::cmp::Ordering::Less)
-                || i.abs_diff(j) < config.min_jump
-            {
+            // Filtered values and `near` hold no NaN (a NaN threshold seeds `near` with −∞).
+            if v > near[j] || i.abs_diff(j) < config.min_jump {
                 continue;
             }
-            let mut is_min = true;
-            'nb: for ii in i.saturating_sub(r)..=(i + r).min(n - 1) {
-                let nr = row(ii);
-                for jj in j.saturating_sub(r)..=(j + r).min(n - 1) {
-                    if ii == i && jj == j {
-                        continue;
-                    }
-                    let w = nr[jj];
-                    let earlier = (ii, jj) < (i, j);
-                    if w < v || (earlier && w <= v) {
-                        is_min = false;
-                        break 'nb;
-                    }
-                }
-            }
-            if is_min {
+            if is_local_min(&rows, first, i, j, r, v) {
                 out.push(TransitionCandidate {
                     from: i,
                     to: j,
@@ -395,6 +497,86 @@ mod tests {
         }
         let serial = transition_points_with(&d, n, &cfg, false).unwrap();
         assert_eq!(serial, c);
+    }
+
+    /// The module docs' definition, evaluated naively on the whole filtered matrix.
+    fn reference(d: &[f64], n: usize, cfg: &TransitionPointConfig) -> Vec<TransitionCandidate> {
+        let f = filtered_distance(d, n, cfg.filter_half_width).unwrap();
+        let thr = threshold_value(d, n, cfg.threshold);
+        let r = cfg.neighbourhood;
+        let mut out = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                let v = f[i * n + j];
+                if v.partial_cmp(&thr) != Some(std::cmp::Ordering::Less)
+                    || i.abs_diff(j) < cfg.min_jump
+                    || (cfg.backward_only && j >= i)
+                {
+                    continue;
+                }
+                let mut is_min = true;
+                for ii in i.saturating_sub(r)..=(i + r).min(n - 1) {
+                    for jj in j.saturating_sub(r)..=(j + r).min(n - 1) {
+                        let w = f[ii * n + jj];
+                        if (ii, jj) != (i, j) && (w < v || ((ii, jj) < (i, j) && w <= v)) {
+                            is_min = false;
+                        }
+                    }
+                }
+                if is_min {
+                    out.push(TransitionCandidate {
+                        from: i,
+                        to: j,
+                        cost: v,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// The streaming search finds exactly the definition's candidates: matrices with ties
+    /// (values on a coarse grid), NaN, every filter width and neighbourhood, both directions,
+    /// small and block-spanning sizes.
+    #[test]
+    fn the_search_equals_the_definition() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for case in 0..60 {
+            let n = [1, 2, 5, 9, 17, 40, 130, 300][case % 8];
+            let levels = 1 + (next() % 6);
+            let d: Vec<f64> = (0..n * n)
+                .map(|_| match next() % 50 {
+                    0 => f64::NAN,
+                    _ => (next() % levels) as f64,
+                })
+                .collect();
+            let cfg = TransitionPointConfig {
+                filter_half_width: (case / 8) % 3,
+                neighbourhood: (case / 3) % 4,
+                min_jump: [0, 1, 3, 15][case % 4],
+                threshold: if case % 5 == 0 {
+                    Threshold::Absolute(f64::MAX)
+                } else {
+                    Threshold::FractionOfMean(0.5 + (case % 3) as f64 * 0.25)
+                },
+                max_candidates: None,
+                backward_only: case % 2 == 1,
+            };
+            let want = reference(&d, n, &cfg);
+            for parallel in [false, true] {
+                let got = transition_points_with(&d, n, &cfg, parallel).unwrap();
+                assert_eq!(
+                    got, want,
+                    "case {case}: n {n}, {cfg:?}, parallel {parallel}"
+                );
+            }
+        }
     }
 
     #[test]
