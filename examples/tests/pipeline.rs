@@ -30,6 +30,12 @@ fn end_to_end_reanimation_meets_its_quality_figures() {
     let r = run(&cfg).expect("pipeline runs");
     // Tracking against the true poses (noise-free synthetic frames).
     assert_eq!(r.tracking.lost_frames, 0);
+    // The synthetic keyframe's fiducials are exact: the fit keeps every one.
+    assert!(
+        r.tracking.dropped_fiducials.is_empty(),
+        "{:?}",
+        r.tracking.dropped_fiducials
+    );
     assert!(
         r.tracking.mean_reprojection_px < 0.3,
         "reprojection {} px",

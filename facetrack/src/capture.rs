@@ -208,6 +208,9 @@ pub struct CaptureSummary {
     pub lost: Vec<usize>,
     /// Largest keyframe fiducial RMS, pixels (0 when every keyframe pose was given).
     pub keyframe_rms_px: f64,
+    /// The fiducials dropped as outliers by the keyframe fits: `(keyframe frame, index of the
+    /// point in that keyframe's list, its residual in pixels)`.
+    pub dropped_fiducials: Vec<(usize, usize, f64)>,
 }
 
 impl CaptureReport {
@@ -233,6 +236,14 @@ impl CaptureReport {
                 .iter()
                 .filter_map(|k| k.fit.as_ref().map(|f| f.rms_px))
                 .fold(0.0, f64::max),
+            dropped_fiducials: self
+                .keyframes
+                .iter()
+                .flat_map(|k| {
+                    let dropped = k.fit.as_ref().map_or(&[][..], |f| &f.dropped[..]);
+                    dropped.iter().map(|&(i, px)| (k.frame, i, px))
+                })
+                .collect(),
         }
     }
 }
