@@ -45,6 +45,7 @@ pub mod mesh;
 pub mod obj;
 pub mod output;
 pub mod pose;
+pub mod rand;
 pub mod raster;
 pub mod render;
 pub mod rig;

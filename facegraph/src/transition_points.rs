@@ -540,13 +540,8 @@ mod tests {
     /// small and block-spanning sizes.
     #[test]
     fn the_search_equals_the_definition() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        let mut rng = facecore::rand::SplitMix64::new(0x2545_f491_4f6c_dd1d);
+        let mut next = move || rng.next_u64();
         for case in 0..60 {
             let n = [1, 2, 5, 9, 17, 40, 130, 300][case % 8];
             let levels = 1 + (next() % 6);

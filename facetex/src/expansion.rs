@@ -664,20 +664,14 @@ mod tests {
 
     const INF: f64 = f64::INFINITY;
 
-    struct Rng(u64);
+    /// The crates' one deterministic generator, with the two draws these tests use.
+    struct Rng(facecore::rand::SplitMix64);
     impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
         fn below(&mut self, n: u64) -> u64 {
-            self.next() % n
+            self.0.below(n)
         }
         fn unit(&mut self) -> f64 {
-            (self.next() >> 11) as f64 / (1u64 << 53) as f64
+            self.0.next_f64()
         }
     }
 
@@ -737,7 +731,7 @@ mod tests {
 
     #[test]
     fn within_factor_two_of_brute_force() {
-        let mut rng = Rng(42);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(42));
         for trial in 0..200 {
             let n = 2 + rng.below(7) as usize;
             let m = rng.below(2 * n as u64 + 1) as usize;
@@ -760,7 +754,7 @@ mod tests {
     fn exact_for_two_labels() {
         // With 2 labels one expansion is the full binary problem, solved
         // exactly by the cut (on trees and on general graphs alike).
-        let mut rng = Rng(9);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(9));
         for trial in 0..200 {
             let n = 2 + rng.below(7) as usize;
             let edges = if trial % 2 == 0 {
@@ -782,7 +776,7 @@ mod tests {
 
     #[test]
     fn energy_never_increases_and_stays_feasible() {
-        let mut rng = Rng(1);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(1));
         for trial in 0..30 {
             let n = 200;
             let edges = random_graph_edges(&mut rng, n, 500);
@@ -823,7 +817,7 @@ mod tests {
 
     #[test]
     fn deterministic() {
-        let mut rng = Rng(77);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(77));
         let edges = random_graph_edges(&mut rng, 300, 900);
         let mrf = random_mrf(&mut rng, 300, 5, &edges);
         let a = alpha_expansion(&mrf, None, &ExpansionConfig::default()).expect("runs");

@@ -739,21 +739,14 @@ fn bad_edge(from: u32, to: u32, n: usize) -> ! {
 mod tests {
     use super::*;
 
-    /// Tiny deterministic generator (SplitMix64) so tests need no crate.
-    struct Rng(u64);
+    /// The crates' one deterministic generator, with the two draws these tests use.
+    struct Rng(facecore::rand::SplitMix64);
     impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
         fn below(&mut self, n: u64) -> u64 {
-            self.next() % n
+            self.0.below(n)
         }
         fn unit(&mut self) -> f64 {
-            (self.next() >> 11) as f64 / (1u64 << 53) as f64
+            self.0.next_f64()
         }
     }
 
@@ -905,7 +898,7 @@ mod tests {
 
     #[test]
     fn maxflow_equals_min_cut_brute_force() {
-        let mut rng = Rng(7);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(7));
         let mut g = Graph::new();
         for trial in 0..300 {
             let n = 1 + rng.below(10) as usize;
@@ -929,7 +922,7 @@ mod tests {
 
     #[test]
     fn maxflow_matches_edmonds_karp_on_larger_graphs() {
-        let mut rng = Rng(11);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(11));
         let mut g = Graph::new();
         for trial in 0..40 {
             let n = 20 + rng.below(60) as usize;
@@ -954,7 +947,7 @@ mod tests {
     #[test]
     fn grid_graph_matches_edmonds_karp() {
         // A 4-connected grid like the expansion graphs, with many terminals.
-        let mut rng = Rng(3);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(3));
         let (w, h) = (12usize, 9usize);
         let n = w * h;
         let mut inst = Instance {
@@ -987,7 +980,7 @@ mod tests {
 
     #[test]
     fn reset_reuses_storage_and_layout() {
-        let mut rng = Rng(5);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(5));
         let inst = random_instance(&mut rng, 50, 150, false);
         let mut g = Graph::new();
         build(&inst, &mut g);
@@ -1015,7 +1008,7 @@ mod tests {
 
     #[test]
     fn changed_topology_after_reset_is_rebuilt() {
-        let mut rng = Rng(8);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(8));
         let mut g = Graph::new();
         for trial in 0..30 {
             let mut inst = random_instance(&mut rng, 30, 90, false);
@@ -1035,7 +1028,7 @@ mod tests {
 
     #[test]
     fn adding_after_a_solve_continues_from_the_residual_graph() {
-        let mut rng = Rng(13);
+        let mut rng = Rng(facecore::rand::SplitMix64::new(13));
         let mut g = Graph::new();
         for trial in 0..30 {
             let whole = random_instance(&mut rng, 25, 80, trial % 2 == 0);

@@ -94,29 +94,25 @@ impl Target {
     }
 }
 
-/// A small deterministic generator (SplitMix64).
+/// A small deterministic generator: facecore's SplitMix64 ([`facecore::rand`]) drawing indices.
 #[derive(Debug, Clone)]
-pub struct Rng(u64);
+pub struct Rng(facecore::rand::SplitMix64);
 
 impl Rng {
     /// A generator from a seed.
     #[must_use]
     pub fn new(seed: u64) -> Self {
-        Rng(seed)
+        Rng(facecore::rand::SplitMix64::new(seed))
     }
 
     /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// A number in `0..n` (`n > 0`).
     pub fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n.max(1) as u64) as usize
+        self.0.below(n as u64) as usize
     }
 }
 
