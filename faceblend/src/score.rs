@@ -176,31 +176,7 @@ fn ratio(a: f64, b: f64) -> f64 {
     if b > 0.0 { a / b } else { f64::NAN }
 }
 
-/// Mean absolute difference of two images over the valid texels of `mask`, all channels
-/// (0 for an empty mask).
-///
-/// # Panics
-/// When the images or the mask differ in size (a broken contract of the callers here, which
-/// check sizes first).
-#[must_use]
-pub fn mean_abs_change(a: &Image, b: &Image, mask: &Array2<bool>) -> f64 {
-    assert_eq!(
-        a.dim(),
-        b.dim(),
-        "mean_abs_change: images of different sizes"
-    );
-    let ch = a.dim().2;
-    let (mut s, mut n) = (0.0f64, 0usize);
-    for ((r, c), &m) in mask.indexed_iter() {
-        if m {
-            for k in 0..ch {
-                s += f64::from((a[[r, c, k]] - b[[r, c, k]]).abs());
-            }
-            n += ch;
-        }
-    }
-    if n == 0 { 0.0 } else { s / n as f64 }
-}
+use facecore::image::mean_abs_change;
 
 /// Mean squared gradient magnitude (forward differences, summed over channels) over the
 /// texels whose right and lower neighbours are valid too.
@@ -404,8 +380,8 @@ impl TransitionScorer {
         let cur = self.pair(frame);
         if let Some((c, prev)) = &self.clip_prev {
             if *c == clip {
-                let d = mean_abs_change(&cur.full, &prev.full, &self.mask);
-                let dl = mean_abs_change(&cur.low, &prev.low, &self.low.mask);
+                let d = mean_abs_change(&cur.full, &prev.full, &self.mask)?;
+                let dl = mean_abs_change(&cur.low, &prev.low, &self.low.mask)?;
                 self.full_max.clips = self.full_max.clips.max(d);
                 self.low_max.clips = self.low_max.clips.max(dl);
             }
@@ -424,8 +400,8 @@ impl TransitionScorer {
         let cur = self.pair(frame);
         let in_t = recipe.transition.is_some();
         if let Some((prev, prev_in_t)) = &self.out_prev {
-            let d = mean_abs_change(&cur.full, &prev.full, &self.mask);
-            let dl = mean_abs_change(&cur.low, &prev.low, &self.low.mask);
+            let d = mean_abs_change(&cur.full, &prev.full, &self.mask)?;
+            let dl = mean_abs_change(&cur.low, &prev.low, &self.low.mask)?;
             if in_t || *prev_in_t {
                 self.full_max.transitions = self.full_max.transitions.max(d);
                 self.low_max.transitions = self.low_max.transitions.max(dl);
@@ -446,12 +422,12 @@ impl TransitionScorer {
     pub fn push_hard_cut(&mut self, from: &Image, to: &Image) -> Result<()> {
         self.check(from, "hard-cut outgoing frame")?;
         self.check(to, "hard-cut incoming frame")?;
-        let d = mean_abs_change(from, to, &self.mask);
+        let d = mean_abs_change(from, to, &self.mask)?;
         let (a, b) = (
             self.low.apply(from, &self.mask),
             self.low.apply(to, &self.mask),
         );
-        let dl = mean_abs_change(&a, &b, &self.low.mask);
+        let dl = mean_abs_change(&a, &b, &self.low.mask)?;
         self.full_max.hard_cut = self.full_max.hard_cut.max(d);
         self.low_max.hard_cut = self.low_max.hard_cut.max(dl);
         Ok(())

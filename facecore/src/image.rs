@@ -579,6 +579,55 @@ pub fn check_size(
     Ok(())
 }
 
+/// `v` clamped to `[0, 1]` and rounded to the levels of `depth`, exactly as [`save_png`] stores
+/// it: what a texture reads back as.
+#[must_use]
+pub fn quantise(v: f32, depth: BitDepth) -> f32 {
+    let levels = match depth {
+        BitDepth::Eight => f32::from(u8::MAX),
+        BitDepth::Sixteen => f32::from(u16::MAX),
+    };
+    (v.clamp(0.0, 1.0) * levels).round() / levels
+}
+
+/// Mean absolute difference `(1 / Cn) Σ |a − b|` over the `n` pixels where `mask` is true and
+/// all `C` channels (0 for an empty mask): the per-frame change of an image sequence, as the
+/// crates score textures and transitions.
+///
+/// # Errors
+/// [`CoreError::ImageSize`] when `b` or `mask` is not `a`'s size, [`CoreError::InvalidParameter`]
+/// (`channels`) when `b` has other channels.
+pub fn mean_abs_change(a: &Image, b: &Image, mask: &Array2<bool>) -> Result<f64> {
+    let (h, w, ch) = a.dim();
+    check_size(&b.view(), w, h, "second image of a change")?;
+    let (mh, mw) = mask.dim();
+    if (mh, mw) != (h, w) {
+        return Err(CoreError::ImageSize {
+            what: "mask of a change".into(),
+            expected_width: w,
+            expected_height: h,
+            found_width: mw,
+            found_height: mh,
+        });
+    }
+    if b.dim().2 != ch {
+        return Err(CoreError::InvalidParameter {
+            name: "channels",
+            message: format!("a change between images of {ch} and {} channels", b.dim().2),
+        });
+    }
+    let (mut s, mut n) = (0.0f64, 0usize);
+    for ((r, c), &m) in mask.indexed_iter() {
+        if m {
+            for k in 0..ch {
+                s += f64::from((a[[r, c, k]] - b[[r, c, k]]).abs());
+            }
+            n += ch;
+        }
+    }
+    Ok(if n == 0 { 0.0 } else { s / n as f64 })
+}
+
 /// Splits an image into its channel planes (convenience for per-channel processing).
 #[must_use]
 pub fn channel(img: &ArrayView3<'_, f32>, k: usize) -> Array2<f32> {

@@ -25,7 +25,7 @@
 //! ```
 
 use facecore::Image;
-use facecore::image::{BitDepth, psnr};
+use facecore::image::psnr;
 use ndarray::Array2;
 
 use crate::error::{Result, TexError};
@@ -104,15 +104,7 @@ impl PsnrMean {
     }
 }
 
-/// A value in `[0, 1]` as a PNG of `depth` stores it (rounded, clamped).
-#[must_use]
-pub fn quantise(v: f32, depth: BitDepth) -> f32 {
-    let levels = match depth {
-        BitDepth::Eight => f32::from(u8::MAX),
-        BitDepth::Sixteen => f32::from(u16::MAX),
-    };
-    (v.clamp(0.0, 1.0) * levels).round() / levels
-}
+pub use facecore::image::quantise;
 
 /// Mean absolute difference `(1 / 3n) Σ_k |a_k − b_k|` over the `n` texels where `mask` is
 /// true (0 for none): the per-frame change of a texture sequence.
@@ -122,23 +114,14 @@ pub fn quantise(v: f32, depth: BitDepth) -> f32 {
 /// is not its rows × columns.
 pub fn mean_abs_change(a: &Image, b: &Image, mask: &Array2<bool>) -> Result<f64> {
     check_shapes(a, b, "score: second texture", mask)?;
-    let ch = a.dim().2;
-    let (mut s, mut n) = (0.0f64, 0usize);
-    for ((r, c), &m) in mask.indexed_iter() {
-        if m {
-            for k in 0..ch {
-                s += f64::from((a[[r, c, k]] - b[[r, c, k]]).abs());
-            }
-            n += ch;
-        }
-    }
-    Ok(if n == 0 { 0.0 } else { s / n as f64 })
+    Ok(facecore::image::mean_abs_change(a, b, mask)?)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+    use facecore::image::BitDepth;
     use ndarray::Array3;
 
     #[test]
