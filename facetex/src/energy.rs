@@ -6,24 +6,8 @@
 //! E(C) = Σ_t Σ_i D(f_i^t, c_i^t) + λ Σ_t Σ_(i,j)∈N V_ij(c_i^t, c_j^t) + η Σ_t Σ_i T(c_i^t, c_i^(t−1))   (15)
 //! ```
 //!
-//! - **Data term** (eq. 16–17): `D = 1 − W`, `W(f, c) = area(f, c) / Σ_c' area(f, c')` with the
-//!   projected areas of [`crate::visibility`], the sum running over the cameras that see `f`.
-//!   A camera that does not see `f` is a **hard constraint**: the label is infeasible (the
-//!   optimiser never assigns it and no `∞` enters its arithmetic). A triangle that no camera
-//!   sees gets no variable and the label [`NO_LABEL`]; hole filling textures it.
-//! - **Seam term** (eq. 18–19): for each mesh edge shared by triangles `a`, `b`
-//!   ([`TriMesh::shared_edges`]), `K` = [`EnergyConfig::edge_samples`] points at
-//!   `(k + ½)/K` along the posed 3-D edge are projected into every camera that sees `a` or `b`
-//!   and sampled bilinearly. `Π(c_a, c_b) = ℓ_e · (mean_k ‖I_ca(x_k) − I_cb(x_k)‖ + κ)`: the
-//!   RGB Euclidean colour difference integrated along the edge (the mean times the length),
-//!   with the **edge length `ℓ_e` in mesh units relative to the mean shared-edge length** (so
-//!   `ℓ_e ≈ 1` and the term is comparable to `D ∈ [0, 1]` whatever the mesh's scale), and a
-//!   small constant `κ` = [`EnergyConfig::seam_floor`] that charges any seam a little, so that
-//!   among equally good labellings the one with fewer seams wins even where the cameras agree.
-//!   The shared optimiser ([`crate::expansion`]) is Potts (one weight per edge), so the label
-//!   pair dependence of `Π` is replaced by its **mean over the camera pairs that can meet at
-//!   the edge** (`c_a` seeing `a`, `c_b` seeing `b`, `c_a ≠ c_b`): an edge where the cameras
-//!   disagree is expensive to cut whichever pair meets there.
+//! - **Data term** (eq. 16–17): [`crate::data_term`].
+//! - **Seam term** (eq. 18–19): [`crate::seam_term`].
 //! - **Temporal term** (eq. 20): a triangle whose camera changes between consecutive frames
 //!   costs `η` (both frames labelled).
 //!
@@ -44,12 +28,13 @@
 use std::collections::VecDeque;
 
 use facecore::mesh::SharedEdge;
-use facecore::nalgebra::{Point3, Vector3};
-use facecore::{Image, Pose, Rig, TriMesh};
+use facecore::{Image, Par, Pose, Rig, TriMesh};
 
+use crate::data_term::data_costs_into;
 use crate::error::{Result, TexError};
 use crate::expansion::{ExpansionConfig, Mrf, alpha_expansion};
-use crate::mosaic::{NO_LABEL, PARALLEL, Pixels, check_images};
+use crate::mosaic::{NO_LABEL, check_images};
+use crate::seam_term::{SeamFrame, SeamScratch, normalised_edge_lengths, seam_costs_into};
 use crate::visibility::{Visibility, VisibilityBuffers, VisibilityConfig, compute_visibility_into};
 
 /// Settings of the labelling energy and its windows (see the [module docs](self)).
@@ -154,274 +139,6 @@ impl FrameCosts {
         self.data[t * self.num_cameras + c as usize]
     }
 }
-
-/// Data term of eq. (16)–(17) from a frame's visibility into `out` (triangle-major).
-pub fn data_costs_into(vis: &Visibility, out: &mut Vec<f32>) {
-    let nc = vis.num_cameras;
-    out.clear();
-    out.resize(vis.num_triangles * nc, f32::INFINITY);
-    for t in 0..vis.num_triangles {
-        let row = t * nc..(t + 1) * nc;
-        let total: f64 = vis.area[row.clone()].iter().sum();
-        if total.is_nan() || total <= 0.0 {
-            continue;
-        }
-        for c in 0..nc {
-            if vis.visible[t * nc + c] {
-                out[t * nc + c] = (1.0 - vis.area[t * nc + c] / total) as f32;
-            }
-        }
-    }
-}
-
-/// Normalised lengths `ℓ_e` of shared edges: 3-D length at rest over the mean length.
-#[must_use]
-pub fn normalised_edge_lengths(mesh: &TriMesh, edges: &[SharedEdge]) -> Vec<f64> {
-    let len: Vec<f64> = edges
-        .iter()
-        .map(|e| {
-            (mesh.positions[e.vertices[0] as usize] - mesh.positions[e.vertices[1] as usize]).norm()
-        })
-        .collect();
-    let mean = len.iter().sum::<f64>() / len.len().max(1) as f64;
-    if mean > 0.0 {
-        len.iter().map(|l| l / mean).collect()
-    } else {
-        vec![1.0; len.len()]
-    }
-}
-
-/// Reusable scratch of [`seam_costs_with`]: the camera coordinates of every posed vertex in
-/// every camera and the edges' colour profiles.
-#[derive(Debug, Clone, Default)]
-pub struct SeamScratch {
-    /// `cam_pts[v · L + c]`: vertex `v` in camera `c`'s frame (eq. 2).
-    cam_pts: Vec<Vector3<f64>>,
-    /// Per edge: whether some pair of distinct cameras can meet at it (else it costs 0).
-    paired: Vec<bool>,
-    /// Colour profiles, camera-major: `profile[(c · E + e) · K + k]`.
-    profile: Vec<[f32; 3]>,
-}
-
-impl SeamScratch {
-    /// Empty scratch (it grows on first use).
-    #[must_use]
-    pub fn new() -> Self {
-        Self::default()
-    }
-}
-
-/// Largest number of cameras whose pair distances [`seam_costs_with`] memoises on the stack
-/// (a table that every edge initialises, so kept small); larger rigs compute each ordered
-/// pair's distance (the same values).
-const STACK_CAMERAS: usize = 4;
-
-/// Seam integrals `Π_e / λ` (eq. 19, Potts form) of every shared edge into `out`.
-///
-/// `world` are the posed vertices, `vis` the frame's visibility, `images` one per camera
-/// (checked by the caller). Allocates its scratch: see [`seam_costs_with`].
-#[allow(clippy::too_many_arguments)]
-pub fn seam_costs_into(
-    rig: &Rig,
-    edges: &[SharedEdge],
-    edge_len: &[f64],
-    world: &[Point3<f64>],
-    vis: &Visibility,
-    images: &[Image],
-    samples: usize,
-    seam_floor: f64,
-    out: &mut Vec<f32>,
-) {
-    seam_costs_with(
-        rig,
-        edges,
-        edge_len,
-        world,
-        vis,
-        images,
-        samples,
-        seam_floor,
-        &mut SeamScratch::new(),
-        out,
-    );
-}
-
-/// [`seam_costs_into`] with caller-owned scratch (nothing is allocated once it has grown).
-///
-/// Every edge is sampled once per camera that sees one of its triangles (a colour profile of
-/// `K` samples per camera), and the camera pairs are combined from those profiles, each
-/// unordered pair's distance computed once. The profiles are taken **camera by camera** (one
-/// image at a time in the caches and the TLB: the four 1280×720 images of a frame are 44 MB
-/// between them, and interleaving their reads edge by edge missed on nearly every sample).
-/// The vertices are taken into every camera's frame once per frame; a sample point's camera
-/// coordinates are interpolated along the edge (the map is affine, so this is the projection
-/// of the interpolated world point up to rounding). Edges whose triangles have no pair of
-/// distinct cameras (`c_a` seeing `a`, `c_b` seeing `b`) cost 0 and are not sampled.
-///
-/// With the `rayon` feature the edges are cut into fixed chunks, each written by one task:
-/// the result does not depend on the threads.
-#[allow(clippy::too_many_arguments)]
-pub fn seam_costs_with(
-    rig: &Rig,
-    edges: &[SharedEdge],
-    edge_len: &[f64],
-    world: &[Point3<f64>],
-    vis: &Visibility,
-    images: &[Image],
-    samples: usize,
-    seam_floor: f64,
-    scratch: &mut SeamScratch,
-    out: &mut Vec<f32>,
-) {
-    seam_costs_impl(
-        rig, edges, edge_len, world, vis, images, samples, seam_floor, scratch, out, PARALLEL,
-    );
-}
-
-/// [`seam_costs_with`], in fixed chunks of edges in parallel or serially (same result).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn seam_costs_impl(
-    rig: &Rig,
-    edges: &[SharedEdge],
-    edge_len: &[f64],
-    world: &[Point3<f64>],
-    vis: &Visibility,
-    images: &[Image],
-    samples: usize,
-    seam_floor: f64,
-    scratch: &mut SeamScratch,
-    out: &mut Vec<f32>,
-    parallel: bool,
-) {
-    let (nc, ne, k) = (rig.len(), edges.len(), samples);
-    out.clear();
-    out.resize(ne, 0.0);
-    // A mesh without shared edges (a triangle soup, a single triangle) has no seam term; and
-    // the per-camera planes below would be chunks of length zero.
-    if ne == 0 || k == 0 || nc == 0 {
-        return;
-    }
-    let SeamScratch {
-        cam_pts,
-        paired,
-        profile,
-    } = scratch;
-    cam_pts.clear();
-    cam_pts.extend(
-        world
-            .iter()
-            .flat_map(|p| rig.cameras.iter().map(move |cam| cam.to_camera(p))),
-    );
-    let pixels: Vec<Pixels<'_>> = images.iter().map(Pixels::new).collect();
-    paired.clear();
-    paired.extend(edges.iter().map(|e| {
-        let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
-        let va = &vis.visible[a * nc..(a + 1) * nc];
-        let vb = &vis.visible[b * nc..(b + 1) * nc];
-        // A pair exists unless one side sees nothing, or both see the same single camera.
-        let (na, nb) = (
-            va.iter().filter(|&&v| v).count(),
-            vb.iter().filter(|&&v| v).count(),
-        );
-        !(na == 0 || nb == 0 || (na == 1 && nb == 1 && va == vb))
-    }));
-    // Only the entries of sampled (edge, camera) pairs are ever read, and every frame writes
-    // them before the combination reads them: no need to clear 3.4 MB (1280×720×4 bench) per
-    // frame, only to size the buffer.
-    if profile.len() != nc * ne * k {
-        profile.clear();
-        profile.resize(nc * ne * k, [0.0; 3]);
-    }
-    let fractions: Vec<f64> = (0..k).map(|i| (i as f64 + 0.5) / k as f64).collect();
-    let (cam_pts, paired) = (&cam_pts[..], &paired[..]);
-    // Profiles of the edges `first..` of one camera into `plane` (`K` colours per edge).
-    let sample_chunk = |c: usize, first: usize, plane: &mut [[f32; 3]]| {
-        let (cam, img) = (&rig.cameras[c], &pixels[c]);
-        for (i, prof) in plane.chunks_exact_mut(k).enumerate() {
-            let ei = first + i;
-            let e = &edges[ei];
-            let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
-            if !(paired[ei] && (vis.visible[a * nc + c] || vis.visible[b * nc + c])) {
-                continue;
-            }
-            let (p, q) = (e.vertices[0] as usize, e.vertices[1] as usize);
-            let (cp, cq) = (cam_pts[p * nc + c], cam_pts[q * nc + c]);
-            let dq = cq - cp;
-            for (col, &s) in prof.iter_mut().zip(&fractions) {
-                let u = cam.project_camera(&(cp + dq * s));
-                *col = img.sample(u.x, u.y);
-            }
-        }
-    };
-    // Mean distance of the profiles over the ordered pairs (c_a sees a, c_b sees b,
-    // c_a ≠ c_b), each unordered pair's distance computed once (it is symmetric bit for bit).
-    let combine = |profile: &[[f32; 3]], ei: usize, len: f64| -> f32 {
-        if !paired[ei] {
-            return 0.0;
-        }
-        let e = &edges[ei];
-        let (a, b) = (e.triangles[0] as usize, e.triangles[1] as usize);
-        let va = &vis.visible[a * nc..(a + 1) * nc];
-        let vb = &vis.visible[b * nc..(b + 1) * nc];
-        let prof = |c: usize| &profile[(c * ne + ei) * k..(c * ne + ei + 1) * k];
-        let dist = |ca: usize, cb: usize| -> f64 {
-            let mut d = 0.0f64;
-            for (x, y) in prof(ca).iter().zip(prof(cb)) {
-                let dd: f32 = (0..3).map(|i| (x[i] - y[i]) * (x[i] - y[i])).sum();
-                d += f64::from(dd.sqrt());
-            }
-            d / k as f64
-        };
-        let mut pair = [[f64::NAN; STACK_CAMERAS]; STACK_CAMERAS];
-        let (mut sum, mut pairs) = (0.0f64, 0usize);
-        for ca in (0..nc).filter(|&c| va[c]) {
-            for cb in (0..nc).filter(|&c| c != ca && vb[c]) {
-                sum += if nc <= STACK_CAMERAS {
-                    let (lo, hi) = (ca.min(cb), ca.max(cb));
-                    if pair[lo][hi].is_nan() {
-                        pair[lo][hi] = dist(lo, hi);
-                    }
-                    pair[lo][hi]
-                } else {
-                    dist(ca, cb)
-                };
-                pairs += 1;
-            }
-        }
-        (len * (sum / pairs as f64 + seam_floor)) as f32
-    };
-    #[cfg(feature = "rayon")]
-    if parallel {
-        use rayon::prelude::*;
-        for (c, plane) in profile.chunks_exact_mut(ne * k).enumerate() {
-            plane
-                .par_chunks_mut(SEAM_EDGES_PER_TASK * k)
-                .enumerate()
-                .for_each(|(j, chunk)| sample_chunk(c, j * SEAM_EDGES_PER_TASK, chunk));
-        }
-        let profile = &profile[..];
-        out.par_chunks_mut(SEAM_EDGES_PER_TASK)
-            .enumerate()
-            .for_each(|(j, chunk)| {
-                for (i, o) in chunk.iter_mut().enumerate() {
-                    let ei = j * SEAM_EDGES_PER_TASK + i;
-                    *o = combine(profile, ei, edge_len[ei]);
-                }
-            });
-        return;
-    }
-    let _ = parallel;
-    for (c, plane) in profile.chunks_exact_mut(ne * k).enumerate() {
-        sample_chunk(c, 0, plane);
-    }
-    for (ei, o) in out.iter_mut().enumerate() {
-        *o = combine(profile, ei, edge_len[ei]);
-    }
-}
-
-/// Edges in one parallel task of the seam term (each edge is cheap).
-#[cfg(feature = "rayon")]
-const SEAM_EDGES_PER_TASK: usize = 1024;
 
 /// Figures of a clip's labelling.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -551,18 +268,17 @@ impl Labeller {
         }
         out.num_cameras = self.rig.len();
         data_costs_into(&self.vis, &mut out.data);
-        seam_costs_with(
-            &self.rig,
-            &self.edges,
-            &self.edge_len,
-            &self.buffers.world,
-            &self.vis,
+        let frame = SeamFrame {
+            rig: &self.rig,
+            edges: &self.edges,
+            edge_len: &self.edge_len,
+            world: &self.buffers.world,
+            vis: &self.vis,
             images,
-            self.cfg.edge_samples,
-            self.cfg.seam_floor,
-            &mut self.seam_scratch,
-            &mut out.seam,
-        );
+            samples: self.cfg.edge_samples,
+            seam_floor: self.cfg.seam_floor,
+        };
+        seam_costs_into(&frame, &mut self.seam_scratch, Par::Rayon, &mut out.seam);
         Ok(())
     }
 
@@ -830,16 +546,17 @@ mod tests {
 
     /// The seam term as eq. (19) states it, one pair at a time: every sample point is taken
     /// into the camera from its world position and sampled with [`sample_rgb`].
-    fn seam_reference(
-        rig: &Rig,
-        edges: &[SharedEdge],
-        edge_len: &[f64],
-        world: &[Point3<f64>],
-        vis: &Visibility,
-        images: &[Image],
-        samples: usize,
-        seam_floor: f64,
-    ) -> Vec<f64> {
+    fn seam_reference(f: &SeamFrame<'_>) -> Vec<f64> {
+        let SeamFrame {
+            rig,
+            edges,
+            edge_len,
+            world,
+            vis,
+            images,
+            samples,
+            seam_floor,
+        } = *f;
         let nc = rig.len();
         let colour = |c: usize, e: &SharedEdge, k: usize| {
             let (p, q) = (world[e.vertices[0] as usize], world[e.vertices[1] as usize]);
@@ -899,16 +616,17 @@ mod tests {
         let images = actor.render(1);
         lab.frame_costs_into(1, &actor.pose(1), &images, &mut fc)
             .expect("costs");
-        let reference = seam_reference(
-            &actor.rig,
-            &lab.edges,
-            &lab.edge_len,
-            &lab.buffers.world,
-            &lab.vis,
-            &images,
-            cfg.edge_samples,
-            cfg.seam_floor,
-        );
+        let frame = SeamFrame {
+            rig: &actor.rig,
+            edges: &lab.edges,
+            edge_len: &lab.edge_len,
+            world: &lab.buffers.world,
+            vis: &lab.vis,
+            images: &images,
+            samples: cfg.edge_samples,
+            seam_floor: cfg.seam_floor,
+        };
+        let reference = seam_reference(&frame);
         let (mut zero, mut cut) = (0usize, 0usize);
         for (&got, &want) in fc.seam.iter().zip(&reference) {
             assert_relative_eq!(f64::from(got), want, max_relative = 1e-5, epsilon = 1e-9);
@@ -934,35 +652,17 @@ mod tests {
             .collect();
         assert!(odd.iter().all(|im| im.as_slice().is_none()));
         let mut seam = Vec::new();
-        seam_costs_into(
-            &actor.rig,
-            &lab.edges,
-            &lab.edge_len,
-            &lab.buffers.world,
-            &lab.vis,
-            &odd,
-            cfg.edge_samples,
-            cfg.seam_floor,
-            &mut seam,
-        );
+        let odd_frame = SeamFrame {
+            images: &odd,
+            ..frame
+        };
+        seam_costs_into(&odd_frame, &mut SeamScratch::new(), Par::Rayon, &mut seam);
         assert_eq!(seam, fc.seam);
         // Serial and parallel give the same bits.
-        for parallel in [false, true] {
+        for par in [Par::Seq, Par::Rayon] {
             let mut seam = Vec::new();
-            seam_costs_impl(
-                &actor.rig,
-                &lab.edges,
-                &lab.edge_len,
-                &lab.buffers.world,
-                &lab.vis,
-                &images,
-                cfg.edge_samples,
-                cfg.seam_floor,
-                &mut SeamScratch::new(),
-                &mut seam,
-                parallel,
-            );
-            assert_eq!(seam, fc.seam, "parallel = {parallel}");
+            seam_costs_into(&frame, &mut SeamScratch::new(), par, &mut seam);
+            assert_eq!(seam, fc.seam, "{par:?}");
         }
     }
 

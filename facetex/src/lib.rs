@@ -12,7 +12,9 @@
 //! | stage | module | paper |
 //! |---|---|---|
 //! | visibility and projected areas | [`visibility`] | eq. 16–17 |
-//! | labelling energy, windows over a clip | [`energy`] | eq. 15–20 |
+//! | data term (camera quality per triangle) | [`data_term`] | eq. 16–17 |
+//! | seam term (colour difference along shared edges) | [`seam_term`] | eq. 18–19 |
+//! | labelling energy (temporal term, windows over a clip) | [`energy`] | eq. 15, 20 |
 //! | max-flow, alpha-expansion | [`maxflow`], [`expansion`] | (Boykov et al.) |
 //! | per-camera layers, mosaic | [`mosaic`] | §4.3 |
 //! | colour matching | [`colour`] | §4.3 (Reinhard) |
@@ -79,6 +81,7 @@
 
 pub mod clips;
 pub mod colour;
+pub mod data_term;
 pub mod energy;
 pub mod error;
 pub mod expansion;
@@ -89,6 +92,7 @@ pub mod mosaic;
 pub mod pipeline;
 pub mod poisson;
 pub mod score;
+pub mod seam_term;
 pub mod texel_graph;
 pub mod visibility;
 
