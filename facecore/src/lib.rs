@@ -53,7 +53,7 @@ pub mod schedule;
 pub mod synthetic;
 pub mod texel_map;
 
-pub use camera::{Camera, CameraId};
+pub use camera::{Camera, CameraId, Distortion};
 pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
 pub use dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
 pub use error::{BoxError, CoreError, Result};

@@ -8,8 +8,10 @@
 //!  "fps": 30}
 //! ```
 //! `x_cam = R·X + t`, `pixel = K·x_cam / z`, pixel centres at integer coordinates, world units
-//! those of `mesh.obj`. `distortion` (OpenCV's `k1 k2 p1 p2 [k3 …]`) is optional and must be
-//! zero: undistort the frames before using them. `fps`, the capture's frame rate (frames per
+//! those of `mesh.obj`. `distortion` is optional: OpenCV's `[k1, k2, p1, p2]` or
+//! `[k1, k2, p1, p2, k3]` exactly as `cv2.calibrateCamera` returns them (see
+//! [`crate::camera::Distortion`]); the frames are used as captured, never undistorted. It is
+//! written only for cameras with a lens model. `fps`, the capture's frame rate (frames per
 //! second, shared by all cameras), is optional ([`Rig::load_with_fps`]; the rig itself does not
 //! keep it). Internally every camera is converted to the
 //! paper's form (eq. 1–2, see [`crate::camera`]).
@@ -19,7 +21,7 @@ use std::path::Path;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::camera::{Camera, CameraId};
+use crate::camera::{Camera, CameraId, Distortion};
 use crate::error::{CoreError, Result};
 use crate::image::write_atomic;
 
@@ -126,8 +128,9 @@ impl Rig {
     ///
     /// # Errors
     /// [`CoreError::Json`] for malformed JSON or missing fields; [`CoreError::InvalidCamera`]
-    /// for non-finite values, non-positive focal lengths, a non-rotation `R`, non-zero
-    /// distortion.
+    /// naming the camera for non-finite values, non-positive focal lengths, a non-rotation `R`,
+    /// or a `distortion` of another length than 4 or 5, with a non-finite value or folding the
+    /// image over ([`Camera::validate`]).
     pub fn from_json_str(text: &str, path: &Path) -> Result<Self> {
         Rig::from_json_str_with_fps(text, path).map(|(rig, _)| rig)
     }
@@ -148,14 +151,19 @@ impl Rig {
             })?;
         let mut cams = Vec::with_capacity(doc.cameras.len());
         for c in &doc.cameras {
-            if let Some(d) = &c.distortion {
-                if d.iter().any(|v| !v.is_finite() || v.abs() > 1e-12) {
-                    return Err(CoreError::InvalidCamera {
-                        camera: c.name.clone(),
-                        message: "non-zero lens distortion: undistort the frames first and give \"distortion\": [0, 0, 0, 0, 0] or leave it out".into(),
-                    });
-                }
-            }
+            let distortion = match &c.distortion {
+                None => Distortion::NONE,
+                Some(d) => Distortion::from_opencv(d).ok_or_else(|| CoreError::InvalidCamera {
+                    camera: c.name.clone(),
+                    message: format!(
+                        "\"distortion\" holds {} values; give OpenCV's [k1, k2, p1, p2] or \
+                         [k1, k2, p1, p2, k3] (lengths {:?}; the rational and thin-prism models \
+                         are not supported), or leave it out for a pinhole",
+                        d.len(),
+                        Distortion::ACCEPTED_LENGTHS
+                    ),
+                })?,
+            };
             let vals =
                 c.k.iter()
                     .flatten()
@@ -167,14 +175,17 @@ impl Rig {
                     message: "K, R or t holds a non-finite number".into(),
                 });
             }
-            cams.push(Camera::from_opencv(
-                c.name.clone(),
-                c.width,
-                c.height,
-                &mat(&c.k),
-                &mat(&c.r),
-                &Vector3::new(c.t[0], c.t[1], c.t[2]),
-            )?);
+            cams.push(
+                Camera::from_opencv(
+                    c.name.clone(),
+                    c.width,
+                    c.height,
+                    &mat(&c.k),
+                    &mat(&c.r),
+                    &Vector3::new(c.t[0], c.t[1], c.t[2]),
+                )?
+                .with_distortion(distortion)?,
+            );
         }
         if let Some(fps) = doc.fps
             && !(fps.is_finite() && fps > 0.0)
@@ -232,7 +243,8 @@ impl Rig {
                         k: rows(&k),
                         r: rows(&r),
                         t: [t.x, t.y, t.z],
-                        distortion: None,
+                        distortion: (!c.distortion.is_zero())
+                            .then(|| c.distortion.to_opencv().to_vec()),
                     }
                 })
                 .collect(),
@@ -261,6 +273,7 @@ impl Rig {
 mod tests {
     use super::*;
     use crate::camera::Camera;
+    use approx::assert_relative_eq;
     use nalgebra::Point3;
 
     fn rig() -> Rig {
@@ -275,6 +288,79 @@ mod tests {
         )
         .expect("camera");
         Rig::new(vec![cam]).expect("rig")
+    }
+
+    /// A rig with lens distortion writes it and reads it back exactly; a pinhole camera leaves
+    /// the field out.
+    #[test]
+    fn distortion_round_trips() {
+        let p = Path::new("rig.json");
+        let mut r = rig();
+        let pin = r.cameras[0].clone();
+        let lens = Distortion {
+            k1: -0.12,
+            k2: 0.03,
+            p1: 0.001,
+            p2: -0.002,
+            k3: 0.004,
+        };
+        r.cameras[0] = pin.clone().with_distortion(lens).expect("lens");
+        let mut other = pin.clone();
+        other.name = "cam1".into();
+        r.cameras.push(other);
+        let text = r.to_json_string();
+        assert_eq!(text.matches("distortion").count(), 1, "{text}");
+        let back = Rig::from_json_str(&text, p).expect("read");
+        assert_eq!(back.cameras[0].distortion, lens);
+        assert_eq!(back.cameras[1].distortion, Distortion::NONE);
+        let x = Point3::new(0.05, 0.03, 0.0);
+        assert_relative_eq!(
+            back.cameras[0].project(&x).expect("front"),
+            r.cameras[0].project(&x).expect("front"),
+            epsilon = 1e-9
+        );
+        // Four coefficients (OpenCV without k3) are accepted.
+        let four = text.replace("0.004\n", "").replace("-0.002,", "-0.002");
+        let back = Rig::from_json_str(&four, p).expect("four coefficients");
+        assert_relative_eq!(back.cameras[0].distortion.k3, 0.0);
+        assert_relative_eq!(back.cameras[0].distortion.p2, -0.002);
+    }
+
+    /// A distortion of the wrong length, with a non-finite value or folding the image over is
+    /// refused with the camera's name and the field.
+    #[test]
+    fn bad_distortion_is_a_typed_error_naming_camera_and_field() {
+        let p = Path::new("rig.json");
+        let base = rig().to_json_string();
+        for (bad, needle) in [
+            ("[0.1, 0.0, 0.0]", "3 values"),
+            ("[0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "8 values"),
+            ("[]", "0 values"),
+            ("[-3.0, 0.0, 0.0, 0.0, 0.0]", "folds"),
+        ] {
+            let text = base.replace(
+                "\"t\": [",
+                &format!("\"distortion\": {bad},\n      \"t\": ["),
+            );
+            assert!(text.contains("distortion"), "{text}");
+            match Rig::from_json_str(&text, p) {
+                Err(CoreError::InvalidCamera { camera, message }) => {
+                    assert_eq!(camera, "cam0");
+                    assert!(message.contains("distortion"), "{message}");
+                    assert!(message.contains(needle), "{bad}: {message}");
+                }
+                other => panic!("{bad} accepted: {other:?}"),
+            }
+        }
+        // JSON has no NaN or infinity: such a value is malformed JSON, reported as such (the
+        // camera-level check covers non-finite coefficients given through the API).
+        for bad in ["[NaN, 0, 0, 0]", "[0.1, 1e999, 0, 0]"] {
+            let text = base.replace("\"t\": [", &format!("\"distortion\": {bad},\n \"t\": ["));
+            assert!(
+                matches!(Rig::from_json_str(&text, p), Err(CoreError::Json { .. })),
+                "{bad}"
+            );
+        }
     }
 
     /// `fps` is written when given, read back exactly, absent when not given, and refused when it

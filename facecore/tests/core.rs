@@ -178,7 +178,10 @@ fn rig_json_round_trip_and_errors() {
     ));
     let nan = RIG_JSON.replace("\"t\": [0, 0, 1]", "\"t\": [0, 0, 1e999]");
     assert!(Rig::from_json_str(&nan, Path::new("r")).is_err());
-    let dist = RIG_JSON.replace("[0, 0, 0, 0, 0]", "[0.1, 0, 0, 0, 0]");
+    let lens = RIG_JSON.replace("[0, 0, 0, 0, 0]", "[-0.1, 0.02, 0, 0, 0]");
+    let lens = Rig::from_json_str(&lens, Path::new("r")).expect("a lens model is accepted");
+    assert_relative_eq!(lens.cameras[0].distortion.k1, -0.1);
+    let dist = RIG_JSON.replace("[0, 0, 0, 0, 0]", "[0.1, 0, 0]");
     assert!(matches!(
         Rig::from_json_str(&dist, Path::new("r")),
         Err(CoreError::InvalidCamera { .. })
