@@ -3,8 +3,12 @@
 //! ```text
 //! cargo run --release --example synthetic_capture -- --out DIR [--frames N] [--width W --height H]
 //!     [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M]
-//!     [--motion-scale K] [--camera-gains] [--unmodelled]
+//!     [--motion-scale K] [--camera-gains] [--unmodelled] [--distortion [K1,K2,P1,P2[,K3]]]
 //! ```
+//!
+//! `--distortion` renders every view through an OpenCV lens model (the coefficients, or
+//! `facecore::synthetic::rig::TYPICAL_LENS` = `-0.12,0.03,0.001,0.001,0` without them) and
+//! writes it into `rig.json`; the frames stay distorted, as a real camera's.
 //!
 //! The folder holds `mesh.obj`, `jaw.obj` (the jaw blendshape target), `rig.json` (OpenCV
 //! convention), `clips.txt`, `frames/<camera>/<frame:06>.png`, `fiducials.json` (the landmark
@@ -16,8 +20,9 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use facecore::Distortion;
 use facecore::image::{BitDepth, Image, save_png};
-use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+use facecore::synthetic::{SyntheticActor, SyntheticConfig, rig};
 use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::Array3;
 
@@ -28,13 +33,14 @@ struct Args {
 
 const USAGE: &str = "usage: synthetic_capture --out DIR [--frames N] [--width W --height H] \
 [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M] \
-[--motion-scale K] [--camera-gains] [--unmodelled]";
+[--motion-scale K] [--camera-gains] [--unmodelled] [--distortion [K1,K2,P1,P2[,K3]]] \
+(--distortion alone: k1 -0.12, k2 0.03, p1 0.001, p2 0.001, k3 0)";
 
 fn parse_args() -> Result<Args, String> {
     let mut out = None;
     let mut config = SyntheticConfig::default();
     let mut frames = None;
-    let mut it = std::env::args().skip(1);
+    let mut it = std::env::args().skip(1).peekable();
     while let Some(a) = it.next() {
         let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
         match a.as_str() {
@@ -56,6 +62,10 @@ fn parse_args() -> Result<Args, String> {
             }
             "--camera-gains" => config.camera_gains = true,
             "--unmodelled" => config.unmodelled_deformation = true,
+            "--distortion" => {
+                let given = it.next_if(|v| !v.starts_with("--"));
+                config.distortion = given.map_or(Ok(rig::TYPICAL_LENS), |v| distortion(&v))?;
+            }
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
         }
@@ -67,6 +77,20 @@ fn parse_args() -> Result<Args, String> {
     }
     let out = out.ok_or_else(|| format!("--out DIR is required\n{USAGE}"))?;
     Ok(Args { out, config })
+}
+
+/// `K1,K2,P1,P2[,K3]` as a lens model.
+fn distortion(s: &str) -> Result<Distortion, String> {
+    let values = s
+        .split(',')
+        .map(|v| parse::<f64>(v.trim(), "--distortion"))
+        .collect::<Result<Vec<_>, _>>()?;
+    Distortion::from_opencv(&values).ok_or_else(|| {
+        format!(
+            "--distortion: {} values given; give K1,K2,P1,P2 or K1,K2,P1,P2,K3",
+            values.len()
+        )
+    })
 }
 
 fn parse<T: std::str::FromStr>(s: &str, name: &str) -> Result<T, String> {

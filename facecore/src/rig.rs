@@ -97,6 +97,19 @@ impl Rig {
         Ok(Rig { cameras })
     }
 
+    /// The same rig with lens `distortion` on every camera.
+    ///
+    /// # Errors
+    /// As [`Camera::with_distortion`] (the first camera the model does not fit).
+    pub fn with_distortion(self, distortion: Distortion) -> Result<Self> {
+        let cameras = self
+            .cameras
+            .into_iter()
+            .map(|c| c.with_distortion(distortion))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Rig { cameras })
+    }
+
     /// Number of cameras.
     #[must_use]
     pub fn len(&self) -> usize {

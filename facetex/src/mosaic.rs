@@ -18,7 +18,7 @@
 //!
 //! Rows are processed in parallel with the `rayon` feature; the result does not depend on it.
 
-use facecore::nalgebra::Point3;
+use facecore::nalgebra::{Point3, Vector3};
 use facecore::ndarray::Array2;
 use facecore::raster::NO_TRIANGLE;
 use facecore::{Image, Rig, TexelMap, TriMesh};
@@ -168,28 +168,21 @@ fn texel_camera_point(k: &[[f64; 3]; 3], b: [f32; 3]) -> [f64; 3] {
     ]
 }
 
-/// The pinhole of one camera (eq. 2) for the per-texel kernels.
+/// The projection of one camera for the per-texel kernels: eq. (2) through the camera's lens
+/// ([`facecore::Camera::project_camera`]), so texels are sampled from the frames as captured.
 #[derive(Clone, Copy)]
-struct Pinhole {
-    c: [f64; 2],
-    f: [f64; 2],
-}
+struct Pinhole<'a>(&'a facecore::Camera);
 
-impl Pinhole {
-    fn new(cam: &facecore::Camera) -> Self {
-        Pinhole {
-            c: [cam.principal.x, cam.principal.y],
-            f: [cam.focal.x, cam.focal.y],
-        }
+impl<'a> Pinhole<'a> {
+    fn new(cam: &'a facecore::Camera) -> Self {
+        Pinhole(cam)
     }
 
     /// Pixel coordinates of the camera-space point `q` (`q.z > 0`).
     #[inline]
     fn project(&self, q: [f64; 3]) -> (f64, f64) {
-        (
-            self.c[0] - self.f[0] * q[0] / q[2],
-            self.c[1] - self.f[1] * q[1] / q[2],
-        )
+        let u = self.0.project_camera(&Vector3::from(q));
+        (u.x, u.y)
     }
 }
 

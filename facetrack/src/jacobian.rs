@@ -22,7 +22,7 @@
 //! (from `γᵀ(−[a]× ω) = ω · (a × γ)`).
 
 use facecore::Camera;
-use facecore::nalgebra::{Matrix2x3, Vector3};
+use facecore::nalgebra::{Matrix2x3, Vector2, Vector3};
 
 /// The full `2 × (6 + K)` matrix `A_u` of eq. (12) at the world point `x` (rows: `∂u/∂θ`,
 /// `∂v/∂θ`), for a pivot `pivot` and world-space blendshape offsets `rb` (`R b_k` at the point),
@@ -52,10 +52,13 @@ pub fn motion_jacobian_into(
 }
 
 /// The world direction `γ = R_c J_Ψᵀ ∇I` of an image gradient `(gx, gy)` at camera coordinates
-/// `pc` (eq. 9 transposed).
+/// `pc` (eq. 9 transposed, lens distortion included).
 #[inline]
 #[must_use]
 pub fn world_gradient(cam: &Camera, pc: &Vector3<f64>, gx: f64, gy: f64) -> Vector3<f64> {
+    if !cam.distortion.is_zero() {
+        return cam.rotation * cam.projection_jacobian(pc).tr_mul(&Vector2::new(gx, gy));
+    }
     let iz = 1.0 / pc.z;
     let fx = cam.focal.x * gx;
     let fy = cam.focal.y * gy;
@@ -99,9 +102,23 @@ mod tests {
         .expect("valid camera")
     }
 
+    /// Eq. (12) and the per-pixel row against central differences of the projected point
+    /// under pose increments, for a pinhole and for a camera with lens distortion (eq. 9 with
+    /// the lens).
     #[test]
     fn eq12_matches_finite_differences_of_the_pose_update() {
-        let cam = cam();
+        let lens = facecore::Distortion {
+            k1: -0.12,
+            k2: 0.03,
+            p1: 0.001,
+            p2: -0.0015,
+            k3: 0.0,
+        };
+        eq12_matches_finite_differences(&cam());
+        eq12_matches_finite_differences(&cam().with_distortion(lens).expect("lens"));
+    }
+
+    fn eq12_matches_finite_differences(cam: &Camera) {
         let v = Point3::new(0.05, -0.03, 0.08);
         let b = Vector3::new(0.0, -0.02, 0.01);
         let centre = Point3::new(0.0, 0.0, 0.01);
@@ -117,7 +134,7 @@ mod tests {
         let x = pose.transform(&(v + b * 0.3)).coords;
         let pivot = pose.transform(&centre).coords;
         let mut a = [0.0; 14];
-        motion_jacobian_into(&cam, &x, &pivot, &[pose.rotation * b], &mut a);
+        motion_jacobian_into(cam, &x, &pivot, &[pose.rotation * b], &mut a);
         let h = 1e-6;
         for i in 0..7 {
             let mut th = [0.0; 7];
@@ -143,7 +160,7 @@ mod tests {
         // pixel_row is ∇Iᵀ A.
         let pc = cam.to_camera(&x.into());
         let (gx, gy) = (0.7, -0.4);
-        let gamma = world_gradient(&cam, &pc, gx, gy);
+        let gamma = world_gradient(cam, &pc, gx, gy);
         let mut row = [0.0; 7];
         pixel_row(&gamma, &(x - pivot), &[pose.rotation * b], &mut row);
         for i in 0..7 {

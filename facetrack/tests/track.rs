@@ -5,7 +5,7 @@ use approx::assert_relative_eq;
 use facecore::nalgebra::Vector3;
 use facecore::synthetic::noise::SplitMix64;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
-use facecore::{FiducialPoint, Image, Keyframe};
+use facecore::{FiducialPoint, Image, Keyframe, Rig};
 use facetrack::{
     LostReason, SequenceOptions, TrackError, Tracker, TrackerConfig, Verdict,
     vertex_reprojection_error,
@@ -20,8 +20,16 @@ fn actor(noise: f32) -> SyntheticActor {
 /// Tracks frames `1..=n` from the true keyframe pose of frame 0; returns per-frame
 /// (mean reprojection px, jaw error) and the mean iterations.
 fn track_clip(actor: &SyntheticActor, n: usize) -> (Vec<(f64, f64)>, f64, Vec<usize>) {
-    let mut tracker =
-        Tracker::new(&actor.mesh, &actor.rig, TrackerConfig::default()).expect("tracker");
+    track_clip_with_rig(actor, &actor.rig, n)
+}
+
+/// [`track_clip`] with the tracker given `rig` instead of the actor's (scored in the actor's).
+fn track_clip_with_rig(
+    actor: &SyntheticActor,
+    rig: &Rig,
+    n: usize,
+) -> (Vec<(f64, f64)>, f64, Vec<usize>) {
+    let mut tracker = Tracker::new(&actor.mesh, rig, TrackerConfig::default()).expect("tracker");
     let kf_pose = actor.pose(0);
     tracker
         .set_keyframe(&actor.render(0), &kf_pose)
@@ -441,6 +449,8 @@ fn tracking_the_keyframe_itself_returns_its_pose() {
 
 #[path = "track/capture.rs"]
 mod capture;
+#[path = "track/lens.rs"]
+mod lens;
 #[path = "track/units.rs"]
 mod units;
 /// The fiducial fit on hostile points: a few gross outliers are dropped and named, and point

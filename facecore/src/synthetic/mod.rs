@@ -46,7 +46,7 @@ use std::sync::{Arc, Mutex};
 
 use nalgebra::{Point2, Point3};
 
-use crate::camera::CameraId;
+use crate::camera::{CameraId, Distortion};
 use crate::clip::ClipSpan;
 use crate::error::{CoreError, Result};
 use crate::image::Image;
@@ -117,6 +117,10 @@ pub struct SyntheticConfig {
     pub supersample: usize,
     /// Distance of the cameras from the head centre, metres.
     pub camera_distance: f64,
+    /// Lens distortion of every camera (zero by default): the views are rendered through it
+    /// (the rasterizer projects through the lens, see [`crate::camera`]) and `rig.json` carries
+    /// it. [`rig::TYPICAL_LENS`] is a calibrated-lens-like model.
+    pub distortion: Distortion,
 }
 
 impl Default for SyntheticConfig {
@@ -139,6 +143,7 @@ impl Default for SyntheticConfig {
             motion_scale: 1.0,
             supersample: 2,
             camera_distance: 0.8,
+            distortion: Distortion::NONE,
         }
     }
 }
@@ -400,7 +405,8 @@ impl SyntheticActor {
             config.image_height,
             config.camera_distance,
             centre,
-        )?;
+        )?
+        .with_distortion(config.distortion)?;
         let mut clips = Vec::with_capacity(config.script.len());
         let mut first = 0;
         for c in &config.script {

@@ -2,7 +2,7 @@
 
 use nalgebra::{Point3, Vector3};
 
-use crate::camera::Camera;
+use crate::camera::{Camera, Distortion};
 use crate::error::Result;
 use crate::rig::Rig;
 
@@ -23,6 +23,17 @@ pub const CAMERA_GAINS: [[f32; 3]; 4] = [
     [0.9, 0.96, 1.06],
     [1.04, 1.08, 0.96],
 ];
+
+/// A lens like a calibrated machine-vision lens of the rig's field of view: mild barrel
+/// distortion (about 2 % at the image corners of a 16:9 view) and a little decentring. The
+/// default of `synthetic_capture --distortion` without coefficients.
+pub const TYPICAL_LENS: Distortion = Distortion {
+    k1: -0.12,
+    k2: 0.03,
+    p1: 0.001,
+    p2: 0.001,
+    k3: 0.0,
+};
 
 /// Four cameras `cam0`…`cam3` at `distance` metres from `target`, images `width × height`.
 ///
