@@ -198,8 +198,11 @@ pub fn walk_triangle(
     Some([y0, y1 + 1, x0, x1 + 1])
 }
 
-/// Projects world points into a camera's pixel coordinates with their depth (eq. 1–2), into
-/// `out` (resized). Points behind the camera get `z ≤ 0` and are skipped by the rasterizer.
+/// Projects world points into a camera's pixel coordinates with their depth (eq. 1–2, through
+/// the camera's lens distortion, so a camera view is rendered as captured), into `out`
+/// (resized). Points behind the camera get `z ≤ 0` and are skipped by the rasterizer. With a
+/// lens the triangles between the projected corners keep straight edges (see
+/// [`crate::camera`]).
 pub fn project_vertices(cam: &Camera, world: &[Point3<f64>], out: &mut Vec<ScreenVertex>) {
     out.clear();
     out.extend(world.iter().map(|p| {

@@ -19,6 +19,14 @@
 //!
 //! The **projected area** `area(f, c)` of eq. (17) is the area in pixels of the triangle's
 //! projection into `c`; it is reported for visible triangles and zero otherwise.
+//!
+//! **Lens distortion.** Frames are used as captured, so every projection here is the camera's
+//! distorted one ([`facecore::Camera::project_camera`]): corners are projected through the lens
+//! and rasterized with straight edges, and the sample points are looked up with the same
+//! projection, so the z-buffer and its look-ups agree wherever the lens is. The border test and
+//! the projected area are those of the captured image. A straight edge stands for a slightly
+//! curved one; on face-mesh triangles a few pixels wide the difference is far below a pixel
+//! and within the depth test's tolerance.
 
 use facecore::camera::MIN_DEPTH;
 use facecore::nalgebra::{Point3, Vector3};

@@ -105,6 +105,54 @@ fn mosaic_psnr_against_the_true_texture() {
     assert!(p >= 25.0);
 }
 
+/// Frames as captured through a lens (a wide-angle OpenCV model, cameras close up so the face
+/// moves by pixels): the mosaic sampled through the lens-aware projection is within 1.2× the
+/// squared error of the same capture without a lens (a PSNR loss under 0.8 dB), and clearly
+/// better than sampling the distorted frames as if the cameras were pinholes.
+#[test]
+fn mosaic_through_a_lens_is_as_good_as_without_one() {
+    let lens = facecore::Distortion {
+        k1: -0.25,
+        k2: 0.05,
+        p1: 0.002,
+        p2: -0.002,
+        k3: 0.0,
+    };
+    let close = |distortion| SyntheticConfig {
+        camera_distance: 0.5,
+        distortion,
+        ..config()
+    };
+    let score = |a: &SyntheticActor, rig: &facecore::Rig| {
+        let mut b = TextureBuilder::new(&a.mesh, rig, SIZE, mosaic_only()).expect("builder");
+        let mut p = 0.0;
+        b.build_clip(
+            &poses(a, 0..1),
+            |_| Ok(a.render(0)),
+            |f| {
+                let mut raw = Image::zeros((1, 1, 3));
+                mosaic_from_layers_into(f.layers, f.texel_labels, &mut raw).expect("mosaic");
+                p = psnr(&raw.view(), &a.texture(0, SIZE).view(), Some(&seen(f.texel_labels)));
+                Ok(())
+            },
+            |_, _| {},
+        )
+        .expect("clip");
+        p
+    };
+    let plain = actor(close(facecore::Distortion::NONE));
+    let distorted = actor(close(lens));
+    let mut pinhole = distorted.rig.clone();
+    for c in &mut pinhole.cameras {
+        c.distortion = facecore::Distortion::NONE;
+    }
+    let (p0, p1) = (score(&plain, &plain.rig), score(&distorted, &distorted.rig));
+    let p2 = score(&distorted, &pinhole);
+    eprintln!("mosaic PSNR: no lens {p0:.2} dB, through the lens {p1:.2} dB, lens ignored {p2:.2} dB");
+    assert!(p1 >= p0 - 10.0 * 1.2f64.log10(), "{p1:.2} dB against {p0:.2} dB");
+    assert!(p2 < p1 - 3.0, "ignoring the lens: {p2:.2} dB");
+}
+
 #[test]
 fn colour_matching_and_poisson_reduce_seam_jumps_fivefold() {
     seam_jumps_fivefold(TextureConfig::default());
