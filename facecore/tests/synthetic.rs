@@ -591,3 +591,81 @@ fn a_dataset_written_from_the_actor_reads_back() {
         .fold(0.0f32, |m, &v| m.max(v));
     assert!(err <= 0.5 / 255.0 + 1e-6, "8-bit round trip error {err}");
 }
+
+/// A view rendered through a lens (the rasterizer projects through it) against the other route
+/// to a distorted image: the same view rendered as a pinhole, then every output pixel remapped
+/// through the inverse lens with bilinear sampling. Over the head (its silhouette left out) the
+/// two agree far better than the pinhole render itself does, i.e. the lens render shows the
+/// head where the lens puts it.
+#[test]
+fn a_view_through_a_lens_is_the_pinhole_view_remapped_through_it() {
+    use facecore::image::{Image, psnr, sample_bilinear};
+    use facecore::ndarray::Array2;
+    let lens = facecore::Distortion {
+        k1: -0.25,
+        k2: 0.05,
+        p1: 0.002,
+        p2: -0.002,
+        k3: 0.0,
+    };
+    let cfg = |distortion| SyntheticConfig {
+        camera_distance: 0.5,
+        lighting_changes: false,
+        distortion,
+        ..SyntheticConfig::small()
+    };
+    let plain = SyntheticActor::new(cfg(facecore::Distortion::NONE)).expect("actor");
+    let bent = SyntheticActor::new(cfg(lens)).expect("actor");
+    let (cam, pin) = (&bent.rig.cameras[0], &plain.rig.cameras[0]);
+    assert_eq!(cam.distortion, lens);
+    let id = CameraId(0);
+    let (seen, ideal) = (
+        bent.render_camera(0, id).expect("render"),
+        plain.render_camera(0, id).expect("render"),
+    );
+    let world = bent.world_positions(0);
+    let coverage = |c: &facecore::Camera| {
+        let mut buf = RasterBuffer::new(c.width, c.height);
+        rasterize_view(c, &world, &bent.mesh.triangles, &mut buf, &mut Vec::new());
+        buf
+    };
+    let (cov, cov_pin) = (coverage(cam), coverage(pin));
+    let inside = |b: &RasterBuffer, r: usize, c: usize| {
+        (r.saturating_sub(1)..=(r + 1).min(b.height - 1)).all(|rr| {
+            (c.saturating_sub(1)..=(c + 1).min(b.width - 1))
+                .all(|cc| b.tri[b.index(rr, cc)] != NO_TRIANGLE)
+        })
+    };
+    let (h, w) = (cam.height, cam.width);
+    let mut remapped = Image::zeros((h, w, 3));
+    let mut mask = Array2::from_elem((h, w), false);
+    let mut px = [0.0f32; 3];
+    for r in 0..h {
+        for c in 0..w {
+            let u = facecore::nalgebra::Point2::new(c as f64, r as f64);
+            let Some(v) = cam.undistort_pixel(&u) else {
+                continue;
+            };
+            if !sample_bilinear(&ideal.view(), v.x, v.y, &mut px) {
+                continue;
+            }
+            for k in 0..3 {
+                remapped[[r, c, k]] = px[k];
+            }
+            let (vr, vc) = (v.y.round() as usize, v.x.round() as usize);
+            mask[[r, c]] = inside(&cov, r, c) && vr < h && vc < w && inside(&cov_pin, vr, vc);
+        }
+    }
+    let n = mask.iter().filter(|&&m| m).count();
+    assert!(n > h * w / 20, "the head covers {n} pixels");
+    let remap = psnr(&seen.view(), &remapped.view(), Some(&mask));
+    let ignored = psnr(&seen.view(), &ideal.view(), Some(&mask));
+    eprintln!(
+        "lens render vs remapped pinhole render {remap:.2} dB; vs the pinhole render {ignored:.2} dB"
+    );
+    assert!(remap > 40.0, "{remap:.2} dB");
+    assert!(
+        remap > ignored + 6.0,
+        "{remap:.2} dB against {ignored:.2} dB"
+    );
+}

@@ -132,7 +132,11 @@ fn mosaic_through_a_lens_is_as_good_as_without_one() {
             |f| {
                 let mut raw = Image::zeros((1, 1, 3));
                 mosaic_from_layers_into(f.layers, f.texel_labels, &mut raw).expect("mosaic");
-                p = psnr(&raw.view(), &a.texture(0, SIZE).view(), Some(&seen(f.texel_labels)));
+                p = psnr(
+                    &raw.view(),
+                    &a.texture(0, SIZE).view(),
+                    Some(&seen(f.texel_labels)),
+                );
                 Ok(())
             },
             |_, _| {},
@@ -148,8 +152,13 @@ fn mosaic_through_a_lens_is_as_good_as_without_one() {
     }
     let (p0, p1) = (score(&plain, &plain.rig), score(&distorted, &distorted.rig));
     let p2 = score(&distorted, &pinhole);
-    eprintln!("mosaic PSNR: no lens {p0:.2} dB, through the lens {p1:.2} dB, lens ignored {p2:.2} dB");
-    assert!(p1 >= p0 - 10.0 * 1.2f64.log10(), "{p1:.2} dB against {p0:.2} dB");
+    eprintln!(
+        "mosaic PSNR: no lens {p0:.2} dB, through the lens {p1:.2} dB, lens ignored {p2:.2} dB"
+    );
+    assert!(
+        p1 >= p0 - 10.0 * 1.2f64.log10(),
+        "{p1:.2} dB against {p0:.2} dB"
+    );
     assert!(p2 < p1 - 3.0, "ignoring the lens: {p2:.2} dB");
 }
 
