@@ -601,13 +601,7 @@ fn a_dataset_written_from_the_actor_reads_back() {
 fn a_view_through_a_lens_is_the_pinhole_view_remapped_through_it() {
     use facecore::image::{Image, psnr, sample_bilinear};
     use facecore::ndarray::Array2;
-    let lens = facecore::Distortion {
-        k1: -0.25,
-        k2: 0.05,
-        p1: 0.002,
-        p2: -0.002,
-        k3: 0.0,
-    };
+    let lens = facecore::synthetic::rig::WIDE_LENS;
     let cfg = |distortion| SyntheticConfig {
         camera_distance: 0.5,
         lighting_changes: false,

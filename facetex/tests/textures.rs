@@ -111,13 +111,7 @@ fn mosaic_psnr_against_the_true_texture() {
 /// better than sampling the distorted frames as if the cameras were pinholes.
 #[test]
 fn mosaic_through_a_lens_is_as_good_as_without_one() {
-    let lens = facecore::Distortion {
-        k1: -0.25,
-        k2: 0.05,
-        p1: 0.002,
-        p2: -0.002,
-        k3: 0.0,
-    };
+    let lens = facecore::synthetic::rig::WIDE_LENS;
     let close = |distortion| SyntheticConfig {
         camera_distance: 0.5,
         distortion,

@@ -35,6 +35,17 @@ pub const TYPICAL_LENS: Distortion = Distortion {
     k3: 0.0,
 };
 
+/// A strong wide-angle lens (about 11 % at the corners of views from half a metre, where the
+/// face moves by pixels): the lens tests use it with cameras close up so that ignoring the lens
+/// would show.
+pub const WIDE_LENS: Distortion = Distortion {
+    k1: -0.25,
+    k2: 0.05,
+    p1: 0.002,
+    p2: -0.002,
+    k3: 0.0,
+};
+
 /// Four cameras `cam0`…`cam3` at `distance` metres from `target`, images `width × height`.
 ///
 /// # Errors

@@ -3,22 +3,13 @@
 //! projection must be as accurate as on the same capture without a lens, and the keyframe's
 //! fiducial fit must see the lens (exact fiducials fit exactly only through it).
 
+use facecore::synthetic::rig::WIDE_LENS;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
 use facecore::{Distortion, Rig};
 
 use facetrack::{Tracker, TrackerConfig};
 
 use super::{mean, noisy_fiducials, track_clip_with_rig};
-
-/// A strong but realistic wide-angle lens (≈ 11 % at the corners of these views; the face,
-/// about a quarter of the normalised radius out, moves by 1–2 px).
-const WIDE_LENS: Distortion = Distortion {
-    k1: -0.25,
-    k2: 0.05,
-    p1: 0.002,
-    p2: -0.002,
-    k3: 0.0,
-};
 
 /// Small views from close up (a wide field of view, so the lens matters at the face).
 fn config(distortion: Distortion) -> SyntheticConfig {
