@@ -61,7 +61,7 @@ pub use image::{BitDepth, Image, load_image, load_rgb, save_png};
 pub use mesh::{Blendshape, BoundingSphere, TriMesh, TriangleId};
 pub use output::OutputDir;
 pub use pose::Pose;
-pub use raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex};
+pub use raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex, Texels};
 pub use render::{Background, RenderOptions, Renderer, View};
 pub use rig::Rig;
 pub use schedule::{FrameRecipe, FrameRef, Schedule, Transition, TransitionStep};

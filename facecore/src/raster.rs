@@ -315,9 +315,63 @@ pub fn sample_texture_at(
     true
 }
 
-/// Shades the covered pixels of a rasterized view with [`sample_texture_at`] into `out`;
-/// pixels no triangle covers are left as they are, so fill the background first (a colour, an
-/// image: see [`crate::render::Background`]).
+/// The texels a textured shading reads: an `f32` image, or 8-bit texels (value / 255) such as
+/// decoded PNG frames kept in memory, read without converting the whole texture.
+#[derive(Debug, Clone, Copy)]
+pub enum Texels<'a> {
+    /// An `f32` texture (rows × columns × channels), any memory layout.
+    F32(ArrayView3<'a, f32>),
+    /// 8-bit texels, row-major and interleaved (`(row · width + column) · channels + channel`);
+    /// texel value `b` reads as `f32::from(b) / 255.0`, the value of the same texel widened to
+    /// an `f32` image first.
+    U8 {
+        /// The texels, `width · height · channels` of them.
+        data: &'a [u8],
+        /// Width in texels.
+        width: usize,
+        /// Height in texels.
+        height: usize,
+        /// Channels per texel.
+        channels: usize,
+    },
+}
+
+impl Texels<'_> {
+    /// `(height, width, channels)`.
+    #[must_use]
+    pub fn dim(&self) -> (usize, usize, usize) {
+        match self {
+            Texels::F32(v) => v.dim(),
+            Texels::U8 {
+                width,
+                height,
+                channels,
+                ..
+            } => (*height, *width, *channels),
+        }
+    }
+
+    /// Whether the texels fill the stated size (always for an `f32` view).
+    #[must_use]
+    pub fn is_consistent(&self) -> bool {
+        match self {
+            Texels::F32(_) => true,
+            Texels::U8 {
+                data,
+                width,
+                height,
+                channels,
+            } => width
+                .checked_mul(*height)
+                .and_then(|n| n.checked_mul(*channels))
+                .is_some_and(|n| n == data.len()),
+        }
+    }
+}
+
+/// Shades the covered pixels of a rasterized view with [`sample_texture_at`]'s rule into
+/// `out`; pixels no triangle covers are left as they are, so fill the background first (a
+/// colour, an image: see [`crate::render::Background`]).
 ///
 /// `out` may have another channel count than the texture: output channel `k` takes texture
 /// channel `min(k, channels − 1)`, so a grey texture shades every channel and the alpha of
@@ -327,20 +381,102 @@ pub fn sample_texture_at(
 /// When `out` is not `buf.height × buf.width` or `texture` has no channel (a broken contract;
 /// [`crate::render::Renderer`] validates its inputs and returns errors instead).
 pub fn shade_textured_into(mesh: &TriMesh, buf: &RasterBuffer, texture: &Image, out: &mut Image) {
+    shade_texels_into(mesh, buf, Texels::F32(texture.view()), out);
+}
+
+/// [`shade_textured_into`] from any [`Texels`]: the same pixels, bit for bit, whether a
+/// texture is given as 8-bit texels or widened to `f32` first. Rows are shaded in parallel
+/// with the `rayon` feature (each pixel on its own: the result does not depend on the thread
+/// count).
+///
+/// # Panics
+/// As [`shade_textured_into`]; when 8-bit texels do not fill their stated size.
+pub fn shade_texels_into(mesh: &TriMesh, buf: &RasterBuffer, texture: Texels<'_>, out: &mut Image) {
     let (h, w, och) = out.dim();
     assert_eq!((h, w), (buf.height, buf.width), "output image size");
-    let tch = texture.shape()[2];
-    assert!(tch > 0, "the texture has no channel");
-    let tv = texture.view();
-    let mut px = vec![0.0f32; tch];
-    for row in 0..h {
-        for col in 0..w {
-            if sample_texture_at(mesh, buf, buf.index(row, col), &tv, &mut px) {
-                for k in 0..och {
-                    out[[row, col, k]] = px[k.min(tch - 1)];
-                }
+    let (th, tw, tch) = texture.dim();
+    assert!(tch > 0 && th > 0 && tw > 0, "the texture has no texel");
+    assert!(
+        texture.is_consistent(),
+        "8-bit texels do not fill their size"
+    );
+    if out.as_slice_mut().is_none() {
+        *out = out.as_standard_layout().into_owned();
+    }
+    match texture {
+        Texels::U8 { data, .. } => shade_rows(mesh, buf, data, (tw, th, tch), out, |b| {
+            f32::from(b) / 255.0
+        }),
+        Texels::F32(v) => match v.as_slice() {
+            Some(data) => shade_rows(mesh, buf, data, (tw, th, tch), out, |x| x),
+            None => {
+                let owned = v.as_standard_layout();
+                let data = owned.as_slice().unwrap_or(&[]);
+                shade_rows(mesh, buf, data, (tw, th, tch), out, |x| x);
+            }
+        },
+    }
+}
+
+/// The kernel of [`shade_texels_into`]: `texels` row-major interleaved of size
+/// `(width, height, channels)`, `out` in standard layout.
+fn shade_rows<T: Copy + Send + Sync>(
+    mesh: &TriMesh,
+    buf: &RasterBuffer,
+    texels: &[T],
+    (tw, th, tch): (usize, usize, usize),
+    out: &mut Image,
+    value: impl Fn(T) -> f32 + Send + Sync,
+) {
+    let (_, w, och) = out.dim();
+    let Some(px) = out.as_slice_mut() else {
+        return;
+    };
+    let shade_row = |row: usize, line: &mut [f32]| {
+        let base = row * w;
+        for (col, o) in line.chunks_exact_mut(och).enumerate() {
+            let idx = base + col;
+            let t = buf.tri[idx];
+            if t == NO_TRIANGLE {
+                continue;
+            }
+            // The rule of `sample_texture_at`: perspective-correct UV, texel coordinates,
+            // clamped bilinear sample (`image::sample_bilinear`), the same operations in the
+            // same order.
+            let (u, v) = pixel_uv(mesh, t, &buf.bary[idx]);
+            let (x, y) = uv_to_texel(u, v, tw, th);
+            let x = x.clamp(0.0, (tw - 1) as f64);
+            let y = y.clamp(0.0, (th - 1) as f64);
+            let x0 = (x.floor() as usize).min(tw.saturating_sub(2));
+            let y0 = (y.floor() as usize).min(th.saturating_sub(2));
+            let x1 = (x0 + 1).min(tw - 1);
+            let y1 = (y0 + 1).min(th - 1);
+            let fx = (x - x0 as f64) as f32;
+            let fy = (y - y0 as f64) as f32;
+            let (i00, i01) = ((y0 * tw + x0) * tch, (y0 * tw + x1) * tch);
+            let (i10, i11) = ((y1 * tw + x0) * tch, (y1 * tw + x1) * tch);
+            for (k, o) in o.iter_mut().enumerate() {
+                let c = k.min(tch - 1);
+                let a = value(texels[i00 + c]);
+                let b = value(texels[i01 + c]);
+                let cc = value(texels[i10 + c]);
+                let d = value(texels[i11 + c]);
+                let top = a + (b - a) * fx;
+                let bot = cc + (d - cc) * fx;
+                *o = top + (bot - top) * fy;
             }
         }
+    };
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        px.par_chunks_mut(w * och)
+            .enumerate()
+            .for_each(|(row, line)| shade_row(row, line));
+    }
+    #[cfg(not(feature = "rayon"))]
+    for (row, line) in px.chunks_mut(w * och).enumerate() {
+        shade_row(row, line);
     }
 }
 

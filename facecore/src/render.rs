@@ -43,7 +43,7 @@ use crate::error::{CoreError, Result};
 use crate::image::Image;
 use crate::mesh::{BoundingSphere, TriMesh};
 use crate::pose::Pose;
-use crate::raster::{RasterBuffer, ScreenVertex, rasterize_view, shade_textured_into};
+use crate::raster::{RasterBuffer, ScreenVertex, Texels, rasterize_view, shade_texels_into};
 
 /// The largest render width or height accepted, pixels (a 16384² RGB `f32` image is 3 GiB).
 pub const MAX_RENDER_SIZE: usize = 16384;
@@ -320,13 +320,21 @@ impl Background {
     /// Fills `out` (3 channels or more) with the background. The caller has checked the size
     /// ([`Background::check`]).
     fn fill(&self, out: &mut Image) {
-        match self {
-            Background::Colour(col) => {
+        let (_, _, och) = out.dim();
+        match (self, out.as_slice_mut()) {
+            (Background::Colour(col), Some(px)) if och > 0 => {
+                for p in px.chunks_exact_mut(och) {
+                    for (k, v) in p.iter_mut().enumerate() {
+                        *v = col[k.min(2)];
+                    }
+                }
+            }
+            (Background::Colour(col), _) => {
                 for ((_, _, k), v) in out.indexed_iter_mut() {
                     *v = col[k.min(2)];
                 }
             }
-            Background::Image(img) => {
+            (Background::Image(img), _) => {
                 let ch = img.shape()[2];
                 for ((r, c, k), v) in out.indexed_iter_mut() {
                     *v = img[[r, c, k.min(2).min(ch - 1)]];
@@ -388,12 +396,22 @@ fn check_fov(fov_deg: f64) -> Result<()> {
     }
 }
 
-fn check_texture(texture: &Image) -> Result<()> {
+fn check_texture(texture: &Texels<'_>) -> Result<()> {
     let (h, w, ch) = texture.dim();
     if h == 0 || w == 0 || ch == 0 {
         return Err(CoreError::InvalidParameter {
             name: "texture",
             message: format!("the texture is {w}×{h} with {ch} channels; it needs pixels"),
+        });
+    }
+    if !texture.is_consistent() {
+        return Err(CoreError::InvalidParameter {
+            name: "texture",
+            message: format!(
+                "8-bit texels of {w}×{h} with {ch} channels need {} bytes: give one byte per \
+                 texel and channel",
+                w * h * ch
+            ),
         });
     }
     Ok(())
@@ -445,6 +463,25 @@ impl Renderer {
         opts: &RenderOptions,
         out: &mut Image,
     ) -> Result<()> {
+        self.render_texels_into(mesh, pose, view, Texels::F32(texture.view()), opts, out)
+    }
+
+    /// [`Renderer::render_into`] from any [`Texels`], e.g. 8-bit frames kept in memory, read
+    /// texel by texel where the view needs them (no `f32` copy of the whole texture): the same
+    /// picture, bit for bit, as rendering the texture widened to `f32`.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_into`]; [`CoreError::InvalidParameter`] for 8-bit texels that do
+    /// not fill their stated size.
+    pub fn render_texels_into(
+        &mut self,
+        mesh: &TriMesh,
+        pose: &Pose,
+        view: &View,
+        texture: Texels<'_>,
+        opts: &RenderOptions,
+        out: &mut Image,
+    ) -> Result<()> {
         if pose.blend.len() > mesh.blendshapes.len() {
             return Err(CoreError::InvalidPose {
                 message: format!(
@@ -465,7 +502,7 @@ impl Renderer {
         mesh.deformed_into(&pose.blend, &mut self.model);
         world.clear();
         world.extend(self.model.iter().map(|p| pose.transform(p)));
-        let r = self.render_camera_into(&cam, mesh, &world, texture, &opts.background, out);
+        let r = self.render_camera_texels_into(&cam, mesh, &world, texture, &opts.background, out);
         self.world = world;
         r
     }
@@ -505,8 +542,32 @@ impl Renderer {
         background: &Background,
         out: &mut Image,
     ) -> Result<()> {
+        self.render_camera_texels_into(
+            cam,
+            mesh,
+            world,
+            Texels::F32(texture.view()),
+            background,
+            out,
+        )
+    }
+
+    /// [`Renderer::render_camera_into`] from any [`Texels`].
+    ///
+    /// # Errors
+    /// As [`Renderer::render_camera_into`]; [`CoreError::InvalidParameter`] for 8-bit texels
+    /// that do not fill their stated size.
+    pub fn render_camera_texels_into(
+        &mut self,
+        cam: &Camera,
+        mesh: &TriMesh,
+        world: &[Point3<f64>],
+        texture: Texels<'_>,
+        background: &Background,
+        out: &mut Image,
+    ) -> Result<()> {
         check_render_size(cam.width, cam.height)?;
-        check_texture(texture)?;
+        check_texture(&texture)?;
         background.check(cam.width, cam.height)?;
         if world.len() != mesh.positions.len() {
             return Err(CoreError::InvalidParameter {
@@ -523,7 +584,7 @@ impl Renderer {
             *out = Image::zeros((cam.height, cam.width, 3));
         }
         background.fill(out);
-        shade_textured_into(mesh, &self.buf, texture, out);
+        shade_texels_into(mesh, &self.buf, texture, out);
         Ok(())
     }
 }
@@ -735,6 +796,112 @@ mod synthetic_tests {
                 / new.len() as f64;
             assert!(mean < 2.0 / 255.0, "{metres} m: mean difference {mean}");
         }
+    }
+
+    /// The shading kernel against its rule: every pixel of a render equals
+    /// [`crate::raster::sample_texture_at`] (the per-pixel rule, bilinear from the `f32`
+    /// texture) bit for bit, from the `f32` texture and from the same texture as 8-bit texels,
+    /// on one thread and on several.
+    #[test]
+    fn shading_from_f32_and_8_bit_texels_matches_the_per_pixel_rule_on_any_thread_count() {
+        let a = actor();
+        let pose = a.pose(3);
+        // An 8-bit texture and its f32 widening (the values a decoded PNG frame has).
+        let bytes: Vec<u8> = a
+            .texture(3, 96)
+            .iter()
+            .map(|&v| crate::image::to_u8(v))
+            .collect();
+        let texture = Image::from_shape_vec(
+            (96, 96, 3),
+            bytes.iter().map(|&b| f32::from(b) / 255.0).collect(),
+        )
+        .expect("shape");
+        let texels = Texels::U8 {
+            data: &bytes,
+            width: 96,
+            height: 96,
+            channels: 3,
+        };
+        let opts = RenderOptions {
+            width: 120,
+            height: 90,
+            ..RenderOptions::default()
+        };
+        let view = View::orbit(0.15, 30.0);
+        let mut renderer = Renderer::new();
+        let from_f32 = renderer
+            .render(&a.mesh, &pose, &view, &texture, &opts)
+            .expect("render");
+        // The rule, pixel by pixel, on the renderer's own raster buffer.
+        let mut rule = from_f32.clone();
+        let tv = texture.view();
+        let mut px = [0.0f32; 3];
+        let mut covered = 0;
+        for r in 0..90 {
+            for c in 0..120 {
+                let i = renderer.buf.index(r, c);
+                if crate::raster::sample_texture_at(&a.mesh, &renderer.buf, i, &tv, &mut px) {
+                    covered += 1;
+                    for k in 0..3 {
+                        rule[[r, c, k]] = px[k];
+                    }
+                } else {
+                    for k in 0..3 {
+                        rule[[r, c, k]] = DEFAULT_BACKGROUND[k];
+                    }
+                }
+            }
+        }
+        assert!(covered > 90 * 120 / 5, "{covered} head pixels");
+        assert!(
+            from_f32
+                .iter()
+                .zip(rule.iter())
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        );
+        let mut from_u8 = Image::zeros((0, 0, 3));
+        renderer
+            .render_texels_into(&a.mesh, &pose, &view, texels, &opts, &mut from_u8)
+            .expect("render");
+        assert!(
+            from_u8
+                .iter()
+                .zip(rule.iter())
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        );
+        #[cfg(feature = "rayon")]
+        {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .expect("pool");
+            let serial = pool.install(|| {
+                Renderer::new()
+                    .render(&a.mesh, &pose, &view, &texture, &opts)
+                    .expect("render")
+            });
+            assert!(
+                serial
+                    .iter()
+                    .zip(rule.iter())
+                    .all(|(x, y)| x.to_bits() == y.to_bits())
+            );
+        }
+        // Texels that do not fill their size are refused before anything is drawn.
+        let short = Texels::U8 {
+            data: &bytes[1..],
+            width: 96,
+            height: 96,
+            channels: 3,
+        };
+        assert!(matches!(
+            renderer.render_texels_into(&a.mesh, &pose, &view, short, &opts, &mut from_u8),
+            Err(CoreError::InvalidParameter {
+                name: "texture",
+                ..
+            })
+        ));
     }
 
     /// The whole world scaled by `s`: mesh positions, blendshape offsets, pose translation.
