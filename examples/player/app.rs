@@ -7,7 +7,7 @@ use std::time::Instant;
 use eframe::egui;
 use egui::{Color32, Sense, Stroke, TextureHandle, TextureOptions, Vec2, pos2};
 use examples::player::{Action, Session};
-use facecore::FrameSource;
+use faceblend::FrameTexels;
 
 /// Seconds of schedule shown left of the play head on the timeline.
 const TIMELINE_BEFORE_S: f64 = 4.0;
@@ -27,7 +27,7 @@ pub enum Clock {
 }
 
 /// The window's state around a session.
-pub struct PlayerApp<'p, 'a, S: FrameSource + Send + Sync + 'static> {
+pub struct PlayerApp<'p, 'a, S: FrameTexels + Send + Sync + 'static> {
     /// The headless core.
     pub session: Session<'p, 'a, S>,
     /// Text of the request field.
@@ -45,7 +45,7 @@ pub struct PlayerApp<'p, 'a, S: FrameSource + Send + Sync + 'static> {
     saved: usize,
 }
 
-impl<S: FrameSource + Send + Sync + 'static> std::fmt::Debug for PlayerApp<'_, '_, S> {
+impl<S: FrameTexels + Send + Sync + 'static> std::fmt::Debug for PlayerApp<'_, '_, S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PlayerApp")
             .field("request_text", &self.request_text)
@@ -54,7 +54,7 @@ impl<S: FrameSource + Send + Sync + 'static> std::fmt::Debug for PlayerApp<'_, '
     }
 }
 
-impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> PlayerApp<'p, 'a, S> {
+impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> PlayerApp<'p, 'a, S> {
     /// A window around `session`.
     pub fn new(session: Session<'p, 'a, S>, clock: Clock, save_dir: PathBuf) -> Self {
         Self {
@@ -391,7 +391,7 @@ fn label_colour(label: &str) -> Color32 {
     Color32::from_rgb(c(0), c(8), c(16))
 }
 
-impl<S: FrameSource + Clone + Send + Sync + 'static> eframe::App for PlayerApp<'_, '_, S> {
+impl<S: FrameTexels + Clone + Send + Sync + 'static> eframe::App for PlayerApp<'_, '_, S> {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.show(ui);
     }

@@ -62,6 +62,8 @@ pub mod control_mesh;
 pub mod dissolve;
 pub mod error;
 pub mod filters;
+pub mod packed;
+pub mod performance;
 pub mod player;
 mod pyramid;
 pub mod registration;
@@ -76,6 +78,8 @@ pub mod warp;
 pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
+pub use packed::{FrameTexels, PackedClip};
+pub use performance::{MAX_FRAMES_PER_TICK, Performance, WaitPolicy};
 pub use player::{
     ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, TransitionKey, chain_schedule,
 };

@@ -351,6 +351,24 @@ impl Texels<'_> {
         }
     }
 
+    /// The texels as an `f32` image (8-bit values widened to `b / 255`); an allocating
+    /// convenience for tests and files, not for a frame loop.
+    #[must_use]
+    pub fn to_image(&self) -> Image {
+        match self {
+            Texels::F32(v) => v.to_owned(),
+            Texels::U8 {
+                data,
+                width,
+                height,
+                channels,
+            } => Image::from_shape_fn((*height, *width, *channels), |(r, c, k)| {
+                data.get((r * width + c) * channels + k)
+                    .map_or(0.0, |&b| f32::from(b) / 255.0)
+            }),
+        }
+    }
+
     /// Whether the texels fill the stated size (always for an `f32` view).
     #[must_use]
     pub fn is_consistent(&self) -> bool {
@@ -392,7 +410,7 @@ pub fn shade_textured_into(mesh: &TriMesh, buf: &RasterBuffer, texture: &Image, 
 /// # Panics
 /// As [`shade_textured_into`]; when 8-bit texels do not fill their stated size.
 pub fn shade_texels_into(mesh: &TriMesh, buf: &RasterBuffer, texture: Texels<'_>, out: &mut Image) {
-    let (h, w, och) = out.dim();
+    let (h, w, _) = out.dim();
     assert_eq!((h, w), (buf.height, buf.width), "output image size");
     let (th, tw, tch) = texture.dim();
     assert!(tch > 0 && th > 0 && tw > 0, "the texture has no texel");

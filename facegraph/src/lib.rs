@@ -64,6 +64,7 @@ pub mod live;
 pub mod loops;
 pub mod planner;
 pub mod request;
+pub mod sequencer;
 pub mod transition_points;
 
 pub use clips::{Clip, ClipDatabase, Jump};
@@ -82,6 +83,7 @@ pub use planner::{
     Window, WindowRule,
 };
 pub use request::{Amount, Request, RequestItem};
+pub use sequencer::{EXTEND_MARGIN_S, REST_HOLD_S, Sequencer};
 pub use transition_points::{
     Threshold, TransitionCandidate, TransitionPointConfig, transition_points,
 };

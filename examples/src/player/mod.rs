@@ -1,10 +1,10 @@
 //! The interactive player's headless core: everything the window does except presenting.
 //!
-//! A [`Session`] holds the live schedule (facegraph's [`facegraph::LivePlan`] through a
-//! [`Sequencer`] with the user's queue), the play head on a fixed clock, play/pause, speed and
-//! step, the [`OrbitView`], and the warp+dissolve / hard-cut toggle; each tick renders the frame
-//! under the head into a pixel buffer (faceblend's schedule player for the dynamic texture,
-//! facecore's renderer for the view). The window (`examples/player.rs`) turns clicks, keys and
+//! A [`Session`] joins the crates' parts: the live schedule with the user's queue
+//! ([`facegraph::Sequencer`]), the play head on a fixed clock with play/pause, speed, step, the
+//! wait for registrations and the hard-cut toggle ([`faceblend::Performance`]), and the
+//! [`OrbitView`]; each tick renders the frame under the head into a pixel buffer (facecore's
+//! renderer, from the packed clip frame itself outside transitions). The window (`examples/player.rs`) turns clicks, keys and
 //! drags into [`Action`]s; a headless run turns a [`script`] into the same actions at set
 //! times, so tests and benches exercise exactly what the window shows.
 //!
@@ -12,23 +12,21 @@
 
 pub mod error;
 pub mod folder;
-pub mod packed;
 pub mod script;
-pub mod sequencer;
 pub mod session;
 pub mod view;
 
 use std::path::Path;
 
 pub use error::{PlayerError, Result};
+pub use faceblend::{PackedClip, WaitPolicy};
 pub use folder::PlayerFolder;
-pub use packed::PackedClip;
 pub use script::{Action, ScriptEvent, parse_script};
-pub use sequencer::Sequencer;
-pub use session::{Content, Session, SessionConfig, Status, TimelineBlock, WaitPolicy};
+pub use session::{Content, Session, SessionConfig, Status, TimelineBlock};
 pub use view::OrbitView;
 
-use facecore::{FrameSource, TextureClip};
+use faceblend::FrameTexels;
+use facecore::TextureClip;
 
 impl PlayerFolder {
     /// The folder's clips as the session plays them, read from their PNG files frame by frame.
@@ -95,7 +93,7 @@ pub struct HeadlessReport {
 ///
 /// # Errors
 /// The session's tick errors and `sink`'s.
-pub fn run_headless<S: FrameSource + Clone + Send + Sync + 'static>(
+pub fn run_headless<S: FrameTexels + Clone + Send + Sync + 'static>(
     session: &mut Session<'_, '_, S>,
     events: &[ScriptEvent],
     frames: usize,
@@ -123,7 +121,7 @@ pub fn run_headless<S: FrameSource + Clone + Send + Sync + 'static>(
 ///
 /// # Errors
 /// When `dir` cannot be created.
-pub fn png_sink<S: FrameSource + Clone + Send + Sync + 'static>(
+pub fn png_sink<S: FrameTexels + Clone + Send + Sync + 'static>(
     dir: &Path,
 ) -> Result<impl FnMut(usize, &Session<'_, '_, S>) -> Result<()> + use<'_, S>> {
     std::fs::create_dir_all(dir).map_err(|source| facecore::CoreError::Io {

@@ -7,23 +7,22 @@
 //! [`Action`]; a bad request or an unreachable label leaves everything as it was and is kept in
 //! [`Session::message`] for the window to show.
 //!
-//! Until the registration of a transition is ready, [`WaitPolicy::Hold`] (the window) keeps the
-//! head on the last frame of the current clip instead of blocking; [`WaitPolicy::Block`]
-//! (headless runs, tests, benches) computes it on demand, so the frames are exactly those of
-//! the schedule.
+//! The policy lives in the crates: the play head, its clock and the wait for a registration in
+//! [`faceblend::Performance`], the queue and the live re-plans in [`facegraph::Sequencer`], the
+//! view's rendering (straight from 8-bit clip frames outside transitions) in
+//! [`facecore::render::Renderer`]; this file joins them for the window.
 
 use std::time::Instant;
 
+use faceblend::{FrameTexels, PackedClip, Performance, WaitPolicy};
 use facecore::image::Image;
 use facecore::ndarray::Array2;
 use facecore::schedule::Schedule;
-use facecore::{FrameSource, Label, Pose, TexelMap, TriMesh};
-use facegraph::{Amount, Planner, Request, RequestItem};
+use facecore::{Label, Pose, TexelMap, Texels, TriMesh};
+use facegraph::{Amount, Planner, Request, RequestItem, Sequencer};
 
 use crate::player::error::{PlayerError, Result};
-use crate::player::packed::PackedClip;
 use crate::player::script::Action;
-use crate::player::sequencer::Sequencer;
 use crate::player::view::OrbitView;
 
 /// What the player plays: the mesh, the head pose and the texture clips with their weights.
@@ -78,15 +77,6 @@ impl Content<PackedClip> {
             texture_size,
         })
     }
-}
-
-/// What to do when the next frame's transition registration is not ready yet.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum WaitPolicy {
-    /// Keep showing the current frame (the window: never block on a registration).
-    Hold,
-    /// Compute it now (headless runs: every frame of the schedule, in order).
-    Block,
 }
 
 /// Settings of a session.
@@ -152,27 +142,17 @@ pub struct TimelineBlock {
 
 /// Weight of the newest tick in the smoothed fps.
 const FPS_SMOOTHING: f64 = 0.1;
-/// At most this many frames are skipped in one tick (a stalled window does not fast-forward).
-const MAX_FRAMES_PER_TICK: usize = 8;
 
 /// The headless player.
 #[derive(Debug)]
-pub struct Session<'p, 'a, S: FrameSource + Send + Sync + 'static> {
+pub struct Session<'p, 'a, S: FrameTexels + Send + Sync + 'static> {
     seq: Sequencer<'p, 'a>,
-    player: faceblend::SchedulePlayer<S>,
+    perf: Performance<S>,
     content: &'p Content<S>,
-    config: SessionConfig,
-    head: usize,
-    clock: f64,
-    playing: bool,
-    speed: f64,
-    hard_cut: bool,
-    waiting: bool,
     view: OrbitView,
     renderer: facecore::render::Renderer,
     options: facecore::render::RenderOptions,
     pose: Pose,
-    texture: Image,
     image: Image,
     message: Option<String>,
     frame_time_ms: f64,
@@ -180,7 +160,7 @@ pub struct Session<'p, 'a, S: FrameSource + Send + Sync + 'static> {
     last_tick: Option<Instant>,
 }
 
-impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> {
+impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> {
     /// Starts playing `first` (or the rest label) over `content` with `planner`'s database.
     ///
     /// # Errors
@@ -218,20 +198,12 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
         };
         let mut s = Self {
             seq,
-            player,
+            perf: Performance::new(player, config.wait),
             content,
-            config,
-            head: 0,
-            clock: 0.0,
-            playing: true,
-            speed: 1.0,
-            hard_cut: false,
-            waiting: false,
             view: OrbitView::default(),
             renderer: facecore::render::Renderer::new(),
             options,
             pose: content.pose.clone(),
-            texture: Image::zeros((content.texture_size, content.texture_size, 3)),
             image: Image::zeros((1, 1, 3)),
             message: None,
             frame_time_ms: 0.0,
@@ -248,19 +220,20 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     /// # Errors
     /// The planning or parse error.
     pub fn apply(&mut self, action: &Action) -> Result<()> {
-        let at = (self.head + 1).min(self.seq.schedule().len());
+        let at = self.perf.next_at();
         let r = match action {
             Action::Play(l) => self.label_item(l).and_then(|it| {
-                self.seq
+                Ok(self
+                    .seq
                     .play_next(at, &Request { items: vec![it] })
-                    .map(|_| ())
+                    .map(|_| ())?)
             }),
             Action::Queue(l) => self
                 .label_item(l)
-                .and_then(|it| self.seq.enqueue(at, it).map(|_| ())),
+                .and_then(|it| Ok(self.seq.enqueue(at, it).map(|_| ())?)),
             Action::Request(text) => Request::parse(text)
                 .map_err(PlayerError::from)
-                .and_then(|req| self.seq.play_next(at, &req).map(|_| ())),
+                .and_then(|req| Ok(self.seq.play_next(at, &req).map(|_| ())?)),
             Action::Orbit { yaw_deg, pitch_deg } => {
                 self.view.orbit(*yaw_deg, *pitch_deg);
                 Ok(())
@@ -274,30 +247,29 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
                 Ok(())
             }
             Action::Pause => {
-                self.playing = false;
+                self.perf.set_playing(false);
                 Ok(())
             }
             Action::Resume => {
-                self.playing = true;
+                self.perf.set_playing(true);
                 Ok(())
             }
             Action::Step => {
-                self.playing = false;
-                self.step_frames(1)
+                self.perf.set_playing(false);
+                self.perf.step(1);
+                self.extend_if_needed()
             }
             Action::Speed(f) => {
-                if f.is_finite() && *f > 0.0 {
-                    self.speed = *f;
-                }
+                // A bad speed is ignored, as a slider cannot give one.
+                let _ = self.perf.set_speed(*f);
                 Ok(())
             }
             Action::HardCut(on) => {
-                self.hard_cut = *on;
+                self.perf.set_hard_cut(*on);
                 Ok(())
             }
             Action::Seek(s) => {
-                let k = (s * self.seq.schedule().fps).round() as usize;
-                self.seek(k);
+                self.perf.seek_seconds(*s);
                 Ok(())
             }
         };
@@ -308,7 +280,7 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
                     Action::Play(_) | Action::Queue(_) | Action::Request(_)
                 ) {
                     self.message = None;
-                    self.player.set_schedule(self.seq.schedule().clone())?;
+                    self.perf.set_schedule(self.seq.schedule().clone())?;
                 }
             }
             Err(e) => self.message = Some(e.to_string()),
@@ -325,26 +297,14 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
 
     /// Moves the head to output frame `k` (clamped to the schedule).
     pub fn seek(&mut self, k: usize) {
-        self.head = k.min(self.seq.schedule().len().saturating_sub(1));
-        self.clock = 0.0;
+        self.perf.seek(k);
     }
 
-    fn step_frames(&mut self, n: usize) -> Result<()> {
-        for _ in 0..n {
-            let next = self.head + 1;
-            if next >= self.seq.schedule().len() {
-                break;
-            }
-            if self.config.wait == WaitPolicy::Hold && !self.player.is_ready(next) {
-                self.waiting = true;
-                return Ok(());
-            }
-            self.waiting = false;
-            self.head = next;
-            // Re-plan after the frame shown, so every frame shown stays in the schedule.
-            if self.seq.extend_if_needed(self.head + 1)? {
-                self.player.set_schedule(self.seq.schedule().clone())?;
-            }
+    /// Re-plans the rest tail after the frame shown when the head nears the end, so every frame
+    /// shown stays in the schedule.
+    fn extend_if_needed(&mut self) -> Result<()> {
+        if self.seq.extend_if_needed(self.perf.next_at())? {
+            self.perf.set_schedule(self.seq.schedule().clone())?;
         }
         Ok(())
     }
@@ -356,11 +316,8 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     /// Reading or blending a texture frame failed (a file removed while playing).
     pub fn tick(&mut self, dt_s: f64) -> Result<()> {
         let t0 = Instant::now();
-        if self.playing && dt_s.is_finite() && dt_s > 0.0 {
-            self.clock += dt_s * self.seq.schedule().fps * self.speed;
-            let n = self.clock.floor() as usize;
-            self.clock -= n as f64;
-            self.step_frames(n.min(MAX_FRAMES_PER_TICK))?;
+        if self.perf.advance(dt_s) > 0 {
+            self.extend_if_needed()?;
         }
         self.render()?;
         self.frame_time_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -380,35 +337,18 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     }
 
     fn render(&mut self) -> Result<()> {
-        let k = self.head;
-        if self.hard_cut {
-            // The hard cut: the outgoing frame until the middle of the window, then the incoming
-            // one, neither warped nor dissolved.
-            if let Some(r) = self.seq.schedule().frames.get(k) {
-                let f = match &r.transition {
-                    Some(t) if 2 * (t.step + 1) > t.len => t.incoming,
-                    _ => r.primary,
-                };
-                let img = self.player.clip_frame(f)?;
-                if self.texture.dim() != img.dim() {
-                    self.texture = Image::zeros(img.dim());
-                }
-                self.texture.assign(&*img);
-            }
-        } else {
-            self.player.frame_into(k, &mut self.texture)?;
-        }
-        self.player.weights_into(k, &mut self.pose.blend)?;
+        self.perf.prepare()?;
+        self.perf.weights_into(&mut self.pose.blend)?;
         let view = facecore::render::View {
             yaw_deg: self.view.yaw_deg,
             pitch_deg: self.view.pitch_deg,
             distance: self.view.distance_radii,
         };
-        self.renderer.render_into(
+        self.renderer.render_texels_into(
             &self.content.mesh,
             &self.pose,
             &view,
-            &self.texture,
+            self.perf.texels(),
             &self.options,
             &mut self.image,
         )?;
@@ -421,10 +361,11 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
         &self.image
     }
 
-    /// The output texture of the frame under the head.
+    /// The output texture of the frame under the head (a clip frame lent as it is stored, or
+    /// the blend of a transition frame).
     #[must_use]
-    pub fn texture(&self) -> &Image {
-        &self.texture
+    pub fn texels(&self) -> Texels<'_> {
+        self.perf.texels()
     }
 
     /// The view as 8-bit RGBA, row by row (for a GPU texture).
@@ -451,7 +392,7 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     /// The output frame under the head.
     #[must_use]
     pub fn head(&self) -> usize {
-        self.head
+        self.perf.head()
     }
 
     /// The labels of the motion graph, one button each.
@@ -489,20 +430,20 @@ impl<'p, 'a, S: FrameSource + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
         let s = self.seq.schedule();
         let label = s
             .frames
-            .get(self.head)
+            .get(self.perf.head())
             .map(facegraph::planner::frame_label_clip)
             .and_then(|c| s.clips.get(c))
             .map_or_else(|| self.seq.rest().clone(), |c| c.label.clone());
         Status {
             label,
-            frame: self.head,
+            frame: self.perf.head(),
             frames: s.len(),
             frame_time_ms: self.frame_time_ms,
             fps: self.fps,
-            playing: self.playing,
-            speed: self.speed,
-            hard_cut: self.hard_cut,
-            waiting: self.waiting,
+            playing: self.perf.playing(),
+            speed: self.perf.speed(),
+            hard_cut: self.perf.hard_cut(),
+            waiting: self.perf.waiting(),
         }
     }
 

@@ -1,0 +1,469 @@
+//! A schedule played in real time: the play head on a clock, play/pause, speed and step, the
+//! policy for a registration that is not ready yet, and the hard-cut comparison, over a
+//! [`SchedulePlayer`].
+//!
+//! [`Performance::advance`] moves the head by `dt · fps · speed` output frames (at most
+//! [`MAX_FRAMES_PER_TICK`] a call, so a stalled caller does not fast-forward), and
+//! [`Performance::prepare`] makes the texture of the frame under the head, lent by
+//! [`Performance::texels`]: a clip frame the source holds decoded is lent as it is (no copy,
+//! see [`FrameTexels`]), a transition frame is blended into a buffer the performance keeps.
+//! A live re-plan (facegraph's live planner) hands its new schedule to
+//! [`Performance::set_schedule`]; it may change frames from [`Performance::next_at`] on, so
+//! every frame already shown stays what it was.
+//!
+//! Until a transition's registration is ready, [`WaitPolicy::Hold`] (a window) keeps the head
+//! where it is instead of blocking; [`WaitPolicy::Block`] (headless runs, tests) makes it on
+//! the calling thread, so the frames shown are exactly those of the schedule.
+
+use std::sync::Arc;
+
+use facecore::{FrameRef, Image, Schedule, Texels};
+
+use crate::error::{BlendError, Result};
+use crate::packed::FrameTexels;
+use crate::player::SchedulePlayer;
+
+/// At most this many output frames are stepped by one [`Performance::advance`].
+pub const MAX_FRAMES_PER_TICK: usize = 8;
+
+/// What to do when the next frame's transition registration is not ready yet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitPolicy {
+    /// Keep the head on the current frame until it is (an interactive window: never block).
+    Hold,
+    /// Make it now on the calling thread (headless runs: every frame of the schedule, in
+    /// order).
+    Block,
+}
+
+/// The texture under the head.
+#[derive(Debug, Clone)]
+enum Shown {
+    /// Nothing prepared yet.
+    Nothing,
+    /// A clip frame lent by its source.
+    Clip(FrameRef),
+    /// A clip frame the source had to decode.
+    Decoded(Arc<Image>),
+    /// The performance's blend buffer.
+    Blended,
+}
+
+/// A [`SchedulePlayer`] played in real time.
+///
+/// # Example
+/// ```
+/// use facecore::Label;
+/// use faceblend::{Performance, PlayerConfig, SchedulePlayer, SpeedChoice, SpeedMap, WaitPolicy, WarpRamp, chain_schedule, test_pair};
+///
+/// let pair = test_pair::warped_pair(32, 1.0, 3, 7);
+/// let clips = vec![vec![pair.last.clone(); 8], vec![pair.first.clone(); 8]];
+/// let labels = [(Label::new("neutral")?, 8), (Label::new("smile")?, 8)];
+/// let schedule = chain_schedule(&labels, 2, WarpRamp::Linear, 30.0)?;
+/// let mut cfg = PlayerConfig::default();
+/// cfg.transition.registration.spacing = 4.0;
+/// cfg.speed = SpeedChoice::Map(SpeedMap::uniform(32, 32, 0.5)?);
+/// let player = SchedulePlayer::new(schedule, clips, pair.mask.clone(), cfg)?;
+/// let mut perf = Performance::new(player, WaitPolicy::Block);
+/// perf.advance(0.1); // 3 frames at 30 fps
+/// assert_eq!(perf.head(), 3);
+/// perf.prepare()?;
+/// assert_eq!(perf.texels().dim(), (32, 32, 3));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug)]
+pub struct Performance<S: FrameTexels + Send + Sync + 'static> {
+    player: SchedulePlayer<S>,
+    wait: WaitPolicy,
+    head: usize,
+    /// Output frames accumulated and not yet stepped, in [0, 1).
+    clock: f64,
+    playing: bool,
+    speed: f64,
+    hard_cut: bool,
+    waiting: bool,
+    shown: Shown,
+    blended: Image,
+}
+
+impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
+    /// Plays `player`'s schedule from output frame 0, playing, at speed 1, warp and dissolve
+    /// on.
+    #[must_use]
+    pub fn new(player: SchedulePlayer<S>, wait: WaitPolicy) -> Self {
+        Performance {
+            player,
+            wait,
+            head: 0,
+            clock: 0.0,
+            playing: true,
+            speed: 1.0,
+            hard_cut: false,
+            waiting: false,
+            shown: Shown::Nothing,
+            blended: Image::zeros((0, 0, 0)),
+        }
+    }
+
+    /// The schedule player.
+    #[must_use]
+    pub fn player(&self) -> &SchedulePlayer<S> {
+        &self.player
+    }
+
+    /// The schedule player, e.g. to give it weights or read a clip frame.
+    pub fn player_mut(&mut self) -> &mut SchedulePlayer<S> {
+        &mut self.player
+    }
+
+    /// The schedule playing.
+    #[must_use]
+    pub fn schedule(&self) -> &Schedule {
+        self.player.schedule()
+    }
+
+    /// The output frame under the head.
+    #[must_use]
+    pub fn head(&self) -> usize {
+        self.head
+    }
+
+    /// The first output frame a re-plan may change: the one after the head (the schedule's
+    /// length at its end). Every frame before it has been shown or is being shown.
+    #[must_use]
+    pub fn next_at(&self) -> usize {
+        (self.head + 1).min(self.player.len())
+    }
+
+    /// The waiting policy.
+    #[must_use]
+    pub fn wait_policy(&self) -> WaitPolicy {
+        self.wait
+    }
+
+    /// Whether the clock runs.
+    #[must_use]
+    pub fn playing(&self) -> bool {
+        self.playing
+    }
+
+    /// Starts or stops the clock.
+    pub fn set_playing(&mut self, playing: bool) {
+        self.playing = playing;
+    }
+
+    /// Playback speed (1 = the schedule's frame rate).
+    #[must_use]
+    pub fn speed(&self) -> f64 {
+        self.speed
+    }
+
+    /// Sets the playback speed.
+    ///
+    /// # Errors
+    /// [`BlendError::InvalidParameter`] for a speed that is not finite and positive; the speed
+    /// stays.
+    pub fn set_speed(&mut self, speed: f64) -> Result<()> {
+        crate::error::check_positive("speed", speed, false)?;
+        self.speed = speed;
+        Ok(())
+    }
+
+    /// Whether transitions are shown as hard cuts (neither warped nor dissolved).
+    #[must_use]
+    pub fn hard_cut(&self) -> bool {
+        self.hard_cut
+    }
+
+    /// Shows transitions as hard cuts (`true`) or warped and dissolved (`false`).
+    pub fn set_hard_cut(&mut self, on: bool) {
+        self.hard_cut = on;
+    }
+
+    /// Whether the head is held waiting for a registration ([`WaitPolicy::Hold`]).
+    #[must_use]
+    pub fn waiting(&self) -> bool {
+        self.waiting
+    }
+
+    /// Moves the head to output frame `k` (clamped to the schedule) and resets the clock's
+    /// fraction of a frame.
+    pub fn seek(&mut self, k: usize) {
+        self.head = k.min(self.player.len().saturating_sub(1));
+        self.clock = 0.0;
+    }
+
+    /// Moves the head to the frame at `seconds` into the schedule (clamped; a negative or
+    /// non-finite time seeks to the start).
+    pub fn seek_seconds(&mut self, seconds: f64) {
+        let k = seconds * self.schedule().fps;
+        self.seek(if k.is_finite() && k > 0.0 {
+            k.round() as usize
+        } else {
+            0
+        });
+    }
+
+    /// Steps the head by up to `n` output frames; under [`WaitPolicy::Hold`] it stops before a
+    /// frame whose registration is not ready (and [`Performance::waiting`] says so). Returns
+    /// the frames stepped.
+    pub fn step(&mut self, n: usize) -> usize {
+        let mut stepped = 0;
+        for _ in 0..n {
+            let next = self.head + 1;
+            if next >= self.player.len() {
+                break;
+            }
+            if self.wait == WaitPolicy::Hold && !self.hard_cut && !self.player.is_ready(next) {
+                self.waiting = true;
+                return stepped;
+            }
+            self.waiting = false;
+            self.head = next;
+            stepped += 1;
+        }
+        stepped
+    }
+
+    /// Advances the clock by `dt_s` seconds (scaled by the speed, while playing) and steps the
+    /// head by the whole frames it has accumulated, at most [`MAX_FRAMES_PER_TICK`]. Returns
+    /// the frames stepped. A `dt_s` that is not finite and positive steps nothing.
+    pub fn advance(&mut self, dt_s: f64) -> usize {
+        if !(self.playing && dt_s.is_finite() && dt_s > 0.0) {
+            return 0;
+        }
+        self.clock += dt_s * self.schedule().fps * self.speed;
+        let n = self.clock.floor();
+        self.clock -= n;
+        self.step((n as usize).min(MAX_FRAMES_PER_TICK))
+    }
+
+    /// Replaces the schedule (a live re-plan), keeping the registrations it still uses
+    /// ([`SchedulePlayer::set_schedule`]); the head stays (clamped to the new length).
+    ///
+    /// # Errors
+    /// As [`SchedulePlayer::set_schedule`]; on error the old schedule stays.
+    pub fn set_schedule(&mut self, schedule: Schedule) -> Result<()> {
+        self.player.set_schedule(schedule)?;
+        self.head = self.head.min(self.player.len().saturating_sub(1));
+        Ok(())
+    }
+
+    /// The clip frame a hard cut shows at output frame `k`: the outgoing frame until the middle
+    /// of a transition window, then the incoming one.
+    ///
+    /// # Errors
+    /// [`BlendError::SeekPastEnd`] for `k` past the schedule.
+    pub fn hard_cut_frame(&self, k: usize) -> Result<FrameRef> {
+        let r = self
+            .schedule()
+            .frames
+            .get(k)
+            .ok_or(BlendError::SeekPastEnd {
+                frame: k,
+                frames: self.player.len(),
+            })?;
+        Ok(match &r.transition {
+            Some(t) if 2 * (t.step + 1) > t.len => t.incoming,
+            _ => r.primary,
+        })
+    }
+
+    /// Makes the texture of the frame under the head: a clip frame (lent by its source when it
+    /// holds it decoded), or the blend of a transition frame
+    /// ([`SchedulePlayer::frame_into`]); with the hard cut on, [`Performance::hard_cut_frame`].
+    ///
+    /// # Errors
+    /// Whatever reading a clip frame or the registration fails with.
+    pub fn prepare(&mut self) -> Result<()> {
+        let k = self.head;
+        let plain = if self.hard_cut {
+            Some(self.hard_cut_frame(k)?)
+        } else {
+            let r = self
+                .schedule()
+                .frames
+                .get(k)
+                .ok_or(BlendError::SeekPastEnd {
+                    frame: k,
+                    frames: self.player.len(),
+                })?;
+            r.transition.is_none().then_some(r.primary)
+        };
+        self.shown = match plain {
+            Some(f) if self.lent(f).is_some() => {
+                // Keep the registrations ahead coming as `frame_into` would.
+                self.player.prefetch(k);
+                Shown::Clip(f)
+            }
+            Some(f) => {
+                self.player.prefetch(k);
+                Shown::Decoded(self.player.clip_frame(f)?)
+            }
+            None => {
+                self.player.frame_into(k, &mut self.blended)?;
+                Shown::Blended
+            }
+        };
+        Ok(())
+    }
+
+    fn lent(&self, f: FrameRef) -> Option<Texels<'_>> {
+        self.player.clips().get(f.clip)?.texels(f.frame)
+    }
+
+    /// The texture [`Performance::prepare`] made (empty before the first call).
+    #[must_use]
+    pub fn texels(&self) -> Texels<'_> {
+        match &self.shown {
+            Shown::Clip(f) => self
+                .lent(*f)
+                .unwrap_or_else(|| Texels::F32(self.blended.view())),
+            Shown::Decoded(img) => Texels::F32(img.view()),
+            Shown::Nothing | Shown::Blended => Texels::F32(self.blended.view()),
+        }
+    }
+
+    /// The blendshape weights of the frame under the head ([`SchedulePlayer::weights_into`]).
+    ///
+    /// # Errors
+    /// As [`SchedulePlayer::weights_into`].
+    pub fn weights_into(&self, out: &mut Vec<f64>) -> Result<()> {
+        self.player.weights_into(self.head, out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::packed::PackedClip;
+    use crate::player::{PlayerConfig, SpeedChoice, chain_schedule};
+    use crate::speed_map::SpeedMap;
+    use crate::spread::WarpRamp;
+    use crate::test_pair::warped_pair;
+    use facecore::{FrameSource, Label};
+
+    const N: usize = 32;
+    const CLIP: usize = 10;
+    const WINDOW: usize = 4;
+
+    /// Two packed clips of distinct frames (a ramp of brightness over the reference pair), a
+    /// 4-frame window between them at 30 fps.
+    fn performance(wait: WaitPolicy, background: bool) -> Performance<PackedClip> {
+        let pair = warped_pair(N, 1.0, 3, 7);
+        let clip = |base: &Image| {
+            let frames: Vec<Image> = (0..CLIP)
+                .map(|f| base.mapv(|v| (v * (0.5 + 0.05 * f as f32)).min(1.0)))
+                .collect();
+            PackedClip::pack(&frames).expect("test step")
+        };
+        let clips = vec![clip(&pair.last), clip(&pair.first)];
+        let labels = [
+            (Label::new("a").expect("label"), CLIP),
+            (Label::new("b").expect("label"), CLIP),
+        ];
+        let schedule = chain_schedule(&labels, WINDOW, WarpRamp::Linear, 30.0).expect("schedule");
+        let mut cfg = PlayerConfig {
+            background,
+            ..PlayerConfig::default()
+        };
+        cfg.transition.registration.spacing = 4.0;
+        cfg.speed = SpeedChoice::Map(SpeedMap::uniform(N, N, 0.5).expect("speed"));
+        let player = SchedulePlayer::new(schedule, clips, pair.mask.clone(), cfg).expect("player");
+        Performance::new(player, wait)
+    }
+
+    #[test]
+    fn the_clock_steps_whole_frames_at_the_speed_and_never_more_than_the_cap() {
+        let mut p = performance(WaitPolicy::Block, false);
+        // 30 fps: 0.05 s is 1.5 frames; the half frame carries over.
+        assert_eq!(p.advance(0.05), 1);
+        assert_eq!(p.advance(0.05), 2);
+        assert_eq!(p.head(), 3);
+        p.set_speed(2.0).expect("speed");
+        assert_eq!(p.advance(1.0 / 30.0), 2);
+        assert!(p.set_speed(0.0).is_err() && p.set_speed(f64::NAN).is_err());
+        assert_eq!(p.speed(), 2.0);
+        // A stall of a second steps at most the cap.
+        p.seek(0);
+        assert_eq!(p.advance(1.0), MAX_FRAMES_PER_TICK);
+        // Paused, or a bad dt: nothing moves.
+        p.set_playing(false);
+        assert_eq!(p.advance(0.5), 0);
+        p.set_playing(true);
+        assert_eq!(p.advance(f64::NAN) + p.advance(-1.0), 0);
+        // The end holds.
+        p.seek(usize::MAX);
+        assert_eq!(p.head(), p.player().len() - 1);
+        assert_eq!(p.step(3), 0);
+        assert_eq!(p.next_at(), p.player().len());
+        p.seek_seconds(0.2);
+        assert_eq!(p.head(), 6);
+    }
+
+    #[test]
+    fn prepared_textures_are_the_schedule_players_frames_lent_or_blended() {
+        let mut p = performance(WaitPolicy::Block, false);
+        let mut reference = performance(WaitPolicy::Block, false);
+        let mut expected = Image::zeros((N, N, 3));
+        let mut lent = 0;
+        for k in 0..p.player().len() {
+            p.seek(k);
+            p.prepare().expect("prepare");
+            reference
+                .player_mut()
+                .frame_into(k, &mut expected)
+                .expect("frame");
+            let t = p.texels();
+            lent += usize::from(matches!(t, Texels::U8 { .. }));
+            let got = t.to_image();
+            assert!(
+                got.iter()
+                    .zip(expected.iter())
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "frame {k}"
+            );
+        }
+        // Every frame outside the window is lent by the packed clip (no f32 copy).
+        assert_eq!(lent, p.player().len() - WINDOW);
+    }
+
+    #[test]
+    fn the_hard_cut_switches_clips_at_the_middle_of_the_window() {
+        let mut p = performance(WaitPolicy::Block, false);
+        p.set_hard_cut(true);
+        let start = p.schedule().transitions[0].start;
+        for step in 0..WINDOW {
+            let k = start + step;
+            p.seek(k);
+            p.prepare().expect("prepare");
+            let f = p.hard_cut_frame(k).expect("frame");
+            // Outgoing for the first half of the window, incoming for the second.
+            assert_eq!(f.clip, usize::from(2 * (step + 1) > WINDOW), "step {step}");
+            let truth = p.player().clips()[f.clip].frame(f.frame).expect("frame");
+            assert_eq!(p.texels().to_image(), truth);
+        }
+        assert!(p.hard_cut_frame(p.player().len()).is_err());
+    }
+
+    #[test]
+    fn hold_waits_for_a_registration_and_block_makes_it() {
+        // No background worker: under Hold the registration never arrives by itself.
+        let mut p = performance(WaitPolicy::Hold, false);
+        let start = p.schedule().transitions[0].start;
+        p.seek(start - 1);
+        assert_eq!(p.step(2), 0);
+        assert!(p.waiting());
+        assert_eq!(p.head(), start - 1);
+        // Once the registration exists, the head goes on.
+        p.player_mut().blender(0).expect("registration");
+        assert_eq!(p.step(2), 2);
+        assert!(!p.waiting());
+        // Block makes it on demand.
+        let mut b = performance(WaitPolicy::Block, false);
+        b.seek(start - 1);
+        assert_eq!(b.step(2), 2);
+        b.prepare().expect("blend");
+        assert!(b.player().transition_ready(0));
+    }
+}
