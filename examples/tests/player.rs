@@ -189,3 +189,141 @@ fn the_hard_cut_shows_unblended_clip_frames() {
     }
     assert!(seen_window);
 }
+
+/// A `reanimate` output folder of the small synthetic actor (clips of 4 frames, 16² textures):
+/// its dataset, tracked poses, texture clips and export manifest, as the player reads them.
+fn write_folder(dir: &std::path::Path, texture_size: usize) -> SyntheticActor {
+    use facecore::export::{FRAME_PLACEHOLDER, Manifest, ManifestClip, ManifestMesh};
+    let actor =
+        SyntheticActor::new(SyntheticConfig::small().with_frames_per_clip(4)).expect("test step");
+    actor
+        .write_dataset(dir.join("dataset"), 16, |_, _| {})
+        .expect("test step");
+    let poses: Vec<_> = (0..actor.num_frames()).map(|f| actor.pose(f)).collect();
+    facecore::pose::PoseFile::from_poses(poses.iter().enumerate())
+        .save(dir.join("poses.json"))
+        .expect("test step");
+    let mut clips = Vec::new();
+    for (i, span) in actor.clips.iter().enumerate() {
+        let folder = format!("textures/{i:02}_{}", span.label);
+        let mut clip =
+            facecore::TextureClip::create(dir.join("export").join(&folder), span, 16, 16)
+                .expect("test step");
+        for f in span.first..=span.last {
+            clip.push_frame(&actor.texture(f, 16), facecore::BitDepth::Eight)
+                .expect("test step");
+        }
+        clip.finish().expect("test step");
+        clips.push(ManifestClip {
+            index: i,
+            label: span.label.clone(),
+            first: span.first,
+            last: span.last,
+            folder,
+        });
+    }
+    let first = &actor.clips[0];
+    let schedule = faceblend::chain_schedule(
+        &[(first.label.clone(), first.len())],
+        1,
+        faceblend::WarpRamp::Linear,
+        FPS,
+    )
+    .expect("test step");
+    let mesh = ManifestMesh {
+        glb: "head.glb".into(),
+        obj: "head.obj".into(),
+        morph_targets: actor
+            .mesh
+            .blendshapes
+            .iter()
+            .map(|b| b.name.clone())
+            .collect(),
+    };
+    let weights = vec![vec![0.0; mesh.morph_targets.len()]; schedule.len()];
+    Manifest::new(
+        mesh,
+        texture_size,
+        format!("frames/{FRAME_PLACEHOLDER}.png"),
+        weights,
+        clips,
+        schedule,
+    )
+    .expect("test step")
+    .save(dir.join("export").join("manifest.json"))
+    .expect("test step");
+    actor
+}
+
+#[test]
+fn a_complete_folder_opens_and_plays() {
+    let dir = tempfile::tempdir().expect("test step");
+    let actor = write_folder(dir.path(), 16);
+    let folder = examples::player::PlayerFolder::open(dir.path(), None).expect("test step");
+    assert_eq!(folder.clips.len(), actor.clips.len());
+    assert!(folder.skipped.is_empty());
+    let content = folder.packed_content(|_| {}).expect("test step");
+    // The packed frames are the files' pixels.
+    let truth = folder.clips[1].frame(2).expect("test step");
+    assert_eq!(content.clips[1].frame(2).expect("test step"), truth);
+}
+
+#[test]
+fn a_folder_with_a_missing_texture_frame_is_refused_naming_the_file() {
+    let dir = tempfile::tempdir().expect("test step");
+    let actor = write_folder(dir.path(), 16);
+    let span = &actor.clips[1];
+    let clip = facecore::TextureClip::open(
+        dir.path()
+            .join("export")
+            .join(format!("textures/01_{}", span.label)),
+    )
+    .expect("test step");
+    let gone = clip.frame_path(2);
+    std::fs::remove_file(&gone).expect("test step");
+    match examples::player::PlayerFolder::open(dir.path(), None) {
+        Err(PlayerError::MissingFrames {
+            clip: 1,
+            expected: 4,
+            found: 2,
+            first_missing,
+            ..
+        }) => assert_eq!(first_missing, gone),
+        other => panic!("expected the missing frame, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_manifest_that_does_not_match_the_textures_is_refused() {
+    let dir = tempfile::tempdir().expect("test step");
+    // The manifest says 32² textures; the clips hold 16².
+    write_folder(dir.path(), 32);
+    let err = examples::player::PlayerFolder::open(dir.path(), None).expect_err("must fail");
+    assert!(
+        matches!(&err, PlayerError::ManifestMismatch { what, manifest, .. }
+            if what == "texture_size" && manifest == "32"),
+        "{err}"
+    );
+    assert!(err.to_string().contains("16x16"), "{err}");
+}
+
+#[test]
+fn a_folder_without_textured_clips_is_refused() {
+    let dir = tempfile::tempdir().expect("test step");
+    let actor = write_folder(dir.path(), 16);
+    // reanimate textured none of the clips: every folder finished with no frames.
+    for (i, span) in actor.clips.iter().enumerate() {
+        let d = dir
+            .path()
+            .join("export")
+            .join(format!("textures/{i:02}_{}", span.label));
+        let mut c = facecore::TextureClip::create(&d, span, 16, 16).expect("test step");
+        c.finish().expect("test step");
+    }
+    let err = examples::player::PlayerFolder::open(dir.path(), None).expect_err("must fail");
+    assert!(matches!(err, PlayerError::NoClips { .. }), "{err}");
+    // And no folder at all says how to make one.
+    let err = examples::player::PlayerFolder::open(dir.path().join("nothing"), None)
+        .expect_err("must fail");
+    assert!(err.to_string().contains("reanimate"), "{err}");
+}

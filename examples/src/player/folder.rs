@@ -14,31 +14,15 @@
 
 use std::path::{Path, PathBuf};
 
+use facecore::export::Manifest;
 use facecore::pose::PoseFile;
 use facecore::{ClipSpan, Dataset, Pose, TextureClip, TriMesh};
-use serde::Deserialize;
 
 use crate::player::error::{PlayerError, Result};
 
 /// How to make a folder the player can open.
 pub const MAKE_FOLDER: &str = "make one with `cargo run --release --example reanimate` \
 (it writes out/), or pass the folder a `reanimate --out DIR` run wrote";
-
-/// The part of `export/manifest.json` the player checks the textures against.
-#[derive(Debug, Deserialize)]
-struct ManifestView {
-    fps: f64,
-    texture_size: usize,
-    clips: Vec<ManifestClip>,
-}
-
-#[derive(Debug, Deserialize)]
-struct ManifestClip {
-    label: String,
-    first: usize,
-    last: usize,
-    folder: String,
-}
 
 /// Everything the player needs from a `reanimate` output folder, validated.
 #[derive(Debug, Clone)]
@@ -97,18 +81,15 @@ impl PlayerFolder {
         }
         let ds = Dataset::open(&ds_dir)?;
         let manifest_path = dir.join("export").join("manifest.json");
-        let text = std::fs::read_to_string(&manifest_path).map_err(|_| {
-            missing(
+        if !manifest_path.is_file() {
+            return Err(missing(
                 &manifest_path,
                 "the export manifest",
                 "the run did not finish; re-run reanimate into this folder",
-            )
-        })?;
-        let manifest: ManifestView =
-            serde_json::from_str(&text).map_err(|source| facecore::CoreError::Json {
-                path: manifest_path.clone(),
-                source,
-            })?;
+            ));
+        }
+        // The library's reader: format, version and self-consistency checked.
+        let manifest = Manifest::load(&manifest_path)?;
         let mismatch = |what: String, m: String, t: String| PlayerError::ManifestMismatch {
             path: manifest_path.clone(),
             what,
@@ -163,7 +144,7 @@ impl PlayerFolder {
         };
         for (i, (ann, mc)) in ds.clips.iter().zip(&manifest.clips).enumerate() {
             let span = &ann.span;
-            if mc.label != span.label.as_str() || mc.first != span.first || mc.last != span.last {
+            if mc.label != span.label || mc.first != span.first || mc.last != span.last {
                 return Err(mismatch(
                     format!("clip {i}"),
                     format!("{} {}-{}", mc.label, mc.first, mc.last),
