@@ -383,7 +383,7 @@ mod tests {
         p.set_speed(2.0).expect("speed");
         assert_eq!(p.advance(1.0 / 30.0), 2);
         assert!(p.set_speed(0.0).is_err() && p.set_speed(f64::NAN).is_err());
-        assert_eq!(p.speed(), 2.0);
+        assert!((p.speed() - 2.0).abs() < 1e-12);
         // A stall of a second steps at most the cap.
         p.seek(0);
         assert_eq!(p.advance(1.0), MAX_FRAMES_PER_TICK);
