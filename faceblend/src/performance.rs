@@ -255,14 +255,7 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
     /// # Errors
     /// [`BlendError::SeekPastEnd`] for `k` past the schedule.
     pub fn hard_cut_frame(&self, k: usize) -> Result<FrameRef> {
-        let r = self
-            .schedule()
-            .frames
-            .get(k)
-            .ok_or(BlendError::SeekPastEnd {
-                frame: k,
-                frames: self.player.len(),
-            })?;
+        let r = self.recipe(k)?;
         Ok(match &r.transition {
             Some(t) if 2 * (t.step + 1) > t.len => t.incoming,
             _ => r.primary,
@@ -280,14 +273,7 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
         let plain = if self.hard_cut {
             Some(self.hard_cut_frame(k)?)
         } else {
-            let r = self
-                .schedule()
-                .frames
-                .get(k)
-                .ok_or(BlendError::SeekPastEnd {
-                    frame: k,
-                    frames: self.player.len(),
-                })?;
+            let r = self.recipe(k)?;
             r.transition.is_none().then_some(r.primary)
         };
         self.shown = match plain {
@@ -306,6 +292,16 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
             }
         };
         Ok(())
+    }
+
+    fn recipe(&self, k: usize) -> Result<&facecore::FrameRecipe> {
+        self.schedule()
+            .frames
+            .get(k)
+            .ok_or(BlendError::SeekPastEnd {
+                frame: k,
+                frames: self.player.len(),
+            })
     }
 
     fn lent(&self, f: FrameRef) -> Option<Texels<'_>> {

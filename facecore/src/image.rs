@@ -248,12 +248,7 @@ pub fn sample_bilinear(img: &ArrayView3<'_, f32>, x: f64, y: f64, out: &mut [f32
     if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64) {
         return false;
     }
-    let x0 = (x.floor() as usize).min(w.saturating_sub(2));
-    let y0 = (y.floor() as usize).min(h.saturating_sub(2));
-    let x1 = (x0 + 1).min(w - 1);
-    let y1 = (y0 + 1).min(h - 1);
-    let fx = (x - x0 as f64) as f32;
-    let fy = (y - y0 as f64) as f32;
+    let (x0, y0, x1, y1, fx, fy) = bilinear_cell(x, y, w, h);
     for k in 0..ch {
         let a = img[[y0, x0, k]];
         let b = img[[y0, x1, k]];
@@ -264,6 +259,30 @@ pub fn sample_bilinear(img: &ArrayView3<'_, f32>, x: f64, y: f64, out: &mut [f32
         out[k] = top + (bot - top) * fy;
     }
     true
+}
+
+/// The cell of a bilinear sample at `(x, y)` inside a `w × h` image: the corner texels
+/// `x0, y0, x1, y1` and the fractions `fx, fy` (the one rule of [`sample_bilinear`] and the
+/// renderer's shading).
+#[inline]
+pub(crate) fn bilinear_cell(
+    x: f64,
+    y: f64,
+    w: usize,
+    h: usize,
+) -> (usize, usize, usize, usize, f32, f32) {
+    let x0 = (x.floor() as usize).min(w.saturating_sub(2));
+    let y0 = (y.floor() as usize).min(h.saturating_sub(2));
+    let x1 = (x0 + 1).min(w - 1);
+    let y1 = (y0 + 1).min(h - 1);
+    (
+        x0,
+        y0,
+        x1,
+        y1,
+        (x - x0 as f64) as f32,
+        (y - y0 as f64) as f32,
+    )
 }
 
 /// Bilinear sample with the coordinates clamped into the image (never fails).

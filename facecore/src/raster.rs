@@ -465,12 +465,7 @@ fn shade_rows<T: Copy + Send + Sync>(
             let (x, y) = uv_to_texel(u, v, tw, th);
             let x = x.clamp(0.0, (tw - 1) as f64);
             let y = y.clamp(0.0, (th - 1) as f64);
-            let x0 = (x.floor() as usize).min(tw.saturating_sub(2));
-            let y0 = (y.floor() as usize).min(th.saturating_sub(2));
-            let x1 = (x0 + 1).min(tw - 1);
-            let y1 = (y0 + 1).min(th - 1);
-            let fx = (x - x0 as f64) as f32;
-            let fy = (y - y0 as f64) as f32;
+            let (x0, y0, x1, y1, fx, fy) = crate::image::bilinear_cell(x, y, tw, th);
             let (i00, i01) = ((y0 * tw + x0) * tch, (y0 * tw + x1) * tch);
             let (i10, i11) = ((y1 * tw + x0) * tch, (y1 * tw + x1) * tch);
             for (k, o) in o.iter_mut().enumerate() {
