@@ -63,6 +63,8 @@ pub mod dissolve;
 pub mod error;
 pub mod filters;
 pub mod picture;
+pub mod packed;
+pub mod performance;
 pub mod player;
 mod pyramid;
 pub mod registration;
@@ -78,6 +80,8 @@ pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
 pub use picture::transition_picture;
+pub use packed::{FrameTexels, PackedClip};
+pub use performance::{MAX_FRAMES_PER_TICK, Performance, WaitPolicy};
 pub use player::{
     ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, TransitionKey, chain_schedule,
 };

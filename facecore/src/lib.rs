@@ -64,7 +64,7 @@ pub use mesh::{Blendshape, BoundingSphere, TriMesh, TriangleId};
 pub use output::OutputDir;
 pub use par::Par;
 pub use pose::Pose;
-pub use raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex};
+pub use raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex, Texels};
 pub use render::{Background, RenderOptions, Renderer, View};
 pub use rig::Rig;
 pub use schedule::{FrameRecipe, FrameRef, Schedule, Transition, TransitionStep};
