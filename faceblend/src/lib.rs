@@ -62,9 +62,9 @@ pub mod control_mesh;
 pub mod dissolve;
 pub mod error;
 pub mod filters;
-pub mod picture;
 pub mod packed;
 pub mod performance;
+pub mod picture;
 pub mod player;
 mod pyramid;
 pub mod registration;
@@ -79,9 +79,9 @@ pub mod warp;
 pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
-pub use picture::transition_picture;
 pub use packed::{FrameTexels, PackedClip};
 pub use performance::{MAX_FRAMES_PER_TICK, Performance, WaitPolicy};
+pub use picture::transition_picture;
 pub use player::{
     ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, TransitionKey, chain_schedule,
 };
