@@ -6,14 +6,27 @@
 //! DIR/rig.json                 calibrated cameras, OpenCV convention, optional frame rate
 //!                              (see [`crate::rig`])
 //! DIR/clips.txt                `label first last` per line, frames inclusive, `#` comments
-//! DIR/frames/<camera>/NNNNNN.png   8- or 16-bit PNG per camera and frame (6 digits)
+//! DIR/frames/<camera>/NNNNNN.png   8- or 16-bit PNG per camera and frame (6 digits), or
+//! DIR/videos/<camera>.<ext>        one video per camera (mp4, mkv, avi or mov; decoded by ffmpeg)
 //! DIR/fiducials.json           optional keyframe fiducials (see [`Keyframe`])
 //! DIR/still_texture.png        optional still texture for hole filling
 //! DIR/groundtruth.json         optional true poses (synthetic data), schema of poses.json
 //! ```
 //! The full description with examples is in `docs/dataset.md`.
+//!
+//! # Videos
+//! A camera without a `frames/<camera>/` folder takes its frames from `videos/<camera>.mp4`
+//! (or `.mkv`, `.avi`, `.mov`, also in upper case; exactly one of them). Its frame `k` is the
+//! video's `k`-th decoded frame; every camera, whether PNG folder or video, must hold the same
+//! number of frames, each of the size `rig.json` gives. [`Dataset::open`] checks both with
+//! `ffprobe` before any long work ([`CoreError::VideoSize`], [`CoreError::VideoFrameCount`]);
+//! [`Dataset::read_frame`] decodes with `ffmpeg` as a stream (see [`crate::video`] for the
+//! programs, the cost of seeking and the `FACEREANIM_FFMPEG` override). A dataset keeps one
+//! decoder per camera behind a lock, so reading the frames in increasing order decodes each
+//! once, and a frame reads the same from any thread.
 
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, PoisonError};
 
 use serde::{Deserialize, Serialize};
 
@@ -26,6 +39,7 @@ use crate::mesh::TriMesh;
 use crate::obj::{load_obj, save_blendshape_obj, save_obj};
 use crate::pose::PoseFile;
 use crate::rig::Rig;
+use crate::video::{VIDEO_EXTENSIONS, VideoCodec, VideoInfo, VideoReader, VideoTools, VideoWriter};
 
 /// One fiducial point: a pixel in one camera tied to a mesh vertex.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,7 +61,38 @@ pub struct Keyframe {
     pub points: Vec<FiducialPoint>,
 }
 
+/// Where one camera's frames come from.
+#[derive(Debug)]
+enum CameraFrames {
+    /// `frames/<camera>/NNNNNN.png`.
+    Pngs,
+    /// `videos/<camera>.<ext>`, with its decoder (boxed: a reader is large beside `Pngs`).
+    Video {
+        path: PathBuf,
+        reader: Box<Mutex<VideoReader>>,
+    },
+}
+
+impl Clone for CameraFrames {
+    /// A clone of a video camera gets a decoder of its own (started on its first read).
+    fn clone(&self) -> Self {
+        match self {
+            CameraFrames::Pngs => CameraFrames::Pngs,
+            CameraFrames::Video { path, reader } => CameraFrames::Video {
+                path: path.clone(),
+                reader: Box::new(Mutex::new(
+                    reader
+                        .lock()
+                        .unwrap_or_else(PoisonError::into_inner)
+                        .clone(),
+                )),
+            },
+        }
+    }
+}
+
 /// A capture dataset opened from a folder (see the module docs). Frames are read on demand.
+/// A clone reads the same frames with decoders of its own.
 #[derive(Debug, Clone)]
 pub struct Dataset {
     /// The folder.
@@ -65,6 +110,8 @@ pub struct Dataset {
     /// The capture's frame rate in frames per second, from `rig.json`'s `"fps"`; `None` when the
     /// file does not give it (a user of the footage must then assume one, and should say so).
     pub fps: Option<f64>,
+    /// Per camera, where its frames come from.
+    sources: Vec<CameraFrames>,
 }
 
 /// Parses `fiducials.json` text (`path` only names the source in errors); a leading UTF-8
@@ -85,17 +132,62 @@ pub fn frame_name(f: usize) -> String {
     format!("{f:06}.png")
 }
 
+/// The video of camera `name` in `videos/`, if there is one.
+fn find_video(root: &Path, name: &str) -> Result<Option<PathBuf>> {
+    let dir = root.join("videos");
+    let mut found: Vec<PathBuf> = VIDEO_EXTENSIONS
+        .iter()
+        .flat_map(|e| [e.to_string(), e.to_ascii_uppercase()])
+        .map(|e| dir.join(format!("{name}.{e}")))
+        .filter(|p| p.is_file())
+        .collect();
+    // On a case-insensitive file system both spellings name one file.
+    found.dedup_by(|a, b| {
+        a.to_string_lossy()
+            .eq_ignore_ascii_case(&b.to_string_lossy())
+    });
+    match found.len() {
+        0 => Ok(None),
+        1 => Ok(found.pop()),
+        _ => Err(CoreError::Dataset {
+            path: root.to_path_buf(),
+            message: format!(
+                "camera '{name}' has {} videos ({}): keep one",
+                found.len(),
+                found
+                    .iter()
+                    .filter_map(|p| p.file_name())
+                    .map(|n| n.to_string_lossy())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }),
+    }
+}
+
 impl Dataset {
-    /// Opens and validates a dataset folder.
+    /// Opens and validates a dataset folder, decoding videos with the programs of
+    /// [`VideoTools::from_env`].
     ///
     /// # Errors
-    /// [`CoreError::Dataset`] naming a missing file, a camera folder with missing frames, a gap
-    /// in the frame numbers, a fiducial naming an unknown camera or vertex, a clip outside
-    /// the footage; [`CoreError::UnsafeName`] for a camera name that
+    /// [`CoreError::Dataset`] naming a missing file, a camera with neither a frame folder nor a
+    /// video, a camera folder with missing frames, a gap in the frame numbers, a fiducial
+    /// naming an unknown camera or vertex, a clip outside the footage; [`CoreError::VideoSize`]
+    /// and [`CoreError::VideoFrameCount`] for a video that disagrees with the rig or the other
+    /// cameras; [`CoreError::FfmpegMissing`] and [`CoreError::VideoUnreadable`] for videos
+    /// that cannot be probed; [`CoreError::UnsafeName`] for a camera name that
     /// is not a safe folder name; [`CoreError::TooLarge`] for a camera image beyond
     /// [`crate::limits`]; [`CoreError::InvalidMesh`] for UVs that cover no texture area; errors
     /// of the mesh, rig and clip parsers.
     pub fn open(root: impl AsRef<Path>) -> Result<Self> {
+        Dataset::open_with(root, &VideoTools::from_env())
+    }
+
+    /// As [`Dataset::open`], decoding videos with the given programs.
+    ///
+    /// # Errors
+    /// As [`Dataset::open`].
+    pub fn open_with(root: impl AsRef<Path>, tools: &VideoTools) -> Result<Self> {
         let root = root.as_ref().to_path_buf();
         let ds_err = |message: String| CoreError::Dataset {
             path: root.clone(),
@@ -134,16 +226,33 @@ impl Dataset {
         if clips.is_empty() {
             return Err(ds_err("clips.txt annotates no clip".into()));
         }
-        // Frames: every camera folder must hold 000000.png … up to the same count, no gaps.
-        let mut num_frames = usize::MAX;
+        // Frames: every camera folder must hold 000000.png … up to the same count, no gaps; a
+        // camera without a folder needs a video.
+        let mut videos = Vec::new();
         for cam in &rig.cameras {
-            let dir = root.join("frames").join(&cam.name);
-            if !dir.is_dir() {
-                return Err(ds_err(format!(
-                    "frames/{}/ is missing for camera '{}'",
-                    cam.name, cam.name
-                )));
+            let video = if root.join("frames").join(&cam.name).is_dir() {
+                None
+            } else {
+                match find_video(&root, &cam.name)? {
+                    Some(v) => Some(v),
+                    None => {
+                        return Err(ds_err(format!(
+                            "frames/{0}/ (or a video videos/{0}.mp4, .mkv, .avi or .mov) is missing for camera '{0}'",
+                            cam.name
+                        )));
+                    }
+                }
+            };
+            videos.push(video);
+        }
+        let mut num_frames = usize::MAX;
+        let mut reference = None;
+        for (cam, video) in rig.cameras.iter().zip(&videos) {
+            if video.is_some() {
+                continue;
             }
+            reference.get_or_insert_with(|| format!("frames/{}/", cam.name));
+            let dir = root.join("frames").join(&cam.name);
             let mut indices: Vec<usize> = std::fs::read_dir(&dir)
                 .map_err(|e| CoreError::io(&dir, e))?
                 .filter_map(|e| e.ok())
@@ -171,7 +280,10 @@ impl Dataset {
             }
             num_frames = num_frames.min(indices.len());
         }
-        for cam in &rig.cameras {
+        for (cam, video) in rig.cameras.iter().zip(&videos) {
+            if video.is_some() {
+                continue;
+            }
             let dir = root.join("frames").join(&cam.name);
             let n = std::fs::read_dir(&dir)
                 .map_err(|e| CoreError::io(&dir, e))?
@@ -185,6 +297,50 @@ impl Dataset {
                     frame_name(num_frames)
                 )));
             }
+        }
+        // Videos: probed (size, frame count) before any frame is decoded.
+        let mut sources = Vec::with_capacity(rig.len());
+        for (cam, video) in rig.cameras.iter().zip(videos) {
+            let Some(path) = video else {
+                sources.push(CameraFrames::Pngs);
+                continue;
+            };
+            let info: VideoInfo = crate::video::probe(tools, &path)?;
+            if (info.width, info.height) != (cam.width, cam.height) {
+                return Err(CoreError::VideoSize {
+                    camera: cam.name.clone(),
+                    path,
+                    expected_width: cam.width,
+                    expected_height: cam.height,
+                    found_width: info.width,
+                    found_height: info.height,
+                });
+            }
+            match &reference {
+                None => {
+                    reference = Some(format!(
+                        "camera '{}' ({})",
+                        cam.name,
+                        path.strip_prefix(&root).unwrap_or(&path).display()
+                    ));
+                    num_frames = info.frames;
+                }
+                Some(r) if info.frames != num_frames => {
+                    return Err(CoreError::VideoFrameCount {
+                        camera: cam.name.clone(),
+                        path,
+                        expected: num_frames,
+                        found: info.frames,
+                        reference: r.clone(),
+                    });
+                }
+                Some(_) => {}
+            }
+            let reader = VideoReader::with_info(tools, path.clone(), info);
+            sources.push(CameraFrames::Video {
+                path,
+                reader: Box::new(Mutex::new(reader)),
+            });
         }
         for a in &clips {
             if a.span.last >= num_frames {
@@ -234,10 +390,24 @@ impl Dataset {
             keyframes,
             num_frames,
             fps,
+            sources,
         })
     }
 
-    /// Path of camera `cam`'s image of frame `f`.
+    /// The video camera `cam` reads its frames from, or `None` when they are PNG files.
+    ///
+    /// # Panics
+    /// When `cam` is not a camera of the rig.
+    #[must_use]
+    pub fn video_path(&self, cam: usize) -> Option<&Path> {
+        match &self.sources[cam] {
+            CameraFrames::Pngs => None,
+            CameraFrames::Video { path, .. } => Some(path),
+        }
+    }
+
+    /// Path of camera `cam`'s image of frame `f` (for a camera whose frames are PNG files; see
+    /// [`Dataset::video_path`]).
     #[must_use]
     pub fn frame_path(&self, cam: usize, f: usize) -> PathBuf {
         self.root
@@ -246,11 +416,14 @@ impl Dataset {
             .join(frame_name(f))
     }
 
-    /// Reads frame `f` of every camera (3 channels each), checking each size against the rig.
+    /// Reads frame `f` of every camera (3 channels each), checking each size against the rig;
+    /// PNG folders and videos alike (see the module docs for the cost of reading a video out
+    /// of order).
     ///
     /// # Errors
     /// [`CoreError::Dataset`] for a frame out of range; [`CoreError::ImageSize`] for an image
-    /// whose size disagrees with `rig.json`; read errors.
+    /// whose size disagrees with `rig.json`; [`CoreError::VideoUnreadable`] with ffmpeg's
+    /// message for a video that fails to decode; read errors.
     pub fn read_frame(&self, f: usize) -> Result<Vec<Image>> {
         if f >= self.num_frames {
             return Err(CoreError::Dataset {
@@ -264,6 +437,15 @@ impl Dataset {
         (0..self.rig.len())
             .map(|c| {
                 let cam = &self.rig.cameras[c];
+                if let CameraFrames::Video { reader, .. } = &self.sources[c] {
+                    // A reader left by a panic may be mid-frame: it starts afresh.
+                    let mut reader = reader.lock().unwrap_or_else(|poisoned| {
+                        let mut r = poisoned.into_inner();
+                        r.restart();
+                        r
+                    });
+                    return reader.read_frame(f);
+                }
                 // The header is checked against the rig before any pixel is decoded.
                 let img = load_image_sized(
                     self.frame_path(c, f),
@@ -314,6 +496,89 @@ impl Dataset {
 pub struct DatasetWriter {
     root: PathBuf,
     rig: Rig,
+    fps: Option<f64>,
+}
+
+/// The frame rate given to videos of a dataset whose `rig.json` has none: the container needs
+/// one, and frames are addressed by index, so its value only matters to a video player.
+pub const VIDEO_FPS_WHEN_UNKNOWN: f64 = 30.0;
+
+/// How a [`DatasetWriter`] stores the cameras' frames.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FrameStorage {
+    /// `frames/<camera>/NNNNNN.png` at this depth.
+    Png(BitDepth),
+    /// `videos/<camera>.<ext>` ([`VideoCodec::extension`]), encoded by ffmpeg.
+    Video {
+        /// The codec.
+        codec: VideoCodec,
+        /// Sample depth of the encoded frames.
+        depth: BitDepth,
+        /// The ffmpeg program.
+        tools: VideoTools,
+    },
+}
+
+impl Default for FrameStorage {
+    /// 8-bit PNG files.
+    fn default() -> Self {
+        FrameStorage::Png(BitDepth::Eight)
+    }
+}
+
+/// Takes the frames of every camera in order and stores them as a [`FrameStorage`] says (made
+/// by [`DatasetWriter::frame_sink`]). Videos are complete only after [`FrameSink::finish`].
+#[derive(Debug)]
+pub struct FrameSink<'a> {
+    writer: &'a DatasetWriter,
+    next: usize,
+    kind: SinkKind,
+}
+
+#[derive(Debug)]
+enum SinkKind {
+    Png(BitDepth),
+    Video(Vec<VideoWriter>),
+}
+
+impl FrameSink<'_> {
+    /// Stores the next frame (number [`FrameSink::frames`]) of every camera.
+    ///
+    /// # Errors
+    /// As [`DatasetWriter::write_frame`]; [`CoreError::VideoUnreadable`] with ffmpeg's
+    /// message when an encoder failed.
+    pub fn write_frame(&mut self, images: &[Image]) -> Result<()> {
+        match &mut self.kind {
+            SinkKind::Png(depth) => self.writer.write_frame(self.next, images, *depth)?,
+            SinkKind::Video(writers) => {
+                self.writer.check_frame(images)?;
+                for (w, img) in writers.iter_mut().zip(images) {
+                    w.write_frame(img)?;
+                }
+            }
+        }
+        self.next += 1;
+        Ok(())
+    }
+
+    /// Frames stored so far.
+    #[must_use]
+    pub fn frames(&self) -> usize {
+        self.next
+    }
+
+    /// Finishes the videos (renamed into place; nothing to do for PNG files).
+    ///
+    /// # Errors
+    /// [`CoreError::VideoUnreadable`] with ffmpeg's message when encoding failed.
+    pub fn finish(self) -> Result<()> {
+        if let SinkKind::Video(writers) = self.kind {
+            for w in writers {
+                w.finish()?;
+            }
+        }
+        Ok(())
+    }
 }
 
 impl DatasetWriter {
@@ -347,10 +612,9 @@ impl DatasetWriter {
         for cam in &rig.cameras {
             crate::output::check_safe_name("camera name", &cam.name)?;
         }
-        for cam in &rig.cameras {
-            let d = root.join("frames").join(&cam.name);
-            std::fs::create_dir_all(&d).map_err(|e| CoreError::io(&d, e))?;
-        }
+        // Frame folders are made when the first frame is written, so that a dataset of videos
+        // has none.
+        std::fs::create_dir_all(&root).map_err(|e| CoreError::io(&root, e))?;
         save_obj(root.join("mesh.obj"), mesh)?;
         if !mesh.blendshapes.is_empty() {
             save_blendshape_obj(root.join("jaw.obj"), mesh, 0)?;
@@ -363,6 +627,7 @@ impl DatasetWriter {
         Ok(DatasetWriter {
             root,
             rig: rig.clone(),
+            fps,
         })
     }
 
@@ -372,11 +637,51 @@ impl DatasetWriter {
         &self.root
     }
 
-    /// Writes frame `f` of every camera.
+    /// Starts storing frames as `storage` says: PNG files, or one encoder per camera writing
+    /// `videos/<camera>.<ext>` at the dataset's frame rate ([`VIDEO_FPS_WHEN_UNKNOWN`] when it
+    /// has none).
     ///
     /// # Errors
-    /// [`CoreError::ImageSize`] when an image disagrees with the rig; I/O errors.
-    pub fn write_frame(&self, f: usize, images: &[Image], depth: BitDepth) -> Result<()> {
+    /// [`CoreError::FfmpegMissing`] when ffmpeg cannot be started; I/O errors.
+    pub fn frame_sink(&self, storage: &FrameStorage) -> Result<FrameSink<'_>> {
+        let kind = match storage {
+            FrameStorage::Png(depth) => SinkKind::Png(*depth),
+            FrameStorage::Video {
+                codec,
+                depth,
+                tools,
+            } => {
+                let dir = self.root.join("videos");
+                std::fs::create_dir_all(&dir).map_err(|e| CoreError::io(&dir, e))?;
+                let fps = self.fps.unwrap_or(VIDEO_FPS_WHEN_UNKNOWN);
+                let writers = self
+                    .rig
+                    .cameras
+                    .iter()
+                    .map(|cam| {
+                        let path = dir.join(format!("{}.{}", cam.name, codec.extension()));
+                        VideoWriter::create(
+                            tools,
+                            path,
+                            (cam.width, cam.height),
+                            fps,
+                            *codec,
+                            *depth,
+                        )
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                SinkKind::Video(writers)
+            }
+        };
+        Ok(FrameSink {
+            writer: self,
+            next: 0,
+            kind,
+        })
+    }
+
+    /// Checks one image per camera, each of the rig's size.
+    fn check_frame(&self, images: &[Image]) -> Result<()> {
         if images.len() != self.rig.len() {
             return Err(CoreError::InvalidParameter {
                 name: "images",
@@ -390,11 +695,20 @@ impl DatasetWriter {
                 cam.height,
                 &format!("camera '{}'", cam.name),
             )?;
-            save_png(
-                self.root.join("frames").join(&cam.name).join(frame_name(f)),
-                img,
-                depth,
-            )?;
+        }
+        Ok(())
+    }
+
+    /// Writes frame `f` of every camera as PNG files.
+    ///
+    /// # Errors
+    /// [`CoreError::ImageSize`] when an image disagrees with the rig; I/O errors.
+    pub fn write_frame(&self, f: usize, images: &[Image], depth: BitDepth) -> Result<()> {
+        self.check_frame(images)?;
+        for (cam, img) in self.rig.cameras.iter().zip(images) {
+            let dir = self.root.join("frames").join(&cam.name);
+            std::fs::create_dir_all(&dir).map_err(|e| CoreError::io(&dir, e))?;
+            save_png(dir.join(frame_name(f)), img, depth)?;
         }
         Ok(())
     }
@@ -439,4 +753,182 @@ pub fn load_sized(
     what: &str,
 ) -> Result<Image> {
     load_image_sized(path, width, height, what)
+}
+
+#[cfg(all(test, feature = "synthetic"))]
+mod video_tests {
+    use super::*;
+    use crate::synthetic::{SyntheticActor, SyntheticConfig};
+
+    type TestResult = std::result::Result<(), Box<dyn std::error::Error>>;
+
+    /// A 64×48 actor with 8 frames.
+    fn actor() -> Result<SyntheticActor> {
+        let config = SyntheticConfig {
+            image_width: 64,
+            image_height: 48,
+            texture_size: 64,
+            triangles: 2_000,
+            ..SyntheticConfig::small()
+        }
+        .try_with_total_frames(8)?;
+        SyntheticActor::new(config)
+    }
+
+    fn lossless() -> FrameStorage {
+        FrameStorage::Video {
+            codec: VideoCodec::Ffv1,
+            depth: BitDepth::Eight,
+            tools: VideoTools::default(),
+        }
+    }
+
+    /// A dataset of lossless videos reads exactly the frames of the same dataset as PNG files,
+    /// in order, backward, and from several threads at once.
+    #[test]
+    fn a_video_dataset_reads_the_frames_of_its_png_twin() -> TestResult {
+        let a = actor()?;
+        let tmp = tempfile::tempdir()?;
+        let (png_dir, video_dir) = (tmp.path().join("png"), tmp.path().join("video"));
+        a.write_dataset_as(&png_dir, 64, &FrameStorage::default(), |_, _| {})?;
+        a.write_dataset_as(&video_dir, 64, &lossless(), |_, _| {})?;
+        assert!(!video_dir.join("frames").exists());
+        let png = Dataset::open(&png_dir)?;
+        let video = Dataset::open(&video_dir)?;
+        assert_eq!(video.num_frames, a.num_frames());
+        for c in 0..video.rig.len() {
+            let name = &video.rig.cameras[c].name;
+            assert_eq!(
+                video.video_path(c),
+                Some(
+                    video_dir
+                        .join("videos")
+                        .join(format!("{name}.mkv"))
+                        .as_path()
+                )
+            );
+            assert_eq!(png.video_path(c), None);
+        }
+        let truth: Vec<Vec<Image>> = (0..png.num_frames)
+            .map(|f| png.read_frame(f))
+            .collect::<Result<_>>()?;
+        let order: Vec<usize> = (0..png.num_frames)
+            .chain((0..png.num_frames).rev())
+            .collect();
+        for &f in &order {
+            assert_eq!(video.read_frame(f)?, truth[f], "frame {f}");
+        }
+        // Two threads walking the frames in opposite directions on one dataset and on a clone.
+        let twin = video.clone();
+        std::thread::scope(|s| -> Result<()> {
+            let forward = s.spawn(|| -> Result<Vec<Vec<Image>>> {
+                (0..video.num_frames).map(|f| video.read_frame(f)).collect()
+            });
+            let backward = s.spawn(|| -> Result<Vec<Vec<Image>>> {
+                (0..twin.num_frames)
+                    .rev()
+                    .map(|f| twin.read_frame(f))
+                    .collect()
+            });
+            let also = (0..video.num_frames)
+                .rev()
+                .map(|f| video.read_frame(f))
+                .collect::<Result<Vec<_>>>()?;
+            let forward = forward
+                .join()
+                .unwrap_or_else(|p| std::panic::resume_unwind(p))?;
+            let mut backward = backward
+                .join()
+                .unwrap_or_else(|p| std::panic::resume_unwind(p))?;
+            backward.reverse();
+            let mut also = also;
+            also.reverse();
+            assert!(forward == truth && backward == truth && also == truth);
+            Ok(())
+        })?;
+        Ok(())
+    }
+
+    /// A video of the wrong size or length, two videos for one camera, a corrupt video and a
+    /// missing ffmpeg are typed errors at open, naming the camera and the file.
+    #[test]
+    fn bad_videos_are_refused_at_open() -> TestResult {
+        let a = actor()?;
+        let tmp = tempfile::tempdir()?;
+        let dir = tmp.path().join("video");
+        a.write_dataset_as(&dir, 64, &lossless(), |_, _| {})?;
+        let cam = a.rig.cameras[1].name.clone();
+        let path = dir.join("videos").join(format!("{cam}.mkv"));
+        let tools = VideoTools::default();
+        let rewrite = |(w, h): (usize, usize), frames: usize| -> Result<()> {
+            let mut v = VideoWriter::create(
+                &tools,
+                &path,
+                (w, h),
+                30.0,
+                VideoCodec::Ffv1,
+                BitDepth::Eight,
+            )?;
+            for _ in 0..frames {
+                v.write_frame(&Image::zeros((h, w, 3)))?;
+            }
+            v.finish()
+        };
+        rewrite((32, 24), 8)?;
+        match Dataset::open(&dir) {
+            Err(CoreError::VideoSize {
+                camera,
+                path: p,
+                expected_width: 64,
+                expected_height: 48,
+                found_width: 32,
+                found_height: 24,
+            }) => assert!(camera == cam && p == path),
+            other => panic!("expected VideoSize, got {other:?}"),
+        }
+        rewrite((64, 48), 7)?;
+        match Dataset::open(&dir) {
+            Err(e @ CoreError::VideoFrameCount { .. }) => {
+                let text = e.to_string();
+                let CoreError::VideoFrameCount {
+                    camera,
+                    expected,
+                    found,
+                    ..
+                } = e
+                else {
+                    unreachable!()
+                };
+                assert!(camera == cam && expected == 8 && found == 7, "{text}");
+                assert!(text.contains(&a.rig.cameras[0].name), "{text}");
+            }
+            other => panic!("expected VideoFrameCount, got {other:?}"),
+        }
+        std::fs::write(&path, b"not a video")?;
+        assert!(matches!(
+            Dataset::open(&dir),
+            Err(CoreError::VideoUnreadable { path: p, .. }) if p == path
+        ));
+        rewrite((64, 48), 8)?;
+        Dataset::open(&dir)?;
+        let missing = VideoTools::in_folder(tmp.path().join("no-ffmpeg-here"));
+        assert!(matches!(
+            Dataset::open_with(&dir, &missing),
+            Err(CoreError::FfmpegMissing { .. })
+        ));
+        std::fs::copy(&path, path.with_extension("MP4"))?;
+        match Dataset::open(&dir) {
+            Err(CoreError::Dataset { message, .. }) => assert!(message.contains(&cam), "{message}"),
+            other => panic!("expected a Dataset error for two videos, got {other:?}"),
+        }
+        std::fs::remove_file(path.with_extension("MP4"))?;
+        std::fs::remove_file(&path)?;
+        match Dataset::open(&dir) {
+            Err(CoreError::Dataset { message, .. }) => {
+                assert!(message.contains("videos/"), "{message}");
+            }
+            other => panic!("expected a Dataset error for a missing camera, got {other:?}"),
+        }
+        Ok(())
+    }
 }

@@ -180,6 +180,64 @@ pub enum CoreError {
         /// What is wrong and how to fix it.
         message: String,
     },
+    /// The `ffmpeg` or `ffprobe` program could not be started.
+    #[error(
+        "cannot run {program}: {source}; install ffmpeg (Debian: apt-get install ffmpeg) or set {env} to the program's path"
+    )]
+    FfmpegMissing {
+        /// The program as it was named.
+        program: PathBuf,
+        /// The environment variable that overrides it.
+        env: &'static str,
+        /// Why it could not be started.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A video ffmpeg cannot read or write: missing, corrupt, truncated, without a video
+    /// stream, or an encoder that failed.
+    #[error(
+        "video {path}: {message} (check that the file plays, e.g. with ffplay, or encode it again)"
+    )]
+    VideoUnreadable {
+        /// The video file.
+        path: PathBuf,
+        /// ffmpeg's first error line, or what went wrong.
+        message: String,
+    },
+    /// A camera's video has another frame size than `rig.json` gives the camera.
+    #[error(
+        "video {path} of camera '{camera}' is {found_width}×{found_height} pixels but rig.json says {expected_width}×{expected_height}: use the video the camera was calibrated at, or calibrate at the video's size"
+    )]
+    VideoSize {
+        /// The camera's name.
+        camera: String,
+        /// The video file.
+        path: PathBuf,
+        /// Width in `rig.json`, pixels.
+        expected_width: usize,
+        /// Height in `rig.json`, pixels.
+        expected_height: usize,
+        /// Width of the video's frames, pixels.
+        found_width: usize,
+        /// Height of the video's frames, pixels.
+        found_height: usize,
+    },
+    /// A camera's video has another frame count than the dataset's other cameras.
+    #[error(
+        "video {path} of camera '{camera}' has {found} frames but {reference} has {expected}: cut every camera's footage to the same synchronised frames"
+    )]
+    VideoFrameCount {
+        /// The camera's name.
+        camera: String,
+        /// The video file.
+        path: PathBuf,
+        /// The dataset's frame count.
+        expected: usize,
+        /// The video's frame count.
+        found: usize,
+        /// Where the dataset's count comes from (e.g. `camera 'cam0' (videos/cam0.mp4)`).
+        reference: String,
+    },
 }
 
 /// `Result` with [`CoreError`].

@@ -52,10 +52,11 @@ pub mod schedule;
 #[cfg(feature = "synthetic")]
 pub mod synthetic;
 pub mod texel_map;
+pub mod video;
 
 pub use camera::{Camera, CameraId};
 pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
-pub use dataset::{Dataset, DatasetWriter, FiducialPoint, Keyframe};
+pub use dataset::{Dataset, DatasetWriter, FiducialPoint, FrameStorage, Keyframe};
 pub use error::{BoxError, CoreError, Result};
 pub use image::{BitDepth, Image, load_image, load_rgb, save_png};
 pub use mesh::{Blendshape, BoundingSphere, TriMesh, TriangleId};

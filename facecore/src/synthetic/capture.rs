@@ -4,9 +4,8 @@
 use std::path::Path;
 
 use super::SyntheticActor;
-use crate::dataset::DatasetWriter;
+use crate::dataset::{DatasetWriter, FrameStorage};
 use crate::error::Result;
-use crate::image::BitDepth;
 use crate::pose::PoseFile;
 
 impl SyntheticActor {
@@ -23,6 +22,22 @@ impl SyntheticActor {
         &self,
         dir: impl AsRef<Path>,
         still_size: usize,
+        progress: impl FnMut(usize, usize),
+    ) -> Result<()> {
+        self.write_dataset_as(dir, still_size, &FrameStorage::default(), progress)
+    }
+
+    /// As [`SyntheticActor::write_dataset`], with the frames stored as `frames` says (PNG
+    /// files or one video per camera).
+    ///
+    /// # Errors
+    /// As [`SyntheticActor::write_dataset`]; the video errors of
+    /// [`DatasetWriter::frame_sink`].
+    pub fn write_dataset_as(
+        &self,
+        dir: impl AsRef<Path>,
+        still_size: usize,
+        frames: &FrameStorage,
         mut progress: impl FnMut(usize, usize),
     ) -> Result<()> {
         let writer = DatasetWriter::create_with_fps(
@@ -37,11 +52,12 @@ impl SyntheticActor {
         let poses: Vec<_> = (0..n).map(|f| self.pose(f)).collect();
         writer.write_ground_truth(&PoseFile::from_poses(poses.iter().enumerate()))?;
         writer.write_still_texture(&self.still_texture(still_size))?;
+        let mut sink = writer.frame_sink(frames)?;
         for f in 0..n {
-            writer.write_frame(f, &self.render(f), BitDepth::Eight)?;
+            sink.write_frame(&self.render(f))?;
             progress(f + 1, n);
         }
-        Ok(())
+        sink.finish()
     }
 }
 
