@@ -3,7 +3,7 @@
 //! ```text
 //! cargo run --release --example synthetic_capture -- --out DIR [--frames N] [--width W --height H]
 //!     [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M]
-//!     [--motion-scale K] [--camera-gains] [--unmodelled]
+//!     [--motion-scale K] [--camera-gains] [--unmodelled] [--video [h264|ffv1]]
 //! ```
 //!
 //! The folder holds `mesh.obj`, `jaw.obj` (the jaw blendshape target), `rig.json` (OpenCV
@@ -12,29 +12,39 @@
 //! `still_texture.png` (the neutral, evenly lit texture) and `contact_sheet.png` (every camera at
 //! the middle frame of every clip). `DIR` must be new, empty or an earlier capture of this tool;
 //! it is written in a sibling folder and renamed into place when complete.
+//!
+//! `--video` writes `videos/<camera>.mp4` instead of the frame folders, encoded by ffmpeg
+//! (on `PATH`, or `FACEREANIM_FFMPEG`) as H.264 at CRF 12, 4:2:0: what a camera or recorder
+//! writes, so that tracking is measured on the chroma subsampling and block artefacts of real
+//! footage. `--video ffv1` writes lossless `videos/<camera>.mkv` instead (frames identical to
+//! the PNG capture).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use facecore::FrameStorage;
 use facecore::image::{BitDepth, Image, save_png};
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+use facecore::video::{VideoCodec, VideoTools};
 use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::Array3;
 
 struct Args {
     out: PathBuf,
     config: SyntheticConfig,
+    frames: FrameStorage,
 }
 
 const USAGE: &str = "usage: synthetic_capture --out DIR [--frames N] [--width W --height H] \
 [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M] \
-[--motion-scale K] [--camera-gains] [--unmodelled]";
+[--motion-scale K] [--camera-gains] [--unmodelled] [--video [h264|ffv1]]";
 
 fn parse_args() -> Result<Args, String> {
     let mut out = None;
     let mut config = SyntheticConfig::default();
     let mut frames = None;
-    let mut it = std::env::args().skip(1);
+    let mut storage = FrameStorage::default();
+    let mut it = std::env::args().skip(1).peekable();
     while let Some(a) = it.next() {
         let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
         match a.as_str() {
@@ -56,6 +66,20 @@ fn parse_args() -> Result<Args, String> {
             }
             "--camera-gains" => config.camera_gains = true,
             "--unmodelled" => config.unmodelled_deformation = true,
+            "--video" => {
+                let codec = match it.next_if(|v| !v.starts_with("--")).as_deref() {
+                    None | Some("h264") => VideoCodec::default(),
+                    Some("ffv1") => VideoCodec::Ffv1,
+                    Some(other) => {
+                        return Err(format!("--video: '{other}' is not h264 or ffv1\n{USAGE}"));
+                    }
+                };
+                storage = FrameStorage::Video {
+                    codec,
+                    depth: BitDepth::Eight,
+                    tools: VideoTools::from_env(),
+                };
+            }
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
         }
@@ -66,7 +90,11 @@ fn parse_args() -> Result<Args, String> {
             .map_err(|e| format!("--frames {n}: {e}"))?;
     }
     let out = out.ok_or_else(|| format!("--out DIR is required\n{USAGE}"))?;
-    Ok(Args { out, config })
+    Ok(Args {
+        out,
+        config,
+        frames: storage,
+    })
 }
 
 fn parse<T: std::str::FromStr>(s: &str, name: &str) -> Result<T, String> {
@@ -117,7 +145,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     // Staged into a fresh folder and renamed into place: a folder this tool did not write is
     // never overwritten, and an interrupted capture never looks complete.
     facecore::output::write_staged(&args.out, examples::pipeline::SYNTHETIC_TOOL, |dir| {
-        actor.write_dataset(dir, actor.config.texture_size, |done, _| {
+        actor.write_dataset_as(dir, actor.config.texture_size, &args.frames, |done, _| {
             bar.set_position(done as u64);
         })?;
         save_png(

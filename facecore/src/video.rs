@@ -829,6 +829,15 @@ mod tests {
             .fold(0.0, f32::max)
     }
 
+    fn tempdir() -> Result<tempfile::TempDir> {
+        tempfile::tempdir().map_err(|e| CoreError::io("temporary folder", e))
+    }
+
+    /// How many entries `dir` holds (to show nothing is left behind).
+    fn files_in(dir: &Path) -> Option<usize> {
+        std::fs::read_dir(dir).map(Iterator::count).ok()
+    }
+
     fn write(path: &Path, codec: VideoCodec, depth: BitDepth, frames: usize) -> Result<()> {
         let mut w = VideoWriter::create(&VideoTools::default(), path, (W, H), 25.0, codec, depth)?;
         for f in 0..frames {
@@ -842,7 +851,7 @@ mod tests {
     /// a jump forward and after a jump backward (which restarts the decoder).
     #[test]
     fn a_lossless_video_reads_back_exactly_in_any_order() -> Result<()> {
-        let tmp = tempfile::tempdir().map_err(|e| CoreError::io("tempdir", e))?;
+        let tmp = tempdir()?;
         for depth in [BitDepth::Eight, BitDepth::Sixteen] {
             let path = tmp.path().join(format!("cam-{depth:?}.mkv"));
             write(&path, VideoCodec::Ffv1, depth, FRAMES)?;
@@ -860,10 +869,7 @@ mod tests {
             let other = max_diff(&r.read_frame(4)?, &quantise(&pattern(3), depth));
             assert!(other > 0.1, "frames 3 and 4 differ by only {other}");
         }
-        assert_eq!(
-            std::fs::read_dir(tmp.path()).map(Iterator::count).ok(),
-            Some(2)
-        );
+        assert_eq!(files_in(tmp.path()), Some(2));
         Ok(())
     }
 
@@ -872,7 +878,7 @@ mod tests {
     /// most of it), no sample off by more than 8 %.
     #[test]
     fn an_h264_video_reads_back_within_the_codec_error() -> Result<()> {
-        let tmp = tempfile::tempdir().map_err(|e| CoreError::io("tempdir", e))?;
+        let tmp = tempdir()?;
         let path = tmp.path().join("cam.mp4");
         write(&path, VideoCodec::default(), BitDepth::Eight, FRAMES)?;
         let mut r = VideoReader::open(&VideoTools::default(), &path)?;
@@ -901,7 +907,7 @@ mod tests {
     /// Programs that do not exist give the typed error that says to install ffmpeg.
     #[test]
     fn missing_ffmpeg_says_to_install_it() -> Result<()> {
-        let tmp = tempfile::tempdir().map_err(|e| CoreError::io("tempdir", e))?;
+        let tmp = tempdir()?;
         let path = tmp.path().join("cam.mkv");
         write(&path, VideoCodec::Ffv1, BitDepth::Eight, 2)?;
         let none = VideoTools::in_folder(tmp.path().join("no-such-folder"));
@@ -947,10 +953,7 @@ mod tests {
                 ..
             })
         ));
-        assert_eq!(
-            std::fs::read_dir(tmp.path()).map(Iterator::count).ok(),
-            Some(1)
-        );
+        assert_eq!(files_in(tmp.path()), Some(1));
         Ok(())
     }
 
@@ -958,7 +961,7 @@ mod tests {
     /// wrong frames.
     #[test]
     fn a_corrupt_video_is_a_typed_error_with_ffmpegs_message() -> Result<()> {
-        let tmp = tempfile::tempdir().map_err(|e| CoreError::io("tempdir", e))?;
+        let tmp = tempdir()?;
         let junk = tmp.path().join("junk.mp4");
         std::fs::write(&junk, b"this is not a video file at all")
             .map_err(|e| CoreError::io(&junk, e))?;
@@ -996,7 +999,7 @@ mod tests {
     /// A writer dropped before `finish` leaves no file, finished or partial.
     #[test]
     fn an_unfinished_video_leaves_nothing_behind() -> Result<()> {
-        let tmp = tempfile::tempdir().map_err(|e| CoreError::io("tempdir", e))?;
+        let tmp = tempdir()?;
         let path = tmp.path().join("cam.mkv");
         let mut w = VideoWriter::create(
             &VideoTools::default(),
@@ -1012,10 +1015,7 @@ mod tests {
             Err(CoreError::ImageSize { .. })
         ));
         drop(w);
-        assert_eq!(
-            std::fs::read_dir(tmp.path()).map(Iterator::count).ok(),
-            Some(0)
-        );
+        assert_eq!(files_in(tmp.path()), Some(0));
         Ok(())
     }
 
