@@ -5,10 +5,11 @@
 //! ```text
 //! register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32]
 //!               [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N]
-//!               [--cg-tolerance T]
+//!               [--cg-tolerance T] [--no-affine] [--min-level-spacing S] [--repeats N]
 //! ```
 //!
-//! The options override [`RegistrationConfig`]'s defaults.
+//! The options override [`RegistrationConfig`]'s defaults; `--repeats N` registers N times and
+//! reports the median time.
 //!
 //! `FIRST` is `T_first`, `LAST` is `T_last`; the field `d` found satisfies
 //! `T_first(x) ≈ T_last(x + d(x))`. `TRUTH` and `FIELD` are little-endian `f32`, row-major
@@ -31,10 +32,11 @@ struct Args {
     truth: Option<PathBuf>,
     mask: Option<PathBuf>,
     out: Option<PathBuf>,
+    repeats: usize,
     cfg: RegistrationConfig,
 }
 
-const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T]";
+const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T] [--no-affine] [--min-level-spacing S] [--repeats N]";
 
 /// The value of option `name` as a number.
 fn number<T: std::str::FromStr>(name: &str, v: String) -> Result<T, String>
@@ -48,6 +50,7 @@ fn parse() -> Result<Args, String> {
     let mut it = std::env::args().skip(1);
     let mut pos = Vec::new();
     let (mut truth, mut mask, mut out) = (None, None, None);
+    let mut repeats = 1;
     let mut cfg = RegistrationConfig::default();
     while let Some(a) = it.next() {
         let mut value = || it.next().ok_or(format!("{a} needs a value; {USAGE}"));
@@ -61,6 +64,9 @@ fn parse() -> Result<Args, String> {
             "--iterations" => cfg.iterations = number(&a, value()?)?,
             "--fine-iterations" => cfg.fine_iterations = number(&a, value()?)?,
             "--cg-tolerance" => cfg.cg_tolerance = number(&a, value()?)?,
+            "--no-affine" => cfg.global_affine = false,
+            "--min-level-spacing" => cfg.min_level_spacing = number(&a, value()?)?,
+            "--repeats" => repeats = number(&a, value()?)?,
             "-h" | "--help" => return Err(USAGE.into()),
             _ if a.starts_with("--") => return Err(format!("unknown option {a}; {USAGE}")),
             _ => pos.push(PathBuf::from(a)),
@@ -74,6 +80,7 @@ fn parse() -> Result<Args, String> {
         truth,
         mask,
         out,
+        repeats,
         cfg,
     })
 }
@@ -118,14 +125,24 @@ fn run() -> Result<(), String> {
     };
     // Read before the long work, so that a wrong file fails at once.
     let truth = a.truth.as_ref().map(|p| read_field(p, h, w)).transpose()?;
-    let t = Instant::now();
-    let reg = register(&last, &first, &mask, &a.cfg).map_err(|e| e.to_string())?;
-    let secs = t.elapsed().as_secs_f64();
+    // The median of `--repeats` runs (each the same computation), as the peer script times.
+    let mut times = Vec::with_capacity(a.repeats);
+    let mut reg = None;
+    for _ in 0..a.repeats {
+        let t = Instant::now();
+        reg = Some(register(&last, &first, &mask, &a.cfg).map_err(|e| e.to_string())?);
+        times.push(t.elapsed().as_secs_f64());
+    }
+    let reg = reg.ok_or("--repeats must be at least 1")?;
+    times.sort_by(f64::total_cmp);
+    let secs = times[times.len() / 2];
     let r = &reg.report;
     println!(
-        "{w}×{h}: registered in {:.1} ms, {} Gauss-Newton iterations, rms {:.5} -> {:.5}",
+        "{w}×{h}: registered in {:.1} ms (median of {}), {} Gauss-Newton iterations ({} of the affine fit), rms {:.5} -> {:.5}",
         secs * 1e3,
+        times.len(),
         r.iterations,
+        r.affine_iterations,
         r.rms_before,
         r.rms_after
     );

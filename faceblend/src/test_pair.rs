@@ -6,7 +6,10 @@
 //! instead of resampled. [`SmoothField`] builds the displacement the same way as the peer
 //! script `shared/peers/flow.py`: per component a sum of 4 sinusoids with wave numbers drawn
 //! in `[0.5, 2.5]` cycles per image side, amplitudes in `[0.5, 1]`, random phases, scaled so
-//! that the largest `|d|` on the texel grid equals the requested maximum.
+//! that the largest `|d|` on the texel grid equals the requested maximum. [`AffineField`] and
+//! [`BumpField`] model what two takes of a face differ by: a small global similarity (the head
+//! a little larger or turned) and local bumps ([`affine_bump_pair`]); every field implements
+//! [`Displacement`].
 
 use ndarray::{Array2, Array3};
 
@@ -159,13 +162,7 @@ impl SmoothField {
             size: n as f64,
             terms,
         };
-        let mut max = 0.0f64;
-        for r in 0..n {
-            for c in 0..n {
-                let d = f.eval(c as f64, r as f64);
-                max = max.max(d[0].hypot(d[1]));
-            }
-        }
+        let max = max_magnitude(&f, n);
         let k = if max > 0.0 { max_px / max } else { 0.0 };
         for comp in &mut f.terms {
             for t in comp.iter_mut() {
@@ -191,22 +188,170 @@ impl SmoothField {
     /// The field on a `width × height` grid, shape `(height, width, 2)`.
     #[must_use]
     pub fn dense(&self, width: usize, height: usize) -> Array3<f32> {
+        Displacement::dense(self, width, height)
+    }
+}
+
+impl Displacement for SmoothField {
+    fn eval(&self, x: f64, y: f64) -> [f64; 2] {
+        SmoothField::eval(self, x, y)
+    }
+}
+
+/// A known displacement field `d(x)` of a test pair.
+pub trait Displacement: Sync {
+    /// The displacement at texel coordinates `(x, y)`.
+    fn eval(&self, x: f64, y: f64) -> [f64; 2];
+
+    /// The field on a `width × height` grid, shape `(height, width, 2)`.
+    #[must_use]
+    fn dense(&self, width: usize, height: usize) -> Array3<f32> {
         Array3::from_shape_fn((height, width, 2), |(r, c, k)| {
             self.eval(c as f64, r as f64)[k] as f32
         })
     }
 }
 
+/// An affine displacement `d(x) = M (x − c)` about a centre `c`: the small global motion
+/// between two takes (the head sits a little larger or turned in one of them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AffineField {
+    /// The matrix `M` (row-major), `d = M (x − c)`.
+    pub matrix: [[f64; 2]; 2],
+    /// The centre `c` in texel coordinates.
+    pub centre: [f64; 2],
+}
+
+impl AffineField {
+    /// The similarity `x ↦ (1 + scale) R(rotation) (x − c) + c` about the centre of an
+    /// `n × n` texture as a displacement, `M = (1 + scale) R − I` (`rotation` in radians).
+    #[must_use]
+    pub fn similarity(n: usize, scale: f64, rotation: f64) -> Self {
+        let (s, c) = rotation.sin_cos();
+        let k = 1.0 + scale;
+        let mid = (n as f64 - 1.0) / 2.0;
+        AffineField {
+            matrix: [[k * c - 1.0, -k * s], [k * s, k * c - 1.0]],
+            centre: [mid, mid],
+        }
+    }
+}
+
+impl Displacement for AffineField {
+    fn eval(&self, x: f64, y: f64) -> [f64; 2] {
+        let (u, v) = (x - self.centre[0], y - self.centre[1]);
+        let m = &self.matrix;
+        [m[0][0] * u + m[0][1] * v, m[1][0] * u + m[1][1] * v]
+    }
+}
+
+/// One Gaussian bump of a [`BumpField`]: `vector · exp(−|x − centre|² / (2 σ²))`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bump {
+    /// Centre in texel coordinates.
+    pub centre: [f64; 2],
+    /// Width `σ` in texels.
+    pub sigma: f64,
+    /// Displacement at the centre, texels.
+    pub vector: [f64; 2],
+}
+
+/// Local motion: a sum of Gaussian bumps (a brow, a cheek, a lip moving on its own), as
+/// `benches/peer_pair.py --field bumps` makes them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BumpField {
+    /// The bumps.
+    pub bumps: Vec<Bump>,
+}
+
+impl BumpField {
+    /// Bumps per random field.
+    pub const COUNT: usize = 12;
+
+    /// [`BumpField::COUNT`] bumps over an `n × n` texture: centres uniform in the middle 70 %,
+    /// widths 4–10 % of the side, random directions, amplitudes in `[0.5, 1]`, scaled so that
+    /// the largest `|d|` on the texel grid is `max_px` texels.
+    #[must_use]
+    pub fn random(n: usize, max_px: f64, seed: u64) -> Self {
+        let mut rng = SplitMix64::new(seed);
+        let side = n as f64;
+        let bumps = (0..Self::COUNT)
+            .map(|_| {
+                let centre = [
+                    rng.uniform(0.15, 0.85) * side,
+                    rng.uniform(0.15, 0.85) * side,
+                ];
+                let sigma = rng.uniform(0.04, 0.10) * side;
+                let ang = rng.uniform(0.0, std::f64::consts::TAU);
+                let amp = rng.uniform(0.5, 1.0);
+                Bump {
+                    centre,
+                    sigma,
+                    vector: [amp * ang.cos(), amp * ang.sin()],
+                }
+            })
+            .collect();
+        let mut f = BumpField { bumps };
+        let max = max_magnitude(&f, n);
+        let k = if max > 0.0 { max_px / max } else { 0.0 };
+        for b in &mut f.bumps {
+            b.vector = [k * b.vector[0], k * b.vector[1]];
+        }
+        f
+    }
+}
+
+impl Displacement for BumpField {
+    fn eval(&self, x: f64, y: f64) -> [f64; 2] {
+        let mut d = [0.0; 2];
+        for b in &self.bumps {
+            let (dx, dy) = (x - b.centre[0], y - b.centre[1]);
+            let g = (-(dx * dx + dy * dy) / (2.0 * b.sigma * b.sigma)).exp();
+            d[0] += g * b.vector[0];
+            d[1] += g * b.vector[1];
+        }
+        d
+    }
+}
+
+/// A global affine motion plus local bumps, `d = d_affine + d_bumps`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AffineBumps {
+    /// The global part.
+    pub affine: AffineField,
+    /// The local part.
+    pub bumps: BumpField,
+}
+
+impl Displacement for AffineBumps {
+    fn eval(&self, x: f64, y: f64) -> [f64; 2] {
+        let (a, b) = (self.affine.eval(x, y), self.bumps.eval(x, y));
+        [a[0] + b[0], a[1] + b[1]]
+    }
+}
+
+/// The largest `|d|` of a field on the texel grid of an `n × n` texture.
+fn max_magnitude(f: &impl Displacement, n: usize) -> f64 {
+    let mut max = 0.0f64;
+    for r in 0..n {
+        for c in 0..n {
+            let d = f.eval(c as f64, r as f64);
+            max = max.max(d[0].hypot(d[1]));
+        }
+    }
+    max
+}
+
 /// A registration test pair: `T_last = T`, `T_first = T(x + d(x))`, so the registration of
 /// `T_last` onto `T_first` should recover `d`.
 #[derive(Debug, Clone, PartialEq)]
-pub struct TestPair {
+pub struct TestPair<F = SmoothField> {
     /// The outgoing reference texture (`T_last`).
     pub last: Array3<f32>,
     /// The incoming reference texture (`T_first`).
     pub first: Array3<f32>,
     /// The true displacement.
-    pub field: SmoothField,
+    pub field: F,
     /// A valid region: a large smooth blob away from the border.
     pub mask: Array2<bool>,
 }
@@ -223,6 +368,33 @@ pub fn warped_pair(n: usize, max_px: f64, channels: usize, seed: u64) -> TestPai
         first,
         field,
         mask: blob_mask(n, n, 0.42),
+    }
+}
+
+/// Builds an `n × n` [`TestPair`] whose field is a similarity about the texture centre
+/// (`scale`, `rotation` in radians, [`AffineField::similarity`]) plus [`BumpField`] bumps of at
+/// most `bump_px` texels; the mask is the whole texture, so the field reaches the border.
+#[must_use]
+pub fn affine_bump_pair(
+    n: usize,
+    scale: f64,
+    rotation: f64,
+    bump_px: f64,
+    channels: usize,
+    seed: u64,
+) -> TestPair<AffineBumps> {
+    let tex = ProceduralTexture::new(seed, channels);
+    let field = AffineBumps {
+        affine: AffineField::similarity(n, scale, rotation),
+        bumps: BumpField::random(n, bump_px, seed ^ 0xB0B5),
+    };
+    let last = tex.render(n, n);
+    let first = tex.render_displaced(n, n, |x, y| field.eval(x, y));
+    TestPair {
+        last,
+        first,
+        field,
+        mask: Array2::from_elem((n, n), true),
     }
 }
 

@@ -7,7 +7,8 @@
 use approx::assert_relative_eq;
 use faceblend::ndarray::{Array2, Array3};
 use faceblend::test_pair::{
-    ProceduralTexture, SmoothField, blob_mask, mean_endpoint_error, warped_pair,
+    Displacement, ProceduralTexture, SmoothField, affine_bump_pair, blob_mask, mean_endpoint_error,
+    warped_pair,
 };
 use faceblend::{
     BlendError, DissolveConfig, RegistrationConfig, SpeedMap, TransitionBlender, TransitionConfig,
@@ -62,6 +63,49 @@ fn registration_recovers_an_8_texel_smooth_warp() {
             .expect("shapes");
         assert!(after <= 0.5 * before, "colour residual {after} vs {before}");
     }
+}
+
+/// Scale and rotation between two takes of a face: 1 % and 0.5° about the texture centre
+/// (up to ~2.4 texels at 256², ~10 at 1024²).
+const TAKE_SCALE: f64 = 0.01;
+const TAKE_ROTATION_DEG: f64 = 0.5;
+
+/// Local bumps on top of the global motion (3 texels at 1024², the same problem at 256² with
+/// the mesh scaled as in [`cfg_256`]), over the whole texture, border included. With the
+/// global affine fit the mean end-point error is 0.0343 texel; registering the mesh alone (the
+/// plain eq. 21 regulariser, `global_affine` off) gives 0.0370. The bound sits between.
+#[test]
+fn registration_recovers_global_affine_motion_plus_bumps() {
+    let pair = affine_bump_pair(256, TAKE_SCALE, TAKE_ROTATION_DEG.to_radians(), 0.75, 3, 1);
+    let reg = register(&pair.last, &pair.first, &pair.mask, &cfg_256()).expect("valid input");
+    let truth = pair.field.dense(256, 256);
+    let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+    let zero = mean_endpoint_error(&Array3::zeros(truth.dim()), &truth, &pair.mask);
+    let r = &reg.report;
+    eprintln!(
+        "affine + bumps: EPE {epe:.4} (zero-flow {zero:.3}), rms {:.4} -> {:.4}, {} GN iterations ({} affine)",
+        r.rms_before, r.rms_after, r.iterations, r.affine_iterations
+    );
+    assert!(r.affine_iterations > 0, "the affine fit took no step");
+    assert!(epe <= 0.036, "mean end-point error {epe} > 0.036 texel");
+}
+
+/// A pure similarity (no local motion) comes out near-exact: within 0.06 texel on average
+/// and 0.25 at worst (border included), the floor of this texture's sampling (its finest
+/// octave is 2 texels, so bilinear samples are not the texture's exact values).
+#[test]
+fn registration_recovers_a_pure_affine_field() {
+    let pair = affine_bump_pair(256, TAKE_SCALE, TAKE_ROTATION_DEG.to_radians(), 0.0, 3, 5);
+    let reg = register(&pair.last, &pair.first, &pair.mask, &cfg_256()).expect("valid input");
+    let truth = pair.field.dense(256, 256);
+    let est = reg.field();
+    let epe = mean_endpoint_error(&est, &truth, &pair.mask);
+    let worst = est
+        .indexed_iter()
+        .fold(0.0f32, |m, (i, v)| m.max((v - truth[i]).abs()));
+    eprintln!("pure affine: EPE {epe:.5}, largest component error {worst:.4}");
+    assert!(epe <= 0.06, "mean end-point error {epe} > 0.06 texel");
+    assert!(worst <= 0.25, "largest error {worst} > 0.25 texel");
 }
 
 #[test]

@@ -1,0 +1,306 @@
+//! The Gauss-Newton step of eq. (21): the sparse normal equations on the control mesh and
+//! their conjugate-gradient solve.
+//!
+//! Each step solves `(GᵀG + μ LᵀL ⊗ I₂ + E) δ = Gᵀ r − μ (LᵀL ⊗ I₂) Φ`, where `G` is the
+//! per-texel Jacobian of the data term (gathered per triangle by the data term's pass), `L` the
+//! control mesh's Laplacian and `E` the Levenberg-Marquardt damping of [`System::damp`].
+//! `GᵀG` lives in 2 × 2 vertex blocks on the mesh's edge pattern, fixed once per registration;
+//! the regulariser is applied matrix-free.
+
+use crate::control_mesh::ControlMesh;
+
+/// Damping floor of the Gauss-Newton step, relative to the mean data diagonal. 0.25 (until
+/// 2026-12-15) held the vertices of flat, textureless regions back so much that five steps a
+/// level left them far from the fixed point: on OpenCV's own `flow.py` pair (astronaut, ≤ 5 px
+/// field; `benches/peer_pair.py`) the end-point error was 0.345 px against DIS medium's 0.187.
+/// At 0.01 it is 0.134 px (0.03: 0.150, 0.1: 0.221), the known-warp test pairs gain 8–20 %, the
+/// conjugate-gradient solves take about twice the iterations (registration ≈ 1.2× the time).
+const DAMPING_FLOOR: f64 = 0.01;
+
+/// Packed upper-triangle index of `(p, q)` in a symmetric 6 × 6 (row-major, `p ≤ q`).
+const fn sym_table() -> [[usize; 6]; 6] {
+    let mut t = [[0usize; 6]; 6];
+    let mut k = 0;
+    let mut p = 0;
+    while p < 6 {
+        let mut q = p;
+        while q < 6 {
+            t[p][q] = k;
+            t[q][p] = k;
+            k += 1;
+            q += 1;
+        }
+        p += 1;
+    }
+    t
+}
+
+pub(super) const SYM: [[usize; 6]; 6] = sym_table();
+/// Per-triangle accumulator: 21 packed `GᵀG` entries, 6 `Gᵀr` entries.
+pub(super) const ACC: usize = 27;
+
+/// The normal-equation system with a pattern fixed once per registration.
+///
+/// The matrix is `D + μ LᵀL ⊗ I₂`: the data part `D` (`GᵀG` plus the damping) is stored as
+/// 2 × 2 blocks, one per vertex and each of its (up to 6) triangle neighbours, in block rows by
+/// vertex (the value of scalar entry `(2u + a, 2v + b)` sits at `4k + 2a + b` for block `k`);
+/// the regulariser is applied as `L (L x)` with the 7-point mesh Laplacian (`L` is symmetric),
+/// a third of the work of storing `LᵀL`'s 19-block rows.
+pub(super) struct System {
+    /// Unknowns, `2 · vertices`.
+    pub(super) n: usize,
+    /// Per vertex, the range of its blocks (`vertices + 1` entries).
+    bptr: Vec<usize>,
+    /// Column vertex of each block.
+    bcol: Vec<u32>,
+    /// Value positions of the 6 × 6 block of every triangle.
+    tri_pos: Vec<[u32; 36]>,
+    /// Value position of each unknown's diagonal entry.
+    diag_pos: Vec<usize>,
+    /// `(LᵀL)_vv` per vertex, for the preconditioner.
+    reg_diag: Vec<f64>,
+    /// The mesh, whose stencil applies `L`.
+    mesh: ControlMesh,
+}
+
+impl System {
+    pub(super) fn new(mesh: &ControlMesh) -> Self {
+        let nv = mesh.vertex_count();
+        // Every vertex pair of a triangle is a vertex and one of its edge neighbours, which
+        // is the pattern of L.
+        let (bptr, bcol) = mesh.laplacian_pattern();
+        // (LᵀL)_vv = Σ_u L_uv² = deg(v)² + deg(v) (L symmetric, off-diagonal entries −1).
+        let reg_diag = (0..nv)
+            .map(|v| {
+                let deg = (bptr[v + 1] - bptr[v] - 1) as f64;
+                deg * deg + deg
+            })
+            .collect();
+        let find = |u: usize, v: usize| -> usize {
+            let s = &bcol[bptr[u]..bptr[u + 1]];
+            let k = s.binary_search(&(v as u32)).unwrap_or(0);
+            debug_assert!(
+                s.get(k) == Some(&(v as u32)),
+                "triangle pair in the pattern"
+            );
+            bptr[u] + k
+        };
+        let tri_pos = (0..mesh.triangle_count())
+            .map(|t| {
+                let vs = mesh.triangle(t);
+                let mut pos = [0u32; 36];
+                for p in 0..6 {
+                    for q in 0..6 {
+                        let k = find(vs[p / 2], vs[q / 2]);
+                        pos[p * 6 + q] = (4 * k + 2 * (p % 2) + q % 2) as u32;
+                    }
+                }
+                pos
+            })
+            .collect();
+        let diag_pos = (0..2 * nv)
+            .map(|i| 4 * find(i / 2, i / 2) + 3 * (i % 2))
+            .collect();
+        System {
+            n: 2 * nv,
+            bptr,
+            bcol,
+            tri_pos,
+            diag_pos,
+            reg_diag,
+            mesh: mesh.clone(),
+        }
+    }
+
+    /// Sums a pass's per-triangle normal equations (`acc[band][triangle of the band's cell
+    /// row]`, 21 packed `GᵀG` entries then 6 `Gᵀr` entries, for the bands' cell rows `i` of
+    /// `(i, first row, end row)`) into the block values `data` and the right-hand side `rhs`,
+    /// both overwritten.
+    pub(super) fn gather(
+        &self,
+        bands: &[(usize, usize, usize)],
+        acc: &[Vec<[f64; ACC]>],
+        data: &mut [f64],
+        rhs: &mut [f64],
+    ) {
+        data.iter_mut().for_each(|d| *d = 0.0);
+        rhs.iter_mut().for_each(|v| *v = 0.0);
+        let cx = self.mesh.cols() - 1;
+        for (&(i, _, _), acc) in bands.iter().zip(acc) {
+            for (tl, a) in acc.iter().enumerate().take(2 * cx) {
+                if a[0] == 0.0 && a[3] == 0.0 && a[5] == 0.0 && a[6] == 0.0 {
+                    // No texel (or no gradient) in this triangle.
+                    if a.iter().all(|&v| v == 0.0) {
+                        continue;
+                    }
+                }
+                let t = 2 * i * cx + tl;
+                let pos = &self.tri_pos[t];
+                for p in 0..6 {
+                    for q in 0..6 {
+                        data[pos[p * 6 + q] as usize] += a[SYM[p][q]];
+                    }
+                }
+                let vs = self.mesh.triangle(t);
+                for p in 0..6 {
+                    rhs[2 * vs[p / 2] + p % 2] += a[21 + p];
+                }
+            }
+        }
+    }
+
+    /// Levenberg-Marquardt damping of the step where a vertex collects little data (outside
+    /// the mask, flat texture): its diagonal in `data` is raised to a floor of
+    /// [`DAMPING_FLOOR`] times the mean data diagonal. It changes the path, not the fixed point
+    /// (it acts on `δ`, not on `Φ`), and keeps the conjugate-gradient solve well conditioned.
+    pub(super) fn damp(&self, data: &mut [f64]) {
+        let data_diag: Vec<f64> = self.diag_pos.iter().map(|&k| data[k]).collect();
+        let mean_data = data_diag.iter().sum::<f64>() / self.n as f64;
+        let floor = DAMPING_FLOOR * mean_data;
+        for (&k, &d) in self.diag_pos.iter().zip(&data_diag) {
+            data[k] += (floor - d).max(0.0) + 1e-9 * mean_data;
+        }
+    }
+
+    /// Number of data values (4 per block).
+    pub(super) fn data_len(&self) -> usize {
+        4 * self.bcol.len()
+    }
+
+    /// `y = (L ⊗ I₂) x`.
+    fn apply_lap(&self, x: &[f64], y: &mut [f64]) {
+        self.mesh.apply_laplacian2(x, y);
+    }
+
+    /// `y = (LᵀL ⊗ I₂) x` with `tmp` (`n` values) for `L x`.
+    pub(super) fn apply_reg(&self, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
+        self.apply_lap(x, tmp);
+        self.apply_lap(tmp, y);
+    }
+
+    /// `y = (D + μ LᵀL ⊗ I₂) x` for the block values `data`, with `tmp` (`n` values). Serial:
+    /// it takes a fraction of a millisecond at 1024², less than waking a second thread on a
+    /// loaded machine.
+    pub(super) fn matvec(&self, data: &[f64], mu: f64, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
+        self.apply_reg(x, y, tmp);
+        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
+            // Four independent sums (the x and y columns of the blocks apart), so the adds
+            // do not wait on each other.
+            let (mut s0, mut s1, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0);
+            let (k0, k1) = (self.bptr[u], self.bptr[u + 1]);
+            // Zipped slices: one bounds check per block instead of four.
+            for (b, &v) in data[4 * k0..4 * k1].chunks_exact(4).zip(&self.bcol[k0..k1]) {
+                let xv = &x[2 * v as usize..2 * v as usize + 2];
+                let (x0, x1) = (xv[0], xv[1]);
+                s0 += b[0] * x0;
+                t0 += b[1] * x1;
+                s1 += b[2] * x0;
+                t1 += b[3] * x1;
+            }
+            yu[0] = (s0 + t0) + mu * yu[0];
+            yu[1] = (s1 + t1) + mu * yu[1];
+        }
+    }
+
+    /// `‖L (Φ − Φ_A)‖²` over both components, with `tmp` (`2n` values) for `Φ − Φ_A` and its
+    /// Laplacian.
+    pub(super) fn reg_energy(
+        &self,
+        phi: &[[f64; 2]],
+        base: &[[f64; 2]],
+        tmp: &mut Vec<f64>,
+    ) -> f64 {
+        tmp.clear();
+        tmp.extend(
+            phi.iter()
+                .zip(base)
+                .flat_map(|(v, b)| [v[0] - b[0], v[1] - b[1]]),
+        );
+        tmp.resize(2 * self.n, 0.0);
+        let (x, lx) = tmp.split_at_mut(self.n);
+        self.apply_lap(x, lx);
+        lx.chunks_exact(2)
+            .fold(0.0, |e, s| e + (s[0] * s[0] + s[1] * s[1]))
+    }
+
+    /// Preconditioned conjugate gradients on `(D + μ LᵀL ⊗ I₂) x = b` from `x = 0`; returns
+    /// iterations.
+    pub(super) fn solve(
+        &self,
+        data: &[f64],
+        mu: f64,
+        b: &[f64],
+        x: &mut [f64],
+        tol: f64,
+        max_it: usize,
+    ) -> usize {
+        let n = self.n;
+        let diag: Vec<f64> = self
+            .diag_pos
+            .iter()
+            .enumerate()
+            .map(|(i, &k)| {
+                let a = data[k] + mu * self.reg_diag[i / 2];
+                if a > 0.0 { 1.0 / a } else { 1.0 }
+            })
+            .collect();
+        let mut tmp = vec![0.0; n];
+        x.iter_mut().for_each(|v| *v = 0.0);
+        let mut r = b.to_vec();
+        let bnorm = dot(b, b).sqrt();
+        if bnorm == 0.0 {
+            return 0;
+        }
+        let mut z: Vec<f64> = r.iter().zip(&diag).map(|(a, d)| a * d).collect();
+        let mut p = z.clone();
+        let mut ap = vec![0.0; n];
+        let mut rz = dot(&r, &z);
+        for it in 0..max_it {
+            self.matvec(data, mu, &p, &mut ap, &mut tmp);
+            let pap = dot(&p, &ap);
+            if pap <= 0.0 || !pap.is_finite() {
+                return it;
+            }
+            let alpha = rz / pap;
+            for i in 0..n {
+                x[i] += alpha * p[i];
+                r[i] -= alpha * ap[i];
+            }
+            if dot(&r, &r).sqrt() <= tol * bnorm {
+                return it + 1;
+            }
+            for i in 0..n {
+                z[i] = r[i] * diag[i];
+            }
+            let rz_new = dot(&r, &z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            for i in 0..n {
+                p[i] = z[i] + beta * p[i];
+            }
+        }
+        max_it
+    }
+}
+
+/// `aᵀb`.
+pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packed_symmetric_table_is_a_bijection() {
+        let mut seen = [false; 21];
+        for p in 0..6 {
+            for q in p..6 {
+                assert!(!seen[SYM[p][q]]);
+                seen[SYM[p][q]] = true;
+            }
+        }
+        assert!(seen.iter().all(|&s| s));
+    }
+}
