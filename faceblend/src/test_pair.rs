@@ -352,23 +352,34 @@ pub struct TestPair<F = SmoothField> {
     pub first: Array3<f32>,
     /// The true displacement.
     pub field: F,
-    /// A valid region: a large smooth blob away from the border.
+    /// The valid region ([`warped_pair`]: a large smooth blob away from the border).
     pub mask: Array2<bool>,
 }
 
-/// Builds an `n × n` [`TestPair`] with a displacement of at most `max_px` texels.
-#[must_use]
-pub fn warped_pair(n: usize, max_px: f64, channels: usize, seed: u64) -> TestPair {
+/// `T_last` = the procedural texture of `seed`, `T_first` = it displaced by `field`.
+fn render_pair<F: Displacement>(
+    n: usize,
+    channels: usize,
+    seed: u64,
+    field: F,
+    mask: Array2<bool>,
+) -> TestPair<F> {
     let tex = ProceduralTexture::new(seed, channels);
-    let field = SmoothField::random(n, max_px, seed ^ 0xF1E1D);
     let last = tex.render(n, n);
     let first = tex.render_displaced(n, n, |x, y| field.eval(x, y));
     TestPair {
         last,
         first,
         field,
-        mask: blob_mask(n, n, 0.42),
+        mask,
     }
+}
+
+/// Builds an `n × n` [`TestPair`] with a displacement of at most `max_px` texels.
+#[must_use]
+pub fn warped_pair(n: usize, max_px: f64, channels: usize, seed: u64) -> TestPair {
+    let field = SmoothField::random(n, max_px, seed ^ 0xF1E1D);
+    render_pair(n, channels, seed, field, blob_mask(n, n, 0.42))
 }
 
 /// Builds an `n × n` [`TestPair`] whose field is a similarity about the texture centre
@@ -383,19 +394,11 @@ pub fn affine_bump_pair(
     channels: usize,
     seed: u64,
 ) -> TestPair<AffineBumps> {
-    let tex = ProceduralTexture::new(seed, channels);
     let field = AffineBumps {
         affine: AffineField::similarity(n, scale, rotation),
         bumps: BumpField::random(n, bump_px, seed ^ 0xB0B5),
     };
-    let last = tex.render(n, n);
-    let first = tex.render_displaced(n, n, |x, y| field.eval(x, y));
-    TestPair {
-        last,
-        first,
-        field,
-        mask: Array2::from_elem((n, n), true),
-    }
+    render_pair(n, channels, seed, field, Array2::from_elem((n, n), true))
 }
 
 /// A smooth irregular blob centred in the texture, radius `≈ coverage · min(w, h)`.
