@@ -113,7 +113,7 @@
 //! registration/1024 interleaved, 13:25 UTC: 102.7 / 94.9 / 115.6 ms -> 118.5 / 126.2 / 124.3 ms.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use faceblend::test_pair::{mean_endpoint_error, warped_pair};
+use faceblend::test_pair::{Displacement, affine_bump_pair, mean_endpoint_error, warped_pair};
 use faceblend::{
     DissolveConfig, PlayerConfig, RegistrationConfig, SchedulePlayer, SpeedMap, TransitionBlender,
     TransitionConfig, WarpRamp, chain_schedule, dissolve_into, register, window_steps,
@@ -147,6 +147,37 @@ fn registration(c: &mut Criterion) {
         }
         group.throughput(Throughput::Elements((n * n) as u64));
         group.bench_with_input(BenchmarkId::from_parameter(n), &pair, |b, pair| {
+            b.iter(|| register(&pair.last, &pair.first, &pair.mask, &cfg));
+        });
+    }
+    group.finish();
+}
+
+/// Registration of a pair that differs by a global similarity (1 % scale, 0.5°) plus local
+/// bumps of 3 texels at 1024², with the global affine fit and without it (the plain eq. 21
+/// regulariser): the fit's cost and its end-point error.
+fn registration_affine(c: &mut Criterion) {
+    let mut group = c.benchmark_group("faceblend_registration_affine");
+    group.sample_size(10);
+    let n = 1024;
+    let pair = affine_bump_pair(n, 0.01, 0.5f64.to_radians(), 3.0, 3, 1);
+    let truth = pair.field.dense(n, n);
+    group.throughput(Throughput::Elements((n * n) as u64));
+    for (name, global_affine) in [("affine_fit", true), ("mesh_only", false)] {
+        let cfg = RegistrationConfig {
+            global_affine,
+            ..RegistrationConfig::default()
+        };
+        match register(&pair.last, &pair.first, &pair.mask, &cfg) {
+            Ok(reg) => eprintln!(
+                "registration {name} {n}²: EPE {:.4} px, {} GN iterations ({} affine)",
+                mean_endpoint_error(&reg.field(), &truth, &pair.mask),
+                reg.report.iterations,
+                reg.report.affine_iterations
+            ),
+            Err(e) => eprintln!("registration {name} {n}² failed: {e}"),
+        }
+        group.bench_with_input(BenchmarkId::new(name, n), &pair, |b, pair| {
             b.iter(|| register(&pair.last, &pair.first, &pair.mask, &cfg));
         });
     }
@@ -324,5 +355,12 @@ fn schedule_player(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, registration, blend_frame, setup, schedule_player);
+criterion_group!(
+    benches,
+    registration,
+    registration_affine,
+    blend_frame,
+    setup,
+    schedule_player
+);
 criterion_main!(benches);
