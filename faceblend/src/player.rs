@@ -459,10 +459,10 @@ fn validate<S: FrameSource>(
         check(recipe.primary, &|| format!("output frame {k}"))?;
         if let Some(step) = &recipe.transition {
             check(step.incoming, &|| format!("output frame {k} (incoming)"))?;
-            if step.transition >= schedule.transitions.len() {
+            if step.transition_index >= schedule.transitions.len() {
                 return Err(BlendError::UnknownTransition {
                     output_frame: k,
-                    transition: step.transition,
+                    transition: step.transition_index,
                     transitions: schedule.transitions.len(),
                 });
             }
@@ -725,7 +725,7 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
             Some(r) => r
                 .transition
                 .as_ref()
-                .is_none_or(|s| self.transition_ready(s.transition)),
+                .is_none_or(|s| self.transition_ready(s.transition_index)),
         }
     }
 
@@ -860,7 +860,7 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         let Some(step) = recipe.transition else {
             return Ok((primary, None));
         };
-        let key = TransitionKey::of(&self.schedule.transitions[step.transition]);
+        let key = TransitionKey::of(&self.schedule.transitions[step.transition_index]);
         let blender = self.blender_for(key)?;
         let incoming = self.clip_frame(step.incoming)?;
         Ok((
@@ -945,8 +945,8 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
             return Ok(());
         };
         if step.step == 0 {
-            let tr = self.schedule.transitions[step.transition].clone();
-            let blender = self.blender(step.transition)?;
+            let tr = self.schedule.transitions[step.transition_index].clone();
+            let blender = self.blender(step.transition_index)?;
             if let Some(r) = blender.report() {
                 scorer.push_registration(r);
             }

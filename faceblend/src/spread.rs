@@ -98,7 +98,7 @@ pub fn window_steps(
 ) -> Vec<TransitionStep> {
     (0..len)
         .map(|k| TransitionStep {
-            transition,
+            transition_index: transition,
             incoming: FrameRef {
                 clip: incoming_clip,
                 frame: incoming_first + k,

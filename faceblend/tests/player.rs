@@ -160,7 +160,7 @@ fn set_schedule_keeps_the_registration_of_a_pair_still_used() {
     s.transitions.swap(0, 1);
     for r in &mut s.frames {
         if let Some(step) = &mut r.transition {
-            step.transition = 1 - step.transition;
+            step.transition_index = 1 - step.transition_index;
         }
     }
     p.set_schedule(s).expect("set_schedule");
@@ -244,7 +244,7 @@ fn bad_schedules_and_clips_are_refused_before_any_pixel() {
         .position(|r| r.transition.is_some())
         .expect("a transition frame");
     if let Some(step) = &mut bad.frames[k].transition {
-        step.transition = 3;
+        step.transition_index = 3;
     }
     assert!(matches!(
         SchedulePlayer::new(bad, c.clone(), mask.clone(), cfg()),

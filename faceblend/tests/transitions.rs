@@ -198,7 +198,7 @@ proptest! {
 
 fn step(p: f64, tau: f64, len: usize) -> TransitionStep {
     TransitionStep {
-        transition: 0,
+        transition_index: 0,
         incoming: FrameRef { clip: 1, frame: 0 },
         step: 0,
         len,

@@ -30,8 +30,10 @@ pub struct FrameRef {
 /// What happens at one output frame inside a transition window.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TransitionStep {
-    /// Index into [`Schedule::transitions`].
-    pub transition: usize,
+    /// Index of the window's transition in [`Schedule::transitions`] (written as
+    /// `transition_index`; `transition`, its name in earlier manifests, is read too).
+    #[serde(alias = "transition")]
+    pub transition_index: usize,
     /// The incoming clip's frame blended in.
     pub incoming: FrameRef,
     /// Step `k` within the window, `0..len`.
@@ -89,7 +91,7 @@ pub struct Schedule {
     pub clips: Vec<ScheduledClip>,
     /// One recipe per output frame.
     pub frames: Vec<FrameRecipe>,
-    /// The transitions referred to by [`TransitionStep::transition`].
+    /// The transitions referred to by [`TransitionStep::transition_index`].
     pub transitions: Vec<Transition>,
 }
 
@@ -141,7 +143,7 @@ mod tests {
     #[test]
     fn clips_shown_counts_the_incoming_clip_of_a_window_and_nothing_else() {
         let step = TransitionStep {
-            transition: 0,
+            transition_index: 0,
             incoming: at(2, 0),
             step: 0,
             len: 1,

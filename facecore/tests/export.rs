@@ -98,7 +98,7 @@ fn two_clip_schedule() -> facecore::Schedule {
     let step = |s: usize| FrameRecipe {
         primary: at(0, 2 + s),
         transition: Some(TransitionStep {
-            transition: 0,
+            transition_index: 0,
             incoming: at(1, s),
             step: s,
             len: 2,
@@ -273,4 +273,16 @@ fn write_export_writes_obj_glb_and_manifest_that_agree() {
         .is_err()
     );
     assert_eq!(std::fs::read_dir(other.path()).expect("dir").count(), 0);
+}
+
+/// A transition step is written as `transition_index`; schedules written before, which called
+/// it `transition`, still read.
+#[test]
+fn a_schedule_with_the_earlier_field_name_reads() {
+    let schedule = two_clip_schedule();
+    let json = serde_json::to_string(&schedule).expect("json");
+    assert!(json.contains("\"transition_index\":0"));
+    let earlier = json.replace("\"transition_index\"", "\"transition\"");
+    let back: facecore::Schedule = serde_json::from_str(&earlier).expect("earlier schedule");
+    assert_eq!(back, schedule);
 }

@@ -1084,7 +1084,7 @@ impl<'a> Planner<'a> {
                                 frame: s.entry + s.len - len + step,
                             },
                             transition: Some(TransitionStep {
-                                transition: index,
+                                transition_index: index,
                                 incoming: FrameRef {
                                     clip: next.clip,
                                     frame: next.entry + step,

@@ -194,7 +194,7 @@ fn check_steps(s: &Schedule, ti: usize) -> Result<(), String> {
     for step in 0..tr.len {
         let r = &s.frames[tr.start + step];
         let ts = r.transition.as_ref().ok_or("window frame without step")?;
-        let ok = ts.transition == ti
+        let ok = ts.transition_index == ti
             && ts.step == step
             && ts.len == tr.len
             && ts.warp_progress > last_warp
@@ -773,8 +773,8 @@ fn schedule_json_round_trip() {
             (None, None) => {}
             (Some(x), Some(y)) => {
                 assert_eq!(
-                    (x.transition, x.incoming, x.step, x.len),
-                    (y.transition, y.incoming, y.step, y.len)
+                    (x.transition_index, x.incoming, x.step, x.len),
+                    (y.transition_index, y.incoming, y.step, y.len)
                 );
                 assert!(approx::relative_eq!(
                     x.warp_progress,
