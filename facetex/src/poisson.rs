@@ -92,7 +92,7 @@ mod tests;
 use std::borrow::Cow;
 use std::sync::Mutex;
 
-use facecore::{Image, TexelMap, TriMesh};
+use facecore::{Image, Par, TexelMap, TriMesh};
 use faer::dyn_stack::MemBuffer;
 use ndarray::{Array2, Array3};
 
@@ -122,6 +122,9 @@ pub struct PoissonConfig {
     /// resolution; see the module docs); the texture size must be a multiple of it. 0 (the
     /// default) chooses by the texture size: see [`PoissonConfig::coarsening_for`].
     pub coarsening: usize,
+    /// Whether a solve may use rayon's threads (default [`Par::Rayon`]; the result is the same
+    /// either way). [`SeamPoisson::with_par`] changes it after the factorisation.
+    pub par: Par,
 }
 
 impl Default for PoissonConfig {
@@ -129,6 +132,7 @@ impl Default for PoissonConfig {
         PoissonConfig {
             epsilon: 1e-3,
             coarsening: 0,
+            par: Par::Rayon,
         }
     }
 }
@@ -249,6 +253,7 @@ pub struct SeamPoisson {
     coarse: Option<Coarse>,
     factor: Factor,
     scratch: Mutex<Option<Scratch>>,
+    par: Par,
 }
 
 impl std::fmt::Debug for SeamPoisson {
@@ -428,7 +433,7 @@ impl SeamPoisson {
         let f = cfg.coarsening_for(map.width, map.height);
         let graph = TexelGraph::new(mesh, map)?;
         if f == 1 {
-            return Self::from_graph(graph, cfg.epsilon);
+            return Ok(Self::from_graph(graph, cfg.epsilon)?.with_par(cfg.par));
         }
         let coarse = Coarse::new(mesh, &graph, f)?;
         let f2 = (f * f) as f64;
@@ -439,7 +444,14 @@ impl SeamPoisson {
             coarse: Some(coarse),
             factor,
             scratch: Mutex::new(None),
+            par: cfg.par,
         })
+    }
+
+    /// This system solving with `par` ([`PoissonConfig::par`]).
+    #[must_use]
+    pub fn with_par(self, par: Par) -> Self {
+        SeamPoisson { par, ..self }
     }
 
     /// Factorises the exact (full-resolution) system of a given graph.
@@ -460,6 +472,7 @@ impl SeamPoisson {
             coarse: None,
             factor,
             scratch: Mutex::new(None),
+            par: Par::Rayon,
         })
     }
 
@@ -540,71 +553,7 @@ impl SeamPoisson {
         fill: &Image,
         out: &mut Image,
     ) -> Result<PoissonReport> {
-        self.conceal_impl(layers, valid, labels, fill, out, cfg!(feature = "rayon"))
-    }
-
-    /// Checks the inputs of [`SeamPoisson::conceal_into`]; returns `(h, w)`.
-    fn check_inputs(
-        &self,
-        layers: &[Image],
-        valid: &[Array2<bool>],
-        labels: &[u16],
-        fill: &Image,
-    ) -> Result<(usize, usize)> {
-        let (h, w) = check_layers(layers, valid)?;
-        let (gh, gw) = (self.graph.height, self.graph.width);
-        if (h, w) != (gh, gw) {
-            return Err(TexError::LayerShape {
-                what: "layer 0".into(),
-                expected: [gh, gw, 3],
-                found: [h, w, 3],
-            });
-        }
-        if fill.dim() != (h, w, 3) {
-            let d = fill.dim();
-            return Err(TexError::LayerShape {
-                what: "fill".into(),
-                expected: [h, w, 3],
-                found: [d.0, d.1, d.2],
-            });
-        }
-        if labels.len() != h * w {
-            return Err(TexError::LabelsLength {
-                expected: h * w,
-                found: labels.len(),
-            });
-        }
-        let cams = layers.len();
-        if cams >= PASSIVE as usize {
-            return Err(TexError::InvalidParameter {
-                name: "layers",
-                message: format!("{cams} cameras: at most {} are supported", PASSIVE - 1),
-            });
-        }
-        if let Some((texel, &label)) = labels
-            .iter()
-            .enumerate()
-            .find(|&(_, &l)| l != NO_LABEL && l as usize >= cams)
-        {
-            return Err(TexError::LabelOutOfRange {
-                texel,
-                label,
-                cameras: cams,
-            });
-        }
-        Ok((h, w))
-    }
-
-    /// [`SeamPoisson::conceal_into`], in parallel or serially (same result either way).
-    fn conceal_impl(
-        &self,
-        layers: &[Image],
-        valid: &[Array2<bool>],
-        labels: &[u16],
-        fill: &Image,
-        out: &mut Image,
-        parallel: bool,
-    ) -> Result<PoissonReport> {
+        let parallel = self.par.is_rayon() && cfg!(feature = "rayon");
         let (h, w) = self.check_inputs(layers, valid, labels, fill)?;
         let src = Sources {
             layers: layers.iter().map(|l| flat(l)).collect(),
@@ -713,6 +662,57 @@ impl SeamPoisson {
         });
         let rr = self.report(&s.label, &src, &s.changes, dst, holes);
         Ok(rr)
+    }
+    /// Checks the inputs of [`SeamPoisson::conceal_into`]; returns `(h, w)`.
+    fn check_inputs(
+        &self,
+        layers: &[Image],
+        valid: &[Array2<bool>],
+        labels: &[u16],
+        fill: &Image,
+    ) -> Result<(usize, usize)> {
+        let (h, w) = check_layers(layers, valid)?;
+        let (gh, gw) = (self.graph.height, self.graph.width);
+        if (h, w) != (gh, gw) {
+            return Err(TexError::LayerShape {
+                what: "layer 0".into(),
+                expected: [gh, gw, 3],
+                found: [h, w, 3],
+            });
+        }
+        if fill.dim() != (h, w, 3) {
+            let d = fill.dim();
+            return Err(TexError::LayerShape {
+                what: "fill".into(),
+                expected: [h, w, 3],
+                found: [d.0, d.1, d.2],
+            });
+        }
+        if labels.len() != h * w {
+            return Err(TexError::LabelsLength {
+                expected: h * w,
+                found: labels.len(),
+            });
+        }
+        let cams = layers.len();
+        if cams >= PASSIVE as usize {
+            return Err(TexError::InvalidParameter {
+                name: "layers",
+                message: format!("{cams} cameras: at most {} are supported", PASSIVE - 1),
+            });
+        }
+        if let Some((texel, &label)) = labels
+            .iter()
+            .enumerate()
+            .find(|&(_, &l)| l != NO_LABEL && l as usize >= cams)
+        {
+            return Err(TexError::LabelOutOfRange {
+                texel,
+                label,
+                cameras: cams,
+            });
+        }
+        Ok((h, w))
     }
 
     /// The right-hand side `Σ_{q~p} r_pq` of the exact system.

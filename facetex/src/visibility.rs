@@ -31,10 +31,9 @@
 use facecore::camera::MIN_DEPTH;
 use facecore::nalgebra::{Point3, Vector3};
 use facecore::raster::{NO_TRIANGLE, ScreenVertex, walk_triangle};
-use facecore::{Pose, Rig, TriMesh};
+use facecore::{Par, Pose, Rig, TriMesh};
 
 use crate::error::{Result, TexError};
-use crate::mosaic::PARALLEL;
 
 /// Barycentric coordinates of the points of a triangle tested against the z-buffer: the
 /// centroid, three corners pulled towards the centroid and three edge midpoints pulled towards it.
@@ -62,6 +61,9 @@ pub struct VisibilityConfig {
     /// Margin in pixels that every projected corner must keep from the image border. Default
     /// `1.0`.
     pub border: f64,
+    /// Whether the cameras may be processed on rayon's threads, one task per camera (default
+    /// [`Par::Rayon`]; the result is the same either way).
+    pub par: Par,
 }
 
 impl Default for VisibilityConfig {
@@ -70,6 +72,7 @@ impl Default for VisibilityConfig {
             depth_tolerance: 0.01,
             min_visible_fraction: 1.0,
             border: 1.0,
+            par: Par::Rayon,
         }
     }
 }
@@ -363,8 +366,9 @@ pub fn posed_vertices_into(
 /// Computes the visibility of every triangle of `mesh` in every camera of `rig` at `pose` into
 /// `out` (see the [module docs](self) for the test), reusing `buffers`.
 ///
-/// The cameras are processed in parallel with the `rayon` feature, one task per camera (each
-/// writes only its own buffers: the result does not depend on the threads).
+/// With [`VisibilityConfig::par`] and the `rayon` feature the cameras are processed in
+/// parallel, one task per camera (each writes only its own buffers: the result does not depend
+/// on the threads).
 ///
 /// # Errors
 /// [`TexError::InvalidParameter`] for a bad config; [`TexError::Core`] for a pose whose
@@ -376,19 +380,6 @@ pub fn compute_visibility_into(
     cfg: &VisibilityConfig,
     buffers: &mut VisibilityBuffers,
     out: &mut Visibility,
-) -> Result<()> {
-    compute_visibility_impl(mesh, rig, pose, cfg, buffers, out, PARALLEL)
-}
-
-/// [`compute_visibility_into`], one camera per task or serially (same result either way).
-pub(crate) fn compute_visibility_impl(
-    mesh: &TriMesh,
-    rig: &Rig,
-    pose: &Pose,
-    cfg: &VisibilityConfig,
-    buffers: &mut VisibilityBuffers,
-    out: &mut Visibility,
-    parallel: bool,
 ) -> Result<()> {
     cfg.validate()?;
     buffers.pose_into(mesh, pose)?;
@@ -403,7 +394,7 @@ pub(crate) fn compute_visibility_impl(
         view.run(cam, world, tris, cfg, needed);
     };
     #[cfg(feature = "rayon")]
-    if parallel {
+    if cfg.par.is_rayon() {
         use rayon::prelude::*;
         buffers
             .views
@@ -420,7 +411,6 @@ pub(crate) fn compute_visibility_impl(
     }
     #[cfg(not(feature = "rayon"))]
     {
-        let _ = parallel;
         buffers
             .views
             .iter_mut()
@@ -645,24 +635,28 @@ mod tests {
             let pose = actor.pose(f);
             let want = reference_visibility(&actor.mesh, &actor.rig, &pose);
             assert!(want.num_seen() > actor.mesh.num_triangles() / 3);
-            compute_visibility_impl(
+            compute_visibility_into(
                 &actor.mesh,
                 &actor.rig,
                 &pose,
-                &cfg,
+                &VisibilityConfig {
+                    par: Par::Rayon,
+                    ..cfg.clone()
+                },
                 &mut par_bufs,
                 &mut par,
-                true,
             )
             .expect("parallel");
-            compute_visibility_impl(
+            compute_visibility_into(
                 &actor.mesh,
                 &actor.rig,
                 &pose,
-                &cfg,
+                &VisibilityConfig {
+                    par: Par::Seq,
+                    ..cfg.clone()
+                },
                 &mut ser_bufs,
                 &mut ser,
-                false,
             )
             .expect("serial");
             assert_eq!(par.visible, want.visible, "frame {f}: visibility");

@@ -380,10 +380,11 @@ fn serial_and_parallel_agree() {
         let mut a = Array3::zeros((h, w, 3));
         let mut b = Array3::zeros((h, w, 3));
         let ra = sp
-            .conceal_impl(&layers, &valid, &labels, &fill, &mut a, true)
+            .conceal_into(&layers, &valid, &labels, &fill, &mut a)
             .expect("parallel");
+        let sp = sp.with_par(Par::Seq);
         let rb = sp
-            .conceal_impl(&layers, &valid, &labels, &fill, &mut b, false)
+            .conceal_into(&layers, &valid, &labels, &fill, &mut b)
             .expect("serial");
         assert_eq!(ra, rb);
         assert!(ra.seam_links > 0 && ra.hole_links > 0);
