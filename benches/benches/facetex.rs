@@ -30,7 +30,8 @@ use std::hint::black_box;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
 use facecore::{Image, Pose};
-use facetex::mosaic::sample_layers_into;
+use facetex::facecore::Par;
+use facetex::mosaic::{PosedMesh, sample_layers_into};
 use facetex::visibility::{
     Visibility, VisibilityBuffers, VisibilityConfig, compute_visibility_into,
 };
@@ -267,12 +268,15 @@ fn bench(c: &mut Criterion) {
             )
             .expect("visibility");
             sample_layers_into(
-                &actor.mesh,
-                &map,
-                &actor.rig,
-                &bufs.world,
+                &PosedMesh {
+                    mesh: &actor.mesh,
+                    map: &map,
+                    rig: &actor.rig,
+                    world: &bufs.world,
+                },
                 &vis,
                 &frames[0],
+                Par::Rayon,
                 &mut layers,
                 &mut valid,
             )

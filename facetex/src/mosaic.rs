@@ -16,12 +16,13 @@
 //!   [`sample_needed_into`], which samples each texel only from the cameras a per-texel mask
 //!   names, colour mapping each sample as it is taken.
 //!
-//! Rows are processed in parallel with the `rayon` feature; the result does not depend on it.
+//! Rows are processed in parallel when the caller's [`Par`] allows it and the `rayon` feature is
+//! on; the result does not depend on it.
 
 use facecore::nalgebra::{Point3, Vector3};
 use facecore::ndarray::Array2;
 use facecore::raster::NO_TRIANGLE;
-use facecore::{Image, Rig, TexelMap, TriMesh};
+use facecore::{Image, Par, Rig, TexelMap, TriMesh};
 
 use crate::error::{Result, TexError};
 use crate::poisson::flat;
@@ -274,8 +275,36 @@ fn texel_point(
     Some((t as usize, Point3::from(p)))
 }
 
-/// Whether the kernels run in parallel by default (the `rayon` feature).
-pub(crate) const PARALLEL: bool = cfg!(feature = "rayon");
+/// A frame's mesh as the texturing kernels see it: the mesh, its texel map, the rig and the
+/// posed vertices in world coordinates.
+#[derive(Debug, Clone, Copy)]
+pub struct PosedMesh<'a> {
+    /// The proxy mesh.
+    pub mesh: &'a TriMesh,
+    /// Its texel map.
+    pub map: &'a TexelMap,
+    /// The cameras.
+    pub rig: &'a Rig,
+    /// The posed vertices, world coordinates.
+    pub world: &'a [Point3<f64>],
+}
+
+/// Which texels [`sample_needed_into`] samples: `valid[c]` from [`valid_masks_into`], one
+/// camera bitmask per texel in `need` ([`crate::poisson::camera_bit`]), and optionally the
+/// `need` of the previous call on the same buffers (`written`).
+#[derive(Debug, Clone, Copy)]
+pub struct Needs<'a> {
+    /// Per camera, where its layer is valid.
+    pub valid: &'a [Array2<bool>],
+    /// Per texel, the cameras to sample.
+    pub need: &'a [u64],
+    /// With `Some`, the caller promises that every texel of the output buffers whose bit `c`
+    /// is clear in `written` is already 0 for camera `c` (e.g. the `need` of the previous call
+    /// on the same buffers), so only the texels written before and not sampled now are
+    /// cleared: the output is the same, at the cost of the writes of the texels that change
+    /// instead of all `2 × cameras` full images.
+    pub written: Option<&'a [u64]>,
+}
 
 /// Runs `f(row, row_pixels, row_mask)` over the rows of an image and a mask, in parallel when
 /// `parallel` and the `rayon` feature are on (each row is independent: same result).
@@ -339,30 +368,15 @@ fn check_geometry(mesh: &TriMesh, map: &TexelMap, world: &[Point3<f64>]) -> Resu
 /// [`check_images`]' errors; [`TexError::InvalidParameter`] when `world`, `vis` or `map` do not
 /// belong to `mesh` and `rig`.
 pub fn sample_layers_into(
-    mesh: &TriMesh,
-    map: &TexelMap,
-    rig: &Rig,
-    world: &[Point3<f64>],
+    at: &PosedMesh<'_>,
     vis: &Visibility,
     images: &[Image],
+    par: Par,
     layers: &mut Vec<Image>,
     valid: &mut Vec<Array2<bool>>,
 ) -> Result<()> {
-    sample_layers_impl(mesh, map, rig, world, vis, images, layers, valid, PARALLEL)
-}
-
-/// [`sample_layers_into`], in parallel or serially (same result either way).
-pub(crate) fn sample_layers_impl(
-    mesh: &TriMesh,
-    map: &TexelMap,
-    rig: &Rig,
-    world: &[Point3<f64>],
-    vis: &Visibility,
-    images: &[Image],
-    layers: &mut Vec<Image>,
-    valid: &mut Vec<Array2<bool>>,
-    parallel: bool,
-) -> Result<()> {
+    let (mesh, map, rig, world) = (at.mesh, at.map, at.rig, at.world);
+    let parallel = par.is_rayon();
     check_images(rig, images)?;
     check_geometry(mesh, map, world)?;
     check_visibility(mesh, rig, vis)?;
@@ -414,26 +428,13 @@ pub(crate) fn sample_layers_impl(
 /// [`TexError::InvalidParameter`] when `world`, `vis` or `map` do not belong to `mesh` and
 /// `rig`.
 pub fn valid_masks_into(
-    mesh: &TriMesh,
-    map: &TexelMap,
-    rig: &Rig,
-    world: &[Point3<f64>],
+    at: &PosedMesh<'_>,
     vis: &Visibility,
+    par: Par,
     valid: &mut Vec<Array2<bool>>,
 ) -> Result<()> {
-    valid_masks_impl(mesh, map, rig, world, vis, valid, PARALLEL)
-}
-
-/// [`valid_masks_into`], in parallel bands or serially (same result either way).
-pub(crate) fn valid_masks_impl(
-    mesh: &TriMesh,
-    map: &TexelMap,
-    rig: &Rig,
-    world: &[Point3<f64>],
-    vis: &Visibility,
-    valid: &mut Vec<Array2<bool>>,
-    parallel: bool,
-) -> Result<()> {
+    let (mesh, map, rig, world) = (at.mesh, at.map, at.rig, at.world);
+    let parallel = par.is_rayon();
     check_geometry(mesh, map, world)?;
     check_visibility(mesh, rig, vis)?;
     let (h, w) = (map.height, map.width);
@@ -545,42 +546,20 @@ const ROW_BANDS: usize = 16;
 /// # Errors
 /// [`check_images`]' errors; [`TexError::InvalidParameter`] when `world`, `map`, `valid` or
 /// `need` do not belong to `mesh`, `rig` and the map.
-#[allow(clippy::too_many_arguments)]
 pub fn sample_needed_into(
-    mesh: &TriMesh,
-    map: &TexelMap,
-    rig: &Rig,
-    world: &[Point3<f64>],
+    at: &PosedMesh<'_>,
     images: &[Image],
-    valid: &[Array2<bool>],
-    need: &[u64],
+    needs: &Needs<'_>,
     colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
+    par: Par,
     layers: &mut Vec<Image>,
 ) -> Result<()> {
-    sample_needed_impl(
-        mesh, map, rig, world, images, valid, need, None, colour, layers,
-    )
-}
-
-/// [`sample_needed_into`] into buffers whose non-zero texels are known: with `written`, the
-/// caller promises that every texel of `layers` (and of the colour output) whose bit `c` is
-/// clear in `written` is already 0 for camera `c` (e.g. `written` is the `need` of the
-/// previous call on the same buffers), so only those are cleared that were written before and
-/// are not sampled now. The output is the same as [`sample_needed_into`]'s; it costs the
-/// writes of the texels that change instead of all `2 × cameras` full images.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn sample_needed_impl(
-    mesh: &TriMesh,
-    map: &TexelMap,
-    rig: &Rig,
-    world: &[Point3<f64>],
-    images: &[Image],
-    valid: &[Array2<bool>],
-    need: &[u64],
-    written: Option<&[u64]>,
-    colour: Option<(&crate::colour::ColourMapper, &mut Vec<Image>)>,
-    layers: &mut Vec<Image>,
-) -> Result<()> {
+    let (mesh, map, rig, world) = (at.mesh, at.map, at.rig, at.world);
+    let Needs {
+        valid,
+        need,
+        written,
+    } = *needs;
     check_images(rig, images)?;
     check_geometry(mesh, map, world)?;
     let (h, w) = (map.height, map.width);
@@ -695,7 +674,7 @@ pub(crate) fn sample_needed_impl(
             }
         }
     };
-    for_row_bands_with(&mut rows, PARALLEL, || Vec::with_capacity(w), run);
+    for_row_bands_with(&mut rows, par.is_rayon(), || Vec::with_capacity(w), run);
     Ok(())
 }
 
@@ -816,15 +795,14 @@ pub fn mosaic_from_layers_into(layers: &[Image], labels: &[u16], out: &mut Image
 /// [`check_images`]' errors; [`TexError::InvalidParameter`] when `labels` has another length
 /// than the map or a label names no camera, or `world` does not belong to `mesh`.
 pub fn sample_mosaic_into(
-    mesh: &TriMesh,
-    map: &TexelMap,
-    rig: &Rig,
-    world: &[Point3<f64>],
+    at: &PosedMesh<'_>,
     images: &[Image],
     labels: &[u16],
+    par: Par,
     out: &mut Image,
     valid: &mut Array2<bool>,
 ) -> Result<()> {
+    let (mesh, map, rig, world) = (at.mesh, at.map, at.rig, at.world);
     check_images(rig, images)?;
     check_geometry(mesh, map, world)?;
     let (h, w) = (map.height, map.width);
@@ -838,7 +816,7 @@ pub fn sample_mosaic_into(
     let (Some(px), Some(m)) = (out.as_slice_mut(), valid.as_slice_mut()) else {
         return Err(layout_error());
     };
-    for_rows(px, m, w, PARALLEL, |r, row, mrow| {
+    for_rows(px, m, w, par.is_rayon(), |r, row, mrow| {
         for col in 0..w {
             let i = r * w + col;
             let o = &mut row[col * CHANNELS..(col + 1) * CHANNELS];
@@ -932,6 +910,20 @@ mod tests {
     }
 
     /// The quad seen by [`rig`] at `pose`, in a `w × h` texel map, with [`plane_image`]s.
+    fn posed<'a>(
+        mesh: &'a TriMesh,
+        map: &'a TexelMap,
+        rig: &'a Rig,
+        world: &'a [Point3<f64>],
+    ) -> PosedMesh<'a> {
+        PosedMesh {
+            mesh,
+            map,
+            rig,
+            world,
+        }
+    }
+
     struct Scene {
         mesh: TriMesh,
         rig: Rig,
@@ -970,12 +962,10 @@ mod tests {
         } = scene(32, 32, &Pose::identity(0));
         let (mut layers, mut valid) = (Vec::new(), Vec::new());
         sample_layers_into(
-            &mesh,
-            &map,
-            &rig,
-            &world,
+            &posed(&mesh, &map, &rig, &world),
             &vis,
             &images,
+            Par::Rayon,
             &mut layers,
             &mut valid,
         )
@@ -1010,8 +1000,15 @@ mod tests {
         let mut labels = Vec::new();
         texel_labels_into(&map, &tri_labels, &mut labels);
         let (mut m, mut mv) = (Image::zeros((1, 1, 3)), Array2::from_elem((1, 1), false));
-        sample_mosaic_into(&mesh, &map, &rig, &world, &images, &labels, &mut m, &mut mv)
-            .expect("mosaic");
+        sample_mosaic_into(
+            &posed(&mesh, &map, &rig, &world),
+            &images,
+            &labels,
+            Par::Rayon,
+            &mut m,
+            &mut mv,
+        )
+        .expect("mosaic");
         let mut from_layers = Image::zeros((1, 1, 3));
         mosaic_from_layers_into(&layers, &labels, &mut from_layers).expect("mosaic");
         assert_eq!(m, from_layers);
@@ -1034,12 +1031,22 @@ mod tests {
             images,
         } = scene(40, 24, &pose);
         let (mut l1, mut v1, mut l2, mut v2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        sample_layers_impl(
-            &mesh, &map, &rig, &world, &vis, &images, &mut l1, &mut v1, true,
+        sample_layers_into(
+            &posed(&mesh, &map, &rig, &world),
+            &vis,
+            &images,
+            Par::Rayon,
+            &mut l1,
+            &mut v1,
         )
         .expect("parallel");
-        sample_layers_impl(
-            &mesh, &map, &rig, &world, &vis, &images, &mut l2, &mut v2, false,
+        sample_layers_into(
+            &posed(&mesh, &map, &rig, &world),
+            &vis,
+            &images,
+            Par::Seq,
+            &mut l2,
+            &mut v2,
         )
         .expect("serial");
         assert_eq!(l1, l2);
@@ -1047,8 +1054,10 @@ mod tests {
         assert!(v1[0].iter().filter(|&&v| v).count() > 500);
         // The masks alone, in bands or serially, are the sampled layers' masks.
         let (mut m1, mut m2) = (Vec::new(), Vec::new());
-        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m1, true).expect("parallel");
-        valid_masks_impl(&mesh, &map, &rig, &world, &vis, &mut m2, false).expect("serial");
+        valid_masks_into(&posed(&mesh, &map, &rig, &world), &vis, Par::Rayon, &mut m1)
+            .expect("parallel");
+        valid_masks_into(&posed(&mesh, &map, &rig, &world), &vis, Par::Seq, &mut m2)
+            .expect("serial");
         assert_eq!(m1, v1);
         assert_eq!(m2, v1);
     }
@@ -1064,10 +1073,23 @@ mod tests {
             images,
         } = scene(40, 24, &Pose::identity(0));
         let mut valid = Vec::new();
-        valid_masks_into(&mesh, &map, &rig, &world, &vis, &mut valid).expect("masks");
+        valid_masks_into(
+            &posed(&mesh, &map, &rig, &world),
+            &vis,
+            Par::Rayon,
+            &mut valid,
+        )
+        .expect("masks");
         let (mut all, mut v) = (Vec::new(), Vec::new());
-        sample_layers_into(&mesh, &map, &rig, &world, &vis, &images, &mut all, &mut v)
-            .expect("layers");
+        sample_layers_into(
+            &posed(&mesh, &map, &rig, &world),
+            &vis,
+            &images,
+            Par::Rayon,
+            &mut all,
+            &mut v,
+        )
+        .expect("layers");
         let cm = crate::colour::ColourMatch::estimate(&all, &valid).expect("colour");
         let mapper = cm.mapper();
         // Three frames of different needs on the same buffers, each tracked by the last.
@@ -1080,29 +1102,30 @@ mod tests {
         let (mut layers, mut matched) = (Vec::new(), Vec::new());
         let mut written: Option<&[u64]> = None;
         for need in &needs {
-            sample_needed_impl(
-                &mesh,
-                &map,
-                &rig,
-                &world,
+            sample_needed_into(
+                &posed(&mesh, &map, &rig, &world),
                 &images,
-                &valid,
-                need,
-                written,
+                &Needs {
+                    valid: &valid,
+                    need,
+                    written,
+                },
                 Some((&mapper, &mut matched)),
+                Par::Rayon,
                 &mut layers,
             )
             .expect("tracked");
             let (mut l2, mut m2) = (Vec::new(), Vec::new());
             sample_needed_into(
-                &mesh,
-                &map,
-                &rig,
-                &world,
+                &posed(&mesh, &map, &rig, &world),
                 &images,
-                &valid,
-                need,
+                &Needs {
+                    valid: &valid,
+                    need,
+                    written: None,
+                },
                 Some((&mapper, &mut m2)),
+                Par::Rayon,
                 &mut l2,
             )
             .expect("fresh");
@@ -1126,12 +1149,10 @@ mod tests {
         let one = vec![Image::zeros((100, 120, 3))];
         assert!(matches!(
             sample_layers_into(
-                &mesh,
-                &map,
-                &rig,
-                &world,
+                &posed(&mesh, &map, &rig, &world),
                 &vis,
                 &one,
+                Par::Rayon,
                 &mut layers,
                 &mut valid
             ),
@@ -1143,12 +1164,10 @@ mod tests {
         let wrong = vec![Image::zeros((100, 120, 3)), Image::zeros((10, 10, 3))];
         assert!(matches!(
             sample_layers_into(
-                &mesh,
-                &map,
-                &rig,
-                &world,
+                &posed(&mesh, &map, &rig, &world),
                 &vis,
                 &wrong,
+                Par::Rayon,
                 &mut layers,
                 &mut valid
             ),
@@ -1157,12 +1176,10 @@ mod tests {
         let grey = vec![Image::zeros((100, 120, 1)), Image::zeros((90, 100, 1))];
         assert!(matches!(
             sample_layers_into(
-                &mesh,
-                &map,
-                &rig,
-                &world,
+                &posed(&mesh, &map, &rig, &world),
                 &vis,
                 &grey,
+                Par::Rayon,
                 &mut layers,
                 &mut valid
             ),

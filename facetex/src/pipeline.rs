@@ -24,15 +24,15 @@
 use std::time::Instant;
 
 use facecore::ndarray::Array2;
-use facecore::{BoxError, Image, Pose, Rig, TexelMap, TriMesh};
+use facecore::{BoxError, Image, Par, Pose, Rig, TexelMap, TriMesh};
 
 use crate::colour::{ColourMapper, ColourMatch, sample_stride};
 use crate::energy::{ClipLabels, EnergyConfig, LabelReport, Labeller};
 use crate::error::{Result, TexError};
 use crate::fill::{FillScratch, seen_mask_into, smooth_fill_with};
 use crate::mosaic::{
-    CHANNELS, NO_LABEL, PARALLEL, check_images, for_row_bands_with, mosaic_from_layers_into,
-    sample_needed_impl, texel_labels_into, valid_masks_into,
+    CHANNELS, NO_LABEL, Needs, PosedMesh, check_images, for_row_bands_with,
+    mosaic_from_layers_into, sample_needed_into, texel_labels_into, valid_masks_into,
 };
 use crate::poisson::{PoissonConfig, SeamPoisson, camera_bit};
 use crate::visibility::{Visibility, VisibilityBuffers, compute_visibility_into};
@@ -50,6 +50,11 @@ pub struct TextureConfig {
     pub colour_per_frame: bool,
     /// Conceal seams with the Poisson correction. Default `true`.
     pub poisson_blend: bool,
+    /// Whether the per-texel kernels (masks, sampling, the mosaic) may use rayon's threads
+    /// (default [`Par::Rayon`]; the textures are the same either way). The labelling's
+    /// visibility and the Poisson solve have their own (`energy.visibility.par`,
+    /// `poisson.par`).
+    pub par: Par,
 }
 
 impl Default for TextureConfig {
@@ -60,6 +65,7 @@ impl Default for TextureConfig {
             colour_match: true,
             colour_per_frame: false,
             poisson_blend: true,
+            par: Par::Rayon,
         }
     }
 }
@@ -384,14 +390,13 @@ impl TextureBuilder {
             }
         }
         texel_labels_into(&self.map, tri_labels, &mut self.texel_labels);
-        valid_masks_into(
-            &self.mesh,
-            &self.map,
-            &self.rig,
-            &self.vis_buffers.world,
-            &self.vis,
-            &mut self.valid,
-        )?;
+        let at = PosedMesh {
+            mesh: &self.mesh,
+            map: &self.map,
+            rig: &self.rig,
+            world: &self.vis_buffers.world,
+        };
+        valid_masks_into(&at, &self.vis, self.cfg.par, &mut self.valid)?;
         // Mosaic first: which camera every texel needs — its own, and near label changes
         // whatever the Poisson seam term reads; all cameras on the colour lattice when the
         // colour transfer is estimated from this frame.
@@ -434,16 +439,23 @@ impl TextureBuilder {
         let tracked = self.need_tracked && self.prev_need.len() == self.need.len();
         // Until this sampling succeeds the layers' contents are unknown.
         self.need_tracked = false;
-        sample_needed_impl(
-            &self.mesh,
-            &self.map,
-            &self.rig,
-            &self.vis_buffers.world,
+        let at = PosedMesh {
+            mesh: &self.mesh,
+            map: &self.map,
+            rig: &self.rig,
+            world: &self.vis_buffers.world,
+        };
+        let needs = Needs {
+            valid: &self.valid,
+            need: &self.need,
+            written: tracked.then_some(self.prev_need.as_slice()),
+        };
+        sample_needed_into(
+            &at,
             images,
-            &self.valid,
-            &self.need,
-            tracked.then_some(self.prev_need.as_slice()),
+            &needs,
             mapper.as_ref().map(|m| (m, &mut self.matched)),
+            self.cfg.par,
             &mut self.layers,
         )?;
         rep.sampling_s = t0.elapsed().as_secs_f64();
@@ -456,12 +468,16 @@ impl TextureBuilder {
         let layers: &[Image] = if self.cfg.colour_match {
             if estimate {
                 let cm = ColourMatch::estimate(&self.layers, &self.valid)?;
+                let needs = Needs {
+                    valid: &self.valid,
+                    need: &self.need,
+                    written: tracked.then_some(self.prev_need.as_slice()),
+                };
                 apply_needed_into(
                     &cm.mapper(),
                     &self.layers,
-                    &self.valid,
-                    &self.need,
-                    tracked.then_some(self.prev_need.as_slice()),
+                    &needs,
+                    self.cfg.par,
                     &mut self.matched,
                 )?;
                 self.colour = Some(cm);
@@ -673,11 +689,15 @@ fn mask_layout_error() -> TexError {
 fn apply_needed_into(
     mapper: &ColourMapper,
     layers: &[Image],
-    valid: &[Array2<bool>],
-    need: &[u64],
-    written: Option<&[u64]>,
+    needs: &Needs<'_>,
+    par: Par,
     matched: &mut Vec<Image>,
 ) -> Result<()> {
+    let Needs {
+        valid,
+        need,
+        written,
+    } = *needs;
     if written.is_some_and(|p| p.len() != need.len()) {
         return Err(mask_layout_error());
     }
@@ -717,7 +737,7 @@ fn apply_needed_into(
             }
             mapper.map_columns(c, &src[r * row_len..(r + 1) * row_len], cols, d);
         };
-        for_row_bands_with(&mut rows, PARALLEL, || Vec::with_capacity(w), row);
+        for_row_bands_with(&mut rows, par.is_rayon(), || Vec::with_capacity(w), row);
     }
     Ok(())
 }

@@ -6,8 +6,9 @@ use facecore::ndarray::Array2;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
 use facecore::{Image, Pose};
 use facetex::colour::ColourMatch;
+use facetex::facecore::Par;
 use facetex::fill::{seen_mask_into, smooth_fill_into};
-use facetex::mosaic::{mosaic_from_layers_into, sample_layers_into, texel_labels_into};
+use facetex::mosaic::{PosedMesh, mosaic_from_layers_into, sample_layers_into, texel_labels_into};
 use facetex::pipeline::seam_jump;
 use facetex::visibility::{Visibility, VisibilityBuffers, compute_visibility_into};
 use facetex::{NO_LABEL, PoissonConfig, SeamPoisson, TextureBuilder, TextureConfig};
@@ -37,17 +38,13 @@ fn full_path(
     )
     .expect("visibility");
     let (mut layers, mut valid) = (Vec::new(), Vec::new());
-    sample_layers_into(
-        &a.mesh,
+    let at = PosedMesh {
+        mesh: &a.mesh,
         map,
-        &a.rig,
-        &bufs.world,
-        &vis,
-        images,
-        &mut layers,
-        &mut valid,
-    )
-    .expect("layers");
+        rig: &a.rig,
+        world: &bufs.world,
+    };
+    sample_layers_into(&at, &vis, images, Par::Rayon, &mut layers, &mut valid).expect("layers");
     let mut labels = Vec::new();
     texel_labels_into(map, tri_labels, &mut labels);
     let mut raw = Image::zeros((1, 1, 3));

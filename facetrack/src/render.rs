@@ -14,6 +14,7 @@ use facecore::nalgebra::Point3;
 use facecore::raster::{RasterBuffer, ScreenVertex, rasterize_view};
 use facecore::{Camera, Image, NO_TRIANGLE, TriMesh};
 
+use crate::error::{Result, TrackError};
 use crate::pyramid::{GreyImage, GreyPyramid};
 
 /// One camera's keyframe at every pyramid level: grey images and z-buffers.
@@ -94,38 +95,58 @@ pub fn sample_keyframe(
     grey.sample(u0.x, u0.y)
 }
 
+/// One level of the keyframe as one camera saw it: its grey image, its z-buffer and the posed
+/// vertices (a level of a [`KeyframeView`] with the keyframe's world positions).
+#[derive(Debug, Clone, Copy)]
+pub struct KeyframeLevel<'a> {
+    /// The keyframe's grey image in this camera.
+    pub grey: &'a GreyImage,
+    /// The keyframe's z-buffer in this camera.
+    pub zbuf: &'a RasterBuffer,
+    /// The keyframe's posed vertices, world coordinates.
+    pub world: &'a [Point3<f64>],
+}
+
 /// Renders the synthesised keyframe `J` of one camera into `out` (`NaN` where no sample exists),
 /// from the current render `current` (triangles and barycentrics at the estimate), for inspection
 /// and tests. The tracker evaluates the same samples inline.
 ///
-/// # Panics
-/// When `out` does not have the size of `current`.
+/// # Errors
+/// [`TrackError::ImageSize`] when `out` does not have the size of `current`.
 pub fn synthesize_into(
     mesh: &TriMesh,
     cam: &Camera,
     current: &RasterBuffer,
-    kf_grey: &GreyImage,
-    kf_zbuf: &RasterBuffer,
-    kf_world: &[Point3<f64>],
+    keyframe: &KeyframeLevel<'_>,
     occ: &OcclusionTest,
     out: &mut GreyImage,
-) {
-    assert_eq!(
-        (out.width, out.height),
-        (current.width, current.height),
-        "output size"
-    );
+) -> Result<()> {
+    if (out.width, out.height) != (current.width, current.height) {
+        return Err(TrackError::ImageSize {
+            what: "synthesised keyframe".into(),
+            camera: cam.name.clone(),
+            expected_width: current.width,
+            expected_height: current.height,
+            found_width: out.width,
+            found_height: out.height,
+        });
+    }
     for (i, o) in out.data.iter_mut().enumerate() {
         let t = current.tri[i];
         *o = f32::NAN;
         if t == NO_TRIANGLE {
             continue;
         }
-        let x0 = interpolate(kf_world, &mesh.triangles[t as usize], &current.bary[i]);
-        if let Some(v) = sample_keyframe(cam, kf_grey, kf_zbuf, &x0, occ) {
+        let x0 = interpolate(
+            keyframe.world,
+            &mesh.triangles[t as usize],
+            &current.bary[i],
+        );
+        if let Some(v) = sample_keyframe(cam, keyframe.grey, keyframe.zbuf, &x0, occ) {
             *o = v;
         }
     }
+    Ok(())
 }
 
 /// The point with barycentric coordinates `bary` in triangle `tri` of `pts`.
