@@ -1057,12 +1057,14 @@ impl<'a> Planner<'a> {
                 let next = &segments[k + 1];
                 // A loop at a loop point registers the two frames its middle step shows.
                 let looped = b.looped.get(k).copied().unwrap_or(false);
-                let (from, to) = if looped {
-                    (s.entry + s.len - len + len / 2, next.entry + len / 2)
-                } else {
-                    (s.entry + s.len - 1, next.entry)
-                };
+                // A window of no frames has no transition (and its segment may be empty, so its
+                // last frame is not asked for).
                 let index = if len > 0 {
+                    let (from, to) = if looped {
+                        (s.entry + s.len - len + len / 2, next.entry + len / 2)
+                    } else {
+                        (s.entry + s.len - 1, next.entry)
+                    };
                     let index = transitions.len();
                     transitions.push(Transition {
                         from: FrameRef {
