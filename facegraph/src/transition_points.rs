@@ -19,6 +19,7 @@
 //! it never allocates a second `n × n` matrix. With the `rayon` feature blocks run in parallel;
 //! every value is computed the same way in both paths, so the results are identical.
 
+use facecore::Par;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{GraphError, Result};
@@ -68,6 +69,10 @@ pub struct TransitionPointConfig {
     /// Only jumps back in time (`to < from`), as loops need; halves the search.
     #[serde(default)]
     pub backward_only: bool,
+    /// Whether the search may use rayon's pool (the candidates are the same either way).
+    /// Default [`Par::Rayon`]; not part of a stored configuration.
+    #[serde(skip)]
+    pub par: Par,
 }
 
 impl Default for TransitionPointConfig {
@@ -79,6 +84,7 @@ impl Default for TransitionPointConfig {
             threshold: Threshold::FractionOfMean(0.25),
             max_candidates: None,
             backward_only: false,
+            par: Par::Rayon,
         }
     }
 }
@@ -242,19 +248,6 @@ pub fn transition_points<T: Distance>(
     n: usize,
     config: &TransitionPointConfig,
 ) -> Result<Vec<TransitionCandidate>> {
-    transition_points_with(d, n, config, cfg!(feature = "rayon"))
-}
-
-/// [`transition_points`] with the parallel path switched on or off (identical results).
-///
-/// # Errors
-/// As [`transition_points`].
-pub fn transition_points_with<T: Distance>(
-    d: &[T],
-    n: usize,
-    config: &TransitionPointConfig,
-    parallel: bool,
-) -> Result<Vec<TransitionCandidate>> {
     check(d, n)?;
     let thr = threshold_value(d, n, config.threshold);
     let taps = taps(config.filter_half_width);
@@ -270,7 +263,7 @@ pub fn transition_points_with<T: Distance>(
             ((b + 1) * BLOCK_ROWS).min(n),
         )
     };
-    let per_block: Vec<Vec<TransitionCandidate>> = if parallel {
+    let per_block: Vec<Vec<TransitionCandidate>> = if config.par.is_rayon() {
         #[cfg(feature = "rayon")]
         {
             use rayon::prelude::*;
@@ -495,7 +488,15 @@ mod tests {
         for cand in &c {
             assert_eq!(cand.from.abs_diff(cand.to) % 20, 0, "{cand:?}");
         }
-        let serial = transition_points_with(&d, n, &cfg, false).unwrap();
+        let serial = transition_points(
+            &d,
+            n,
+            &TransitionPointConfig {
+                par: Par::Seq,
+                ..cfg.clone()
+            },
+        )
+        .unwrap();
         assert_eq!(serial, c);
     }
 
@@ -562,14 +563,13 @@ mod tests {
                 },
                 max_candidates: None,
                 backward_only: case % 2 == 1,
+                par: Par::Seq,
             };
             let want = reference(&d, n, &cfg);
-            for parallel in [false, true] {
-                let got = transition_points_with(&d, n, &cfg, parallel).unwrap();
-                assert_eq!(
-                    got, want,
-                    "case {case}: n {n}, {cfg:?}, parallel {parallel}"
-                );
+            for par in [Par::Seq, Par::Rayon] {
+                let cfg = TransitionPointConfig { par, ..cfg.clone() };
+                let got = transition_points(&d, n, &cfg).unwrap();
+                assert_eq!(got, want, "case {case}: n {n}, {cfg:?}");
             }
         }
     }

@@ -3,9 +3,9 @@
 #![allow(clippy::unwrap_used)]
 
 use facegraph::facecore::schedule::{FrameRef, Schedule};
-use facegraph::facecore::{ClipSpan, Label};
+use facegraph::facecore::{ClipSpan, Label, Par};
 use facegraph::planner::frame_label_clip;
-use facegraph::transition_points::transition_points_with;
+use facegraph::transition_points::transition_points;
 use facegraph::{
     Amount, ClipDatabase, GraphError, Jump, LiveConfig, LivePlan, Plan, Planner, PlannerConfig,
     Request, TransitionPointConfig, WindowRule,
@@ -457,8 +457,8 @@ proptest! {
             if i == j { 0.0 } else { seed[(i.min(j)) * 40 + i.max(j)] }
         }).collect();
         let cfg = TransitionPointConfig { min_jump: 2, ..Default::default() };
-        let a = transition_points_with(&d, n, &cfg, false).unwrap();
-        let b = transition_points_with(&d, n, &cfg, true).unwrap();
+        let a = transition_points(&d, n, &TransitionPointConfig { par: Par::Seq, ..cfg.clone() }).unwrap();
+        let b = transition_points(&d, n, &TransitionPointConfig { par: Par::Rayon, ..cfg.clone() }).unwrap();
         prop_assert_eq!(&a, &b);
         // Every candidate is a local minimum of the filtered matrix below the threshold.
         let f = facegraph::transition_points::filtered_distance(&d, n, cfg.filter_half_width).unwrap();
