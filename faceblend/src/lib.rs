@@ -83,7 +83,8 @@ pub use packed::{FrameTexels, PackedClip};
 pub use performance::{MAX_FRAMES_PER_TICK, Performance, WaitPolicy};
 pub use picture::transition_picture;
 pub use player::{
-    ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, TransitionKey, chain_schedule,
+    BackgroundPriority, ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, TransitionKey,
+    chain_schedule,
 };
 pub use registration::{
     Registration, RegistrationConfig, RegistrationReport, StopReason, register,

@@ -25,6 +25,9 @@
 //! registration (a GUI can stay in the current clip until then). A frame whose registration is
 //! not ready makes it on the calling thread (or waits for the worker if it is already on it);
 //! the blender is the same either way — registration does not depend on the thread it runs on.
+//! By default ([`BackgroundPriority::Idle`]) the worker runs at the system's idle priority on a
+//! one-thread pool of its own, so on a machine with few cores the frames keep their cores and a
+//! registration takes what they leave.
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -89,6 +92,9 @@ pub struct PlayerConfig {
     pub blenders: usize,
     /// Register the wanted transitions on a background thread. Default on.
     pub background: bool,
+    /// How that thread shares the machine with the frames. Default
+    /// [`BackgroundPriority::Idle`].
+    pub background_priority: BackgroundPriority,
     /// Register and warp each transition (eq. 21, spread over the window). Off gives a plain
     /// speed-map dissolve of the unregistered frames — the baseline the paper improves on,
     /// for comparisons. Default on.
@@ -103,9 +109,84 @@ impl Default for PlayerConfig {
             frames: 6,
             blenders: 3,
             background: true,
+            background_priority: BackgroundPriority::Idle,
             warp: true,
         }
     }
+}
+
+/// How the background registration thread of a [`SchedulePlayer`] shares the machine with
+/// the thread that asks for frames. The blenders are the same bits either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackgroundPriority {
+    /// One thread at the operating system's idle priority (Linux's `SCHED_IDLE`, the lowest
+    /// priority elsewhere), its registrations kept off rayon's global pool: it only takes
+    /// cores the frames leave free, so a frame never waits behind a registration. The right
+    /// choice for a real-time display. Default.
+    #[default]
+    Idle,
+    /// A thread at normal priority whose registrations use rayon's global pool: a registration
+    /// is ready sooner on an idle machine, and competes with the frames on a busy one.
+    Normal,
+}
+
+/// Where the background thread's registrations run: its own one-thread rayon pool at idle
+/// priority, or the caller's pool.
+struct Lane {
+    #[cfg(feature = "rayon")]
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl Lane {
+    /// Lowers the calling thread (the worker) and, with rayon, gives it a one-thread pool at
+    /// the same priority, so the kernels' parallel loops inside a registration stay on it.
+    /// Lowering is best effort: a system that refuses it leaves the normal priority.
+    fn new(priority: BackgroundPriority) -> Self {
+        match priority {
+            BackgroundPriority::Normal => Lane {
+                #[cfg(feature = "rayon")]
+                pool: None,
+            },
+            BackgroundPriority::Idle => {
+                lower_current_thread();
+                Lane {
+                    #[cfg(feature = "rayon")]
+                    pool: rayon::ThreadPoolBuilder::new()
+                        .num_threads(1)
+                        .thread_name(|_| "faceblend-register-pool".into())
+                        .start_handler(|_| lower_current_thread())
+                        .build()
+                        .ok(),
+                }
+            }
+        }
+    }
+
+    fn run<T: Send>(&self, f: impl FnOnce() -> T + Send) -> T {
+        #[cfg(feature = "rayon")]
+        if let Some(pool) = &self.pool {
+            return pool.install(f);
+        }
+        f()
+    }
+}
+
+/// Puts the calling thread at the lowest scheduling priority the system allows without
+/// privileges (best effort; an error leaves it as it was).
+fn lower_current_thread() {
+    use thread_priority::ThreadPriority;
+    #[cfg(target_os = "linux")]
+    {
+        use thread_priority::unix::{
+            NormalThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy,
+            thread_native_id,
+        };
+        let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
+        if set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Min, idle).is_ok() {
+            return;
+        }
+    }
+    let _ = thread_priority::set_current_thread_priority(ThreadPriority::Min);
 }
 
 /// Per clip, per frame, the blendshape weights `λ` (eq. 3) of the tracked source frame.
@@ -327,7 +408,8 @@ fn read<S: FrameSource>(clips: &[S], r: FrameRef) -> Result<Image> {
 }
 
 /// The worker: registers wanted keys until told to stop.
-fn worker<S: FrameSource>(shared: &Shared<S>) {
+fn worker<S: FrameSource + Send + Sync>(shared: &Shared<S>, priority: BackgroundPriority) {
+    let lane = Lane::new(priority);
     loop {
         let key = {
             let mut st = lock(&shared.state);
@@ -345,7 +427,7 @@ fn worker<S: FrameSource>(shared: &Shared<S>) {
                     .unwrap_or_else(std::sync::PoisonError::into_inner);
             }
         };
-        let made = shared.make(key);
+        let made = lane.run(|| shared.make(key));
         let mut st = lock(&shared.state);
         st.working.retain(|k| *k != key);
         match made {
@@ -572,10 +654,11 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         });
         let worker = if cfg.background {
             let s = Arc::clone(&shared);
+            let priority = cfg.background_priority;
             // Without a thread (spawn failed) the player makes every registration on demand.
             std::thread::Builder::new()
                 .name("faceblend-register".into())
-                .spawn(move || worker(&s))
+                .spawn(move || worker(&s, priority))
                 .ok()
         } else {
             None

@@ -2,8 +2,8 @@
 //! their frame pair, bounded caches, typed errors before any pixel, weights by clip index.
 
 use faceblend::{
-    BlendError, ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, SpeedMap, WarpRamp,
-    chain_schedule, test_pair,
+    BackgroundPriority, BlendError, ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice,
+    SpeedMap, WarpRamp, chain_schedule, test_pair,
 };
 use facecore::{ClipSpan, FrameRef, Image, Label, Pose, Schedule};
 
@@ -102,17 +102,27 @@ fn outside_a_transition_the_clip_frame_is_shown_unchanged() {
 fn precomputed_and_on_demand_registrations_give_the_same_pixels() {
     let mut on_demand = player(3, config(false));
     let a = play_through(&mut on_demand);
-    let mut bg = player(3, config(true));
-    // Wait for the worker to register what it wants at the start (both transitions).
-    let t0 = std::time::Instant::now();
-    while !(bg.transition_ready(0) && bg.transition_ready(1)) {
-        assert!(t0.elapsed().as_secs() < 120, "the worker never finished");
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    assert!((0..bg.len()).all(|k| bg.is_ready(k)));
-    let b = play_through(&mut bg);
-    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
-        assert_eq!(bits(x), bits(y), "frame {k}");
+    // The worker at idle priority on its own one-thread pool, and at normal priority on the
+    // global pool: the registrations, and so the pixels, are the same bits.
+    for priority in [BackgroundPriority::Idle, BackgroundPriority::Normal] {
+        let mut bg = player(
+            3,
+            PlayerConfig {
+                background_priority: priority,
+                ..config(true)
+            },
+        );
+        // Wait for the worker to register what it wants at the start (both transitions).
+        let t0 = std::time::Instant::now();
+        while !(bg.transition_ready(0) && bg.transition_ready(1)) {
+            assert!(t0.elapsed().as_secs() < 120, "the worker never finished");
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert!((0..bg.len()).all(|k| bg.is_ready(k)));
+        let b = play_through(&mut bg);
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(bits(x), bits(y), "frame {k}, {priority:?}");
+        }
     }
 }
 
