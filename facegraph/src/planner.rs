@@ -400,6 +400,18 @@ impl Spec {
     }
 }
 
+/// A duration item to lay out ([`Planner::layout_hold`]): the item, its `t` frames, where its
+/// first play enters, its incoming window and the outgoing window after a given clip.
+#[derive(Clone, Copy)]
+struct Hold<'a> {
+    spec: &'a Spec,
+    item: usize,
+    t: usize,
+    entry: usize,
+    l_in: usize,
+    out_for: &'a dyn Fn(usize) -> (usize, WindowRule),
+}
+
 /// A laid-out item: its segments `(clip, entry, len)` and the windows between them.
 struct Layout {
     segs: Vec<(usize, usize, usize)>,
@@ -836,10 +848,18 @@ impl<'a> Planner<'a> {
                 // with the windows around it, plain end-to-start loops (which can shorten every
                 // window) rather than no plan.
                 let first = plays.clone();
-                match self.layout_hold(spec, item, t, plays, entry, l_in, &out_for, true) {
+                let hold = Hold {
+                    spec,
+                    item,
+                    t,
+                    entry,
+                    l_in,
+                    out_for: &out_for,
+                };
+                match self.layout_hold(&hold, plays, true) {
                     Err(GraphError::CannotFit { .. }) => {
                         *plays = first;
-                        self.layout_hold(spec, item, t, plays, entry, l_in, &out_for, false)
+                        self.layout_hold(&hold, plays, false)
                     }
                     laid => laid,
                 }
@@ -852,18 +872,20 @@ impl<'a> Planner<'a> {
     /// ([`crate::loops`]) ends and the next one starts at the in-phase frames of that loop, and
     /// is never cut shorter (a shorter loop window keeps it in phase instead). Without
     /// `at_loop_points`, a clip that repeats jumps from its end to its start.
-    #[allow(clippy::too_many_arguments)]
     fn layout_hold(
         &self,
-        spec: &Spec,
-        item: usize,
-        t: usize,
+        hold: &Hold<'_>,
         plays: &mut Vec<usize>,
-        entry: usize,
-        l_in: usize,
-        out_for: &dyn Fn(usize) -> (usize, WindowRule),
         at_loop_points: bool,
     ) -> Result<Layout> {
+        let Hold {
+            spec,
+            item,
+            t,
+            entry,
+            l_in,
+            out_for,
+        } = *hold;
         let cap = Some(t);
         // `looped[k]`: the loop point of the window after play k, when play k + 1 repeats the
         // clip and play k reaches the point after its incoming window (decided as each window
