@@ -15,69 +15,82 @@ use facetex::{NO_LABEL, PoissonConfig, SeamPoisson, TextureBuilder, TextureConfi
 
 const SIZE: usize = 128;
 
-/// The full path for one frame; `colour` is estimated on the first call and reused.
-#[allow(clippy::too_many_arguments)]
-fn full_path(
-    a: &SyntheticActor,
-    cfg: &TextureConfig,
-    poisson: &SeamPoisson,
-    map: &facecore::TexelMap,
-    pose: &Pose,
-    images: &[Image],
-    tri_labels: &[u16],
-    colour: &mut Option<ColourMatch>,
-) -> (Image, f64) {
-    let (mut bufs, mut vis) = (VisibilityBuffers::new(), Visibility::default());
-    compute_visibility_into(
-        &a.mesh,
-        &a.rig,
-        pose,
-        &cfg.energy.visibility,
-        &mut bufs,
-        &mut vis,
-    )
-    .expect("visibility");
-    let (mut layers, mut valid) = (Vec::new(), Vec::new());
-    let at = PosedMesh {
-        mesh: &a.mesh,
-        map,
-        rig: &a.rig,
-        world: &bufs.world,
-    };
-    sample_layers_into(&at, &vis, images, Par::Rayon, &mut layers, &mut valid).expect("layers");
-    let mut labels = Vec::new();
-    texel_labels_into(map, tri_labels, &mut labels);
-    let mut raw = Image::zeros((1, 1, 3));
-    mosaic_from_layers_into(&layers, &labels, &mut raw).expect("mosaic");
-    let raw_jump = seam_jump(&raw, &labels);
-    let cm = colour.get_or_insert_with(|| ColourMatch::estimate(&layers, &valid).expect("colour"));
-    let matched: Vec<Image> = layers
-        .iter()
-        .enumerate()
-        .map(|(c, l)| {
-            let mut o = Image::zeros((1, 1, 3));
-            cm.apply_masked_into(c, l, &valid[c], &mut o);
-            o
-        })
-        .collect();
-    let mut mosaic = Image::zeros((1, 1, 3));
-    mosaic_from_layers_into(&matched, &labels, &mut mosaic).expect("mosaic");
-    let mut seen = Array2::from_elem((1, 1), false);
-    seen_mask_into(&valid, &labels, &mut seen).expect("seen");
-    let holes = map
-        .tri
-        .iter()
-        .zip(seen.iter())
-        .any(|(&t, &s)| t != facecore::NO_TRIANGLE && !s);
-    let mut fill = mosaic.clone();
-    if holes {
-        smooth_fill_into(&mosaic, &seen, &mut fill).expect("fill");
+/// What the full path keeps from frame to frame.
+struct FullPath<'a> {
+    a: &'a SyntheticActor,
+    cfg: &'a TextureConfig,
+    poisson: &'a SeamPoisson,
+    map: &'a facecore::TexelMap,
+}
+
+impl FullPath<'_> {
+    /// The full path for one frame; `colour` is estimated on the first call and reused.
+    fn frame(
+        &self,
+        pose: &Pose,
+        images: &[Image],
+        tri_labels: &[u16],
+        colour: &mut Option<ColourMatch>,
+    ) -> (Image, f64) {
+        let FullPath {
+            a,
+            cfg,
+            poisson,
+            map,
+        } = *self;
+        let (mut bufs, mut vis) = (VisibilityBuffers::new(), Visibility::default());
+        compute_visibility_into(
+            &a.mesh,
+            &a.rig,
+            pose,
+            &cfg.energy.visibility,
+            &mut bufs,
+            &mut vis,
+        )
+        .expect("visibility");
+        let (mut layers, mut valid) = (Vec::new(), Vec::new());
+        let at = PosedMesh {
+            mesh: &a.mesh,
+            map,
+            rig: &a.rig,
+            world: &bufs.world,
+        };
+        sample_layers_into(&at, &vis, images, Par::Rayon, &mut layers, &mut valid).expect("layers");
+        let mut labels = Vec::new();
+        texel_labels_into(map, tri_labels, &mut labels);
+        let mut raw = Image::zeros((1, 1, 3));
+        mosaic_from_layers_into(&layers, &labels, &mut raw).expect("mosaic");
+        let raw_jump = seam_jump(&raw, &labels);
+        let cm =
+            colour.get_or_insert_with(|| ColourMatch::estimate(&layers, &valid).expect("colour"));
+        let matched: Vec<Image> = layers
+            .iter()
+            .enumerate()
+            .map(|(c, l)| {
+                let mut o = Image::zeros((1, 1, 3));
+                cm.apply_masked_into(c, l, &valid[c], &mut o);
+                o
+            })
+            .collect();
+        let mut mosaic = Image::zeros((1, 1, 3));
+        mosaic_from_layers_into(&matched, &labels, &mut mosaic).expect("mosaic");
+        let mut seen = Array2::from_elem((1, 1), false);
+        seen_mask_into(&valid, &labels, &mut seen).expect("seen");
+        let holes = map
+            .tri
+            .iter()
+            .zip(seen.iter())
+            .any(|(&t, &s)| t != facecore::NO_TRIANGLE && !s);
+        let mut fill = mosaic.clone();
+        if holes {
+            smooth_fill_into(&mosaic, &seen, &mut fill).expect("fill");
+        }
+        let mut out = Image::zeros((1, 1, 3));
+        poisson
+            .conceal_into(&matched, &valid, &labels, &fill, &mut out)
+            .expect("poisson");
+        (out, raw_jump)
     }
-    let mut out = Image::zeros((1, 1, 3));
-    poisson
-        .conceal_into(&matched, &valid, &labels, &fill, &mut out)
-        .expect("poisson");
-    (out, raw_jump)
 }
 
 #[test]
@@ -119,16 +132,13 @@ fn mosaic_first_equals_the_full_path() {
             let rep = b
                 .texture_frame(pose, &images, &labels.labels[f])
                 .expect("frame");
-            let (want, raw_jump) = full_path(
-                &a,
-                &cfg,
-                &poisson,
-                &map,
-                pose,
-                &images,
-                &labels.labels[f],
-                &mut colour,
-            );
+            let full = FullPath {
+                a: &a,
+                cfg: &cfg,
+                poisson: &poisson,
+                map: &map,
+            };
+            let (want, raw_jump) = full.frame(pose, &images, &labels.labels[f], &mut colour);
             assert_eq!(b.texture(), &want, "coarsening {coarsening}, frame {f}");
             assert_eq!(rep.seam_jump_raw.to_bits(), raw_jump.to_bits());
             seams += b
