@@ -2,22 +2,16 @@
 //! a scripted 60 s session at a 640×480 view with 1024² textures, transitions included, run
 //! on a real-time clock as the window runs it (registrations on the schedule player's
 //! background thread, the head holding until one is ready). Prints the frame-time percentiles
-//! p50 / p99 / max (target p99 ≤ 17 ms, 59 fps), then criterion medians of one tick inside and
-//! outside a transition window.
+//! p50 / p99 / max (target p99 ≤ 17 ms, 59 fps) with the registrations at low priority (the
+//! default), idle and normal priority, then criterion medians of one tick inside and outside a
+//! transition window.
 //!
 //! `cargo bench -p benches --bench player`
 //!
-//! Where a tick's time went (perf, this bench before the change, load 5–6 on the 2 cores):
-//! the textured shading 21 % (ndarray indexing per pixel and per tap), the transition blend
-//! 21 %, the rasterizer's triangle walk 7.5 %, the background fill (`indexed_iter_mut`) 5.5 %,
-//! widening the packed 8-bit clip frames to a 1024² `f32` image 5 % (plus a 12 MB copy into the
-//! session's texture), the synthetic content's set-up the rest. Since then the shading runs on
-//! slices, row-parallel, straight from the 8-bit frame outside transitions (no widening, no
-//! copy), and the background is filled by slice. Measured 2026-12-18 12:19–12:30 UTC, the
-//! binaries before and after run back to back, load average 6–12 on the 2 cores (3–4× the
-//! quiet figures): session p50 67.0 -> 56.1 ms, p99 266 -> 210 ms, max 495 -> 358 ms;
-//! tick_inside_transition 80.7 -> 67.2 ms (p = 0.19, noise), tick_outside 36.0 -> 27.4 ms
-//! (−16 %, p < 0.01). The 17 ms p99 target is not met at this load.
+//! Where a tick's time went before the rendering work (perf): the textured shading 21 %, the
+//! transition blend 21 %, the rasterizer's triangle walk 7.5 %, the background fill 5.5 %,
+//! widening the packed 8-bit clip frames to `f32` 5 %. The figures of each sitting are in
+//! `docs/performance.md`.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -26,6 +20,7 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use examples::player::{
     Action, Content, PackedClip, Session, SessionConfig, WaitPolicy, parse_script,
 };
+use faceblend::BackgroundPriority;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
 use facegraph::{ClipDatabase, Planner, PlannerConfig};
 
@@ -73,13 +68,18 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-fn session_percentiles(content: &Content<PackedClip>, planner: &Planner<'_>) {
-    let config = SessionConfig {
+fn session_percentiles(
+    content: &Content<PackedClip>,
+    planner: &Planner<'_>,
+    priority: BackgroundPriority,
+) {
+    let mut config = SessionConfig {
         width: WIDTH,
         height: HEIGHT,
         wait: WaitPolicy::Hold,
         ..SessionConfig::default()
     };
+    config.player.background_priority = priority;
     let mut session = Session::new(content, planner, None, config).expect("session");
     let events = parse_script(&script()).expect("script");
     let frame = Duration::from_secs_f64(1.0 / FPS);
@@ -110,8 +110,8 @@ fn session_percentiles(content: &Content<PackedClip>, planner: &Planner<'_>) {
     let mut sorted = times.clone();
     sorted.sort_by(f64::total_cmp);
     println!(
-        "player session: {} ticks over {SESSION_S} s at {WIDTH}x{HEIGHT}, {TEXTURE}² textures: \
-         p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {in_window} ticks inside transition windows, \
+        "player session, registrations at {priority:?} priority: {} ticks over {SESSION_S} s at \
+         {WIDTH}x{HEIGHT}, {TEXTURE}² textures: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {in_window} ticks inside transition windows, \
          {held} held waiting for a registration",
         times.len(),
         percentile(&sorted, 0.5),
@@ -130,7 +130,15 @@ fn bench(c: &mut Criterion) {
             ..PlannerConfig::default()
         },
     );
-    session_percentiles(&content, &planner);
+    // The default (low-priority registrations) and, for comparison in the same sitting, idle
+    // and normal priority.
+    for priority in [
+        BackgroundPriority::Low,
+        BackgroundPriority::Idle,
+        BackgroundPriority::Normal,
+    ] {
+        session_percentiles(&content, &planner, priority);
+    }
 
     // One tick at a fixed frame, inside and outside a window (registration made beforehand).
     let config = SessionConfig {

@@ -25,8 +25,8 @@
 //! registration (a GUI can stay in the current clip until then). A frame whose registration is
 //! not ready makes it on the calling thread (or waits for the worker if it is already on it);
 //! the blender is the same either way — registration does not depend on the thread it runs on.
-//! By default ([`BackgroundPriority::Idle`]) the worker runs at the system's idle priority on a
-//! one-thread pool of its own, so on a machine with few cores the frames keep their cores and a
+//! By default ([`BackgroundPriority::Low`]) the worker runs at a low priority on a one-thread
+//! pool of its own, so on a machine with few cores the frames keep their cores and a
 //! registration takes what they leave.
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
@@ -93,7 +93,7 @@ pub struct PlayerConfig {
     /// Register the wanted transitions on a background thread. Default on.
     pub background: bool,
     /// How that thread shares the machine with the frames. Default
-    /// [`BackgroundPriority::Idle`].
+    /// [`BackgroundPriority::Low`].
     pub background_priority: BackgroundPriority,
     /// Register and warp each transition (eq. 21, spread over the window). Off gives a plain
     /// speed-map dissolve of the unregistered frames — the baseline the paper improves on,
@@ -109,21 +109,24 @@ impl Default for PlayerConfig {
             frames: 6,
             blenders: 3,
             background: true,
-            background_priority: BackgroundPriority::Idle,
+            background_priority: BackgroundPriority::Low,
             warp: true,
         }
     }
 }
 
 /// How the background registration thread of a [`SchedulePlayer`] shares the machine with
-/// the thread that asks for frames. The blenders are the same bits either way.
+/// the thread that asks for frames. The blenders are the same bits whichever is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BackgroundPriority {
-    /// One thread at the operating system's idle priority (Linux's `SCHED_IDLE`, the lowest
-    /// priority elsewhere), its registrations kept off rayon's global pool: it only takes
-    /// cores the frames leave free, so a frame never waits behind a registration. The right
-    /// choice for a real-time display. Default.
+    /// One thread at a low priority (nice 10 on Linux), its registrations kept off rayon's
+    /// global pool: the frames keep their cores, and a registration still progresses on a
+    /// machine busy with other work. Default.
     #[default]
+    Low,
+    /// As [`BackgroundPriority::Low`], at the operating system's idle priority (Linux's
+    /// `SCHED_IDLE`, the lowest priority elsewhere): a registration only takes cores nothing
+    /// else wants, so on a machine kept busy by other programs it may wait for a long time.
     Idle,
     /// A thread at normal priority whose registrations use rayon's global pool: a registration
     /// is ready sooner on an idle machine, and competes with the frames on a busy one.
@@ -142,23 +145,21 @@ impl Lane {
     /// the same priority, so the kernels' parallel loops inside a registration stay on it.
     /// Lowering is best effort: a system that refuses it leaves the normal priority.
     fn new(priority: BackgroundPriority) -> Self {
-        match priority {
-            BackgroundPriority::Normal => Lane {
+        if priority == BackgroundPriority::Normal {
+            return Lane {
                 #[cfg(feature = "rayon")]
                 pool: None,
-            },
-            BackgroundPriority::Idle => {
-                lower_current_thread();
-                Lane {
-                    #[cfg(feature = "rayon")]
-                    pool: rayon::ThreadPoolBuilder::new()
-                        .num_threads(1)
-                        .thread_name(|_| "faceblend-register-pool".into())
-                        .start_handler(|_| lower_current_thread())
-                        .build()
-                        .ok(),
-                }
-            }
+            };
+        }
+        lower_current_thread(priority);
+        Lane {
+            #[cfg(feature = "rayon")]
+            pool: rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .thread_name(|_| "faceblend-register-pool".into())
+                .start_handler(move |_| lower_current_thread(priority))
+                .build()
+                .ok(),
         }
     }
 
@@ -171,22 +172,36 @@ impl Lane {
     }
 }
 
-/// Puts the calling thread at the lowest scheduling priority the system allows without
-/// privileges (best effort; an error leaves it as it was).
-fn lower_current_thread() {
-    use thread_priority::ThreadPriority;
-    #[cfg(target_os = "linux")]
-    {
-        use thread_priority::unix::{
-            NormalThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy,
-            thread_native_id,
-        };
-        let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
-        if set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Min, idle).is_ok() {
-            return;
+/// The cross-platform priority (0–99) of [`BackgroundPriority::Low`]: nice 10 on Linux.
+const LOW_PRIORITY: u8 = 22;
+
+/// Puts the calling thread at `priority` (best effort; an error leaves it as it was).
+fn lower_current_thread(priority: BackgroundPriority) {
+    use thread_priority::{ThreadPriority, ThreadPriorityValue, set_current_thread_priority};
+    match priority {
+        BackgroundPriority::Normal => {}
+        BackgroundPriority::Low => {
+            if let Ok(p) = ThreadPriorityValue::try_from(LOW_PRIORITY) {
+                let _ = set_current_thread_priority(ThreadPriority::Crossplatform(p));
+            }
+        }
+        BackgroundPriority::Idle => {
+            #[cfg(target_os = "linux")]
+            {
+                use thread_priority::unix::{
+                    NormalThreadSchedulePolicy, ThreadSchedulePolicy,
+                    set_thread_priority_and_policy, thread_native_id,
+                };
+                let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
+                if set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Min, idle)
+                    .is_ok()
+                {
+                    return;
+                }
+            }
+            let _ = set_current_thread_priority(ThreadPriority::Min);
         }
     }
-    let _ = thread_priority::set_current_thread_priority(ThreadPriority::Min);
 }
 
 /// Per clip, per frame, the blendshape weights `λ` (eq. 3) of the tracked source frame.

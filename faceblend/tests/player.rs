@@ -102,9 +102,13 @@ fn outside_a_transition_the_clip_frame_is_shown_unchanged() {
 fn precomputed_and_on_demand_registrations_give_the_same_pixels() {
     let mut on_demand = player(3, config(false));
     let a = play_through(&mut on_demand);
-    // The worker at idle priority on its own one-thread pool, and at normal priority on the
-    // global pool: the registrations, and so the pixels, are the same bits.
-    for priority in [BackgroundPriority::Idle, BackgroundPriority::Normal] {
+    // The worker at low or idle priority on its own one-thread pool, and at normal priority on
+    // the global pool: the registrations, and so the pixels, are the same bits.
+    for priority in [
+        BackgroundPriority::Low,
+        BackgroundPriority::Idle,
+        BackgroundPriority::Normal,
+    ] {
         let mut bg = player(
             3,
             PlayerConfig {
