@@ -160,9 +160,10 @@ pub struct TrackerConfig {
     pub max_samples_per_view: usize,
     /// How the keyframe fiducial fit is judged: outliers dropped, unreliable fits refused.
     pub fiducial_check: crate::fiducials::FiducialCheck,
-    /// Run the cameras in parallel (with the `rayon` feature; results are identical either way).
-    /// Default true.
-    pub parallel: bool,
+    /// Whether the cameras are evaluated in parallel ([`facecore::Par::Rayon`], with the `rayon`
+    /// feature) or on the caller's thread ([`facecore::Par::Seq`]); results are identical either
+    /// way. Default [`facecore::Par::Rayon`].
+    pub par: facecore::Par,
 }
 
 impl Default for TrackerConfig {
@@ -190,7 +191,7 @@ impl Default for TrackerConfig {
             fiducial_blend_prior: 1.0,
             max_samples_per_view: 57_600,
             fiducial_check: crate::fiducials::FiducialCheck::default(),
-            parallel: true,
+            par: facecore::Par::Rayon,
         }
     }
 }

@@ -15,7 +15,8 @@
 //! | `J_c^s`, keyframe rendered at the estimate | [`render`] |
 //! | `A_{u,c}` (eq. 8–12) | [`jacobian`] |
 //! | normal equations (eq. 13–14) | [`normal_equations`] |
-//! | Gauss-Newton loop, pyramid, damping | [`tracker`] |
+//! | data term of eq. (13) per camera: render at the estimate, `J`, `I`, rows, gain and bias | [`photometric`] |
+//! | Gauss-Newton loop, pyramid, damping, step acceptance | [`tracker`] |
 //! | per-frame report, lost reasons | [`report`] |
 //! | a run of frames from a keyframe, re-anchoring, lost-frame rules | [`sequence`] |
 //! | a whole capture from its keyframes, lost-frame policy | [`capture`] |
@@ -96,6 +97,7 @@ pub mod error;
 pub mod fiducials;
 pub mod jacobian;
 pub mod normal_equations;
+pub mod photometric;
 pub mod pyramid;
 pub mod render;
 pub mod report;

@@ -239,16 +239,16 @@ fn serial_and_parallel_tracking_agree_bit_for_bit() {
     let a = actor(0.0);
     let frames0 = a.render(0);
     let frames = a.render(4);
-    let run = |parallel: bool| {
+    let run = |par: facecore::Par| {
         let cfg = TrackerConfig {
-            parallel,
+            par,
             ..TrackerConfig::default()
         };
         let mut t = Tracker::new(&a.mesh, &a.rig, cfg).expect("tracker");
         t.set_keyframe(&frames0, &a.pose(0)).expect("keyframe");
         t.track(&frames, &a.pose(0)).expect("track")
     };
-    let (s, p) = (run(false), run(true));
+    let (s, p) = (run(facecore::Par::Seq), run(facecore::Par::Rayon));
     assert_eq!(s.iterations, p.iterations);
     let (ps, pp) = (s.estimate, p.estimate);
     for (x, y) in ps
