@@ -3,6 +3,7 @@
 //! ```text
 //! DIR/mesh.obj                 proxy head mesh with UVs (vertex order = fiducial/blendshape order)
 //! DIR/jaw.obj                  optional jaw blendshape target (same topology)
+//! DIR/blendshapes/<name>.obj   optional further blendshape targets, any number (same topology)
 //! DIR/rig.json                 calibrated cameras, OpenCV convention, optional frame rate
 //!                              (see [`crate::rig`])
 //! DIR/clips.txt                `label first last` per line, frames inclusive, `#` comments
@@ -13,6 +14,20 @@
 //! DIR/groundtruth.json         optional true poses (synthetic data), schema of poses.json
 //! ```
 //! The full description with examples is in `docs/dataset.md`.
+//!
+//! # Blendshapes
+//! Each target OBJ has the vertices and faces of `mesh.obj`; its offsets from it are a
+//! blendshape `b_k` of eq. (3), `x = v + Σ λ_k b_k`. The blendshapes, and so the weights `blend`
+//! of every record of `poses.json` and `groundtruth.json`, come in one documented order
+//! ([`dataset_blendshape_order`]): `jaw` first when `jaw.obj` exists, then the files of
+//! `blendshapes/` by name (the file name without `.obj`) in byte order. A name is an
+//! identifier: 1 to 64 ASCII letters, digits, `_`, `-` or `.`, not starting with `.`
+//! ([`crate::output::check_safe_name`], as camera names and clip labels). [`Dataset::open`]
+//! refuses a file of `blendshapes/` that is not an `.obj` ([`CoreError::NotBlendshapeObj`]),
+//! `blendshapes/jaw.obj` ([`CoreError::BlendshapeNameClash`]: the jaw is `jaw.obj`), an unsafe
+//! name ([`CoreError::UnsafeName`]) and a target of another topology
+//! ([`CoreError::BlendshapeTopology`]). [`DatasetWriter::create`] writes the same layout: the
+//! blendshape named `jaw` as `jaw.obj`, every other one as `blendshapes/<name>.obj`.
 //!
 //! # Videos
 //! A camera without a `frames/<camera>/` folder takes its frames from `videos/<camera>.mp4`
@@ -97,7 +112,8 @@ impl Clone for CameraFrames {
 pub struct Dataset {
     /// The folder.
     pub root: PathBuf,
-    /// The proxy mesh, with the `jaw` blendshape when `jaw.obj` exists.
+    /// The proxy mesh with its blendshapes: `jaw` when `jaw.obj` exists, then those of
+    /// `blendshapes/` by name (see the module docs).
     pub mesh: TriMesh,
     /// The cameras.
     pub rig: Rig,
@@ -124,6 +140,108 @@ pub fn parse_fiducials(text: &str, path: &Path) -> Result<Vec<Keyframe>> {
         path: path.to_path_buf(),
         source,
     })
+}
+
+/// The name of the jaw blendshape, stored as `jaw.obj`.
+pub const JAW_BLENDSHAPE: &str = "jaw";
+/// The folder of every blendshape target but the jaw's: `blendshapes/<name>.obj`.
+pub const BLENDSHAPE_DIR: &str = "blendshapes";
+
+/// The order in which a dataset stores blendshapes (and the weights of `poses.json`): `jaw`
+/// first, then the others by name in byte order. Returns the names in that order.
+#[must_use]
+pub fn dataset_blendshape_order<'a>(names: impl IntoIterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut names: Vec<&str> = names.into_iter().collect();
+    names.sort_by(|a, b| {
+        (*a != JAW_BLENDSHAPE)
+            .cmp(&(*b != JAW_BLENDSHAPE))
+            .then_with(|| a.as_bytes().cmp(b.as_bytes()))
+    });
+    names
+}
+
+/// Where a dataset stores the target of blendshape `name`, relative to its folder.
+fn blendshape_file(name: &str) -> PathBuf {
+    if name == JAW_BLENDSHAPE {
+        PathBuf::from("jaw.obj")
+    } else {
+        Path::new(BLENDSHAPE_DIR).join(format!("{name}.obj"))
+    }
+}
+
+/// Adds the blendshapes of dataset `root` to its base mesh, in [`dataset_blendshape_order`].
+fn add_dataset_blendshapes(root: &Path, mesh: &mut TriMesh) -> Result<()> {
+    let mut targets = Vec::new();
+    let jaw = root.join(blendshape_file(JAW_BLENDSHAPE));
+    if jaw.is_file() {
+        targets.push((JAW_BLENDSHAPE.to_owned(), jaw));
+    }
+    let dir = root.join(BLENDSHAPE_DIR);
+    if dir.is_dir() {
+        let mut others = Vec::new();
+        for entry in std::fs::read_dir(&dir).map_err(|e| CoreError::io(&dir, e))? {
+            let path = entry.map_err(|e| CoreError::io(&dir, e))?.path();
+            let name = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .filter(|_| path.is_file())
+                .and_then(|n| {
+                    let (stem, ext) = n.rsplit_once('.')?;
+                    ext.eq_ignore_ascii_case("obj").then_some(stem)
+                });
+            let Some(name) = name else {
+                return Err(CoreError::NotBlendshapeObj { path });
+            };
+            crate::output::check_safe_name("blendshape name", name)?;
+            if name == JAW_BLENDSHAPE {
+                return Err(CoreError::BlendshapeNameClash {
+                    name: name.to_owned(),
+                    path,
+                });
+            }
+            others.push((name.to_owned(), path));
+        }
+        others.sort_by(|a, b| a.0.as_bytes().cmp(b.0.as_bytes()));
+        // `brow.obj` beside `brow.OBJ`.
+        if let Some(w) = others.windows(2).find(|w| w[0].0 == w[1].0) {
+            return Err(CoreError::BlendshapeNameClash {
+                name: w[1].0.clone(),
+                path: w[1].1.clone(),
+            });
+        }
+        targets.extend(others);
+    }
+    for (name, path) in targets {
+        let target = load_obj(&path)?;
+        mesh.add_blendshape_from_target(&name, &target)?;
+    }
+    Ok(())
+}
+
+/// Checks that `mesh`'s blendshapes can be stored in a dataset and read back in the same order:
+/// safe names, none twice, in [`dataset_blendshape_order`].
+///
+/// # Errors
+/// [`CoreError::UnsafeName`], [`CoreError::BlendshapeNameClash`], [`CoreError::BlendshapeOrder`].
+pub fn check_dataset_blendshapes(mesh: &TriMesh) -> Result<()> {
+    let names: Vec<&str> = mesh.blendshapes.iter().map(|b| b.name.as_str()).collect();
+    for (i, name) in names.iter().enumerate() {
+        crate::output::check_safe_name("blendshape name", name)?;
+        if names[..i].contains(name) {
+            return Err(CoreError::BlendshapeNameClash {
+                name: (*name).to_owned(),
+                path: blendshape_file(name),
+            });
+        }
+    }
+    let expected = dataset_blendshape_order(names.iter().copied());
+    if expected != names {
+        return Err(CoreError::BlendshapeOrder {
+            found: names.join(", "),
+            expected: expected.join(", "),
+        });
+    }
+    Ok(())
 }
 
 /// File name of frame `f` in a camera folder.
@@ -177,8 +295,10 @@ impl Dataset {
     /// cameras; [`CoreError::FfmpegMissing`] and [`CoreError::VideoUnreadable`] for videos
     /// that cannot be probed; [`CoreError::UnsafeName`] for a camera name that
     /// is not a safe folder name; [`CoreError::TooLarge`] for a camera image beyond
-    /// [`crate::limits`]; [`CoreError::InvalidMesh`] for UVs that cover no texture area; errors
-    /// of the mesh, rig and clip parsers.
+    /// [`crate::limits`]; [`CoreError::InvalidMesh`] for UVs that cover no texture area;
+    /// [`CoreError::NotBlendshapeObj`], [`CoreError::BlendshapeNameClash`],
+    /// [`CoreError::UnsafeName`] and [`CoreError::BlendshapeTopology`] for blendshape targets
+    /// (see the module docs); errors of the mesh, rig and clip parsers.
     pub fn open(root: impl AsRef<Path>) -> Result<Self> {
         Dataset::open_with(root, &VideoTools::from_env())
     }
@@ -202,11 +322,7 @@ impl Dataset {
             }
         }
         let mut mesh = load_obj(root.join("mesh.obj"))?;
-        let jaw = root.join("jaw.obj");
-        if jaw.is_file() {
-            let target = load_obj(&jaw)?;
-            mesh.add_blendshape_from_target("jaw", &target)?;
-        }
+        add_dataset_blendshapes(&root, &mut mesh)?;
         crate::obj::check_uv_layout(&mesh)?;
         let (rig, fps) = Rig::load_with_fps(root.join("rig.json"))?;
         // Camera names become folder names (frames/<camera>/): a name such as `..` would read
@@ -582,11 +698,14 @@ impl FrameSink<'_> {
 }
 
 impl DatasetWriter {
-    /// Creates the folder and writes `mesh.obj`, `jaw.obj` (the first blendshape, if any),
-    /// `rig.json` (without a frame rate) and `clips.txt`.
+    /// Creates the folder and writes `mesh.obj`, the blendshape targets (`jaw.obj` for the one
+    /// named `jaw`, `blendshapes/<name>.obj` for every other), `rig.json` (without a frame rate)
+    /// and `clips.txt`.
     ///
     /// # Errors
-    /// [`CoreError::UnsafeName`] for a camera name that is not a safe folder name; I/O errors.
+    /// [`CoreError::UnsafeName`] for a camera or blendshape name that is not a safe file name;
+    /// as [`check_dataset_blendshapes`] for blendshapes that would not read back in their order;
+    /// I/O errors.
     pub fn create(
         root: impl AsRef<Path>,
         mesh: &TriMesh,
@@ -600,7 +719,7 @@ impl DatasetWriter {
     /// `None`).
     ///
     /// # Errors
-    /// I/O errors.
+    /// As [`DatasetWriter::create`].
     pub fn create_with_fps(
         root: impl AsRef<Path>,
         mesh: &TriMesh,
@@ -612,12 +731,17 @@ impl DatasetWriter {
         for cam in &rig.cameras {
             crate::output::check_safe_name("camera name", &cam.name)?;
         }
+        check_dataset_blendshapes(mesh)?;
         // Frame folders are made when the first frame is written, so that a dataset of videos
         // has none.
         std::fs::create_dir_all(&root).map_err(|e| CoreError::io(&root, e))?;
         save_obj(root.join("mesh.obj"), mesh)?;
-        if !mesh.blendshapes.is_empty() {
-            save_blendshape_obj(root.join("jaw.obj"), mesh, 0)?;
+        for (k, b) in mesh.blendshapes.iter().enumerate() {
+            let path = root.join(blendshape_file(&b.name));
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
+            }
+            save_blendshape_obj(path, mesh, k)?;
         }
         rig.save_with_fps(root.join("rig.json"), fps)?;
         write_atomic(

@@ -72,6 +72,36 @@ pub enum CoreError {
         /// What differs.
         message: String,
     },
+    /// A file in a dataset's `blendshapes/` folder that is not a blendshape target OBJ.
+    #[error(
+        "{path} is not a blendshape target: blendshapes/ holds only <name>.obj files (OBJ meshes with the vertices and faces of mesh.obj); move it out of the folder"
+    )]
+    NotBlendshapeObj {
+        /// The file.
+        path: PathBuf,
+    },
+    /// Two blendshapes of a dataset with the same name, e.g. `blendshapes/jaw.obj` beside
+    /// `jaw.obj`, or a mesh given twice the same name.
+    #[error(
+        "blendshape name '{name}' is used twice ({path}): the jaw is jaw.obj, every other shape blendshapes/<name>.obj with a name of its own; rename one"
+    )]
+    BlendshapeNameClash {
+        /// The name used twice.
+        name: String,
+        /// Where the second use is.
+        path: PathBuf,
+    },
+    /// A mesh whose blendshapes are not in the order a dataset stores them in (so that the
+    /// weights of `poses.json` read back in the same order).
+    #[error(
+        "the blendshapes are in the order [{found}] but a dataset stores them as [{expected}] (jaw first, then by name in byte order): reorder the mesh's blendshapes and the poses' weights"
+    )]
+    BlendshapeOrder {
+        /// The order found, comma-separated names.
+        found: String,
+        /// The order a dataset reads back, comma-separated names.
+        expected: String,
+    },
     /// A camera or rig description is invalid.
     #[error("invalid camera '{camera}': {message}")]
     InvalidCamera {

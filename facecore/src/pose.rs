@@ -194,7 +194,8 @@ pub struct PoseRecord {
     pub r: [[f64; 3]; 3],
     /// Translation.
     pub t: [f64; 3],
-    /// Blendshape weights.
+    /// Blendshape weights, in the mesh's blendshape order (in a dataset: `jaw` first, then
+    /// `blendshapes/*.obj` by name, see [`crate::dataset`]).
     pub blend: Vec<f64>,
 }
 

@@ -594,24 +594,7 @@ fn dataset_round_trip_and_missing_frames() {
     let mut jaw = mesh.clone();
     jaw.positions[0].y -= 0.01;
     mesh.add_blendshape_from_target("jaw", &jaw).expect("jaw");
-    let cam = Camera::look_at(
-        "cam0",
-        16,
-        12,
-        Point3::new(0.0, 0.0, 1.0),
-        Point3::origin(),
-        Vector3::y(),
-        0.5,
-    )
-    .expect("cam");
-    let rig = Rig::new(vec![cam]).expect("rig");
-    let clips = vec![ClipSpan::new(Label::new("neutral").expect("l"), 0, 2).expect("span")];
-    let w = DatasetWriter::create(dir.path(), &mesh, &rig, &clips).expect("create");
-    let img: Image = Array3::from_elem((12, 16, 3), 0.5);
-    for f in 0..3 {
-        w.write_frame(f, std::slice::from_ref(&img), BitDepth::Eight)
-            .expect("frame");
-    }
+    let w = write_tiny_dataset(dir.path(), &mesh).expect("dataset");
     w.write_fiducials(&[Keyframe {
         frame: 0,
         points: vec![FiducialPoint {
@@ -621,8 +604,6 @@ fn dataset_round_trip_and_missing_frames() {
         }],
     }])
     .expect("fid");
-    w.write_ground_truth(&PoseFile::from_poses([(0, &Pose::identity(1))]))
-        .expect("gt");
     let ds = Dataset::open(dir.path()).expect("open");
     assert_eq!(ds.num_frames, 3);
     assert_eq!(ds.mesh.blendshapes.len(), 1);
@@ -651,6 +632,156 @@ fn dataset_round_trip_and_missing_frames() {
         Dataset::open(dir.path()),
         Err(CoreError::Dataset { .. })
     ));
+}
+
+/// Writes a one-camera, three-frame dataset of `mesh` (poses with one weight per blendshape).
+fn write_tiny_dataset(dir: &Path, mesh: &TriMesh) -> facecore::Result<DatasetWriter> {
+    let cam = Camera::look_at(
+        "cam0",
+        16,
+        12,
+        Point3::new(0.0, 0.0, 1.0),
+        Point3::origin(),
+        Vector3::y(),
+        0.5,
+    )?;
+    let rig = Rig::new(vec![cam])?;
+    let clips = vec![ClipSpan::new(Label::new("neutral")?, 0, 2)?];
+    let w = DatasetWriter::create(dir, mesh, &rig, &clips)?;
+    let img: Image = Array3::from_elem((12, 16, 3), 0.5);
+    for f in 0..3 {
+        w.write_frame(f, std::slice::from_ref(&img), BitDepth::Eight)?;
+    }
+    let k = mesh.blendshapes.len();
+    let pose = Pose {
+        blend: (0..k).map(|i| 0.1 * (i + 1) as f64).collect(),
+        ..Pose::identity(k)
+    };
+    w.write_ground_truth(&PoseFile::from_poses([(0, &pose)]))?;
+    Ok(w)
+}
+
+/// The quad with blendshapes named `names`, blendshape `i` moving vertex `i % 4` by
+/// `0.01 (i + 1)` along `y`.
+fn quad_with_blendshapes(names: &[&str]) -> TriMesh {
+    let mut mesh = quad_mesh();
+    for (i, name) in names.iter().enumerate() {
+        let mut target = quad_mesh();
+        target.positions[i % 4].y += 0.01 * (i + 1) as f64;
+        mesh.add_blendshape_from_target(name, &target)
+            .expect("blendshape");
+    }
+    mesh
+}
+
+/// Several blendshapes: `jaw.obj` and `blendshapes/<name>.obj` are written and read back in the
+/// documented order (jaw first, then by name in byte order), with the poses' weights in it.
+#[test]
+fn a_dataset_with_several_blendshapes_round_trips() -> Result<(), Box<dyn std::error::Error>> {
+    let tmp = tempfile::tempdir()?;
+    // `Brow` sorts before `a-smile` in byte order (upper case first), both after the jaw.
+    let names = ["jaw", "Brow", "a-smile"];
+    assert_eq!(
+        facecore::dataset::dataset_blendshape_order(["a-smile", "Brow", "jaw"]),
+        names
+    );
+    let mesh = quad_with_blendshapes(&names);
+    let dir = tmp.path().join("three");
+    write_tiny_dataset(&dir, &mesh)?;
+    assert!(dir.join("jaw.obj").is_file());
+    let mut files: Vec<String> = std::fs::read_dir(dir.join("blendshapes"))?
+        .map(|e| e.map(|e| e.file_name().to_string_lossy().into_owned()))
+        .collect::<Result<_, _>>()?;
+    files.sort();
+    assert_eq!(files, ["Brow.obj", "a-smile.obj"]);
+    let ds = Dataset::open(&dir)?;
+    let read: Vec<&str> = ds
+        .mesh
+        .blendshapes
+        .iter()
+        .map(|b| b.name.as_str())
+        .collect();
+    assert_eq!(read, names);
+    for (a, b) in ds.mesh.blendshapes.iter().zip(&mesh.blendshapes) {
+        for (x, y) in a.offsets.iter().zip(&b.offsets) {
+            assert_relative_eq!(x, y, epsilon = 1e-12);
+        }
+    }
+    let truth = ds.ground_truth()?.expect("ground truth");
+    assert_eq!(truth.frames[0].blend.len(), 3);
+    assert_relative_eq!(truth.frames[0].blend[2], 0.3, epsilon = 1e-12);
+
+    // Without a jaw there is no jaw.obj; the others still read back.
+    let dir = tmp.path().join("brow-only");
+    write_tiny_dataset(&dir, &quad_with_blendshapes(&["brow"]))?;
+    assert!(!dir.join("jaw.obj").exists());
+    let ds = Dataset::open(&dir)?;
+    assert_eq!(ds.mesh.blendshapes.len(), 1);
+    assert_eq!(ds.mesh.blendshapes[0].name, "brow");
+    Ok(())
+}
+
+/// A writer refuses blendshapes that would not read back as they are; a reader refuses files
+/// of `blendshapes/` that are not targets, names that clash or are unsafe, and other topologies.
+#[test]
+fn bad_blendshapes_are_typed_errors() -> Result<(), Box<dyn std::error::Error>> {
+    let tmp = tempfile::tempdir()?;
+    let write = |names: &[&str]| {
+        write_tiny_dataset(&tmp.path().join("refused"), &quad_with_blendshapes(names)).map(drop)
+    };
+    assert!(matches!(
+        write(&["brow", "jaw"]),
+        Err(CoreError::BlendshapeOrder { found, expected }) if found == "brow, jaw" && expected == "jaw, brow"
+    ));
+    assert!(matches!(
+        write(&["brow", "brow"]),
+        Err(CoreError::BlendshapeNameClash { name, .. }) if name == "brow"
+    ));
+    assert!(matches!(
+        write(&["../brow"]),
+        Err(CoreError::UnsafeName { .. })
+    ));
+
+    let dir = tmp.path().join("capture");
+    write_tiny_dataset(&dir, &quad_with_blendshapes(&["jaw", "brow"]))?;
+    let shapes = dir.join("blendshapes");
+    let target = std::fs::read_to_string(shapes.join("brow.obj"))?;
+    let check = |file: &str, text: &str, ok: &dyn Fn(&CoreError) -> bool| -> std::io::Result<()> {
+        let path = shapes.join(file);
+        std::fs::write(&path, text)?;
+        match Dataset::open(&dir) {
+            Err(e) => assert!(ok(&e), "{file}: {e:?}"),
+            Ok(_) => panic!("{file} was accepted"),
+        }
+        std::fs::remove_file(&path)
+    };
+    check(
+        "notes.txt",
+        "not a mesh",
+        &|e| matches!(e, CoreError::NotBlendshapeObj { path } if path.ends_with("notes.txt")),
+    )?;
+    check(
+        "jaw.obj",
+        &target,
+        &|e| matches!(e, CoreError::BlendshapeNameClash { name, .. } if name == "jaw"),
+    )?;
+    check(
+        "brow.OBJ",
+        &target,
+        &|e| matches!(e, CoreError::BlendshapeNameClash { name, .. } if name == "brow"),
+    )?;
+    check("a smile.obj", &target, &|e| {
+        matches!(e, CoreError::UnsafeName { .. })
+    })?;
+    let triangle = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n";
+    check(
+        "smile.obj",
+        triangle,
+        &|e| matches!(e, CoreError::BlendshapeTopology { name, message } if name == "smile" && message.contains("3 vertices")),
+    )?;
+    // With the bad files gone the dataset opens again.
+    assert_eq!(Dataset::open(&dir)?.mesh.blendshapes.len(), 2);
+    Ok(())
 }
 
 #[test]
