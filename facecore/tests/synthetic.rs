@@ -219,6 +219,63 @@ fn jaw_moves_only_the_lower_face_and_about_15_mm() {
     assert!(o.y < -0.01, "the chin moves down: {o}");
 }
 
+/// The brow blendshape lifts the skin at the brows by the brow travel, nothing below the eyes
+/// nor at the back; the true weights follow the brow raise, and where the brows are down the
+/// actor renders exactly as the one-blendshape actor.
+#[test]
+fn the_brow_blendshape_lifts_the_brows_and_only_them() {
+    use facecore::synthetic::head::{BROW_RAISE_TRAVEL, BROW_X, BROW_Y};
+    let config = SyntheticConfig {
+        image_width: 96,
+        image_height: 64,
+        ..SyntheticConfig::small().with_frames_per_clip(5)
+    };
+    let plain = SyntheticActor::new(config.clone()).expect("actor");
+    let a = SyntheticActor::new(config.with_brow_blendshape(true)).expect("actor");
+    let names: Vec<&str> = a.mesh.blendshapes.iter().map(|b| b.name.as_str()).collect();
+    assert_eq!(names, ["jaw", "brow"]);
+    let brow = &a.mesh.blendshapes[1];
+    let mut max = 0.0f64;
+    for (p, o) in a.mesh.positions.iter().zip(&brow.offsets) {
+        if o.norm() > 0.05 * BROW_RAISE_TRAVEL {
+            assert!(p.y > EYE_Y - 0.01, "vertex at y = {} moves {o}", p.y);
+            assert!(p.z > 0.0, "vertex at the back moves");
+        }
+        assert!(o.x == 0.0 && o.z == 0.0 && o.y >= 0.0, "{o}");
+        max = max.max(o.y);
+    }
+    assert!(
+        max <= BROW_RAISE_TRAVEL && max > 0.9 * BROW_RAISE_TRAVEL,
+        "{max}"
+    );
+    let left = a
+        .landmarks
+        .iter()
+        .find(|l| l.name == "left_brow")
+        .expect("brow")
+        .vertex;
+    let p = a.mesh.positions[left];
+    assert!((p.x - BROW_X).abs() < 0.01 && (p.y - BROW_Y).abs() < 0.01);
+    assert!(brow.offsets[left].y > 0.8 * BROW_RAISE_TRAVEL);
+    let mut raised = 0;
+    for f in 0..a.num_frames() {
+        let w = a.pose(f).blend;
+        assert_eq!(w.len(), 2);
+        assert_abs_diff_eq!(w[0], plain.pose(f).blend[0]);
+        assert_abs_diff_eq!(w[1], a.expression_state(f).brow_weight());
+        if w[1] == 0.0 {
+            assert!(
+                a.render(f) == plain.render(f),
+                "frame {f} with the brows down"
+            );
+        } else if w[1] > 0.5 {
+            assert!(a.render(f) != plain.render(f));
+            raised += 1;
+        }
+    }
+    assert!(raised > 0, "no frame raises the brows");
+}
+
 #[test]
 fn landmarks_project_inside_all_views_at_frame_0() {
     let a = actor();

@@ -72,6 +72,15 @@ mod tests {
         let mut again = 0;
         actor.ensure_dataset(&dir, 32, |_, _| again += 1)?;
         assert_eq!(again, 0, "the same configuration is reused");
+        let brow = SyntheticActor::new(config.clone().with_brow_blendshape(true))?;
+        let mut brow_frames = 0;
+        let ds = brow.ensure_dataset(&dir, 32, |_, _| brow_frames += 1)?;
+        assert_eq!(
+            brow_frames,
+            brow.num_frames(),
+            "a second blendshape is remade"
+        );
+        assert_eq!(ds.mesh.blendshapes.len(), 2);
         let other = SyntheticActor::new(SyntheticConfig {
             seed: config.seed + 1,
             ..config

@@ -3,7 +3,9 @@
 //! An expression clip is a curve of an [`ExpressionState`] over the clip's frames. Every clip
 //! starts and ends at (or very near) the neutral state, so clips can follow one another in any
 //! order, as the clips of a motion graph do. The jaw blendshape's weight follows the mouth
-//! opening ([`ExpressionState::jaw_weight`]).
+//! opening ([`ExpressionState::jaw_weight`]), the brow blendshape's (when the actor has one) the
+//! brow raise ([`ExpressionState::brow_weight`]): up in surprise, a little while talking, 0 in
+//! the neutral and blink clips.
 
 use std::fmt;
 
@@ -109,6 +111,12 @@ impl ExpressionState {
     pub fn jaw_weight(&self) -> f64 {
         self.mouth_open.clamp(0.0, 1.0)
     }
+
+    /// Weight of the `brow` blendshape, in `[0, 1]`: follows the brow raise.
+    #[must_use]
+    pub fn brow_weight(&self) -> f64 {
+        self.brow_raise.clamp(0.0, 1.0)
+    }
 }
 
 /// Duration of a blink in seconds.
@@ -210,6 +218,22 @@ mod tests {
             .map(|f| expression_state(Expression::Blink, f, 30, 30.0, 1).eye_open)
             .fold(1.0, f64::min);
         assert!(m < 1e-9, "{m}");
+    }
+
+    /// The brow weight is 0 throughout the neutral and blink clips and near 1 at the height of
+    /// a surprise.
+    #[test]
+    fn brows_rise_in_surprise_only() {
+        for e in [Expression::Neutral, Expression::Blink, Expression::Smile] {
+            for f in 0..30 {
+                let w = expression_state(e, f, 30, 30.0, 1).brow_weight();
+                assert!(w.abs() < 1e-12, "{e} {f}: {w}");
+            }
+        }
+        let peak = (0..30)
+            .map(|f| expression_state(Expression::Surprise, f, 30, 30.0, 1).brow_weight())
+            .fold(0.0, f64::max);
+        assert!(peak > 0.95, "{peak}");
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! The procedural head: shape, UV atlas, jaw blendshape and landmark vertices.
+//! The procedural head: shape, UV atlas, jaw and brow blendshapes and landmark vertices.
 //!
 //! The surface is a deformed sphere: every unit direction `d` (polar angle `θ` from `+Y`,
 //! azimuth `φ` about `Y` with `φ = 0` at the face, `+Z`) maps to a point of an egg-shaped
@@ -77,6 +77,12 @@ pub const HAIRLINE_Y: f64 = 0.078;
 pub const JAW_CHIN_TRAVEL: f64 = 0.015;
 /// The jaw's hinge axis (parallel to `x`) passes through this model point.
 pub const JAW_PIVOT: [f64; 3] = [0.0, -0.010, -0.005];
+/// How far the brows travel up in a full brow raise (metres): the lift of the `brow`
+/// blendshape at the brow centres at weight 1, and the shift of the painted brows in the
+/// texture of an actor without that blendshape.
+pub const BROW_RAISE_TRAVEL: f64 = 0.007;
+/// Name of the brow-raise blendshape.
+pub const BROW_BLENDSHAPE: &str = "brow";
 
 /// Unit direction of grid angles `θ` (from `+Y`) and `φ` (about `Y`, 0 at `+Z`, `+π/2` at `+X`).
 #[inline]
@@ -485,8 +491,35 @@ fn base_chin_direction() -> Vector3<f64> {
     direction(0.5 * (lo + hi), 0.0)
 }
 
+/// The brow-raise blendshape `brow` of a head: at weight 1 the skin around each brow moves up by
+/// [`BROW_RAISE_TRAVEL`] at the brow centre `(±BROW_X, BROW_Y)`, falling off as a Gaussian
+/// (σ = 22 mm across, 14 mm up and down, so the forehead and the upper lids follow) and to
+/// zero at the sides and back of the head. The brows painted in the texture then stay where
+/// they are in UV: the geometry carries them, as on a real face.
+#[must_use]
+pub fn brow_blendshape(head: &HeadGeometry) -> Blendshape {
+    Blendshape {
+        name: BROW_BLENDSHAPE.into(),
+        offsets: brow_lift(head, BROW_RAISE_TRAVEL, [0.022, 0.014]),
+    }
+}
+
+/// Per vertex, an upward lift of `peak` at the brow centres falling off as a Gaussian of
+/// standard deviations `sigma` (across, up and down), zero at the sides and back of the head.
+fn brow_lift(head: &HeadGeometry, peak: f64, sigma: [f64; 2]) -> Vec<Vector3<f64>> {
+    head.base
+        .iter()
+        .zip(&head.directions)
+        .map(|(p, d)| {
+            let g = gauss2(p.x.abs() - BROW_X, p.y - BROW_Y, sigma[0], sigma[1]) * front_weight(d);
+            Vector3::new(0.0, peak * g, 0.0)
+        })
+        .collect()
+}
+
 /// Offsets of the deformations the proxy mesh cannot express (per unit of expression): cheeks
-/// bulging up and out in a smile, brows lifting in surprise.
+/// bulging up and out in a smile, brows lifting in surprise (unless the actor has the `brow`
+/// blendshape, [`brow_blendshape`]: then the brows are part of the proxy).
 #[derive(Debug, Clone, PartialEq)]
 pub struct UnmodelledOffsets {
     /// Per vertex, per unit smile.
@@ -513,15 +546,7 @@ impl UnmodelledOffsets {
                 Vector3::new(p.x.signum() * 0.3, 0.7, 0.6).normalize() * (CHEEK_BULGE * g)
             })
             .collect();
-        let brows = head
-            .base
-            .iter()
-            .zip(&head.directions)
-            .map(|(p, d)| {
-                let g = gauss2(p.x.abs() - BROW_X, p.y - BROW_Y, 0.02, 0.01) * front_weight(d);
-                Vector3::new(0.0, BROW_LIFT * g, 0.0)
-            })
-            .collect();
+        let brows = brow_lift(head, BROW_LIFT, [0.02, 0.01]);
         UnmodelledOffsets { cheeks, brows }
     }
 }

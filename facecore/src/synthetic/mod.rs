@@ -7,16 +7,27 @@
 //!
 //! | part | what it is | module |
 //! |---|---|---|
-//! | mesh | a procedural head (skull, brow, eye sockets, nose, cheeks, lips, chin), ~0.18 m wide, facing `+Z`, up `+Y`, open at the neck; 5k–20k triangles; two UV charts (face, back) with seams; the `jaw` blendshape (eq. 3) | [`head`] |
+//! | mesh | a procedural head (skull, brow, eye sockets, nose, cheeks, lips, chin), ~0.18 m wide, facing `+Z`, up `+Y`, open at the neck; 5k–20k triangles; two UV charts (face, back) with seams; the `jaw` blendshape (eq. 3), and the `brow` blendshape when [`SyntheticConfig::brow_blendshape`] is set | [`head`] |
 //! | texture | skin tone, blotches, pores, freckles, hair, brows, eyes, lips, with a baked soft light, evaluated analytically from UV at any size and band-limited to it | [`texture`] |
-//! | expressions | neutral/idle, blink, smile, talk, surprise as texture-space animation; the jaw weight follows the mouth | [`expressions`] |
+//! | expressions | neutral/idle, blink, smile, talk, surprise as texture-space animation; the jaw weight follows the mouth, the brow weight the brow raise | [`expressions`] |
 //! | rig | four cameras over the front of the head (±30° and ±14° yaw, ±8–10° pitch, 0.8 m) | [`rig`] |
 //! | motion | head rotation ≤ 15° and translation of a few cm about the model centre; a lighting gain per clip | [`motion`] |
 //! | rendering | z-buffer rasterization of the posed, deformed mesh, bilinear texture lookup, 2×2 supersampling, optional noise | [`render`] |
 //!
-//! Ground truth per frame: the [`Pose`] (`X = R (v + λ b_jaw) + t`), the jaw weight, the true
+//! Ground truth per frame: the [`Pose`] (`X = R (v + λ b_jaw) + t`, or
+//! `X = R (v + λ₀ b_jaw + λ₁ b_brow) + t` with the brow blendshape), the jaw weight, the true
 //! texture ([`SyntheticActor::texture`], computed on demand: no frame is kept), the lighting
 //! gain and the clip. The clip annotations are [`SyntheticActor::clips`].
+//!
+//! # One blendshape or two
+//! By default the proxy has the paper's single `jaw` blendshape and a brow raise is painted:
+//! the brows move in the texture, which the rigid-plus-jaw tracker treats as outliers (the
+//! default actor's figures are measured that way). With
+//! [`SyntheticConfig::with_brow_blendshape`] the brow raise becomes geometry instead: the mesh
+//! gets a second blendshape `brow` ([`head::brow_blendshape`]), poses carry
+//! `blend = [jaw, brow]`, and the painted brows stay still in UV, so a tracker with both
+//! shapes can recover both weights. The default stays the paper's, so the main job's figures
+//! keep measuring the paper's model.
 //!
 //! # Example
 //! ```
@@ -111,8 +122,11 @@ pub struct SyntheticConfig {
     /// A lighting gain and tint per clip (the first clip at 1).
     pub lighting_changes: bool,
     /// Small deformations the proxy mesh cannot express (cheeks in a smile, brows in
-    /// surprise) in the rendered geometry.
+    /// surprise unless [`Self::brow_blendshape`] models them) in the rendered geometry.
     pub unmodelled_deformation: bool,
+    /// Give the proxy a second blendshape, `brow` (the brow raise as geometry; see the module
+    /// docs). Default false: the paper's jaw alone.
+    pub brow_blendshape: bool,
     /// Scale of the head motion: 1 = rotations up to 15°, translations up to ~2 cm; 0 = still.
     pub motion_scale: f64,
     /// Supersampling factor per image axis (1–4).
@@ -142,6 +156,7 @@ impl Default for SyntheticConfig {
             camera_gains: false,
             lighting_changes: true,
             unmodelled_deformation: false,
+            brow_blendshape: false,
             motion_scale: 1.0,
             supersample: 2,
             camera_distance: 0.8,
@@ -204,6 +219,14 @@ impl SyntheticConfig {
             c.frames = f;
             used += f;
         }
+        self
+    }
+
+    /// The same configuration with (`true`) or without the `brow` blendshape
+    /// ([`SyntheticConfig::brow_blendshape`]).
+    #[must_use]
+    pub fn with_brow_blendshape(mut self, brow: bool) -> Self {
+        self.brow_blendshape = brow;
         self
     }
 
@@ -316,7 +339,8 @@ pub const MAX_TRIANGLES: usize = 200_000;
 pub struct FrameTruth {
     /// Frame index.
     pub frame: usize,
-    /// Head pose (model → world) with the jaw weight as its only blendshape weight.
+    /// Head pose (model → world) with the blendshape weights `[jaw]`, or `[jaw, brow]` with
+    /// the brow blendshape.
     pub pose: Pose,
     /// The jaw blendshape's weight (`pose.blend[0]`).
     pub jaw: f64,
@@ -353,7 +377,8 @@ const VISIBILITY_TOLERANCE: f64 = 0.003;
 pub struct SyntheticActor {
     /// The configuration it was built from.
     pub config: SyntheticConfig,
-    /// The proxy mesh with its `jaw` blendshape (what tracking and texturing get).
+    /// The proxy mesh with its `jaw` blendshape, and `brow` when configured (what tracking and
+    /// texturing get).
     pub mesh: TriMesh,
     /// The calibrated cameras.
     pub rig: Rig,
@@ -400,7 +425,11 @@ impl SyntheticActor {
         config.validate()?;
         let head = head::build_head(config.triangles)?;
         let unmodelled = UnmodelledOffsets::new(&head);
-        let mesh = head.mesh;
+        let brow = config.brow_blendshape.then(|| head::brow_blendshape(&head));
+        let mut mesh = head.mesh;
+        if let Some(b) = brow {
+            mesh.add_blendshape(b)?;
+        }
         let centre = mesh.centre();
         let rig = rig::synthetic_rig(
             config.image_width,
@@ -493,8 +522,20 @@ impl SyntheticActor {
         self.expression_state(frame).jaw_weight()
     }
 
+    /// The true blendshape weights at `frame`, in the mesh's order: `[jaw]`, or `[jaw, brow]`
+    /// with the brow blendshape.
+    #[must_use]
+    pub fn blend_weights(&self, frame: usize) -> Vec<f64> {
+        let state = self.expression_state(frame);
+        let mut w = vec![state.jaw_weight()];
+        if self.config.brow_blendshape {
+            w.push(state.brow_weight());
+        }
+        w
+    }
+
     /// The true head pose at `frame`: a rotation about the model centre (mesh bounding-box
-    /// centre) and a translation, with `blend = [jaw weight]`.
+    /// centre) and a translation, with `blend` = [`SyntheticActor::blend_weights`].
     #[must_use]
     pub fn pose(&self, frame: usize) -> Pose {
         let (omega, offset) = self.motion.at(frame as f64 / self.config.fps);
@@ -502,7 +543,7 @@ impl SyntheticActor {
             rotation_exp(&omega),
             &self.centre,
             offset,
-            vec![self.jaw_weight(frame)],
+            self.blend_weights(frame),
         )
     }
 
@@ -554,18 +595,30 @@ impl SyntheticActor {
         self.texture_base(size).texture(state, gain)
     }
 
+    /// The face state the texture of `frame` shows: [`SyntheticActor::expression_state`],
+    /// without the brow raise when the `brow` blendshape carries it (the brows then move with the
+    /// mesh, not in UV).
+    #[must_use]
+    pub fn texture_state(&self, frame: usize) -> ExpressionState {
+        let mut state = self.expression_state(frame);
+        if self.config.brow_blendshape {
+            state.brow_raise = 0.0;
+        }
+        state
+    }
+
     /// The true texture of `frame` at `size × size`: the albedo with the baked soft light, the
-    /// frame's expression, times the clip's lighting gain — what an ideal camera (gain 1) sees,
-    /// so a mosaic of the camera images should reproduce it.
+    /// frame's expression ([`SyntheticActor::texture_state`]), times the clip's lighting gain —
+    /// what an ideal camera (gain 1) sees, so a mosaic of the camera images should reproduce it.
     #[must_use]
     pub fn texture(&self, frame: usize, size: usize) -> Image {
-        self.texture_for_state(&self.expression_state(frame), size, self.lighting(frame))
+        self.texture_for_state(&self.texture_state(frame), size, self.lighting(frame))
     }
 
     /// The albedo of `frame` (its expression, without the clip's lighting gain).
     #[must_use]
     pub fn albedo(&self, frame: usize, size: usize) -> Image {
-        self.texture_for_state(&self.expression_state(frame), size, [1.0; 3])
+        self.texture_for_state(&self.texture_state(frame), size, [1.0; 3])
     }
 
     /// The neutral face, evenly lit (gain 1): the "still camera" texture.
@@ -584,19 +637,25 @@ impl SyntheticActor {
         (want.div_ceil(32) * 32).clamp(64, c.texture_size.max(64))
     }
 
-    /// Model-space vertex positions at `frame`: the jaw blendshape at its weight (eq. 3), plus
+    /// Model-space vertex positions at `frame`: the blendshapes at their weights (eq. 3), plus
     /// the unmodelled deformation when configured.
     #[must_use]
     pub fn model_positions(&self, frame: usize) -> Vec<Point3<f64>> {
         let state = self.expression_state(frame);
-        let mut pts = self.mesh.deformed(&[state.jaw_weight()]);
-        if self.config.unmodelled_deformation && (state.smile > 0.0 || state.brow_raise > 0.0) {
+        let mut pts = self.mesh.deformed(&self.blend_weights(frame));
+        // With the brow blendshape the brows are modelled, not an unmodelled deformation.
+        let brows = if self.config.brow_blendshape {
+            0.0
+        } else {
+            state.brow_raise
+        };
+        if self.config.unmodelled_deformation && (state.smile > 0.0 || brows > 0.0) {
             for ((p, c), b) in pts
                 .iter_mut()
                 .zip(&self.unmodelled.cheeks)
                 .zip(&self.unmodelled.brows)
             {
-                *p += c * state.smile + b * state.brow_raise;
+                *p += c * state.smile + b * brows;
             }
         }
         pts

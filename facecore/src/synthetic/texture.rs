@@ -15,8 +15,9 @@ use ndarray::Array3;
 
 use super::expressions::ExpressionState;
 use super::head::{
-    BROW_X, BROW_Y, Chart, EYE_HALF_WIDTH, EYE_X, EYE_Y, HAIRLINE_Y, MOUTH_HALF_WIDTH, MOUTH_Y,
-    NOSE_TIP_Y, base_point, ear_weight, surface_normal, texel_metres, uv_to_direction,
+    BROW_RAISE_TRAVEL, BROW_X, BROW_Y, Chart, EYE_HALF_WIDTH, EYE_X, EYE_Y, HAIRLINE_Y,
+    MOUTH_HALF_WIDTH, MOUTH_Y, NOSE_TIP_Y, base_point, ear_weight, surface_normal, texel_metres,
+    uv_to_direction,
 };
 use super::noise::{band_limited_noise, derive_seed, mix64, smoothstep, value_noise3};
 use crate::image::Image;
@@ -215,7 +216,8 @@ fn features(c: Rgb, x: f64, y: f64, st: &ExpressionState, texel: f64, seed: u64)
     let bx = x - side * BROW_X;
     let tb = side * bx / 0.025; // −1 inner end, +1 outer end
     if tb.abs() < 1.3 {
-        let centre = BROW_Y + 0.007 * st.brow_raise + 0.0035 * (1.0 - tb * tb) - 0.0012 * tb;
+        let centre =
+            BROW_Y + BROW_RAISE_TRAVEL * st.brow_raise + 0.0035 * (1.0 - tb * tb) - 0.0012 * tb;
         let half = 0.0024 * (1.0 - 0.2 * (tb + 1.0));
         let along = smoothstep(1.02, 0.8, tb.abs());
         let a = smoothstep(half + soft, half - soft, (y - centre).abs()) * along;
@@ -224,7 +226,7 @@ fn features(c: Rgb, x: f64, y: f64, st: &ExpressionState, texel: f64, seed: u64)
                 derive_seed(seed, 20),
                 [
                     x / 0.005f64.max(minw),
-                    (y - 0.007 * st.brow_raise) / 0.0012f64.max(minw),
+                    (y - BROW_RAISE_TRAVEL * st.brow_raise) / 0.0012f64.max(minw),
                     0.0,
                 ],
             );
