@@ -14,12 +14,13 @@
 //! estimate never becomes its pose: [`LostFramePolicy`] says what does, and every frame's
 //! [`CaptureFrame::source`] says where its pose came from.
 
+use facecore::dataset::JAW_BLENDSHAPE;
 use facecore::nalgebra::{Point3, Rotation3, UnitQuaternion};
 use facecore::{BoxError, Image, Keyframe, Pose};
 
 use crate::error::{Result, TrackError};
 use crate::report::{KeyframeFit, TrackReport, Verdict};
-use crate::score::TrackingScore;
+use crate::score::{TrackingScore, WeightError};
 use crate::sequence::SequenceOptions;
 use crate::tracker::Tracker;
 
@@ -196,10 +197,11 @@ pub struct CaptureSummary {
     pub mean_reprojection_px: f64,
     /// Largest per-frame mean reprojection error, pixels ([`TrackingScore::worst_frame_px`]).
     pub max_reprojection_px: f64,
-    /// Mean `|λ₀ − λ*₀|` of the first blendshape (the jaw).
+    /// Mean `|λ − λ*|` of the blendshape named `jaw` (NaN when the mesh has none).
     pub jaw_abs_err: f64,
-    /// Per blendshape, mean `|λ_k − λ*_k|` (eq. 3's weights).
-    pub weight_abs_err: Vec<f64>,
+    /// Per blendshape, in the mesh's order: its name with the mean and largest `|λ_k − λ*_k|`
+    /// (eq. 3's weights); empty without ground truth.
+    pub weights: Vec<WeightError>,
     /// Mean Gauss-Newton iterations per tracked frame.
     pub mean_iterations: f64,
     /// Frames reported lost (their poses filled by [`CaptureReport::lost_policy`]).
@@ -223,11 +225,9 @@ impl CaptureReport {
             mean_reprojection_px: score.map_or(f64::NAN, |s| s.mean_px),
             max_reprojection_px: score.map_or(f64::NAN, |s| s.worst_frame_px),
             jaw_abs_err: score
-                .and_then(|s| s.weight_mean_abs_err.first().copied())
-                .unwrap_or(f64::NAN),
-            weight_abs_err: score
-                .map(|s| s.weight_mean_abs_err.clone())
-                .unwrap_or_default(),
+                .and_then(|s| s.weight_error(JAW_BLENDSHAPE))
+                .map_or(f64::NAN, |w| w.mean_abs_err),
+            weights: score.map(TrackingScore::weight_errors).unwrap_or_default(),
             mean_iterations: self.mean_iterations(),
             lost_frames: lost.len(),
             lost,

@@ -96,7 +96,9 @@ pub struct TrackerConfig {
     /// re-render). Default 10, the paper's "less than 10 iterations".
     pub max_iterations: usize,
     /// A level ends when a step moves the mesh by less than this mean distance, in pixels of that
-    /// level. Default 0.02 px.
+    /// level, and each blendshape's part of the step moves the vertices that blendshape moves by
+    /// less than it too (a brow step is measured at the brows, not diluted over the head).
+    /// Default 0.02 px.
     pub convergence_px: f64,
     /// The robust loss. Default Tukey, `c = 4.685`: on the synthetic actor at 1280 × 720 it
     /// halves the error of the talk and surprise clips against Huber (`k = 1.345`), whose

@@ -114,7 +114,9 @@ pub use error::{Result, TrackError};
 pub use report::{
     KeyframeFit, LevelReport, LostReason, SequenceReport, TrackReport, TrackedFrame, Verdict,
 };
-pub use score::{DriftWindows, ReprojectionError, TrackingScore, vertex_reprojection_error};
+pub use score::{
+    DriftWindows, ReprojectionError, TrackingScore, WeightError, vertex_reprojection_error,
+};
 pub use sequence::SequenceOptions;
 pub use tracker::{Evaluation, Tracker};
 

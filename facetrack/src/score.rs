@@ -111,8 +111,22 @@ pub struct TrackingScore {
     pub weight_mean_abs_err: Vec<f64>,
     /// Per blendshape `k`: largest `|λ_k − λ*_k|`.
     pub weight_max_abs_err: Vec<f64>,
+    /// Per blendshape `k`: its name in the mesh (`jaw`, `brow`, …), the same length as
+    /// [`Self::weight_mean_abs_err`].
+    pub weight_names: Vec<String>,
     /// Frames scored.
     pub frames: usize,
+}
+
+/// The error of one blendshape weight over a scored run.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct WeightError {
+    /// The blendshape's name in the mesh.
+    pub name: String,
+    /// Mean `|λ_k − λ*_k|` over the scored frames.
+    pub mean_abs_err: f64,
+    /// Largest `|λ_k − λ*_k|`.
+    pub max_abs_err: f64,
 }
 
 /// Mean reprojection error of the first and the last frames of a scored run (drift).
@@ -165,7 +179,35 @@ impl TrackingScore {
             *w /= n;
         }
         s.mean_px = if count > 0 { sum / count as f64 } else { 0.0 };
+        s.weight_names = (0..s.weight_mean_abs_err.len())
+            .map(|k| {
+                mesh.blendshapes
+                    .get(k)
+                    .map_or_else(|| format!("blendshape {k}"), |b| b.name.clone())
+            })
+            .collect();
         s
+    }
+
+    /// Per blendshape, its name with the mean and largest `|λ_k − λ*_k|`, in the mesh's order.
+    #[must_use]
+    pub fn weight_errors(&self) -> Vec<WeightError> {
+        self.weight_names
+            .iter()
+            .zip(&self.weight_mean_abs_err)
+            .zip(&self.weight_max_abs_err)
+            .map(|((name, &mean_abs_err), &max_abs_err)| WeightError {
+                name: name.clone(),
+                mean_abs_err,
+                max_abs_err,
+            })
+            .collect()
+    }
+
+    /// The errors of the blendshape called `name`, if the mesh has one.
+    #[must_use]
+    pub fn weight_error(&self, name: &str) -> Option<WeightError> {
+        self.weight_errors().into_iter().find(|w| w.name == name)
     }
 
     /// Scores `(frame, estimate)` pairs against the poses of a ground-truth file; frames the file

@@ -24,6 +24,9 @@ use crate::report::{KeyframeFit, LevelReport, LostReason, TrackReport, Verdict};
 
 /// Vertices used to measure how far a step moves the mesh (for the convergence test).
 const SHIFT_SAMPLES: usize = 256;
+/// A vertex belongs to a blendshape's support when its offset is at least this fraction of the
+/// blendshape's largest.
+const BLEND_SUPPORT_FRACTION: f64 = 0.25;
 /// Smallest pyramid level side in pixels.
 const MIN_LEVEL_SIDE: usize = 16;
 /// Fewest usable pixels at a coarse level before it is skipped.
@@ -75,6 +78,9 @@ pub struct Tracker {
     diag: f64,
     levels: usize,
     samples: Vec<usize>,
+    /// Per blendshape, the vertices it moves (offset at least [`BLEND_SUPPORT_FRACTION`] of its
+    /// largest), at most [`SHIFT_SAMPLES`] of them: where its steps are measured.
+    blend_samples: Vec<Vec<usize>>,
     cams: Vec<CamState>,
     keyframe: Option<KeyframeState>,
     model: Vec<Point3<f64>>,
@@ -140,6 +146,7 @@ impl Tracker {
             diag: (hi - lo).norm().max(f64::MIN_POSITIVE),
             levels,
             samples: (0..nv).step_by(stride).collect(),
+            blend_samples: mesh.blendshapes.iter().map(blend_support).collect(),
             cams,
             keyframe: None,
             model: Vec::with_capacity(nv),
@@ -537,21 +544,55 @@ impl Tracker {
         if n == 0 { f64::INFINITY } else { c / n as f64 }
     }
 
-    /// Mean pixel motion (at `level`) of the sample vertices under the increment `theta`.
+    /// How far the increment `theta` moves the mesh, in pixels of `level`: the mean motion of
+    /// the sample vertices, or, when larger, the mean motion that one blendshape's own step gives
+    /// the vertices it moves ([`Tracker::blend_samples`]). A blendshape moves a small part of the
+    /// face (the brows are a few percent of the vertices), so its step is measured where it acts:
+    /// averaged over the whole mesh a brow step of a third of a pixel looked converged.
     fn predicted_shift(&self, pose: &Pose, theta: &[f64], level: usize) -> f64 {
         let omega = Vector3::new(theta[0], theta[1], theta[2]);
         let dt = Vector3::new(theta[3], theta[4], theta[5]);
         let pivot = pose.transform(&self.centre);
+        let whole = self.mean_motion(pose, level, &self.samples, |vi, w| {
+            let dx_b: Vector3<f64> = self
+                .mesh
+                .blendshapes
+                .iter()
+                .zip(&theta[6..])
+                .map(|(b, dl)| b.offsets[vi] * *dl)
+                .sum();
+            omega.cross(&(w - pivot)) + dt + pose.rotation * dx_b
+        });
+        self.mesh
+            .blendshapes
+            .iter()
+            .zip(&self.blend_samples)
+            .zip(&theta[6..])
+            .map(|((b, support), dl)| {
+                self.mean_motion(pose, level, support, |vi, _| {
+                    pose.rotation * (b.offsets[vi] * *dl)
+                })
+            })
+            .fold(whole, f64::max)
+    }
+
+    /// Mean projected length, in pixels of `level` over every camera that sees them, of the world
+    /// motions `motion(vertex, world position)` of the vertices `samples` at `pose`.
+    fn mean_motion(
+        &self,
+        pose: &Pose,
+        level: usize,
+        samples: &[usize],
+        motion: impl Fn(usize, &Point3<f64>) -> Vector3<f64>,
+    ) -> f64 {
         let (mut sum, mut cnt) = (0.0, 0usize);
-        for &vi in &self.samples {
+        for &vi in samples {
             let mut x = self.mesh.positions[vi];
-            let mut dx_b = Vector3::zeros();
-            for (k, b) in self.mesh.blendshapes.iter().enumerate() {
-                x += b.offsets[vi] * pose.blend[k];
-                dx_b += pose.rotation * b.offsets[vi] * theta[6 + k];
+            for (b, l) in self.mesh.blendshapes.iter().zip(&pose.blend) {
+                x += b.offsets[vi] * *l;
             }
             let w = pose.transform(&x);
-            let dx = omega.cross(&(w - pivot)) + dt + dx_b;
+            let dx = motion(vi, &w);
             for st in &self.cams {
                 let cam = &st.cams[level];
                 let pc = cam.to_camera(&w);
@@ -641,6 +682,17 @@ impl Tracker {
         rep.pixels = self.ne.count;
         (rep, end)
     }
+}
+
+/// The vertices blendshape `b` moves by at least [`BLEND_SUPPORT_FRACTION`] of its largest
+/// offset, evenly thinned to at most [`SHIFT_SAMPLES`].
+fn blend_support(b: &facecore::Blendshape) -> Vec<usize> {
+    let largest = b.offsets.iter().map(|o| o.norm()).fold(0.0, f64::max);
+    let support: Vec<usize> = (0..b.offsets.len())
+        .filter(|&v| largest > 0.0 && b.offsets[v].norm() >= BLEND_SUPPORT_FRACTION * largest)
+        .collect();
+    let stride = support.len().div_ceil(SHIFT_SAMPLES).max(1);
+    support.into_iter().step_by(stride).collect()
 }
 
 fn pivot_of(pose: &Pose, centre: &Point3<f64>) -> Vector3<f64> {

@@ -1,7 +1,7 @@
 //! Whole-capture tracking: keyframes, directions, lost-frame policies, callback errors.
 
 use facecore::synthetic::noise::SplitMix64;
-use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+use facecore::synthetic::{Expression, ScriptClip, SyntheticActor, SyntheticConfig};
 use facecore::{BoxError, Image};
 use facetrack::{
     CaptureOptions, CaptureReport, KeyframeInit, LostFramePolicy, LostReason, PoseSource,
@@ -22,6 +22,18 @@ fn unusable(actor: &SyntheticActor, frame: usize) -> Vec<Image> {
         .iter()
         .map(|c| Image::from_shape_fn((c.height, c.width, 3), |_| rng.next_f64() as f32))
         .collect()
+}
+
+/// Every frame's pose of `capture` scored against the actor's true poses.
+fn score_against_truth(a: &SyntheticActor, capture: &CaptureReport) -> TrackingScore {
+    TrackingScore::new(
+        &a.mesh,
+        &a.rig,
+        capture
+            .frames
+            .iter()
+            .map(|f| (f.frame, &f.pose, a.pose(f.frame))),
+    )
 }
 
 /// Tracks the first `n` frames of `a` from `keyframes` (fitted to the actor's fiducials),
@@ -95,14 +107,7 @@ fn a_capture_is_tracked_from_the_nearer_of_two_keyframes() {
     frames.sort_unstable();
     assert_eq!(frames, (0..n).collect::<Vec<_>>());
     assert!(seen.iter().all(|s| s.1 == n));
-    let score = TrackingScore::new(
-        &a.mesh,
-        &a.rig,
-        capture
-            .frames
-            .iter()
-            .map(|f| (f.frame, &f.pose, a.pose(f.frame))),
-    );
+    let score = score_against_truth(&a, &capture);
     assert_eq!(score.frames, n);
     assert!(score.mean_px < 0.2, "mean {} px", score.mean_px);
     assert!(
@@ -273,4 +278,57 @@ fn a_weight_out_of_range_is_lost() {
             Verdict::Lost(LostReason::WeightOutOfRange { index: 0, .. })
         ));
     }
+}
+
+/// Two blendshapes, the jaw and the brow raise (the synthetic actor's optional second shape):
+/// a capture of every clip (the brows rise in talk and surprise) tracked from its fiducial
+/// keyframe recovers both weights, each within 0.02 on average — at 320 × 180 a brow weight off
+/// by 0.02 moves the brows by 0.14 mm, under a tenth of a pixel, the accuracy the pose itself is
+/// tracked to — and each far below the error of not tracking it (answering 0 throughout). The
+/// summary names every weight with its error.
+#[test]
+fn a_capture_with_jaw_and_brow_recovers_both_weights() {
+    // At 30 fps the brows rise over 6 frames and fall over 6 (1.2 mm, 0.6 px a frame).
+    let script = [
+        (Expression::Neutral, 4),
+        (Expression::Surprise, 24),
+        (Expression::Talk, 15),
+        (Expression::Neutral, 5),
+    ];
+    let a = SyntheticActor::new(
+        SyntheticConfig {
+            script: script
+                .iter()
+                .map(|&(expression, frames)| ScriptClip { expression, frames })
+                .collect(),
+            ..SyntheticConfig::small()
+        }
+        .with_brow_blendshape(true),
+    )
+    .expect("synthetic actor");
+    let n = a.num_frames();
+    let capture = track(&a, n, &[0], &[], LostFramePolicy::Fail).expect("no frame lost");
+    let score = score_against_truth(&a, &capture);
+    let summary = capture.summary(Some(&score));
+    let names: Vec<&str> = summary.weights.iter().map(|w| w.name.as_str()).collect();
+    assert_eq!(names, ["jaw", "brow"]);
+    for (k, w) in summary.weights.iter().enumerate() {
+        let untracked = (0..n).map(|f| a.pose(f).blend[k]).sum::<f64>() / n as f64;
+        eprintln!(
+            "{}: mean |err| {:.4} (max {:.4}); mean true weight {untracked:.3}",
+            w.name, w.mean_abs_err, w.max_abs_err
+        );
+        assert!(untracked > 0.05, "{}: the capture hardly moves it", w.name);
+        assert!(w.mean_abs_err < 0.02, "{}: {w:?}", w.name);
+        assert!(w.mean_abs_err < 0.1 * untracked, "{}: {w:?}", w.name);
+    }
+    assert!(
+        (summary.jaw_abs_err - summary.weights[0].mean_abs_err).abs() < 1e-12,
+        "jaw_abs_err is the jaw's"
+    );
+    eprintln!(
+        "pose: mean {:.4} px, worst frame {:.4} px",
+        score.mean_px, score.worst_frame_px
+    );
+    assert!(score.mean_px < 0.2, "mean {} px", score.mean_px);
 }
