@@ -3,9 +3,12 @@
 //! ```text
 //! cargo run --release --example synthetic_capture -- --out DIR [--frames N] [--width W --height H]
 //!     [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M]
-//!     [--motion-scale K] [--camera-gains] [--unmodelled] [--distortion [K1,K2,P1,P2[,K3]]]
+//!     [--motion-scale K] [--camera-gains] [--unmodelled] [--brow] [--distortion [K1,K2,P1,P2[,K3]]]
 //!     [--video [h264|ffv1]]
 //! ```
+//!
+//! `--brow` gives the proxy a second blendshape, the brow raise, written as
+//! `blendshapes/brow.obj` beside `jaw.obj`; the poses then carry `[jaw, brow]` weights.
 //!
 //! `--distortion` renders every view through an OpenCV lens model (the coefficients, or
 //! `facecore::synthetic::rig::TYPICAL_LENS` = `-0.12,0.03,0.001,0.001,0` without them) and
@@ -42,7 +45,7 @@ struct Args {
 
 const USAGE: &str = "usage: synthetic_capture --out DIR [--frames N] [--width W --height H] \
 [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M] \
-[--motion-scale K] [--camera-gains] [--unmodelled] [--distortion [K1,K2,P1,P2[,K3]]] \
+[--motion-scale K] [--camera-gains] [--unmodelled] [--brow] [--distortion [K1,K2,P1,P2[,K3]]] \
 [--video [h264|ffv1]] (--distortion alone: k1 -0.12, k2 0.03, p1 0.001, p2 0.001, k3 0)";
 
 fn parse_args() -> Result<Args, String> {
@@ -72,6 +75,7 @@ fn parse_args() -> Result<Args, String> {
             }
             "--camera-gains" => config.camera_gains = true,
             "--unmodelled" => config.unmodelled_deformation = true,
+            "--brow" => config.brow_blendshape = true,
             "--distortion" => {
                 let given = it.next_if(|v| !v.starts_with("--"));
                 config.distortion = given.map_or(Ok(rig::TYPICAL_LENS), |v| distortion(&v))?;

@@ -1,5 +1,6 @@
-//! Tracks the head pose and jaw of a capture dataset (paper §4.2) and scores it against
-//! `groundtruth.json` when the folder has one.
+//! Tracks the head pose and blendshape weights (the jaw, and any `blendshapes/*.obj`) of a
+//! capture dataset (paper §4.2) and scores it against `groundtruth.json` when the folder has
+//! one, every weight's error printed by name.
 //!
 //! ```sh
 //! cargo run --release --example track -- --dataset DIR [--out poses.json] [--keyframe N]
@@ -153,14 +154,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     };
     let score = TrackingScore::of_capture(&ds.mesh, &ds.rig, &capture, &truth);
     let drift = score.drift(DRIFT_WINDOW);
-    let jaw = score.weight_mean_abs_err.first().copied().unwrap_or(0.0);
-    let jaw_max = score.weight_max_abs_err.first().copied().unwrap_or(0.0);
+    let weights = score.weight_errors();
+    let jaw = score.weight_error(facecore::dataset::JAW_BLENDSHAPE);
     let report = serde_json::json!({
         "mean_reprojection_px": score.mean_px,
         "max_reprojection_px": score.max_px,
         "worst_frame_px": score.worst_frame_px,
-        "jaw_abs_err": jaw,
-        "jaw_max_err": jaw_max,
+        "jaw_abs_err": jaw.as_ref().map(|w| w.mean_abs_err),
+        "jaw_max_err": jaw.as_ref().map(|w| w.max_abs_err),
+        "weights": weights,
         "mean_iterations": capture.mean_iterations(),
         "lost_frames": lost.len(),
         "lost_frame_indices": lost,
@@ -175,9 +177,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "per_frame_mean_px": score.per_frame_px.iter().map(|e| e.1).collect::<Vec<f64>>(),
     });
     println!(
-        "vs ground truth ({} frames): mean {:.4} px, max {:.4} px, jaw |err| mean {jaw:.4} (max {jaw_max:.4})",
+        "vs ground truth ({} frames): mean {:.4} px, max {:.4} px",
         score.frames, score.mean_px, score.max_px
     );
+    for w in &weights {
+        println!(
+            "  weight {}: |err| mean {:.4} (max {:.4})",
+            w.name, w.mean_abs_err, w.max_abs_err
+        );
+    }
     if let Some(d) = drift {
         println!(
             "drift: first {w} {:.4} px, last {w} {:.4} px",
