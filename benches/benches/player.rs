@@ -2,8 +2,8 @@
 //! a scripted 60 s session at a 640×480 view with 1024² textures, transitions included, run
 //! on a real-time clock as the window runs it (registrations on the schedule player's
 //! background thread, the head holding until one is ready). Prints the frame-time percentiles
-//! p50 / p99 / max (target p99 ≤ 17 ms, 59 fps) with the registrations at low priority (the
-//! default), idle and normal priority, then criterion medians of one tick inside and outside a
+//! p50 / p99 / max (target p99 ≤ 17 ms, 59 fps) with the registrations at idle priority (the
+//! default), low and normal priority, then criterion medians of one tick inside and outside a
 //! transition window.
 //!
 //! `cargo bench -p benches --bench player`
@@ -130,11 +130,11 @@ fn bench(c: &mut Criterion) {
             ..PlannerConfig::default()
         },
     );
-    // The default (low-priority registrations) and, for comparison in the same sitting, idle
+    // The default (idle-priority registrations) and, for comparison in the same sitting, low
     // and normal priority.
     for priority in [
-        BackgroundPriority::Low,
         BackgroundPriority::Idle,
+        BackgroundPriority::Low,
         BackgroundPriority::Normal,
     ] {
         session_percentiles(&content, &planner, priority);

@@ -25,8 +25,8 @@
 //! registration (a GUI can stay in the current clip until then). A frame whose registration is
 //! not ready makes it on the calling thread (or waits for the worker if it is already on it);
 //! the blender is the same either way — registration does not depend on the thread it runs on.
-//! By default ([`BackgroundPriority::Low`]) the worker runs at a low priority on a one-thread
-//! pool of its own, so on a machine with few cores the frames keep their cores and a
+//! By default ([`BackgroundPriority::Idle`]) the worker runs at the system's idle priority on
+//! a one-thread pool of its own, so on a machine with few cores the frames keep their cores and a
 //! registration takes what they leave.
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
@@ -93,7 +93,7 @@ pub struct PlayerConfig {
     /// Register the wanted transitions on a background thread. Default on.
     pub background: bool,
     /// How that thread shares the machine with the frames. Default
-    /// [`BackgroundPriority::Low`].
+    /// [`BackgroundPriority::Idle`].
     pub background_priority: BackgroundPriority,
     /// Register and warp each transition (eq. 21, spread over the window). Off gives a plain
     /// speed-map dissolve of the unregistered frames — the baseline the paper improves on,
@@ -109,7 +109,7 @@ impl Default for PlayerConfig {
             frames: 6,
             blenders: 3,
             background: true,
-            background_priority: BackgroundPriority::Low,
+            background_priority: BackgroundPriority::Idle,
             warp: true,
         }
     }
@@ -117,17 +117,21 @@ impl Default for PlayerConfig {
 
 /// How the background registration thread of a [`SchedulePlayer`] shares the machine with
 /// the thread that asks for frames. The blenders are the same bits whichever is chosen.
+///
+/// On the project's 2-core machine, a scripted 60 s session of the player at 59 fps (the
+/// `player` bench) measured frame-time p50 / p99 of 14.1 / 26.2 ms with `Idle`, 17.0 / 51.8 ms
+/// with `Low` and 16.8 / 50.3 ms with `Normal`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BackgroundPriority {
-    /// One thread at a low priority (nice 10 on Linux), its registrations kept off rayon's
-    /// global pool: the frames keep their cores, and a registration still progresses on a
-    /// machine busy with other work. Default.
+    /// One thread at the operating system's idle priority (Linux's `SCHED_IDLE`, the lowest
+    /// priority elsewhere), its registrations kept off rayon's global pool: a registration only
+    /// takes cores the frames leave free. On a machine kept busy by other programs it may wait
+    /// for a long time (the player then stays in the clip it plays). Default.
     #[default]
-    Low,
-    /// As [`BackgroundPriority::Low`], at the operating system's idle priority (Linux's
-    /// `SCHED_IDLE`, the lowest priority elsewhere): a registration only takes cores nothing
-    /// else wants, so on a machine kept busy by other programs it may wait for a long time.
     Idle,
+    /// As [`BackgroundPriority::Idle`], at a low priority (nice 10 on Linux) instead: a
+    /// registration progresses on a busy machine, and takes a larger share from the frames.
+    Low,
     /// A thread at normal priority whose registrations use rayon's global pool: a registration
     /// is ready sooner on an idle machine, and competes with the frames on a busy one.
     Normal,
