@@ -11,6 +11,7 @@
 //! DIR/fiducials.json           optional keyframe fiducials (see [`Keyframe`])
 //! DIR/still_texture.png        optional still texture for hole filling
 //! DIR/groundtruth.json         optional true poses (synthetic data), schema of poses.json
+//! DIR/truth/mesh.obj, jaw.obj  optional true head when mesh.obj is a rough proxy of it (scoring only)
 //! ```
 //! The full description with examples is in `docs/dataset.md`.
 //!
@@ -126,6 +127,33 @@ pub fn parse_fiducials(text: &str, path: &Path) -> Result<Vec<Keyframe>> {
     })
 }
 
+/// The folder of a dataset that holds the true head when `mesh.obj` is a rough proxy of it
+/// (synthetic captures with a decimated proxy): `truth/mesh.obj` and `truth/jaw.obj`.
+pub const TRUTH_DIR: &str = "truth";
+
+/// Reads `dir/mesh.obj` with the `jaw` blendshape of `dir/jaw.obj` when it exists, and checks
+/// the UV layout.
+fn load_mesh_files(dir: &Path) -> Result<TriMesh> {
+    let mut mesh = load_obj(dir.join("mesh.obj"))?;
+    let jaw = dir.join("jaw.obj");
+    if jaw.is_file() {
+        let target = load_obj(&jaw)?;
+        mesh.add_blendshape_from_target("jaw", &target)?;
+    }
+    crate::obj::check_uv_layout(&mesh)?;
+    Ok(mesh)
+}
+
+/// Writes `dir/mesh.obj` and, when the mesh has a blendshape, `dir/jaw.obj` (its first).
+fn save_mesh_files(dir: &Path, mesh: &TriMesh) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
+    save_obj(dir.join("mesh.obj"), mesh)?;
+    if !mesh.blendshapes.is_empty() {
+        save_blendshape_obj(dir.join("jaw.obj"), mesh, 0)?;
+    }
+    Ok(())
+}
+
 /// File name of frame `f` in a camera folder.
 #[must_use]
 pub fn frame_name(f: usize) -> String {
@@ -201,13 +229,7 @@ impl Dataset {
                 return Err(ds_err(format!("{f} is missing (see docs/dataset.md)")));
             }
         }
-        let mut mesh = load_obj(root.join("mesh.obj"))?;
-        let jaw = root.join("jaw.obj");
-        if jaw.is_file() {
-            let target = load_obj(&jaw)?;
-            mesh.add_blendshape_from_target("jaw", &target)?;
-        }
-        crate::obj::check_uv_layout(&mesh)?;
+        let mesh = load_mesh_files(&root)?;
         let (rig, fps) = Rig::load_with_fps(root.join("rig.json"))?;
         // Camera names become folder names (frames/<camera>/): a name such as `..` would read
         // frames from anywhere.
@@ -484,6 +506,33 @@ impl Dataset {
         }
     }
 
+    /// The true head, if the dataset holds one in `truth/` ([`TRUTH_DIR`]): when `mesh.obj` is
+    /// a rough proxy (e.g. decimated), tracking is scored on the true head's vertices, posed by
+    /// the estimated and by the true pose (the proxy shares the true head's model coordinates).
+    /// Tracking and texturing never read it.
+    ///
+    /// # Errors
+    /// Read errors of the OBJ files; [`CoreError::Dataset`] when the true head has another
+    /// number of blendshapes than `mesh.obj`.
+    pub fn truth_mesh(&self) -> Result<Option<TriMesh>> {
+        let dir = self.root.join(TRUTH_DIR);
+        if !dir.join("mesh.obj").is_file() {
+            return Ok(None);
+        }
+        let mesh = load_mesh_files(&dir)?;
+        if mesh.blendshapes.len() != self.mesh.blendshapes.len() {
+            return Err(CoreError::Dataset {
+                path: dir,
+                message: format!(
+                    "the true head has {} blendshapes but mesh.obj {}: give truth/jaw.obj exactly when jaw.obj exists",
+                    mesh.blendshapes.len(),
+                    self.mesh.blendshapes.len()
+                ),
+            });
+        }
+        Ok(Some(mesh))
+    }
+
     /// The clip spans without line numbers.
     #[must_use]
     pub fn spans(&self) -> Vec<ClipSpan> {
@@ -614,11 +663,7 @@ impl DatasetWriter {
         }
         // Frame folders are made when the first frame is written, so that a dataset of videos
         // has none.
-        std::fs::create_dir_all(&root).map_err(|e| CoreError::io(&root, e))?;
-        save_obj(root.join("mesh.obj"), mesh)?;
-        if !mesh.blendshapes.is_empty() {
-            save_blendshape_obj(root.join("jaw.obj"), mesh, 0)?;
-        }
+        save_mesh_files(&root, mesh)?;
         rig.save_with_fps(root.join("rig.json"), fps)?;
         write_atomic(
             root.join("clips.txt"),
@@ -723,6 +768,15 @@ impl DatasetWriter {
             source,
         })?;
         write_atomic(self.root.join("fiducials.json"), text.as_bytes())
+    }
+
+    /// Writes the true head `truth/mesh.obj` and `truth/jaw.obj` (see [`Dataset::truth_mesh`]),
+    /// for a dataset whose `mesh.obj` is a rough proxy of it.
+    ///
+    /// # Errors
+    /// I/O errors.
+    pub fn write_truth_mesh(&self, mesh: &TriMesh) -> Result<()> {
+        save_mesh_files(&self.root.join(TRUTH_DIR), mesh)
     }
 
     /// Writes `groundtruth.json`.

@@ -37,6 +37,7 @@
 pub mod camera;
 pub mod clip;
 pub mod dataset;
+pub mod decimate;
 pub mod error;
 pub mod export;
 pub mod image;
@@ -59,6 +60,7 @@ pub mod video;
 pub use camera::{Camera, CameraId, Distortion};
 pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
 pub use dataset::{Dataset, DatasetWriter, FiducialPoint, FrameStorage, Keyframe};
+pub use decimate::{DecimateConfig, Decimation, decimate};
 pub use error::{BoxError, CoreError, Result};
 pub use image::{BitDepth, Image, load_image, load_rgb, save_png};
 pub use mesh::{Blendshape, BoundingSphere, TriMesh, TriangleId};
