@@ -4,8 +4,14 @@
 //! cargo run --release --example synthetic_capture -- --out DIR [--frames N] [--width W --height H]
 //!     [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M]
 //!     [--motion-scale K] [--camera-gains] [--unmodelled] [--distortion [K1,K2,P1,P2[,K3]]]
-//!     [--video [h264|ffv1]]
+//!     [--video [h264|ffv1]] [--proxy-triangles N] [--fiducial-noise PX]
 //! ```
+//!
+//! `--proxy-triangles N` writes, as `mesh.obj` / `jaw.obj`, the head decimated to about `N`
+//! triangles with the landmark vertices kept (a rough proxy, as in a real capture), while the
+//! frames are rendered from the full head, which goes to `truth/mesh.obj` / `truth/jaw.obj` so
+//! that `track` scores on the true head's vertices. `--fiducial-noise PX` adds seeded Gaussian
+//! noise of `PX` pixels (per axis) to the written fiducials, as a person clicking them would.
 //!
 //! `--distortion` renders every view through an OpenCV lens model (the coefficients, or
 //! `facecore::synthetic::rig::TYPICAL_LENS` = `-0.12,0.03,0.001,0.001,0` without them) and
@@ -43,7 +49,7 @@ struct Args {
 const USAGE: &str = "usage: synthetic_capture --out DIR [--frames N] [--width W --height H] \
 [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M] \
 [--motion-scale K] [--camera-gains] [--unmodelled] [--distortion [K1,K2,P1,P2[,K3]]] \
-[--video [h264|ffv1]] (--distortion alone: k1 -0.12, k2 0.03, p1 0.001, p2 0.001, k3 0)";
+[--video [h264|ffv1]] [--proxy-triangles N] [--fiducial-noise PX] (--distortion alone: k1 -0.12, k2 0.03, p1 0.001, p2 0.001, k3 0)";
 
 fn parse_args() -> Result<Args, String> {
     let mut out = None;
@@ -69,6 +75,13 @@ fn parse_args() -> Result<Args, String> {
             }
             "--motion-scale" => {
                 config.motion_scale = parse(&value("--motion-scale")?, "--motion-scale")?;
+            }
+            "--proxy-triangles" => {
+                let n = parse(&value("--proxy-triangles")?, "--proxy-triangles")?;
+                config.proxy_triangles = Some(n);
+            }
+            "--fiducial-noise" => {
+                config.fiducial_noise_px = parse(&value("--fiducial-noise")?, "--fiducial-noise")?;
             }
             "--camera-gains" => config.camera_gains = true,
             "--unmodelled" => config.unmodelled_deformation = true,

@@ -9,7 +9,9 @@
 //! from the nearer keyframe (`--keyframe N`: from that keyframe alone). Lost frames get a pose by
 //! the `--lost` policy (default: interpolated between the nearest good frames) and are listed.
 //! Poses are written in the schema of `groundtruth.json` (default `DIR/poses.json`); with ground
-//! truth the figures are printed and written to `track_report.json` beside the poses.
+//! truth the figures are printed and written to `track_report.json` beside the poses. When the
+//! dataset holds the true head (`truth/mesh.obj`, its `mesh.obj` being a rough proxy), the error
+//! is that of the true head's vertices.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -148,10 +150,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     PoseFile::from_poses(poses.iter().enumerate()).save(&out)?;
     println!("wrote {}", out.display());
 
-    let Some(truth) = ds.ground_truth()? else {
+    // On the true head's vertices when the dataset has one (mesh.obj is then a proxy).
+    let Some(score) = TrackingScore::of_dataset(&ds, &capture)? else {
         return Ok(());
     };
-    let score = TrackingScore::of_capture(&ds.mesh, &ds.rig, &capture, &truth);
     let drift = score.drift(DRIFT_WINDOW);
     let jaw = score.weight_mean_abs_err.first().copied().unwrap_or(0.0);
     let jaw_max = score.weight_max_abs_err.first().copied().unwrap_or(0.0);
@@ -166,6 +168,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "lost_frame_indices": lost,
         "lost_policy": format!("{:?}", capture.lost_policy),
         "frames": capture.frames.len(),
+        "scored_vertices": score.vertices,
+        "proxy_vertices": ds.mesh.num_vertices(),
         "keyframes": capture.keyframes.iter().map(|k| k.frame).collect::<Vec<_>>(),
         "keyframe_fiducial_rms_px": capture.keyframes.iter().map(|k| k.fit.as_ref().map(|f| f.rms_px)).collect::<Vec<_>>(),
         "drift_window": drift.map(|d| d.window),
@@ -175,8 +179,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "per_frame_mean_px": score.per_frame_px.iter().map(|e| e.1).collect::<Vec<f64>>(),
     });
     println!(
-        "vs ground truth ({} frames): mean {:.4} px, max {:.4} px, jaw |err| mean {jaw:.4} (max {jaw_max:.4})",
-        score.frames, score.mean_px, score.max_px
+        "vs ground truth ({} frames, on {} vertices{}): mean {:.4} px, max {:.4} px, jaw |err| mean {jaw:.4} (max {jaw_max:.4})",
+        score.frames,
+        score.vertices,
+        if score.vertices == ds.mesh.num_vertices() {
+            ""
+        } else {
+            " of the true head"
+        },
+        score.mean_px,
+        score.max_px
     );
     if let Some(d) = drift {
         println!(

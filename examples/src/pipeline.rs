@@ -129,8 +129,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     pb.finish();
     let poses = capture.poses();
     PoseFile::from_poses(poses.iter().enumerate()).save(out.claim_file("poses.json")?)?;
-    let score = (ds.ground_truth()?)
-        .map(|gt| facetrack::TrackingScore::of_capture(mesh, &ds.rig, &capture, &gt));
+    let score = facetrack::TrackingScore::of_dataset(&ds, &capture)?;
     report.tracking = capture.summary(score.as_ref());
     report.timings.tracking_s = t.elapsed().as_secs_f64();
 

@@ -69,8 +69,8 @@
 //!     |p| eprint!("\r{}/{}", p.done, p.total),
 //! )?;
 //! println!("lost frames: {:?}", capture.lost());
-//! if let Some(truth) = ds.ground_truth()? {
-//!     let score = TrackingScore::of_capture(&ds.mesh, &ds.rig, &capture, &truth);
+//! // Against groundtruth.json, on the true head's vertices when truth/mesh.obj exists.
+//! if let Some(score) = TrackingScore::of_dataset(&ds, &capture)? {
 //!     println!("{:.3} px", score.mean_px);
 //! }
 //! # Ok(()) }

@@ -7,6 +7,13 @@
 //! ([`vertex_reprojection_error`] for one frame). [`TrackingScore`] gathers it over the frames of
 //! a capture with the weight errors and the drift windows. Pixels make the figure independent of
 //! the capture's world unit.
+//!
+//! **Proxies.** The mesh that scores need not be the one that tracked: a real capture's proxy
+//! is rough, and what matters is how well the *true* head is posed. Poses map model
+//! coordinates to world, so a proxy that shares the true head's model coordinates (a decimated
+//! head, [`facecore::decimate`]) is scored by posing the true head's vertices with the estimate
+//! and with the truth. [`TrackingScore::of_dataset`] does so when the dataset has the true head
+//! (`truth/mesh.obj`, [`facecore::Dataset::truth_mesh`]), and scores on `mesh.obj` otherwise.
 
 use std::borrow::Borrow;
 
@@ -14,9 +21,10 @@ use facecore::camera::MIN_DEPTH;
 use facecore::nalgebra::Point3;
 use facecore::pose::PoseFile;
 use facecore::raster::{RasterBuffer, rasterize_view};
-use facecore::{Pose, Rig, TriMesh};
+use facecore::{Dataset, Pose, Rig, TriMesh};
 
 use crate::capture::CaptureReport;
+use crate::error::Result;
 
 /// Depth tolerance of the visibility test, as a fraction of the mesh's bounding-box diagonal.
 const VISIBILITY_TOLERANCE: f64 = 0.01;
@@ -113,6 +121,8 @@ pub struct TrackingScore {
     pub weight_max_abs_err: Vec<f64>,
     /// Frames scored.
     pub frames: usize,
+    /// Vertices of the mesh scored on (the true head's, when a dataset has one).
+    pub vertices: usize,
 }
 
 /// Mean reprojection error of the first and the last frames of a scored run (drift).
@@ -160,6 +170,7 @@ impl TrackingScore {
             }
             s.frames += 1;
         }
+        s.vertices = mesh.num_vertices();
         let n = s.frames.max(1) as f64;
         for w in &mut s.weight_mean_abs_err {
             *w /= n;
@@ -201,6 +212,23 @@ impl TrackingScore {
             capture.frames.iter().map(|f| (f.frame, &f.pose)),
             truth,
         )
+    }
+
+    /// Scores a tracked capture of `ds` against its `groundtruth.json`, on the vertices of the
+    /// true head when the dataset has one (`truth/`, see the module docs), else on `mesh.obj`'s;
+    /// `None` when the dataset has no ground truth.
+    ///
+    /// # Errors
+    /// Read errors of `groundtruth.json` and `truth/` ([`facecore::CoreError`]).
+    pub fn of_dataset(ds: &Dataset, capture: &CaptureReport) -> Result<Option<Self>> {
+        let Some(truth) = ds.ground_truth()? else {
+            return Ok(None);
+        };
+        let true_head = ds.truth_mesh()?;
+        let mesh = true_head.as_ref().unwrap_or(&ds.mesh);
+        Ok(Some(TrackingScore::of_capture(
+            mesh, &ds.rig, capture, &truth,
+        )))
     }
 
     /// The mean error of the first and last `window` scored frames (fewer when the run is shorter

@@ -529,3 +529,5 @@ fn keyframe_fit_drops_a_few_outliers_and_refuses_unreliable_points() {
     }
     unreliable(&spot, "one pixel");
 }
+#[path = "track/proxy.rs"]
+mod proxy;

@@ -11,7 +11,8 @@ use crate::pose::PoseFile;
 impl SyntheticActor {
     /// Writes the whole capture to `dir`: mesh, jaw blendshape, rig (with the frame rate), clips, every camera's
     /// frames (8-bit PNG), the keyframe fiducials of frame 0, the ground-truth poses and a still
-    /// texture of `still_size²` texels. `progress(done, total)` is called after each frame.
+    /// texture of `still_size²` texels. The mesh and fiducials are those of
+    /// [`SyntheticActor::dataset_head`]: with a proxy, the true head goes to `truth/`. `progress(done, total)` is called after each frame.
     ///
     /// The frames are rendered and written one at a time, so memory does not grow with the
     /// length of the capture.
@@ -40,14 +41,18 @@ impl SyntheticActor {
         frames: &FrameStorage,
         mut progress: impl FnMut(usize, usize),
     ) -> Result<()> {
+        let given = self.dataset_head(0)?;
         let writer = DatasetWriter::create_with_fps(
             dir.as_ref(),
-            &self.mesh,
+            &given.mesh,
             &self.rig,
             &self.clips,
             Some(self.config.fps),
         )?;
-        writer.write_fiducials(&[self.keyframe(0)])?;
+        writer.write_fiducials(&[given.keyframe])?;
+        if given.proxy.is_some() {
+            writer.write_truth_mesh(&self.mesh)?;
+        }
         let n = self.num_frames();
         let poses: Vec<_> = (0..n).map(|f| self.pose(f)).collect();
         writer.write_ground_truth(&PoseFile::from_poses(poses.iter().enumerate()))?;

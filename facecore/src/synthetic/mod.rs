@@ -13,6 +13,7 @@
 //! | rig | four cameras over the front of the head (±30° and ±14° yaw, ±8–10° pitch, 0.8 m) | [`rig`] |
 //! | motion | head rotation ≤ 15° and translation of a few cm about the model centre; a lighting gain per clip | [`motion`] |
 //! | rendering | z-buffer rasterization of the posed, deformed mesh, bilinear texture lookup, 2×2 supersampling, optional noise | [`render`] |
+//! | proxy | optionally, what a real capture hands the tracker: the head decimated to a rough proxy (landmarks kept) and fiducials with click noise; the true head kept for scoring | [`SyntheticActor::dataset_head`] |
 //!
 //! Ground truth per frame: the [`Pose`] (`X = R (v + λ b_jaw) + t`), the jaw weight, the true
 //! texture ([`SyntheticActor::texture`], computed on demand: no frame is kept), the lighting
@@ -38,6 +39,7 @@ pub mod expressions;
 pub mod head;
 pub mod motion;
 pub mod noise;
+mod proxy;
 pub mod render;
 pub mod rig;
 pub mod texture;
@@ -62,6 +64,7 @@ pub use head::Landmark;
 use head::UnmodelledOffsets;
 use motion::HeadMotion;
 use noise::derive_seed;
+pub use proxy::{DatasetHead, perturb_keyframe};
 use texture::TextureBase;
 
 /// One clip of the script: an expression held for a number of frames.
@@ -123,6 +126,14 @@ pub struct SyntheticConfig {
     /// (the rasterizer projects through the lens, see [`crate::camera`]) and `rig.json` carries
     /// it. [`rig::TYPICAL_LENS`] is a calibrated-lens-like model.
     pub distortion: Distortion,
+    /// Hand the tracker a rough proxy instead of the rendered head: the dataset's `mesh.obj`
+    /// and `jaw.obj` are the head decimated to about this many triangles, landmarks kept
+    /// ([`SyntheticActor::proxy`]), and the true head goes to `truth/` for scoring. `None`
+    /// (default): the rendered head itself.
+    pub proxy_triangles: Option<usize>,
+    /// Standard deviation of the Gaussian noise on the written fiducials' pixel positions, as
+    /// a person clicking them would add (pixels, per axis; 0 = exact projections).
+    pub fiducial_noise_px: f64,
 }
 
 impl Default for SyntheticConfig {
@@ -146,6 +157,8 @@ impl Default for SyntheticConfig {
             supersample: 2,
             camera_distance: 0.8,
             distortion: Distortion::NONE,
+            proxy_triangles: None,
+            fiducial_noise_px: 0.0,
         }
     }
 }
@@ -301,9 +314,26 @@ impl SyntheticConfig {
                 ),
             );
         }
+        if let Some(n) = self.proxy_triangles
+            && n < MIN_PROXY_TRIANGLES
+        {
+            return bad(
+                "proxy_triangles",
+                format!("{n} is below {MIN_PROXY_TRIANGLES}; a head needs more"),
+            );
+        }
+        if !(self.fiducial_noise_px.is_finite() && self.fiducial_noise_px >= 0.0) {
+            return bad(
+                "fiducial_noise_px",
+                format!("{} must be finite and ≥ 0", self.fiducial_noise_px),
+            );
+        }
         Ok(())
     }
 }
+
+/// Fewest triangles of a decimated proxy ([`SyntheticConfig::proxy_triangles`]).
+pub const MIN_PROXY_TRIANGLES: usize = 100;
 
 /// Fewest triangles of the head (coarser grids would let the face chart spill into the back
 /// chart's UV range).

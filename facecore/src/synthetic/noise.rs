@@ -11,6 +11,8 @@ pub const STREAM_MOTION: u64 = 1;
 pub const STREAM_LIGHTING: u64 = 2;
 /// Stream of the skin texture.
 pub const STREAM_TEXTURE: u64 = 3;
+/// Stream of the noise of the clicked fiducials.
+pub const STREAM_FIDUCIALS: u64 = 4;
 /// Stream of the background of camera `c` (`STREAM_BACKGROUND + c`).
 pub const STREAM_BACKGROUND: u64 = 0x100;
 /// Stream of the image noise: `STREAM_IMAGE_NOISE ^ (frame << 8) ^ camera`.
