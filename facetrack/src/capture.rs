@@ -18,6 +18,7 @@ use facecore::nalgebra::{Point3, Rotation3, UnitQuaternion};
 use facecore::{BoxError, Image, Keyframe, Pose};
 
 use crate::error::{Result, TrackError};
+use crate::refine::{RefineConfig, RefineReport, refine_keyframe};
 use crate::report::{KeyframeFit, TrackReport, Verdict};
 use crate::score::TrackingScore;
 use crate::sequence::SequenceOptions;
@@ -78,6 +79,13 @@ pub struct CaptureOptions {
     /// The lost-frame rules (weight range, residual jump) with their defaults. Its `anchors`
     /// must be empty: every keyframe is an argument of [`Tracker::track_capture`].
     pub sequence: SequenceOptions,
+    /// Refine each fiducial keyframe's pose by multi-view photo-consistency
+    /// ([`crate::refine`]) before tracking from it; `None` (default) keeps the fiducial fit,
+    /// the paper's keyframe. Turn it on for fiducials clicked by hand: they leave the fit about
+    /// a pixel off, and every frame tracked from the keyframe inherits that error. With exact
+    /// fiducials (synthetic data) leave it off: the photometric optimum lies a tenth of a pixel
+    /// or so from the truth (different sampling and foreshortening in the cameras).
+    pub refine_keyframes: Option<RefineConfig>,
 }
 
 /// Where a frame's pose in a [`CaptureReport`] came from.
@@ -135,6 +143,9 @@ pub struct CaptureKeyframe {
     pub frame: usize,
     /// The fiducial fit; `None` for a keyframe with a known pose.
     pub fit: Option<KeyframeFit>,
+    /// The photometric refinement of the fit ([`CaptureOptions::refine_keyframes`]); its pose
+    /// is the keyframe's. `None` when not refined.
+    pub refine: Option<RefineReport>,
 }
 
 /// The result of [`Tracker::track_capture`]: a pose for every frame, and how each was found.
@@ -322,6 +333,9 @@ impl Tracker {
         P: FnMut(CaptureProgress<'_>),
     {
         options.sequence.validate()?;
+        if let Some(cfg) = &options.refine_keyframes {
+            cfg.validate()?;
+        }
         if !options.sequence.anchors.is_empty() {
             return Err(TrackError::InvalidConfig {
                 name: "sequence.anchors",
@@ -357,14 +371,23 @@ impl Tracker {
         for (i, key) in keys.iter().enumerate() {
             let kf = key.frame();
             let images = read(kf).map_err(|source| TrackError::Callback { source })?;
-            let (pose, fit) = match key {
-                KeyframeInit::Fiducials(k) => {
-                    let fit = self.init_from_fiducials(k, &images)?;
-                    (fit.pose.clone(), Some(fit))
-                }
+            let (pose, fit, refine) = match key {
+                KeyframeInit::Fiducials(k) => match &options.refine_keyframes {
+                    Some(cfg) => {
+                        let fit = self.fit_fiducials(k, None)?;
+                        let (mesh, rig) = (self.mesh(), self.rig());
+                        let r = refine_keyframe(mesh, rig, &images, &fit.pose, Some(k), cfg)?;
+                        self.set_keyframe(&images, &r.pose)?;
+                        (r.pose.clone(), Some(fit), Some(r))
+                    }
+                    None => {
+                        let fit = self.init_from_fiducials(k, &images)?;
+                        (fit.pose.clone(), Some(fit), None)
+                    }
+                },
                 KeyframeInit::Known { pose, .. } => {
                     self.set_keyframe(&images, pose)?;
-                    (pose.clone(), None)
+                    (pose.clone(), None, None)
                 }
             };
             drop(images);
@@ -377,7 +400,11 @@ impl Tracker {
                 report: &report,
             });
             reports[kf] = Some((report, kf));
-            fits.push(CaptureKeyframe { frame: kf, fit });
+            fits.push(CaptureKeyframe {
+                frame: kf,
+                fit,
+                refine,
+            });
             // The nearer keyframe tracks each frame; the middle frame goes to the earlier one.
             let first = if i == 0 {
                 0

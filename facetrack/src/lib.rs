@@ -19,6 +19,7 @@
 //! | per-frame report, lost reasons | [`report`] |
 //! | a run of frames from a keyframe, re-anchoring, lost-frame rules | [`sequence`] |
 //! | a whole capture from its keyframes, lost-frame policy | [`capture`] |
+//! | keyframe refinement by multi-view photo-consistency (beyond the paper) | [`refine`] |
 //! | vertex reprojection error and tracking score against ground truth | [`score`] |
 //!
 //! # Example
@@ -97,6 +98,7 @@ pub mod fiducials;
 pub mod jacobian;
 pub mod normal_equations;
 pub mod pyramid;
+pub mod refine;
 pub mod render;
 pub mod report;
 pub mod score;
@@ -109,6 +111,7 @@ pub use capture::{
 };
 pub use config::{RobustLoss, TrackerConfig};
 pub use error::{Result, TrackError};
+pub use refine::{RefineConfig, RefineReport, refine_keyframe};
 pub use report::{
     KeyframeFit, LevelReport, LostReason, SequenceReport, TrackReport, TrackedFrame, Verdict,
 };

@@ -4,8 +4,10 @@
 use std::path::Path;
 
 use super::SyntheticActor;
+use crate::clip::frame_file_name;
 use crate::dataset::{DatasetWriter, FrameStorage};
-use crate::error::Result;
+use crate::error::{CoreError, Result};
+use crate::image::{BitDepth, save_png};
 use crate::pose::PoseFile;
 
 impl SyntheticActor {
@@ -64,7 +66,37 @@ impl SyntheticActor {
         }
         sink.finish()
     }
+
+    /// Writes the true texture of every frame ([`SyntheticActor::texture`], `size²` texels) as
+    /// `dir/`[`TRUE_TEXTURES_DIR`]`/NNNNNN.png`, the folder `build_textures` scores its
+    /// textures against. `progress(done, total)` is called after each frame.
+    ///
+    /// # Errors
+    /// I/O errors.
+    pub fn write_true_textures(
+        &self,
+        dir: impl AsRef<Path>,
+        size: usize,
+        mut progress: impl FnMut(usize, usize),
+    ) -> Result<()> {
+        let out = dir.as_ref().join(TRUE_TEXTURES_DIR);
+        std::fs::create_dir_all(&out).map_err(|e| CoreError::io(&out, e))?;
+        let n = self.num_frames();
+        for f in 0..n {
+            save_png(
+                out.join(frame_file_name(f)),
+                &self.texture(f, size),
+                BitDepth::Eight,
+            )?;
+            progress(f + 1, n);
+        }
+        Ok(())
+    }
 }
+
+/// The folder of a synthetic capture with the true texture of every frame
+/// ([`SyntheticActor::write_true_textures`]).
+pub const TRUE_TEXTURES_DIR: &str = "true_textures";
 
 #[cfg(test)]
 mod tests {

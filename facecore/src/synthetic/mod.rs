@@ -59,6 +59,7 @@ use crate::raster::{RasterBuffer, ScreenVertex, rasterize_view};
 use crate::rig::Rig;
 
 pub use cache::{CONFIG_STAMP, SYNTHETIC_TOOL};
+pub use capture::TRUE_TEXTURES_DIR;
 pub use expressions::{Expression, ExpressionState, expression_state};
 pub use head::Landmark;
 use head::UnmodelledOffsets;

@@ -3,7 +3,10 @@
 
 use facecore::Dataset;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
-use facetrack::{CaptureOptions, Tracker, TrackerConfig, TrackingScore};
+use facetrack::{
+    CaptureOptions, RefineConfig, Tracker, TrackerConfig, TrackingScore, refine_keyframe,
+    vertex_reprojection_error,
+};
 
 type TestResult = Result<(), Box<dyn std::error::Error>>;
 
@@ -60,5 +63,43 @@ fn a_proxy_dataset_is_scored_on_the_true_head() -> TestResult {
         .ok_or("no ground truth")?;
     assert_eq!(plain.vertices, ds.mesh.num_vertices());
     approx::assert_relative_eq!(plain.mean_px, on_proxy.mean_px, epsilon = 1e-9);
+    Ok(())
+}
+
+/// Fiducials clicked with 1 px noise on a 1200-triangle proxy (the size of a 10× decimated
+/// default head) leave the keyframe fit 0.63 px off on the true head's vertices; the photometric
+/// refinement pulls it in: at least a third lower, and below 0.35 px (0.27 px measured; the
+/// floor is the proxy's shape error: a 600-triangle proxy's is about 0.6 px at this size, and
+/// refining a fit already better than that makes it worse).
+#[test]
+fn refinement_pulls_a_clicked_keyframe_in() -> TestResult {
+    let a = SyntheticActor::new(
+        SyntheticConfig {
+            proxy_triangles: Some(1200),
+            fiducial_noise_px: 1.0,
+            seed: 3,
+            ..SyntheticConfig::small()
+        }
+        .with_total_frames(1),
+    )?;
+    let head = a.dataset_head(0)?;
+    let tracker = Tracker::new(&head.mesh, &a.rig, TrackerConfig::default())?;
+    let fit = tracker.fit_fiducials(&head.keyframe, None)?;
+    let truth = a.pose(0);
+    let before = vertex_reprojection_error(&a.mesh, &a.rig, &truth, &fit.pose).mean_px;
+    let r = refine_keyframe(
+        &head.mesh,
+        &a.rig,
+        &a.render(0),
+        &fit.pose,
+        Some(&head.keyframe),
+        &RefineConfig::default(),
+    )?;
+    let after = vertex_reprojection_error(&a.mesh, &a.rig, &truth, &r.pose).mean_px;
+    assert!(
+        after < 0.35 && after < before * 0.67,
+        "fit {before:.3} px, refined {after:.3} px"
+    );
+    assert!(r.moved_px > 0.0 && r.iterations > 0);
     Ok(())
 }
