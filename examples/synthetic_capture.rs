@@ -4,7 +4,7 @@
 //! cargo run --release --example synthetic_capture -- --out DIR [--frames N] [--width W --height H]
 //!     [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M]
 //!     [--motion-scale K] [--camera-gains] [--unmodelled] [--distortion [K1,K2,P1,P2[,K3]]]
-//!     [--video [h264|ffv1]] [--proxy-triangles N] [--fiducial-noise PX]
+//!     [--video [h264|ffv1]] [--proxy-triangles N] [--fiducial-noise PX] [--true-textures]
 //! ```
 //!
 //! `--proxy-triangles N` writes, as `mesh.obj` / `jaw.obj`, the head decimated to about `N`
@@ -12,6 +12,8 @@
 //! frames are rendered from the full head, which goes to `truth/mesh.obj` / `truth/jaw.obj` so
 //! that `track` scores on the true head's vertices. `--fiducial-noise PX` adds seeded Gaussian
 //! noise of `PX` pixels (per axis) to the written fiducials, as a person clicking them would.
+//! `--true-textures` writes the true texture of every frame (`--texture-size`²) to
+//! `true_textures/NNNNNN.png`, which `build_textures` scores its textures against.
 //!
 //! `--distortion` renders every view through an OpenCV lens model (the coefficients, or
 //! `facecore::synthetic::rig::TYPICAL_LENS` = `-0.12,0.03,0.001,0.001,0` without them) and
@@ -44,18 +46,20 @@ struct Args {
     out: PathBuf,
     config: SyntheticConfig,
     frames: FrameStorage,
+    true_textures: bool,
 }
 
 const USAGE: &str = "usage: synthetic_capture --out DIR [--frames N] [--width W --height H] \
 [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M] \
 [--motion-scale K] [--camera-gains] [--unmodelled] [--distortion [K1,K2,P1,P2[,K3]]] \
-[--video [h264|ffv1]] [--proxy-triangles N] [--fiducial-noise PX] (--distortion alone: k1 -0.12, k2 0.03, p1 0.001, p2 0.001, k3 0)";
+[--video [h264|ffv1]] [--proxy-triangles N] [--fiducial-noise PX] [--true-textures] (--distortion alone: k1 -0.12, k2 0.03, p1 0.001, p2 0.001, k3 0)";
 
 fn parse_args() -> Result<Args, String> {
     let mut out = None;
     let mut config = SyntheticConfig::default();
     let mut frames = None;
     let mut storage = FrameStorage::default();
+    let mut true_textures = false;
     let mut it = std::env::args().skip(1).peekable();
     while let Some(a) = it.next() {
         let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
@@ -83,6 +87,7 @@ fn parse_args() -> Result<Args, String> {
             "--fiducial-noise" => {
                 config.fiducial_noise_px = parse(&value("--fiducial-noise")?, "--fiducial-noise")?;
             }
+            "--true-textures" => true_textures = true,
             "--camera-gains" => config.camera_gains = true,
             "--unmodelled" => config.unmodelled_deformation = true,
             "--distortion" => {
@@ -117,6 +122,7 @@ fn parse_args() -> Result<Args, String> {
         out,
         config,
         frames: storage,
+        true_textures,
     })
 }
 
@@ -185,6 +191,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         actor.write_dataset_as(dir, actor.config.texture_size, &args.frames, |done, _| {
             bar.set_position(done as u64);
         })?;
+        if args.true_textures {
+            actor.write_true_textures(dir, actor.config.texture_size, |_, _| {})?;
+        }
         save_png(
             dir.join("contact_sheet.png"),
             &contact_sheet(&actor, 320),

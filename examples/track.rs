@@ -3,11 +3,13 @@
 //!
 //! ```sh
 //! cargo run --release --example track -- --dataset DIR [--out poses.json] [--keyframe N]
-//!     [--lost interpolate|hold|fail]
+//!     [--lost interpolate|hold|fail] [--refine-keyframes]
 //! ```
 //! Every keyframe of `DIR/fiducials.json` is fitted to its fiducials and every frame is tracked
 //! from the nearer keyframe (`--keyframe N`: from that keyframe alone). Lost frames get a pose by
 //! the `--lost` policy (default: interpolated between the nearest good frames) and are listed.
+//! `--refine-keyframes` refines each keyframe's fiducial fit by multi-view photo-consistency
+//! (`facetrack::refine`), for fiducials clicked by hand.
 //! Poses are written in the schema of `groundtruth.json` (default `DIR/poses.json`); with ground
 //! truth the figures are printed and written to `track_report.json` beside the poses. When the
 //! dataset holds the true head (`truth/mesh.obj`, its `mesh.obj` being a rough proxy), the error
@@ -21,7 +23,7 @@ use facecore::pose::PoseFile;
 use facetrack::{CaptureOptions, LostFramePolicy, Tracker, TrackerConfig, TrackingScore};
 use indicatif::{ProgressBar, ProgressStyle};
 
-const USAGE: &str = "usage: track --dataset DIR [--out poses.json] [--keyframe FRAME] [--lost interpolate|hold|fail]";
+const USAGE: &str = "usage: track --dataset DIR [--out poses.json] [--keyframe FRAME] [--lost interpolate|hold|fail] [--refine-keyframes]";
 /// Frames of the drift windows (first and last frames tracked).
 const DRIFT_WINDOW: usize = 30;
 
@@ -30,12 +32,14 @@ struct Args {
     out: Option<PathBuf>,
     keyframe: Option<usize>,
     lost: LostFramePolicy,
+    refine: bool,
 }
 
 fn parse_args() -> Result<Args, String> {
     let mut args = std::env::args().skip(1);
     let (mut dataset, mut out, mut keyframe) = (None, None, None);
     let mut lost = LostFramePolicy::default();
+    let mut refine = false;
     while let Some(a) = args.next() {
         let mut value = |name: &str| args.next().ok_or(format!("{name} needs a value\n{USAGE}"));
         match a.as_str() {
@@ -56,6 +60,7 @@ fn parse_args() -> Result<Args, String> {
                     v => return Err(format!("--lost: '{v}' is not interpolate, hold or fail")),
                 }
             }
+            "--refine-keyframes" => refine = true,
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
         }
@@ -65,6 +70,7 @@ fn parse_args() -> Result<Args, String> {
         out,
         keyframe,
         lost,
+        refine,
     })
 }
 
@@ -108,6 +114,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let started = Instant::now();
     let options = CaptureOptions {
         lost_policy: args.lost,
+        refine_keyframes: args.refine.then(facetrack::RefineConfig::default),
         ..CaptureOptions::default()
     };
     let capture = tracker.track_capture(
@@ -129,6 +136,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             println!(
                 "keyframe {}: reprojection rms {:.3} px, max {:.3} px ({} iterations)",
                 k.frame, fit.rms_px, fit.max_px, fit.iterations
+            );
+        }
+        if let Some(r) = &k.refine {
+            println!(
+                "keyframe {}: refined by photo-consistency, moved {:.3} px ({} iterations)",
+                k.frame, r.moved_px, r.iterations
             );
         }
     }
