@@ -103,3 +103,57 @@ fn refinement_pulls_a_clicked_keyframe_in() -> TestResult {
     assert!(r.moved_px > 0.0 && r.iterations > 0);
     Ok(())
 }
+
+/// End to end on the proxy: the first clip (8 frames) tracked from the clicked keyframe with the refinement on
+/// stays under 0.4 px on the true head's vertices in every frame, where the fiducial fit alone
+/// leaves every frame above 0.5 px (the keyframe's error is every frame's).
+#[test]
+fn a_proxy_capture_with_clicked_fiducials_tracks_under_half_a_pixel() -> TestResult {
+    let a = SyntheticActor::new(
+        SyntheticConfig {
+            proxy_triangles: Some(1200),
+            fiducial_noise_px: 1.0,
+            seed: 3,
+            ..SyntheticConfig::small()
+        }
+        .with_frames_per_clip(8),
+    )?;
+    let head = a.dataset_head(0)?;
+    let run = |refine: Option<RefineConfig>| -> Result<TrackingScore, Box<dyn std::error::Error>> {
+        let mut tracker = Tracker::new(&head.mesh, &a.rig, TrackerConfig::default())?;
+        let options = CaptureOptions {
+            refine_keyframes: refine,
+            ..CaptureOptions::default()
+        };
+        let capture = tracker.track_capture(
+            8,
+            [head.keyframe.clone()],
+            |f| Ok(a.render(f)),
+            &options,
+            |_| {},
+        )?;
+        assert!(capture.lost().is_empty(), "lost {:?}", capture.lost());
+        assert_eq!(
+            capture.keyframes[0].refine.is_some(),
+            options.refine_keyframes.is_some()
+        );
+        let poses = capture
+            .frames
+            .iter()
+            .map(|f| (f.frame, &f.pose, a.pose(f.frame)));
+        Ok(TrackingScore::new(&a.mesh, &a.rig, poses))
+    };
+    let plain = run(None)?;
+    let refined = run(Some(RefineConfig::default()))?;
+    assert!(
+        plain.per_frame_px.iter().all(|f| f.1 > 0.5),
+        "fit only: {:?}",
+        plain.per_frame_px
+    );
+    assert!(
+        refined.worst_frame_px < 0.4,
+        "refined: {:?}",
+        refined.per_frame_px
+    );
+    Ok(())
+}
