@@ -24,6 +24,17 @@ fn proxy_actor(noise_px: f64, frames: usize) -> SyntheticActor {
     .expect("synthetic actor")
 }
 
+/// The small actor handed over as a 1200-triangle proxy (the size of a 10× decimated default
+/// head) with fiducials clicked at 1 px.
+fn clicked_1200() -> SyntheticConfig {
+    SyntheticConfig {
+        proxy_triangles: Some(1200),
+        fiducial_noise_px: 1.0,
+        seed: 3,
+        ..SyntheticConfig::small()
+    }
+}
+
 /// On a dataset whose `mesh.obj` is a proxy, the score is that of the true head's vertices (the
 /// actor's own mesh, posed by the estimate and by the truth), not the proxy's.
 #[test]
@@ -73,15 +84,7 @@ fn a_proxy_dataset_is_scored_on_the_true_head() -> TestResult {
 /// refining a fit already better than that makes it worse).
 #[test]
 fn refinement_pulls_a_clicked_keyframe_in() -> TestResult {
-    let a = SyntheticActor::new(
-        SyntheticConfig {
-            proxy_triangles: Some(1200),
-            fiducial_noise_px: 1.0,
-            seed: 3,
-            ..SyntheticConfig::small()
-        }
-        .with_total_frames(1),
-    )?;
+    let a = SyntheticActor::new(clicked_1200().with_total_frames(1))?;
     let head = a.dataset_head(0)?;
     let tracker = Tracker::new(&head.mesh, &a.rig, TrackerConfig::default())?;
     let fit = tracker.fit_fiducials(&head.keyframe, None)?;
@@ -109,15 +112,7 @@ fn refinement_pulls_a_clicked_keyframe_in() -> TestResult {
 /// leaves every frame above 0.5 px (the keyframe's error is every frame's).
 #[test]
 fn a_proxy_capture_with_clicked_fiducials_tracks_under_half_a_pixel() -> TestResult {
-    let a = SyntheticActor::new(
-        SyntheticConfig {
-            proxy_triangles: Some(1200),
-            fiducial_noise_px: 1.0,
-            seed: 3,
-            ..SyntheticConfig::small()
-        }
-        .with_frames_per_clip(8),
-    )?;
+    let a = SyntheticActor::new(clicked_1200().with_frames_per_clip(8))?;
     let head = a.dataset_head(0)?;
     let run = |refine: Option<RefineConfig>| -> Result<TrackingScore, Box<dyn std::error::Error>> {
         let mut tracker = Tracker::new(&head.mesh, &a.rig, TrackerConfig::default())?;
