@@ -11,7 +11,7 @@
 //! **Proxies.** The mesh that scores need not be the one that tracked: a real capture's proxy
 //! is rough, and what matters is how well the *true* head is posed. Poses map model
 //! coordinates to world, so a proxy that shares the true head's model coordinates (a decimated
-//! head, [`facecore::decimate`]) is scored by posing the true head's vertices with the estimate
+//! head, [`facecore::decimate`](mod@facecore::decimate)) is scored by posing the true head's vertices with the estimate
 //! and with the truth. [`TrackingScore::of_dataset`] does so when the dataset has the true head
 //! (`truth/mesh.obj`, [`facecore::Dataset::truth_mesh`]), and scores on `mesh.obj` otherwise.
 

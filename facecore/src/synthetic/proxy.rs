@@ -1,7 +1,7 @@
 //! What the tracker is handed in a real capture: a rough proxy head and fiducials clicked by
 //! hand, instead of the very mesh the frames are rendered from and exact projections.
 //!
-//! [`SyntheticActor::proxy`] decimates the head ([`crate::decimate`]) with the landmark
+//! [`SyntheticActor::proxy`] decimates the head ([`crate::decimate`](mod@crate::decimate)) with the landmark
 //! vertices locked; [`SyntheticActor::clicked_keyframe`] adds seeded Gaussian noise to the
 //! landmarks' projections; [`SyntheticActor::dataset_head`] is what
 //! [`SyntheticActor::write_dataset`] writes, as [`super::SyntheticConfig::proxy_triangles`] and
@@ -43,7 +43,7 @@ pub fn perturb_keyframe(keyframe: &mut Keyframe, sigma_px: f64, seed: u64) {
 
 impl SyntheticActor {
     /// The head decimated to about `triangles` triangles, every landmark vertex kept (see
-    /// [`crate::decimate`]).
+    /// [`crate::decimate`](mod@crate::decimate)).
     ///
     /// # Errors
     /// [`crate::CoreError::InvalidParameter`] for 0 triangles.
