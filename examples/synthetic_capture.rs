@@ -4,11 +4,18 @@
 //! cargo run --release --example synthetic_capture -- --out DIR [--frames N] [--width W --height H]
 //!     [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M]
 //!     [--motion-scale K] [--camera-gains] [--unmodelled] [--brow] [--distortion [K1,K2,P1,P2[,K3]]]
-//!     [--video [h264|ffv1]]
+//!     [--video [h264|ffv1]] [--proxy-triangles N] [--fiducial-noise PX] [--true-textures]
 //! ```
 //!
 //! `--brow` gives the proxy a second blendshape, the brow raise, written as
 //! `blendshapes/brow.obj` beside `jaw.obj`; the poses then carry `[jaw, brow]` weights.
+//! `--proxy-triangles N` writes, as `mesh.obj` and its blendshapes, the head decimated to about
+//! `N` triangles with the landmark vertices kept (a rough proxy, as in a real capture), while the
+//! frames are rendered from the full head, which goes to `truth/` so that `track` scores on the
+//! true head's vertices. `--fiducial-noise PX` adds seeded Gaussian noise of `PX` pixels (per
+//! axis) to the written fiducials, as a person clicking them would. `--true-textures` writes the
+//! true texture of every frame (`--texture-size`²) to `true_textures/NNNNNN.png`, which
+//! `build_textures` scores its textures against.
 //!
 //! `--distortion` renders every view through an OpenCV lens model (the coefficients, or
 //! `facecore::synthetic::rig::TYPICAL_LENS` = `-0.12,0.03,0.001,0.001,0` without them) and
@@ -41,18 +48,20 @@ struct Args {
     out: PathBuf,
     config: SyntheticConfig,
     frames: FrameStorage,
+    true_textures: bool,
 }
 
 const USAGE: &str = "usage: synthetic_capture --out DIR [--frames N] [--width W --height H] \
 [--seed S] [--noise SIGMA] [--texture-size T] [--triangles N] [--camera-distance M] \
 [--motion-scale K] [--camera-gains] [--unmodelled] [--brow] [--distortion [K1,K2,P1,P2[,K3]]] \
-[--video [h264|ffv1]] (--distortion alone: k1 -0.12, k2 0.03, p1 0.001, p2 0.001, k3 0)";
+[--video [h264|ffv1]] [--proxy-triangles N] [--fiducial-noise PX] [--true-textures] (--distortion alone: k1 -0.12, k2 0.03, p1 0.001, p2 0.001, k3 0)";
 
 fn parse_args() -> Result<Args, String> {
     let mut out = None;
     let mut config = SyntheticConfig::default();
     let mut frames = None;
     let mut storage = FrameStorage::default();
+    let mut true_textures = false;
     let mut it = std::env::args().skip(1).peekable();
     while let Some(a) = it.next() {
         let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
@@ -73,6 +82,14 @@ fn parse_args() -> Result<Args, String> {
             "--motion-scale" => {
                 config.motion_scale = parse(&value("--motion-scale")?, "--motion-scale")?;
             }
+            "--proxy-triangles" => {
+                let n = parse(&value("--proxy-triangles")?, "--proxy-triangles")?;
+                config.proxy_triangles = Some(n);
+            }
+            "--fiducial-noise" => {
+                config.fiducial_noise_px = parse(&value("--fiducial-noise")?, "--fiducial-noise")?;
+            }
+            "--true-textures" => true_textures = true,
             "--camera-gains" => config.camera_gains = true,
             "--unmodelled" => config.unmodelled_deformation = true,
             "--brow" => config.brow_blendshape = true,
@@ -108,6 +125,7 @@ fn parse_args() -> Result<Args, String> {
         out,
         config,
         frames: storage,
+        true_textures,
     })
 }
 
@@ -176,6 +194,9 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         actor.write_dataset_as(dir, actor.config.texture_size, &args.frames, |done, _| {
             bar.set_position(done as u64);
         })?;
+        if args.true_textures {
+            actor.write_true_textures(dir, actor.config.texture_size, |_, _| {})?;
+        }
         save_png(
             dir.join("contact_sheet.png"),
             &contact_sheet(&actor, 320),

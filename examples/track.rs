@@ -4,13 +4,17 @@
 //!
 //! ```sh
 //! cargo run --release --example track -- --dataset DIR [--out poses.json] [--keyframe N]
-//!     [--lost interpolate|hold|fail]
+//!     [--lost interpolate|hold|fail] [--refine-keyframes]
 //! ```
 //! Every keyframe of `DIR/fiducials.json` is fitted to its fiducials and every frame is tracked
 //! from the nearer keyframe (`--keyframe N`: from that keyframe alone). Lost frames get a pose by
 //! the `--lost` policy (default: interpolated between the nearest good frames) and are listed.
+//! `--refine-keyframes` refines each keyframe's fiducial fit by multi-view photo-consistency
+//! (`facetrack::refine`), for fiducials clicked by hand.
 //! Poses are written in the schema of `groundtruth.json` (default `DIR/poses.json`); with ground
-//! truth the figures are printed and written to `track_report.json` beside the poses.
+//! truth the figures are printed and written to `track_report.json` beside the poses. When the
+//! dataset holds the true head (`truth/mesh.obj`, its `mesh.obj` being a rough proxy), the error
+//! is that of the true head's vertices.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -20,7 +24,7 @@ use facecore::pose::PoseFile;
 use facetrack::{CaptureOptions, LostFramePolicy, Tracker, TrackerConfig, TrackingScore};
 use indicatif::{ProgressBar, ProgressStyle};
 
-const USAGE: &str = "usage: track --dataset DIR [--out poses.json] [--keyframe FRAME] [--lost interpolate|hold|fail]";
+const USAGE: &str = "usage: track --dataset DIR [--out poses.json] [--keyframe FRAME] [--lost interpolate|hold|fail] [--refine-keyframes]";
 /// Frames of the drift windows (first and last frames tracked).
 const DRIFT_WINDOW: usize = 30;
 
@@ -29,12 +33,14 @@ struct Args {
     out: Option<PathBuf>,
     keyframe: Option<usize>,
     lost: LostFramePolicy,
+    refine: bool,
 }
 
 fn parse_args() -> Result<Args, String> {
     let mut args = std::env::args().skip(1);
     let (mut dataset, mut out, mut keyframe) = (None, None, None);
     let mut lost = LostFramePolicy::default();
+    let mut refine = false;
     while let Some(a) = args.next() {
         let mut value = |name: &str| args.next().ok_or(format!("{name} needs a value\n{USAGE}"));
         match a.as_str() {
@@ -55,6 +61,7 @@ fn parse_args() -> Result<Args, String> {
                     v => return Err(format!("--lost: '{v}' is not interpolate, hold or fail")),
                 }
             }
+            "--refine-keyframes" => refine = true,
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
         }
@@ -64,6 +71,7 @@ fn parse_args() -> Result<Args, String> {
         out,
         keyframe,
         lost,
+        refine,
     })
 }
 
@@ -107,6 +115,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let started = Instant::now();
     let options = CaptureOptions {
         lost_policy: args.lost,
+        refine_keyframes: args.refine.then(facetrack::RefineConfig::default),
         ..CaptureOptions::default()
     };
     let capture = tracker.track_capture(
@@ -130,6 +139,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 k.frame, fit.rms_px, fit.max_px, fit.iterations
             );
         }
+        if let Some(r) = &k.refine {
+            println!(
+                "keyframe {}: refined by photo-consistency, moved {:.3} px ({} iterations)",
+                k.frame, r.moved_px, r.iterations
+            );
+        }
     }
     let lost = capture.lost();
     println!(
@@ -149,10 +164,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     PoseFile::from_poses(poses.iter().enumerate()).save(&out)?;
     println!("wrote {}", out.display());
 
-    let Some(truth) = ds.ground_truth()? else {
+    // On the true head's vertices when the dataset has one (mesh.obj is then a proxy).
+    let Some(score) = TrackingScore::of_dataset(&ds, &capture)? else {
         return Ok(());
     };
-    let score = TrackingScore::of_capture(&ds.mesh, &ds.rig, &capture, &truth);
     let drift = score.drift(DRIFT_WINDOW);
     let weights = score.weight_errors();
     let jaw = score.weight_error(facecore::dataset::JAW_BLENDSHAPE);
@@ -168,6 +183,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "lost_frame_indices": lost,
         "lost_policy": format!("{:?}", capture.lost_policy),
         "frames": capture.frames.len(),
+        "scored_vertices": score.vertices,
+        "proxy_vertices": ds.mesh.num_vertices(),
         "keyframes": capture.keyframes.iter().map(|k| k.frame).collect::<Vec<_>>(),
         "keyframe_fiducial_rms_px": capture.keyframes.iter().map(|k| k.fit.as_ref().map(|f| f.rms_px)).collect::<Vec<_>>(),
         "drift_window": drift.map(|d| d.window),
@@ -177,8 +194,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         "per_frame_mean_px": score.per_frame_px.iter().map(|e| e.1).collect::<Vec<f64>>(),
     });
     println!(
-        "vs ground truth ({} frames): mean {:.4} px, max {:.4} px",
-        score.frames, score.mean_px, score.max_px
+        "vs ground truth ({} frames, on {} vertices{}): mean {:.4} px, max {:.4} px",
+        score.frames,
+        score.vertices,
+        if score.vertices == ds.mesh.num_vertices() {
+            ""
+        } else {
+            " of the true head"
+        },
+        score.mean_px,
+        score.max_px
     );
     for w in &weights {
         println!(

@@ -12,6 +12,7 @@
 //! DIR/fiducials.json           optional keyframe fiducials (see [`Keyframe`])
 //! DIR/still_texture.png        optional still texture for hole filling
 //! DIR/groundtruth.json         optional true poses (synthetic data), schema of poses.json
+//! DIR/truth/mesh.obj, jaw.obj  optional true head when mesh.obj is a rough proxy of it (scoring only)
 //! ```
 //! The full description with examples is in `docs/dataset.md`.
 //!
@@ -244,6 +245,34 @@ pub fn check_dataset_blendshapes(mesh: &TriMesh) -> Result<()> {
     Ok(())
 }
 
+/// The folder of a dataset that holds the true head when `mesh.obj` is a rough proxy of it
+/// (synthetic captures with a decimated proxy): `truth/mesh.obj` and its blendshapes, in the
+/// dataset's own layout.
+pub const TRUTH_DIR: &str = "truth";
+
+/// Reads `dir/mesh.obj` with the blendshapes stored beside it ([`dataset_blendshape_order`]),
+/// and checks the UV layout.
+fn load_mesh_files(dir: &Path) -> Result<TriMesh> {
+    let mut mesh = load_obj(dir.join("mesh.obj"))?;
+    add_dataset_blendshapes(dir, &mut mesh)?;
+    crate::obj::check_uv_layout(&mesh)?;
+    Ok(mesh)
+}
+
+/// Writes `dir/mesh.obj` and its blendshapes (`jaw.obj`, `blendshapes/<name>.obj`).
+fn save_mesh_files(dir: &Path, mesh: &TriMesh) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
+    save_obj(dir.join("mesh.obj"), mesh)?;
+    for (k, b) in mesh.blendshapes.iter().enumerate() {
+        let path = dir.join(blendshape_file(&b.name));
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| CoreError::io(parent, e))?;
+        }
+        save_blendshape_obj(path, mesh, k)?;
+    }
+    Ok(())
+}
+
 /// File name of frame `f` in a camera folder.
 #[must_use]
 pub fn frame_name(f: usize) -> String {
@@ -321,9 +350,7 @@ impl Dataset {
                 return Err(ds_err(format!("{f} is missing (see docs/dataset.md)")));
             }
         }
-        let mut mesh = load_obj(root.join("mesh.obj"))?;
-        add_dataset_blendshapes(&root, &mut mesh)?;
-        crate::obj::check_uv_layout(&mesh)?;
+        let mesh = load_mesh_files(&root)?;
         let (rig, fps) = Rig::load_with_fps(root.join("rig.json"))?;
         // Camera names become folder names (frames/<camera>/): a name such as `..` would read
         // frames from anywhere.
@@ -600,6 +627,33 @@ impl Dataset {
         }
     }
 
+    /// The true head, if the dataset holds one in `truth/` ([`TRUTH_DIR`]): when `mesh.obj` is
+    /// a rough proxy (e.g. decimated), tracking is scored on the true head's vertices, posed by
+    /// the estimated and by the true pose (the proxy shares the true head's model coordinates).
+    /// Tracking and texturing never read it.
+    ///
+    /// # Errors
+    /// Read errors of the OBJ files; [`CoreError::Dataset`] when the true head has another
+    /// number of blendshapes than `mesh.obj`.
+    pub fn truth_mesh(&self) -> Result<Option<TriMesh>> {
+        let dir = self.root.join(TRUTH_DIR);
+        if !dir.join("mesh.obj").is_file() {
+            return Ok(None);
+        }
+        let mesh = load_mesh_files(&dir)?;
+        if mesh.blendshapes.len() != self.mesh.blendshapes.len() {
+            return Err(CoreError::Dataset {
+                path: dir,
+                message: format!(
+                    "the true head has {} blendshapes but mesh.obj {}: give truth/jaw.obj exactly when jaw.obj exists",
+                    mesh.blendshapes.len(),
+                    self.mesh.blendshapes.len()
+                ),
+            });
+        }
+        Ok(Some(mesh))
+    }
+
     /// The clip spans without line numbers.
     #[must_use]
     pub fn spans(&self) -> Vec<ClipSpan> {
@@ -734,15 +788,7 @@ impl DatasetWriter {
         check_dataset_blendshapes(mesh)?;
         // Frame folders are made when the first frame is written, so that a dataset of videos
         // has none.
-        std::fs::create_dir_all(&root).map_err(|e| CoreError::io(&root, e))?;
-        save_obj(root.join("mesh.obj"), mesh)?;
-        for (k, b) in mesh.blendshapes.iter().enumerate() {
-            let path = root.join(blendshape_file(&b.name));
-            if let Some(dir) = path.parent() {
-                std::fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
-            }
-            save_blendshape_obj(path, mesh, k)?;
-        }
+        save_mesh_files(&root, mesh)?;
         rig.save_with_fps(root.join("rig.json"), fps)?;
         write_atomic(
             root.join("clips.txt"),
@@ -847,6 +893,15 @@ impl DatasetWriter {
             source,
         })?;
         write_atomic(self.root.join("fiducials.json"), text.as_bytes())
+    }
+
+    /// Writes the true head `truth/mesh.obj` and `truth/jaw.obj` (see [`Dataset::truth_mesh`]),
+    /// for a dataset whose `mesh.obj` is a rough proxy of it.
+    ///
+    /// # Errors
+    /// I/O errors.
+    pub fn write_truth_mesh(&self, mesh: &TriMesh) -> Result<()> {
+        save_mesh_files(&self.root.join(TRUTH_DIR), mesh)
     }
 
     /// Writes `groundtruth.json`.

@@ -20,6 +20,7 @@
 //! | per-frame report, lost reasons | [`report`] |
 //! | a run of frames from a keyframe, re-anchoring, lost-frame rules | [`sequence`] |
 //! | a whole capture from its keyframes, lost-frame policy | [`capture`] |
+//! | keyframe refinement by multi-view photo-consistency (beyond the paper) | [`refine`] |
 //! | vertex reprojection error and tracking score against ground truth | [`score`] |
 //!
 //! # Example
@@ -70,8 +71,8 @@
 //!     |p| eprint!("\r{}/{}", p.done, p.total),
 //! )?;
 //! println!("lost frames: {:?}", capture.lost());
-//! if let Some(truth) = ds.ground_truth()? {
-//!     let score = TrackingScore::of_capture(&ds.mesh, &ds.rig, &capture, &truth);
+//! // Against groundtruth.json, on the true head's vertices when truth/mesh.obj exists.
+//! if let Some(score) = TrackingScore::of_dataset(&ds, &capture)? {
 //!     println!("{:.3} px", score.mean_px);
 //! }
 //! # Ok(()) }
@@ -99,6 +100,7 @@ pub mod jacobian;
 pub mod normal_equations;
 pub mod photometric;
 pub mod pyramid;
+pub mod refine;
 pub mod render;
 pub mod report;
 pub mod score;
@@ -111,6 +113,7 @@ pub use capture::{
 };
 pub use config::{RobustLoss, TrackerConfig};
 pub use error::{Result, TrackError};
+pub use refine::{RefineConfig, RefineReport, refine_keyframe};
 pub use report::{
     KeyframeFit, LevelReport, LostReason, SequenceReport, TrackReport, TrackedFrame, Verdict,
 };

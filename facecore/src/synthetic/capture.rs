@@ -4,14 +4,17 @@
 use std::path::Path;
 
 use super::SyntheticActor;
+use crate::clip::frame_file_name;
 use crate::dataset::{DatasetWriter, FrameStorage};
-use crate::error::Result;
+use crate::error::{CoreError, Result};
+use crate::image::{BitDepth, save_png};
 use crate::pose::PoseFile;
 
 impl SyntheticActor {
     /// Writes the whole capture to `dir`: mesh, jaw blendshape, rig (with the frame rate), clips, every camera's
     /// frames (8-bit PNG), the keyframe fiducials of frame 0, the ground-truth poses and a still
-    /// texture of `still_size²` texels. `progress(done, total)` is called after each frame.
+    /// texture of `still_size²` texels. The mesh and fiducials are those of
+    /// [`SyntheticActor::dataset_head`]: with a proxy, the true head goes to `truth/`. `progress(done, total)` is called after each frame.
     ///
     /// The frames are rendered and written one at a time, so memory does not grow with the
     /// length of the capture.
@@ -40,14 +43,18 @@ impl SyntheticActor {
         frames: &FrameStorage,
         mut progress: impl FnMut(usize, usize),
     ) -> Result<()> {
+        let given = self.dataset_head(0)?;
         let writer = DatasetWriter::create_with_fps(
             dir.as_ref(),
-            &self.mesh,
+            &given.mesh,
             &self.rig,
             &self.clips,
             Some(self.config.fps),
         )?;
-        writer.write_fiducials(&[self.keyframe(0)])?;
+        writer.write_fiducials(&[given.keyframe])?;
+        if given.proxy.is_some() {
+            writer.write_truth_mesh(&self.mesh)?;
+        }
         let n = self.num_frames();
         let poses: Vec<_> = (0..n).map(|f| self.pose(f)).collect();
         writer.write_ground_truth(&PoseFile::from_poses(poses.iter().enumerate()))?;
@@ -59,7 +66,37 @@ impl SyntheticActor {
         }
         sink.finish()
     }
+
+    /// Writes the true texture of every frame ([`SyntheticActor::texture`], `size²` texels) as
+    /// `dir/`[`TRUE_TEXTURES_DIR`]`/NNNNNN.png`, the folder `build_textures` scores its
+    /// textures against. `progress(done, total)` is called after each frame.
+    ///
+    /// # Errors
+    /// I/O errors.
+    pub fn write_true_textures(
+        &self,
+        dir: impl AsRef<Path>,
+        size: usize,
+        mut progress: impl FnMut(usize, usize),
+    ) -> Result<()> {
+        let out = dir.as_ref().join(TRUE_TEXTURES_DIR);
+        std::fs::create_dir_all(&out).map_err(|e| CoreError::io(&out, e))?;
+        let n = self.num_frames();
+        for f in 0..n {
+            save_png(
+                out.join(frame_file_name(f)),
+                &self.texture(f, size),
+                BitDepth::Eight,
+            )?;
+            progress(f + 1, n);
+        }
+        Ok(())
+    }
 }
+
+/// The folder of a synthetic capture with the true texture of every frame
+/// ([`SyntheticActor::write_true_textures`]).
+pub const TRUE_TEXTURES_DIR: &str = "true_textures";
 
 #[cfg(test)]
 mod tests {
