@@ -1,0 +1,108 @@
+//! Images as `ndarray` arrays of `f32`, their file I/O and the filters every stage needs.
+//!
+//! An [`Image`] is an `Array3<f32>` of shape `(rows, columns, channels)`, values in `[0, 1]` as
+//! stored in the file (sRGB-encoded; no stage here converts to linear light unless it says so).
+//! Pixel `(row, col)` has its centre at the continuous coordinates `x = col`, `y = row`: the
+//! OpenCV convention, origin at the centre of the top-left pixel (see the crate docs).
+//!
+//! File I/O goes through the `image` crate (PNG 8/16 bit, JPEG). Writes are atomic: the file is
+//! written beside its destination under a temporary name and renamed, so a failed write never
+//! leaves a partial file.
+
+mod blur;
+mod gradients;
+mod grey;
+mod io;
+mod metrics;
+mod montage;
+mod pyramid;
+mod resize;
+mod sample;
+
+pub use blur::{gaussian_blur, gaussian_blur_into, gaussian_kernel};
+pub use gradients::{gradients, gradients_into};
+pub use grey::to_grey;
+pub use io::{
+    decode_image, encode_png, header_dimensions, load_image, load_image_sized, load_rgb, save_png,
+    temp_path, to_rgb, write_atomic,
+};
+pub use metrics::{mean_abs_change, psnr};
+pub use montage::{side_by_side, stacked};
+pub use pyramid::{Pyramid, downsample2};
+pub use resize::{resize_bilinear, resize_bilinear_into};
+pub(crate) use sample::bilinear_cell;
+pub use sample::{sample_bilinear, sample_bilinear_clamped};
+
+use ndarray::{Array2, Array3, ArrayView3, Axis};
+
+use crate::error::{CoreError, Result};
+
+/// An image: rows × columns × channels, `f32` in `[0, 1]`.
+pub type Image = Array3<f32>;
+
+/// Bit depth of a written PNG.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BitDepth {
+    /// 8 bits per channel.
+    #[default]
+    Eight,
+    /// 16 bits per channel.
+    Sixteen,
+}
+
+/// Width (columns) of an image.
+#[must_use]
+pub fn width(img: &ArrayView3<'_, f32>) -> usize {
+    img.shape()[1]
+}
+
+/// Height (rows) of an image.
+#[must_use]
+pub fn height(img: &ArrayView3<'_, f32>) -> usize {
+    img.shape()[0]
+}
+
+/// Quantises a value in `[0, 1]` to 8 bits (rounding, clamped).
+#[must_use]
+pub fn to_u8(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+/// Checks an image's size and returns a typed error naming `what` otherwise.
+///
+/// # Errors
+/// [`CoreError::ImageSize`] when the size differs.
+pub fn check_size(
+    img: &ArrayView3<'_, f32>,
+    width: usize,
+    height: usize,
+    what: &str,
+) -> Result<()> {
+    if img.shape()[1] != width || img.shape()[0] != height {
+        return Err(CoreError::ImageSize {
+            what: what.to_string(),
+            expected_width: width,
+            expected_height: height,
+            found_width: img.shape()[1],
+            found_height: img.shape()[0],
+        });
+    }
+    Ok(())
+}
+
+/// `v` clamped to `[0, 1]` and rounded to the levels of `depth`, exactly as [`save_png`] stores
+/// it: what a texture reads back as.
+#[must_use]
+pub fn quantise(v: f32, depth: BitDepth) -> f32 {
+    let levels = match depth {
+        BitDepth::Eight => f32::from(u8::MAX),
+        BitDepth::Sixteen => f32::from(u16::MAX),
+    };
+    (v.clamp(0.0, 1.0) * levels).round() / levels
+}
+
+/// Splits an image into its channel planes (convenience for per-channel processing).
+#[must_use]
+pub fn channel(img: &ArrayView3<'_, f32>, k: usize) -> Array2<f32> {
+    img.index_axis(Axis(2), k).to_owned()
+}
