@@ -102,6 +102,10 @@ pub enum CoreError {
         /// Actual height in pixels.
         found_height: usize,
     },
+    /// An image, plane, mask or field has another shape (width, height, channels) than
+    /// expected.
+    #[error(transparent)]
+    Shape(#[from] ShapeMismatch),
     /// A parameter is out of its valid range.
     #[error("invalid parameter {name}: {message}")]
     InvalidParameter {
@@ -238,6 +242,65 @@ pub enum CoreError {
         /// Where the dataset's count comes from (e.g. `camera 'cam0' (videos/cam0.mp4)`).
         reference: String,
     },
+}
+
+/// An image, plane, mask or displacement field whose shape is not the one required: the one
+/// image-shape error of every crate (their error enums wrap it), so each says the same thing
+/// the same way. Shapes are `(width, height, channels)`; a mask or plane has 1 channel.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{what}: expected {}, found {}: give it the expected size and channel count",
+    fmt_shape(*.expected),
+    fmt_shape(*.found)
+)]
+pub struct ShapeMismatch {
+    /// Which image (e.g. `image of camera 'cam0'`, `speed map`).
+    pub what: String,
+    /// The required `(width, height, channels)`.
+    pub expected: (usize, usize, usize),
+    /// The `(width, height, channels)` given.
+    pub found: (usize, usize, usize),
+}
+
+impl ShapeMismatch {
+    /// The mismatch of `what`: `expected` and `found` as `(width, height, channels)`.
+    #[must_use]
+    pub fn new(
+        what: impl Into<String>,
+        expected: (usize, usize, usize),
+        found: (usize, usize, usize),
+    ) -> Self {
+        ShapeMismatch {
+            what: what.into(),
+            expected,
+            found,
+        }
+    }
+
+    /// Checks `found` against `expected`.
+    ///
+    /// # Errors
+    /// The mismatch when they differ.
+    pub fn check(
+        what: impl Into<String>,
+        expected: (usize, usize, usize),
+        found: (usize, usize, usize),
+    ) -> std::result::Result<(), ShapeMismatch> {
+        if expected == found {
+            Ok(())
+        } else {
+            Err(ShapeMismatch::new(what, expected, found))
+        }
+    }
+}
+
+/// `W×H` for one channel, `W×H×C` otherwise.
+fn fmt_shape((w, h, c): (usize, usize, usize)) -> String {
+    if c == 1 {
+        format!("{w}×{h}")
+    } else {
+        format!("{w}×{h}×{c}")
+    }
 }
 
 /// `Result` with [`CoreError`].

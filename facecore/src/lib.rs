@@ -59,7 +59,7 @@ pub mod video;
 pub use camera::{Camera, CameraId, Distortion};
 pub use clip::{ClipAnnotation, ClipSpan, FrameSource, Label, TextureClip};
 pub use dataset::{Dataset, DatasetWriter, FiducialPoint, FrameStorage, Keyframe};
-pub use error::{BoxError, CoreError, Result};
+pub use error::{BoxError, CoreError, Result, ShapeMismatch};
 pub use image::{BitDepth, Image, load_image, load_rgb, save_png};
 pub use mesh::{Blendshape, BoundingSphere, TriMesh, TriangleId};
 pub use output::OutputDir;

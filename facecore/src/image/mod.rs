@@ -1,4 +1,20 @@
-//! Images as `ndarray` arrays of `f32`, their file I/O and the filters every stage needs.
+//! Images as `ndarray` arrays of `f32`, one-channel [`Plane`]s, their file I/O and the hot
+//! kernels every stage uses (crates use these; they do not fork their own).
+//!
+//! | kernel | on | file |
+//! |---|---|---|
+//! | [`grey_into`] | image → plane | `grey.rs` |
+//! | [`Sampler`] (`f32`, clamped), [`Pixels`] / [`sample_bilinear`] (`f64`) | slice, image | `sample.rs` |
+//! | [`halve_box_into`], [`halve_gaussian_into`], [`PlanePyramid`], [`Pyramid`] | plane, image | `pyramid.rs` |
+//! | [`plane_gradients_into`], [`value_gradients_into`], [`gradients_into`] | plane, image | `gradients.rs` |
+//! | [`gaussian_blur_plane_into`] (box cascade at large σ), [`gaussian_blur_into`] | plane, image | `blur.rs` |
+//! | [`resize_into`] | image | `resize.rs` |
+//!
+//! The multi-channel type stays `Array3<f32>` (the type every crate's signatures already
+//! carry); [`Pixels`] and [`contiguous`] are the one place where it becomes a row-major slice
+//! for the kernels (borrowed in standard layout, the layout every array here is allocated in).
+//! The kernels write into caller-owned buffers (`*_into`) and take their parallelism as a
+//! [`crate::Par`]; their results do not depend on it.
 //!
 //! An [`Image`] is an `Array3<f32>` of shape `(rows, columns, channels)`, values in `[0, 1]` as
 //! stored in the file (sRGB-encoded; no stage here converts to linear light unless it says so).
@@ -15,23 +31,34 @@ mod grey;
 mod io;
 mod metrics;
 mod montage;
+mod plane;
 mod pyramid;
 mod resize;
 mod sample;
 
-pub use blur::{gaussian_blur, gaussian_blur_into, gaussian_kernel};
-pub use gradients::{gradients, gradients_into};
-pub use grey::to_grey;
+pub use blur::{
+    BOX_CASCADE_MIN_SIGMA, BOX_CASCADE_TOLERANCE, BOX_PASSES, gaussian_blur, gaussian_blur_into,
+    gaussian_blur_plane_into, gaussian_kernel,
+};
+pub use gradients::{gradients, gradients_into, plane_gradients_into, value_gradients_into};
+pub use grey::{LUMA, grey_into, to_grey};
 pub use io::{
     decode_image, encode_png, header_dimensions, load_image, load_image_sized, load_rgb, save_png,
     temp_path, to_rgb, write_atomic,
 };
 pub use metrics::{mean_abs_change, psnr};
 pub use montage::{side_by_side, stacked};
-pub use pyramid::{Pyramid, downsample2};
-pub use resize::{resize_bilinear, resize_bilinear_into};
+pub use plane::Plane;
+pub use pyramid::{
+    PYRAMID_MIN_SIDE, PYRAMID_SIGMA, PlanePyramid, Pyramid, downsample2, halve_box_into,
+    halve_gaussian_into,
+};
+pub use resize::{resize_bilinear, resize_bilinear_into, resize_into};
 pub(crate) use sample::bilinear_cell;
-pub use sample::{sample_bilinear, sample_bilinear_clamped};
+pub use sample::{
+    Cell, Pixels, SAMPLER_MAX_SIDE, Sampler, contiguous, fits_sampler, floor_small,
+    sample_bilinear, sample_bilinear_clamped, sample_clamped_f32, sample_first_clamped_f32,
+};
 
 use ndarray::{Array2, Array3, ArrayView3, Axis};
 

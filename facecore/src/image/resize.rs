@@ -2,23 +2,34 @@
 
 use ndarray::{Array3, ArrayView3};
 
-use super::{Image, sample_bilinear_clamped};
+use super::{Image, Pixels};
+use crate::Par;
 use crate::error::{CoreError, Result};
+use crate::par::for_rows;
+
+/// [`resize_into`] with rows in parallel (the same values as serially).
+///
+/// # Errors
+/// As [`resize_into`].
+pub fn resize_bilinear_into(src: &ArrayView3<'_, f32>, dst: &mut Image) -> Result<()> {
+    resize_into(src, dst, Par::Rayon)
+}
 
 /// Bilinear resize of `src` into `dst`, whose shape gives the output size (caller-owned
-/// buffer; nothing is allocated for up to 4 channels).
+/// buffer, in standard layout; nothing is allocated when `src` is in standard layout too).
 ///
 /// Pixel centres are aligned, not corners: output pixel `(r, c)` of a `W'×H'` output samples
 /// the input at `x = (c + ½)·W/W' − ½`, `y = (r + ½)·H/H' − ½` (pixel centres at integers,
-/// see the module docs), clamped into the image, with [`sample_bilinear_clamped`]. So the
+/// see the module docs), clamped into the image, with [`super::sample_bilinear_clamped`]. So the
 /// identity size returns the input exactly, a linear ramp stays the same linear ramp (away
 /// from the clamped border when enlarging) and a constant stays constant. Downscaling by more
 /// than 2 reads only two input pixels per axis and aliases: blur first where that matters.
 ///
 /// # Errors
 /// [`CoreError::InvalidParameter`] (`resize`) when `src` or `dst` has no pixels or their
-/// channel counts differ.
-pub fn resize_bilinear_into(src: &ArrayView3<'_, f32>, dst: &mut Image) -> Result<()> {
+/// channel counts differ, or `dst` is not in standard layout. Rows in parallel when `par`
+/// allows; the same values either way.
+pub fn resize_into(src: &ArrayView3<'_, f32>, dst: &mut Image, par: Par) -> Result<()> {
     let (sh, sw, ch) = src.dim();
     let (dh, dw, dch) = dst.dim();
     let bad = |message: String| {
@@ -38,24 +49,17 @@ pub fn resize_bilinear_into(src: &ArrayView3<'_, f32>, dst: &mut Image) -> Resul
         ));
     }
     let (sx, sy) = (sw as f64 / dw as f64, sh as f64 / dh as f64);
-    let mut stack = [0.0f32; 4];
-    let mut heap = Vec::new();
-    let px: &mut [f32] = if ch <= stack.len() {
-        &mut stack[..ch]
-    } else {
-        heap.resize(ch, 0.0);
-        &mut heap
+    let pixels = Pixels::new(src)?;
+    let Some(out) = dst.as_slice_mut() else {
+        return bad("the output is not in standard layout: pass an owned array".into());
     };
-    for r in 0..dh {
+    for_rows(par, out, dw * ch, |r, row| {
         let y = (r as f64 + 0.5) * sy - 0.5;
-        for c in 0..dw {
+        for (c, px) in row.chunks_exact_mut(ch).enumerate() {
             let x = (c as f64 + 0.5) * sx - 0.5;
-            sample_bilinear_clamped(src, x, y, px);
-            for (k, &v) in px.iter().enumerate() {
-                dst[[r, c, k]] = v;
-            }
+            pixels.sample_clamped_into(x, y, px);
         }
-    }
+    });
     Ok(())
 }
 
@@ -127,6 +131,9 @@ mod resize_tests {
         });
         let mut out = Array3::<f32>::zeros((9, 11, 5));
         resize_bilinear_into(&img.view(), &mut out).expect("resize");
+        let mut seq = Array3::<f32>::zeros((9, 11, 5));
+        resize_into(&img.view(), &mut seq, Par::Seq).expect("resize");
+        assert_eq!(out, seq, "the same values whatever the parallelism");
         // Every sample falls on a pixel centre; the last row and column are reached as the
         // far end of their interpolation interval, `a + (b − a)·1`, exact to an ulp.
         for (o, i) in out.iter().zip(img.iter()) {
