@@ -234,8 +234,8 @@ pub fn dissolve_into(
         ));
     }
     let wp = WeightParams::new(tau, len, cfg);
-    let o = crate::warp::contiguous(outgoing);
-    let i = crate::warp::contiguous(incoming);
+    let o = facecore::image::contiguous(outgoing);
+    let i = facecore::image::contiguous(incoming);
     let sp = speed
         .values()
         .as_slice()

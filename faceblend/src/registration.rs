@@ -345,7 +345,7 @@ pub fn register(
     if cfg.normalise_brightness && std_first > 0.0 && std_last > 0.0 {
         // Contrast too: a lighting gain between the clips scales the texture's variations.
         let k = (std_last / std_first) as f32;
-        first.data.iter_mut().for_each(|v| *v *= k);
+        first.as_mut_slice().iter_mut().for_each(|v| *v *= k);
     }
 
     // How many levels: limited by the image size and by a mesh spacing of at least 1 texel.
@@ -360,7 +360,7 @@ pub fn register(
     let mut masks = vec![mask0];
     for l in 1..levels {
         let (p, c) = (&pyr_last[l - 1], &pyr_last[l]);
-        let halved = downsample_mask(&masks[l - 1], p.w, p.h, c.w, c.h);
+        let halved = downsample_mask(&masks[l - 1], p.width(), p.height(), c.width(), c.height());
         masks.push(halved);
     }
 
@@ -400,7 +400,7 @@ pub fn register(
         // Each level is visited once: its target plane and mask move into the level.
         let lv = build_level(
             &pyr_last[l],
-            std::mem::take(&mut pyr_first[l].data),
+            std::mem::take(&mut pyr_first[l]).into_vec(),
             std::mem::take(&mut masks[l]),
             l,
             &mesh,

@@ -9,7 +9,7 @@
 //! same order (no fused multiply-add), hence the same bits.
 
 use crate::dissolve::dissolve_block;
-use crate::warp::Sampler;
+use facecore::image::Sampler;
 
 /// A warped texel's sample cell: the top-left texel index `t` and the weights
 /// `w = [1 − fx, fx, 1 − fy, fy]`.
@@ -72,8 +72,8 @@ pub(crate) use avx2::Avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{Cell, Tap, Taps};
-    use crate::warp::Sampler;
     use core::arch::x86_64::__m128;
+    use facecore::image::Sampler;
     use pulp::x86::V3;
 
     /// AVX2 taps for 3 or 4 channels: lanes 0–3 hold the outgoing frame's quadruple, lanes 4–7

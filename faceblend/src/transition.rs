@@ -36,9 +36,8 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::taps::{Cell, Portable, Taps};
-use crate::warp::{
-    Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped, warp,
-};
+use crate::warp::{check_field, for_rows, inverse_field, warp};
+use facecore::image::{Sampler, contiguous, fits_sampler, sample_clamped_f32};
 
 /// Configuration of a transition.
 #[derive(Debug, Clone, PartialEq)]
@@ -689,10 +688,10 @@ fn blend_row_dyn(ctx: &RowCtx<'_>, ch: usize, r: usize, runs: &[(usize, usize)],
             let f = &ctx.fwd[2 * idx..2 * idx + 2];
             let e = &ctx.inv[2 * idx..2 * idx + 2];
             if a < 1.0 {
-                sample_clamped(ctx.o, w, h, ch, x + p * f[0], y + p * f[1], &mut so);
+                sample_clamped_f32(ctx.o, (w, h, ch), x + p * f[0], y + p * f[1], &mut so);
             }
             if a > 0.0 {
-                sample_clamped(ctx.i, w, h, ch, x + q * e[0], y + q * e[1], &mut si);
+                sample_clamped_f32(ctx.i, (w, h, ch), x + q * e[0], y + q * e[1], &mut si);
             }
         } else {
             so.copy_from_slice(&ctx.o[idx * ch..(idx + 1) * ch]);

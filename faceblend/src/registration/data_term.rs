@@ -6,8 +6,12 @@
 //! texture contribute.
 
 use crate::control_mesh::{ControlMesh, MeshLocation};
-use crate::pyramid::{Plane, with_gradients};
-use crate::warp::{Sampler, fits_sampler, sample_clamped, sample_first_clamped};
+use facecore::image::{
+    Plane, Sampler, fits_sampler, sample_clamped_f32, sample_first_clamped_f32,
+    value_gradients_into,
+};
+
+use crate::warp::PAR;
 
 use super::solver::ACC;
 
@@ -51,7 +55,7 @@ impl Level {
     ) -> Pass {
         let (w, h) = (self.w, self.h);
         if fits_sampler(w, h) {
-            // The sampler's cells: the same values as `sample_clamped`'s, without its
+            // The sampler's cells: the same values as `sample_clamped_f32`'s, without its
             // per-call bounds and saturating conversions.
             let sm = Sampler::<3>::new(&self.src, w, h);
             self.pass_with(
@@ -68,10 +72,10 @@ impl Level {
                 normal_equations,
                 |x, y| {
                     let mut o = [0.0f32; 3];
-                    sample_clamped(&self.src, w, h, 3, x, y, &mut o);
+                    sample_clamped_f32(&self.src, (w, h, 3), x, y, &mut o);
                     o
                 },
-                |x, y| sample_first_clamped(&self.src, w, h, 3, x, y),
+                |x, y| sample_first_clamped_f32(&self.src, (w, h, 3), x, y),
             )
         }
     }
@@ -242,8 +246,9 @@ pub(super) fn build_level(
     level: usize,
     mesh: &ControlMesh,
 ) -> Level {
-    let (w, h) = (last.w, last.h);
-    let src = with_gradients(last);
+    let (w, h) = last.size();
+    let mut src = Vec::new();
+    value_gradients_into(last, &mut src, PAR);
     let (mut valid, mut g2) = (0usize, 0.0f64);
     for (t, &v) in src.chunks_exact(3).zip(&mask) {
         if v {

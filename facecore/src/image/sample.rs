@@ -136,7 +136,8 @@ impl<'a> Pixels<'a> {
     ///
     /// # Errors
     /// [`CoreError::Shape`] when the image has no pixels or no channels.
-    pub fn new(img: &'a ArrayView3<'_, f32>) -> Result<Self> {
+    pub fn new(img: impl Into<ArrayView3<'a, f32>>) -> Result<Self> {
+        let img: ArrayView3<'a, f32> = img.into();
         let (height, width, channels) = img.dim();
         if width == 0 || height == 0 || channels == 0 {
             return Err(ShapeMismatch::new(
@@ -261,8 +262,9 @@ impl<'a> Pixels<'a> {
 /// A contiguous view of an image's data (borrowed when it is in standard layout, copied
 /// otherwise).
 #[must_use]
-pub fn contiguous<'a>(img: &'a ArrayView3<'_, f32>) -> Cow<'a, [f32]> {
-    match img.as_slice() {
+pub fn contiguous<'a>(img: impl Into<ArrayView3<'a, f32>>) -> Cow<'a, [f32]> {
+    let img: ArrayView3<'a, f32> = img.into();
+    match img.to_slice() {
         Some(s) => Cow::Borrowed(s),
         None => Cow::Owned(img.iter().copied().collect()),
     }
@@ -564,7 +566,7 @@ mod tests {
             let strided = t.view().permuted_axes([1, 0, 2]);
             assert!(strided.as_slice().is_none() || h == 1 || w == 1);
             let v = img.view();
-            let px = Pixels::new(&v).expect("pixels");
+            let px = Pixels::new(v).expect("pixels");
             for (x, y) in points(w, h) {
                 let (mut a, mut b, mut c) = ([9.0f32; 3], [9.0f32; 3], [9.0f32; 3]);
                 let ia = sample_bilinear(&strided, x, y, &mut a);
