@@ -96,7 +96,6 @@ pub mod error;
 pub mod fiducials;
 pub mod jacobian;
 pub mod normal_equations;
-pub mod pyramid;
 pub mod render;
 pub mod report;
 pub mod score;

@@ -15,13 +15,13 @@ use facecore::raster::{RasterBuffer, ScreenVertex, rasterize_view};
 use facecore::{Camera, Image, NO_TRIANGLE, TriMesh};
 
 use crate::error::{Result, TrackError};
-use crate::pyramid::{GreyImage, GreyPyramid};
+use facecore::image::{Plane, PlanePyramid};
 
 /// One camera's keyframe at every pyramid level: grey images and z-buffers.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct KeyframeView {
     /// Grey keyframe image per level.
-    pub grey: GreyPyramid,
+    pub grey: PlanePyramid,
     /// The keyframe pose's z-buffer per level (depth and triangle per pixel).
     pub raster: Vec<RasterBuffer>,
 }
@@ -37,7 +37,8 @@ impl KeyframeView {
         tris: &[[u32; 3]],
         scratch: &mut Vec<ScreenVertex>,
     ) {
-        self.grey.fill(image, cams.len());
+        self.grey
+            .fill_box(&image.view(), cams.len(), facecore::Par::Seq);
         self.raster
             .resize_with(cams.len(), || RasterBuffer::new(1, 1));
         for (buf, cam) in self.raster.iter_mut().zip(cams) {
@@ -62,7 +63,7 @@ pub struct OcclusionTest {
 #[must_use]
 pub fn sample_keyframe(
     cam: &Camera,
-    grey: &GreyImage,
+    grey: &Plane,
     zbuf: &RasterBuffer,
     x0: &Point3<f64>,
     occ: &OcclusionTest,
@@ -100,7 +101,7 @@ pub fn sample_keyframe(
 #[derive(Debug, Clone, Copy)]
 pub struct KeyframeLevel<'a> {
     /// The keyframe's grey image in this camera.
-    pub grey: &'a GreyImage,
+    pub grey: &'a Plane,
     /// The keyframe's z-buffer in this camera.
     pub zbuf: &'a RasterBuffer,
     /// The keyframe's posed vertices, world coordinates.
@@ -119,19 +120,19 @@ pub fn synthesize_into(
     current: &RasterBuffer,
     keyframe: &KeyframeLevel<'_>,
     occ: &OcclusionTest,
-    out: &mut GreyImage,
+    out: &mut Plane,
 ) -> Result<()> {
-    if (out.width, out.height) != (current.width, current.height) {
+    if out.size() != (current.width, current.height) {
         return Err(TrackError::ImageSize {
             what: "synthesised keyframe".into(),
             camera: cam.name.clone(),
             expected_width: current.width,
             expected_height: current.height,
-            found_width: out.width,
-            found_height: out.height,
+            found_width: out.width(),
+            found_height: out.height(),
         });
     }
-    for (i, o) in out.data.iter_mut().enumerate() {
+    for (i, o) in out.as_mut_slice().iter_mut().enumerate() {
         let t = current.tri[i];
         *o = f32::NAN;
         if t == NO_TRIANGLE {

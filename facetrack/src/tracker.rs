@@ -17,9 +17,9 @@ use crate::error::{Result, TrackError};
 use crate::fiducials::fit_fiducials;
 use crate::jacobian::{pixel_row, world_gradient};
 use crate::normal_equations::NormalEquations;
-use crate::pyramid::GreyPyramid;
 use crate::render::{KeyframeView, OcclusionTest, interpolate, sample_keyframe};
 use crate::report::{KeyframeFit, LevelReport, LostReason, TrackReport, Verdict};
+use facecore::image::PlanePyramid;
 
 /// Vertices used to measure how far a step moves the mesh (for the convergence test).
 const SHIFT_SAMPLES: usize = 256;
@@ -45,7 +45,7 @@ struct CamState {
     /// Keyframe images and z-buffers.
     kf: KeyframeView,
     /// The current frame.
-    cur: GreyPyramid,
+    cur: PlanePyramid,
     /// The sampling grid of every level (the render camera, stride and offset).
     grids: Vec<SampleGrid>,
     /// The render at the current estimate on the level's sampling grid, per level.
@@ -224,7 +224,7 @@ impl Tracker {
                     })
                     .collect(),
                 kf: KeyframeView::default(),
-                cur: GreyPyramid::default(),
+                cur: PlanePyramid::default(),
                 rasters: (0..levels).map(|_| RasterBuffer::new(1, 1)).collect(),
                 dirty: vec![None; levels],
                 scratch: Vec::with_capacity(nv),
@@ -467,7 +467,7 @@ impl Tracker {
             self.config.parallel,
             self.cams.iter_mut().zip(frames),
             |(st, img)| {
-                st.cur.fill(img, levels);
+                st.cur.fill_box(&img.view(), levels, facecore::Par::Seq);
             },
         );
         Ok(())
@@ -852,13 +852,13 @@ fn evaluate_camera(st: &mut CamState, level: usize, sh: &Shared<'_>) {
     let img = &cur.levels[level];
     let kg = &kf.grey.levels[level];
     let kz = &kf.raster[level];
-    let w = img.width;
+    let (w, ih, id) = (img.width(), img.height(), img.as_slice());
     let (stride, off) = (grids[level].stride, grids[level].offset);
     let gw = buf.width;
     row.resize(n, 0.0);
     for gr in r0..r1 {
         let r = off + stride * gr;
-        if r < 1 || r + 1 >= img.height {
+        if r < 1 || r + 1 >= ih {
             continue;
         }
         for gc in c0..c1 {
@@ -878,9 +878,9 @@ fn evaluate_camera(st: &mut CamState, level: usize, sh: &Shared<'_>) {
             let Some(j) = sample_keyframe(cam, kg, kz, &x0, &sh.occ) else {
                 continue;
             };
-            let ival = img.data[i];
-            let gx = 0.5 * f64::from(img.data[i + 1] - img.data[i - 1]);
-            let gy = 0.5 * f64::from(img.data[i + w] - img.data[i - w]);
+            let ival = id[i];
+            let gx = 0.5 * f64::from(id[i + 1] - id[i - 1]);
+            let gy = 0.5 * f64::from(id[i + w] - id[i - w]);
             let (j, ival) = (f64::from(j), f64::from(ival));
             if !(j.is_finite() && ival.is_finite() && gx.is_finite() && gy.is_finite()) {
                 continue;
@@ -1013,7 +1013,7 @@ mod tests {
                 .iter()
                 .position(|c| c.name == cam.name)
                 .expect("camera")];
-            st.cur.fill(img, levels);
+            st.cur.fill_box(&img.view(), levels, facecore::Par::Seq);
         }
         // θ: 0.3° about y, 1 mm along x, +0.02 jaw — a few tenths of a pixel at 320×180.
         let theta = [0.0, 0.005, 0.0, 0.001, 0.0, 0.0, 0.02];
