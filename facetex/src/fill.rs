@@ -17,6 +17,7 @@
 //! concealed like a camera seam.
 
 use facecore::Image;
+use facecore::image::Pixels;
 use ndarray::{Array2, Array3};
 
 use crate::error::{Result, TexError};
@@ -120,18 +121,12 @@ pub struct FillScratch {
     levels: Vec<Level>,
 }
 
-/// Bilinear sample of a level at continuous coordinates (centres at integers), clamped.
+/// Bilinear sample of a level at continuous coordinates (centres at integers), clamped: facecore's
+/// `f64` sampler ([`Pixels::sample_clamped_into`]).
 fn sample(l: &Level, ch: usize, x: f32, y: f32, out: &mut [f32]) {
-    let x = x.clamp(0.0, (l.w - 1) as f32);
-    let y = y.clamp(0.0, (l.h - 1) as f32);
-    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-    let (x1, y1) = ((x0 + 1).min(l.w - 1), (y0 + 1).min(l.h - 1));
-    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-    for k in 0..ch {
-        let at = |r: usize, c: usize| l.v[(r * l.w + c) * ch + k];
-        let top = at(y0, x0) + (at(y0, x1) - at(y0, x0)) * fx;
-        let bot = at(y1, x0) + (at(y1, x1) - at(y1, x0)) * fx;
-        out[k] = top + (bot - top) * fy;
+    match Pixels::from_slice(&l.v, l.w, l.h, ch) {
+        Ok(px) => px.sample_clamped_into(f64::from(x), f64::from(y), out),
+        Err(_) => unreachable!("a level holds h · w · ch values"),
     }
 }
 

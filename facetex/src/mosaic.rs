@@ -19,6 +19,7 @@
 //! Rows are processed in parallel when the caller's [`Par`] allows it and the `rayon` feature is
 //! on; the result does not depend on it.
 
+use facecore::image::Pixels;
 use facecore::nalgebra::{Point3, Vector3};
 use facecore::ndarray::Array2;
 use facecore::raster::NO_TRIANGLE;
@@ -63,76 +64,6 @@ pub fn check_images(rig: &Rig, images: &[Image]) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// A camera image as a row-major slice (borrowed when the array is in standard layout), sampled
-/// bilinearly like [`sample_rgb`] (the sampling kernels here and the seam term of
-/// [`crate::energy`]).
-pub(crate) struct Pixels<'a> {
-    data: std::borrow::Cow<'a, [f32]>,
-    width: usize,
-    height: usize,
-}
-
-impl<'a> Pixels<'a> {
-    pub(crate) fn new(img: &'a Image) -> Self {
-        let (height, width, _) = img.dim();
-        Pixels {
-            data: flat(img),
-            width,
-            height,
-        }
-    }
-
-    /// Bilinear sample of the three channels at `(x, y)` (pixel centres at integers), the
-    /// coordinates clamped into the image.
-    #[inline]
-    pub(crate) fn sample(&self, x: f64, y: f64) -> [f32; 3] {
-        let (w, h) = (self.width, self.height);
-        let x = x.clamp(0.0, (w - 1) as f64);
-        let y = y.clamp(0.0, (h - 1) as f64);
-        let x0 = (x as usize).min(w.saturating_sub(2));
-        let y0 = (y as usize).min(h.saturating_sub(2));
-        let fx = (x - x0 as f64) as f32;
-        let fy = (y - y0 as f64) as f32;
-        let d = &self.data;
-        if w < 2 || h < 2 {
-            return self.sample_small(x0, y0, fx, fy);
-        }
-        // The two pixels of each row are adjacent: one slice of six values per row (two bounds
-        // checks instead of twelve), the same arithmetic as `sample_small`.
-        let i0 = (y0 * w + x0) * 3;
-        let i1 = i0 + w * 3;
-        let (Some(t), Some(b)) = (d.get(i0..i0 + 6), d.get(i1..i1 + 6)) else {
-            return self.sample_small(x0, y0, fx, fy);
-        };
-        let mut out = [0.0f32; 3];
-        for k in 0..3 {
-            let top = t[k] + (t[3 + k] - t[k]) * fx;
-            let bot = b[k] + (b[3 + k] - b[k]) * fx;
-            out[k] = top + (bot - top) * fy;
-        }
-        out
-    }
-
-    /// [`Pixels::sample`] at the pixel `(x0, y0)` and the fractions `(fx, fy)` for any size
-    /// (images narrower or lower than two pixels repeat their last column or row).
-    #[cold]
-    fn sample_small(&self, x0: usize, y0: usize, fx: f32, fy: f32) -> [f32; 3] {
-        let (w, h) = (self.width, self.height);
-        let x1 = (x0 + 1).min(w - 1);
-        let y1 = (y0 + 1).min(h - 1);
-        let d = &self.data;
-        let (i00, i01) = ((y0 * w + x0) * 3, (y0 * w + x1) * 3);
-        let (i10, i11) = ((y1 * w + x0) * 3, (y1 * w + x1) * 3);
-        let mut out = [0.0f32; 3];
-        for k in 0..3 {
-            let top = d[i00 + k] + (d[i01 + k] - d[i00 + k]) * fx;
-            let bot = d[i10 + k] + (d[i11 + k] - d[i10 + k]) * fx;
-            out[k] = top + (bot - top) * fy;
-        }
-        out
-    }
 }
 
 /// The camera coordinates of every vertex (`world`) in every camera of `rig`, camera-major:
@@ -410,7 +341,7 @@ pub fn sample_layers_into(
                     continue;
                 }
                 let (x, y) = pin.project(q);
-                o.copy_from_slice(&pixels.sample(x, y));
+                o.copy_from_slice(&pixels.sample_clamped::<CHANNELS>(x, y));
                 mrow[col] = true;
             }
         });
@@ -651,7 +582,7 @@ pub fn sample_needed_into(
                     let q = corners.point(t, barys[col]);
                     (q[2] > facecore::camera::MIN_DEPTH).then(|| {
                         let (x, y) = pin.project(q);
-                        px.sample(x, y)
+                        px.sample_clamped::<CHANNELS>(x, y)
                     })
                 } else {
                     None
@@ -768,7 +699,7 @@ pub fn mosaic_from_layers_into(layers: &[Image], labels: &[u16], out: &mut Image
             if l == NO_LABEL {
                 o.fill(0.0);
             } else {
-                o.copy_from_slice(&pixels[l as usize].data[i * CHANNELS..(i + 1) * CHANNELS]);
+                o.copy_from_slice(&pixels[l as usize].as_slice()[i * CHANNELS..(i + 1) * CHANNELS]);
             }
         }
     };
@@ -835,7 +766,7 @@ pub fn sample_mosaic_into(
                 continue;
             }
             let (x, y) = pins[l].project(q);
-            o.copy_from_slice(&pixels[l].sample(x, y));
+            o.copy_from_slice(&pixels[l].sample_clamped::<CHANNELS>(x, y));
             mrow[col] = true;
         }
     });

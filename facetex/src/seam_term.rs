@@ -18,8 +18,8 @@ use facecore::mesh::SharedEdge;
 use facecore::nalgebra::{Point3, Vector3};
 use facecore::{Image, Par, Rig, TriMesh};
 
-use crate::mosaic::Pixels;
 use crate::visibility::Visibility;
+use facecore::image::Pixels;
 
 /// Normalised lengths `ℓ_e` of shared edges: 3-D length at rest over the mean length.
 #[must_use]
@@ -173,7 +173,7 @@ pub fn seam_costs_into(
             let dq = cq - cp;
             for (col, &s) in prof.iter_mut().zip(&fractions) {
                 let u = cam.project_camera(&(cp + dq * s));
-                *col = img.sample(u.x, u.y);
+                *col = img.sample_clamped::<{ crate::mosaic::CHANNELS }>(u.x, u.y);
             }
         }
     };

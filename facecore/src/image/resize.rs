@@ -49,7 +49,7 @@ pub fn resize_into(src: &ArrayView3<'_, f32>, dst: &mut Image, par: Par) -> Resu
         ));
     }
     let (sx, sy) = (sw as f64 / dw as f64, sh as f64 / dh as f64);
-    let pixels = Pixels::new(src)?;
+    let pixels = Pixels::new(src);
     let Some(out) = dst.as_slice_mut() else {
         return bad("the output is not in standard layout: pass an owned array".into());
     };

@@ -132,23 +132,43 @@ pub struct Pixels<'a> {
 }
 
 impl<'a> Pixels<'a> {
-    /// The pixels of `img`.
-    ///
-    /// # Errors
-    /// [`CoreError::Shape`] when the image has no pixels or no channels.
-    pub fn new(img: impl Into<ArrayView3<'a, f32>>) -> Result<Self> {
+    /// The pixels of `img` (any size; sampling an image without pixels or channels is a
+    /// broken contract and panics).
+    #[must_use]
+    pub fn new(img: impl Into<ArrayView3<'a, f32>>) -> Self {
         let img: ArrayView3<'a, f32> = img.into();
         let (height, width, channels) = img.dim();
-        if width == 0 || height == 0 || channels == 0 {
+        Pixels {
+            data: contiguous(img),
+            width,
+            height,
+            channels,
+        }
+    }
+
+    /// The pixels of a row-major `height × width × channels` slice.
+    ///
+    /// # Errors
+    /// [`CoreError::Shape`] when `data` does not hold `width · height · channels` values.
+    pub fn from_slice(
+        data: &'a [f32],
+        width: usize,
+        height: usize,
+        channels: usize,
+    ) -> Result<Self> {
+        let n = width
+            .checked_mul(height)
+            .and_then(|n| n.checked_mul(channels));
+        if n != Some(data.len()) {
             return Err(ShapeMismatch::new(
-                "image to sample",
-                (width.max(1), height.max(1), channels.max(1)),
+                "pixel buffer",
                 (width, height, channels),
+                (data.len(), 1, 1),
             )
             .into());
         }
         Ok(Pixels {
-            data: contiguous(img),
+            data: Cow::Borrowed(data),
             width,
             height,
             channels,
@@ -160,15 +180,15 @@ impl<'a> Pixels<'a> {
     /// # Errors
     /// [`CoreError::Shape`] when the channel count differs or the image is empty.
     pub fn with_channels(
-        img: &'a ArrayView3<'_, f32>,
+        img: impl Into<ArrayView3<'a, f32>>,
         channels: usize,
         what: &str,
     ) -> Result<Self> {
-        let p = Self::new(img)?;
-        if p.channels != channels {
+        let p = Self::new(img);
+        if p.channels != channels || p.width == 0 || p.height == 0 {
             return Err(CoreError::Shape(ShapeMismatch::new(
                 what,
-                (p.width, p.height, channels),
+                (p.width.max(1), p.height.max(1), channels),
                 (p.width, p.height, p.channels),
             )));
         }
@@ -202,7 +222,7 @@ impl<'a> Pixels<'a> {
     /// [`sample_bilinear`] (`false` outside the image).
     ///
     /// # Panics
-    /// When `out` is shorter than the channel count.
+    /// When `out` is shorter than the channel count, or the image has no pixels.
     #[inline]
     pub fn sample_into(&self, x: f64, y: f64, out: &mut [f32]) -> bool {
         sample_slice(
@@ -566,7 +586,7 @@ mod tests {
             let strided = t.view().permuted_axes([1, 0, 2]);
             assert!(strided.as_slice().is_none() || h == 1 || w == 1);
             let v = img.view();
-            let px = Pixels::new(v).expect("pixels");
+            let px = Pixels::new(v);
             for (x, y) in points(w, h) {
                 let (mut a, mut b, mut c) = ([9.0f32; 3], [9.0f32; 3], [9.0f32; 3]);
                 let ia = sample_bilinear(&strided, x, y, &mut a);
