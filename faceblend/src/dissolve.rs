@@ -219,11 +219,7 @@ pub fn dissolve_into(
             return Err(BlendError::size(what, (w, h), (ww, hh)));
         }
         if cc != ch {
-            return Err(BlendError::ChannelMismatch {
-                what: what.into(),
-                expected: ch,
-                found: cc,
-            });
+            return Err(BlendError::channels(what, (w, h), ch, cc));
         }
     }
     if (speed.width(), speed.height()) != (w, h) {

@@ -1,38 +1,16 @@
 //! The error type of `faceblend`.
 
-use facecore::{CoreError, Label};
+use facecore::{CoreError, Label, ShapeMismatch};
 
 /// Everything that can go wrong in `faceblend`; each variant says what to fix.
 #[non_exhaustive]
 #[derive(Debug, thiserror::Error)]
 pub enum BlendError {
-    /// Two images (or an image and a map) of one transition differ in size.
-    #[error(
-        "{what}: expected {expected_width}×{expected_height}, found {found_width}×{found_height} \
-         (all textures, masks and speed maps of one transition must share one texture size)"
-    )]
-    SizeMismatch {
-        /// Which input.
-        what: String,
-        /// Expected width in texels.
-        expected_width: usize,
-        /// Expected height in texels.
-        expected_height: usize,
-        /// Actual width in texels.
-        found_width: usize,
-        /// Actual height in texels.
-        found_height: usize,
-    },
-    /// An image has another channel count than the transition's reference textures.
-    #[error("{what}: expected {expected} channels, found {found}")]
-    ChannelMismatch {
-        /// Which input.
-        what: String,
-        /// Expected channel count.
-        expected: usize,
-        /// Actual channel count.
-        found: usize,
-    },
+    /// An image, mask, speed map or displacement field has another size or channel count than
+    /// the transition's reference textures (all textures, masks and speed maps of one
+    /// transition share one texture size).
+    #[error(transparent)]
+    Shape(#[from] ShapeMismatch),
     /// The validity mask marks no texel (or too few to register).
     #[error(
         "the validity mask of {width}×{height} texels has {valid} valid texels, at least \
@@ -213,13 +191,21 @@ impl BlendError {
         expected: (usize, usize),
         found: (usize, usize),
     ) -> Self {
-        BlendError::SizeMismatch {
-            what: what.into(),
-            expected_width: expected.0,
-            expected_height: expected.1,
-            found_width: found.0,
-            found_height: found.1,
-        }
+        BlendError::Shape(ShapeMismatch::new(
+            what,
+            (expected.0, expected.1, 1),
+            (found.0, found.1, 1),
+        ))
+    }
+
+    /// An image of `size` texels with `found` channels where `expected` are needed.
+    pub(crate) fn channels(
+        what: impl Into<String>,
+        (w, h): (usize, usize),
+        expected: usize,
+        found: usize,
+    ) -> Self {
+        BlendError::Shape(ShapeMismatch::new(what, (w, h, expected), (w, h, found)))
     }
 
     pub(crate) fn param(name: &'static str, value: impl std::fmt::Display, message: &str) -> Self {

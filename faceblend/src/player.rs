@@ -29,7 +29,7 @@
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
-use facecore::{ClipSpan, FrameRef, FrameSource, Image, Pose, Schedule};
+use facecore::{ClipSpan, FrameRef, FrameSource, Image, Pose, Schedule, ShapeMismatch};
 use ndarray::Array2;
 
 use crate::error::{BlendError, Result};
@@ -534,7 +534,7 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
     /// [`BlendError::ClipCount`], [`BlendError::UnknownClip`], [`BlendError::FrameOutOfRange`],
     /// [`BlendError::UnknownTransition`], [`BlendError::InvalidStep`],
     /// [`BlendError::ClipFrames`], [`BlendError::ClipFrameSize`] naming the clip and frame;
-    /// [`BlendError::SizeMismatch`] for a given speed map of another size than the mask;
+    /// [`BlendError::Shape`] for a given speed map of another size than the mask;
     /// whatever reading a first frame fails with.
     pub fn new(
         schedule: Schedule,
@@ -653,12 +653,11 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
     pub fn set_schedule(&mut self, schedule: Schedule) -> Result<()> {
         let shape = validate(&schedule, &self.shared.clips, &self.shared.mask)?;
         if shape != self.shape {
-            let (w, h, c) = shape;
-            return Err(BlendError::ChannelMismatch {
-                what: format!("clips of the new schedule ({w}×{h})"),
-                expected: self.shape.2,
-                found: c,
-            });
+            return Err(BlendError::Shape(ShapeMismatch::new(
+                "clips of the new schedule",
+                self.shape,
+                shape,
+            )));
         }
         if let Some(w) = &self.weights {
             check_weights(&schedule, w)?;

@@ -281,18 +281,15 @@ pub(crate) fn check_inputs(from: &Image, to: &Image, mask: &Array2<bool>) -> Res
         ));
     }
     if ch2 != ch {
-        return Err(BlendError::ChannelMismatch {
-            what: "incoming reference texture (T_first)".into(),
-            expected: ch,
-            found: ch2,
-        });
+        return Err(BlendError::channels(
+            "incoming reference texture (T_first)",
+            (w, h),
+            ch,
+            ch2,
+        ));
     }
     if ch == 0 {
-        return Err(BlendError::ChannelMismatch {
-            what: "reference texture".into(),
-            expected: 3,
-            found: 0,
-        });
+        return Err(BlendError::channels("reference texture", (w, h), 3, 0));
     }
     if mask.dim() != (h, w) {
         return Err(BlendError::size(
@@ -325,7 +322,7 @@ pub(crate) fn check_inputs(from: &Image, to: &Image, mask: &Array2<bool>) -> Res
 /// valid texels.
 ///
 /// # Errors
-/// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] for textures or a mask of
+/// [`BlendError::Shape`] for textures or a mask of
 /// different sizes, [`BlendError::EmptyMask`] when fewer than [`MIN_VALID_TEXELS`] texels are
 /// valid, [`BlendError::InvalidParameter`] for a bad configuration (e.g. non-finite `λ`).
 pub fn register(

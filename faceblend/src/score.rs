@@ -374,7 +374,7 @@ impl TransitionScorer {
     /// consecutive pushes with the same `clip` are consecutive frames.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] for a frame of another size than the mask.
+    /// [`BlendError::Shape`] for a frame of another size than the mask.
     pub fn push_clip_frame(&mut self, clip: usize, frame: &Image) -> Result<()> {
         self.check(frame, "clip frame")?;
         let cur = self.pair(frame);
@@ -394,7 +394,7 @@ impl TransitionScorer {
     /// counts as a transition's when either frame lies in a window.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] for a frame of another size than the mask.
+    /// [`BlendError::Shape`] for a frame of another size than the mask.
     pub fn push_output(&mut self, recipe: &FrameRecipe, frame: &Image) -> Result<()> {
         self.check(frame, "output frame")?;
         let cur = self.pair(frame);
@@ -418,7 +418,7 @@ impl TransitionScorer {
     /// A transition's reference frames (`from` → `to`): the change a hard cut would make.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] for frames of another size than the mask.
+    /// [`BlendError::Shape`] for frames of another size than the mask.
     pub fn push_hard_cut(&mut self, from: &Image, to: &Image) -> Result<()> {
         self.check(from, "hard-cut outgoing frame")?;
         self.check(to, "hard-cut incoming frame")?;
@@ -437,7 +437,7 @@ impl TransitionScorer {
     /// [`ghosting`] figure on the `1/ghosting_factor`-size textures.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] for frames of another size than the mask.
+    /// [`BlendError::Shape`] for frames of another size than the mask.
     pub fn push_middle(
         &mut self,
         blended: &Image,

@@ -97,16 +97,17 @@ impl SpeedMap {
     /// speeds, so a binary map gives 0 and 1).
     ///
     /// # Errors
-    /// [`BlendError::ChannelMismatch`] for another channel count, bad `sigma`.
+    /// [`BlendError::Shape`] for another channel count, bad `sigma`.
     pub fn from_image(img: &Image, sigma: f64) -> Result<Self> {
         check_positive("sigma", sigma, true)?;
         let ch = img.dim().2;
         if ch != 1 && ch != 3 {
-            return Err(BlendError::ChannelMismatch {
-                what: "speed map image (use 1 grey or 3 colour channels)".into(),
-                expected: 1,
-                found: ch,
-            });
+            return Err(BlendError::channels(
+                "speed map image (use 1 grey or 3 colour channels)",
+                (img.dim().1, img.dim().0),
+                1,
+                ch,
+            ));
         }
         let grey = to_grey(&img.view());
         let plane = grey
@@ -121,8 +122,8 @@ impl SpeedMap {
     /// blurs it.
     ///
     /// # Errors
-    /// [`BlendError::Core`] when the file cannot be read, [`BlendError::SizeMismatch`] when it
-    /// is not the texture's size, [`BlendError::ChannelMismatch`] as [`SpeedMap::from_image`].
+    /// [`BlendError::Core`] when the file cannot be read, [`BlendError::Shape`] when it
+    /// is not the texture's size, [`BlendError::Shape`] as [`SpeedMap::from_image`].
     pub fn from_png(
         path: impl AsRef<Path>,
         width: usize,
@@ -167,11 +168,12 @@ impl SpeedMap {
             ));
         }
         if cb != ch {
-            return Err(BlendError::ChannelMismatch {
-                what: "second transition frame".into(),
-                expected: ch,
-                found: cb,
-            });
+            return Err(BlendError::channels(
+                "second transition frame",
+                (w, h),
+                ch,
+                cb,
+            ));
         }
         if mask.dim() != (h, w) {
             return Err(BlendError::size(

@@ -141,7 +141,7 @@ impl TransitionBlender {
     /// `speed` for the dissolve.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] for textures, mask or
+    /// [`BlendError::Shape`] for textures, mask or
     /// speed map of different sizes, [`BlendError::EmptyMask`], [`BlendError::InvalidParameter`]
     /// for a bad configuration (e.g. non-finite `λ`).
     pub fn new(
@@ -269,11 +269,12 @@ impl TransitionBlender {
             return Err(BlendError::size(what, (self.width, self.height), (w, h)));
         }
         if ch != self.channels {
-            return Err(BlendError::ChannelMismatch {
-                what: what.into(),
-                expected: self.channels,
-                found: ch,
-            });
+            return Err(BlendError::channels(
+                what,
+                (self.width, self.height),
+                self.channels,
+                ch,
+            ));
         }
         Ok(())
     }
@@ -282,7 +283,7 @@ impl TransitionBlender {
     /// the recipe's primary frame, `incoming` its transition step's incoming frame.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] for frames of another
+    /// [`BlendError::Shape`] for frames of another
     /// shape, [`BlendError::InvalidStep`] for a progress outside `[0, 1]` or `step.len == 0`.
     pub fn blend_into(
         &self,

@@ -23,11 +23,7 @@ pub(crate) const PAR: Par = if cfg!(feature = "rayon") {
 pub(crate) fn check_field(field: &Array3<f32>, width: usize, height: usize) -> Result<()> {
     let (h, w, k) = field.dim();
     if k != 2 {
-        return Err(BlendError::ChannelMismatch {
-            what: "displacement field".into(),
-            expected: 2,
-            found: k,
-        });
+        return Err(BlendError::channels("displacement field", (w, h), 2, k));
     }
     if (w, h) != (width, height) {
         return Err(BlendError::size(
@@ -46,11 +42,7 @@ fn check_image_pair(a: &ArrayView3<'_, f32>, b: &ArrayView3<'_, f32>, what: &str
         return Err(BlendError::size(what, (wa, ha), (wb, hb)));
     }
     if ca != cb {
-        return Err(BlendError::ChannelMismatch {
-            what: what.into(),
-            expected: ca,
-            found: cb,
-        });
+        return Err(BlendError::channels(what, (wa, ha), ca, cb));
     }
     if wa < 2 || ha < 2 {
         return Err(BlendError::param(
@@ -66,7 +58,7 @@ fn check_image_pair(a: &ArrayView3<'_, f32>, b: &ArrayView3<'_, f32>, what: &str
 /// `src`'s shape.
 ///
 /// # Errors
-/// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] when the field or `out` does
+/// [`BlendError::Shape`] when the field or `out` does
 /// not match `src`.
 pub fn warp_into(
     src: &Array3<f32>,
@@ -109,7 +101,7 @@ pub fn warp(src: &Array3<f32>, field: &Array3<f32>, scale: f32) -> Result<Array3
 /// `iterations` of 6–10 bring the error under 1% of `|d|` for `|∇d| ≤ 0.5`.
 ///
 /// # Errors
-/// [`BlendError::ChannelMismatch`] when `field` has not 2 channels.
+/// [`BlendError::Shape`] when `field` has not 2 channels.
 pub fn inverse_field(field: &Array3<f32>, iterations: usize) -> Result<Array3<f32>> {
     let (h, w, _) = field.dim();
     check_field(field, w, h)?;
@@ -251,9 +243,6 @@ mod tests {
     fn mismatched_sizes_are_typed_errors() {
         let img = ramp(10, 10);
         let field = Array3::zeros((10, 11, 2));
-        assert!(matches!(
-            warp(&img, &field, 1.0),
-            Err(BlendError::SizeMismatch { .. })
-        ));
+        assert!(matches!(warp(&img, &field, 1.0), Err(BlendError::Shape(_))));
     }
 }

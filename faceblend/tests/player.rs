@@ -255,7 +255,7 @@ fn bad_schedules_and_clips_are_refused_before_any_pixel() {
     wrong.speed = SpeedChoice::Map(SpeedMap::uniform(N / 2, N / 2, 0.5).expect("map"));
     assert!(matches!(
         SchedulePlayer::new(s, c, mask, wrong),
-        Err(BlendError::SizeMismatch { .. })
+        Err(BlendError::Shape(_))
     ));
 }
 

@@ -384,7 +384,7 @@ fn speed_map_from_png_and_wrong_size() {
     assert!(blurred.values()[[9, 5]] < 0.9 && blurred.values()[[9, 5]] > 0.5);
     assert!(matches!(
         SpeedMap::from_png(&path, 32, 20, 2.0),
-        Err(BlendError::SizeMismatch { .. })
+        Err(BlendError::Shape(_))
     ));
 }
 
@@ -428,7 +428,7 @@ fn bad_input_gives_typed_errors() {
     let cfg = TransitionConfig::default();
     assert!(matches!(
         TransitionBlender::new(&a, &small, &mask, &speed, &cfg),
-        Err(BlendError::SizeMismatch { .. })
+        Err(BlendError::Shape(_))
     ));
     assert!(matches!(
         TransitionBlender::new(&a, &a, &Array2::from_elem((32, 32), false), &speed, &cfg),
@@ -437,7 +437,7 @@ fn bad_input_gives_typed_errors() {
     let wrong_speed = SpeedMap::uniform(16, 32, 0.0).expect("in range");
     assert!(matches!(
         TransitionBlender::new(&a, &a, &mask, &wrong_speed, &cfg),
-        Err(BlendError::SizeMismatch { .. })
+        Err(BlendError::Shape(_))
     ));
     for lambda in [f64::NAN, f64::INFINITY, -1.0] {
         let mut bad = cfg.clone();
@@ -460,7 +460,7 @@ fn bad_input_gives_typed_errors() {
     ));
     assert!(matches!(
         bl.blend(&a, &small, &step(0.5, 0.5, 10)),
-        Err(BlendError::SizeMismatch { .. })
+        Err(BlendError::Shape(_))
     ));
     assert!(matches!(
         bl.blend(&a, &a, &step(1.5, 0.5, 10)),
@@ -469,7 +469,7 @@ fn bad_input_gives_typed_errors() {
     let grey = ProceduralTexture::new(1, 1).render(32, 32);
     assert!(matches!(
         bl.blend(&a, &grey, &step(0.5, 0.5, 10)),
-        Err(BlendError::ChannelMismatch { .. })
+        Err(BlendError::Shape(_))
     ));
 }
 
