@@ -418,18 +418,14 @@ pub(crate) fn check_layers(layers: &[Image], valid: &[Array2<bool>]) -> Result<(
     for (i, (l, m)) in layers.iter().zip(valid).enumerate() {
         let d = l.dim();
         if d != (h, w, 3) {
-            return Err(TexError::LayerShape {
-                what: format!("layer {i}"),
-                expected: [h, w, 3],
-                found: [d.0, d.1, d.2],
-            });
+            return Err(TexError::layer_shape(
+                format!("layer {i}"),
+                [h, w, 3],
+                [d.0, d.1, d.2],
+            ));
         }
         if m.dim() != (h, w) {
-            return Err(TexError::MaskShape {
-                camera: i,
-                expected: [h, w],
-                found: [m.dim().0, m.dim().1],
-            });
+            return Err(TexError::mask_shape(i, [h, w], [m.dim().0, m.dim().1]));
         }
     }
     Ok((h, w))
@@ -493,7 +489,7 @@ impl ColourMatch {
     /// it sees.
     ///
     /// # Errors
-    /// [`TexError::LayerCount`], [`TexError::LayerShape`], [`TexError::MaskShape`] for
+    /// [`TexError::LayerCount`], [`TexError::Shape`], [`TexError::Shape`] for
     /// inconsistent inputs, [`TexError::InvalidParameter`] for no layers, a zero texture size
     /// or a reference camera out of range.
     pub fn estimate_with(
@@ -987,11 +983,11 @@ mod tests {
         ));
         assert!(matches!(
             ColourMatch::estimate(&[t.clone(), texture(8, 9)], &[m.clone(), m.clone()]),
-            Err(TexError::LayerShape { .. })
+            Err(TexError::Shape(_))
         ));
         assert!(matches!(
             ColourMatch::estimate(std::slice::from_ref(&t), &[Array2::from_elem((8, 7), true)]),
-            Err(TexError::MaskShape { camera: 0, .. })
+            Err(TexError::Shape(_))
         ));
         assert!(matches!(
             ColourMatch::estimate(

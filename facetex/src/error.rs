@@ -67,30 +67,10 @@ pub enum TexError {
         /// Number of masks.
         masks: usize,
     },
-    /// A texture-space image has the wrong shape.
-    #[error(
-        "{what} has shape {found:?}, expected {expected:?} (rows × columns × channels of the texture)"
-    )]
-    LayerShape {
-        /// Which image (e.g. `layer 2`, `fill`).
-        what: String,
-        /// Expected `[rows, columns, channels]`.
-        expected: [usize; 3],
-        /// Shape found.
-        found: [usize; 3],
-    },
-    /// A texture-space validity mask has the wrong shape.
-    #[error(
-        "validity mask {camera} is {found:?}, expected {expected:?} (rows × columns of the texture)"
-    )]
-    MaskShape {
-        /// The camera of the mask.
-        camera: usize,
-        /// Expected `[rows, columns]`.
-        expected: [usize; 2],
-        /// Shape found.
-        found: [usize; 2],
-    },
+    /// A texture-space image or validity mask has the wrong shape (width, height, channels;
+    /// a mask has 1 channel).
+    #[error(transparent)]
+    Shape(#[from] facecore::ShapeMismatch),
     /// The per-texel label image has the wrong length.
     #[error(
         "label image has {found} texels, the texture has {expected}: give one label per texel, row-major"
@@ -309,3 +289,29 @@ pub enum TexError {
 
 /// `Result` with [`TexError`].
 pub type Result<T> = std::result::Result<T, TexError>;
+
+impl TexError {
+    /// A texture-space image `what` of shape `found` where `expected` is needed (both
+    /// `[rows, columns, channels]`).
+    pub(crate) fn layer_shape(
+        what: impl Into<String>,
+        expected: [usize; 3],
+        found: [usize; 3],
+    ) -> Self {
+        TexError::Shape(facecore::ShapeMismatch::new(
+            what,
+            (expected[1], expected[0], expected[2]),
+            (found[1], found[0], found[2]),
+        ))
+    }
+
+    /// The validity mask of camera `camera` of shape `found` where `expected` is needed (both
+    /// `[rows, columns]`).
+    pub(crate) fn mask_shape(camera: usize, expected: [usize; 2], found: [usize; 2]) -> Self {
+        TexError::Shape(facecore::ShapeMismatch::new(
+            format!("validity mask {camera}"),
+            (expected[1], expected[0], 1),
+            (found[1], found[0], 1),
+        ))
+    }
+}

@@ -28,7 +28,7 @@ use crate::mosaic::NO_LABEL;
 ///
 /// # Errors
 /// [`TexError::LabelsLength`] when `labels` is not one per texel of the masks,
-/// [`TexError::LabelOutOfRange`] for a label without a mask, [`TexError::MaskShape`] when the
+/// [`TexError::LabelOutOfRange`] for a label without a mask, [`TexError::Shape`] when the
 /// masks differ in shape, [`TexError::InvalidParameter`] for no masks.
 pub fn seen_mask(valid: &[Array2<bool>], labels: &[u16]) -> Result<Array2<bool>> {
     let mut out = Array2::from_elem((0, 0), false);
@@ -53,11 +53,7 @@ pub fn seen_mask_into(
     };
     let (h, w) = first.dim();
     if let Some((camera, m)) = valid.iter().enumerate().find(|(_, m)| m.dim() != (h, w)) {
-        return Err(TexError::MaskShape {
-            camera,
-            expected: [h, w],
-            found: [m.dim().0, m.dim().1],
-        });
+        return Err(TexError::mask_shape(camera, [h, w], [m.dim().0, m.dim().1]));
     }
     if labels.len() != h * w {
         return Err(TexError::LabelsLength {
@@ -183,7 +179,7 @@ fn push_into(
 /// result is zero.
 ///
 /// # Errors
-/// [`TexError::MaskShape`] when `seen` is not the image's size, [`TexError::InvalidParameter`]
+/// [`TexError::Shape`] when `seen` is not the image's size, [`TexError::InvalidParameter`]
 /// for an empty image.
 pub fn smooth_fill_into(image: &Image, seen: &Array2<bool>, out: &mut Image) -> Result<()> {
     smooth_fill_with(image, seen, out, &mut FillScratch::default())
@@ -207,11 +203,11 @@ pub fn smooth_fill_with(
         });
     }
     if seen.dim() != (h, w) {
-        return Err(TexError::MaskShape {
-            camera: 0,
-            expected: [h, w],
-            found: [seen.dim().0, seen.dim().1],
-        });
+        return Err(TexError::mask_shape(
+            0,
+            [h, w],
+            [seen.dim().0, seen.dim().1],
+        ));
     }
     let seen_flat: std::borrow::Cow<'_, [bool]> = match seen.as_slice() {
         Some(d) => std::borrow::Cow::Borrowed(d),
@@ -463,7 +459,7 @@ mod tests {
         assert!(out.iter().all(|&v| v.abs() < 1e-6));
         assert!(matches!(
             smooth_fill(&img, &Array2::from_elem((5, 4), true)),
-            Err(TexError::MaskShape { .. })
+            Err(TexError::Shape(_))
         ));
         assert!(matches!(
             smooth_fill(&Array3::zeros((0, 0, 3)), &Array2::from_elem((0, 0), true)),

@@ -124,7 +124,7 @@ impl LightingGain {
     /// that is zero on every used texel keeps gain 1.
     ///
     /// # Errors
-    /// [`TexError::LayerShape`] / [`TexError::MaskSize`] when the images or masks differ in
+    /// [`TexError::Shape`] / [`TexError::MaskSize`] when the images or masks differ in
     /// shape; [`TexError::TooFewTexels`] when fewer than
     /// [`LightingConfig::min_texels`] texels are valid in both; the errors of
     /// [`LightingConfig::validate`].
@@ -139,11 +139,11 @@ impl LightingGain {
         let (h, w, ch) = reference.dim();
         let found = texture.dim();
         if found != (h, w, ch) {
-            return Err(TexError::LayerShape {
-                what: "lighting: texture (against the reference)".into(),
-                expected: [h, w, ch],
-                found: [found.0, found.1, found.2],
-            });
+            return Err(TexError::layer_shape(
+                "lighting: texture (against the reference)",
+                [h, w, ch],
+                [found.0, found.1, found.2],
+            ));
         }
         for (what, m) in [
             ("lighting: reference mask", reference_mask),
@@ -360,12 +360,12 @@ mod tests {
         let small = texture(8, 4);
         assert!(matches!(
             LightingGain::estimate(&t, &m, &small, &m, &cfg),
-            Err(TexError::LayerShape { .. })
+            Err(TexError::Shape(_))
         ));
         let grey = Array3::<f32>::zeros((16, 16, 1));
         assert!(matches!(
             LightingGain::estimate(&t, &m, &grey, &m, &cfg),
-            Err(TexError::LayerShape { .. })
+            Err(TexError::Shape(_))
         ));
         let m8 = Array2::from_elem((8, 8), true);
         assert!(matches!(

@@ -236,16 +236,12 @@ impl TextureBuilder {
     /// smooth fill.
     ///
     /// # Errors
-    /// [`TexError::LayerShape`] when it is not a `size × size × 3` image.
+    /// [`TexError::Shape`] when it is not a `size × size × 3` image.
     pub fn set_still_texture(&mut self, still: Image) -> Result<()> {
         let want = [self.map.height, self.map.width, CHANNELS];
         let found = [still.dim().0, still.dim().1, still.dim().2];
         if want != found {
-            return Err(TexError::LayerShape {
-                what: "still texture".into(),
-                expected: want,
-                found,
-            });
+            return Err(TexError::layer_shape("still texture", want, found));
         }
         self.still = Some(still);
         Ok(())

@@ -540,7 +540,7 @@ impl SeamPoisson {
     /// a camera sees are read from its layer.
     ///
     /// # Errors
-    /// [`TexError::LayerCount`], [`TexError::LayerShape`], [`TexError::MaskShape`],
+    /// [`TexError::LayerCount`], [`TexError::Shape`], [`TexError::Shape`],
     /// [`TexError::LabelsLength`], [`TexError::LabelOutOfRange`] for inconsistent inputs
     /// (sizes must be this system's texture size), [`TexError::InvalidParameter`] for more
     /// than 65533 cameras, [`TexError::Factorisation`] when the solve's workspace cannot be
@@ -674,19 +674,11 @@ impl SeamPoisson {
         let (h, w) = check_layers(layers, valid)?;
         let (gh, gw) = (self.graph.height, self.graph.width);
         if (h, w) != (gh, gw) {
-            return Err(TexError::LayerShape {
-                what: "layer 0".into(),
-                expected: [gh, gw, 3],
-                found: [h, w, 3],
-            });
+            return Err(TexError::layer_shape("layer 0", [gh, gw, 3], [h, w, 3]));
         }
         if fill.dim() != (h, w, 3) {
             let d = fill.dim();
-            return Err(TexError::LayerShape {
-                what: "fill".into(),
-                expected: [h, w, 3],
-                found: [d.0, d.1, d.2],
-            });
+            return Err(TexError::layer_shape("fill", [h, w, 3], [d.0, d.1, d.2]));
         }
         if labels.len() != h * w {
             return Err(TexError::LabelsLength {

@@ -36,11 +36,11 @@ fn check_shapes(reference: &Image, image: &Image, what: &str, mask: &Array2<bool
     let (h, w, ch) = reference.dim();
     let found = image.dim();
     if found != (h, w, ch) {
-        return Err(TexError::LayerShape {
-            what: what.into(),
-            expected: [h, w, ch],
-            found: [found.0, found.1, found.2],
-        });
+        return Err(TexError::layer_shape(
+            what,
+            [h, w, ch],
+            [found.0, found.1, found.2],
+        ));
     }
     if mask.dim() != (h, w) {
         return Err(TexError::MaskSize {
@@ -57,7 +57,7 @@ fn check_shapes(reference: &Image, image: &Image, what: &str, mask: &Array2<bool
 /// is seen, `Some(f64::INFINITY)` when they are all equal.
 ///
 /// # Errors
-/// [`TexError::LayerShape`] when `truth` is not of `texture`'s shape, [`TexError::MaskSize`]
+/// [`TexError::Shape`] when `truth` is not of `texture`'s shape, [`TexError::MaskSize`]
 /// when `seen` is not its rows × columns.
 pub fn psnr_seen(texture: &Image, truth: &Image, seen: &Array2<bool>) -> Result<Option<f64>> {
     check_shapes(texture, truth, "score: true texture", seen)?;
@@ -110,7 +110,7 @@ pub use facecore::image::quantise;
 /// true (0 for none): the per-frame change of a texture sequence.
 ///
 /// # Errors
-/// [`TexError::LayerShape`] when `b` is not of `a`'s shape, [`TexError::MaskSize`] when `mask`
+/// [`TexError::Shape`] when `b` is not of `a`'s shape, [`TexError::MaskSize`] when `mask`
 /// is not its rows × columns.
 pub fn mean_abs_change(a: &Image, b: &Image, mask: &Array2<bool>) -> Result<f64> {
     check_shapes(a, b, "score: second texture", mask)?;
@@ -152,7 +152,7 @@ mod tests {
         assert_eq!(mean.mean(), Some(25.0));
         assert!(matches!(
             psnr_seen(&t, &Array3::zeros((4, 5, 3)), &none),
-            Err(TexError::LayerShape { .. })
+            Err(TexError::Shape(_))
         ));
         assert!(matches!(
             psnr_seen(&t, &t, &Array2::from_elem((3, 4), true)),
@@ -160,7 +160,7 @@ mod tests {
         ));
         assert!(matches!(
             mean_abs_change(&t, &Array3::zeros((4, 4, 1)), &none),
-            Err(TexError::LayerShape { .. })
+            Err(TexError::Shape(_))
         ));
     }
 

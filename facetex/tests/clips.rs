@@ -241,7 +241,7 @@ fn bad_input_gets_typed_errors() {
     };
     let truth: &mut TruthFn<'_> = &mut |f, _| Ok(a.texture(f, SIZE / 2));
     let r = write_texture_clips(&ds, SIZE, cfg.clone(), &job, Some(truth), |_| {});
-    assert!(matches!(r, Err(TexError::LayerShape { .. })), "{r:?}");
+    assert!(matches!(r, Err(TexError::Shape(_))), "{r:?}");
     let truth: &mut TruthFn<'_> =
         &mut |_, _| Err(std::io::Error::other("no truth on this machine"))?;
     let r = write_texture_clips(&ds, SIZE, cfg, &job, Some(truth), |_| {});

@@ -38,7 +38,7 @@ impl SeamPoisson {
     ///
     /// # Errors
     /// [`TexError::LabelsLength`] when `labels` or `need` is not one per texel of this
-    /// system, [`TexError::MaskShape`] for a mask of another size.
+    /// system, [`TexError::Shape`] for a mask of another size.
     pub fn mark_needed_cameras(
         &self,
         valid: &[&[bool]],
@@ -56,11 +56,11 @@ impl SeamPoisson {
             }
         }
         if let Some((camera, m)) = valid.iter().enumerate().find(|(_, m)| m.len() != n_tex) {
-            return Err(TexError::MaskShape {
+            return Err(TexError::mask_shape(
                 camera,
-                expected: [g.height, g.width],
-                found: [m.len() / g.width.max(1), g.width],
-            });
+                [g.height, g.width],
+                [m.len() / g.width.max(1), g.width],
+            ));
         }
         // The effective label of a texel, as in `conceal_into`.
         let eff = |t: usize| -> u16 {

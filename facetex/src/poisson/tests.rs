@@ -513,7 +513,7 @@ fn bad_inputs_give_typed_errors() {
     let small = Array3::zeros((8, 8, 3));
     assert!(matches!(
         run(&[small], &[Array2::from_elem((8, 8), true)], &labels, &fill),
-        Err(TexError::LayerShape { .. })
+        Err(TexError::Shape(_))
     ));
     assert!(matches!(
         run(std::slice::from_ref(&layer), &valid, &labels[1..], &fill),
@@ -536,7 +536,7 @@ fn bad_inputs_give_typed_errors() {
             &labels,
             &Array3::zeros((h, w, 1))
         ),
-        Err(TexError::LayerShape { .. })
+        Err(TexError::Shape(_))
     ));
     assert!(matches!(
         run(&[], &[], &labels, &fill),
