@@ -219,11 +219,7 @@ pub fn dissolve_into(
             return Err(BlendError::size(what, (w, h), (ww, hh)));
         }
         if cc != ch {
-            return Err(BlendError::ChannelMismatch {
-                what: what.into(),
-                expected: ch,
-                found: cc,
-            });
+            return Err(BlendError::channels(what, (w, h), ch, cc));
         }
     }
     if (speed.width(), speed.height()) != (w, h) {
@@ -234,8 +230,8 @@ pub fn dissolve_into(
         ));
     }
     let wp = WeightParams::new(tau, len, cfg);
-    let o = crate::warp::contiguous(outgoing);
-    let i = crate::warp::contiguous(incoming);
+    let o = facecore::image::contiguous(outgoing);
+    let i = facecore::image::contiguous(incoming);
     let sp = speed
         .values()
         .as_slice()

@@ -281,18 +281,15 @@ pub(crate) fn check_inputs(from: &Image, to: &Image, mask: &Array2<bool>) -> Res
         ));
     }
     if ch2 != ch {
-        return Err(BlendError::ChannelMismatch {
-            what: "incoming reference texture (T_first)".into(),
-            expected: ch,
-            found: ch2,
-        });
+        return Err(BlendError::channels(
+            "incoming reference texture (T_first)",
+            (w, h),
+            ch,
+            ch2,
+        ));
     }
     if ch == 0 {
-        return Err(BlendError::ChannelMismatch {
-            what: "reference texture".into(),
-            expected: 3,
-            found: 0,
-        });
+        return Err(BlendError::channels("reference texture", (w, h), 3, 0));
     }
     if mask.dim() != (h, w) {
         return Err(BlendError::size(
@@ -325,7 +322,7 @@ pub(crate) fn check_inputs(from: &Image, to: &Image, mask: &Array2<bool>) -> Res
 /// valid texels.
 ///
 /// # Errors
-/// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] for textures or a mask of
+/// [`BlendError::Shape`] for textures or a mask of
 /// different sizes, [`BlendError::EmptyMask`] when fewer than [`MIN_VALID_TEXELS`] texels are
 /// valid, [`BlendError::InvalidParameter`] for a bad configuration (e.g. non-finite `λ`).
 pub fn register(
@@ -345,7 +342,7 @@ pub fn register(
     if cfg.normalise_brightness && std_first > 0.0 && std_last > 0.0 {
         // Contrast too: a lighting gain between the clips scales the texture's variations.
         let k = (std_last / std_first) as f32;
-        first.data.iter_mut().for_each(|v| *v *= k);
+        first.as_mut_slice().iter_mut().for_each(|v| *v *= k);
     }
 
     // How many levels: limited by the image size and by a mesh spacing of at least 1 texel.
@@ -360,7 +357,7 @@ pub fn register(
     let mut masks = vec![mask0];
     for l in 1..levels {
         let (p, c) = (&pyr_last[l - 1], &pyr_last[l]);
-        let halved = downsample_mask(&masks[l - 1], p.w, p.h, c.w, c.h);
+        let halved = downsample_mask(&masks[l - 1], p.width(), p.height(), c.width(), c.height());
         masks.push(halved);
     }
 
@@ -400,7 +397,7 @@ pub fn register(
         // Each level is visited once: its target plane and mask move into the level.
         let lv = build_level(
             &pyr_last[l],
-            std::mem::take(&mut pyr_first[l].data),
+            std::mem::take(&mut pyr_first[l]).into_vec(),
             std::mem::take(&mut masks[l]),
             l,
             &mesh,

@@ -36,9 +36,8 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::taps::{Cell, Portable, Taps};
-use crate::warp::{
-    Sampler, check_field, contiguous, fits_sampler, for_rows, inverse_field, sample_clamped, warp,
-};
+use crate::warp::{check_field, for_rows, inverse_field, warp};
+use facecore::image::{Sampler, contiguous, fits_sampler, sample_clamped_f32};
 
 /// Configuration of a transition.
 #[derive(Debug, Clone, PartialEq)]
@@ -142,7 +141,7 @@ impl TransitionBlender {
     /// `speed` for the dissolve.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] for textures, mask or
+    /// [`BlendError::Shape`] for textures, mask or
     /// speed map of different sizes, [`BlendError::EmptyMask`], [`BlendError::InvalidParameter`]
     /// for a bad configuration (e.g. non-finite `λ`).
     pub fn new(
@@ -270,11 +269,12 @@ impl TransitionBlender {
             return Err(BlendError::size(what, (self.width, self.height), (w, h)));
         }
         if ch != self.channels {
-            return Err(BlendError::ChannelMismatch {
-                what: what.into(),
-                expected: self.channels,
-                found: ch,
-            });
+            return Err(BlendError::channels(
+                what,
+                (self.width, self.height),
+                self.channels,
+                ch,
+            ));
         }
         Ok(())
     }
@@ -283,7 +283,7 @@ impl TransitionBlender {
     /// the recipe's primary frame, `incoming` its transition step's incoming frame.
     ///
     /// # Errors
-    /// [`BlendError::SizeMismatch`] / [`BlendError::ChannelMismatch`] for frames of another
+    /// [`BlendError::Shape`] for frames of another
     /// shape, [`BlendError::InvalidStep`] for a progress outside `[0, 1]` or `step.len == 0`.
     pub fn blend_into(
         &self,
@@ -689,10 +689,10 @@ fn blend_row_dyn(ctx: &RowCtx<'_>, ch: usize, r: usize, runs: &[(usize, usize)],
             let f = &ctx.fwd[2 * idx..2 * idx + 2];
             let e = &ctx.inv[2 * idx..2 * idx + 2];
             if a < 1.0 {
-                sample_clamped(ctx.o, w, h, ch, x + p * f[0], y + p * f[1], &mut so);
+                sample_clamped_f32(ctx.o, (w, h, ch), x + p * f[0], y + p * f[1], &mut so);
             }
             if a > 0.0 {
-                sample_clamped(ctx.i, w, h, ch, x + q * e[0], y + q * e[1], &mut si);
+                sample_clamped_f32(ctx.i, (w, h, ch), x + q * e[0], y + q * e[1], &mut si);
             }
         } else {
             so.copy_from_slice(&ctx.o[idx * ch..(idx + 1) * ch]);

@@ -99,7 +99,6 @@ pub mod fiducials;
 pub mod jacobian;
 pub mod normal_equations;
 pub mod photometric;
-pub mod pyramid;
 pub mod refine;
 pub mod render;
 pub mod report;

@@ -8,13 +8,13 @@
 //! robustly and accumulates the rows into the normal equations ([`crate::normal_equations`]).
 
 use facecore::camera::MIN_DEPTH;
+use facecore::image::PlanePyramid;
 use facecore::nalgebra::{Point3, Vector3};
 use facecore::raster::{RasterBuffer, ScreenVertex, project_vertices};
 use facecore::{Camera, NO_TRIANGLE};
 
 use crate::jacobian::{pixel_row, world_gradient};
 use crate::normal_equations::NormalEquations;
-use crate::pyramid::GreyPyramid;
 use crate::render::{KeyframeView, OcclusionTest, interpolate, sample_keyframe};
 
 /// Residuals used for the median of a robust scale, at most.
@@ -33,7 +33,7 @@ pub(crate) struct CamState {
     /// Keyframe images and z-buffers.
     pub(crate) kf: KeyframeView,
     /// The current frame.
-    pub(crate) cur: GreyPyramid,
+    pub(crate) cur: PlanePyramid,
     /// The sampling grid of every level (the render camera, stride and offset).
     grids: Vec<SampleGrid>,
     /// The render at the current estimate on the level's sampling grid, per level.
@@ -82,7 +82,7 @@ impl CamState {
                 .collect(),
             cams,
             kf: KeyframeView::default(),
-            cur: GreyPyramid::default(),
+            cur: PlanePyramid::default(),
             rasters: (0..levels).map(|_| RasterBuffer::new(1, 1)).collect(),
             dirty: vec![None; levels],
             scratch: Vec::with_capacity(nv),
@@ -226,13 +226,13 @@ pub(crate) fn evaluate_camera(st: &mut CamState, level: usize, sh: &Shared<'_>) 
     let img = &cur.levels[level];
     let kg = &kf.grey.levels[level];
     let kz = &kf.raster[level];
-    let w = img.width;
+    let (w, ih, id) = (img.width(), img.height(), img.as_slice());
     let (stride, off) = (grids[level].stride, grids[level].offset);
     let gw = buf.width;
     row.resize(n, 0.0);
     for gr in r0..r1 {
         let r = off + stride * gr;
-        if r < 1 || r + 1 >= img.height {
+        if r < 1 || r + 1 >= ih {
             continue;
         }
         for gc in c0..c1 {
@@ -252,9 +252,9 @@ pub(crate) fn evaluate_camera(st: &mut CamState, level: usize, sh: &Shared<'_>) 
             let Some(j) = sample_keyframe(cam, kg, kz, &x0, &sh.occ) else {
                 continue;
             };
-            let ival = img.data[i];
-            let gx = 0.5 * f64::from(img.data[i + 1] - img.data[i - 1]);
-            let gy = 0.5 * f64::from(img.data[i + w] - img.data[i - w]);
+            let ival = id[i];
+            let gx = 0.5 * f64::from(id[i + 1] - id[i - 1]);
+            let gy = 0.5 * f64::from(id[i + w] - id[i - w]);
             let (j, ival) = (f64::from(j), f64::from(ival));
             if !(j.is_finite() && ival.is_finite() && gx.is_finite() && gy.is_finite()) {
                 continue;

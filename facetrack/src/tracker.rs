@@ -366,7 +366,7 @@ impl Tracker {
             self.config.par,
             self.cams.iter_mut().zip(frames),
             |(st, img)| {
-                st.cur.fill(img, levels);
+                st.cur.fill_box(&img.view(), levels, facecore::Par::Seq);
             },
         );
         Ok(())
@@ -741,7 +741,7 @@ mod tests {
                 .iter()
                 .position(|c| c.name == cam.name)
                 .expect("camera")];
-            st.cur.fill(img, levels);
+            st.cur.fill_box(&img.view(), levels, facecore::Par::Seq);
         }
         // θ: 0.3° about y, 1 mm along x, +0.02 jaw — a few tenths of a pixel at 320×180.
         let theta = [0.0, 0.005, 0.0, 0.001, 0.0, 0.0, 0.02];
