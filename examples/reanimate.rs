@@ -3,7 +3,8 @@
 //! ```text
 //! cargo run --release --example reanimate -- [--out DIR] [--dataset DIR] [--sequence "..."]
 //!     [--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG]
-//!     [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation] [--no-gif]
+//!     [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation]
+//!     [--refine-keyframes] [--no-gif]
 //! ```
 //! `--view yaw,pitch,distance` is in degrees and bounding radii of the mesh (e.g. `20,5,4`;
 //! the orbit circles at 4.36 radii, the front view of `transition.png` is at 3.57), so the same
@@ -28,7 +29,7 @@ use examples::pipeline::{PipelineConfig, ViewMode, run};
 use facecore::render::View;
 
 const USAGE: &str = "usage: reanimate [--out DIR] [--dataset DIR] [--sequence \"neutral:1s smile talk:2s\"] \
-[--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG] [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation] [--no-gif]";
+[--texture-size N] [--view yaw,pitch,distance | --orbit] [--fps F] [--speed-map PNG] [--render-size WxH] [--transition SECONDS] [--no-lighting-normalisation] [--refine-keyframes] [--no-gif]";
 
 fn parse_args() -> Result<PipelineConfig, String> {
     let mut cfg = PipelineConfig::default();
@@ -93,6 +94,7 @@ fn parse_args() -> Result<PipelineConfig, String> {
                 cfg.transition_s = Some(secs);
             }
             "--no-gif" => cfg.gif = false,
+            "--refine-keyframes" => cfg.refine_keyframes = true,
             "--no-lighting-normalisation" => cfg.normalise_lighting = false,
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),

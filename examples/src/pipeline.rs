@@ -119,11 +119,15 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     let mesh = &ds.mesh;
     let mut tracker = facetrack::Tracker::new(mesh, &ds.rig, facetrack::TrackerConfig::default())?;
     let pb = bar(cfg.quiet, ds.num_frames, "tracking");
+    let options = facetrack::CaptureOptions {
+        refine_keyframes: cfg.refine_keyframes.then(facetrack::RefineConfig::default),
+        ..facetrack::CaptureOptions::default()
+    };
     let capture = tracker.track_capture(
         ds.num_frames,
         ds.keyframes.iter().cloned(),
         |f| Ok(ds.read_frame(f)?),
-        &facetrack::CaptureOptions::default(),
+        &options,
         |p| pb.set_position(p.done as u64),
     )?;
     pb.finish();

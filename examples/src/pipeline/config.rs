@@ -88,6 +88,11 @@ pub struct PipelineConfig {
     /// per channel ([`facetex::LightingGain`]), before they are written. A lighting change
     /// between takes is otherwise left to the transitions' cross-dissolve. Default on.
     pub normalise_lighting: bool,
+    /// Refine each keyframe's fiducial fit by multi-view photo-consistency before tracking
+    /// ([`facetrack::CaptureOptions::refine_keyframes`]): for hand-clicked fiducials on a rough
+    /// proxy, whose fit error every tracked frame would otherwise inherit. Default off (exact
+    /// fiducials, as the synthetic actor's, fit better alone).
+    pub refine_keyframes: bool,
 }
 
 impl Default for PipelineConfig {
@@ -112,6 +117,7 @@ impl Default for PipelineConfig {
             gif: true,
             transition_s: None,
             normalise_lighting: true,
+            refine_keyframes: false,
         }
     }
 }
