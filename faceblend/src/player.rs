@@ -25,6 +25,9 @@
 //! registration (a GUI can stay in the current clip until then). A frame whose registration is
 //! not ready makes it on the calling thread (or waits for the worker if it is already on it);
 //! the blender is the same either way — registration does not depend on the thread it runs on.
+//! By default ([`BackgroundPriority::Low`]) the worker runs at a low priority on a one-thread
+//! pool of its own, so on a machine with few cores the frames keep their cores and a
+//! registration takes what they leave.
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -89,6 +92,9 @@ pub struct PlayerConfig {
     pub blenders: usize,
     /// Register the wanted transitions on a background thread. Default on.
     pub background: bool,
+    /// How that thread shares the machine with the frames. Default
+    /// [`BackgroundPriority::Low`].
+    pub background_priority: BackgroundPriority,
     /// Register and warp each transition (eq. 21, spread over the window). Off gives a plain
     /// speed-map dissolve of the unregistered frames — the baseline the paper improves on,
     /// for comparisons. Default on.
@@ -103,7 +109,97 @@ impl Default for PlayerConfig {
             frames: 6,
             blenders: 3,
             background: true,
+            background_priority: BackgroundPriority::Low,
             warp: true,
+        }
+    }
+}
+
+/// How the background registration thread of a [`SchedulePlayer`] shares the machine with
+/// the thread that asks for frames. The blenders are the same bits whichever is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackgroundPriority {
+    /// One thread at a low priority (nice 10 on Linux), its registrations kept off rayon's
+    /// global pool: the frames keep their cores, and a registration still progresses on a
+    /// machine busy with other work. Default.
+    #[default]
+    Low,
+    /// As [`BackgroundPriority::Low`], at the operating system's idle priority (Linux's
+    /// `SCHED_IDLE`, the lowest priority elsewhere): a registration only takes cores nothing
+    /// else wants, so on a machine kept busy by other programs it may wait for a long time.
+    Idle,
+    /// A thread at normal priority whose registrations use rayon's global pool: a registration
+    /// is ready sooner on an idle machine, and competes with the frames on a busy one.
+    Normal,
+}
+
+/// Where the background thread's registrations run: its own one-thread rayon pool at idle
+/// priority, or the caller's pool.
+struct Lane {
+    #[cfg(feature = "rayon")]
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl Lane {
+    /// Lowers the calling thread (the worker) and, with rayon, gives it a one-thread pool at
+    /// the same priority, so the kernels' parallel loops inside a registration stay on it.
+    /// Lowering is best effort: a system that refuses it leaves the normal priority.
+    fn new(priority: BackgroundPriority) -> Self {
+        if priority == BackgroundPriority::Normal {
+            return Lane {
+                #[cfg(feature = "rayon")]
+                pool: None,
+            };
+        }
+        lower_current_thread(priority);
+        Lane {
+            #[cfg(feature = "rayon")]
+            pool: rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .thread_name(|_| "faceblend-register-pool".into())
+                .start_handler(move |_| lower_current_thread(priority))
+                .build()
+                .ok(),
+        }
+    }
+
+    fn run<T: Send>(&self, f: impl FnOnce() -> T + Send) -> T {
+        #[cfg(feature = "rayon")]
+        if let Some(pool) = &self.pool {
+            return pool.install(f);
+        }
+        f()
+    }
+}
+
+/// The cross-platform priority (0–99) of [`BackgroundPriority::Low`]: nice 10 on Linux.
+const LOW_PRIORITY: u8 = 22;
+
+/// Puts the calling thread at `priority` (best effort; an error leaves it as it was).
+fn lower_current_thread(priority: BackgroundPriority) {
+    use thread_priority::{ThreadPriority, ThreadPriorityValue, set_current_thread_priority};
+    match priority {
+        BackgroundPriority::Normal => {}
+        BackgroundPriority::Low => {
+            if let Ok(p) = ThreadPriorityValue::try_from(LOW_PRIORITY) {
+                let _ = set_current_thread_priority(ThreadPriority::Crossplatform(p));
+            }
+        }
+        BackgroundPriority::Idle => {
+            #[cfg(target_os = "linux")]
+            {
+                use thread_priority::unix::{
+                    NormalThreadSchedulePolicy, ThreadSchedulePolicy,
+                    set_thread_priority_and_policy, thread_native_id,
+                };
+                let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
+                if set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Min, idle)
+                    .is_ok()
+                {
+                    return;
+                }
+            }
+            let _ = set_current_thread_priority(ThreadPriority::Min);
         }
     }
 }
@@ -327,7 +423,8 @@ fn read<S: FrameSource>(clips: &[S], r: FrameRef) -> Result<Image> {
 }
 
 /// The worker: registers wanted keys until told to stop.
-fn worker<S: FrameSource>(shared: &Shared<S>) {
+fn worker<S: FrameSource + Send + Sync>(shared: &Shared<S>, priority: BackgroundPriority) {
+    let lane = Lane::new(priority);
     loop {
         let key = {
             let mut st = lock(&shared.state);
@@ -345,7 +442,7 @@ fn worker<S: FrameSource>(shared: &Shared<S>) {
                     .unwrap_or_else(std::sync::PoisonError::into_inner);
             }
         };
-        let made = shared.make(key);
+        let made = lane.run(|| shared.make(key));
         let mut st = lock(&shared.state);
         st.working.retain(|k| *k != key);
         match made {
@@ -572,10 +669,11 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         });
         let worker = if cfg.background {
             let s = Arc::clone(&shared);
+            let priority = cfg.background_priority;
             // Without a thread (spawn failed) the player makes every registration on demand.
             std::thread::Builder::new()
                 .name("faceblend-register".into())
-                .spawn(move || worker(&s))
+                .spawn(move || worker(&s, priority))
                 .ok()
         } else {
             None

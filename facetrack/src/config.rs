@@ -96,7 +96,9 @@ pub struct TrackerConfig {
     /// re-render). Default 10, the paper's "less than 10 iterations".
     pub max_iterations: usize,
     /// A level ends when a step moves the mesh by less than this mean distance, in pixels of that
-    /// level. Default 0.02 px.
+    /// level, and each blendshape's part of the step moves the vertices that blendshape moves by
+    /// less than it too (a brow step is measured at the brows, not diluted over the head).
+    /// Default 0.02 px.
     pub convergence_px: f64,
     /// The robust loss. Default Tukey, `c = 4.685`: on the synthetic actor at 1280 × 720 it
     /// halves the error of the talk and surprise clips against Huber (`k = 1.345`), whose
@@ -160,9 +162,10 @@ pub struct TrackerConfig {
     pub max_samples_per_view: usize,
     /// How the keyframe fiducial fit is judged: outliers dropped, unreliable fits refused.
     pub fiducial_check: crate::fiducials::FiducialCheck,
-    /// Run the cameras in parallel (with the `rayon` feature; results are identical either way).
-    /// Default true.
-    pub parallel: bool,
+    /// Whether the cameras are evaluated in parallel ([`facecore::Par::Rayon`], with the `rayon`
+    /// feature) or on the caller's thread ([`facecore::Par::Seq`]); results are identical either
+    /// way. Default [`facecore::Par::Rayon`].
+    pub par: facecore::Par,
 }
 
 impl Default for TrackerConfig {
@@ -190,7 +193,7 @@ impl Default for TrackerConfig {
             fiducial_blend_prior: 1.0,
             max_samples_per_view: 57_600,
             fiducial_check: crate::fiducials::FiducialCheck::default(),
-            parallel: true,
+            par: facecore::Par::Rayon,
         }
     }
 }
