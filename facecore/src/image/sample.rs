@@ -85,7 +85,9 @@ pub(crate) fn sample_slice(
 
 /// The cell of a bilinear sample at `(x, y)` inside a `w × h` image: the corner texels
 /// `x0, y0, x1, y1` and the fractions `fx, fy` (the one rule of [`sample_bilinear`] and the
-/// renderer's shading).
+/// renderer's shading). `x, y ≥ 0` (every caller checks or clamps first), so truncation is
+/// the floor, without `f64::floor`, which is a library call on the baseline x86-64 target
+/// (no SSE4.1 rounding instruction) and sits in the mosaic's per-texel loop.
 #[inline]
 pub(crate) fn bilinear_cell(
     x: f64,
@@ -93,8 +95,12 @@ pub(crate) fn bilinear_cell(
     w: usize,
     h: usize,
 ) -> (usize, usize, usize, usize, f32, f32) {
-    let x0 = (x.floor() as usize).min(w.saturating_sub(2));
-    let y0 = (y.floor() as usize).min(h.saturating_sub(2));
+    debug_assert!(
+        !(x < 0.0 || y < 0.0),
+        "bilinear cell of a negative coordinate"
+    );
+    let x0 = (x as usize).min(w.saturating_sub(2));
+    let y0 = (y as usize).min(h.saturating_sub(2));
     let x1 = (x0 + 1).min(w - 1);
     let y1 = (y0 + 1).min(h - 1);
     (
