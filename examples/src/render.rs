@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use facecore::image::{Image, to_u8};
+use facecore::image::Image;
 
 /// The shortest GIF frame delay browsers honour, centiseconds. Chrome, Firefox and Safari play
 /// a delay of 0 or 1 cs as 10 cs, so a 59 fps sequence written with 1 cs per frame would crawl
@@ -147,16 +147,9 @@ impl GifWriter {
     /// # Errors
     /// When encoding fails.
     pub fn push(&mut self, f: &Image) -> facecore::Result<()> {
-        let (h, w, ch) = f.dim();
-        let mut raw = Vec::with_capacity(w * h * 4);
-        for r in 0..h {
-            for c in 0..w {
-                for k in 0..3 {
-                    raw.push(to_u8(f[[r, c, k.min(ch - 1)]]));
-                }
-                raw.push(255);
-            }
-        }
+        let (h, w, _) = f.dim();
+        let mut raw = Vec::new();
+        facecore::image::rgba8_into(&f.view(), &mut raw);
         let img = image::RgbaImage::from_raw(w as u32, h as u32, raw).ok_or_else(|| {
             facecore::CoreError::InvalidParameter {
                 name: "gif frame",

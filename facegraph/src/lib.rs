@@ -80,7 +80,7 @@ pub use live::{LiveConfig, LivePlan, ReplanReport};
 pub use loops::{ClipLoops, LoopConfig, LoopPoint};
 pub use planner::{
     LoopReport, MAX_FPS, MAX_WINDOW_S, Plan, PlanSummary, PlannedItem, Planner, PlannerConfig,
-    Segment, ShortenedWindow, Window, WindowRule,
+    Segment, ShortenedWindow, TimelineBlock, Window, WindowRule,
 };
 pub use request::{Amount, Request, RequestItem};
 pub use sequencer::{EXTEND_MARGIN_S, REST_HOLD_S, Sequencer};

@@ -319,7 +319,53 @@ pub struct PlanSummary {
     pub shortened_windows: Vec<ShortenedWindow>,
 }
 
+/// One block of a plan's timeline (a strip of the planned clips and windows), in output frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimelineBlock {
+    /// First output frame.
+    pub start: usize,
+    /// Length in frames.
+    pub len: usize,
+    /// The label of a planned item; `None` for a transition window.
+    pub label: Option<Label>,
+}
+
 impl Plan {
+    /// The timeline between output frames `from` and `to`: the planned items and, after them,
+    /// the transition windows, each clipped to the range (blocks outside it left out).
+    #[must_use]
+    pub fn timeline(&self, from: usize, to: usize) -> Vec<TimelineBlock> {
+        let clip = |start: usize, len: usize, label: Option<Label>| {
+            let (a, b) = (start.max(from), (start + len).min(to));
+            (a < b).then(|| TimelineBlock {
+                start: a,
+                len: b - a,
+                label,
+            })
+        };
+        self.items
+            .iter()
+            .filter_map(|it| clip(it.start, it.frames, Some(it.label.clone())))
+            .chain(
+                self.schedule
+                    .transitions
+                    .iter()
+                    .filter_map(|t| clip(t.start, t.len, None)),
+            )
+            .collect()
+    }
+
+    /// The label owning output frame `k` ([`frame_label_clip`]), `None` past the end.
+    #[must_use]
+    pub fn label_at(&self, k: usize) -> Option<&Label> {
+        let s = &self.schedule;
+        s.frames
+            .get(k)
+            .map(frame_label_clip)
+            .and_then(|c| s.clips.get(c))
+            .map(|c| &c.label)
+    }
+
     /// The plan's figures for a report.
     #[must_use]
     pub fn summary(&self) -> PlanSummary {

@@ -1063,3 +1063,42 @@ fn a_window_in_seconds_is_held_at_the_output_rate_and_checked() {
         ));
     }
 }
+
+#[test]
+fn the_timeline_and_the_label_under_the_head_follow_the_schedule() {
+    let db = ClipDatabase::from_annotations_text("neutral 0 59\nsmile 60 119\n", 120).unwrap();
+    let plan = Planner::new(&db, PlannerConfig::at_fps(30.0))
+        .plan_detailed(&Request::parse("neutral smile").unwrap())
+        .unwrap();
+    let n = plan.schedule.len();
+    // Every frame's label is the label of the planned item that owns it.
+    for it in &plan.items {
+        for k in it.start..it.start + it.frames {
+            assert_eq!(plan.label_at(k), Some(&it.label), "frame {k}");
+        }
+    }
+    assert_eq!(plan.label_at(n), None);
+    // The whole range: one block per item, then one per transition window, unclipped.
+    let all = plan.timeline(0, n);
+    assert_eq!(
+        all.len(),
+        plan.items.len() + plan.schedule.transitions.len()
+    );
+    let items: usize = all
+        .iter()
+        .filter(|b| b.label.is_some())
+        .map(|b| b.len)
+        .sum();
+    assert_eq!(items, n);
+    // A range inside the first item: that item only, clipped to the range.
+    let first = &plan.items[0];
+    let part = plan.timeline(first.start + 2, first.start + 5);
+    assert_eq!(
+        part,
+        vec![facegraph::TimelineBlock {
+            start: first.start + 2,
+            len: 3,
+            label: Some(first.label.clone()),
+        }]
+    );
+}

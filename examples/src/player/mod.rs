@@ -20,9 +20,10 @@ use std::path::Path;
 
 pub use error::{PlayerError, Result};
 pub use faceblend::{PackedClip, WaitPolicy};
+pub use facegraph::TimelineBlock;
 pub use folder::PlayerFolder;
 pub use script::{Action, ScriptEvent, parse_script};
-pub use session::{Content, Session, SessionConfig, Status, TimelineBlock};
+pub use session::{Content, Session, SessionConfig, Status};
 pub use view::OrbitView;
 
 use faceblend::FrameTexels;

@@ -19,7 +19,7 @@ use facecore::image::Image;
 use facecore::ndarray::Array2;
 use facecore::schedule::Schedule;
 use facecore::{Label, Pose, TexelMap, Texels, TriMesh};
-use facegraph::{Amount, Planner, Request, RequestItem, Sequencer};
+use facegraph::{Amount, Planner, Request, RequestItem, Sequencer, TimelineBlock};
 
 use crate::player::error::{PlayerError, Result};
 use crate::player::script::Action;
@@ -127,17 +127,6 @@ pub struct Status {
     pub hard_cut: bool,
     /// Whether the head waits for a registration.
     pub waiting: bool,
-}
-
-/// One block of the timeline strip, in output frames.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TimelineBlock {
-    /// First output frame.
-    pub start: usize,
-    /// Length in frames.
-    pub len: usize,
-    /// The label of a planned item; `None` for a transition window.
-    pub label: Option<Label>,
 }
 
 /// Weight of the newest tick in the smoothed fps.
@@ -370,17 +359,7 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
 
     /// The view as 8-bit RGBA, row by row (for a GPU texture).
     pub fn rgba_into(&self, out: &mut Vec<u8>) {
-        let (h, w, ch) = self.image.dim();
-        out.clear();
-        out.reserve(w * h * 4);
-        for r in 0..h {
-            for c in 0..w {
-                for k in 0..3 {
-                    out.push(facecore::image::to_u8(self.image[[r, c, k.min(ch - 1)]]));
-                }
-                out.push(255);
-            }
-        }
+        facecore::image::rgba8_into(&self.image.view(), out);
     }
 
     /// The schedule playing.
@@ -427,17 +406,15 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     /// The figures of the corner overlay.
     #[must_use]
     pub fn status(&self) -> Status {
-        let s = self.seq.schedule();
-        let label = s
-            .frames
-            .get(self.perf.head())
-            .map(facegraph::planner::frame_label_clip)
-            .and_then(|c| s.clips.get(c))
-            .map_or_else(|| self.seq.rest().clone(), |c| c.label.clone());
+        let plan = self.seq.plan();
+        let label = plan
+            .label_at(self.perf.head())
+            .unwrap_or_else(|| self.seq.rest())
+            .clone();
         Status {
             label,
             frame: self.perf.head(),
-            frames: s.len(),
+            frames: plan.schedule.len(),
             frame_time_ms: self.frame_time_ms,
             fps: self.fps,
             playing: self.perf.playing(),
@@ -447,28 +424,9 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
         }
     }
 
-    /// The timeline strip between output frames `from` and `to`: the planned items and, after
-    /// them, the transition windows, clipped to the range.
+    /// The timeline strip between output frames `from` and `to` ([`facegraph::Plan::timeline`]).
     #[must_use]
     pub fn timeline(&self, from: usize, to: usize) -> Vec<TimelineBlock> {
-        let plan = self.seq.plan();
-        let clip = |start: usize, len: usize, label: Option<Label>| {
-            let (a, b) = (start.max(from), (start + len).min(to));
-            (a < b).then(|| TimelineBlock {
-                start: a,
-                len: b - a,
-                label,
-            })
-        };
-        plan.items
-            .iter()
-            .filter_map(|it| clip(it.start, it.frames, Some(it.label.clone())))
-            .chain(
-                plan.schedule
-                    .transitions
-                    .iter()
-                    .filter_map(|t| clip(t.start, t.len, None)),
-            )
-            .collect()
+        self.seq.plan().timeline(from, to)
     }
 }

@@ -95,6 +95,26 @@ pub fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
+/// Writes `img` as 8-bit RGBA, row by row, into `out` (cleared first; opaque alpha): what a
+/// GPU texture or an encoder takes. A one-channel image gives grey, the first three channels
+/// of a wider one are used.
+pub fn rgba8_into(img: &ArrayView3<'_, f32>, out: &mut Vec<u8>) {
+    let (h, w, ch) = img.dim();
+    out.clear();
+    if ch == 0 {
+        return;
+    }
+    out.reserve(w * h * 4);
+    for r in 0..h {
+        for c in 0..w {
+            for k in 0..3 {
+                out.push(to_u8(img[[r, c, k.min(ch - 1)]]));
+            }
+            out.push(255);
+        }
+    }
+}
+
 /// Checks an image's size and returns a typed error naming `what` otherwise.
 ///
 /// # Errors
@@ -132,4 +152,26 @@ pub fn quantise(v: f32, depth: BitDepth) -> f32 {
 #[must_use]
 pub fn channel(img: &ArrayView3<'_, f32>, k: usize) -> Array2<f32> {
     img.index_axis(Axis(2), k).to_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rgba8_is_the_quantised_channels_with_opaque_alpha() {
+        let mut img = Image::zeros((2, 3, 3));
+        img[[1, 2, 0]] = 1.0;
+        img[[1, 2, 1]] = 0.5;
+        img[[0, 1, 2]] = 2.0; // clamped
+        let mut out = vec![7u8; 5];
+        rgba8_into(&img.view(), &mut out);
+        assert_eq!(out.len(), 2 * 3 * 4);
+        assert_eq!(&out[(3 + 2) * 4..(3 + 2) * 4 + 4], &[255, 128, 0, 255]);
+        assert_eq!(&out[4..8], &[0, 0, 255, 255]);
+        // One channel reads as grey.
+        let grey = Image::from_elem((1, 1, 1), 0.5);
+        rgba8_into(&grey.view(), &mut out);
+        assert_eq!(out, vec![128, 128, 128, 255]);
+    }
 }
