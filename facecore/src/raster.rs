@@ -18,6 +18,7 @@ use ndarray::ArrayView3;
 
 use crate::image::{Image, sample_bilinear_clamped};
 use crate::mesh::TriMesh;
+use crate::par::{Par, for_rows};
 use crate::texel_map::uv_to_texel;
 
 /// The triangle id of a pixel that no triangle covers.
@@ -112,20 +113,109 @@ impl RasterBuffer {
     ) {
         let (tri, bary, depth) = (&mut self.tri, &mut self.bary, &mut self.depth);
         walk_triangle(self.width, self.height, a, b, c, cull_back, |idx, s, q| {
-            let z = (1.0 / s) as f32;
-            if z < depth[idx] {
-                depth[idx] = z;
-                tri[idx] = id;
-                let is = 1.0 / s;
-                bary[idx] = [(q[0] * is) as f32, (q[1] * is) as f32, (q[2] * is) as f32];
-            }
+            plot_nearest(id, idx, s, q, tri, bary, depth);
         });
+    }
+
+    /// [`RasterBuffer::rasterize`] with `par`: with [`Par::Rayon`] (and the `rayon` feature)
+    /// bands of rows are rasterized in parallel, each band walking every triangle over its own
+    /// rows. Each pixel sees the same triangles in the same order as in one pass, so the
+    /// buffer is the same, bit for bit, whatever the thread count.
+    pub fn rasterize_par(
+        &mut self,
+        verts: &[ScreenVertex],
+        tris: &[[u32; 3]],
+        cull_back: bool,
+        par: Par,
+    ) {
+        let width = self.width;
+        if !cfg!(feature = "rayon") || !par.is_rayon() || width == 0 || self.height < 2 {
+            self.rasterize(verts, tris, cull_back);
+            return;
+        }
+        let band_rows = self.height.div_ceil(RASTER_BANDS);
+        let n = band_rows * width;
+        let bands: Vec<Band<'_>> = self
+            .tri
+            .chunks_mut(n)
+            .zip(self.bary.chunks_mut(n))
+            .zip(self.depth.chunks_mut(n))
+            .enumerate()
+            .map(|(b, ((tri, bary), depth))| Band {
+                first_row: b * band_rows,
+                tri,
+                bary,
+                depth,
+            })
+            .collect();
+        let band = |band: Band<'_>| {
+            let rows = (band.first_row, band.first_row + band.tri.len() / width);
+            let offset = rows.0 * width;
+            for (id, t) in tris.iter().enumerate() {
+                let (a, b, c) = (
+                    verts[t[0] as usize],
+                    verts[t[1] as usize],
+                    verts[t[2] as usize],
+                );
+                walk_triangle_rows(width, rows, a, b, c, cull_back, |idx, s, q| {
+                    plot_nearest(
+                        id as u32,
+                        idx - offset,
+                        s,
+                        q,
+                        band.tri,
+                        band.bary,
+                        band.depth,
+                    );
+                });
+            }
+        };
+        #[cfg(feature = "rayon")]
+        {
+            use rayon::prelude::*;
+            bands.into_par_iter().for_each(band);
+        }
+        #[cfg(not(feature = "rayon"))]
+        bands.into_iter().for_each(band);
     }
 
     /// Number of covered pixels.
     #[must_use]
     pub fn covered(&self) -> usize {
         self.tri.iter().filter(|&&t| t != NO_TRIANGLE).count()
+    }
+}
+
+/// Row bands of [`RasterBuffer::rasterize_par`]: a few per core of a small machine, so one
+/// band with most of the head does not leave a core idle for long.
+const RASTER_BANDS: usize = 8;
+
+/// The rows `first_row ..` of a [`RasterBuffer`] that one task of
+/// [`RasterBuffer::rasterize_par`] owns.
+struct Band<'a> {
+    first_row: usize,
+    tri: &'a mut [u32],
+    bary: &'a mut [[f32; 3]],
+    depth: &'a mut [f32],
+}
+
+/// The z-test and write of one plotted pixel (`s`, `q` as [`walk_triangle`] gives them).
+#[inline(always)]
+fn plot_nearest(
+    id: u32,
+    idx: usize,
+    s: f64,
+    q: [f64; 3],
+    tri: &mut [u32],
+    bary: &mut [[f32; 3]],
+    depth: &mut [f32],
+) {
+    let is = 1.0 / s;
+    let z = is as f32;
+    if z < depth[idx] {
+        depth[idx] = z;
+        tri[idx] = id;
+        bary[idx] = [(q[0] * is) as f32, (q[1] * is) as f32, (q[2] * is) as f32];
     }
 }
 
@@ -147,8 +237,35 @@ pub fn walk_triangle(
     b: ScreenVertex,
     c: ScreenVertex,
     cull_back: bool,
+    plot: impl FnMut(usize, f64, [f64; 3]),
+) -> Option<[usize; 4]> {
+    walk_triangle_rows(width, (0, height), a, b, c, cull_back, plot)
+}
+
+/// [`walk_triangle`] over the rows `rows.0 .. rows.1` of a `width`-wide image only (pixel
+/// indices stay those of the whole image): the same pixels of those rows, in the same order.
+#[inline]
+fn walk_triangle_rows(
+    width: usize,
+    rows: (usize, usize),
+    a: ScreenVertex,
+    b: ScreenVertex,
+    c: ScreenVertex,
+    cull_back: bool,
     mut plot: impl FnMut(usize, f64, [f64; 3]),
 ) -> Option<[usize; 4]> {
+    if rows.0 >= rows.1 {
+        return None;
+    }
+    // Rows first: in a band, most triangles lie elsewhere.
+    let ymin = a.y.min(b.y).min(c.y).ceil().max(rows.0 as f64);
+    let ymax = a.y.max(b.y).max(c.y).floor().min((rows.1 - 1) as f64);
+    if ymin
+        .partial_cmp(&ymax)
+        .is_none_or(|o| o == std::cmp::Ordering::Greater)
+    {
+        return None;
+    }
     if a.z <= MIN_DEPTH || b.z <= MIN_DEPTH || c.z <= MIN_DEPTH {
         return None;
     }
@@ -158,12 +275,10 @@ pub fn walk_triangle(
     if !area2.is_finite() || area2 == 0.0 || (cull_back && area2 > 0.0) {
         return None;
     }
-    let (w, h) = (width as f64, height as f64);
+    let w = width as f64;
     let xmin = a.x.min(b.x).min(c.x).ceil().max(0.0);
     let xmax = a.x.max(b.x).max(c.x).floor().min(w - 1.0);
-    let ymin = a.y.min(b.y).min(c.y).ceil().max(0.0);
-    let ymax = a.y.max(b.y).max(c.y).floor().min(h - 1.0);
-    if xmin > xmax || ymin > ymax {
+    if xmin > xmax {
         return None;
     }
     let inv_area = 1.0 / area2;
@@ -274,7 +389,7 @@ pub fn rasterize_views(
 }
 
 /// Interpolated texture coordinate `(u, v)` of a rasterized pixel of `mesh`.
-#[inline]
+#[inline(always)]
 #[must_use]
 pub fn pixel_uv(mesh: &TriMesh, tri: u32, bary: &[f32; 3]) -> (f64, f64) {
     let t = mesh.uv_triangles[tri as usize];
@@ -413,6 +528,20 @@ pub fn shade_textured_into(mesh: &TriMesh, buf: &RasterBuffer, texture: &Image, 
 /// # Panics
 /// As [`shade_textured_into`]; when 8-bit texels do not fill their stated size.
 pub fn shade_texels_into(mesh: &TriMesh, buf: &RasterBuffer, texture: Texels<'_>, out: &mut Image) {
+    shade_texels_par(mesh, buf, texture, out, Par::Rayon);
+}
+
+/// [`shade_texels_into`] with the rows shaded as `par` says (the same pixels either way).
+///
+/// # Panics
+/// As [`shade_texels_into`].
+pub fn shade_texels_par(
+    mesh: &TriMesh,
+    buf: &RasterBuffer,
+    texture: Texels<'_>,
+    out: &mut Image,
+    par: Par,
+) {
     let (h, w, _) = out.dim();
     assert_eq!((h, w), (buf.height, buf.width), "output image size");
     let (th, tw, tch) = texture.dim();
@@ -424,36 +553,131 @@ pub fn shade_texels_into(mesh: &TriMesh, buf: &RasterBuffer, texture: Texels<'_>
     if out.as_slice_mut().is_none() {
         *out = out.as_standard_layout().into_owned();
     }
+    let size = (tw, th, tch);
     match texture {
-        Texels::U8 { data, .. } => shade_rows(mesh, buf, data, (tw, th, tch), out, |b| {
-            f32::from(b) / 255.0
-        }),
+        Texels::U8 { data, .. } => shade_rows(mesh, buf, data, size, out, par),
         Texels::F32(v) => match v.as_slice() {
-            Some(data) => shade_rows(mesh, buf, data, (tw, th, tch), out, |x| x),
+            Some(data) => shade_rows(mesh, buf, data, size, out, par),
             None => {
                 let owned = v.as_standard_layout();
                 let data = owned.as_slice().unwrap_or(&[]);
-                shade_rows(mesh, buf, data, (tw, th, tch), out, |x| x);
+                shade_rows(mesh, buf, data, size, out, par);
             }
         },
     }
 }
 
+/// `b / 255` for every 8-bit value `b`: what an 8-bit texel reads as ([`Texels::U8`]), looked
+/// up instead of divided per sample (the same bits: the table holds the quotients).
+const U8_VALUES: [f32; 256] = {
+    let mut t = [0.0f32; 256];
+    let mut b = 0;
+    while b < 256 {
+        t[b] = b as f32 / 255.0;
+        b += 1;
+    }
+    t
+};
+
+/// A texel type the shading reads.
+trait TexelValue: Copy + Send + Sync {
+    /// The texel's value as an `f32` texture would hold it.
+    fn value(self) -> f32;
+}
+
+impl TexelValue for f32 {
+    #[inline(always)]
+    fn value(self) -> f32 {
+        self
+    }
+}
+
+impl TexelValue for u8 {
+    #[inline(always)]
+    fn value(self) -> f32 {
+        U8_VALUES[usize::from(self)]
+    }
+}
+
 /// The kernel of [`shade_texels_into`]: `texels` row-major interleaved of size
-/// `(width, height, channels)`, `out` in standard layout.
-fn shade_rows<T: Copy + Send + Sync>(
+/// `(width, height, channels)`, `out` in standard layout; the renderer's 3-channel output of
+/// 1-, 3- and 4-channel textures has its own copy with the channel counts fixed.
+fn shade_rows<T: TexelValue>(
     mesh: &TriMesh,
     buf: &RasterBuffer,
     texels: &[T],
-    (tw, th, tch): (usize, usize, usize),
+    size: (usize, usize, usize),
     out: &mut Image,
-    value: impl Fn(T) -> f32 + Send + Sync,
+    par: Par,
 ) {
-    let (_, w, och) = out.dim();
+    let (tw, th, _) = size;
+    match (out.dim().2, size.2) {
+        (3, 3) => shade_rows_n(mesh, buf, texels, (tw, th, 3), out, par, 3),
+        (3, 4) => shade_rows_n(mesh, buf, texels, (tw, th, 4), out, par, 3),
+        (3, 1) => shade_rows_n(mesh, buf, texels, (tw, th, 1), out, par, 3),
+        (och, _) => shade_rows_n(mesh, buf, texels, size, out, par, och),
+    }
+}
+
+/// The per-pixel rule of [`sample_texture_at`] up to the texel cell: the pixel's
+/// perspective-correct UV, its texel coordinates, clamped, and the bilinear cell
+/// (`image::bilinear_cell`) as the four texel offsets and the fractions `fx, fy`: the same
+/// operations in the same order.
+#[inline(always)]
+fn shading_cell(
+    mesh: &TriMesh,
+    t: u32,
+    bary: &[f32; 3],
+    (tw, th, tch): (usize, usize, usize),
+) -> ([usize; 4], f32, f32) {
+    let (u, v) = pixel_uv(mesh, t, bary);
+    let (x, y) = uv_to_texel(u, v, tw, th);
+    let x = x.clamp(0.0, (tw - 1) as f64);
+    let y = y.clamp(0.0, (th - 1) as f64);
+    let (x0, y0, x1, y1, fx, fy) = crate::image::bilinear_cell(x, y, tw, th);
+    (
+        [
+            (y0 * tw + x0) * tch,
+            (y0 * tw + x1) * tch,
+            (y1 * tw + x0) * tch,
+            (y1 * tw + x1) * tch,
+        ],
+        fx,
+        fy,
+    )
+}
+
+/// The bilinear interpolation of channel `c` of the cell `i` (the order of
+/// `image::sample_bilinear`).
+#[inline(always)]
+fn shade_channel<T: TexelValue>(texels: &[T], i: &[usize; 4], c: usize, fx: f32, fy: f32) -> f32 {
+    let a = texels[i[0] + c].value();
+    let b = texels[i[1] + c].value();
+    let cc = texels[i[2] + c].value();
+    let d = texels[i[3] + c].value();
+    let top = a + (b - a) * fx;
+    let bot = cc + (d - cc) * fx;
+    top + (bot - top) * fy
+}
+
+/// [`shade_rows`] for `och` output and `size.2` texture channels: inlined into each arm of
+/// `shade_rows`' match, so the renderer's channel counts are constants there.
+#[inline(always)]
+fn shade_rows_n<T: TexelValue>(
+    mesh: &TriMesh,
+    buf: &RasterBuffer,
+    texels: &[T],
+    size: (usize, usize, usize),
+    out: &mut Image,
+    par: Par,
+    och: usize,
+) {
+    let w = out.dim().1;
+    let tch = size.2;
     let Some(px) = out.as_slice_mut() else {
         return;
     };
-    let shade_row = |row: usize, line: &mut [f32]| {
+    for_rows(par, px, w * och, |row, line| {
         let base = row * w;
         for (col, o) in line.chunks_exact_mut(och).enumerate() {
             let idx = base + col;
@@ -461,39 +685,12 @@ fn shade_rows<T: Copy + Send + Sync>(
             if t == NO_TRIANGLE {
                 continue;
             }
-            // The rule of `sample_texture_at`: perspective-correct UV, texel coordinates,
-            // clamped bilinear sample (`image::sample_bilinear`), the same operations in the
-            // same order.
-            let (u, v) = pixel_uv(mesh, t, &buf.bary[idx]);
-            let (x, y) = uv_to_texel(u, v, tw, th);
-            let x = x.clamp(0.0, (tw - 1) as f64);
-            let y = y.clamp(0.0, (th - 1) as f64);
-            let (x0, y0, x1, y1, fx, fy) = crate::image::bilinear_cell(x, y, tw, th);
-            let (i00, i01) = ((y0 * tw + x0) * tch, (y0 * tw + x1) * tch);
-            let (i10, i11) = ((y1 * tw + x0) * tch, (y1 * tw + x1) * tch);
+            let (i, fx, fy) = shading_cell(mesh, t, &buf.bary[idx], size);
             for (k, o) in o.iter_mut().enumerate() {
-                let c = k.min(tch - 1);
-                let a = value(texels[i00 + c]);
-                let b = value(texels[i01 + c]);
-                let cc = value(texels[i10 + c]);
-                let d = value(texels[i11 + c]);
-                let top = a + (b - a) * fx;
-                let bot = cc + (d - cc) * fx;
-                *o = top + (bot - top) * fy;
+                *o = shade_channel(texels, &i, k.min(tch - 1), fx, fy);
             }
         }
-    };
-    #[cfg(feature = "rayon")]
-    {
-        use rayon::prelude::*;
-        px.par_chunks_mut(w * och)
-            .enumerate()
-            .for_each(|(row, line)| shade_row(row, line));
-    }
-    #[cfg(not(feature = "rayon"))]
-    for (row, line) in px.chunks_mut(w * och).enumerate() {
-        shade_row(row, line);
-    }
+    });
 }
 
 /// Renders a textured mesh whose world-space vertex positions are `world` from `cam`:
@@ -519,4 +716,17 @@ pub fn render_textured(
     let mut out = Image::from_shape_fn((cam.height, cam.width, ch), |(_, _, k)| background[k]);
     shade_textured_into(mesh, &buf, texture, &mut out);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every 8-bit value reads as its quotient by 255, the value a widened texture holds.
+    #[test]
+    fn eight_bit_texels_read_as_their_quotient_by_255() {
+        for b in 0..=255u8 {
+            assert_eq!(b.value().to_bits(), (f32::from(b) / 255.0).to_bits(), "{b}");
+        }
+    }
 }

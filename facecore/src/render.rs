@@ -40,10 +40,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::Camera;
 use crate::error::{CoreError, Result};
+use crate::footprint::TexelFootprint;
 use crate::image::Image;
 use crate::mesh::{BoundingSphere, TriMesh};
+use crate::par::Par;
 use crate::pose::Pose;
-use crate::raster::{RasterBuffer, ScreenVertex, Texels, rasterize_view, shade_texels_into};
+use crate::raster::{RasterBuffer, ScreenVertex, Texels, project_vertices, shade_texels_par};
 
 /// The largest render width or height accepted, pixels (a 16384² RGB `f32` image is 3 GiB).
 pub const MAX_RENDER_SIZE: usize = 16384;
@@ -418,13 +420,18 @@ fn check_texture(texture: &Texels<'_>) -> Result<()> {
 }
 
 /// Renders textured meshes, keeping its raster and vertex buffers between calls (one per
-/// thread; it is cheap to create).
+/// thread; it is cheap to create). It rasterizes and shades in parallel bands of rows
+/// ([`Par::Rayon`], the default; [`Renderer::with_par`]); a picture is the same, bit for bit,
+/// whatever the thread count.
 #[derive(Debug, Clone)]
 pub struct Renderer {
     buf: RasterBuffer,
     screen: Vec<ScreenVertex>,
     model: Vec<Point3<f64>>,
     world: Vec<Point3<f64>>,
+    par: Par,
+    /// The triangle count of the mesh last rasterized, if any.
+    rasterized: Option<usize>,
 }
 
 impl Default for Renderer {
@@ -442,7 +449,16 @@ impl Renderer {
             screen: Vec::new(),
             model: Vec::new(),
             world: Vec::new(),
+            par: Par::default(),
+            rasterized: None,
         }
+    }
+
+    /// This renderer with its rasterizing and shading run as `par` says.
+    #[must_use]
+    pub fn with_par(mut self, par: Par) -> Self {
+        self.par = par;
+        self
     }
 
     /// Renders `mesh` deformed by the pose's blendshape weights and placed by its rotation and
@@ -482,6 +498,28 @@ impl Renderer {
         opts: &RenderOptions,
         out: &mut Image,
     ) -> Result<()> {
+        check_texture(&texture)?;
+        opts.background.check(opts.width, opts.height)?;
+        self.rasterize(mesh, pose, view, opts)?;
+        self.shade_into(mesh, texture, &opts.background, out)
+    }
+
+    /// The first half of [`Renderer::render_texels_into`]: rasterizes `mesh` at `pose` seen
+    /// from `view` into the renderer's buffer, so that [`Renderer::footprint_into`] can say
+    /// which texels the view reads before the texture is made, and [`Renderer::shade_into`]
+    /// shades it.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_into`], but for the texture and background, which
+    /// [`Renderer::shade_into`] checks.
+    pub fn rasterize(
+        &mut self,
+        mesh: &TriMesh,
+        pose: &Pose,
+        view: &View,
+        opts: &RenderOptions,
+    ) -> Result<()> {
+        self.rasterized = None;
         if pose.blend.len() > mesh.blendshapes.len() {
             return Err(CoreError::InvalidPose {
                 message: format!(
@@ -502,9 +540,92 @@ impl Renderer {
         mesh.deformed_into(&pose.blend, &mut self.model);
         world.clear();
         world.extend(self.model.iter().map(|p| pose.transform(p)));
-        let r = self.render_camera_texels_into(&cam, mesh, &world, texture, &opts.background, out);
+        let r = self.rasterize_camera(&cam, mesh, &world);
         self.world = world;
         r
+    }
+
+    /// The tiles of `out`'s texture size that shading the last rasterized view reads
+    /// ([`crate::footprint`]): `out` is cleared and marked.
+    ///
+    /// # Errors
+    /// [`CoreError::InvalidParameter`] when nothing was rasterized, or with a mesh of another
+    /// triangle count than `mesh`.
+    pub fn footprint_into(&self, mesh: &TriMesh, out: &mut TexelFootprint) -> Result<()> {
+        self.check_rasterized(mesh)?;
+        out.clear();
+        let (tw, th) = out.size();
+        let mut shown = vec![false; mesh.triangles.len()];
+        for &t in &self.buf.tri {
+            if let Some(s) = shown.get_mut(t as usize) {
+                *s = true;
+            }
+        }
+        let texel = |i: u32| {
+            let uv = mesh.uvs[i as usize];
+            let (x, y) = crate::texel_map::uv_to_texel(uv.x, uv.y, tw, th);
+            // Clamped as the shading clamps; `as` truncates the non-negative value (the floor).
+            (
+                x.clamp(0.0, (tw - 1) as f64) as usize,
+                y.clamp(0.0, (th - 1) as f64) as usize,
+            )
+        };
+        for (t, _) in shown.iter().enumerate().filter(|(_, s)| **s) {
+            let [a, b, c] = mesh.uv_triangles[t].map(texel);
+            // The bilinear cell of a point in the triangle spans its floor and the next texel;
+            // one texel of margin each way covers the barycentric tolerance of the walk.
+            out.mark(
+                a.0.min(b.0).min(c.0).saturating_sub(1),
+                a.1.min(b.1).min(c.1).saturating_sub(1),
+                a.0.max(b.0).max(c.0) + 2,
+                a.1.max(b.1).max(c.1) + 2,
+            );
+        }
+        Ok(())
+    }
+
+    /// The second half of [`Renderer::render_texels_into`]: shades the last rasterized view
+    /// from `texture` over `background` into `out` (RGB, the view's size; reallocated only when
+    /// its shape differs). Texels outside [`Renderer::footprint_into`]'s footprint are not read.
+    ///
+    /// # Errors
+    /// As [`Renderer::footprint_into`]; [`CoreError::InvalidParameter`] for an empty texture
+    /// or 8-bit texels that do not fill their stated size; as [`Background::check`].
+    pub fn shade_into(
+        &self,
+        mesh: &TriMesh,
+        texture: Texels<'_>,
+        background: &Background,
+        out: &mut Image,
+    ) -> Result<()> {
+        self.check_rasterized(mesh)?;
+        check_texture(&texture)?;
+        let (w, h) = (self.buf.width, self.buf.height);
+        background.check(w, h)?;
+        if out.dim() != (h, w, 3) {
+            *out = Image::zeros((h, w, 3));
+        }
+        background.fill(out);
+        shade_texels_par(mesh, &self.buf, texture, out, self.par);
+        Ok(())
+    }
+
+    fn check_rasterized(&self, mesh: &TriMesh) -> Result<()> {
+        match self.rasterized {
+            Some(n) if n == mesh.triangles.len() => Ok(()),
+            Some(n) => Err(CoreError::InvalidParameter {
+                name: "mesh",
+                message: format!(
+                    "the view was rasterized from a mesh of {n} triangles, this one has {}: \
+                     pass the mesh given to `rasterize`",
+                    mesh.triangles.len()
+                ),
+            }),
+            None => Err(CoreError::InvalidParameter {
+                name: "renderer",
+                message: "nothing is rasterized yet: call `rasterize` first".into(),
+            }),
+        }
     }
 
     /// Allocating twin of [`Renderer::render_into`].
@@ -569,6 +690,19 @@ impl Renderer {
         check_render_size(cam.width, cam.height)?;
         check_texture(&texture)?;
         background.check(cam.width, cam.height)?;
+        self.rasterize_camera(cam, mesh, world)?;
+        self.shade_into(mesh, texture, background, out)
+    }
+
+    /// Rasterizes `world` (the positions of `mesh`) seen from `cam`, back faces culled.
+    fn rasterize_camera(
+        &mut self,
+        cam: &Camera,
+        mesh: &TriMesh,
+        world: &[Point3<f64>],
+    ) -> Result<()> {
+        self.rasterized = None;
+        check_render_size(cam.width, cam.height)?;
         if world.len() != mesh.positions.len() {
             return Err(CoreError::InvalidParameter {
                 name: "world positions",
@@ -579,12 +713,15 @@ impl Renderer {
                 ),
             });
         }
-        rasterize_view(cam, world, &mesh.triangles, &mut self.buf, &mut self.screen);
-        if out.dim() != (cam.height, cam.width, 3) {
-            *out = Image::zeros((cam.height, cam.width, 3));
+        if (self.buf.width, self.buf.height) == (cam.width, cam.height) {
+            self.buf.clear();
+        } else {
+            self.buf.resize(cam.width, cam.height);
         }
-        background.fill(out);
-        shade_texels_into(mesh, &self.buf, texture, out);
+        project_vertices(cam, world, &mut self.screen);
+        self.buf
+            .rasterize_par(&self.screen, &mesh.triangles, true, self.par);
+        self.rasterized = Some(mesh.triangles.len());
         Ok(())
     }
 }
@@ -796,6 +933,152 @@ mod synthetic_tests {
                 / new.len() as f64;
             assert!(mean < 2.0 / 255.0, "{metres} m: mean difference {mean}");
         }
+    }
+
+    /// The banded parallel rasterizer against the one-pass walk: the same triangle, barycentric
+    /// coordinates and depth at every pixel, bit for bit, for several views and sizes (band
+    /// edges inside the head, a height that is not a multiple of the band count), and the same
+    /// picture with `Par::Seq`.
+    #[test]
+    fn banded_rasterizing_gives_the_one_pass_buffer_on_any_thread_count() {
+        let a = actor();
+        let pose = a.pose(5);
+        let texture = a.texture(5, 64);
+        for (w, h, t) in [(120, 90, 0.0), (97, 61, 0.3), (200, 203, 0.7)] {
+            let view = View::orbit(t, 40.0);
+            let opts = RenderOptions {
+                width: w,
+                height: h,
+                ..RenderOptions::default()
+            };
+            let mut banded = Renderer::new();
+            let picture = banded
+                .render(&a.mesh, &pose, &view, &texture, &opts)
+                .expect("render");
+            let cam = view
+                .camera(&a.mesh.bounding_sphere(), &pose, w, h, opts.fov_deg)
+                .expect("camera");
+            let mut model = Vec::new();
+            a.mesh.deformed_into(&pose.blend, &mut model);
+            let world: Vec<_> = model.iter().map(|p| pose.transform(p)).collect();
+            let mut one_pass = RasterBuffer::new(w, h);
+            crate::raster::rasterize_view(
+                &cam,
+                &world,
+                &a.mesh.triangles,
+                &mut one_pass,
+                &mut Vec::new(),
+            );
+            assert!(
+                one_pass.covered() > w * h / 10,
+                "{w}×{h}: the head is in view"
+            );
+            assert_eq!(banded.buf.tri, one_pass.tri, "{w}×{h}");
+            let bits = |b: &RasterBuffer| {
+                b.bary
+                    .iter()
+                    .zip(&b.depth)
+                    .zip(&b.tri)
+                    .filter(|(_, t)| **t != crate::raster::NO_TRIANGLE)
+                    .map(|((q, d), _)| (q.map(f32::to_bits), d.to_bits()))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&banded.buf), bits(&one_pass), "{w}×{h}");
+            let serial = Renderer::new()
+                .with_par(Par::Seq)
+                .render(&a.mesh, &pose, &view, &texture, &opts)
+                .expect("render");
+            assert!(
+                serial
+                    .iter()
+                    .zip(picture.iter())
+                    .all(|(x, y)| x.to_bits() == y.to_bits())
+            );
+        }
+    }
+
+    /// The footprint holds every texel the shading reads (the four texels of every covered
+    /// pixel's bilinear cell) and, for a view of the head, well under the whole texture; a
+    /// texture that differs outside the footprint shades the same picture.
+    #[test]
+    fn the_footprint_holds_every_texel_the_view_reads() {
+        let a = actor();
+        let pose = a.pose(2);
+        let (tw, th) = (128, 96);
+        let full = a.texture(2, 128);
+        let texture = Image::from_shape_fn((th, tw, 3), |(r, c, k)| full[[r, c, k]]);
+        for t in [0.0, 0.4, 0.8] {
+            let view = View::orbit(t, 60.0);
+            let opts = RenderOptions {
+                width: 160,
+                height: 120,
+                ..RenderOptions::default()
+            };
+            let mut renderer = Renderer::new();
+            renderer
+                .rasterize(&a.mesh, &pose, &view, &opts)
+                .expect("rasterize");
+            let mut fp = TexelFootprint::empty(tw, th, 8).expect("footprint");
+            renderer
+                .footprint_into(&a.mesh, &mut fp)
+                .expect("footprint");
+            let buf = &renderer.buf;
+            for i in 0..buf.tri.len() {
+                if buf.tri[i] == crate::raster::NO_TRIANGLE {
+                    continue;
+                }
+                let (u, v) = crate::raster::pixel_uv(&a.mesh, buf.tri[i], &buf.bary[i]);
+                let (x, y) = crate::texel_map::uv_to_texel(u, v, tw, th);
+                let (x, y) = (x.clamp(0.0, (tw - 1) as f64), y.clamp(0.0, (th - 1) as f64));
+                let (x0, y0) = ((x as usize).min(tw - 2), (y as usize).min(th - 2));
+                for (xx, yy) in [(x0, y0), (x0 + 1, y0), (x0, y0 + 1), (x0 + 1, y0 + 1)] {
+                    assert!(
+                        fp.contains(xx, yy),
+                        "view {t}: texel ({xx}, {yy}) of pixel {i}"
+                    );
+                }
+            }
+            assert!(fp.fraction() < 0.8, "view {t}: {}", fp.fraction());
+            // Outside the footprint the texture may hold anything.
+            let mut scribbled = texture.clone();
+            for ((r, c, _), v) in scribbled.indexed_iter_mut() {
+                if !fp.contains(c, r) {
+                    *v = 7.0;
+                }
+            }
+            let mut want = Image::zeros((0, 0, 3));
+            let mut got = Image::zeros((0, 0, 3));
+            renderer
+                .shade_into(
+                    &a.mesh,
+                    Texels::F32(texture.view()),
+                    &opts.background,
+                    &mut want,
+                )
+                .expect("shade");
+            renderer
+                .shade_into(
+                    &a.mesh,
+                    Texels::F32(scribbled.view()),
+                    &opts.background,
+                    &mut got,
+                )
+                .expect("shade");
+            assert_eq!(want, got, "view {t}");
+        }
+        // Shading needs a rasterized view of the same mesh.
+        let fresh = Renderer::new();
+        let mut out = Image::zeros((0, 0, 3));
+        assert!(
+            fresh
+                .shade_into(
+                    &a.mesh,
+                    Texels::F32(texture.view()),
+                    &Background::default(),
+                    &mut out
+                )
+                .is_err()
+        );
     }
 
     /// The shading kernel against its rule: every pixel of a render equals
