@@ -17,7 +17,8 @@
 
 use std::sync::Arc;
 
-use facecore::{FrameRef, Image, Schedule, Texels};
+use facecore::render::{RenderOptions, Renderer, View};
+use facecore::{FrameRef, Image, Pose, Schedule, TexelFootprint, Texels, TriMesh};
 
 use crate::error::{BlendError, Result};
 use crate::packed::FrameTexels;
@@ -84,7 +85,22 @@ pub struct Performance<S: FrameTexels + Send + Sync + 'static> {
     waiting: bool,
     shown: Shown,
     blended: Image,
+    /// What `blended` holds: the output frame, its recipe and its transition, so a frame held
+    /// on screen (paused, or waiting for a registration) is not blended again every tick.
+    blended_of: Option<BlendIdentity>,
+    /// [`Performance::render_into`]'s footprint and pose, kept between frames.
+    footprint: Option<TexelFootprint>,
+    pose: Pose,
 }
+
+/// What decides the blend of a transition frame: the output frame, its recipe, its transition
+/// (a re-plan may renumber the transitions) and the footprint blended (`None`: every texel).
+type BlendIdentity = (
+    usize,
+    facecore::FrameRecipe,
+    facecore::Transition,
+    Option<TexelFootprint>,
+);
 
 impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
     /// Plays `player`'s schedule from output frame 0, playing, at speed 1, warp and dissolve
@@ -102,6 +118,9 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
             waiting: false,
             shown: Shown::Nothing,
             blended: Image::zeros((0, 0, 0)),
+            blended_of: None,
+            footprint: None,
+            pose: Pose::identity(0),
         }
     }
 
@@ -269,6 +288,18 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
     /// # Errors
     /// Whatever reading a clip frame or the registration fails with.
     pub fn prepare(&mut self) -> Result<()> {
+        self.prepare_for(None)
+    }
+
+    /// [`Performance::prepare`] for a view that reads only the texels of `footprint`
+    /// ([`facecore::render::Renderer::footprint_into`]): a transition frame is blended only
+    /// there ([`SchedulePlayer::frame_footprint_into`]), and [`Performance::texels`] holds
+    /// anything outside it. `None` makes every texel.
+    ///
+    /// # Errors
+    /// As [`Performance::prepare`]; [`BlendError::Shape`] for a footprint of another texture
+    /// size.
+    pub fn prepare_for(&mut self, footprint: Option<&TexelFootprint>) -> Result<()> {
         let k = self.head;
         let plain = if self.hard_cut {
             Some(self.hard_cut_frame(k)?)
@@ -287,11 +318,39 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
                 Shown::Decoded(self.player.clip_frame(f)?)
             }
             None => {
-                self.player.frame_into(k, &mut self.blended)?;
+                let of = self.blend_identity(k);
+                let held = match (&self.blended_of, &of) {
+                    (Some((k0, r0, t0, f0)), Some((k1, r1, t1))) => {
+                        (k0, r0, t0) == (k1, r1, t1) && (f0.is_none() || f0.as_ref() == footprint)
+                    }
+                    _ => false,
+                };
+                if held {
+                    self.player.prefetch(k);
+                } else {
+                    self.blended_of = None;
+                    self.player
+                        .frame_footprint_into(k, footprint, &mut self.blended)?;
+                    self.blended_of = of.map(|(k, r, t)| (k, r, t, footprint.cloned()));
+                }
                 Shown::Blended
             }
         };
         Ok(())
+    }
+
+    /// The frame, recipe and transition of transition frame `k` ([`BlendIdentity`]); `None`
+    /// outside a transition.
+    fn blend_identity(
+        &self,
+        k: usize,
+    ) -> Option<(usize, facecore::FrameRecipe, facecore::Transition)> {
+        let r = self.schedule().frames.get(k)?;
+        let t = self
+            .schedule()
+            .transitions
+            .get(r.transition.as_ref()?.transition_index)?;
+        Some((k, r.clone(), t.clone()))
     }
 
     fn recipe(&self, k: usize) -> Result<&facecore::FrameRecipe> {
@@ -318,6 +377,40 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
             Shown::Decoded(img) => Texels::F32(img.view()),
             Shown::Nothing | Shown::Blended => Texels::F32(self.blended.view()),
         }
+    }
+
+    /// Renders the frame under the head onto `mesh` at `base` (its rotation and translation;
+    /// the weights are the frame's, [`Performance::weights_into`]) seen from `view`: the view
+    /// is rasterized first, so a transition frame is blended only where the view reads it
+    /// ([`Performance::prepare_for`] with [`Renderer::footprint_into`]), then shaded. The
+    /// picture is the one of [`Performance::prepare`] and [`Renderer::render_texels_into`],
+    /// bit for bit; afterwards [`Performance::texels`] holds the footprint's texels only.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_texels_into`] and [`Performance::prepare_for`].
+    pub fn render_into(
+        &mut self,
+        renderer: &mut Renderer,
+        mesh: &TriMesh,
+        base: &Pose,
+        view: &View,
+        opts: &RenderOptions,
+        out: &mut Image,
+    ) -> Result<()> {
+        self.pose.clone_from(base);
+        self.player.weights_into(self.head, &mut self.pose.blend)?;
+        renderer.rasterize(mesh, &self.pose, view, opts)?;
+        let (w, h, _) = self.player.frame_shape();
+        let mut fp = match self.footprint.take() {
+            Some(f) if f.size() == (w, h) => f,
+            _ => TexelFootprint::empty(w, h, facecore::footprint::DEFAULT_TILE)?,
+        };
+        renderer.footprint_into(mesh, &mut fp)?;
+        let r = self.prepare_for(Some(&fp));
+        self.footprint = Some(fp);
+        r?;
+        renderer.shade_into(mesh, self.texels(), &opts.background, out)?;
+        Ok(())
     }
 
     /// The blendshape weights of the frame under the head ([`SchedulePlayer::weights_into`]).
@@ -422,6 +515,142 @@ mod tests {
         }
         // Every frame outside the window is lent by the packed clip (no f32 copy).
         assert_eq!(lent, p.player().len() - WINDOW);
+    }
+
+    /// A transition frame held on screen is blended once; a re-plan that changes what the
+    /// frame under the head is made of is blended anew.
+    #[test]
+    fn a_held_transition_frame_is_kept_until_its_recipe_changes() {
+        let mut p = performance(WaitPolicy::Block, false);
+        let k = p.schedule().transitions[0].start + 1;
+        p.seek(k);
+        p.prepare().expect("prepare");
+        let first = p.texels().to_image();
+        // Scribble on the buffer: a second prepare of the same frame must not blend again.
+        p.blended.fill(-1.0);
+        p.prepare().expect("prepare");
+        assert!(
+            p.texels()
+                .to_image()
+                .iter()
+                .all(|&v| v.to_bits() == (-1.0f32).to_bits())
+        );
+        // A schedule whose window is longer: frame k is another step of another transition.
+        let labels = [
+            (Label::new("a").expect("label"), CLIP),
+            (Label::new("b").expect("label"), CLIP),
+        ];
+        let longer = chain_schedule(&labels, WINDOW + 2, WarpRamp::Linear, 30.0).expect("schedule");
+        assert_ne!(longer.frames[k], p.schedule().frames[k]);
+        p.set_schedule(longer).expect("re-plan");
+        p.prepare().expect("prepare");
+        let mut expected = Image::zeros((N, N, 3));
+        p.player_mut().frame_into(k, &mut expected).expect("frame");
+        let got = p.texels().to_image();
+        assert!(
+            got.iter()
+                .zip(expected.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+        assert!(
+            got.iter()
+                .zip(first.iter())
+                .any(|(a, b)| a.to_bits() != b.to_bits())
+        );
+    }
+
+    /// A frame prepared for a footprint holds the whole blend inside it; another footprint
+    /// blends again.
+    #[test]
+    fn a_frame_prepared_for_a_footprint_is_the_blend_there() {
+        let mut p = performance(WaitPolicy::Block, false);
+        let mut reference = performance(WaitPolicy::Block, false);
+        let k = p.schedule().transitions[0].start + 2;
+        let mut whole = Image::zeros((N, N, 3));
+        reference
+            .player_mut()
+            .frame_into(k, &mut whole)
+            .expect("frame");
+        p.seek(k);
+        let mut left = TexelFootprint::empty(N, N, 4).expect("footprint");
+        left.mark(0, 0, 9, N - 1);
+        let mut right = TexelFootprint::empty(N, N, 4).expect("footprint");
+        right.mark(20, 0, N - 1, N - 1);
+        for fp in [&left, &right] {
+            p.prepare_for(Some(fp)).expect("prepare");
+            let got = p.texels().to_image();
+            for ((r, c, k), v) in got.indexed_iter() {
+                if fp.contains(c, r) {
+                    assert_eq!(v.to_bits(), whole[[r, c, k]].to_bits());
+                }
+            }
+        }
+        let wrong = TexelFootprint::empty(N + 1, N, 4).expect("footprint");
+        assert!(p.prepare_for(Some(&wrong)).is_err());
+    }
+
+    /// Rendering a view with the footprint blend gives the picture of the whole blend, bit
+    /// for bit, at every frame of a window and from several views.
+    #[test]
+    fn a_view_rendered_from_its_footprint_is_the_view_of_the_whole_frame() {
+        use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+        let actor = SyntheticActor::new(SyntheticConfig::small()).expect("actor");
+        let tex = 48;
+        let clip = |f0: usize| {
+            let frames: Vec<Image> = (f0..f0 + CLIP).map(|f| actor.texture(f, tex)).collect();
+            PackedClip::pack(&frames).expect("pack")
+        };
+        let labels = [
+            (Label::new("a").expect("label"), CLIP),
+            (Label::new("b").expect("label"), CLIP),
+        ];
+        let schedule = chain_schedule(&labels, WINDOW, WarpRamp::Linear, 30.0).expect("schedule");
+        let mask = facecore::TexelMap::new(&actor.mesh, tex, tex)
+            .expect("texel map")
+            .valid_mask();
+        let mut cfg = PlayerConfig {
+            background: false,
+            ..PlayerConfig::default()
+        };
+        cfg.transition.registration.spacing = 8.0;
+        let player =
+            SchedulePlayer::new(schedule, vec![clip(0), clip(CLIP)], mask, cfg).expect("player");
+        let mut p = Performance::new(player, WaitPolicy::Block);
+        let weights = [0, CLIP]
+            .map(|f0| (f0..f0 + CLIP).map(|f| vec![actor.jaw_weight(f)]).collect())
+            .to_vec();
+        p.player_mut()
+            .set_weights(crate::player::ClipWeights::new(weights).expect("weights"))
+            .expect("weights");
+        let opts = RenderOptions {
+            width: 80,
+            height: 60,
+            ..RenderOptions::default()
+        };
+        let base = actor.pose(0);
+        let start = p.schedule().transitions[0].start;
+        let (mut renderer, mut reference) = (Renderer::new(), Renderer::new());
+        let (mut got, mut want) = (Image::zeros((0, 0, 3)), Image::zeros((0, 0, 3)));
+        for k in start..start + WINDOW {
+            for t in [0.0, 0.3, 0.6] {
+                let view = View::orbit(t, 50.0);
+                p.seek(k);
+                p.render_into(&mut renderer, &actor.mesh, &base, &view, &opts, &mut got)
+                    .expect("render");
+                p.prepare().expect("prepare");
+                let mut pose = base.clone();
+                p.weights_into(&mut pose.blend).expect("weights");
+                reference
+                    .render_texels_into(&actor.mesh, &pose, &view, p.texels(), &opts, &mut want)
+                    .expect("render");
+                assert!(
+                    got.iter()
+                        .zip(want.iter())
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "frame {k}, view {t}"
+                );
+            }
+        }
     }
 
     #[test]

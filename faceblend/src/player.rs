@@ -32,7 +32,9 @@
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
-use facecore::{ClipSpan, FrameRef, FrameSource, Image, Pose, Schedule, ShapeMismatch};
+use facecore::{
+    ClipSpan, FrameRef, FrameSource, Image, Pose, Schedule, ShapeMismatch, TexelFootprint,
+};
 use ndarray::Array2;
 
 use crate::error::{BlendError, Result};
@@ -981,14 +983,36 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
     /// [`BlendError::SeekPastEnd`] for `k ≥ len()`; whatever reading a clip frame or the
     /// transition's registration fails with.
     pub fn frame_into(&mut self, k: usize, out: &mut Image) -> Result<()> {
+        self.frame_footprint_into(k, None, out)
+    }
+
+    /// [`SchedulePlayer::frame_into`] for the texels of `footprint` only (all when `None`):
+    /// inside a transition only its tiles are blended
+    /// ([`TransitionBlender::blend_footprint_into`]), the rest of `out` holds whatever it held;
+    /// a clip frame is copied whole. What a view needs: the tiles it reads
+    /// ([`facecore::render::Renderer::footprint_into`]).
+    ///
+    /// # Errors
+    /// As [`SchedulePlayer::frame_into`]; [`BlendError::Shape`] for a footprint of another
+    /// texture size.
+    pub fn frame_footprint_into(
+        &mut self,
+        k: usize,
+        footprint: Option<&TexelFootprint>,
+        out: &mut Image,
+    ) -> Result<()> {
         let (primary, blend) = self.sources(k)?;
         let (w, h, c) = self.shape;
         if out.dim() != (h, w, c) {
             *out = Image::zeros((h, w, c));
         }
-        match blend {
-            None => out.assign(&*primary),
-            Some(b) => b.blender.blend_into(&primary, &b.incoming, &b.step, out)?,
+        match (blend, footprint) {
+            (None, _) => out.assign(&*primary),
+            (Some(b), None) => b.blender.blend_into(&primary, &b.incoming, &b.step, out)?,
+            (Some(b), Some(f)) => {
+                b.blender
+                    .blend_footprint_into(&primary, &b.incoming, &b.step, f, out)?;
+            }
         }
         Ok(())
     }

@@ -24,7 +24,7 @@
 //! and give the portable kernel's output bit for bit. The blender holds the two fields, the speed
 //! map and the schedule — memory bounded by the texture size, never by a clip.
 
-use facecore::{FrameSource, Image, TransitionStep};
+use facecore::{FrameSource, Image, TexelFootprint, TransitionStep};
 use ndarray::{Array2, Array3};
 
 use crate::dissolve::{
@@ -292,6 +292,42 @@ impl TransitionBlender {
         step: &TransitionStep,
         out: &mut Image,
     ) -> Result<()> {
+        self.blend_region_into(outgoing, incoming, step, None, out)
+    }
+
+    /// [`TransitionBlender::blend_into`] for the texels of `footprint` only (the tiles a view
+    /// reads, [`facecore::render::Renderer::footprint_into`]): those texels are the ones
+    /// `blend_into` writes, bit for bit; the rest of `out` is left as it was.
+    ///
+    /// # Errors
+    /// As [`TransitionBlender::blend_into`]; [`BlendError::Shape`] for a footprint of another
+    /// texture size.
+    pub fn blend_footprint_into(
+        &self,
+        outgoing: &Image,
+        incoming: &Image,
+        step: &TransitionStep,
+        footprint: &TexelFootprint,
+        out: &mut Image,
+    ) -> Result<()> {
+        if footprint.size() != (self.width, self.height) {
+            return Err(BlendError::size(
+                "texel footprint",
+                (self.width, self.height),
+                footprint.size(),
+            ));
+        }
+        self.blend_region_into(outgoing, incoming, step, Some(footprint), out)
+    }
+
+    fn blend_region_into(
+        &self,
+        outgoing: &Image,
+        incoming: &Image,
+        step: &TransitionStep,
+        footprint: Option<&TexelFootprint>,
+        out: &mut Image,
+    ) -> Result<()> {
         self.check_frame(outgoing, "outgoing frame")?;
         self.check_frame(incoming, "incoming frame")?;
         self.check_frame(out, "output frame")?;
@@ -333,6 +369,7 @@ impl TransitionBlender {
             p,
             q,
             schedule,
+            footprint,
         };
         // Textures of 2²² texels a side or more take the general path (the samplers' limit).
         // The block kernels' texel indices are `i32`.
@@ -452,6 +489,8 @@ struct RowCtx<'a> {
     p: f32,
     q: f32,
     schedule: Schedule,
+    /// Only these texels (all of them when `None`).
+    footprint: Option<&'a TexelFootprint>,
 }
 
 /// One output row for `CH` channels: warped samples inside `runs`, the unwarped dissolve of
@@ -571,55 +610,67 @@ fn blend_row_with<const CH: usize, T: Taps<CH>, A: Fn(f32) -> f32>(
     let wi = w as i32;
     let (mut ko, mut ki) = (Cells::default(), Cells::default());
     let mut al = [0.0f32; BLOCK];
-    let mut c = 0;
-    for &(c0, c1) in runs.iter().chain(std::iter::once(&(w, w))) {
-        let c0 = c0.max(c);
-        // Filler: the unwarped dissolve.
-        let mut b0 = c;
-        while b0 < c0 {
-            let n = (c0 - b0).min(BLOCK);
-            for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
-                *a = alpha(d);
+    // The footprint's spans of this row, or the whole row. Every texel's value is the same
+    // whatever span and block it falls in, so a span blends what the whole row would there.
+    let spans = ctx
+        .footprint
+        .into_iter()
+        .flat_map(move |f| f.spans(r))
+        .chain(ctx.footprint.is_none().then_some((0, w)));
+    for (lo, hi) in spans {
+        let mut c = lo;
+        for &(c0, c1) in runs.iter().chain(std::iter::once(&(w, w))) {
+            if c >= hi {
+                break;
             }
-            let span = b0 * CH..(b0 + n) * CH;
-            taps.filler(
-                &mut row[span.clone()],
-                &o_row[span.clone()],
-                &i_row[span],
-                &al[..n],
-            );
-            b0 += n;
-        }
-        let c1 = c1.max(c0);
-        // Warped texels, in blocks: the sample cells of both frames first (arithmetic only, so
-        // that loop vectorises), then the taps and the blend.
-        let mut b0 = c0;
-        while b0 < c1 {
-            let n = (c1 - b0).min(BLOCK);
-            let (fb, eb) = (&fr[2 * b0..2 * (b0 + n)], &ir[2 * b0..2 * (b0 + n)]);
-            let xb = b0 as f32;
-            ko.fill(&so, fb, p, xb, y, wi);
-            ki.fill(&si, eb, q, xb, y, wi);
-            for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
-                *a = alpha(d);
-            }
-            for (((dst, &a), co), ci) in row[b0 * CH..(b0 + n) * CH]
-                .chunks_exact_mut(CH)
-                .zip(&al)
-                .zip(ko.iter())
-                .zip(ki.iter())
-            {
-                if a <= 0.0 {
-                    dst.copy_from_slice(&taps.one(&so, co));
-                } else if a >= 1.0 {
-                    dst.copy_from_slice(&taps.one(&si, ci));
-                } else {
-                    dst.copy_from_slice(&taps.both((&so, co), (&si, ci), a));
+            let c0 = c0.clamp(c, hi);
+            // Filler: the unwarped dissolve.
+            let mut b0 = c;
+            while b0 < c0 {
+                let n = (c0 - b0).min(BLOCK);
+                for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
+                    *a = alpha(d);
                 }
+                let span = b0 * CH..(b0 + n) * CH;
+                taps.filler(
+                    &mut row[span.clone()],
+                    &o_row[span.clone()],
+                    &i_row[span],
+                    &al[..n],
+                );
+                b0 += n;
             }
-            b0 += n;
+            let c1 = c1.min(hi).max(c0);
+            // Warped texels, in blocks: the sample cells of both frames first (arithmetic only, so
+            // that loop vectorises), then the taps and the blend.
+            let mut b0 = c0;
+            while b0 < c1 {
+                let n = (c1 - b0).min(BLOCK);
+                let (fb, eb) = (&fr[2 * b0..2 * (b0 + n)], &ir[2 * b0..2 * (b0 + n)]);
+                let xb = b0 as f32;
+                ko.fill(&so, fb, p, xb, y, wi);
+                ki.fill(&si, eb, q, xb, y, wi);
+                for (a, &d) in al.iter_mut().zip(&dr[b0..b0 + n]) {
+                    *a = alpha(d);
+                }
+                for (((dst, &a), co), ci) in row[b0 * CH..(b0 + n) * CH]
+                    .chunks_exact_mut(CH)
+                    .zip(&al)
+                    .zip(ko.iter())
+                    .zip(ki.iter())
+                {
+                    if a <= 0.0 {
+                        dst.copy_from_slice(&taps.one(&so, co));
+                    } else if a >= 1.0 {
+                        dst.copy_from_slice(&taps.one(&si, ci));
+                    } else {
+                        dst.copy_from_slice(&taps.both((&so, co), (&si, ci), a));
+                    }
+                }
+                b0 += n;
+            }
+            c = c1;
         }
-        c = c1;
     }
 }
 
@@ -682,6 +733,9 @@ fn blend_row_dyn(ctx: &RowCtx<'_>, ch: usize, r: usize, runs: &[(usize, usize)],
     let mut si = vec![0.0f32; ch];
     let warped = |c: usize| runs.iter().any(|&(c0, c1)| (c0..c1).contains(&c));
     for c in 0..w {
+        if ctx.footprint.is_some_and(|f| !f.contains(c, r)) {
+            continue;
+        }
         let idx = base + c;
         let a = ctx.schedule.alpha(ctx.inv_duration[idx]);
         if warped(c) {
@@ -751,6 +805,23 @@ mod tests {
         }
     }
 
+    /// Two procedural `ch`-channel frames and a blender with a random smooth field and a
+    /// speed map whose ramp ends fall inside the texture.
+    fn procedural_blender(
+        w: usize,
+        h: usize,
+        ch: usize,
+        seed: u64,
+    ) -> (Image, Image, TransitionBlender) {
+        let a = ProceduralTexture::new(seed, ch).render(w, h);
+        let b = ProceduralTexture::new(seed + 1, ch).render(w, h);
+        let field = SmoothField::random(w, 4.0, seed).dense(w, h);
+        let speed = SpeedMap::from_mask(&blob_mask(w, h, 0.3), 2.0).expect("valid mask");
+        let bl = TransitionBlender::from_field(field, ch, &speed, &TransitionConfig::default())
+            .expect("valid");
+        (a, b, bl)
+    }
+
     /// The specialised 1-, 3- and 4-channel kernels (blocks, block-wise filler dissolve) give
     /// the reference kernel's frame bit for bit: masked and unmasked, with speed
     /// maps that put blocks on both sides of and across the ends of the ramp, at every step of
@@ -759,17 +830,8 @@ mod tests {
     fn specialised_kernels_match_the_reference_bit_for_bit() {
         let (w, h) = (150, 23);
         for (ch, seed) in [(1usize, 3u64), (3, 5), (4, 9)] {
-            let tex = ProceduralTexture::new(seed, ch);
-            let (a, b) = (
-                tex.render(w, h),
-                ProceduralTexture::new(seed + 1, ch).render(w, h),
-            );
-            let field = SmoothField::random(w, 4.0, seed).dense(w, h);
-            let speed = SpeedMap::from_mask(&blob_mask(w, h, 0.3), 2.0).expect("valid mask");
+            let (a, b, mut bl) = procedural_blender(w, h, ch, seed);
             let mask = blob_mask(w, h, 0.5);
-            let mut bl =
-                TransitionBlender::from_field(field, ch, &speed, &TransitionConfig::default())
-                    .expect("valid");
             for masked in [false, true] {
                 if masked {
                     bl.runs = mask_runs(&mask, WARP_MARGIN);
@@ -792,6 +854,49 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// A blend restricted to a footprint writes, inside it, what the whole blend writes there
+    /// (every kernel and channel count, footprints whose spans cut the mask's runs and the
+    /// kernels' blocks), and leaves every texel outside it as it was.
+    #[test]
+    fn a_footprint_blend_is_the_whole_blend_inside_and_untouched_outside() {
+        let (w, h) = (150, 23);
+        for (ch, seed) in [(1usize, 3u64), (3, 5), (4, 9), (5, 11)] {
+            let (a, b, mut bl) = procedural_blender(w, h, ch, seed);
+            bl.runs = mask_runs(&blob_mask(w, h, 0.5), WARP_MARGIN);
+            let mut fp = TexelFootprint::empty(w, h, 7).expect("footprint");
+            fp.mark(3, 0, 40, 5);
+            fp.mark(61, 9, 62, 22);
+            fp.mark(100, 12, 149, 16);
+            for kernel in [Kernel::Best, Kernel::Portable, Kernel::Reference] {
+                bl.kernel = kernel;
+                for st in &window_steps(0, 1, 0, 9, WarpRamp::Linear) {
+                    let whole = bl.blend(&a, &b, st).expect("blend");
+                    let mut part = Array3::from_elem((h, w, ch), -3.0f32);
+                    bl.blend_footprint_into(&a, &b, st, &fp, &mut part)
+                        .expect("blend");
+                    for ((r, c, k), v) in part.indexed_iter() {
+                        if fp.contains(c, r) {
+                            assert_eq!(v.to_bits(), whole[[r, c, k]].to_bits(), "{kernel:?} {ch}");
+                        } else {
+                            assert_eq!(
+                                v.to_bits(),
+                                (-3.0f32).to_bits(),
+                                "{kernel:?} {ch}: ({r}, {c}) outside"
+                            );
+                        }
+                    }
+                }
+            }
+            let other = TexelFootprint::full(w + 1, h, 7).expect("footprint");
+            let mut out = Array3::zeros((h, w, ch));
+            let st = &window_steps(0, 1, 0, 9, WarpRamp::Linear)[3];
+            assert!(matches!(
+                bl.blend_footprint_into(&a, &b, st, &other, &mut out),
+                Err(BlendError::Shape(_))
+            ));
         }
     }
 }
