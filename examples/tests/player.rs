@@ -53,7 +53,7 @@ fn scripted_frames_are_the_schedule_players_frames() {
         parse_script("0s smile; 1s talk; 1.5s orbit 30; 2s queue surprise").expect("test step");
     let mut textures = Vec::new();
     let report = run_headless(&mut session, &events, 150, |_, s| {
-        textures.push(s.texels().to_image());
+        textures.push(s.texels()?.to_image());
         Ok(())
     })
     .expect("test step");
@@ -179,7 +179,7 @@ fn the_hard_cut_shows_unblended_clip_frames() {
         assert!(
             truth
                 .iter()
-                .zip(session.texels().to_image().iter())
+                .zip(session.texels().expect("test step").to_image().iter())
                 .all(|(a, b)| (a - b).abs() <= 0.0),
             "frame {} is not clip {} frame {}",
             session.head(),

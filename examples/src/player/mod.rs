@@ -98,7 +98,7 @@ pub fn run_headless<S: FrameTexels + Clone + Send + Sync + 'static>(
     session: &mut Session<'_, '_, S>,
     events: &[ScriptEvent],
     frames: usize,
-    mut sink: impl FnMut(usize, &Session<'_, '_, S>) -> Result<()>,
+    mut sink: impl FnMut(usize, &mut Session<'_, '_, S>) -> Result<()>,
 ) -> Result<HeadlessReport> {
     let mut report = HeadlessReport::default();
     let mut next = 0;
@@ -124,12 +124,12 @@ pub fn run_headless<S: FrameTexels + Clone + Send + Sync + 'static>(
 /// When `dir` cannot be created.
 pub fn png_sink<S: FrameTexels + Clone + Send + Sync + 'static>(
     dir: &Path,
-) -> Result<impl FnMut(usize, &Session<'_, '_, S>) -> Result<()> + use<'_, S>> {
+) -> Result<impl FnMut(usize, &mut Session<'_, '_, S>) -> Result<()> + use<'_, S>> {
     std::fs::create_dir_all(dir).map_err(|source| facecore::CoreError::Io {
         path: dir.to_path_buf(),
         source,
     })?;
-    Ok(move |i: usize, s: &Session<'_, '_, S>| {
+    Ok(move |i: usize, s: &mut Session<'_, '_, S>| {
         facecore::image::save_png(
             dir.join(facecore::clip::frame_file_name(i)),
             s.image(),

@@ -141,7 +141,6 @@ pub struct Session<'p, 'a, S: FrameTexels + Send + Sync + 'static> {
     view: OrbitView,
     renderer: facecore::render::Renderer,
     options: facecore::render::RenderOptions,
-    pose: Pose,
     image: Image,
     message: Option<String>,
     frame_time_ms: f64,
@@ -192,7 +191,6 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
             view: OrbitView::default(),
             renderer: facecore::render::Renderer::new(),
             options,
-            pose: content.pose.clone(),
             image: Image::zeros((1, 1, 3)),
             message: None,
             frame_time_ms: 0.0,
@@ -326,18 +324,16 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     }
 
     fn render(&mut self) -> Result<()> {
-        self.perf.prepare()?;
-        self.perf.weights_into(&mut self.pose.blend)?;
         let view = facecore::render::View {
             yaw_deg: self.view.yaw_deg,
             pitch_deg: self.view.pitch_deg,
             distance: self.view.distance_radii,
         };
-        self.renderer.render_texels_into(
+        self.perf.render_into(
+            &mut self.renderer,
             &self.content.mesh,
-            &self.pose,
+            &self.content.pose,
             &view,
-            self.perf.texels(),
             &self.options,
             &mut self.image,
         )?;
@@ -350,11 +346,15 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
         &self.image
     }
 
-    /// The output texture of the frame under the head (a clip frame lent as it is stored, or
-    /// the blend of a transition frame).
-    #[must_use]
-    pub fn texels(&self) -> Texels<'_> {
-        self.perf.texels()
+    /// The whole output texture of the frame under the head (a clip frame lent as it is
+    /// stored, or the blend of a transition frame; a tick blends only the texels the view
+    /// reads, so this blends the rest).
+    ///
+    /// # Errors
+    /// Whatever reading a clip frame or a registration fails with.
+    pub fn texels(&mut self) -> Result<Texels<'_>> {
+        self.perf.prepare()?;
+        Ok(self.perf.texels())
     }
 
     /// The view as 8-bit RGBA, row by row (for a GPU texture).
