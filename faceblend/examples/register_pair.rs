@@ -5,7 +5,8 @@
 //! ```text
 //! register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32]
 //!               [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N]
-//!               [--cg-tolerance T] [--no-affine] [--min-level-spacing S] [--repeats N]
+//!               [--cg-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine]
+//!               [--min-level-spacing S] [--repeats N]
 //! ```
 //!
 //! The options override [`RegistrationConfig`]'s defaults; `--repeats N` registers N times and
@@ -36,7 +37,7 @@ struct Args {
     cfg: RegistrationConfig,
 }
 
-const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T] [--no-affine] [--min-level-spacing S] [--repeats N]";
+const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine] [--min-level-spacing S] [--repeats N]";
 
 /// The value of option `name` as a number.
 fn number<T: std::str::FromStr>(name: &str, v: String) -> Result<T, String>
@@ -64,6 +65,8 @@ fn parse() -> Result<Args, String> {
             "--iterations" => cfg.iterations = number(&a, value()?)?,
             "--fine-iterations" => cfg.fine_iterations = number(&a, value()?)?,
             "--cg-tolerance" => cfg.cg_tolerance = number(&a, value()?)?,
+            "--cg-max-iterations" => cfg.cg_max_iterations = number(&a, value()?)?,
+            "--noise-level" => cfg.noise_level = number(&a, value()?)?,
             "--no-affine" => cfg.global_affine = false,
             "--min-level-spacing" => cfg.min_level_spacing = number(&a, value()?)?,
             "--repeats" => repeats = number(&a, value()?)?,

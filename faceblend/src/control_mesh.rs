@@ -18,7 +18,17 @@
 //!
 //! The mesh Laplacian `L` is the uniform (umbrella) graph Laplacian of the triangulation's edge
 //! graph: `(LΦ)_v = deg(v)·Φ_v − Σ_{u ~ v} Φ_u` (up to 6 neighbours). It is symmetric, and
-//! `L·1 = 0`, so the regulariser `‖LΦ‖²` of eq. (21) does not penalise a constant shift.
+//! `L·1 = 0`, so `‖LΦ‖²` does not penalise a constant shift.
+//!
+//! At an interior vertex the umbrella stencil is the sum of the second differences along the
+//! triangulation's three edge directions `e ∈ {(0, 1), (1, 0), (1, 1)}`:
+//! `(LΦ)_v = −Σ_e (Φ_{v−e} − 2 Φ_v + Φ_{v+e})`. At a border vertex some neighbours are missing
+//! and the row no longer vanishes on a linear field (it measures the field's slope across the
+//! border). The registration's regulariser therefore uses the second differences themselves,
+//! each only where both its neighbours exist (the mesh's bending energy,
+//! [`ControlMesh::bending_energy2`]): `Σ_e Σ_v ‖Φ_{v−e} − 2 Φ_v + Φ_{v+e}‖²`. It vanishes exactly
+//! on the affine fields (a field linear along rows, columns and diagonals is affine), at the
+//! border too, and penalises what the umbrella stencil sees in the interior.
 
 use ndarray::Array3;
 use sprs::{CsMat, TriMat};
@@ -27,6 +37,10 @@ use crate::error::{BlendError, Result, check_positive};
 
 /// The neighbour offsets `(di, dj)` of a vertex along the triangulation's edges.
 pub const EDGE_OFFSETS: [(isize, isize); 6] = [(0, -1), (0, 1), (-1, 0), (1, 0), (-1, -1), (1, 1)];
+
+/// The triangulation's edge directions `(di, dj)`, one per pair of opposite edge neighbours: the
+/// directions of the bending energy's second differences.
+const EDGE_DIRECTIONS: [(usize, usize); 3] = [(0, 1), (1, 0), (1, 1)];
 
 /// The offsets `(di, dj)` of a Laplacian row's entries (the vertex and its edge neighbours) in
 /// ascending vertex order, the order of [`ControlMesh::laplacian`]'s CSR rows.
@@ -309,59 +323,79 @@ impl ControlMesh {
         (ptr, col)
     }
 
-    /// `y = (L ⊗ I₂) x` for two interleaved components per vertex (`x[2v]`, `x[2v + 1]`),
-    /// by the mesh's stencil: the same products summed in the same order as a CSR product
-    /// with [`ControlMesh::laplacian`], hence the same values, without its index loads (the
-    /// interior rows vectorise).
+    /// The second differences `Φ_{v−e} − 2 Φ_v + Φ_{v+e}` of two interleaved components per
+    /// vertex (`x[2v]`, `x[2v + 1]`) along each edge direction `e`, for every vertex whose two
+    /// neighbours along `e` exist: `f(v − e, v, v + e, [s₀, s₁])` per such vertex and direction.
+    #[inline]
+    fn for_each_second_difference(
+        &self,
+        x: &[f64],
+        mut f: impl FnMut(usize, usize, usize, [f64; 2]),
+    ) {
+        let (rows, cols) = (self.rows, self.cols);
+        for &(di, dj) in &EDGE_DIRECTIONS {
+            let step = di * cols + dj;
+            for i in di..rows - di {
+                for j in dj..cols - dj {
+                    let v = i * cols + j;
+                    let (a, b) = (v - step, v + step);
+                    let s0 = x[2 * a] - 2.0 * x[2 * v] + x[2 * b];
+                    let s1 = x[2 * a + 1] - 2.0 * x[2 * v + 1] + x[2 * b + 1];
+                    f(a, v, b, [s0, s1]);
+                }
+            }
+        }
+    }
+
+    /// The bending energy `Σ_e Σ_v ‖Φ_{v−e} − 2 Φ_v + Φ_{v+e}‖²` of two interleaved components
+    /// per vertex (the module docs): zero exactly for affine fields.
+    ///
+    /// # Panics
+    /// When `x` does not hold two values per vertex.
+    #[must_use]
+    pub fn bending_energy2(&self, x: &[f64]) -> f64 {
+        assert_eq!(
+            x.len(),
+            2 * self.vertex_count(),
+            "two values per control vertex"
+        );
+        let mut e = 0.0;
+        self.for_each_second_difference(x, |_, _, _, s| e += s[0] * s[0] + s[1] * s[1]);
+        e
+    }
+
+    /// `y = (DᵀD ⊗ I₂) x`, the gradient of half the bending energy, with `D` the stacked second
+    /// differences of [`ControlMesh::bending_energy2`]; `y` is overwritten.
     ///
     /// # Panics
     /// When `x` or `y` does not hold two values per vertex.
-    pub(crate) fn apply_laplacian2(&self, x: &[f64], y: &mut [f64]) {
-        let (rows, cols) = (self.rows, self.cols);
+    pub fn apply_bending2(&self, x: &[f64], y: &mut [f64]) {
         assert!(
-            x.len() == 2 * rows * cols && y.len() == x.len(),
+            x.len() == 2 * self.vertex_count() && y.len() == x.len(),
             "two values per control vertex"
         );
-        // A border vertex: its row's entries (at most 7, in column order), then the sums.
-        let general = |i: usize, j: usize, y: &mut [f64]| {
-            let (us, m) = self.laplacian_row(i, j);
-            let v = i * cols + j;
-            // Every entry but the vertex itself is an edge neighbour.
-            let deg = (m - 1) as f64;
-            let (mut s0, mut s1) = (0.0, 0.0);
-            for &u in &us[..m] {
-                let a = if u == v { deg } else { -1.0 };
-                s0 += a * x[2 * u];
-                s1 += a * x[2 * u + 1];
+        y.iter_mut().for_each(|v| *v = 0.0);
+        self.for_each_second_difference(x, |a, v, b, s| {
+            for k in 0..2 {
+                y[2 * a + k] += s[k];
+                y[2 * v + k] -= 2.0 * s[k];
+                y[2 * b + k] += s[k];
             }
-            y[2 * v] = s0;
-            y[2 * v + 1] = s1;
-        };
-        let c2 = 2 * cols;
-        for i in 0..rows {
-            if i == 0 || i + 1 == rows || cols < 3 {
-                for j in 0..cols {
-                    general(i, j, y);
-                }
-                continue;
-            }
-            general(i, 0, y);
-            // Interior vertices: all 6 neighbours, degree 6; `s + (−1)·x` is `s − x` exactly.
-            let (f0, f1) = (2 * (i * cols + 1), 2 * (i * cols + cols - 1));
-            let n = f1 - f0;
-            let (a, b, c) = (
-                &x[f0 - c2 - 2..][..n],
-                &x[f0 - c2..][..n],
-                &x[f0 - 2..][..n],
-            );
-            let (d, e) = (&x[f0..][..n], &x[f0 + 2..][..n]);
-            let (g, h) = (&x[f0 + c2..][..n], &x[f0 + c2 + 2..][..n]);
-            let o = &mut y[f0..f1];
-            for k in 0..n {
-                o[k] = (((((0.0 - a[k] - b[k]) - c[k]) + 6.0 * d[k]) - e[k]) - g[k]) - h[k];
-            }
-            general(i, cols - 1, y);
-        }
+        });
+    }
+
+    /// The diagonal of `DᵀD` per vertex (the same for both components): 4 for every second
+    /// difference centred on the vertex, 1 for every one it ends.
+    #[must_use]
+    pub fn bending_diagonal(&self) -> Vec<f64> {
+        let mut d = vec![0.0; self.vertex_count()];
+        let zero = vec![0.0; 2 * self.vertex_count()];
+        self.for_each_second_difference(&zero, |a, v, b, _| {
+            d[a] += 1.0;
+            d[v] += 4.0;
+            d[b] += 1.0;
+        });
+        d
     }
 }
 
@@ -433,31 +467,93 @@ mod tests {
     }
 
     #[test]
-    fn stencil_laplacian_matches_the_matrix_bit_for_bit() {
+    fn laplacian_pattern_matches_the_matrix() {
         for (w, h, s) in [(50, 40, 10.0), (2, 2, 1.0), (9, 33, 4.0), (33, 9, 4.0)] {
             let m = ControlMesh::new(w, h, s).expect("valid mesh");
             let l = m.laplacian();
-            let n = m.vertex_count();
-            let x: Vec<f64> = (0..2 * n)
-                .map(|k| ((k * 37 % 101) as f64 - 50.0) / 7.0)
-                .collect();
-            let mut y = vec![0.0; 2 * n];
-            m.apply_laplacian2(&x, &mut y);
             let (ptr, col) = m.laplacian_pattern();
             assert_eq!(ptr, l.indptr().raw_storage());
             let cols: Vec<usize> = col.iter().map(|&u| u as usize).collect();
             assert_eq!(cols, l.indices());
-            for (v, row) in l.outer_iterator().enumerate() {
-                let (mut s0, mut s1) = (0.0f64, 0.0f64);
-                for (u, &a) in row.iter() {
-                    s0 += a * x[2 * u];
-                    s1 += a * x[2 * u + 1];
-                }
-                assert_eq!(
-                    (y[2 * v].to_bits(), y[2 * v + 1].to_bits()),
-                    (s0.to_bits(), s1.to_bits())
-                );
-            }
+        }
+    }
+
+    /// A field `[a·x + b·y + c, d·x + e·y + f]` at the vertices, flattened.
+    fn affine_field(m: &ControlMesh, p: [f64; 6]) -> Vec<f64> {
+        (0..m.vertex_count())
+            .flat_map(|v| {
+                let (x, y) = m.position(v);
+                [p[0] * x + p[1] * y + p[2], p[3] * x + p[4] * y + p[5]]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn bending_energy_vanishes_on_affine_fields_border_included() {
+        for (w, h, s) in [(50, 40, 10.0), (9, 33, 4.0), (3, 3, 1.0)] {
+            let m = ControlMesh::new(w, h, s).expect("valid mesh");
+            let x = affine_field(&m, [0.01, -0.3, 4.0, 0.2, 0.05, -7.0]);
+            assert_relative_eq!(m.bending_energy2(&x), 0.0, epsilon = 1e-18);
+            let mut y = vec![1.0; x.len()];
+            m.apply_bending2(&x, &mut y);
+            assert!(y.iter().all(|v| v.abs() < 1e-12), "DᵀD of an affine field");
+            // The umbrella Laplacian, in contrast, does not vanish on it at the border.
+            let l = m.laplacian();
+            let worst = l.outer_iterator().fold(0.0f64, |m, row| {
+                let s: f64 = row.iter().map(|(u, &a)| a * x[2 * u]).sum();
+                m.max(s.abs())
+            });
+            assert!(worst > 1e-6, "umbrella rows at the border");
+        }
+    }
+
+    #[test]
+    fn bending_energy_of_a_quadratic_is_its_second_differences() {
+        // Φ = (x², 0) on a unit mesh: every row and diagonal second difference is 2, every
+        // column one 0.
+        let m = ControlMesh::new(5, 4, 1.0).expect("valid mesh");
+        let x: Vec<f64> = (0..m.vertex_count())
+            .flat_map(|v| {
+                let (px, _) = m.position(v);
+                [px * px, 0.0]
+            })
+            .collect();
+        let (rows, cols) = (m.rows() as f64, m.cols() as f64);
+        let along_rows = rows * (cols - 2.0);
+        let along_diagonals = (rows - 2.0) * (cols - 2.0);
+        assert_relative_eq!(
+            m.bending_energy2(&x),
+            4.0 * (along_rows + along_diagonals),
+            epsilon = 1e-9
+        );
+    }
+
+    #[test]
+    fn bending_operator_is_the_energy_gradient_and_its_diagonal() {
+        let m = ControlMesh::new(9, 33, 4.0).expect("valid mesh");
+        let n = 2 * m.vertex_count();
+        let x: Vec<f64> = (0..n)
+            .map(|k| ((k * 37 % 101) as f64 - 50.0) / 7.0)
+            .collect();
+        let mut y = vec![0.0; n];
+        m.apply_bending2(&x, &mut y);
+        // xᵀ DᵀD x = ‖D x‖².
+        let xy: f64 = x.iter().zip(&y).map(|(a, b)| a * b).sum();
+        assert_relative_eq!(xy, m.bending_energy2(&x), max_relative = 1e-12);
+        // Symmetric: uᵀ DᵀD w = wᵀ DᵀD u, and the diagonal is eᵢᵀ DᵀD eᵢ.
+        let w: Vec<f64> = (0..n)
+            .map(|k| ((k * 53 % 89) as f64 - 44.0) / 5.0)
+            .collect();
+        let mut z = vec![0.0; n];
+        m.apply_bending2(&w, &mut z);
+        let a: f64 = x.iter().zip(&z).map(|(p, q)| p * q).sum();
+        let b: f64 = w.iter().zip(&y).map(|(p, q)| p * q).sum();
+        assert_relative_eq!(a, b, max_relative = 1e-12);
+        let diag = m.bending_diagonal();
+        for v in [0, 5, 17, m.vertex_count() - 1] {
+            let mut e = vec![0.0; n];
+            e[2 * v + 1] = 1.0;
+            assert_relative_eq!(m.bending_energy2(&e), diag[v], epsilon = 1e-12);
         }
     }
 

@@ -1,43 +1,50 @@
 //! Registration of two transition textures, eq. (21): a control-mesh warp by Gauss-Newton.
 //!
-//! Finds control-vertex displacements `Φ` minimising eq. (21) with the mesh-Laplacian
-//! regulariser `R` acting on what is left after a global affine motion:
+//! Finds control-vertex displacements `Φ` minimising eq. (21), with the mesh Laplacian's
+//! second differences as the regulariser:
 //!
 //! ```text
-//! E(Φ) = Σ_{x valid} (T_first(x) − T_last(x + d_Φ(x)))²  +  μ ‖L (Φ − Φ_A)‖²,   μ = λ · s_l² · ḡ_l²
+//! E(Φ) = Σ_{x valid} (T_first(x) − T_last(x + d_Φ(x)))²  +  μ ‖D Φ‖²,   μ = λ · s² · σ²
 //! ```
 //!
-//! where `d_Φ` is the barycentric interpolation of `Φ` over the [`ControlMesh`], `L` the mesh
-//! Laplacian (applied to the x and y components separately), `s_l` the mesh spacing in texels of
-//! the pyramid level and `ḡ_l²` the mean squared gradient of `T_last` over the valid texels of
-//! that level. The factor `s_l² ḡ_l²` is about what one vertex collects from the data term, so
-//! `λ` is dimensionless: it weighs the regulariser against the data per control vertex, and
-//! the same `λ` works at every level, resolution and image contrast.
+//! where `d_Φ` is the barycentric interpolation of `Φ` over the [`ControlMesh`], `D` the
+//! mesh's second differences along its three edge directions (applied to the x and y components
+//! separately; [`ControlMesh::bending_energy2`]), `s` the mesh spacing in full-resolution texels
+//! and `σ` the textures' noise level in grey levels ([`RegistrationConfig::noise_level`]). `s² σ²`
+//! is what one control cell's data term would hold if every texel's gradient were one noise
+//! level per texel, so `λ` weighs the regulariser against the data per control vertex in units
+//! of the noise: where the texture's gradients are well above the noise (eyes, brows, pores,
+//! freckles) the data decide, where they are at its level (flat skin, where 8-bit texels step
+//! one grey level every few texels) the regulariser does. Both terms scale alike with the
+//! pyramid level (a level's data sum over a quarter of the texels, `Φ` in its texels is half as
+//! long), so the same `μ` serves every level.
 //!
-//! **Global motion is free.** `Φ_A` is the vertex field of an affine displacement
-//! `d_A(x) = M (x − c) + t`, fitted first on the coarsest level by Gauss-Newton on the data
-//! term alone (6 unknowns; `affine.rs`), then held fixed. Two takes of a face differ by such a
-//! motion (about 1 % scale and 0.5°, up to ~7 texels at 1024²) on top of the local change.
-//! `‖L Φ‖²` alone leaves affine fields free only in the mesh's interior (the umbrella
-//! stencil's neighbours are symmetric there): at the border rows it penalises them, and as the
-//! smoothest, longest-range component of `Φ` an affine motion is what the inexact
-//! conjugate-gradient solves resolve last. Regularising `Φ − Φ_A` leaves the fitted affine
-//! motion unpenalised everywhere, at the border too, and the mesh solves start from it. With
-//! [`RegistrationConfig::global_affine`] off, `Φ_A = 0` and `E` is the plain eq. (21).
+//! **Global motion is free, at the border too.** Inside the mesh the umbrella Laplacian `L` of
+//! eq. (21) is minus the sum of the three second differences (`control_mesh.rs`), so `‖DΦ‖²`
+//! penalises what `‖LΦ‖²` does; at the border `L`'s rows lose neighbours and penalise the
+//! slope of an affine field across the border, `D` keeps only the differences whose vertices
+//! exist and vanishes on every affine field. Two takes of a face differ by such a motion (about
+//! 1 % scale and 0.5°, up to ~7 texels at 1024²) on top of the local change. As the smoothest,
+//! longest-range component of `Φ`, an affine motion is also what the inexact
+//! conjugate-gradient solves resolve last, so the mesh solves start from an affine field
+//! `d_A(x) = M (x − c) + t` fitted first on the coarsest level by Gauss-Newton on the data term
+//! alone (6 unknowns; `affine.rs`, [`RegistrationConfig::global_affine`]).
 //!
-//! Measured (`benches/peer_pair.py`, 1024², 1 % scale + 0.5° + bumps of 3 texels): on the
-//! astronaut photograph the end-point error goes from 0.140 to 0.129 texel (DIS medium 0.164);
-//! on the synthetic actor's face texture only from 0.467 to 0.462 (DIS medium 0.388). There the
-//! error is not the global motion but the mesh fitting 8-bit noise in flat skin: a pure
-//! similarity on that texture comes out at 0.47 texel although the affine fit alone, at full
-//! resolution, is at 0.05; a larger `λ` lowers it (0.03: 0.40, 0.1: 0.33) at the cost of
-//! strongly curved fields (`flow.py`'s pair: 0.13 → 0.18 → 0.31, DIS 0.187).
+//! Measured (1024², `benches/peer_pair.py` pairs registered with the `register_pair` example,
+//! `docs/performance.md`): with the umbrella Laplacian, `μ` relative to the mean squared gradient
+//! and `λ` = 0.01, the synthetic actor's face texture under 1 % scale + 0.5° + bumps came out at
+//! 0.46 texel (DIS medium 0.39): the mesh fitted 8-bit steps in flat skin (1–1.8 texels of error
+//! on the cheeks), and a larger `λ` there bent the peers' curved `flow.py` field at its border
+//! and in the astronaut photograph's faint regions (0.13 → 0.31). Referring `μ` to the noise
+//! instead of to the mean gradient separates the two: the face texture's mean squared gradient
+//! is about 8 grey levels² a texel, the photograph's about 90, so the same `λ` regularises the
+//! face's flat skin ten times as much as the photograph's faint regions.
 //!
 //! **Solver.** Forward-additive Gauss-Newton (`solver.rs`): with `G(x) = ∇T_last(x + d) ·
 //! ∂d/∂Φ` (3 vertices × 2 components per texel, gathered per triangle by the data term's pass,
 //! `data_term.rs`) each step solves the sparse normal equations
-//! `(GᵀG + μ LᵀL ⊗ I₂) δ = Gᵀ r − μ (LᵀL ⊗ I₂) (Φ − Φ_A)` (`GᵀG` assembled in 2 × 2 vertex
-//! blocks on the mesh's edge pattern, fixed once; `LᵀL` applied as `L (L x)`) by conjugate
+//! `(GᵀG + μ DᵀD ⊗ I₂) δ = Gᵀ r − μ (DᵀD ⊗ I₂) Φ` (`GᵀG` assembled in 2 × 2 vertex
+//! blocks on the mesh's edge pattern, fixed once; `DᵀD` applied as `Dᵀ (D x)`) by conjugate
 //! gradients with a Jacobi preconditioner; the system has `2 · (#control vertices)` unknowns.
 //! A step that raises `E` is halved once, then the level stops. Coarse to fine over a Gaussian
 //! pyramid; by default the control mesh is the same at every level (its vertices scaled with
@@ -78,8 +85,12 @@ use solver::System;
 /// Configuration of the registration (eq. 21).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RegistrationConfig {
-    /// Regulariser weight `λ` (dimensionless, see the module docs). Default 0.01 (chosen on
-    /// the synthetic actor's smile → talk pair and the known-warp pairs of the tests).
+    /// Regulariser weight `λ` (dimensionless, in units of [`RegistrationConfig::noise_level`];
+    /// see the module docs). Default 1: on the 1024² pairs of `benches/peer_pair.py` the end-point
+    /// error falls with `λ` on the face texture (affine + bumps 0.52 / 0.35 / 0.31 / 0.28 texel
+    /// at 0.01 / 1 / 2.5 / 5, DIS medium 0.39) and rises on the peers' curved field from 0.12 at 1
+    /// (0.14 at 2.5, 0.17 at 5; DIS 0.19); the synthetic actor's smile → talk residual stays
+    /// below half up to about 1.2 (49 % at 1).
     pub lambda: f64,
     /// Control-mesh spacing in texels of the full-resolution texture. Default 16 (65 × 65
     /// vertices at 1024²).
@@ -114,10 +125,9 @@ pub struct RegistrationConfig {
     pub normalise_brightness: bool,
     /// Smallest side of a pyramid level in texels. Default 32.
     pub min_level_size: usize,
-    /// Fit a global affine field first, on the coarsest level, and regularise only the mesh's
-    /// residual to it ([`crate::registration`]'s docs). Default true: takes differ by a small
-    /// global motion, which the mesh Laplacian alone penalises at the border and resolves
-    /// last.
+    /// Fit a global affine field first, on the coarsest level, and start the mesh from it
+    /// ([`crate::registration`]'s docs). Default true: takes differ by a small global motion,
+    /// which the regulariser leaves free but the inexact mesh solves resolve last.
     pub global_affine: bool,
     /// Gauss-Newton iterations of the affine fit at most. Default 10 (a step costs one pass
     /// over the coarsest level, about 1/64 of the texels).
@@ -131,12 +141,17 @@ pub struct RegistrationConfig {
     /// 0.464 / 0.418), but strongly curved fields lose (`flow.py`'s pair 0.133 → 0.141 /
     /// 0.178) and so does the synthetic actor's smile → talk pair (residual 47 % → 51 %).
     pub min_level_spacing: f64,
+    /// The textures' noise level `σ` in grey levels of `T_last` (values in [0, 1]), the unit of
+    /// the regulariser weight (`μ = λ s² σ²`, module docs). Default 1/255, one step of the 8-bit
+    /// texture files: in flat regions the stored texture changes in such steps, and their
+    /// rounding is the noise the data term sees there.
+    pub noise_level: f64,
 }
 
 impl Default for RegistrationConfig {
     fn default() -> Self {
         RegistrationConfig {
-            lambda: 0.01,
+            lambda: 1.0,
             spacing: 16.0,
             levels: 4,
             iterations: 5,
@@ -150,6 +165,7 @@ impl Default for RegistrationConfig {
             global_affine: true,
             affine_iterations: 10,
             min_level_spacing: 0.0,
+            noise_level: 1.0 / 255.0,
         }
     }
 }
@@ -178,6 +194,7 @@ impl RegistrationConfig {
         }
         check_positive("step_tolerance", self.step_tolerance, false)?;
         check_positive("min_level_spacing", self.min_level_spacing, true)?;
+        check_positive("noise_level", self.noise_level, false)?;
         check_positive("energy_tolerance", self.energy_tolerance, true)?;
         check_positive("cg_tolerance", self.cg_tolerance, false)?;
         if self.cg_max_iterations == 0 {
@@ -365,8 +382,8 @@ pub fn register(
     let mut mesh = ControlMesh::new(w, h, level_spacing(cfg, levels - 1))?;
     let mut sys = System::new(&mesh);
     let mut phi = vec![[0.0f64; 2]; mesh.vertex_count()]; // full-resolution texels
-    // The global affine part (its parameters), fitted on the first level with data.
-    let mut affine: Option<[f64; 6]> = None;
+    // Whether the global affine start has been fitted (on the first level with data).
+    let mut affine_fitted = false;
     let mut affine_iterations = 0;
     let mut reports = Vec::with_capacity(levels);
     let mut total_iterations = 0;
@@ -390,7 +407,6 @@ pub fn register(
             sys = System::new(&mesh);
         }
         let mut data = vec![0.0f64; sys.data_len()];
-        let mut tmp = vec![0.0f64; sys.n];
         let mut rhs = vec![0.0f64; sys.n];
         let mut delta = vec![0.0f64; sys.n];
         let mut kphi = vec![0.0f64; sys.n];
@@ -403,8 +419,8 @@ pub fn register(
             &mesh,
         );
         let scale = 1.0 / lv.inv_scale;
-        let s_l = mesh.spacing() * scale;
-        let mu = cfg.lambda * s_l * s_l * lv.mean_grad2.max(1e-12);
+        // The same at every level (module docs): Φ and the data scale alike with the level.
+        let mu = cfg.lambda * mesh.spacing() * mesh.spacing() * cfg.noise_level * cfg.noise_level;
         let to_level = |p: &[[f64; 2]]| -> Vec<[f64; 2]> {
             p.iter().map(|v| [v[0] * scale, v[1] * scale]).collect()
         };
@@ -427,19 +443,15 @@ pub fn register(
             });
             continue;
         }
-        if cfg.global_affine && affine.is_none() {
+        if cfg.global_affine && !affine_fitted {
             // No level before this one had data, so Φ is still zero here.
             let fit = fit_affine(&lv, &mesh, &sys, cfg.affine_iterations, cfg.step_tolerance);
             affine_iterations = fit.iterations;
             phi_l = AffineBasis::new(&mesh).field(&fit.params, scale);
-            affine = Some(fit.params);
+            affine_fitted = true;
         }
-        let phi_affine_l = match &affine {
-            Some(p) => AffineBasis::new(&mesh).field(p, scale),
-            None => vec![[0.0; 2]; mesh.vertex_count()],
-        };
         let energy = |p: &Pass, phi_l: &[[f64; 2]], buf: &mut Vec<f64>| -> f64 {
-            data_energy(p, lv.valid) + mu * sys.reg_energy(phi_l, &phi_affine_l, buf)
+            data_energy(p, lv.valid) + mu * sys.reg_energy(phi_l, buf)
         };
         let max_iterations = if l == 0 {
             cfg.fine_iterations
@@ -457,12 +469,8 @@ pub fn register(
             let need_next = it + 1 < max_iterations;
             // Assemble (GᵀG + μK + E) and Gᵀr − μKΦ.
             sys.gather(&lv.bands, &cur.acc, &mut data, &mut rhs);
-            let flat: Vec<f64> = phi_l
-                .iter()
-                .zip(&phi_affine_l)
-                .flat_map(|(v, a)| [v[0] - a[0], v[1] - a[1]])
-                .collect();
-            sys.apply_reg(&flat, &mut kphi, &mut tmp);
+            let flat: Vec<f64> = phi_l.iter().flat_map(|v| [v[0], v[1]]).collect();
+            sys.apply_reg(&flat, &mut kphi);
             for (r, &k) in rhs.iter_mut().zip(&kphi) {
                 *r -= mu * k;
             }

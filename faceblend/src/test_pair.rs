@@ -9,7 +9,8 @@
 //! that the largest `|d|` on the texel grid equals the requested maximum. [`AffineField`] and
 //! [`BumpField`] model what two takes of a face differ by: a small global similarity (the head
 //! a little larger or turned) and local bumps ([`affine_bump_pair`]); every field implements
-//! [`Displacement`].
+//! [`Displacement`]. [`image_affine_bump_pair`] makes such a pair from a stored image (the
+//! synthetic actor's face texture) the way the peer script `benches/peer_pair.py` does.
 
 use ndarray::{Array2, Array3};
 
@@ -374,6 +375,104 @@ pub fn affine_bump_pair(
         bumps: BumpField::random(n, bump_px, seed ^ 0xB0B5),
     };
     render_pair(n, channels, seed, field, Array2::from_elem((n, n), true))
+}
+
+/// The inverse of a displacement field: `f` with `f(x) = −d(x + f(x))`, so that the warp by
+/// `d` followed by the warp by `f` is the identity (`I₁(x) = I₀(x + d(x))` gives
+/// `I₀(x) = I₁(x + f(x))`). Evaluated by fixed-point iteration, as `shared/peers/flow.py` does.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InverseField<F> {
+    /// The forward field `d`.
+    pub forward: F,
+}
+
+impl<F: Displacement> InverseField<F> {
+    /// Fixed-point iterations at most (each contracts by the field's largest gradient, about 1 %
+    /// for the fields here).
+    const ITERATIONS: usize = 50;
+    /// Stop when an iteration moves `f` by less than this many texels.
+    const TOLERANCE: f64 = 1e-9;
+}
+
+impl<F: Displacement> Displacement for InverseField<F> {
+    fn eval(&self, x: f64, y: f64) -> [f64; 2] {
+        let d = self.forward.eval(x, y);
+        let mut f = [-d[0], -d[1]];
+        for _ in 0..Self::ITERATIONS {
+            let d = self.forward.eval(x + f[0], y + f[1]);
+            let next = [-d[0], -d[1]];
+            let moved = (next[0] - f[0]).abs().max((next[1] - f[1]).abs());
+            f = next;
+            if moved < Self::TOLERANCE {
+                break;
+            }
+        }
+        f
+    }
+}
+
+/// Quantisation steps of the 8-bit texture files.
+const EIGHT_BIT_STEPS: f32 = 255.0;
+
+/// Rec. 601 luma weights, as OpenCV's grey conversion of `benches/peer_pair.py`.
+const REC601: [f32; 3] = [0.299, 0.587, 0.114];
+
+/// A pair made from a stored image the way `benches/peer_pair.py` makes its pairs from a face
+/// texture, so the registration and OpenCV's DIS face the same kind of problem: the image as an
+/// 8-bit grey file (each channel rounded to 8 bits, Rec. 601 grey rounded again) is `T_first =
+/// I₀`, and `T_last = I₁` is it sampled bilinearly at `x + d(x)` (clamped at the border) and
+/// rounded to 8 bits, so flat regions carry the 8-bit steps of texture files. The field to
+/// recover, `T_first(x) ≈ T_last(x + f(x))`, is the inverse of `d` ([`InverseField`]); the
+/// mask is the whole texture. `d` is a similarity about the texture centre (`scale`,
+/// `rotation` in radians) plus [`BumpField`] bumps of at most `bump_px` texels, as in
+/// [`affine_bump_pair`] (`bump_px = 0` gives the similarity alone, `scale = rotation = 0` the
+/// bumps alone).
+#[must_use]
+pub fn image_affine_bump_pair(
+    image: &Array3<f32>,
+    scale: f64,
+    rotation: f64,
+    bump_px: f64,
+    seed: u64,
+) -> TestPair<InverseField<AffineBumps>> {
+    let (h, w, ch) = image.dim();
+    let n = w.max(h);
+    let forward = AffineBumps {
+        affine: AffineField::similarity(n, scale, rotation),
+        bumps: BumpField::random(n, bump_px, seed ^ 0xB0B5),
+    };
+    let quantise = |v: f32| (v.clamp(0.0, 1.0) * EIGHT_BIT_STEPS).round() / EIGHT_BIT_STEPS;
+    let grey: Vec<f32> = image
+        .as_slice()
+        .map(|s| s.to_vec())
+        .unwrap_or_else(|| image.iter().copied().collect())
+        .chunks_exact(ch)
+        .map(|p| {
+            if ch >= 3 {
+                quantise((0..3).map(|k| REC601[k] * quantise(p[k])).sum())
+            } else {
+                quantise(p[0])
+            }
+        })
+        .collect();
+    let mut last = Array3::<f32>::zeros((h, w, 1));
+    let slice = last.as_slice_mut().expect("fresh arrays are contiguous");
+    crate::warp::for_rows(slice, w, |r, row| {
+        for (c, out) in row.iter_mut().enumerate() {
+            let d = forward.eval(c as f64, r as f64);
+            let (x, y) = ((c as f64 + d[0]) as f32, (r as f64 + d[1]) as f32);
+            let mut v = [0.0f32];
+            facecore::image::sample_clamped_f32(&grey, (w, h, 1), x, y, &mut v);
+            *out = quantise(v[0]);
+        }
+    });
+    let first = Array3::from_shape_vec((h, w, 1), grey).expect("one value per texel");
+    TestPair {
+        last,
+        first,
+        field: InverseField { forward },
+        mask: Array2::from_elem((h, w), true),
+    }
 }
 
 /// A smooth irregular blob centred in the texture, radius `≈ coverage · min(w, h)`.

@@ -7,8 +7,8 @@
 use approx::assert_relative_eq;
 use faceblend::ndarray::{Array2, Array3};
 use faceblend::test_pair::{
-    Displacement, ProceduralTexture, SmoothField, affine_bump_pair, blob_mask, mean_endpoint_error,
-    warped_pair,
+    Displacement, ProceduralTexture, SmoothField, TestPair, affine_bump_pair, blob_mask,
+    image_affine_bump_pair, mean_endpoint_error, warped_pair,
 };
 use faceblend::{
     BlendError, DissolveConfig, RegistrationConfig, SpeedMap, TransitionBlender, TransitionConfig,
@@ -91,8 +91,11 @@ fn registration_recovers_global_affine_motion_plus_bumps() {
 }
 
 /// A pure similarity (no local motion) comes out near-exact: within 0.06 texel on average
-/// and 0.25 at worst (border included), the floor of this texture's sampling (its finest
-/// octave is 2 texels, so bilinear samples are not the texture's exact values).
+/// (0.054) and 0.32 at worst (0.30 in the left border column; the floor of this texture's
+/// sampling is about 0.22, its finest octave being 2 texels, so bilinear samples are not the
+/// texture's exact values). The border column's cells lose the texels warped out of the
+/// texture; the regulariser extrapolates them linearly from the interior, where the umbrella
+/// Laplacian's border rows used to tie them to the coarse affine fit (0.22 at worst).
 #[test]
 fn registration_recovers_a_pure_affine_field() {
     let pair = affine_bump_pair(256, TAKE_SCALE, TAKE_ROTATION_DEG.to_radians(), 0.0, 3, 5);
@@ -105,7 +108,76 @@ fn registration_recovers_a_pure_affine_field() {
         .fold(0.0f32, |m, (i, v)| m.max((v - truth[i]).abs()));
     eprintln!("pure affine: EPE {epe:.5}, largest component error {worst:.4}");
     assert!(epe <= 0.06, "mean end-point error {epe} > 0.06 texel");
-    assert!(worst <= 0.25, "largest error {worst} > 0.25 texel");
+    assert!(worst <= 0.32, "largest error {worst} > 0.32 texel");
+}
+
+/// Registers an `n × n` test pair with the default configuration: the registration, the true
+/// field and the mean end-point error over the pair's mask.
+fn register_with_defaults<F: Displacement>(
+    pair: &TestPair<F>,
+    n: usize,
+) -> (faceblend::Registration, Array3<f32>, f64) {
+    let reg = register(
+        &pair.last,
+        &pair.first,
+        &pair.mask,
+        &RegistrationConfig::default(),
+    )
+    .expect("valid input");
+    let truth = pair.field.dense(n, n);
+    let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+    (reg, truth, epe)
+}
+
+/// DIS medium's end-point errors (texels) on the synthetic actor's 1024² face texture, measured
+/// with OpenCV 5.1 by `benches/peer_pair.py --image FACE.png --field F` (FACE.png from the
+/// `tools` example `actor_texture`) on the 2026-12-18 pairs: 1 % scale + 0.5° + 12 bumps of at
+/// most 3 texels (`affine`), the similarity alone (`similarity`) and the bumps alone (`bumps`).
+const DIS_MEDIUM_FACE_AFFINE_BUMPS: f64 = 0.388;
+const DIS_MEDIUM_FACE_SIMILARITY: f64 = 0.382;
+const DIS_MEDIUM_FACE_BUMPS: f64 = 0.279;
+
+/// Two takes of a face differ by a small global motion plus local change: on the synthetic
+/// actor's face texture at 1024² (8-bit, flat skin stepping one grey level every few texels),
+/// with the field known, the registration's mean end-point error is no worse than DIS medium's
+/// on the same kind of pair (the constants above; the peer script's bumps are drawn by its own
+/// generator, so the pairs are alike, not identical). Measured here: 0.326 / 0.354 / 0.140
+/// texel. On the peer script's own pairs the registration with the umbrella Laplacian, `μ`
+/// relative to the mean squared gradient and `λ` = 0.01 came out at 0.46 / 0.48 / 0.18
+/// (`docs/performance.md`).
+#[test]
+fn face_texture_affine_plus_bumps_no_worse_than_dis_medium() {
+    use facecore::synthetic::{SyntheticActor, SyntheticConfig};
+    let n = 1024;
+    let actor = SyntheticActor::new(SyntheticConfig::default()).expect("actor");
+    let face = actor.still_texture(n);
+    let rot = TAKE_ROTATION_DEG.to_radians();
+    for (name, scale, rotation, bump_px, bound) in [
+        (
+            "affine + bumps",
+            TAKE_SCALE,
+            rot,
+            3.0,
+            DIS_MEDIUM_FACE_AFFINE_BUMPS,
+        ),
+        (
+            "similarity",
+            TAKE_SCALE,
+            rot,
+            0.0,
+            DIS_MEDIUM_FACE_SIMILARITY,
+        ),
+        ("bumps", 0.0, 0.0, 3.0, DIS_MEDIUM_FACE_BUMPS),
+    ] {
+        let pair = image_affine_bump_pair(&face, scale, rotation, bump_px, 1);
+        let (_, truth, epe) = register_with_defaults(&pair, n);
+        let zero = mean_endpoint_error(&Array3::zeros(truth.dim()), &truth, &pair.mask);
+        eprintln!("face texture, {name}: EPE {epe:.4} (zero-flow {zero:.3}, DIS medium {bound})");
+        assert!(
+            epe <= bound,
+            "{name}: end-point error {epe} > DIS medium's {bound}"
+        );
+    }
 }
 
 #[test]
@@ -516,15 +588,7 @@ fn synthetic_actor_smile_to_talk_residual_halved() {
 fn registration_figures_at_1024() {
     for max_px in [5.0, 8.0] {
         let pair = warped_pair(1024, max_px, 3, 1);
-        let reg = register(
-            &pair.last,
-            &pair.first,
-            &pair.mask,
-            &RegistrationConfig::default(),
-        )
-        .expect("valid input");
-        let truth = pair.field.dense(1024, 1024);
-        let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+        let (reg, _, epe) = register_with_defaults(&pair, 1024);
         let r = &reg.report;
         eprintln!(
             "1024² max {max_px}px: EPE {epe:.4}, rms {:.4} -> {:.4}, {} GN iterations, per level (level, GN, CG, stop): {:?}",

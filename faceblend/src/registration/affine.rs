@@ -3,17 +3,16 @@
 //!
 //! Two takes of a face differ by a small global motion (the head a little larger or turned:
 //! about 1 % scale and 0.5° at most, up to ~7 texels at the sides of a 1024² texture) on top
-//! of the local expression change. The mesh Laplacian of eq. (21) leaves an affine field free
-//! only in the interior of the mesh — its border rows penalise it — and a long-range, smooth
-//! motion is what the conjugate-gradient solves of the mesh system resolve last. So the
-//! registration first fits `d_A(x) = M (x − c) + t` (6 parameters) by Gauss-Newton on the
-//! coarsest level, then registers the mesh starting from it and regularises only the residual
-//! `Φ − Φ_A` (the module docs of [`crate::registration`]).
+//! of the local expression change. The regulariser of eq. (21) leaves an affine field free
+//! (its second differences vanish, border included), but a long-range, smooth motion is what
+//! the conjugate-gradient solves of the mesh system resolve last. So the registration first
+//! fits `d_A(x) = M (x − c) + t` (6 parameters) by Gauss-Newton on the coarsest level, then
+//! registers the mesh starting from it (the module docs of [`crate::registration`]).
 //!
 //! The affine field is a control-mesh field: its vertex displacements `Φ_A = B p` interpolate
 //! barycentrically to exactly `d_A`. The step therefore reuses the mesh's normal equations: with
-//! the mesh system's data part `D = GᵀG` and right-hand side `Gᵀr`, the affine step solves the
-//! 6 × 6 system `(Bᵀ D B) δp = Bᵀ Gᵀ r` (the chain rule through `Φ = B p`).
+//! the mesh system's data part `A = GᵀG` and right-hand side `Gᵀr`, the affine step solves the
+//! 6 × 6 system `(Bᵀ A B) δp = Bᵀ Gᵀ r` (the chain rule through `Φ = B p`).
 
 use nalgebra::{Matrix6, Vector6};
 
@@ -93,7 +92,6 @@ pub(super) fn fit_affine(
     let n = sys.n;
     let mut data = vec![0.0f64; sys.data_len()];
     let mut rhs = vec![0.0f64; n];
-    let mut tmp = vec![0.0f64; n];
     // The columns of B in level texels per unit of each parameter, and D times them.
     let cols: Vec<Vec<f64>> = (0..6)
         .map(|a| {
@@ -111,7 +109,7 @@ pub(super) fn fit_affine(
     for it in 0..max_iterations {
         sys.gather(&lv.bands, &cur.acc, &mut data, &mut rhs);
         for (c, dc) in cols.iter().zip(dcols.iter_mut()) {
-            sys.matvec(&data, 0.0, c, dc, &mut tmp);
+            sys.matvec(&data, 0.0, c, dc);
         }
         let h = Matrix6::from_fn(|a, b| dot(&cols[a], &dcols[b]));
         let h = 0.5 * (h + h.transpose());

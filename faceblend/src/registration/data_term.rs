@@ -27,7 +27,6 @@ pub(super) struct Level {
     pub(super) tgt: Vec<f32>,
     pub(super) mask: Vec<bool>,
     pub(super) valid: usize,
-    pub(super) mean_grad2: f64,
     /// Contiguous texel-row ranges that fall into one control-cell row each.
     pub(super) bands: Vec<(usize, usize, usize)>,
     /// Per texel column, its control-cell column `j` and fraction `fx` (as
@@ -249,13 +248,7 @@ pub(super) fn build_level(
     let (w, h) = last.size();
     let mut src = Vec::new();
     value_gradients_into(last, &mut src, PAR);
-    let (mut valid, mut g2) = (0usize, 0.0f64);
-    for (t, &v) in src.chunks_exact(3).zip(&mask) {
-        if v {
-            valid += 1;
-            g2 += f64::from(t[1] * t[1] + t[2] * t[2]);
-        }
-    }
+    let valid = mask.iter().filter(|&&v| v).count();
     let tgt = first;
     debug_assert_eq!(
         (src.len(), tgt.len(), mask.len()),
@@ -287,7 +280,6 @@ pub(super) fn build_level(
         tgt,
         mask,
         valid,
-        mean_grad2: if valid > 0 { g2 / valid as f64 } else { 0.0 },
         bands,
         col_cells: (0..w)
             .map(|x| {

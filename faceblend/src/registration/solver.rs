@@ -1,11 +1,12 @@
 //! The Gauss-Newton step of eq. (21): the sparse normal equations on the control mesh and
 //! their conjugate-gradient solve.
 //!
-//! Each step solves `(GᵀG + μ LᵀL ⊗ I₂ + E) δ = Gᵀ r − μ (LᵀL ⊗ I₂) Φ`, where `G` is the
-//! per-texel Jacobian of the data term (gathered per triangle by the data term's pass), `L` the
-//! control mesh's Laplacian and `E` the Levenberg-Marquardt damping of [`System::damp`].
-//! `GᵀG` lives in 2 × 2 vertex blocks on the mesh's edge pattern, fixed once per registration;
-//! the regulariser is applied matrix-free.
+//! Each step solves `(GᵀG + μ DᵀD ⊗ I₂ + E) δ = Gᵀ r − μ (DᵀD ⊗ I₂) Φ`, where `G` is the
+//! per-texel Jacobian of the data term (gathered per triangle by the data term's pass), `D` the
+//! control mesh's second differences along its edge directions (the mesh Laplacian split by
+//! direction, [`ControlMesh::bending_energy2`]) and `E` the Levenberg-Marquardt damping of
+//! [`System::damp`]. `GᵀG` lives in 2 × 2 vertex blocks on the mesh's edge pattern, fixed once
+//! per registration; the regulariser is applied matrix-free.
 
 use crate::control_mesh::ControlMesh;
 
@@ -41,11 +42,11 @@ pub(super) const ACC: usize = 27;
 
 /// The normal-equation system with a pattern fixed once per registration.
 ///
-/// The matrix is `D + μ LᵀL ⊗ I₂`: the data part `D` (`GᵀG` plus the damping) is stored as
+/// The matrix is `A + μ DᵀD ⊗ I₂`: the data part `A` (`GᵀG` plus the damping) is stored as
 /// 2 × 2 blocks, one per vertex and each of its (up to 6) triangle neighbours, in block rows by
 /// vertex (the value of scalar entry `(2u + a, 2v + b)` sits at `4k + 2a + b` for block `k`);
-/// the regulariser is applied as `L (L x)` with the 7-point mesh Laplacian (`L` is symmetric),
-/// a third of the work of storing `LᵀL`'s 19-block rows.
+/// the regulariser is applied as `Dᵀ (D x)`, one pass over the second differences, without
+/// storing `DᵀD`'s 13-block rows.
 pub(super) struct System {
     /// Unknowns, `2 · vertices`.
     pub(super) n: usize,
@@ -57,9 +58,9 @@ pub(super) struct System {
     tri_pos: Vec<[u32; 36]>,
     /// Value position of each unknown's diagonal entry.
     diag_pos: Vec<usize>,
-    /// `(LᵀL)_vv` per vertex, for the preconditioner.
+    /// `(DᵀD)_vv` per vertex, for the preconditioner.
     reg_diag: Vec<f64>,
-    /// The mesh, whose stencil applies `L`.
+    /// The mesh, whose stencils apply `D` and `Dᵀ`.
     mesh: ControlMesh,
 }
 
@@ -69,13 +70,7 @@ impl System {
         // Every vertex pair of a triangle is a vertex and one of its edge neighbours, which
         // is the pattern of L.
         let (bptr, bcol) = mesh.laplacian_pattern();
-        // (LᵀL)_vv = Σ_u L_uv² = deg(v)² + deg(v) (L symmetric, off-diagonal entries −1).
-        let reg_diag = (0..nv)
-            .map(|v| {
-                let deg = (bptr[v + 1] - bptr[v] - 1) as f64;
-                deg * deg + deg
-            })
-            .collect();
+        let reg_diag = mesh.bending_diagonal();
         let find = |u: usize, v: usize| -> usize {
             let s = &bcol[bptr[u]..bptr[u + 1]];
             let k = s.binary_search(&(v as u32)).unwrap_or(0);
@@ -167,22 +162,15 @@ impl System {
         4 * self.bcol.len()
     }
 
-    /// `y = (L ⊗ I₂) x`.
-    fn apply_lap(&self, x: &[f64], y: &mut [f64]) {
-        self.mesh.apply_laplacian2(x, y);
+    /// `y = (DᵀD ⊗ I₂) x`.
+    pub(super) fn apply_reg(&self, x: &[f64], y: &mut [f64]) {
+        self.mesh.apply_bending2(x, y);
     }
 
-    /// `y = (LᵀL ⊗ I₂) x` with `tmp` (`n` values) for `L x`.
-    pub(super) fn apply_reg(&self, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
-        self.apply_lap(x, tmp);
-        self.apply_lap(tmp, y);
-    }
-
-    /// `y = (D + μ LᵀL ⊗ I₂) x` for the block values `data`, with `tmp` (`n` values). Serial:
-    /// it takes a fraction of a millisecond at 1024², less than waking a second thread on a
-    /// loaded machine.
-    pub(super) fn matvec(&self, data: &[f64], mu: f64, x: &[f64], y: &mut [f64], tmp: &mut [f64]) {
-        self.apply_reg(x, y, tmp);
+    /// `y = (A + μ DᵀD ⊗ I₂) x` for the block values `data`. Serial: it takes a fraction of a
+    /// millisecond at 1024², less than waking a second thread on a loaded machine.
+    pub(super) fn matvec(&self, data: &[f64], mu: f64, x: &[f64], y: &mut [f64]) {
+        self.apply_reg(x, y);
         for (u, yu) in y.chunks_exact_mut(2).enumerate() {
             // Four independent sums (the x and y columns of the blocks apart), so the adds
             // do not wait on each other.
@@ -202,28 +190,14 @@ impl System {
         }
     }
 
-    /// `‖L (Φ − Φ_A)‖²` over both components, with `tmp` (`2n` values) for `Φ − Φ_A` and its
-    /// Laplacian.
-    pub(super) fn reg_energy(
-        &self,
-        phi: &[[f64; 2]],
-        base: &[[f64; 2]],
-        tmp: &mut Vec<f64>,
-    ) -> f64 {
+    /// `‖D Φ‖²` over both components, with `tmp` for `Φ` flattened.
+    pub(super) fn reg_energy(&self, phi: &[[f64; 2]], tmp: &mut Vec<f64>) -> f64 {
         tmp.clear();
-        tmp.extend(
-            phi.iter()
-                .zip(base)
-                .flat_map(|(v, b)| [v[0] - b[0], v[1] - b[1]]),
-        );
-        tmp.resize(2 * self.n, 0.0);
-        let (x, lx) = tmp.split_at_mut(self.n);
-        self.apply_lap(x, lx);
-        lx.chunks_exact(2)
-            .fold(0.0, |e, s| e + (s[0] * s[0] + s[1] * s[1]))
+        tmp.extend(phi.iter().flat_map(|v| [v[0], v[1]]));
+        self.mesh.bending_energy2(tmp)
     }
 
-    /// Preconditioned conjugate gradients on `(D + μ LᵀL ⊗ I₂) x = b` from `x = 0`; returns
+    /// Preconditioned conjugate gradients on `(A + μ DᵀD ⊗ I₂) x = b` from `x = 0`; returns
     /// iterations.
     pub(super) fn solve(
         &self,
@@ -244,7 +218,6 @@ impl System {
                 if a > 0.0 { 1.0 / a } else { 1.0 }
             })
             .collect();
-        let mut tmp = vec![0.0; n];
         x.iter_mut().for_each(|v| *v = 0.0);
         let mut r = b.to_vec();
         let bnorm = dot(b, b).sqrt();
@@ -256,7 +229,7 @@ impl System {
         let mut ap = vec![0.0; n];
         let mut rz = dot(&r, &z);
         for it in 0..max_it {
-            self.matvec(data, mu, &p, &mut ap, &mut tmp);
+            self.matvec(data, mu, &p, &mut ap);
             let pap = dot(&p, &ap);
             if pap <= 0.0 || !pap.is_finite() {
                 return it;
