@@ -118,7 +118,11 @@ pub struct RegistrationConfig {
     /// inexact Newton step (the next Gauss-Newton step corrects what it leaves), a third of the
     /// CG iterations of 1e-4 for the same end-point error to 0.001 texel.
     pub cg_tolerance: f64,
-    /// Conjugate-gradient iterations per solve at most. Default 200.
+    /// Conjugate-gradient iterations per solve at most. Default 60: on the coarsest level,
+    /// where every vertex holds only a few texels and the regulariser dominates, the solves ran
+    /// to the former limit of 200 without the end-point error gaining from it (1024² pairs of
+    /// `benches/peer_pair.py`: unchanged to 0.001 texel, a fifth less CPU time on the face
+    /// texture's affine + bumps pair; 30 loses 0.02–0.05 texel there).
     pub cg_max_iterations: usize,
     /// Remove each image's mean over the valid texels and match `T_first`'s contrast to
     /// `T_last`'s before registering. Default true.
@@ -159,7 +163,7 @@ impl Default for RegistrationConfig {
             step_tolerance: 0.01,
             energy_tolerance: 1e-3,
             cg_tolerance: 1e-2,
-            cg_max_iterations: 200,
+            cg_max_iterations: 60,
             normalise_brightness: true,
             min_level_size: 32,
             global_affine: true,
