@@ -100,8 +100,10 @@ pub struct RegistrationConfig {
     /// [`RegistrationConfig::min_level_size`] or its mesh spacing under 1 texel.
     pub levels: usize,
     /// Gauss-Newton iterations per coarse level at most (the paper's solvers use < 10).
-    /// Default 5 (on the bench pair the levels still gain about 0.1% a step after 5; the
-    /// end-point error moves from 0.016 to 0.017 texel).
+    /// Default 3: starting from the global affine fit and the coarser level's field, further
+    /// steps change the end-point error on the 1024² pairs of `benches/peer_pair.py` by at most
+    /// 0.005 texel (face texture affine + bumps 0.349 either way, `flow.py`'s pair 0.123 → 0.127
+    /// at 5 → 3) for about a tenth (face) to a fifth (`flow.py`) less CPU time.
     pub iterations: usize,
     /// Gauss-Newton iterations at full resolution (level 0) at most. Default 1: the coarse
     /// levels have already found the warp to a fraction of a texel (the mesh is the same at
@@ -139,11 +141,11 @@ pub struct RegistrationConfig {
     /// Smallest mesh spacing in texels of a coarse level: a level whose configured mesh would
     /// be finer uses one of twice (four times, …) the spacing, refined on the next level.
     /// The full-resolution level always uses [`RegistrationConfig::spacing`]. Default 0: the
-    /// same mesh at every level. Coarser meshes on the coarse levels (8 or 16) give each vertex
-    /// more data there; on the 1024² affine-plus-bumps pairs of `benches/peer_pair.py` the
-    /// end-point error drops (astronaut 0.129 → 0.079 / 0.064 texel, face texture 0.462 →
-    /// 0.464 / 0.418), but strongly curved fields lose (`flow.py`'s pair 0.133 → 0.141 /
-    /// 0.178) and so does the synthetic actor's smile → talk pair (residual 47 % → 51 %).
+    /// same mesh at every level. Coarser meshes on the coarse levels give each vertex more data
+    /// there and take about a quarter of the time off at 8, but on the 1024² pairs of
+    /// `benches/peer_pair.py` they gain little (face texture affine + bumps 0.350 → 0.351 texel
+    /// at 8) while curved fields lose (`flow.py`'s pair 0.123 → 0.132) and so does the synthetic
+    /// actor's smile → talk pair (residual 49 % → 51 %, over its test's bound).
     pub min_level_spacing: f64,
     /// The textures' noise level `σ` in grey levels of `T_last` (values in [0, 1]), the unit of
     /// the regulariser weight (`μ = λ s² σ²`, module docs). Default 1/255, one step of the 8-bit
@@ -158,7 +160,7 @@ impl Default for RegistrationConfig {
             lambda: 1.0,
             spacing: 16.0,
             levels: 4,
-            iterations: 5,
+            iterations: 3,
             fine_iterations: 1,
             step_tolerance: 0.01,
             energy_tolerance: 1e-3,
