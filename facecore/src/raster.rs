@@ -257,9 +257,14 @@ fn walk_triangle_rows(
     if rows.0 >= rows.1 {
         return None;
     }
-    // Rows first: in a band, most triangles lie elsewhere.
-    let ymin = a.y.min(b.y).min(c.y).ceil().max(rows.0 as f64);
-    let ymax = a.y.max(b.y).max(c.y).floor().min((rows.1 - 1) as f64);
+    // Rows first: in a band, most triangles lie elsewhere, and two comparisons say so
+    // (`ceil` and `floor` are library calls on the baseline x86-64 target).
+    let (lo, hi) = (a.y.min(b.y).min(c.y), a.y.max(b.y).max(c.y));
+    if hi < rows.0 as f64 || lo > (rows.1 - 1) as f64 {
+        return None;
+    }
+    let ymin = lo.ceil().max(rows.0 as f64);
+    let ymax = hi.floor().min((rows.1 - 1) as f64);
     if ymin
         .partial_cmp(&ymax)
         .is_none_or(|o| o == std::cmp::Ordering::Greater)
