@@ -110,7 +110,15 @@ impl FrameSource for PackedClip {
                 self.frames.len()
             ),
         })?;
-        let v: Vec<f32> = px.iter().map(|&b| f32::from(b) / 255.0).collect();
+        // Widened in bands of rows on rayon's pool (each value on its own: the same bits on
+        // any thread count); a player widens two frames a tick inside a transition.
+        let row = self.width * 3;
+        let mut v = vec![0.0f32; px.len()];
+        facecore::par::for_rows(facecore::Par::Rayon, &mut v, row, |r, out| {
+            for (o, &b) in out.iter_mut().zip(&px[r * row..]) {
+                *o = f32::from(b) / 255.0;
+            }
+        });
         Image::from_shape_vec((self.height, self.width, 3), v).map_err(|_| CoreError::Clip {
             message: format!("packed frame {i} has the wrong number of pixels"),
         })
