@@ -125,33 +125,6 @@ pub enum BlendError {
         /// Frames the source holds.
         found: usize,
     },
-    /// A clip frame's size or channel count differs from the mask's size or the first clip's
-    /// channel count.
-    #[error(
-        "frame {frame} of clip {clip} ('{label}') is {found_width}×{found_height}×{found_channels}, \
-         expected {expected_width}×{expected_height}×{expected_channels} (the validity mask's \
-         size and the first clip's channels): build every clip at one texture size"
-    )]
-    ClipFrameSize {
-        /// The clip index.
-        clip: usize,
-        /// The clip's label.
-        label: Label,
-        /// The frame checked.
-        frame: usize,
-        /// Expected width (the mask's).
-        expected_width: usize,
-        /// Expected height (the mask's).
-        expected_height: usize,
-        /// Expected channels (the first clip's).
-        expected_channels: usize,
-        /// The frame's width.
-        found_width: usize,
-        /// The frame's height.
-        found_height: usize,
-        /// The frame's channels.
-        found_channels: usize,
-    },
     /// An output frame past the end of the schedule was asked for.
     #[error(
         "output frame {frame} asked for, but the schedule has {frames} frames (0..{frames}): \

@@ -43,7 +43,7 @@ impl PackedClip {
     /// channels are dropped), rounding each value to the nearest of 256 levels.
     ///
     /// # Errors
-    /// Reading a frame failed; the frames differ in size ([`CoreError::ImageSize`]); a frame
+    /// Reading a frame failed; the frames differ in size ([`CoreError::Shape`]); a frame
     /// has no channel ([`CoreError::InvalidParameter`]).
     pub fn pack(source: &impl FrameSource) -> facecore::Result<Self> {
         let mut frames = Vec::with_capacity(source.len());
@@ -60,13 +60,12 @@ impl PackedClip {
             if i == 0 {
                 (width, height) = (w, h);
             } else if (w, h) != (width, height) {
-                return Err(CoreError::ImageSize {
-                    what: format!("frame {i} of a packed clip"),
-                    expected_width: width,
-                    expected_height: height,
-                    found_width: w,
-                    found_height: h,
-                });
+                return Err(facecore::ShapeMismatch::new(
+                    format!("frame {i} of a packed clip (against frame 0)"),
+                    (width, height, ch),
+                    (w, h, ch),
+                )
+                .into());
             }
             let mut px = Vec::with_capacity(w * h * 3);
             for r in 0..h {
@@ -160,7 +159,11 @@ mod tests {
         let b = Image::zeros((3, 5, 3));
         assert!(matches!(
             PackedClip::pack(&vec![a, b]),
-            Err(CoreError::ImageSize { .. })
+            Err(CoreError::Shape(facecore::ShapeMismatch {
+                expected: (5, 4, 3),
+                found: (5, 3, 3),
+                ..
+            }))
         ));
     }
 }

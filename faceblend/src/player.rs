@@ -605,17 +605,14 @@ fn validate<S: FrameSource>(
         let (fh, fw, fc) = first.dim();
         let expected_channels = *channels.get_or_insert(fc);
         if (fh, fw, fc) != (h, w, expected_channels) || fc == 0 {
-            return Err(BlendError::ClipFrameSize {
-                clip: ci,
-                label: label.clone(),
-                frame: 0,
-                expected_width: w,
-                expected_height: h,
-                expected_channels: expected_channels.max(1),
-                found_width: fw,
-                found_height: fh,
-                found_channels: fc,
-            });
+            return Err(BlendError::Shape(ShapeMismatch::new(
+                format!(
+                    "frame 0 of clip {ci} ('{label}'), against the validity mask's size and the \
+                     first clip's channels (build every clip at one texture size)"
+                ),
+                (w, h, expected_channels.max(1)),
+                (fw, fh, fc),
+            )));
         }
     }
     Ok((w, h, channels.unwrap_or(3)))
@@ -634,8 +631,8 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
     /// # Errors
     /// [`BlendError::ClipCount`], [`BlendError::UnknownClip`], [`BlendError::FrameOutOfRange`],
     /// [`BlendError::UnknownTransition`], [`BlendError::InvalidStep`],
-    /// [`BlendError::ClipFrames`], [`BlendError::ClipFrameSize`] naming the clip and frame;
-    /// [`BlendError::Shape`] for a given speed map of another size than the mask;
+    /// [`BlendError::ClipFrames`]; [`BlendError::Shape`] naming the clip and frame for a first
+    /// frame of another size than the mask, and for a given speed map of another size;
     /// whatever reading a first frame fails with.
     pub fn new(
         schedule: Schedule,

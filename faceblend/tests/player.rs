@@ -5,7 +5,7 @@ use faceblend::{
     BackgroundPriority, BlendError, ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice,
     SpeedMap, WarpRamp, chain_schedule, test_pair,
 };
-use facecore::{ClipSpan, FrameRef, Image, Label, Pose, Schedule};
+use facecore::{ClipSpan, FrameRef, Image, Label, Pose, Schedule, ShapeMismatch};
 
 const N: usize = 48;
 const WINDOW: usize = 4;
@@ -215,7 +215,8 @@ fn bad_schedules_and_clips_are_refused_before_any_pixel() {
     big[1] = vec![Image::zeros((N + 2, N, 3)); CLIP_FRAMES];
     assert!(matches!(
         SchedulePlayer::new(s.clone(), big, mask.clone(), cfg()),
-        Err(BlendError::ClipFrameSize { clip: 1, frame: 0, found_height, .. }) if found_height == N + 2
+        Err(BlendError::Shape(ShapeMismatch { what, expected, found }))
+            if what.contains("clip 1") && expected == (N, N, 3) && found == (N, N + 2, 3)
     ));
     // A recipe naming a frame past its clip's end.
     let mut bad = s.clone();

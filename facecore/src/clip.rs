@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{CoreError, Result};
-use crate::image::{BitDepth, Image, check_size, load_image_sized, save_png, write_atomic};
+use crate::error::{CoreError, Result, ShapeMismatch};
+use crate::image::{BitDepth, Image, load_image_sized, save_png, shape, write_atomic};
 
 /// An expression label (`neutral`, `smile`, `talk`, …). Labels name folders on disk, so they
 /// are held to a safe set: 1 to 64 of `A–Z a–z 0–9 _ - .`, not starting with `.` (see
@@ -357,13 +357,13 @@ impl TextureClip {
     /// Appends the next frame (atomic per file; the manifest is updated after the frame).
     ///
     /// # Errors
-    /// [`CoreError::ImageSize`] for a frame of another size; I/O errors.
+    /// [`CoreError::Shape`] for a frame of another size; I/O errors.
     pub fn push_frame(&mut self, img: &Image, depth: BitDepth) -> Result<()> {
-        check_size(
-            &img.view(),
-            self.manifest.width,
-            self.manifest.height,
-            "texture frame",
+        let found = shape(&img.view());
+        ShapeMismatch::check(
+            format!("texture frame {}", self.manifest.frames),
+            (self.manifest.width, self.manifest.height, found.2),
+            found,
         )?;
         let path = self.dir.join(frame_file_name(self.manifest.frames));
         save_png(path, img, depth)?;

@@ -47,9 +47,9 @@ use std::sync::{Mutex, PoisonError};
 use serde::{Deserialize, Serialize};
 
 use crate::clip::{ClipAnnotation, ClipSpan, format_clip_annotations, parse_clip_annotations};
-use crate::error::{CoreError, Result};
+use crate::error::{CoreError, Result, ShapeMismatch};
 use crate::image::{
-    BitDepth, Image, check_size, load_image_sized, load_rgb, save_png, to_rgb, write_atomic,
+    BitDepth, Image, load_image_sized, load_rgb, save_png, shape, to_rgb, write_atomic,
 };
 use crate::mesh::TriMesh;
 use crate::obj::{load_obj, save_blendshape_obj, save_obj};
@@ -564,7 +564,7 @@ impl Dataset {
     /// of order).
     ///
     /// # Errors
-    /// [`CoreError::Dataset`] for a frame out of range; [`CoreError::ImageSize`] for an image
+    /// [`CoreError::Dataset`] for a frame out of range; [`CoreError::Shape`] for an image
     /// whose size disagrees with `rig.json`; [`CoreError::VideoUnreadable`] with ffmpeg's
     /// message for a video that fails to decode; read errors.
     pub fn read_frame(&self, f: usize) -> Result<Vec<Image>> {
@@ -859,11 +859,11 @@ impl DatasetWriter {
             });
         }
         for (cam, img) in self.rig.cameras.iter().zip(images) {
-            check_size(
-                &img.view(),
-                cam.width,
-                cam.height,
-                &format!("camera '{}'", cam.name),
+            let found = shape(&img.view());
+            ShapeMismatch::check(
+                format!("image of camera '{}'", cam.name),
+                (cam.width, cam.height, found.2),
+                found,
             )?;
         }
         Ok(())
@@ -872,7 +872,7 @@ impl DatasetWriter {
     /// Writes frame `f` of every camera as PNG files.
     ///
     /// # Errors
-    /// [`CoreError::ImageSize`] when an image disagrees with the rig; I/O errors.
+    /// [`CoreError::Shape`] when an image disagrees with the rig; I/O errors.
     pub fn write_frame(&self, f: usize, images: &[Image], depth: BitDepth) -> Result<()> {
         self.check_frame(images)?;
         for (cam, img) in self.rig.cameras.iter().zip(images) {
@@ -924,7 +924,7 @@ impl DatasetWriter {
 /// Reads a single-channel or colour image and checks its size (helper for masks and speed maps).
 ///
 /// # Errors
-/// Read errors and [`CoreError::ImageSize`].
+/// Read errors and [`CoreError::Shape`].
 pub fn load_sized(
     path: impl AsRef<Path>,
     width: usize,

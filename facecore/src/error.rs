@@ -116,22 +116,6 @@ pub enum CoreError {
         /// What is wrong.
         message: String,
     },
-    /// An image has another size than expected.
-    #[error(
-        "{what}: expected {expected_width}×{expected_height}, found {found_width}×{found_height}"
-    )]
-    ImageSize {
-        /// Which image.
-        what: String,
-        /// Expected width in pixels.
-        expected_width: usize,
-        /// Expected height in pixels.
-        expected_height: usize,
-        /// Actual width in pixels.
-        found_width: usize,
-        /// Actual height in pixels.
-        found_height: usize,
-    },
     /// An image, plane, mask or field has another shape (width, height, channels) than
     /// expected.
     #[error(transparent)]

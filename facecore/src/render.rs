@@ -290,7 +290,7 @@ impl Background {
     /// Checks that the background fits a `width × height` render.
     ///
     /// # Errors
-    /// [`CoreError::ImageSize`] for an image of another size, [`CoreError::InvalidParameter`]
+    /// [`CoreError::Shape`] for an image of another size, [`CoreError::InvalidParameter`]
     /// for an image without channels or a non-finite colour.
     pub fn check(&self, width: usize, height: usize) -> Result<()> {
         match self {
@@ -305,7 +305,8 @@ impl Background {
                 }
             }
             Background::Image(img) => {
-                crate::image::check_size(&img.view(), width, height, "background image")?;
+                let found = crate::image::shape(&img.view());
+                crate::ShapeMismatch::check("background image", (width, height, found.2), found)?;
                 if img.shape()[2] == 0 {
                     return Err(CoreError::InvalidParameter {
                         name: "background",

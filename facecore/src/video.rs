@@ -46,8 +46,8 @@ use std::thread::JoinHandle;
 
 use ndarray::Array3;
 
-use crate::error::{CoreError, Result};
-use crate::image::{BitDepth, Image};
+use crate::error::{CoreError, Result, ShapeMismatch};
+use crate::image::{BitDepth, Image, shape};
 
 /// Environment variable naming the `ffmpeg` program (default: `ffmpeg` on `PATH`).
 pub const FFMPEG_ENV: &str = "FACEREANIM_FFMPEG";
@@ -476,7 +476,7 @@ impl VideoReader {
     ///
     /// # Errors
     /// [`CoreError::InvalidParameter`] for a frame beyond the video;
-    /// [`CoreError::ImageSize`] for `out` of another size; [`CoreError::FfmpegMissing`];
+    /// [`CoreError::Shape`] for `out` of another shape; [`CoreError::FfmpegMissing`];
     /// [`CoreError::VideoUnreadable`] with ffmpeg's message when decoding fails.
     pub fn read_frame_into(&mut self, f: usize, out: &mut Image) -> Result<()> {
         let (w, h) = (self.info.width, self.info.height);
@@ -490,16 +490,11 @@ impl VideoReader {
                 ),
             });
         }
-        if out.dim() != (h, w, 3) {
-            let (oh, ow, _) = out.dim();
-            return Err(CoreError::ImageSize {
-                what: format!("frame buffer for {}", self.path.display()),
-                expected_width: w,
-                expected_height: h,
-                found_width: ow,
-                found_height: oh,
-            });
-        }
+        ShapeMismatch::check(
+            format!("frame buffer for {}", self.path.display()),
+            (w, h, 3),
+            shape(&out.view()),
+        )?;
         if self.decoder.as_ref().is_none_or(|d| d.next > f) {
             self.restart();
             self.decoder = Some(self.start(f)?);
@@ -720,23 +715,14 @@ impl VideoWriter {
     /// Appends one frame (3 channels, values clamped to `[0, 1]` and rounded to the depth).
     ///
     /// # Errors
-    /// [`CoreError::ImageSize`] for a frame of another size or channel count;
+    /// [`CoreError::Shape`] for a frame of another size or channel count;
     /// [`CoreError::VideoUnreadable`] with ffmpeg's message when the encoder stopped.
     pub fn write_frame(&mut self, img: &Image) -> Result<()> {
-        let (h, w, ch) = img.dim();
-        if (h, w, ch) != (self.height, self.width, 3) {
-            return Err(CoreError::ImageSize {
-                what: format!(
-                    "frame {} of {} (3 channels)",
-                    self.frames,
-                    self.path.display()
-                ),
-                expected_width: self.width,
-                expected_height: self.height,
-                found_width: w,
-                found_height: h,
-            });
-        }
+        ShapeMismatch::check(
+            format!("frame {} of {}", self.frames, self.path.display()),
+            (self.width, self.height, 3),
+            shape(&img.view()),
+        )?;
         self.bytes.clear();
         match self.depth {
             BitDepth::Eight => self
@@ -1012,7 +998,8 @@ mod tests {
         w.write_frame(&pattern(0))?;
         assert!(matches!(
             w.write_frame(&Array3::zeros((H, W + 2, 3))),
-            Err(CoreError::ImageSize { .. })
+            Err(CoreError::Shape(ShapeMismatch { expected, found, .. }))
+                if expected == (W, H, 3) && found == (W + 2, H, 3)
         ));
         drop(w);
         assert_eq!(files_in(tmp.path()), Some(0));

@@ -12,7 +12,7 @@ use facecore::pose::{Pose, PoseFile, rotation_exp, rotation_log};
 use facecore::raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex, render_textured};
 use facecore::rig::Rig;
 use facecore::texel_map::{TexelMap, texel_to_uv, uv_to_texel};
-use facecore::{ClipSpan, CoreError, TriMesh};
+use facecore::{ClipSpan, CoreError, ShapeMismatch, TriMesh};
 use nalgebra::{Matrix3, Point2, Point3, Vector2, Vector3};
 use ndarray::Array3;
 use proptest::prelude::*;
@@ -619,7 +619,19 @@ fn dataset_round_trip_and_missing_frames() {
         BitDepth::Eight,
     )
     .expect("write");
-    assert!(matches!(ds.read_frame(1), Err(CoreError::ImageSize { .. })));
+    let cam = &ds.rig.cameras[0];
+    match ds.read_frame(1) {
+        Err(CoreError::Shape(ShapeMismatch {
+            what,
+            expected,
+            found,
+        })) => {
+            assert!(what.contains("cam0") && what.contains("000001"), "{what}");
+            assert_eq!(expected, (cam.width, cam.height, 1));
+            assert_eq!(found, (8, 6, 1));
+        }
+        other => panic!("expected a shape mismatch, got {other:?}"),
+    }
     // A gap in the frames is reported.
     std::fs::remove_file(dir.path().join("frames/cam0/000001.png")).expect("rm");
     assert!(matches!(

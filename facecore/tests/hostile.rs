@@ -9,7 +9,7 @@ use facecore::clip::{Label, TextureClip, parse_clip_annotations};
 use facecore::image::{BitDepth, Image, decode_image, encode_png, load_image_sized};
 use facecore::obj::{check_uv_layout, parse_obj};
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
-use facecore::{ClipSpan, CoreError, Dataset};
+use facecore::{ClipSpan, CoreError, Dataset, ShapeMismatch};
 
 type TestResult = Result<(), Box<dyn std::error::Error>>;
 
@@ -52,12 +52,12 @@ fn a_png_declaring_a_huge_size_is_refused_from_its_header() -> TestResult {
     }
     // Against an expected size, the header alone decides (the data is 4×4).
     match decode_image(&png_declaring(640, 360)?, p, Some((320, 180, "frame"))) {
-        Err(CoreError::ImageSize {
-            found_width: 640,
-            found_height: 360,
-            ..
-        }) => {}
-        other => panic!("expected ImageSize, got {other:?}"),
+        Err(CoreError::Shape(ShapeMismatch {
+            what,
+            expected: (320, 180, 1),
+            found: (640, 360, 1),
+        })) => assert_eq!(what, "frame"),
+        other => panic!("expected a shape mismatch, got {other:?}"),
     }
     // A header that agrees with its 4×4 data decodes.
     assert_eq!(
@@ -200,7 +200,15 @@ fn frames_whose_header_disagrees_with_the_rig_are_refused_before_decoding() -> T
     let root = capture(tmp.path())?;
     let ds = Dataset::open(&root)?;
     std::fs::write(ds.frame_path(0, 0), png_declaring(12_000, 12_000)?)?;
-    assert!(matches!(ds.read_frame(0), Err(CoreError::ImageSize { .. })));
+    match ds.read_frame(0) {
+        Err(CoreError::Shape(ShapeMismatch {
+            expected, found, ..
+        })) => {
+            assert_eq!(expected, (64, 48, 1));
+            assert_eq!(found, (12_000, 12_000, 1));
+        }
+        other => panic!("expected a shape mismatch, got {other:?}"),
+    }
     Ok(())
 }
 

@@ -25,22 +25,6 @@ pub enum TexError {
         /// Number of images given.
         found: usize,
     },
-    /// A camera image does not have 3 colour channels.
-    #[error("the image of camera '{camera}' has {found} channels: give 3-channel (RGB) images")]
-    ImageChannels {
-        /// The camera's name.
-        camera: String,
-        /// Number of channels found.
-        found: usize,
-    },
-    /// A texture size of zero.
-    #[error("texture size {width}×{height}: width and height must be positive")]
-    TextureSize {
-        /// Requested width.
-        width: usize,
-        /// Requested height.
-        height: usize,
-    },
     /// The number of poses differs from the number of frames.
     #[error("{found} poses given for {expected} frames: give one pose per frame")]
     PoseCount {
@@ -128,16 +112,6 @@ pub enum TexError {
     Callback {
         /// What the callback returned.
         source: facecore::BoxError,
-    },
-    /// A two-dimensional mask (rows × columns) has the wrong shape.
-    #[error("{what} is {found:?}, expected {expected:?} (rows × columns of the texture)")]
-    MaskSize {
-        /// Which mask.
-        what: &'static str,
-        /// Expected `[rows, columns]`.
-        expected: [usize; 2],
-        /// Shape found.
-        found: [usize; 2],
     },
     /// Too few texels to fit or score something.
     #[error(
@@ -308,8 +282,17 @@ impl TexError {
     /// The validity mask of camera `camera` of shape `found` where `expected` is needed (both
     /// `[rows, columns]`).
     pub(crate) fn mask_shape(camera: usize, expected: [usize; 2], found: [usize; 2]) -> Self {
+        Self::named_mask_shape(format!("validity mask {camera}"), expected, found)
+    }
+
+    /// The mask `what` of shape `found` where `expected` is needed (both `[rows, columns]`).
+    pub(crate) fn named_mask_shape(
+        what: impl Into<String>,
+        expected: [usize; 2],
+        found: [usize; 2],
+    ) -> Self {
         TexError::Shape(facecore::ShapeMismatch::new(
-            format!("validity mask {camera}"),
+            what,
             (expected[1], expected[0], 1),
             (found[1], found[0], 1),
         ))

@@ -124,8 +124,7 @@ impl LightingGain {
     /// that is zero on every used texel keeps gain 1.
     ///
     /// # Errors
-    /// [`TexError::Shape`] / [`TexError::MaskSize`] when the images or masks differ in
-    /// shape; [`TexError::TooFewTexels`] when fewer than
+    /// [`TexError::Shape`] when the images or masks differ in shape; [`TexError::TooFewTexels`] when fewer than
     /// [`LightingConfig::min_texels`] texels are valid in both; the errors of
     /// [`LightingConfig::validate`].
     pub fn estimate(
@@ -150,11 +149,11 @@ impl LightingGain {
             ("lighting: mask", mask),
         ] {
             if m.dim() != (h, w) {
-                return Err(TexError::MaskSize {
+                return Err(TexError::named_mask_shape(
                     what,
-                    expected: [h, w],
-                    found: [m.dim().0, m.dim().1],
-                });
+                    [h, w],
+                    [m.dim().0, m.dim().1],
+                ));
             }
         }
         // The texels valid in both, with finite values in every channel.
@@ -370,7 +369,11 @@ mod tests {
         let m8 = Array2::from_elem((8, 8), true);
         assert!(matches!(
             LightingGain::estimate(&t, &m8, &t, &m, &cfg),
-            Err(TexError::MaskSize { .. })
+            Err(TexError::Shape(facecore::ShapeMismatch {
+                expected: (16, 16, 1),
+                found: (8, 8, 1),
+                ..
+            }))
         ));
         let none = Array2::from_elem((16, 16), false);
         assert!(matches!(

@@ -40,8 +40,8 @@ pub const CHANNELS: usize = 3;
 /// Checks that `images` holds one 3-channel image per camera of `rig`, each of the camera's size.
 ///
 /// # Errors
-/// [`TexError::ImageCount`], [`TexError::ImageChannels`], or [`TexError::Core`] with
-/// `CoreError::ImageSize` naming the camera.
+/// [`TexError::ImageCount`], or [`TexError::Shape`] naming the camera for an image of another
+/// size or channel count.
 pub fn check_images(rig: &Rig, images: &[Image]) -> Result<()> {
     if images.len() != rig.len() {
         return Err(TexError::ImageCount {
@@ -50,18 +50,14 @@ pub fn check_images(rig: &Rig, images: &[Image]) -> Result<()> {
         });
     }
     for (cam, img) in rig.cameras.iter().zip(images) {
-        facecore::image::check_size(
-            &img.view(),
-            cam.width,
-            cam.height,
-            &format!("image of camera '{}'", cam.name),
+        facecore::ShapeMismatch::check(
+            format!(
+                "image of camera '{}' (give RGB images of the rig's size)",
+                cam.name
+            ),
+            (cam.width, cam.height, CHANNELS),
+            facecore::image::shape(&img.view()),
         )?;
-        if img.shape()[2] != CHANNELS {
-            return Err(TexError::ImageChannels {
-                camera: cam.name.clone(),
-                found: img.shape()[2],
-            });
-        }
     }
     Ok(())
 }
@@ -1102,7 +1098,8 @@ mod tests {
                 &mut layers,
                 &mut valid
             ),
-            Err(TexError::Core(facecore::CoreError::ImageSize { .. }))
+            Err(TexError::Shape(facecore::ShapeMismatch { what, expected: (100, 90, 3), found: (10, 10, 3) }))
+                if what.contains(&rig.cameras[1].name)
         ));
         let grey = vec![Image::zeros((100, 120, 1)), Image::zeros((90, 100, 1))];
         assert!(matches!(
@@ -1114,7 +1111,11 @@ mod tests {
                 &mut layers,
                 &mut valid
             ),
-            Err(TexError::ImageChannels { .. })
+            Err(TexError::Shape(facecore::ShapeMismatch {
+                expected: (120, 100, 3),
+                found: (120, 100, 1),
+                ..
+            }))
         ));
     }
 }

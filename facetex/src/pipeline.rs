@@ -187,13 +187,13 @@ impl TextureBuilder {
     /// the texel map, and the Poisson factorisation when [`TextureConfig::poisson_blend`].
     ///
     /// # Errors
-    /// [`TexError::TextureSize`] for a zero size; invalid configuration values; the Poisson
+    /// [`TexError::InvalidParameter`] (`texture_size`) for a zero size; invalid configuration values; the Poisson
     /// factorisation's errors.
     pub fn new(mesh: &TriMesh, rig: &Rig, texture_size: usize, cfg: TextureConfig) -> Result<Self> {
         if texture_size == 0 {
-            return Err(TexError::TextureSize {
-                width: texture_size,
-                height: texture_size,
+            return Err(TexError::InvalidParameter {
+                name: "texture_size",
+                message: "is 0: give a positive number of texels per side".into(),
             });
         }
         mesh.validate()?;

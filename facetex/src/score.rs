@@ -43,11 +43,11 @@ fn check_shapes(reference: &Image, image: &Image, what: &str, mask: &Array2<bool
         ));
     }
     if mask.dim() != (h, w) {
-        return Err(TexError::MaskSize {
-            what: "score: seen mask",
-            expected: [h, w],
-            found: [mask.dim().0, mask.dim().1],
-        });
+        return Err(TexError::named_mask_shape(
+            "score: seen mask",
+            [h, w],
+            [mask.dim().0, mask.dim().1],
+        ));
     }
     Ok(())
 }
@@ -57,8 +57,8 @@ fn check_shapes(reference: &Image, image: &Image, what: &str, mask: &Array2<bool
 /// is seen, `Some(f64::INFINITY)` when they are all equal.
 ///
 /// # Errors
-/// [`TexError::Shape`] when `truth` is not of `texture`'s shape, [`TexError::MaskSize`]
-/// when `seen` is not its rows × columns.
+/// [`TexError::Shape`] when `truth` is not of `texture`'s shape or `seen` not its rows ×
+/// columns.
 pub fn psnr_seen(texture: &Image, truth: &Image, seen: &Array2<bool>) -> Result<Option<f64>> {
     check_shapes(texture, truth, "score: true texture", seen)?;
     if !seen.iter().any(|&s| s) {
@@ -110,8 +110,7 @@ pub use facecore::image::quantise;
 /// true (0 for none): the per-frame change of a texture sequence.
 ///
 /// # Errors
-/// [`TexError::Shape`] when `b` is not of `a`'s shape, [`TexError::MaskSize`] when `mask`
-/// is not its rows × columns.
+/// [`TexError::Shape`] when `b` is not of `a`'s shape or `mask` not its rows × columns.
 pub fn mean_abs_change(a: &Image, b: &Image, mask: &Array2<bool>) -> Result<f64> {
     check_shapes(a, b, "score: second texture", mask)?;
     Ok(facecore::image::mean_abs_change(a, b, mask)?)
@@ -156,7 +155,11 @@ mod tests {
         ));
         assert!(matches!(
             psnr_seen(&t, &t, &Array2::from_elem((3, 4), true)),
-            Err(TexError::MaskSize { .. })
+            Err(TexError::Shape(facecore::ShapeMismatch {
+                expected: (4, 4, 1),
+                found: (4, 3, 1),
+                ..
+            }))
         ));
         assert!(matches!(
             mean_abs_change(&t, &Array3::zeros((4, 4, 1)), &none),

@@ -318,7 +318,10 @@ fn bad_input_gives_typed_errors() {
     let a = actor(config().with_frames_per_clip(1));
     assert!(matches!(
         TextureBuilder::new(&a.mesh, &a.rig, 0, TextureConfig::default()),
-        Err(TexError::TextureSize { .. })
+        Err(TexError::InvalidParameter {
+            name: "texture_size",
+            ..
+        })
     ));
     let mut b = TextureBuilder::new(&a.mesh, &a.rig, 64, mosaic_only()).expect("builder");
     // The head 5 m behind the cameras.
@@ -340,7 +343,8 @@ fn bad_input_gives_typed_errors() {
     assert!(
         matches!(
             r,
-            Err(TexError::Core(facecore::CoreError::ImageSize { .. }))
+            Err(TexError::Shape(facecore::ShapeMismatch { expected, found: (10, 10, 3), .. }))
+                if expected == (a.rig.cameras[0].width, a.rig.cameras[0].height, 3)
         ),
         "{r:?}"
     );

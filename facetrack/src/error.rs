@@ -5,7 +5,7 @@
 //! that cannot be tracked is *not* an error: it is a [`crate::TrackReport`] whose verdict says
 //! [`crate::Verdict::Lost`] and why.
 
-use facecore::{BoxError, CoreError};
+use facecore::{BoxError, CoreError, ShapeMismatch};
 
 /// Everything that can go wrong in `facetrack`: each variant says what to fix.
 #[non_exhaustive]
@@ -26,24 +26,10 @@ pub enum TrackError {
         /// Images given.
         found: usize,
     },
-    /// An image's size differs from its camera's.
-    #[error(
-        "{what}, camera '{camera}': image is {found_width}×{found_height} but rig.json says {expected_width}×{expected_height}"
-    )]
-    ImageSize {
-        /// Which frame.
-        what: String,
-        /// The camera's name.
-        camera: String,
-        /// Width from the rig.
-        expected_width: usize,
-        /// Height from the rig.
-        expected_height: usize,
-        /// Width of the image.
-        found_width: usize,
-        /// Height of the image.
-        found_height: usize,
-    },
+    /// An image or buffer has another size than its camera's (or the render's): `what` names
+    /// the frame and the camera.
+    #[error(transparent)]
+    Shape(#[from] ShapeMismatch),
     /// An image has a channel count other than 1 (grey) or 3 (colour), or holds non-finite values.
     #[error("{what}, camera '{camera}': {message}")]
     InvalidImage {

@@ -12,9 +12,9 @@
 use facecore::camera::MIN_DEPTH;
 use facecore::nalgebra::Point3;
 use facecore::raster::{RasterBuffer, ScreenVertex, rasterize_view};
-use facecore::{Camera, Image, NO_TRIANGLE, TriMesh};
+use facecore::{Camera, Image, NO_TRIANGLE, ShapeMismatch, TriMesh};
 
-use crate::error::{Result, TrackError};
+use crate::error::Result;
 use facecore::image::{Plane, PlanePyramid};
 
 /// One camera's keyframe at every pyramid level: grey images and z-buffers.
@@ -113,7 +113,7 @@ pub struct KeyframeLevel<'a> {
 /// and tests. The tracker evaluates the same samples inline.
 ///
 /// # Errors
-/// [`TrackError::ImageSize`] when `out` does not have the size of `current`.
+/// [`crate::TrackError::Shape`] when `out` does not have the size of `current`.
 pub fn synthesize_into(
     mesh: &TriMesh,
     cam: &Camera,
@@ -123,14 +123,12 @@ pub fn synthesize_into(
     out: &mut Plane,
 ) -> Result<()> {
     if out.size() != (current.width, current.height) {
-        return Err(TrackError::ImageSize {
-            what: "synthesised keyframe".into(),
-            camera: cam.name.clone(),
-            expected_width: current.width,
-            expected_height: current.height,
-            found_width: out.width(),
-            found_height: out.height(),
-        });
+        return Err(ShapeMismatch::new(
+            format!("synthesised keyframe of camera '{}'", cam.name),
+            (current.width, current.height, 1),
+            (out.width(), out.height(), 1),
+        )
+        .into());
     }
     for (i, o) in out.as_mut_slice().iter_mut().enumerate() {
         let t = current.tri[i];

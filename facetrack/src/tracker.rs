@@ -12,7 +12,7 @@
 
 use facecore::camera::MIN_DEPTH;
 use facecore::nalgebra::{Point3, Vector3};
-use facecore::{Image, Keyframe, Par, Pose, Rig, TriMesh};
+use facecore::{Image, Keyframe, Par, Pose, Rig, ShapeMismatch, TriMesh};
 
 use crate::config::TrackerConfig;
 use crate::error::{Result, TrackError};
@@ -220,7 +220,7 @@ impl Tracker {
     /// frame is tracked against this keyframe, which prevents drift (paper §4.2).
     ///
     /// # Errors
-    /// [`TrackError::CameraCount`], [`TrackError::ImageSize`], [`TrackError::InvalidImage`],
+    /// [`TrackError::CameraCount`], [`TrackError::Shape`], [`TrackError::InvalidImage`],
     /// [`TrackError::InvalidPose`].
     pub fn set_keyframe(&mut self, frames: &[Image], pose: &Pose) -> Result<()> {
         self.check_frames(frames, "keyframe")?;
@@ -256,7 +256,7 @@ impl Tracker {
     /// Checks a multi-view frame against the rig.
     ///
     /// # Errors
-    /// [`TrackError::CameraCount`], [`TrackError::ImageSize`], [`TrackError::InvalidImage`].
+    /// [`TrackError::CameraCount`], [`TrackError::Shape`], [`TrackError::InvalidImage`].
     pub fn check_frames(&self, frames: &[Image], what: &str) -> Result<()> {
         if frames.len() != self.rig.len() {
             return Err(TrackError::CameraCount {
@@ -267,16 +267,11 @@ impl Tracker {
         }
         for (cam, img) in self.rig.cameras.iter().zip(frames) {
             let (h, w, ch) = img.dim();
-            if w != cam.width || h != cam.height {
-                return Err(TrackError::ImageSize {
-                    what: what.into(),
-                    camera: cam.name.clone(),
-                    expected_width: cam.width,
-                    expected_height: cam.height,
-                    found_width: w,
-                    found_height: h,
-                });
-            }
+            ShapeMismatch::check(
+                format!("{what}, camera '{}'", cam.name),
+                (cam.width, cam.height, ch),
+                (w, h, ch),
+            )?;
             if ch == 0 {
                 return Err(TrackError::InvalidImage {
                     what: what.into(),
@@ -293,7 +288,7 @@ impl Tracker {
     /// [`Verdict::Lost`] and `pose: None`, not as an error.
     ///
     /// # Errors
-    /// [`TrackError::NoKeyframe`]; [`TrackError::CameraCount`], [`TrackError::ImageSize`],
+    /// [`TrackError::NoKeyframe`]; [`TrackError::CameraCount`], [`TrackError::Shape`],
     /// [`TrackError::InvalidImage`] for frames that do not fit the rig;
     /// [`TrackError::InvalidPose`] for a non-finite or malformed seed.
     pub fn track(&mut self, frames: &[Image], seed: &Pose) -> Result<TrackReport> {
@@ -358,7 +353,7 @@ impl Tracker {
     /// step of [`Tracker::track`], exposed for [`Tracker::evaluate`].
     ///
     /// # Errors
-    /// [`TrackError::CameraCount`], [`TrackError::ImageSize`], [`TrackError::InvalidImage`].
+    /// [`TrackError::CameraCount`], [`TrackError::Shape`], [`TrackError::InvalidImage`].
     pub fn load_frames(&mut self, frames: &[Image]) -> Result<()> {
         self.check_frames(frames, "frame")?;
         let levels = self.levels;

@@ -5,7 +5,7 @@ use approx::assert_relative_eq;
 use facecore::nalgebra::Vector3;
 use facecore::synthetic::noise::SplitMix64;
 use facecore::synthetic::{SyntheticActor, SyntheticConfig};
-use facecore::{FiducialPoint, Image, Keyframe, Rig};
+use facecore::{FiducialPoint, Image, Keyframe, Rig, ShapeMismatch};
 use facetrack::{
     LostReason, SequenceOptions, TrackError, Tracker, TrackerConfig, Verdict,
     vertex_reprojection_error,
@@ -325,11 +325,10 @@ fn bad_input_gets_typed_errors() {
     wrong[2] = Image::zeros((100, 50, 3));
     assert!(matches!(
         tracker.set_keyframe(&wrong, &pose),
-        Err(TrackError::ImageSize {
-            found_width: 50,
-            found_height: 100,
-            ..
-        })
+        Err(TrackError::Shape(ShapeMismatch { what, expected, found }))
+            if what.contains(&a.rig.cameras[2].name)
+                && expected == (a.rig.cameras[2].width, a.rig.cameras[2].height, 3)
+                && found == (50, 100, 3)
     ));
     let mut nan = pose.clone();
     nan.translation.x = f64::NAN;

@@ -6,7 +6,7 @@ use std::path::Path;
 use ndarray::Array3;
 
 use super::{BitDepth, Image, to_u8};
-use crate::error::{CoreError, Result};
+use crate::error::{CoreError, Result, ShapeMismatch};
 
 /// Width and height declared by an encoded image's header (PNG or JPEG), read without decoding
 /// the pixels.
@@ -31,7 +31,7 @@ pub fn header_dimensions(bytes: &[u8], path: &Path) -> Result<(usize, usize)> {
 /// decoded, so a small file that declares a huge image costs nothing.
 ///
 /// # Errors
-/// [`CoreError::ImageSize`] when the header disagrees with `expected`;
+/// [`CoreError::Shape`] when the header disagrees with `expected`;
 /// [`CoreError::TooLarge`] beyond the pixel bound; [`CoreError::Image`] when the data cannot be
 /// decoded (truncated, corrupt, unknown format).
 pub fn decode_image(
@@ -41,15 +41,8 @@ pub fn decode_image(
 ) -> Result<Image> {
     let (w, h) = header_dimensions(bytes, path)?;
     if let Some((ew, eh, what)) = expected {
-        if (w, h) != (ew, eh) {
-            return Err(CoreError::ImageSize {
-                what: what.to_string(),
-                expected_width: ew,
-                expected_height: eh,
-                found_width: w,
-                found_height: h,
-            });
-        }
+        // The size only: the header's channel count is not read, so one channel on each side.
+        ShapeMismatch::check(what, (ew, eh, 1), (w, h, 1))?;
     }
     crate::limits::check_image_size(&path.display().to_string(), w, h)?;
     let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
@@ -74,12 +67,14 @@ pub fn decode_image(
         let raw = dynimg.into_rgb16().into_raw();
         (raw.into_iter().map(|v| f32::from(v) / 65535.0).collect(), 3)
     };
-    Array3::from_shape_vec((h, w, ch), data).map_err(|_| CoreError::ImageSize {
-        what: format!("{} (decoded buffer)", path.display()),
-        expected_width: w,
-        expected_height: h,
-        found_width: 0,
-        found_height: 0,
+    let len = data.len();
+    Array3::from_shape_vec((h, w, ch), data).map_err(|_| {
+        ShapeMismatch::new(
+            format!("{} (decoded buffer)", path.display()),
+            (w, h, ch),
+            (len, 1, 1),
+        )
+        .into()
     })
 }
 
@@ -97,7 +92,7 @@ pub fn load_image(path: impl AsRef<Path>) -> Result<Image> {
 /// Reads an image whose header must declare `width × height` (checked before decoding).
 ///
 /// # Errors
-/// [`CoreError::ImageSize`] naming `what` when the size differs; as [`load_image`].
+/// [`CoreError::Shape`] naming `what` when the size differs; as [`load_image`].
 pub fn load_image_sized(
     path: impl AsRef<Path>,
     width: usize,

@@ -2,8 +2,8 @@
 
 use ndarray::{Array2, ArrayView3};
 
-use super::{Image, check_size};
-use crate::error::{CoreError, Result};
+use super::{Image, shape};
+use crate::error::{Result, ShapeMismatch};
 
 /// Peak signal-to-noise ratio in dB of `a` against `b` (peak 1), over the pixels where `mask`
 /// is true (all pixels without a mask). `f64::INFINITY` for identical images; `NaN` when the mask
@@ -40,27 +40,12 @@ pub fn psnr(a: &ArrayView3<'_, f32>, b: &ArrayView3<'_, f32>, mask: Option<&Arra
 /// crates score textures and transitions.
 ///
 /// # Errors
-/// [`CoreError::ImageSize`] when `b` or `mask` is not `a`'s size, [`CoreError::InvalidParameter`]
-/// (`channels`) when `b` has other channels.
+/// [`crate::CoreError::Shape`] when `b` is not of `a`'s shape or `mask` not of its size.
 pub fn mean_abs_change(a: &Image, b: &Image, mask: &Array2<bool>) -> Result<f64> {
     let (h, w, ch) = a.dim();
-    check_size(&b.view(), w, h, "second image of a change")?;
+    ShapeMismatch::check("second image of a change", (w, h, ch), shape(&b.view()))?;
     let (mh, mw) = mask.dim();
-    if (mh, mw) != (h, w) {
-        return Err(CoreError::ImageSize {
-            what: "mask of a change".into(),
-            expected_width: w,
-            expected_height: h,
-            found_width: mw,
-            found_height: mh,
-        });
-    }
-    if b.dim().2 != ch {
-        return Err(CoreError::InvalidParameter {
-            name: "channels",
-            message: format!("a change between images of {ch} and {} channels", b.dim().2),
-        });
-    }
+    ShapeMismatch::check("mask of a change", (w, h, 1), (mw, mh, 1))?;
     let (mut s, mut n) = (0.0f64, 0usize);
     for ((r, c), &m) in mask.indexed_iter() {
         if m {

@@ -62,8 +62,6 @@ pub use sample::{
 
 use ndarray::{Array2, Array3, ArrayView3, Axis};
 
-use crate::error::{CoreError, Result};
-
 /// An image: rows × columns × channels, `f32` in `[0, 1]`.
 pub type Image = Array3<f32>;
 
@@ -115,26 +113,12 @@ pub fn rgba8_into(img: &ArrayView3<'_, f32>, out: &mut Vec<u8>) {
     }
 }
 
-/// Checks an image's size and returns a typed error naming `what` otherwise.
-///
-/// # Errors
-/// [`CoreError::ImageSize`] when the size differs.
-pub fn check_size(
-    img: &ArrayView3<'_, f32>,
-    width: usize,
-    height: usize,
-    what: &str,
-) -> Result<()> {
-    if img.shape()[1] != width || img.shape()[0] != height {
-        return Err(CoreError::ImageSize {
-            what: what.to_string(),
-            expected_width: width,
-            expected_height: height,
-            found_width: img.shape()[1],
-            found_height: img.shape()[0],
-        });
-    }
-    Ok(())
+/// The `(width, height, channels)` of an image: the order of a [`crate::ShapeMismatch`], so
+/// that a check reads `ShapeMismatch::check(what, (w, h, c), shape(&img.view()))?`.
+#[must_use]
+pub fn shape(img: &ArrayView3<'_, f32>) -> (usize, usize, usize) {
+    let (h, w, c) = img.dim();
+    (w, h, c)
 }
 
 /// `v` clamped to `[0, 1]` and rounded to the levels of `depth`, exactly as [`save_png`] stores
