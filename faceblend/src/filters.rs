@@ -35,35 +35,27 @@ pub fn high_pass(src: &Array2<f32>, sigma: f64) -> Array2<f32> {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
-    use facecore::image::gaussian_blur;
-    use ndarray::Array3;
+    use facecore::image::BOX_CASCADE_MIN_SIGMA;
 
     #[test]
-    fn matches_facecore_blur_within_the_box_cascade_tolerance() {
-        let src = Array2::from_shape_fn((23, 31), |(r, c)| ((r * 7 + c * 13) % 11) as f32 / 10.0);
-        let ours = blur_plane(&src, 2.5);
-        let img = Array3::from_shape_fn((23, 31, 1), |(r, c, _)| src[[r, c]]);
-        let theirs = gaussian_blur(&img.view(), 2.5);
-        for ((r, c), &v) in ours.indexed_iter() {
-            assert_relative_eq!(v, theirs[[r, c, 0]], epsilon = 1e-5);
-        }
-        let ours = blur_plane(&src, 15.0);
-        let theirs = gaussian_blur(&img.view(), 15.0);
-        for ((r, c), &v) in ours.indexed_iter() {
-            assert!((v - theirs[[r, c, 0]]).abs() < facecore::image::BOX_CASCADE_TOLERANCE);
-        }
-    }
-
-    #[test]
-    fn narrow_planes_match_facecore_blur() {
-        // Planes narrower and shorter than the kernel: every texel is a border texel.
-        for (h, w) in [(1, 1), (3, 5), (7, 2), (9, 13)] {
-            let src = Array2::from_shape_fn((h, w), |(r, c)| ((r * 5 + c * 3) % 7) as f32 / 6.0);
-            let ours = blur_plane(&src, 2.0);
-            let img = Array3::from_shape_fn((h, w, 1), |(r, c, _)| src[[r, c]]);
-            let theirs = gaussian_blur(&img.view(), 2.0);
-            for ((r, c), &v) in ours.indexed_iter() {
-                assert_relative_eq!(v, theirs[[r, c, 0]], epsilon = 1e-5);
+    fn an_impulse_spreads_into_a_normalised_symmetric_bump_at_its_place() {
+        // The impulse is further from every side than either blur reaches, so the mass stays.
+        // Rows and columns must not be swapped on the way to facecore's planes and back: the
+        // bump of an impulse off the centre of a non-square plane stays where the impulse was.
+        let (h, w, at) = (41, 57, (20, 25));
+        let mut src = Array2::zeros((h, w));
+        src[at] = 1.0;
+        for sigma in [2.0, BOX_CASCADE_MIN_SIGMA] {
+            let b = blur_plane(&src, sigma);
+            assert_relative_eq!(b.sum(), 1.0, epsilon = 1e-4);
+            let peak = b
+                .indexed_iter()
+                .max_by(|x, y| x.1.total_cmp(y.1))
+                .map(|(i, _)| i);
+            assert_eq!(peak, Some(at), "σ {sigma}");
+            for d in 1..6 {
+                assert_relative_eq!(b[[at.0 + d, at.1]], b[[at.0 - d, at.1]], epsilon = 1e-6);
+                assert_relative_eq!(b[[at.0, at.1 + d]], b[[at.0, at.1 - d]], epsilon = 1e-6);
             }
         }
     }
@@ -72,5 +64,6 @@ mod tests {
     fn high_pass_of_a_constant_is_zero() {
         let src = Array2::from_elem((10, 12), 0.4f32);
         assert!(high_pass(&src, 3.0).iter().all(|v| v.abs() < 1e-6));
+        assert!(high_pass(&src, 15.0).iter().all(|v| v.abs() < 1e-6));
     }
 }

@@ -12,7 +12,7 @@ use facecore::pose::{Pose, PoseFile, rotation_exp, rotation_log};
 use facecore::raster::{NO_TRIANGLE, RasterBuffer, ScreenVertex, render_textured};
 use facecore::rig::Rig;
 use facecore::texel_map::{TexelMap, texel_to_uv, uv_to_texel};
-use facecore::{ClipSpan, CoreError, ShapeMismatch, TriMesh};
+use facecore::{ClipSpan, CoreError, Par, ShapeMismatch, TriMesh};
 use nalgebra::{Matrix3, Point2, Point3, Vector2, Vector3};
 use ndarray::Array3;
 use proptest::prelude::*;
@@ -544,10 +544,10 @@ fn filters_behave_analytically() {
     // Gradient of a linear ramp is its slope; blur preserves a constant and a ramp's interior.
     let ramp: Image =
         Array3::from_shape_fn((20, 20, 1), |(r, c, _)| 0.01 * c as f32 + 0.02 * r as f32);
-    let (gx, gy) = gradients(&ramp.view());
+    let (gx, gy) = gradients(&ramp.view(), Par::Rayon);
     assert_relative_eq!(gx[[10, 10, 0]], 0.01, epsilon = 1e-6);
     assert_relative_eq!(gy[[10, 10, 0]], 0.02, epsilon = 1e-6);
-    let b = gaussian_blur(&ramp.view(), 1.5);
+    let b = gaussian_blur(&ramp.view(), 1.5, Par::Seq);
     assert_relative_eq!(b[[10, 10, 0]], ramp[[10, 10, 0]], epsilon = 1e-5);
     assert_relative_eq!(psnr(&ramp.view(), &ramp.view(), None), f64::INFINITY);
 }
@@ -564,7 +564,7 @@ proptest! {
     #[test]
     fn blur_of_a_constant_is_the_constant(v in 0.0f32..1.0, sigma in 0.1f64..4.0) {
         let img: Image = Array3::from_elem((9, 11, 2), v);
-        let b = gaussian_blur(&img.view(), sigma);
+        let b = gaussian_blur(&img.view(), sigma, Par::Rayon);
         prop_assert!(b.iter().all(|&x| (x - v).abs() < 1e-5));
     }
 }

@@ -23,6 +23,7 @@
 use std::path::{Path, PathBuf};
 
 use facecore::FrameSource;
+use facecore::Par;
 use facecore::clip::TextureClip;
 use facecore::image::{Image, downsample2, write_atomic};
 use serde::{Deserialize, Serialize};
@@ -43,11 +44,18 @@ const HEADER_LEN: usize = 8 + 4 + 5 * 8 + 4;
 pub struct DistanceConfig {
     /// Halvings of each frame before comparing (3: 1/8 size).
     pub halvings: usize,
+    /// Whether the halvings may use rayon's pool (the distances are the same either way).
+    /// Default [`Par::Rayon`]; not part of a stored configuration.
+    #[serde(skip)]
+    pub par: Par,
 }
 
 impl Default for DistanceConfig {
     fn default() -> Self {
-        Self { halvings: 3 }
+        Self {
+            halvings: 3,
+            par: Par::Rayon,
+        }
     }
 }
 
@@ -136,7 +144,7 @@ impl ClipDistances {
         for i in 0..n {
             let mut img = source.frame(i)?;
             for _ in 0..config.halvings {
-                img = downsample2(&img.view());
+                img = downsample2(&img.view(), config.par);
             }
             if let Some(first) = small.first() {
                 if first.dim() != img.dim() {

@@ -1016,7 +1016,10 @@ fn a_stale_distance_cache_is_recomputed() {
     assert!(matches!(status, CacheStatus::Recomputed { .. }));
     assert_eq!(d_t, d5);
     // Other halvings: another cache.
-    let coarse = DistanceConfig { halvings: 1 };
+    let coarse = DistanceConfig {
+        halvings: 1,
+        ..DistanceConfig::default()
+    };
     assert!(matches!(
         ClipDistances::cached(&clip, &coarse).unwrap().1,
         CacheStatus::Recomputed { .. }

@@ -36,7 +36,7 @@ use facecore::camera::MIN_DEPTH;
 use facecore::image::{gaussian_blur, gradients, sample_bilinear, to_grey};
 use facecore::nalgebra::{Point3, Vector3};
 use facecore::raster::{NO_TRIANGLE, RasterBuffer, rasterize_view};
-use facecore::{Image, Keyframe, Pose, Rig, TriMesh};
+use facecore::{Image, Keyframe, Par, Pose, Rig, TriMesh};
 
 use crate::config::RobustLoss;
 use crate::error::{Result, TrackError};
@@ -70,6 +70,9 @@ pub struct RefineConfig {
     /// actor), while the fiducials on the lips and chin fix it; the rigid pose is what the
     /// images pin down.
     pub blendshapes: bool,
+    /// Whether the blur and gradients may use rayon's pool (the result is the same either
+    /// way). Default [`Par::Rayon`].
+    pub par: Par,
 }
 
 impl Default for RefineConfig {
@@ -84,6 +87,7 @@ impl Default for RefineConfig {
             min_cos_view: 0.3,
             min_step_px: 0.005,
             blendshapes: false,
+            par: Par::Rayon,
         }
     }
 }
@@ -461,14 +465,16 @@ pub fn refine_keyframe(
                 .iter()
                 .map(|g| {
                     if sigma > 0.0 {
-                        gaussian_blur(&g.view(), sigma)
+                        gaussian_blur(&g.view(), sigma, config.par)
                     } else {
                         g.clone()
                     }
                 })
                 .collect();
-            let (gx, gy): (Vec<Image>, Vec<Image>) =
-                blurred.iter().map(|b| gradients(&b.view())).unzip();
+            let (gx, gy): (Vec<Image>, Vec<Image>) = blurred
+                .iter()
+                .map(|b| gradients(&b.view(), config.par))
+                .unzip();
             Level {
                 grey: blurred,
                 gx,

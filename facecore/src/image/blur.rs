@@ -1,10 +1,10 @@
-//! Separable Gaussian blur with replicated borders: the exact kernel on images
-//! ([`gaussian_blur`], the reference) and on planes ([`gaussian_blur_plane_into`], which
-//! switches to a cascade of box filters at large σ).
+//! Separable Gaussian blur with replicated borders, on planes ([`gaussian_blur_plane_into`],
+//! which switches to a cascade of box filters at large σ) and per channel on images
+//! ([`gaussian_blur`]).
 
-use ndarray::{Array3, ArrayView3};
+use ndarray::ArrayView3;
 
-use super::{Image, Plane};
+use super::{Image, Plane, per_channel};
 use crate::Par;
 use crate::par::for_rows;
 
@@ -41,51 +41,15 @@ pub fn gaussian_kernel(sigma: f64) -> Vec<f32> {
     k.into_iter().map(|v| v as f32).collect()
 }
 
-/// Separable Gaussian blur with replicated borders.
+/// [`gaussian_blur_plane_into`] per channel of an image (allocating; the kernel writes into a
+/// caller's planes).
 #[must_use]
-pub fn gaussian_blur(img: &ArrayView3<'_, f32>, sigma: f64) -> Image {
-    let mut out = Array3::<f32>::zeros(img.dim());
-    let mut tmp = Array3::<f32>::zeros(img.dim());
-    gaussian_blur_into(img, sigma, &mut tmp, &mut out);
+pub fn gaussian_blur(img: &ArrayView3<'_, f32>, sigma: f64, par: Par) -> Image {
+    let mut tmp = Plane::default();
+    let [out] = per_channel(img, |src, [dst]| {
+        gaussian_blur_plane_into(src, sigma, &mut tmp, dst, par);
+    });
     out
-}
-
-/// [`gaussian_blur`] into caller-owned buffers (`tmp` and `out` of the image's shape).
-///
-/// # Panics
-/// When a buffer's shape differs from the image's.
-pub fn gaussian_blur_into(img: &ArrayView3<'_, f32>, sigma: f64, tmp: &mut Image, out: &mut Image) {
-    let (h, w, ch) = img.dim();
-    assert_eq!(tmp.dim(), (h, w, ch), "blur buffer shape");
-    assert_eq!(out.dim(), (h, w, ch), "blur buffer shape");
-    let k = gaussian_kernel(sigma);
-    let r = (k.len() / 2) as isize;
-    // Horizontal pass.
-    for y in 0..h {
-        for x in 0..w {
-            for c in 0..ch {
-                let mut acc = 0.0f32;
-                for (i, &kv) in k.iter().enumerate() {
-                    let xx = (x as isize + i as isize - r).clamp(0, w as isize - 1) as usize;
-                    acc += kv * img[[y, xx, c]];
-                }
-                tmp[[y, x, c]] = acc;
-            }
-        }
-    }
-    // Vertical pass.
-    for y in 0..h {
-        for x in 0..w {
-            for c in 0..ch {
-                let mut acc = 0.0f32;
-                for (i, &kv) in k.iter().enumerate() {
-                    let yy = (y as isize + i as isize - r).clamp(0, h as isize - 1) as usize;
-                    acc += kv * tmp[[yy, x, c]];
-                }
-                out[[y, x, c]] = acc;
-            }
-        }
-    }
 }
 
 /// The radii of [`BOX_PASSES`] box filters whose cascade has the variance `σ²` of the Gaussian
@@ -140,8 +104,7 @@ fn box_row_in_place(row: &mut [f32], r: usize) {
 /// Separable Gaussian blur of standard deviation `sigma` of a plane into `out` (resized to the
 /// plane's size), with `tmp` as the intermediate; borders replicated, `σ ≤ 0` copies.
 ///
-/// Below [`BOX_CASCADE_MIN_SIGMA`] the taps of [`gaussian_kernel`] (the values of
-/// [`gaussian_blur`] to `1e-5`); from it on, [`BOX_PASSES`] box filters per axis whose
+/// Below [`BOX_CASCADE_MIN_SIGMA`] the taps of [`gaussian_kernel`]; from it on, [`BOX_PASSES`] box filters per axis whose
 /// cascade has the Gaussian's variance, within [`BOX_CASCADE_TOLERANCE`] of the exact blur
 /// and at a cost that does not grow with σ. Rows in parallel when `par` allows; the same
 /// values either way.
@@ -262,29 +225,76 @@ fn exact_blur_plane_into(src: &Plane, k: &[f32], tmp: &mut Plane, out: &mut Plan
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ndarray::Array3;
 
-    fn plane_of(img: &Image) -> Plane {
-        Plane::from_array(&img.index_axis(ndarray::Axis(2), 0))
+    /// The blur from its definition, in `f64`: weights `exp(−i² / 2σ²)` for `|i| ≤ ⌈3σ⌉`,
+    /// normalised, along the rows and then the columns, indices clamped to the plane.
+    fn reference(img: &Image, sigma: f64) -> Vec<f64> {
+        let (h, w, _) = img.dim();
+        let r = (3.0 * sigma).ceil() as isize;
+        let g: Vec<f64> = (-r..=r)
+            .map(|i| (-((i * i) as f64) / (2.0 * sigma * sigma)).exp())
+            .collect();
+        let norm: f64 = g.iter().sum();
+        let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+        let along = |at: &dyn Fn(usize, usize) -> f64, y: usize, x: usize, dy: isize, dx: isize| {
+            g.iter()
+                .zip(-r..=r)
+                .map(|(&gi, i)| {
+                    gi * at(clamp(y as isize + i * dy, h), clamp(x as isize + i * dx, w))
+                })
+                .sum::<f64>()
+                / norm
+        };
+        let src = |y: usize, x: usize| f64::from(img[[y, x, 0]]);
+        let rows: Vec<f64> = (0..h * w)
+            .map(|i| along(&src, i / w, i % w, 0, 1))
+            .collect();
+        let mid = |y: usize, x: usize| rows[y * w + x];
+        (0..h * w)
+            .map(|i| along(&mid, i / w, i % w, 1, 0))
+            .collect()
     }
 
-    fn max_diff(a: &Plane, b: &Image) -> f32 {
-        a.as_slice()
-            .iter()
-            .zip(b.iter())
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f32::max)
+    fn max_diff(a: &Image, b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(&x, y)| (f64::from(x) - y).abs())
+            .fold(0.0, f64::max)
     }
 
     #[test]
-    fn small_sigma_matches_the_reference_blur() {
+    fn small_sigma_is_the_gaussian_of_the_definition() {
         for (h, w) in [(1, 1), (3, 5), (7, 2), (23, 31)] {
             let img =
                 Array3::from_shape_fn((h, w, 1), |(r, c, _)| ((r * 5 + c * 3) % 7) as f32 / 6.0);
-            for sigma in [0.0, 1.0, 2.5, 4.9] {
-                let (mut tmp, mut out) = (Plane::default(), Plane::default());
-                gaussian_blur_plane_into(&plane_of(&img), sigma, &mut tmp, &mut out, Par::Rayon);
-                let d = max_diff(&out, &gaussian_blur(&img.view(), sigma));
+            for sigma in [1.0, 2.5, 4.9] {
+                let d = max_diff(
+                    &gaussian_blur(&img.view(), sigma, Par::Rayon),
+                    &reference(&img, sigma),
+                );
                 assert!(d < 1e-5, "{h}×{w} σ {sigma}: {d}");
+            }
+            assert_eq!(
+                gaussian_blur(&img.view(), 0.0, Par::Seq),
+                img,
+                "σ = 0 copies"
+            );
+        }
+    }
+
+    #[test]
+    fn channels_are_blurred_apart() {
+        // Channel 1 is channel 0 scaled by 3: so is its blur.
+        let img = Array3::from_shape_fn((9, 12, 2), |(r, c, k)| {
+            ((r * 7 + c * 3) % 5) as f32 / 4.0 * if k == 0 { 1.0 } else { 3.0 }
+        });
+        for sigma in [1.5, 6.0] {
+            let b = gaussian_blur(&img.view(), sigma, Par::Rayon);
+            for r in 0..9 {
+                for c in 0..12 {
+                    assert!((b[[r, c, 1]] - 3.0 * b[[r, c, 0]]).abs() < 1e-5);
+                }
             }
         }
     }
@@ -312,14 +322,14 @@ mod tests {
         });
         for (name, img) in [("step", step), ("ramp", ramp), ("noise", noise)] {
             for sigma in [5.0, 9.0, 15.0] {
-                let exact = gaussian_blur(&img.view(), sigma);
-                let (mut tmp, mut a, mut b) =
-                    (Plane::default(), Plane::default(), Plane::default());
-                gaussian_blur_plane_into(&plane_of(&img), sigma, &mut tmp, &mut a, Par::Rayon);
-                gaussian_blur_plane_into(&plane_of(&img), sigma, &mut tmp, &mut b, Par::Seq);
+                let a = gaussian_blur(&img.view(), sigma, Par::Rayon);
+                let b = gaussian_blur(&img.view(), sigma, Par::Seq);
                 assert_eq!(a, b, "the same values whatever the parallelism");
-                let d = max_diff(&a, &exact);
-                assert!(d < BOX_CASCADE_TOLERANCE, "{name} σ {sigma}: {d}");
+                let d = max_diff(&a, &reference(&img, sigma));
+                assert!(
+                    d < f64::from(BOX_CASCADE_TOLERANCE),
+                    "{name} σ {sigma}: {d}"
+                );
             }
         }
         // A constant stays constant.

@@ -1,8 +1,8 @@
 //! Image gradients by central differences.
 
-use ndarray::{Array3, ArrayView3};
+use ndarray::ArrayView3;
 
-use super::{Image, Plane};
+use super::{Image, Plane, per_channel};
 use crate::Par;
 use crate::par::for_rows;
 
@@ -19,39 +19,17 @@ fn taps(i: usize, n: usize) -> (usize, usize, f32) {
     }
 }
 
-/// Image gradients by central differences (one-sided at the border), per channel:
-/// returns `(∂I/∂x, ∂I/∂y)`.
+/// Image gradients `(∂I/∂x, ∂I/∂y)`: [`plane_gradients_into`] per channel (allocating; the
+/// kernel writes into a caller's planes).
 #[must_use]
-pub fn gradients(img: &ArrayView3<'_, f32>) -> (Image, Image) {
-    let (h, w, ch) = img.dim();
-    let mut gx = Array3::<f32>::zeros((h, w, ch));
-    let mut gy = Array3::<f32>::zeros((h, w, ch));
-    gradients_into(img, &mut gx, &mut gy);
+pub fn gradients(img: &ArrayView3<'_, f32>, par: Par) -> (Image, Image) {
+    let [gx, gy] = per_channel(img, |src, [gx, gy]| plane_gradients_into(src, gx, gy, par));
     (gx, gy)
 }
 
-/// [`gradients`] into caller-owned buffers of the image's shape.
-///
-/// # Panics
-/// When the buffers' shapes differ from the image's.
-pub fn gradients_into(img: &ArrayView3<'_, f32>, gx: &mut Image, gy: &mut Image) {
-    let (h, w, ch) = img.dim();
-    assert_eq!(gx.dim(), (h, w, ch), "gradient buffer shape");
-    assert_eq!(gy.dim(), (h, w, ch), "gradient buffer shape");
-    for r in 0..h {
-        let (ru, rd, sy) = taps(r, h);
-        for c in 0..w {
-            let (cl, cr, sx) = taps(c, w);
-            for k in 0..ch {
-                gx[[r, c, k]] = (img[[r, cr, k]] - img[[r, cl, k]]) * sx;
-                gy[[r, c, k]] = (img[[rd, c, k]] - img[[ru, c, k]]) * sy;
-            }
-        }
-    }
-}
-
-/// The gradients of a plane (the central differences of [`gradients`], the same values) into
-/// `gx` and `gy`, resized to the plane's size. Rows in parallel when `par` allows.
+/// The gradients of a plane by central differences (one-sided at the border, zero across a
+/// side of one texel) into `gx` and `gy`, resized to the plane's size. Rows in parallel when
+/// `par` allows.
 pub fn plane_gradients_into(p: &Plane, gx: &mut Plane, gy: &mut Plane, par: Par) {
     let (w, h) = p.size();
     gx.resize(w, h);
@@ -98,25 +76,54 @@ pub fn value_gradients_into(p: &Plane, out: &mut Vec<f32>, par: Par) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ndarray::Array3;
 
     #[test]
-    fn plane_gradients_are_the_image_gradients_bit_for_bit() {
+    fn the_gradients_of_a_quadratic_are_its_derivatives() {
+        // I = x² / 8 − y / 4 + k: central differences are exact for a quadratic inside; at the
+        // border the one-sided difference is the derivative half a texel inwards.
+        let (h, w) = (5, 7);
+        let f = |x: f32, y: f32, k: usize| x * x / 8.0 - y / 4.0 + k as f32;
+        let img = Array3::from_shape_fn((h, w, 2), |(r, c, k)| f(c as f32, r as f32, k));
+        let (gx, gy) = gradients(&img.view(), Par::Rayon);
+        for r in 0..h {
+            for c in 0..w {
+                let x = match c {
+                    0 => 0.5,
+                    c if c == w - 1 => c as f32 - 0.5,
+                    c => c as f32,
+                };
+                for k in 0..2 {
+                    assert!((gx[[r, c, k]] - x / 4.0).abs() < 1e-6, "({r}, {c})");
+                    assert!((gy[[r, c, k]] + 0.25).abs() < 1e-6, "({r}, {c})");
+                }
+            }
+        }
+        // Across a side of one texel there is no gradient.
+        let column = Array3::from_shape_fn((4, 1, 1), |(r, _, _)| r as f32);
+        let (gx, gy) = gradients(&column.view(), Par::Seq);
+        assert!(gx.iter().all(|&v| v.abs() < f32::EPSILON));
+        assert!(gy.iter().all(|&v| (v - 1.0).abs() < 1e-6));
+    }
+
+    #[test]
+    fn value_gradients_interleave_the_plane_gradients_bit_for_bit() {
         for (h, w) in [(1, 5), (6, 1), (8, 9)] {
-            let img = Array3::from_shape_fn((h, w, 1), |(r, c, _)| {
-                ((r * 7 + c * 13) % 17) as f32 / 16.0 + 0.01 * (r * c) as f32
-            });
-            let p = Plane::from_array(&img.index_axis(ndarray::Axis(2), 0));
-            let (gx, gy) = gradients(&img.view());
+            let p = Plane::from_vec(
+                w,
+                h,
+                (0..w * h)
+                    .map(|i| ((i * 13) % 17) as f32 / 16.0 + 0.01 * (i * i) as f32)
+                    .collect(),
+            )
+            .expect("shape");
             let (mut px, mut py, mut vg) = (Plane::default(), Plane::default(), Vec::new());
             plane_gradients_into(&p, &mut px, &mut py, Par::Rayon);
             value_gradients_into(&p, &mut vg, Par::Seq);
             for (i, t) in vg.chunks_exact(3).enumerate() {
-                let bits = |a: &Image| a.as_slice().expect("contiguous")[i].to_bits();
-                assert_eq!(t[0].to_bits(), bits(&img));
-                assert_eq!(t[1].to_bits(), bits(&gx));
-                assert_eq!(t[2].to_bits(), bits(&gy));
-                assert_eq!(px.as_slice()[i].to_bits(), bits(&gx));
-                assert_eq!(py.as_slice()[i].to_bits(), bits(&gy));
+                assert_eq!(t[0].to_bits(), p.as_slice()[i].to_bits());
+                assert_eq!(t[1].to_bits(), px.as_slice()[i].to_bits());
+                assert_eq!(t[2].to_bits(), py.as_slice()[i].to_bits());
             }
         }
     }

@@ -5,10 +5,13 @@
 //! |---|---|---|
 //! | [`grey_into`] | image → plane | `grey.rs` |
 //! | [`Sampler`] (`f32`, clamped), [`Pixels`] / [`sample_bilinear`] (`f64`) | slice, image | `sample.rs` |
-//! | [`halve_box_into`], [`halve_gaussian_into`], [`PlanePyramid`], [`Pyramid`] | plane, image | `pyramid.rs` |
-//! | [`plane_gradients_into`], [`value_gradients_into`], [`gradients_into`] | plane, image | `gradients.rs` |
-//! | [`gaussian_blur_plane_into`] (box cascade at large σ), [`gaussian_blur_into`] | plane, image | `blur.rs` |
+//! | [`halve_box_into`], [`halve_gaussian_into`], [`PlanePyramid`] | plane | `pyramid.rs` |
+//! | [`plane_gradients_into`], [`value_gradients_into`] | plane | `gradients.rs` |
+//! | [`gaussian_blur_plane_into`] (box cascade at large σ) | plane | `blur.rs` |
 //! | [`resize_into`] | image | `resize.rs` |
+//!
+//! Each plane kernel is the one implementation of its job: [`downsample2`], [`gradients`] and
+//! [`gaussian_blur`] run it per channel of an image (allocating, for callers off the hot path).
 //!
 //! The multi-channel type stays `Array3<f32>` (the type every crate's signatures already
 //! carry); [`Pixels`] and [`contiguous`] are the one place where it becomes a row-major slice
@@ -37,10 +40,10 @@ mod resize;
 mod sample;
 
 pub use blur::{
-    BOX_CASCADE_MIN_SIGMA, BOX_CASCADE_TOLERANCE, BOX_PASSES, gaussian_blur, gaussian_blur_into,
+    BOX_CASCADE_MIN_SIGMA, BOX_CASCADE_TOLERANCE, BOX_PASSES, gaussian_blur,
     gaussian_blur_plane_into, gaussian_kernel,
 };
-pub use gradients::{gradients, gradients_into, plane_gradients_into, value_gradients_into};
+pub use gradients::{gradients, plane_gradients_into, value_gradients_into};
 pub use grey::{LUMA, grey_into, to_grey};
 pub use io::{
     decode_image, encode_png, header_dimensions, load_image, load_image_sized, load_rgb, save_png,
@@ -50,8 +53,7 @@ pub use metrics::{mean_abs_change, psnr};
 pub use montage::{side_by_side, stacked};
 pub use plane::Plane;
 pub use pyramid::{
-    PYRAMID_MIN_SIDE, PYRAMID_SIGMA, PlanePyramid, Pyramid, downsample2, halve_box_into,
-    halve_gaussian_into,
+    PYRAMID_MIN_SIDE, PYRAMID_SIGMA, PlanePyramid, downsample2, halve_box_into, halve_gaussian_into,
 };
 pub use resize::{resize_bilinear, resize_bilinear_into, resize_into};
 pub(crate) use sample::bilinear_cell;
@@ -130,6 +132,36 @@ pub fn quantise(v: f32, depth: BitDepth) -> f32 {
         BitDepth::Sixteen => f32::from(u16::MAX),
     };
     (v.clamp(0.0, 1.0) * levels).round() / levels
+}
+
+/// Runs a plane kernel `f(channel, outputs)` on each channel of `img` and stacks each of the
+/// `N` outputs into an image (its size the kernel's output size, the channels `img`'s): how the
+/// image-level wrappers share the plane kernels. An image without channels still runs `f`
+/// once, on a zero plane, for the output size.
+pub(crate) fn per_channel<const N: usize>(
+    img: &ArrayView3<'_, f32>,
+    mut f: impl FnMut(&Plane, &mut [Plane; N]),
+) -> [Image; N] {
+    let (h, w, ch) = img.dim();
+    let mut planes: [Plane; N] = std::array::from_fn(|_| Plane::default());
+    let mut out: [Image; N] = std::array::from_fn(|_| Image::zeros((0, 0, ch)));
+    for k in 0..ch.max(1) {
+        let src = if k < ch {
+            Plane::from_array(&img.index_axis(Axis(2), k))
+        } else {
+            Plane::new(w, h)
+        };
+        f(&src, &mut planes);
+        for (o, p) in out.iter_mut().zip(&planes) {
+            if k == 0 {
+                *o = Image::zeros((p.height(), p.width(), ch));
+            }
+            if k < ch {
+                o.index_axis_mut(Axis(2), k).assign(&p.view());
+            }
+        }
+    }
+    out
 }
 
 /// Splits an image into its channel planes (convenience for per-channel processing).

@@ -1,79 +1,35 @@
-//! Image pyramids: of multi-channel images ([`Pyramid`]) and of planes ([`PlanePyramid`]),
-//! with the two halvings the stages use, each writing into a caller's [`Plane`]:
+//! Pyramids of planes ([`PlanePyramid`]) with the two halvings the stages use, each writing
+//! into a caller's [`Plane`]:
 //!
 //! - [`halve_box_into`]: the mean of each 2 × 2 block, so that pixel `(r, c)` of the half
 //!   sits at `(2r + ½, 2c + ½)` of the full image — exactly the geometry of
 //!   [`crate::Camera::scaled`]`(0.5)` (tracking);
 //! - [`halve_gaussian_into`]: a Gaussian blur of σ = [`PYRAMID_SIGMA`] before the 2 × 2 mean,
-//!   fused into one filter (registration, and [`Pyramid`]).
+//!   fused into one filter (registration, and per channel [`downsample2`]).
 
-use ndarray::{Array3, ArrayView3};
+use ndarray::ArrayView3;
 
-use super::{Image, Plane, gaussian_blur, gaussian_kernel, grey_into};
+use super::{Image, Plane, gaussian_kernel, grey_into, per_channel};
 use crate::Par;
 use crate::par::for_rows;
 
 /// σ of the blur before each Gaussian halving.
 pub const PYRAMID_SIGMA: f64 = 1.0;
 
-/// A side under this many texels is not halved further by [`PlanePyramid::gaussian`] (nor by
-/// [`Pyramid::new`]).
+/// A side under this many texels is not halved further by [`PlanePyramid::gaussian`].
 pub const PYRAMID_MIN_SIDE: usize = 16;
 
-/// Halves an image (each output pixel the mean of a 2×2 block after a σ = 1 blur); an odd last
-/// row or column is dropped. Pixel `(r, c)` of the result sits at `(2r + 0.5, 2c + 0.5)` of the
-/// input.
+/// Halves an image: [`halve_gaussian_into`] per channel (each output pixel the mean of a 2 × 2
+/// block after a σ = [`PYRAMID_SIGMA`] blur; an odd last row or column is dropped, a side of 1
+/// stays 1). Pixel `(r, c)` of the result sits at `(2r + ½, 2c + ½)` of the input. Allocates;
+/// the kernel writes into a caller's planes.
 #[must_use]
-pub fn downsample2(img: &ArrayView3<'_, f32>) -> Image {
-    let blurred = gaussian_blur(img, 1.0);
-    let (h, w, ch) = img.dim();
-    let (h2, w2) = ((h / 2).max(1), (w / 2).max(1));
-    Array3::from_shape_fn((h2, w2, ch), |(r, c, k)| {
-        let r0 = (2 * r).min(h - 1);
-        let r1 = (2 * r + 1).min(h - 1);
-        let c0 = (2 * c).min(w - 1);
-        let c1 = (2 * c + 1).min(w - 1);
-        0.25 * (blurred[[r0, c0, k]]
-            + blurred[[r0, c1, k]]
-            + blurred[[r1, c0, k]]
-            + blurred[[r1, c1, k]])
-    })
-}
-
-/// A Gaussian image pyramid: level 0 is the input, each further level half the size.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Pyramid {
-    /// The levels, finest first.
-    pub levels: Vec<Image>,
-}
-
-impl Pyramid {
-    /// Builds `levels` levels (at least 1; fewer when the image gets smaller than 8 pixels).
-    #[must_use]
-    pub fn new(img: &ArrayView3<'_, f32>, levels: usize) -> Self {
-        let mut out = vec![img.to_owned()];
-        while out.len() < levels.max(1) {
-            let last = out.last().expect("pyramid has a level");
-            if last.shape()[0] < PYRAMID_MIN_SIDE || last.shape()[1] < PYRAMID_MIN_SIDE {
-                break;
-            }
-            let next = downsample2(&last.view());
-            out.push(next);
-        }
-        Pyramid { levels: out }
-    }
-
-    /// The scale of level `l` relative to level 0 (`2^-l`).
-    #[must_use]
-    pub fn scale(level: usize) -> f64 {
-        0.5f64.powi(level as i32)
-    }
-
-    /// Maps a level-0 pixel coordinate to level `l` (pixel centres at integers).
-    #[must_use]
-    pub fn to_level(coord: f64, level: usize) -> f64 {
-        (coord + 0.5) * Self::scale(level) - 0.5
-    }
+pub fn downsample2(img: &ArrayView3<'_, f32>, par: Par) -> Image {
+    let mut tmp = Plane::default();
+    let [out] = per_channel(img, |src, [dst]| {
+        halve_gaussian_into(src, &mut tmp, dst, par)
+    });
+    out
 }
 
 /// The 2 × 2 box mean of `src` into `dst` (resized to `⌊w/2⌋ × ⌊h/2⌋`, at least 1 × 1; an odd
@@ -110,24 +66,22 @@ pub fn halve_box_into(src: &Plane, dst: &mut Plane, par: Par) {
     });
 }
 
-/// One Gaussian pyramid step of `src` into `dst` (resized to `⌊w/2⌋ × ⌊h/2⌋`, its buffer
-/// reused) with `tmp` as the intermediate (`⌊w/2⌋ × h`): the blur of σ = [`PYRAMID_SIGMA`]
-/// (replicated borders) followed by the mean of each 2 × 2 block, fused. The blur is separable
-/// and the mean is a pair sum along each axis, so the step is one 8-tap filter
-/// `k'ₜ = ½ (kₜ + kₜ₋₁)` evaluated at every second texel of each axis, with the borders
-/// replicated as before: the sums of [`downsample2`] in exact arithmetic (within `1e-5` in
-/// `f32`) for a third of the multiply-adds of blurring every texel, and no full-size
-/// intermediate. Rows in parallel when `par` allows; the same values either way.
-///
-/// # Panics
-/// When a side is under 2 texels (a pyramid stops at [`PYRAMID_MIN_SIDE`]).
+/// One Gaussian pyramid step of `src` into `dst` (resized to `⌊w/2⌋ × ⌊h/2⌋`, at least 1 × 1,
+/// its buffer reused) with `tmp` as the intermediate (`⌊w/2⌋ × h`): the blur of
+/// σ = [`PYRAMID_SIGMA`] (replicated borders) followed by the mean of each 2 × 2 block (an odd
+/// last row or column dropped, a side of 1 repeated), fused. The blur is separable and the mean
+/// is a pair sum along each axis, so the step is one 8-tap filter `k'ₜ = ½ (kₜ + kₜ₋₁)`
+/// evaluated at every second texel of each axis, with the borders replicated as before: the
+/// blur followed by the mean in exact arithmetic (within `1e-5` in `f32`) for a third of the
+/// multiply-adds of blurring every texel, and no full-size intermediate. An empty plane gives
+/// an empty one. Rows in parallel when `par` allows; the same values either way.
 pub fn halve_gaussian_into(src: &Plane, tmp: &mut Plane, dst: &mut Plane, par: Par) {
     let (w, h) = src.size();
-    assert!(
-        w >= 2 && h >= 2,
-        "a Gaussian pyramid level has at least 2 × 2 texels"
-    );
-    let (w2, h2) = (w / 2, h / 2);
+    if w == 0 || h == 0 {
+        dst.resize(0, 0);
+        return;
+    }
+    let (w2, h2) = ((w / 2).max(1), (h / 2).max(1));
     let k = gaussian_kernel(PYRAMID_SIGMA);
     let r = k.len() / 2;
     // k'ₜ for t = 0..=2r+1, at offsets t − r from the even texel of each pair.
@@ -198,7 +152,7 @@ impl PlanePyramid {
     }
 
     /// The Gaussian pyramid of `base` ([`halve_gaussian_into`]): up to `levels` levels (at
-    /// least 1), fewer when a side gets under [`PYRAMID_MIN_SIDE`], as [`Pyramid::new`].
+    /// least 1), fewer when a side gets under [`PYRAMID_MIN_SIDE`].
     #[must_use]
     pub fn gaussian(base: Plane, levels: usize, par: Par) -> Self {
         let mut p = PlanePyramid {
@@ -221,7 +175,9 @@ impl PlanePyramid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::image::gaussian_blur;
     use approx::assert_relative_eq;
+    use ndarray::Array3;
 
     fn image(h: usize, w: usize, ch: usize) -> Image {
         Array3::from_shape_fn((h, w, ch), |(r, c, k)| {
@@ -259,18 +215,50 @@ mod tests {
 
     #[test]
     fn the_fused_gaussian_halving_matches_blur_then_mean() {
-        let img = image(70, 53, 1);
+        // The reference: the separable blur of σ = PYRAMID_SIGMA, then the mean of each 2 × 2
+        // block (an odd last row or column dropped, a side of 1 repeated).
+        for (h, w) in [(70, 53), (5, 1), (1, 6), (3, 3)] {
+            let img = image(h, w, 1);
+            let b = gaussian_blur(&img.view(), PYRAMID_SIGMA, Par::Seq);
+            let (h2, w2) = ((h / 2).max(1), (w / 2).max(1));
+            let half = downsample2(&img.view(), Par::Seq);
+            assert_eq!(half.dim(), (h2, w2, 1));
+            for r in 0..h2 {
+                for c in 0..w2 {
+                    let (r0, r1) = (2 * r, (2 * r + 1).min(h - 1));
+                    let (c0, c1) = (2 * c, (2 * c + 1).min(w - 1));
+                    let want =
+                        0.25 * (b[[r0, c0, 0]] + b[[r0, c1, 0]] + b[[r1, c0, 0]] + b[[r1, c1, 0]]);
+                    assert!(
+                        (half[[r, c, 0]] - want).abs() < 1e-5,
+                        "{h}×{w} at ({r}, {c})"
+                    );
+                }
+            }
+        }
         let mut grey = Plane::default();
-        grey_into(&img.view(), &mut grey, Par::Seq);
+        grey_into(&image(70, 53, 1).view(), &mut grey, Par::Seq);
         let ours = PlanePyramid::gaussian(grey.clone(), 3, Par::Rayon);
         let seq = PlanePyramid::gaussian(grey, 3, Par::Seq);
         assert_eq!(ours.levels, seq.levels);
-        let theirs = Pyramid::new(&img.view(), 3);
-        assert_eq!(ours.levels.len(), theirs.levels.len());
-        for (a, b) in ours.levels.iter().zip(&theirs.levels) {
-            assert_eq!((a.height(), a.width()), (b.dim().0, b.dim().1));
-            for (x, y) in a.as_slice().iter().zip(b.iter()) {
-                assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+        let sizes: Vec<_> = ours.levels.iter().map(Plane::size).collect();
+        assert_eq!(sizes, [(53, 70), (26, 35), (13, 17)]);
+    }
+
+    #[test]
+    fn a_gaussian_halving_of_a_linear_ramp_samples_it_at_the_block_centres() {
+        let ramp = |x: f32, y: f32, k: usize| (x + 2.0 * y) * (k as f32 + 1.0) / 100.0;
+        let img = Array3::from_shape_fn((40, 48, 2), |(r, c, k)| ramp(c as f32, r as f32, k));
+        let half = downsample2(&img.view(), Par::Rayon);
+        assert_eq!(half.dim(), (20, 24, 2));
+        // Away from the replicated border (the kernel's radius of 3 texels) the symmetric blur
+        // keeps the ramp, and the block mean is its value at the block's centre.
+        for r in 2..18 {
+            for c in 2..22 {
+                for k in 0..2 {
+                    let want = ramp(2.0 * c as f32 + 0.5, 2.0 * r as f32 + 0.5, k);
+                    assert_relative_eq!(half[[r, c, k]], want, epsilon = 1e-5);
+                }
             }
         }
     }
