@@ -8,10 +8,10 @@
 //!
 //! `cargo bench -p benches --bench player`
 //!
-//! Where a tick's time went before the rendering work (perf): the textured shading 21 %, the
-//! transition blend 21 %, the rasterizer's triangle walk 7.5 %, the background fill 5.5 %,
-//! widening the packed 8-bit clip frames to `f32` 5 %. The figures of each sitting are in
-//! `docs/performance.md`.
+//! A tick inside a window rasterizes the view, blends the transition frame in the texture tiles
+//! the view reads and shades; a tick that holds its frame (paused, or waiting for a
+//! registration) only renders. The figures of each sitting, and where a tick's time goes, are
+//! in `docs/performance.md`.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -158,18 +158,25 @@ fn bench(c: &mut Criterion) {
         .unwrap_or(0);
     let mut g = c.benchmark_group("player");
     g.throughput(Throughput::Elements((WIDTH * HEIGHT) as u64));
-    for (name, k) in [
-        ("tick_inside_transition", inside),
-        ("tick_outside", outside),
+    // Inside a window the head alternates between two neighbouring frames, so every tick
+    // blends (a frame held on screen is not blended again); their clip frames stay decoded.
+    session.apply(&Action::Pause).expect("pause");
+    for (name, frames) in [
+        ("tick_inside_transition", [inside, inside + 1]),
+        ("tick_outside", [outside, outside]),
     ] {
-        session.seek(k);
-        session.apply(&Action::Pause).expect("pause");
-        session.tick(0.0).expect("warm");
+        for &k in &frames {
+            session.seek(k);
+            session.tick(0.0).expect("warm");
+        }
+        let mut i = 0;
         g.bench_with_input(
             BenchmarkId::new(name, format!("{WIDTH}x{HEIGHT}_tex{TEXTURE}")),
-            &k,
-            |b, _| {
+            &frames,
+            |b, frames| {
                 b.iter(|| {
+                    i ^= 1;
+                    session.seek(frames[i]);
                     session.tick(0.0).expect("tick");
                     black_box(session.image());
                 });
