@@ -171,6 +171,28 @@ pub fn constant_velocity(prev: &Pose, prev2: &Pose) -> Pose {
     p
 }
 
+/// The seed of the next frame: the previous pose, or with `constant_velocity` its
+/// extrapolation from the two previous poses ([`constant_velocity`]), the blendshape weights
+/// clamped into [`SequenceOptions::blend_range`] (a weight that jumped from 0 to 1 between two
+/// frames would otherwise seed the next at 2, a frame the tracker must climb back from).
+#[must_use]
+pub fn seed_pose(
+    prev: &Pose,
+    prev2: Option<&Pose>,
+    constant_velocity_on: bool,
+    options: &SequenceOptions,
+) -> Pose {
+    let mut seed = match (prev2, constant_velocity_on) {
+        (Some(p2), true) => constant_velocity(prev, p2),
+        _ => prev.clone(),
+    };
+    let (lo, hi) = options.blend_range;
+    for w in &mut seed.blend {
+        *w = w.clamp(lo, hi);
+    }
+    seed
+}
+
 impl Tracker {
     /// Tracks the frames `frames` (in the order given: forward or backward from the keyframe),
     /// reading each with `read` only when it is needed, each seeded with the previous frame's
@@ -214,10 +236,12 @@ impl Tracker {
         let mut history = ResidualHistory::default();
         for (done, f) in frames.into_iter().enumerate() {
             let images = read(f).map_err(|source| TrackError::Callback { source })?;
-            let seed = match (&prev2, self.config().constant_velocity) {
-                (Some(p2), true) => constant_velocity(&prev, p2),
-                _ => prev.clone(),
-            };
+            let seed = seed_pose(
+                &prev,
+                prev2.as_ref(),
+                self.config().constant_velocity,
+                options,
+            );
             let mut report = self.track(&images, &seed)?;
             if !report.is_tracked() && prev2.is_some() {
                 // The extrapolation may have overshot: retry from the last pose.
@@ -306,5 +330,24 @@ mod tests {
         );
         p.blend = vec![f64::NAN, 0.0];
         assert!(o.weight_out_of_range(&p).is_some(), "NaN is out of range");
+    }
+
+    /// A weight that jumped from 0 to 1 seeds the next frame at the range's end, not at 2;
+    /// weights inside the range extrapolate linearly, the rigid part as before.
+    #[test]
+    fn the_seed_extrapolates_weights_only_within_their_range() {
+        let o = SequenceOptions::default();
+        let mut prev2 = Pose::identity(2);
+        prev2.blend = vec![0.0, 0.2];
+        prev2.translation.x = 1.0;
+        let mut prev = prev2.clone();
+        prev.blend = vec![1.0, 0.3];
+        prev.translation.x = 2.0;
+        let seed = seed_pose(&prev, Some(&prev2), true, &o);
+        assert_eq!(seed.blend, vec![1.1, 2.0 * 0.3 - 0.2]);
+        assert!((seed.translation.x - 3.0).abs() < 1e-12);
+        // Without constant velocity the seed is the previous pose.
+        assert_eq!(seed_pose(&prev, Some(&prev2), false, &o), prev);
+        assert_eq!(seed_pose(&prev, None, true, &o), prev);
     }
 }
