@@ -3,7 +3,8 @@
 //! `facecore` holds what every stage of video-based facial re-animation (Paier et al. 2015)
 //! shares: triangle meshes with UV seams and blendshapes (eq. 3), calibrated cameras with the
 //! projection of eq. (1)–(2) and its Jacobian (eq. 9), head poses, `f32` images with their
-//! filters and file I/O, one perspective-correct rasterizer with free-viewpoint rendering, UV
+//! filters and file I/O, one perspective-correct rasterizer with free-viewpoint rendering (and
+//! the [`footprint`] of texels a view reads), UV
 //! texel maps, clips, playback schedules and the export for game engines. The algorithm crates (`facetrack`, `facetex`, `faceblend`, `facegraph`) depend on it
 //! and never on each other.
 //!
@@ -30,7 +31,8 @@
 //! ```
 //!
 //! # Features
-//! - `rayon` (default): parallel rasterization of several views.
+//! - `rayon` (default): parallel rasterization (several views, or one view in bands of rows)
+//!   and shading, where a [`Par`] allows it; results never depend on the thread count.
 //! - `synthetic`: the synthetic test actor (module `synthetic`) used by tests, benches and examples.
 #![deny(missing_docs)]
 
