@@ -80,7 +80,9 @@ pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
 pub use packed::{FrameTexels, PackedClip};
-pub use performance::{MAX_FRAMES_PER_TICK, Performance, WaitPolicy};
+pub use performance::{
+    FRAME_RATE_SMOOTHING, FrameRate, MAX_FRAMES_PER_TICK, Performance, WaitPolicy,
+};
 pub use picture::transition_picture;
 pub use player::{
     BackgroundPriority, ClipWeights, PlayerConfig, SchedulePlayer, SpeedChoice, TransitionKey,

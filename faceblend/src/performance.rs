@@ -16,6 +16,7 @@
 //! the calling thread, so the frames shown are exactly those of the schedule.
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use facecore::render::{RenderOptions, Renderer, View};
 use facecore::{FrameRef, Image, Pose, Schedule, TexelFootprint, Texels, TriMesh};
@@ -26,6 +27,40 @@ use crate::player::SchedulePlayer;
 
 /// At most this many output frames are stepped by one [`Performance::advance`].
 pub const MAX_FRAMES_PER_TICK: usize = 8;
+
+/// How far each tick's own rate moves [`FrameRate`]'s estimate (an exponential moving average).
+pub const FRAME_RATE_SMOOTHING: f64 = 0.1;
+
+/// The rate a real-time loop ticks at, smoothed for display: an exponential moving average of
+/// `1 / Δt` between calls of [`FrameRate::tick`] (the first interval is taken as it is).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FrameRate {
+    last: Option<Instant>,
+    fps: f64,
+}
+
+impl FrameRate {
+    /// Records a tick at `now`.
+    pub fn tick(&mut self, now: Instant) {
+        if let Some(prev) = self.last.replace(now) {
+            let dt = now.saturating_duration_since(prev).as_secs_f64();
+            if dt > 0.0 {
+                let rate = 1.0 / dt;
+                self.fps = if self.fps > 0.0 {
+                    self.fps + FRAME_RATE_SMOOTHING * (rate - self.fps)
+                } else {
+                    rate
+                };
+            }
+        }
+    }
+
+    /// Ticks per second (0 before two ticks).
+    #[must_use]
+    pub fn fps(&self) -> f64 {
+        self.fps
+    }
+}
 
 /// What to do when the next frame's transition registration is not ready yet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -460,6 +495,23 @@ mod tests {
         cfg.speed = SpeedChoice::Map(SpeedMap::uniform(N, N, 0.5).expect("speed"));
         let player = SchedulePlayer::new(schedule, clips, pair.mask.clone(), cfg).expect("player");
         Performance::new(player, wait)
+    }
+
+    #[test]
+    fn the_frame_rate_starts_at_the_first_interval_and_moves_a_tenth_of_the_way() {
+        use std::time::Duration;
+        let t0 = Instant::now();
+        let mut r = FrameRate::default();
+        r.tick(t0);
+        assert!(r.fps().abs() < 1e-12, "one tick has no rate");
+        r.tick(t0 + Duration::from_millis(20));
+        assert!((r.fps() - 50.0).abs() < 1e-9);
+        // A tick 10 ms later (100 fps) moves the estimate a tenth of the way: 55.
+        r.tick(t0 + Duration::from_millis(30));
+        assert!((r.fps() - 55.0).abs() < 1e-9);
+        // A repeated instant changes nothing.
+        r.tick(t0 + Duration::from_millis(30));
+        assert!((r.fps() - 55.0).abs() < 1e-9);
     }
 
     #[test]

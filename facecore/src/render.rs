@@ -35,6 +35,10 @@
 //! # Ok::<(), facecore::CoreError>(())
 //! ```
 
+pub mod orbit;
+
+pub use orbit::OrbitView;
+
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 

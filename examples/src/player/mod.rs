@@ -14,17 +14,16 @@ pub mod error;
 pub mod folder;
 pub mod script;
 pub mod session;
-pub mod view;
 
 use std::path::Path;
 
 pub use error::{PlayerError, Result};
 pub use faceblend::{PackedClip, WaitPolicy};
+pub use facecore::render::OrbitView;
 pub use facegraph::TimelineBlock;
 pub use folder::PlayerFolder;
 pub use script::{Action, ScriptEvent, parse_script};
 pub use session::{Content, Session, SessionConfig, Status};
-pub use view::OrbitView;
 
 use faceblend::FrameTexels;
 use facecore::TextureClip;

@@ -14,16 +14,16 @@
 
 use std::time::Instant;
 
-use faceblend::{FrameTexels, PackedClip, Performance, WaitPolicy};
+use faceblend::{FrameRate, FrameTexels, PackedClip, Performance, WaitPolicy};
 use facecore::image::Image;
 use facecore::ndarray::Array2;
+use facecore::render::OrbitView;
 use facecore::schedule::Schedule;
 use facecore::{Label, Pose, TexelMap, Texels, TriMesh};
 use facegraph::{Amount, Planner, Request, RequestItem, Sequencer, TimelineBlock};
 
 use crate::player::error::{PlayerError, Result};
 use crate::player::script::Action;
-use crate::player::view::OrbitView;
 
 /// What the player plays: the mesh, the head pose and the texture clips with their weights.
 #[derive(Debug, Clone)]
@@ -129,9 +129,6 @@ pub struct Status {
     pub waiting: bool,
 }
 
-/// Weight of the newest tick in the smoothed fps.
-const FPS_SMOOTHING: f64 = 0.1;
-
 /// The headless player.
 #[derive(Debug)]
 pub struct Session<'p, 'a, S: FrameTexels + Send + Sync + 'static> {
@@ -144,8 +141,7 @@ pub struct Session<'p, 'a, S: FrameTexels + Send + Sync + 'static> {
     image: Image,
     message: Option<String>,
     frame_time_ms: f64,
-    fps: f64,
-    last_tick: Option<Instant>,
+    rate: FrameRate,
 }
 
 impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> {
@@ -194,8 +190,7 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
             image: Image::zeros((1, 1, 3)),
             message: None,
             frame_time_ms: 0.0,
-            fps: 0.0,
-            last_tick: None,
+            rate: FrameRate::default(),
         };
         s.render()?;
         Ok(s)
@@ -308,27 +303,12 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
         }
         self.render()?;
         self.frame_time_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let now = Instant::now();
-        if let Some(prev) = self.last_tick.replace(now) {
-            let dt = now.duration_since(prev).as_secs_f64();
-            if dt > 0.0 {
-                let inst = 1.0 / dt;
-                self.fps = if self.fps == 0.0 {
-                    inst
-                } else {
-                    self.fps + FPS_SMOOTHING * (inst - self.fps)
-                };
-            }
-        }
+        self.rate.tick(Instant::now());
         Ok(())
     }
 
     fn render(&mut self) -> Result<()> {
-        let view = facecore::render::View {
-            yaw_deg: self.view.yaw_deg,
-            pitch_deg: self.view.pitch_deg,
-            distance: self.view.distance_radii,
-        };
+        let view = self.view.view();
         self.perf.render_into(
             &mut self.renderer,
             &self.content.mesh,
@@ -416,7 +396,7 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
             frame: self.perf.head(),
             frames: plan.schedule.len(),
             frame_time_ms: self.frame_time_ms,
-            fps: self.fps,
+            fps: self.rate.fps(),
             playing: self.perf.playing(),
             speed: self.perf.speed(),
             hard_cut: self.perf.hard_cut(),

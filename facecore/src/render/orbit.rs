@@ -1,8 +1,11 @@
-//! The orbit camera the user drives: drag to turn, scroll to zoom, double-click to reset.
+//! The orbit camera a viewer drives (drag to turn, scroll to zoom, double-click to reset): yaw,
+//! pitch and distance with their limits, turned into a [`View`] for the [`super::Renderer`].
+
+use super::View;
 
 /// Default distance of the camera from the head centre, in bounding radii (facecore's front
 /// view).
-pub const DEFAULT_DISTANCE_RADII: f64 = facecore::render::View::FRONT_DISTANCE;
+pub const DEFAULT_DISTANCE_RADII: f64 = View::FRONT_DISTANCE;
 /// Closest the camera may come, in bounding radii (outside the head).
 pub const MIN_DISTANCE_RADII: f64 = 1.6;
 /// Farthest the camera may go, in bounding radii.
@@ -65,6 +68,16 @@ impl OrbitView {
     /// Back to the default view.
     pub fn reset(&mut self) {
         *self = Self::default();
+    }
+
+    /// The renderer's view of this orbit.
+    #[must_use]
+    pub fn view(&self) -> View {
+        View {
+            yaw_deg: self.yaw_deg,
+            pitch_deg: self.pitch_deg,
+            distance: self.distance_radii,
+        }
     }
 }
 
