@@ -503,8 +503,6 @@ impl Renderer {
         opts: &RenderOptions,
         out: &mut Image,
     ) -> Result<()> {
-        check_texture(&texture)?;
-        opts.background.check(opts.width, opts.height)?;
         self.rasterize(mesh, pose, view, opts)?;
         self.shade_into(mesh, texture, &opts.background, out)
     }
@@ -692,9 +690,6 @@ impl Renderer {
         background: &Background,
         out: &mut Image,
     ) -> Result<()> {
-        check_render_size(cam.width, cam.height)?;
-        check_texture(&texture)?;
-        background.check(cam.width, cam.height)?;
         self.rasterize_camera(cam, mesh, world)?;
         self.shade_into(mesh, texture, background, out)
     }
