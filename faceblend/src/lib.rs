@@ -62,6 +62,7 @@ pub mod control_mesh;
 pub mod dissolve;
 pub mod error;
 pub mod filters;
+pub mod gate;
 pub mod packed;
 pub mod performance;
 pub mod picture;
@@ -79,6 +80,7 @@ pub mod warp;
 pub use control_mesh::ControlMesh;
 pub use dissolve::{DissolveConfig, dissolve_into, dissolve_weight};
 pub use error::{BlendError, Result};
+pub use gate::{FrameGate, GateHold};
 pub use packed::{FrameTexels, PackedClip};
 pub use performance::{
     FRAME_RATE_SMOOTHING, FrameRate, MAX_FRAMES_PER_TICK, Performance, WaitPolicy,

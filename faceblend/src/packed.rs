@@ -103,24 +103,35 @@ impl FrameSource for PackedClip {
     }
 
     fn frame(&self, i: usize) -> facecore::Result<Image> {
+        let mut out = Image::zeros((0, 0, 0));
+        self.frame_into(i, &mut out)?;
+        Ok(out)
+    }
+
+    /// Widens frame `i` into `out`, in `out`'s buffer when it has the frame's shape.
+    fn frame_into(&self, i: usize, out: &mut Image) -> facecore::Result<()> {
         let px = self.frames.get(i).ok_or_else(|| CoreError::Clip {
             message: format!(
                 "frame {i} out of range (packed clip has {} frames)",
                 self.frames.len()
             ),
         })?;
+        let shape = (self.height, self.width, 3);
+        if out.dim() != shape || !out.is_standard_layout() {
+            *out = Image::zeros(shape);
+        }
+        let v = out.as_slice_mut().ok_or_else(|| CoreError::Clip {
+            message: format!("packed frame {i}: the output buffer is not contiguous"),
+        })?;
         // Widened in bands of rows on rayon's pool (each value on its own: the same bits on
         // any thread count); a player widens two frames a tick inside a transition.
         let row = self.width * 3;
-        let mut v = vec![0.0f32; px.len()];
-        facecore::par::for_rows(facecore::Par::Rayon, &mut v, row, |r, out| {
+        facecore::par::for_rows(facecore::Par::Rayon, v, row, |r, out| {
             for (o, &b) in out.iter_mut().zip(&px[r * row..]) {
                 *o = f32::from(b) / 255.0;
             }
         });
-        Image::from_shape_vec((self.height, self.width, 3), v).map_err(|_| CoreError::Clip {
-            message: format!("packed frame {i} has the wrong number of pixels"),
-        })
+        Ok(())
     }
 }
 
@@ -164,6 +175,12 @@ mod tests {
         );
         assert!(clip.frame(2).is_err());
         assert!(clip.texels(2).is_none());
+        // Into a buffer of another shape, then into the same buffer again: the frame's bits.
+        let mut buf = Image::zeros((2, 2, 1));
+        for i in [0, 1] {
+            clip.frame_into(i, &mut buf).expect("test step");
+            assert_eq!(buf, clip.frame(i).expect("test step"));
+        }
         let b = Image::zeros((3, 5, 3));
         assert!(matches!(
             PackedClip::pack(&vec![a, b]),

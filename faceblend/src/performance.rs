@@ -335,6 +335,7 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
     /// As [`Performance::prepare`]; [`BlendError::Shape`] for a footprint of another texture
     /// size.
     pub fn prepare_for(&mut self, footprint: Option<&TexelFootprint>) -> Result<()> {
+        let _frame = self.hold();
         let k = self.head;
         let plain = if self.hard_cut {
             Some(self.hard_cut_frame(k)?)
@@ -372,6 +373,14 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
             }
         };
         Ok(())
+    }
+
+    /// With [`crate::PlayerConfig::frames_first`], the background registration's pause for
+    /// the frame being made.
+    fn hold(&self) -> Option<crate::GateHold> {
+        self.player
+            .frames_first()
+            .then(|| self.player.hold_background())
     }
 
     /// The frame, recipe and transition of transition frame `k` ([`BlendIdentity`]); `None`
@@ -420,6 +429,8 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
     /// ([`Performance::prepare_for`] with [`Renderer::footprint_into`]), then shaded. The
     /// picture is the one of [`Performance::prepare`] and [`Renderer::render_texels_into`],
     /// bit for bit; afterwards [`Performance::texels`] holds the footprint's texels only.
+    /// With [`crate::PlayerConfig::frames_first`] the background registration pauses
+    /// meanwhile ([`SchedulePlayer::hold_background`]).
     ///
     /// # Errors
     /// As [`Renderer::render_texels_into`] and [`Performance::prepare_for`].
@@ -432,6 +443,7 @@ impl<S: FrameTexels + Send + Sync + 'static> Performance<S> {
         opts: &RenderOptions,
         out: &mut Image,
     ) -> Result<()> {
+        let _frame = self.hold();
         self.pose.clone_from(base);
         self.player.weights_into(self.head, &mut self.pose.blend)?;
         renderer.rasterize(mesh, &self.pose, view, opts)?;

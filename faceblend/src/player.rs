@@ -27,7 +27,10 @@
 //! the blender is the same either way — registration does not depend on the thread it runs on.
 //! By default ([`BackgroundPriority::Idle`]) the worker runs at the system's idle priority on
 //! a one-thread pool of its own, so on a machine with few cores the frames keep their cores and a
-//! registration takes what they leave.
+//! registration takes what they leave. With [`PlayerConfig::frames_first`] (the default) it
+//! also pauses while a [`crate::Performance`] makes a frame ([`SchedulePlayer::hold_background`],
+//! [`crate::gate`]): priorities share out cores, not a core's caches and memory bandwidth,
+//! which a registration beside the frame halves.
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -38,6 +41,7 @@ use facecore::{
 use ndarray::Array2;
 
 use crate::error::{BlendError, Result};
+use crate::gate::{self, FrameGate, GateHold};
 use crate::registration::RegistrationReport;
 use crate::score::TransitionScorer;
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
@@ -97,6 +101,12 @@ pub struct PlayerConfig {
     /// How that thread shares the machine with the frames. Default
     /// [`BackgroundPriority::Idle`].
     pub background_priority: BackgroundPriority,
+    /// A [`crate::Performance`] pauses the background registration while it makes a frame
+    /// ([`SchedulePlayer::hold_background`]; the worker stops at its next checkpoint, within
+    /// about a millisecond, [`crate::gate`]). Default on: in the `player` bench's scripted
+    /// session the frame-time p99 is measured with and without (`docs/performance.md`). Only
+    /// [`BackgroundPriority::Idle`] and [`BackgroundPriority::Low`] pause.
+    pub frames_first: bool,
     /// Register and warp each transition (eq. 21, spread over the window). Off gives a plain
     /// speed-map dissolve of the unregistered frames — the baseline the paper improves on,
     /// for comparisons. Default on.
@@ -112,6 +122,7 @@ impl Default for PlayerConfig {
             blenders: 3,
             background: true,
             background_priority: BackgroundPriority::Idle,
+            frames_first: true,
             warp: true,
         }
     }
@@ -121,8 +132,9 @@ impl Default for PlayerConfig {
 /// the thread that asks for frames. The blenders are the same bits whichever is chosen.
 ///
 /// On the project's 2-core machine, a scripted 60 s session of the player at 59 fps (the
-/// `player` bench) measured frame-time p50 / p99 of 14.1 / 26.2 ms with `Idle`, 17.0 / 51.8 ms
-/// with `Low` and 16.8 / 50.3 ms with `Normal`.
+/// `player` bench, one sitting) measured frame-time p50 / p99 of 11.0 / 20.2 ms with `Idle`
+/// and [`PlayerConfig::frames_first`], 12.3 / 26.2 ms with `Idle` alone, 11.6 / 20.8 ms with
+/// `Low` and frames first, and 12.6 / 49.8 ms with `Normal`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BackgroundPriority {
     /// One thread at the operating system's idle priority (Linux's `SCHED_IDLE`, the lowest
@@ -312,6 +324,9 @@ struct Shared<S> {
     warp: bool,
     state: Mutex<State>,
     changed: Condvar,
+    /// Pauses the worker while frames are made.
+    gate: FrameGate,
+    frames_first: bool,
 }
 
 /// A blender with the time it was last used.
@@ -417,9 +432,16 @@ impl<S: FrameSource> Shared<S> {
 }
 
 fn read<S: FrameSource>(clips: &[S], r: FrameRef) -> Result<Image> {
+    let mut out = Image::zeros((0, 0, 0));
+    read_into(clips, r, &mut out)?;
+    Ok(out)
+}
+
+/// [`read`] into `out`'s buffer ([`FrameSource::frame_into`]).
+fn read_into<S: FrameSource>(clips: &[S], r: FrameRef, out: &mut Image) -> Result<()> {
     // References were validated against the schedule; a source may still fail to read.
     match clips.get(r.clip) {
-        Some(c) => Ok(c.frame(r.frame)?),
+        Some(c) => Ok(c.frame_into(r.frame, out)?),
         None => Err(BlendError::UnknownClip {
             context: "a frame read".into(),
             clip: r.clip,
@@ -448,7 +470,7 @@ fn worker<S: FrameSource + Send + Sync>(shared: &Shared<S>, priority: Background
                     .unwrap_or_else(std::sync::PoisonError::into_inner);
             }
         };
-        let made = lane.run(|| shared.make(key));
+        let made = lane.run(|| gate::scoped(&shared.gate, || shared.make(key)));
         let mut st = lock(&shared.state);
         st.working.retain(|k| *k != key);
         match made {
@@ -659,6 +681,8 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
             transition: cfg.transition,
             speed: cfg.speed,
             warp: cfg.warp,
+            gate: FrameGate::new(),
+            frames_first: cfg.frames_first,
             state: Mutex::new(State {
                 wanted: Vec::new(),
                 ready: Vec::new(),
@@ -863,6 +887,8 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         let shared = &self.shared;
         {
             let mut st = lock(&shared.state);
+            // Waiting for the worker: let it through a hold this thread may have taken.
+            let mut bypass: Option<GateHold> = None;
             loop {
                 if let Some(b) = st.get(key) {
                     return Ok(b);
@@ -870,6 +896,7 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
                 if !st.working.contains(&key) {
                     break;
                 }
+                bypass.get_or_insert_with(|| shared.gate.bypass());
                 st = shared
                     .changed
                     .wait(st)
@@ -887,6 +914,21 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
         drop(st);
         shared.changed.notify_all();
         made
+    }
+
+    /// Pauses the background registration at its next checkpoint until the returned hold is
+    /// dropped ([`crate::gate`]): take it around the work of a frame that must be on time. A
+    /// frame that needs a registration the worker is making lets the worker through while it
+    /// waits, so a hold never blocks this player.
+    #[must_use = "the background registration resumes when the hold is dropped"]
+    pub fn hold_background(&self) -> GateHold {
+        self.shared.gate.hold()
+    }
+
+    /// Whether [`PlayerConfig::frames_first`] is on.
+    #[must_use]
+    pub fn frames_first(&self) -> bool {
+        self.shared.frames_first
     }
 
     /// Number of blenders held now (at most [`PlayerConfig::blenders`]).
@@ -923,7 +965,9 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
             e.used = now;
             return Ok(Arc::clone(&e.image));
         }
-        let image = Arc::new(read(&self.shared.clips, r)?);
+        // The least recently used frame makes room, and lends its buffer when nothing else
+        // holds it.
+        let mut buffer = None;
         if self.frames.len() >= self.frame_capacity {
             if let Some(i) = self
                 .frames
@@ -932,9 +976,12 @@ impl<S: FrameSource + Send + Sync + 'static> SchedulePlayer<S> {
                 .min_by_key(|(_, e)| e.used)
                 .map(|(i, _)| i)
             {
-                self.frames.swap_remove(i);
+                buffer = Arc::try_unwrap(self.frames.swap_remove(i).image).ok();
             }
         }
+        let mut image = buffer.unwrap_or_else(|| Image::zeros((0, 0, 0)));
+        read_into(&self.shared.clips, r, &mut image)?;
+        let image = Arc::new(image);
         self.frames.push(CachedFrame {
             at: r,
             image: Arc::clone(&image),

@@ -182,6 +182,18 @@ pub trait FrameSource {
     /// # Errors
     /// Out of range, or whatever reading the frame fails with.
     fn frame(&self, i: usize) -> Result<Image>;
+
+    /// Reads frame `i` into `out`, reusing `out`'s buffer where the source can (a player's
+    /// frame cache hands back the buffer of the frame it drops, so a 1024² frame costs no
+    /// allocation and no page faults). The default reads [`FrameSource::frame`] and moves it
+    /// in. `out` holds the frame afterwards whatever shape it had.
+    ///
+    /// # Errors
+    /// As [`FrameSource::frame`]; `out` is then unspecified.
+    fn frame_into(&self, i: usize, out: &mut Image) -> Result<()> {
+        *out = self.frame(i)?;
+        Ok(())
+    }
 }
 
 impl FrameSource for Vec<Image> {
@@ -189,12 +201,19 @@ impl FrameSource for Vec<Image> {
         self.as_slice().len()
     }
     fn frame(&self, i: usize) -> Result<Image> {
-        self.get(i).cloned().ok_or_else(|| CoreError::Clip {
+        let mut out = Image::zeros((0, 0, 0));
+        self.frame_into(i, &mut out)?;
+        Ok(out)
+    }
+    fn frame_into(&self, i: usize, out: &mut Image) -> Result<()> {
+        let f = self.get(i).ok_or_else(|| CoreError::Clip {
             message: format!(
                 "frame {i} out of range (clip has {} frames)",
                 self.as_slice().len()
             ),
-        })
+        })?;
+        out.clone_from(f);
+        Ok(())
     }
 }
 
