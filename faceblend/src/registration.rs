@@ -79,7 +79,7 @@ mod data_term;
 mod solver;
 
 use affine::{AffineBasis, fit_affine};
-use data_term::{Pass, build_level, data_energy};
+use data_term::{Pass, build_cost_level, build_level, data_energy};
 use solver::System;
 
 /// Configuration of the registration (eq. 21).
@@ -147,6 +147,15 @@ pub struct RegistrationConfig {
     /// at 8) while curved fields lose (`flow.py`'s pair 0.123 → 0.132) and so does the synthetic
     /// actor's smile → talk pair (residual 49 % → 51 %, over its test's bound).
     pub min_level_spacing: f64,
+    /// The finest pyramid level registered (0 = full resolution); the field of a coarser
+    /// finest level is already a field of the full-resolution mesh (the mesh is the same at
+    /// every level), as DIS medium stops at its finest scale 1. Default 0: on the 1024² pairs
+    /// of `benches/peer_pair.py`, stopping at level 1 takes about a third of the time off but
+    /// raises the end-point error from 0.349 to 0.529 texel on the face texture's affine +
+    /// bumps pair (DIS medium 0.388), 0.127 → 0.196 with the bumps alone, 0.127 → 0.235 on
+    /// `flow.py`'s pair: the full-resolution step is where the fine texture decides. The
+    /// residuals of the report are those of the full-resolution textures either way.
+    pub finest_level: usize,
     /// The textures' noise level `σ` in grey levels of `T_last` (values in [0, 1]), the unit of
     /// the regulariser weight (`μ = λ s² σ²`, module docs). Default 1/255, one step of the 8-bit
     /// texture files: in flat regions the stored texture changes in such steps, and their
@@ -171,6 +180,7 @@ impl Default for RegistrationConfig {
             global_affine: true,
             affine_iterations: 10,
             min_level_spacing: 0.0,
+            finest_level: 0,
             noise_level: 1.0 / 255.0,
         }
     }
@@ -374,7 +384,9 @@ pub fn register(
     while levels > 1 && (w.min(h) >> (levels - 1)) < cfg.min_level_size {
         levels -= 1;
     }
-    let pyr_last = grey_pyramid(last, levels);
+    crate::gate::checkpoint();
+    let mut pyr_last = grey_pyramid(last, levels);
+    crate::gate::checkpoint();
     let mut pyr_first = grey_pyramid(first, levels);
     let levels = pyr_last.len().min(pyr_first.len());
     let mut masks = vec![mask0];
@@ -397,21 +409,16 @@ pub fn register(
     let mut rms_after = f64::NAN;
     let mut ebuf = Vec::with_capacity(2 * sys.n);
 
-    for l in (0..levels).rev() {
+    // Coarse levels stop at the finest level registered; the full-resolution level then only
+    // gives the report's residuals.
+    let finest = cfg.finest_level.min(levels - 1);
+    for l in (finest..levels).rev() {
         let spacing = level_spacing(cfg, l);
         if spacing < mesh.spacing() {
-            // A finer mesh holds the coarser mesh's field exactly (each coarse triangle is
-            // four fine ones), so Φ moves over by interpolation.
-            let finer = ControlMesh::new(w, h, spacing)?;
-            phi = (0..finer.vertex_count())
-                .map(|v| {
-                    let (x, y) = finer.position(v);
-                    mesh.displacement(&phi, x, y)
-                })
-                .collect();
-            mesh = finer;
+            (mesh, phi) = refine(&mesh, &phi, spacing)?;
             sys = System::new(&mesh);
         }
+        crate::gate::checkpoint();
         let mut data = vec![0.0f64; sys.data_len()];
         let mut rhs = vec![0.0f64; sys.n];
         let mut delta = vec![0.0f64; sys.n];
@@ -543,7 +550,21 @@ pub fn register(
         });
         phi = phi_l.iter().map(|v| [v[0] / scale, v[1] / scale]).collect();
     }
-    debug_assert_eq!(mesh, final_mesh, "level 0 registers on the configured mesh");
+    if finest > 0 {
+        if final_mesh.spacing() < mesh.spacing() {
+            (mesh, phi) = refine(&mesh, &phi, final_mesh.spacing())?;
+        }
+        crate::gate::checkpoint();
+        let lv = build_cost_level(
+            std::mem::take(&mut pyr_last[0]),
+            std::mem::take(&mut pyr_first[0]).into_vec(),
+            std::mem::take(&mut masks[0]),
+            &mesh,
+        );
+        rms_before = rms(&lv.identity_pass());
+        rms_after = rms(&lv.pass(&mesh, &phi, false));
+    }
+    debug_assert_eq!(mesh, final_mesh, "the field is on the configured mesh");
     Ok(Registration {
         mesh,
         phi,
@@ -555,6 +576,24 @@ pub fn register(
             rms_after,
         },
     })
+}
+
+/// `phi` on `mesh` moved onto the finer mesh of `spacing`: a finer mesh holds the coarser
+/// mesh's field exactly (each coarse triangle is four fine ones), so Φ moves over by
+/// interpolation.
+fn refine(
+    mesh: &ControlMesh,
+    phi: &[[f64; 2]],
+    spacing: f64,
+) -> Result<(ControlMesh, Vec<[f64; 2]>)> {
+    let finer = ControlMesh::new(mesh.width(), mesh.height(), spacing)?;
+    let phi = (0..finer.vertex_count())
+        .map(|v| {
+            let (x, y) = finer.position(v);
+            mesh.displacement(phi, x, y)
+        })
+        .collect();
+    Ok((finer, phi))
 }
 
 /// The mesh spacing of level `l` in full-resolution texels: the configured spacing, doubled

@@ -21,8 +21,11 @@ pub(super) struct Level {
     pub(super) h: usize,
     /// Full-resolution texels per level texel.
     pub(super) inv_scale: f64,
-    /// `[I, ∂I/∂x, ∂I/∂y]` of `T_last` per texel.
+    /// `[I, ∂I/∂x, ∂I/∂y]` of `T_last` per texel, or `I` alone on a level made for its cost
+    /// only ([`build_cost_level`]).
     pub(super) src: Vec<f32>,
+    /// Values per texel of `src`: 3, or 1 on a cost-only level.
+    pub(super) channels: usize,
     /// `T_first` per texel.
     pub(super) tgt: Vec<f32>,
     pub(super) mask: Vec<bool>,
@@ -53,6 +56,20 @@ impl Level {
         normal_equations: bool,
     ) -> Pass {
         let (w, h) = (self.w, self.h);
+        if self.channels == 1 {
+            debug_assert!(!normal_equations, "a cost-only level has no gradients");
+            let unused = |_: f32, _: f32| [0.0f32; 3];
+            return if fits_sampler(w, h) {
+                let sm = Sampler::<1>::new(&self.src, w, h);
+                self.pass_with(mesh, phi_l, false, unused, |x, y| {
+                    sm.sample_first(&sm.cell(x, y))
+                })
+            } else {
+                self.pass_with(mesh, phi_l, false, unused, |x, y| {
+                    sample_first_clamped_f32(&self.src, (w, h, 1), x, y)
+                })
+            };
+        }
         if fits_sampler(w, h) {
             // The sampler's cells: the same values as `sample_clamped_f32`'s, without its
             // per-call bounds and saturating conversions.
@@ -97,6 +114,8 @@ impl Level {
         let s = mesh.spacing();
         let (w, h) = (self.w, self.h);
         let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<[f64; ACC]>) {
+            // A band is at most a control-cell row of texels (16 rows at 1024²).
+            crate::gate::checkpoint();
             let mut acc = if normal_equations {
                 vec![[0.0f64; ACC]; 2 * cx]
             } else {
@@ -224,7 +243,7 @@ impl Level {
         let (mut cost, mut count) = (0.0f64, 0usize);
         for (idx, &m) in self.mask.iter().enumerate() {
             if m {
-                let r = f64::from(self.tgt[idx] - self.src[3 * idx]);
+                let r = f64::from(self.tgt[idx] - self.src[self.channels * idx]);
                 cost += r * r;
                 count += 1;
             }
@@ -245,14 +264,37 @@ pub(super) fn build_level(
     level: usize,
     mesh: &ControlMesh,
 ) -> Level {
-    let (w, h) = last.size();
     let mut src = Vec::new();
     value_gradients_into(last, &mut src, PAR);
+    level_of(last.size(), src, 3, first, mask, level, mesh)
+}
+
+/// Level data at full resolution for the cost of a warp only ([`Level::pass`] without the
+/// normal equations, [`Level::identity_pass`]): `T_last`'s values without their gradients.
+pub(super) fn build_cost_level(
+    last: Plane,
+    first: Vec<f32>,
+    mask: Vec<bool>,
+    mesh: &ControlMesh,
+) -> Level {
+    let size = last.size();
+    level_of(size, last.into_vec(), 1, first, mask, 0, mesh)
+}
+
+/// The level of `src` (`channels` values per texel) against `tgt`.
+fn level_of(
+    (w, h): (usize, usize),
+    src: Vec<f32>,
+    channels: usize,
+    tgt: Vec<f32>,
+    mask: Vec<bool>,
+    level: usize,
+    mesh: &ControlMesh,
+) -> Level {
     let valid = mask.iter().filter(|&&v| v).count();
-    let tgt = first;
     debug_assert_eq!(
         (src.len(), tgt.len(), mask.len()),
-        (3 * w * h, w * h, w * h)
+        (channels * w * h, w * h, w * h)
     );
     let inv_scale = 2f64.powi(level as i32);
     let s = mesh.spacing();
@@ -277,6 +319,7 @@ pub(super) fn build_level(
         h,
         inv_scale,
         src,
+        channels,
         tgt,
         mask,
         valid,
