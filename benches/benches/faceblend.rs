@@ -17,6 +17,7 @@ use faceblend::{
     DissolveConfig, PlayerConfig, RegistrationConfig, SchedulePlayer, SpeedMap, TransitionBlender,
     TransitionConfig, WarpRamp, chain_schedule, dissolve_into, register, window_steps,
 };
+use facecore::Par;
 
 const SIZES: [usize; 2] = [512, 1024];
 
@@ -29,7 +30,7 @@ fn registration(c: &mut Criterion) {
         let truth = pair.field.dense(n, n);
         match register(&pair.last, &pair.first, &pair.mask, &cfg) {
             Ok(reg) => {
-                let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+                let epe = mean_endpoint_error(&reg.field(cfg.par), &truth, &pair.mask);
                 let r = &reg.report;
                 eprintln!(
                     "registration {n}²: EPE {epe:.4} px, rms {:.4} -> {:.4}, {} GN iterations, per level (level, GN, CG): {:?}",
@@ -70,7 +71,7 @@ fn registration_affine(c: &mut Criterion) {
         match register(&pair.last, &pair.first, &pair.mask, &cfg) {
             Ok(reg) => eprintln!(
                 "registration {name} {n}²: EPE {:.4} px, {} GN iterations ({} affine)",
-                mean_endpoint_error(&reg.field(), &truth, &pair.mask),
+                mean_endpoint_error(&reg.field(cfg.par), &truth, &pair.mask),
                 reg.report.iterations,
                 reg.report.affine_iterations
             ),
@@ -88,7 +89,7 @@ fn blend_frame(c: &mut Criterion) {
     for n in SIZES {
         let pair = warped_pair(n, 5.0, 3, 1);
         let fast = faceblend::test_pair::blob_mask(n, n, 0.2);
-        let Ok(speed) = SpeedMap::from_mask(&fast, 15.0) else {
+        let Ok(speed) = SpeedMap::from_mask(&fast, 15.0, Par::Rayon) else {
             continue;
         };
         let cfg = TransitionConfig::default();
@@ -149,10 +150,10 @@ fn setup(c: &mut Criterion) {
             BenchmarkId::new("speed_map_sigma15", n),
             &fast,
             |b, fast| {
-                b.iter(|| SpeedMap::from_mask(fast, 15.0));
+                b.iter(|| SpeedMap::from_mask(fast, 15.0, Par::Rayon));
             },
         );
-        let Ok(speed) = SpeedMap::from_mask(&fast, 15.0) else {
+        let Ok(speed) = SpeedMap::from_mask(&fast, 15.0, Par::Rayon) else {
             continue;
         };
         let cfg = TransitionConfig::default();

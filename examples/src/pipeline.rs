@@ -15,7 +15,7 @@ use facecore::image::{BitDepth, Image, save_png, write_atomic};
 use facecore::pose::PoseFile;
 use facecore::render::{RenderOptions, Renderer, View};
 use facecore::synthetic::SyntheticActor;
-use facecore::{OutputDir, Pose};
+use facecore::{OutputDir, Par, Pose};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// The size of each picture of `transition.png`, pixels, and how many across the window.
@@ -71,7 +71,10 @@ pub fn run(cfg: &PipelineConfig) -> Result<Report> {
     }
     let size = cfg.texture_size;
     let speed = match &cfg.speed_map {
-        Some(p) => faceblend::SpeedChoice::Map(faceblend::SpeedMap::from_png(p, size, size, 4.0)?),
+        Some(p) => {
+            let map = faceblend::SpeedMap::from_png(p, size, size, 4.0, Par::Rayon)?;
+            faceblend::SpeedChoice::Map(map)
+        }
         None => faceblend::SpeedChoice::default(),
     };
     let out = OutputDir::create(&cfg.out, "reanimate")?;

@@ -155,7 +155,7 @@ fn run() -> Result<(), String> {
             l.level, l.iterations, l.cg_iterations, l.stop
         );
     }
-    let field = reg.field();
+    let field = reg.field(a.cfg.par);
     if let Some(truth) = truth {
         let zero = Array3::zeros(truth.dim());
         let interior = Array2::from_shape_fn((h, w), |(r, c)| {

@@ -30,6 +30,7 @@
 //! on the affine fields (a field linear along rows, columns and diagonals is affine), at the
 //! border too, and penalises what the umbrella stencil sees in the interior.
 
+use facecore::Par;
 use ndarray::Array3;
 use sprs::{CsMat, TriMat};
 
@@ -228,12 +229,13 @@ impl ControlMesh {
     }
 
     /// The dense displacement field `d(x)` of vertex displacements `phi`: an array of shape
-    /// `(height, width, 2)` holding `[dx, dy]` per texel.
+    /// `(height, width, 2)` holding `[dx, dy]` per texel, in bands of rows on rayon's pool with
+    /// [`Par::Rayon`] (the same values as with [`Par::Seq`]).
     ///
     /// # Panics
     /// When `phi` does not hold one entry per vertex.
     #[must_use]
-    pub fn dense_field(&self, phi: &[[f64; 2]]) -> Array3<f32> {
+    pub fn dense_field(&self, phi: &[[f64; 2]], par: Par) -> Array3<f32> {
         assert_eq!(
             phi.len(),
             self.vertex_count(),
@@ -251,18 +253,7 @@ impl ControlMesh {
         let slice = field
             .as_slice_mut()
             .expect("a freshly allocated array is contiguous");
-        #[cfg(feature = "rayon")]
-        {
-            use rayon::prelude::*;
-            slice
-                .par_chunks_mut(2 * w)
-                .enumerate()
-                .for_each(|(r, row)| fill_row(r, row));
-        }
-        #[cfg(not(feature = "rayon"))]
-        for (r, row) in slice.chunks_mut(2 * w).enumerate() {
-            fill_row(r, row);
-        }
+        facecore::par::for_rows(par, slice, 2 * w, fill_row);
         field
     }
 
@@ -434,7 +425,7 @@ mod tests {
                 [0.1 * x - 0.05 * y + 1.0, 0.02 * x + 0.2 * y - 2.0]
             })
             .collect();
-        let field = m.dense_field(&phi);
+        let field = m.dense_field(&phi, Par::Seq);
         for r in 0..30 {
             for c in 0..40 {
                 let (x, y) = (c as f64, r as f64);

@@ -20,18 +20,25 @@
 //! ramp has the smallest largest per-frame change (`|B − A| / D`) of all monotone ramps of the
 //! same duration. For a one-frame window (`n ≤ 1`), `α = τ`.
 
+use facecore::Par;
+use facecore::par::for_rows;
 use ndarray::Array3;
 
 use crate::error::{BlendError, Result, check_positive};
 use crate::speed_map::SpeedMap;
 
-/// Durations of the anisotropic cross-dissolve, in frames.
+/// Durations of the anisotropic cross-dissolve, in frames, and the parallelism of
+/// [`dissolve_into`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DissolveConfig {
     /// Duration where the speed map is 1 (eyes, mouth). Paper: 4 frames.
     pub fast_frames: f64,
     /// Duration where the speed map is 0 (skin). Paper: 40 frames.
     pub slow_frames: f64,
+    /// Whether [`dissolve_into`] blends bands of rows on rayon's pool; the frame is the same
+    /// bit for bit either way. Default [`Par::Rayon`]. (A [`crate::TransitionBlender`] blends
+    /// with [`crate::TransitionConfig::par`] and uses only the durations here.)
+    pub par: Par,
 }
 
 impl Default for DissolveConfig {
@@ -39,6 +46,7 @@ impl Default for DissolveConfig {
         DissolveConfig {
             fast_frames: 4.0,
             slow_frames: 40.0,
+            par: Par::Rayon,
         }
     }
 }
@@ -197,7 +205,8 @@ pub(crate) fn check_progress(name: &'static str, v: f64) -> Result<()> {
     }
 }
 
-/// The cross-dissolve alone (no warp): `out = (1 − α) · outgoing + α · incoming` per texel.
+/// The cross-dissolve alone (no warp): `out = (1 − α) · outgoing + α · incoming` per texel,
+/// with the parallelism of [`DissolveConfig::par`].
 ///
 /// # Errors
 /// Size or channel mismatches; a progress outside `[0, 1]`; an invalid configuration.
@@ -242,17 +251,18 @@ pub fn dissolve_into(
     let out_s = out.as_slice_mut().ok_or_else(|| {
         BlendError::param("out", "non-contiguous", "pass a standard-layout array")
     })?;
+    let par = cfg.par;
     match ch {
-        1 => crate::warp::for_rows(out_s, w, |r, row| {
+        1 => for_rows(par, out_s, w, |r, row| {
             dissolve_row::<1>(&wp, &o, &i, &sp[r * w..(r + 1) * w], r, row);
         }),
-        3 => crate::warp::for_rows(out_s, w * 3, |r, row| {
+        3 => for_rows(par, out_s, w * 3, |r, row| {
             dissolve_row::<3>(&wp, &o, &i, &sp[r * w..(r + 1) * w], r, row);
         }),
-        4 => crate::warp::for_rows(out_s, w * 4, |r, row| {
+        4 => for_rows(par, out_s, w * 4, |r, row| {
             dissolve_row::<4>(&wp, &o, &i, &sp[r * w..(r + 1) * w], r, row);
         }),
-        _ => crate::warp::for_rows(out_s, w * ch, |r, row| {
+        _ => for_rows(par, out_s, w * ch, |r, row| {
             for c in 0..w {
                 let a = wp.alpha(sp[r * w + c]);
                 let base = (r * w + c) * ch;

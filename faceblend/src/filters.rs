@@ -3,14 +3,14 @@
 //! within 0.01 of it above — speed maps are blurred with σ ≈ 15 texels) on `ndarray` planes,
 //! and a high-pass.
 
+use facecore::Par;
 use facecore::image::{Plane, gaussian_blur_plane_into};
 use ndarray::Array2;
 
-use crate::warp::PAR;
-
-/// Separable Gaussian blur of a plane with replicated borders (σ ≤ 0 returns a copy).
+/// Separable Gaussian blur of a plane with replicated borders (σ ≤ 0 returns a copy), in bands
+/// of rows with [`Par::Rayon`] (the same values as with [`Par::Seq`]).
 #[must_use]
-pub fn blur_plane(src: &Array2<f32>, sigma: f64) -> Array2<f32> {
+pub fn blur_plane(src: &Array2<f32>, sigma: f64, par: Par) -> Array2<f32> {
     let (h, w) = src.dim();
     let (mut tmp, mut out) = (Plane::default(), Plane::default());
     gaussian_blur_plane_into(
@@ -18,16 +18,16 @@ pub fn blur_plane(src: &Array2<f32>, sigma: f64) -> Array2<f32> {
         sigma,
         &mut tmp,
         &mut out,
-        PAR,
+        par,
     );
     Array2::from_shape_vec((h, w), out.into_vec())
         .unwrap_or_else(|_| unreachable!("the blur fills h · w texels"))
 }
 
-/// High-pass of a plane: `src − blur(src, σ)`.
+/// High-pass of a plane: `src − blur(src, σ)` (the blur with `par`, as [`blur_plane`]).
 #[must_use]
-pub fn high_pass(src: &Array2<f32>, sigma: f64) -> Array2<f32> {
-    let low = blur_plane(src, sigma);
+pub fn high_pass(src: &Array2<f32>, sigma: f64, par: Par) -> Array2<f32> {
+    let low = blur_plane(src, sigma, par);
     src - &low
 }
 
@@ -46,7 +46,7 @@ mod tests {
         let mut src = Array2::zeros((h, w));
         src[at] = 1.0;
         for sigma in [2.0, BOX_CASCADE_MIN_SIGMA] {
-            let b = blur_plane(&src, sigma);
+            let b = blur_plane(&src, sigma, Par::Rayon);
             assert_relative_eq!(b.sum(), 1.0, epsilon = 1e-4);
             let peak = b
                 .indexed_iter()
@@ -63,7 +63,15 @@ mod tests {
     #[test]
     fn high_pass_of_a_constant_is_zero() {
         let src = Array2::from_elem((10, 12), 0.4f32);
-        assert!(high_pass(&src, 3.0).iter().all(|v| v.abs() < 1e-6));
-        assert!(high_pass(&src, 15.0).iter().all(|v| v.abs() < 1e-6));
+        assert!(
+            high_pass(&src, 3.0, Par::Rayon)
+                .iter()
+                .all(|v| v.abs() < 1e-6)
+        );
+        assert!(
+            high_pass(&src, 15.0, Par::Seq)
+                .iter()
+                .all(|v| v.abs() < 1e-6)
+        );
     }
 }

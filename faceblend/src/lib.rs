@@ -15,6 +15,7 @@
 //! window, reading one frame of each clip at a time.
 //! ```
 //! use faceblend::{SpeedMap, TransitionBlender, TransitionConfig, WarpRamp, test_pair, window_steps};
+//! use faceblend::facecore::Par;
 //!
 //! // Two 128² textures related by a smooth 3-texel warp (stand-ins for T_last and T_first).
 //! let pair = test_pair::warped_pair(128, 3.0, 3, 7);
@@ -22,7 +23,7 @@
 //! cfg.registration.spacing = 4.0; // 16 at 1024²
 //! // Fast dissolve in a "mouth" box, slow elsewhere.
 //! let fast = ndarray::Array2::from_shape_fn((128, 128), |(r, c)| (80..100).contains(&r) && (40..88).contains(&c));
-//! let speed = SpeedMap::from_mask(&fast, 3.0)?;
+//! let speed = SpeedMap::from_mask(&fast, 3.0, Par::Rayon)?;
 //! let blender = TransitionBlender::new(&pair.last, &pair.first, &pair.mask, &speed, &cfg)?;
 //! let report = blender.report().expect("registered");
 //! assert!(report.rms_after < 0.5 * report.rms_before);

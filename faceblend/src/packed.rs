@@ -10,7 +10,7 @@
 use std::sync::Arc;
 
 use facecore::image::to_u8;
-use facecore::{CoreError, FrameSource, Image, Texels, TextureClip};
+use facecore::{CoreError, FrameSource, Image, Par, Texels, TextureClip};
 
 /// A frame source whose frames may also be lent as [`Texels`] without a copy.
 pub trait FrameTexels: FrameSource {
@@ -36,6 +36,8 @@ pub struct PackedClip {
     frames: Arc<Vec<Vec<u8>>>,
     width: usize,
     height: usize,
+    /// The parallelism of [`PackedClip::frame`]'s widening.
+    par: Par,
 }
 
 impl PackedClip {
@@ -81,7 +83,17 @@ impl PackedClip {
             frames: Arc::new(frames),
             width,
             height,
+            par: Par::Rayon,
         })
+    }
+
+    /// This clip with [`FrameSource::frame`] widening its frames with `par`: in bands of rows
+    /// on rayon's pool with [`Par::Rayon`] (the default of [`PackedClip::pack`]), on the
+    /// caller's thread with [`Par::Seq`]; the same values either way.
+    #[must_use]
+    pub fn with_par(mut self, par: Par) -> Self {
+        self.par = par;
+        self
     }
 
     /// Frame size `(width, height)`.
@@ -109,11 +121,11 @@ impl FrameSource for PackedClip {
                 self.frames.len()
             ),
         })?;
-        // Widened in bands of rows on rayon's pool (each value on its own: the same bits on
-        // any thread count); a player widens two frames a tick inside a transition.
+        // Widened in bands of rows with the clip's parallelism (each value on its own: the same
+        // bits on any thread count); a player widens two frames a tick inside a transition.
         let row = self.width * 3;
         let mut v = vec![0.0f32; px.len()];
-        facecore::par::for_rows(facecore::Par::Rayon, &mut v, row, |r, out| {
+        facecore::par::for_rows(self.par, &mut v, row, |r, out| {
             for (o, &b) in out.iter_mut().zip(&px[r * row..]) {
                 *o = f32::from(b) / 255.0;
             }

@@ -402,7 +402,9 @@ impl<S: FrameSource> Shared<S> {
             let (h, w, ch) = a.dim();
             let speed = match &self.speed {
                 SpeedChoice::Map(s) => s.clone(),
-                SpeedChoice::Automatic(auto) => SpeedMap::automatic(&a, &b, &self.mask, auto)?,
+                SpeedChoice::Automatic(auto) => {
+                    SpeedMap::automatic(&a, &b, &self.mask, auto, self.transition.par)?
+                }
             };
             let zero = ndarray::Array3::zeros((h, w, 2));
             return TransitionBlender::from_field(zero, ch, &speed, &self.transition);

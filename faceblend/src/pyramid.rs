@@ -3,16 +3,14 @@
 //! [`facecore::image::PlanePyramid::gaussian`], [`facecore::image::value_gradients_into`]);
 //! what is here is the registration's own use of them.
 
-use facecore::Image;
 use facecore::image::{Plane, PlanePyramid, grey_into};
-
-use crate::warp::PAR;
+use facecore::{Image, Par};
 
 /// Grey version of an image, with its mean over the valid texels removed when `normalise`;
 /// returns the plane and its standard deviation over the valid texels.
-pub(crate) fn prepare_grey(img: &Image, mask: &[bool], normalise: bool) -> (Plane, f64) {
+pub(crate) fn prepare_grey(img: &Image, mask: &[bool], normalise: bool, par: Par) -> (Plane, f64) {
     let mut g = Plane::default();
-    grey_into(&img.view(), &mut g, PAR);
+    grey_into(&img.view(), &mut g, par);
     debug_assert_eq!(g.as_slice().len(), mask.len());
     let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
     for (&v, &m) in g.as_slice().iter().zip(mask) {
@@ -37,8 +35,8 @@ pub(crate) fn prepare_grey(img: &Image, mask: &[bool], normalise: bool) -> (Plan
 
 /// The Gaussian pyramid of a plane, finest first (level 0 is `plane` itself): facecore's
 /// fused blur-and-halve of σ = 1, no level halved once a side is under 16 texels.
-pub(crate) fn grey_pyramid(plane: Plane, levels: usize) -> Vec<Plane> {
-    PlanePyramid::gaussian(plane, levels, PAR).levels
+pub(crate) fn grey_pyramid(plane: Plane, levels: usize, par: Par) -> Vec<Plane> {
+    PlanePyramid::gaussian(plane, levels, par).levels
 }
 
 /// Halves a `h × w` mask to `h2 × w2`: a coarse texel is valid when all of its (up to) 2 × 2

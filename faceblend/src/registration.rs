@@ -67,7 +67,7 @@
 //! remaining colour difference is the cross-dissolve's job, §5.2). Residuals are reported in
 //! grey levels of `T_last`.
 
-use facecore::Image;
+use facecore::{Image, Par};
 use ndarray::{Array2, Array3};
 
 use crate::control_mesh::ControlMesh;
@@ -152,6 +152,12 @@ pub struct RegistrationConfig {
     /// texture files: in flat regions the stored texture changes in such steps, and their
     /// rounding is the noise the data term sees there.
     pub noise_level: f64,
+    /// Whether the registration's kernels (grey planes, pyramid, gradients, the data term's
+    /// bands of rows) use rayon's pool: [`Par::Seq`] runs them on the caller's thread, e.g. on
+    /// a background thread that should leave the other cores alone. The result is the same
+    /// bit for bit either way. Default [`Par::Rayon`] (serial without the crate's `rayon`
+    /// feature).
+    pub par: Par,
 }
 
 impl Default for RegistrationConfig {
@@ -172,6 +178,7 @@ impl Default for RegistrationConfig {
             affine_iterations: 10,
             min_level_spacing: 0.0,
             noise_level: 1.0 / 255.0,
+            par: Par::Rayon,
         }
     }
 }
@@ -282,10 +289,11 @@ pub struct Registration {
 }
 
 impl Registration {
-    /// The dense displacement field `(height, width, 2)`.
+    /// The dense displacement field `(height, width, 2)`, computed with `par`
+    /// ([`ControlMesh::dense_field`]).
     #[must_use]
-    pub fn field(&self) -> Array3<f32> {
-        self.mesh.dense_field(&self.phi)
+    pub fn field(&self, par: Par) -> Array3<f32> {
+        self.mesh.dense_field(&self.phi, par)
     }
 }
 
@@ -360,8 +368,8 @@ pub fn register(
     // Validates the spacing before any work.
     let final_mesh = ControlMesh::new(w, h, cfg.spacing)?;
     let mask0: Vec<bool> = mask.iter().copied().collect();
-    let (last, std_last) = prepare_grey(from, &mask0, cfg.normalise_brightness);
-    let (mut first, std_first) = prepare_grey(to, &mask0, cfg.normalise_brightness);
+    let (last, std_last) = prepare_grey(from, &mask0, cfg.normalise_brightness, cfg.par);
+    let (mut first, std_first) = prepare_grey(to, &mask0, cfg.normalise_brightness, cfg.par);
     if cfg.normalise_brightness && std_first > 0.0 && std_last > 0.0 {
         // Contrast too: a lighting gain between the clips scales the texture's variations.
         let k = (std_last / std_first) as f32;
@@ -374,8 +382,8 @@ pub fn register(
     while levels > 1 && (w.min(h) >> (levels - 1)) < cfg.min_level_size {
         levels -= 1;
     }
-    let pyr_last = grey_pyramid(last, levels);
-    let mut pyr_first = grey_pyramid(first, levels);
+    let pyr_last = grey_pyramid(last, levels, cfg.par);
+    let mut pyr_first = grey_pyramid(first, levels, cfg.par);
     let levels = pyr_last.len().min(pyr_first.len());
     let mut masks = vec![mask0];
     for l in 1..levels {
@@ -423,6 +431,7 @@ pub fn register(
             std::mem::take(&mut masks[l]),
             l,
             &mesh,
+            cfg.par,
         );
         let scale = 1.0 / lv.inv_scale;
         // The same at every level (module docs): Φ and the data scale alike with the level.

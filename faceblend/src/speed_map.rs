@@ -9,8 +9,8 @@
 
 use std::path::Path;
 
-use facecore::Image;
 use facecore::image::{BitDepth, load_image, save_png, to_grey};
+use facecore::{Image, Par};
 use ndarray::{Array2, Array3};
 
 use crate::error::{BlendError, Result, check_positive};
@@ -81,24 +81,29 @@ impl SpeedMap {
         Ok(SpeedMap { values })
     }
 
-    /// The blurred binary `mask` (true = fast).
+    /// The blurred binary `mask` (true = fast); the blur runs with `par` ([`blur_plane`]).
     ///
     /// # Errors
     /// [`BlendError::InvalidParameter`] for a negative or non-finite `sigma`.
-    pub fn from_mask(mask: &Array2<bool>, sigma: f64) -> Result<Self> {
+    pub fn from_mask(mask: &Array2<bool>, sigma: f64, par: Par) -> Result<Self> {
         check_positive("sigma", sigma, true)?;
         let plane = mask.mapv(|m| if m { 1.0f32 } else { 0.0 });
-        Ok(SpeedMap {
-            values: blur_plane(&plane, sigma).mapv(|v| v.clamp(0.0, 1.0)),
-        })
+        Ok(Self::blurred(&plane, sigma, par))
+    }
+
+    /// `plane` blurred with `σ = sigma` and clamped into `[0, 1]`.
+    fn blurred(plane: &Array2<f32>, sigma: f64, par: Par) -> Self {
+        SpeedMap {
+            values: blur_plane(plane, sigma, par).mapv(|v| v.clamp(0.0, 1.0)),
+        }
     }
 
     /// The blurred image (1 channel, or 3 channels converted to grey; values are used as
-    /// speeds, so a binary map gives 0 and 1).
+    /// speeds, so a binary map gives 0 and 1); the blur runs with `par` ([`blur_plane`]).
     ///
     /// # Errors
     /// [`BlendError::Shape`] for another channel count, bad `sigma`.
-    pub fn from_image(img: &Image, sigma: f64) -> Result<Self> {
+    pub fn from_image(img: &Image, sigma: f64, par: Par) -> Result<Self> {
         check_positive("sigma", sigma, true)?;
         let ch = img.dim().2;
         if ch != 1 && ch != 3 {
@@ -113,13 +118,11 @@ impl SpeedMap {
         let plane = grey
             .index_axis(ndarray::Axis(2), 0)
             .mapv(|v| v.clamp(0.0, 1.0));
-        Ok(SpeedMap {
-            values: blur_plane(&plane, sigma).mapv(|v| v.clamp(0.0, 1.0)),
-        })
+        Ok(Self::blurred(&plane, sigma, par))
     }
 
     /// Reads a painted map from a PNG (white = fast) that must be `width × height`, and
-    /// blurs it.
+    /// blurs it with `par` ([`SpeedMap::from_image`]).
     ///
     /// # Errors
     /// [`BlendError::Core`] when the file cannot be read, [`BlendError::Shape`] when it
@@ -129,6 +132,7 @@ impl SpeedMap {
         width: usize,
         height: usize,
         sigma: f64,
+        par: Par,
     ) -> Result<Self> {
         let path = path.as_ref();
         let img = load_image(path)?;
@@ -140,11 +144,12 @@ impl SpeedMap {
                 (w, h),
             ));
         }
-        Self::from_image(&img, sigma)
+        Self::from_image(&img, sigma, par)
     }
 
     /// The automatic map from two (registered) transition frames `a`, `b`: fast where they
-    /// differ in fine detail inside `mask` (see the module docs).
+    /// differ in fine detail inside `mask` (see the module docs); its blurs run with `par`
+    /// ([`blur_plane`]).
     ///
     /// # Errors
     /// Size or channel mismatches, bad parameters.
@@ -153,6 +158,7 @@ impl SpeedMap {
         b: &Image,
         mask: &Array2<bool>,
         cfg: &AutoSpeedConfig,
+        par: Par,
     ) -> Result<Self> {
         check_positive("high_pass_sigma", cfg.high_pass_sigma, false)?;
         check_positive("energy_sigma", cfg.energy_sigma, true)?;
@@ -187,16 +193,16 @@ impl SpeedMap {
                 .index_axis(ndarray::Axis(2), 0)
                 .to_owned()
         };
-        let ha = high_pass(&plane(a), cfg.high_pass_sigma);
-        let hb = high_pass(&plane(b), cfg.high_pass_sigma);
+        let ha = high_pass(&plane(a), cfg.high_pass_sigma, par);
+        let hb = high_pass(&plane(b), cfg.high_pass_sigma, par);
         let d2 = (&ha - &hb).mapv(|v| v * v);
-        let energy = blur_plane(&d2, cfg.energy_sigma);
+        let energy = blur_plane(&d2, cfg.energy_sigma, par);
         let thr2 = (cfg.threshold * cfg.threshold) as f32;
         let mut binary = Array2::<bool>::from_elem((h, w), false);
         for ((r, c), e) in energy.indexed_iter() {
             binary[[r, c]] = mask[[r, c]] && *e > thr2;
         }
-        Self::from_mask(&binary, cfg.sigma)
+        Self::from_mask(&binary, cfg.sigma, par)
     }
 
     /// The speeds, rows × columns.

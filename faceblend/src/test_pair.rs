@@ -12,6 +12,7 @@
 //! [`Displacement`]. [`image_affine_bump_pair`] makes such a pair from a stored image (the
 //! synthetic actor's face texture) the way the peer script `benches/peer_pair.py` does.
 
+use facecore::Par;
 use ndarray::{Array2, Array3};
 
 /// The crates' one deterministic generator ([`facecore::rand`]), for test data.
@@ -82,7 +83,8 @@ impl ProceduralTexture {
         self.render_displaced(width, height, |_, _| [0.0, 0.0])
     }
 
-    /// Renders `T(x + d(x))` for a displacement function `d`.
+    /// Renders `T(x + d(x))` for a displacement function `d` (in bands of rows on rayon's pool:
+    /// test data, the same values on any thread count).
     #[must_use]
     pub fn render_displaced(
         &self,
@@ -93,7 +95,7 @@ impl ProceduralTexture {
         let ch = self.channels;
         let mut img = Array3::<f32>::zeros((height, width, ch));
         let slice = img.as_slice_mut().expect("fresh arrays are contiguous");
-        crate::warp::for_rows(slice, width * ch, |r, row| {
+        facecore::par::for_rows(Par::Rayon, slice, width * ch, |r, row| {
             for c in 0..width {
                 let (x, y) = (c as f64, r as f64);
                 let dd = d(x, y);
@@ -457,7 +459,7 @@ pub fn image_affine_bump_pair(
         .collect();
     let mut last = Array3::<f32>::zeros((h, w, 1));
     let slice = last.as_slice_mut().expect("fresh arrays are contiguous");
-    crate::warp::for_rows(slice, w, |r, row| {
+    facecore::par::for_rows(Par::Rayon, slice, w, |r, row| {
         for (c, out) in row.iter_mut().enumerate() {
             let d = forward.eval(c as f64, r as f64);
             let (x, y) = ((c as f64 + d[0]) as f32, (r as f64 + d[1]) as f32);

@@ -18,13 +18,14 @@
 //! started (α = 0) or has finished (α = 1) samples one frame only; and only the texels of the
 //! validity mask (dilated by [`WARP_MARGIN`]) are warped — outside it a texture holds filler,
 //! which is dissolved in place ([`TransitionBlender::from_field`] has no mask and warps every
-//! texel). Bands of rows run in parallel with `rayon`; each output texel is computed the same way
-//! whatever the thread count. On x86-64 processors with AVX2 (detected at run time), 3- and
-//! 4-channel frames take AVX2 taps that sample both frames in one 256-bit vector
-//! and give the portable kernel's output bit for bit. The blender holds the two fields, the speed
+//! texel). With [`TransitionConfig::par`] = [`Par::Rayon`] bands of rows run on rayon's pool;
+//! each output texel is computed the same way whatever the thread count. On x86-64 processors
+//! with AVX2 (detected at run time), 3- and 4-channel frames take AVX2 taps that sample both
+//! frames in one 256-bit vector and give the portable kernel's output bit for bit. The blender holds the two fields, the speed
 //! map and the schedule — memory bounded by the texture size, never by a clip.
 
-use facecore::{FrameSource, Image, TexelFootprint, TransitionStep};
+use facecore::par::for_rows;
+use facecore::{FrameSource, Image, Par, TexelFootprint, TransitionStep};
 use ndarray::{Array2, Array3};
 
 use crate::dissolve::{
@@ -36,7 +37,7 @@ use crate::registration::{
 };
 use crate::speed_map::{AutoSpeedConfig, SpeedMap};
 use crate::taps::{Cell, Portable, Taps};
-use crate::warp::{check_field, for_rows, inverse_field, warp};
+use crate::warp::{check_field, inverse_field, warp};
 use facecore::image::{Sampler, contiguous, fits_sampler, sample_clamped_f32};
 
 /// Configuration of a transition.
@@ -48,6 +49,13 @@ pub struct TransitionConfig {
     pub dissolve: DissolveConfig,
     /// Fixed-point iterations for the inverse field. Default 8.
     pub inverse_iterations: usize,
+    /// Whether a [`TransitionBlender`] built with this configuration computes its fields (the
+    /// dense field, its inverse, the automatic speed map) and blends its frames in bands of
+    /// rows on rayon's pool; every frame is the same bit for bit either way. The registration
+    /// has its own, [`RegistrationConfig::par`] ([`TransitionConfig::with_par`] sets this one,
+    /// the registration's and the dissolve's).
+    /// Default [`Par::Rayon`] (serial without the crate's `rayon` feature).
+    pub par: Par,
 }
 
 impl Default for TransitionConfig {
@@ -56,7 +64,21 @@ impl Default for TransitionConfig {
             registration: RegistrationConfig::default(),
             dissolve: DissolveConfig::default(),
             inverse_iterations: 8,
+            par: Par::Rayon,
         }
+    }
+}
+
+impl TransitionConfig {
+    /// This configuration with `par` for every kernel: the blender's
+    /// ([`TransitionConfig::par`]), the registration's ([`RegistrationConfig::par`]) and
+    /// [`crate::dissolve_into`]'s ([`DissolveConfig::par`]).
+    #[must_use]
+    pub fn with_par(mut self, par: Par) -> Self {
+        self.par = par;
+        self.registration.par = par;
+        self.dissolve.par = par;
+        self
     }
 }
 
@@ -74,6 +96,8 @@ pub struct TransitionBlender {
     /// [`WARP_MARGIN`] (every texel for [`TransitionBlender::from_field`]).
     runs: Vec<Vec<(usize, usize)>>,
     dissolve: DissolveConfig,
+    /// The parallelism of the blends ([`TransitionConfig::par`]).
+    par: Par,
     registration: Option<Registration>,
     /// Which kernel blends: set by the tests that check the specialised kernels against the
     /// reference.
@@ -156,7 +180,7 @@ impl TransitionBlender {
         let (h, w, ch) = from_ref.dim();
         check_speed(speed, w, h)?;
         let reg = register(from_ref, to_ref, mask, &cfg.registration)?;
-        let forward = reg.field();
+        let forward = reg.field(cfg.par);
         let mut b = Self::from_field(forward, ch, speed, cfg)?;
         b.registration = Some(reg);
         b.runs = mask_runs(mask, WARP_MARGIN);
@@ -179,9 +203,9 @@ impl TransitionBlender {
         check_inputs(from_ref, to_ref, mask)?;
         let (_, _, ch) = from_ref.dim();
         let reg = register(from_ref, to_ref, mask, &cfg.registration)?;
-        let forward = reg.field();
-        let warped = warp(from_ref, &forward, 1.0)?;
-        let speed = SpeedMap::automatic(&warped, to_ref, mask, auto)?;
+        let forward = reg.field(cfg.par);
+        let warped = warp(from_ref, &forward, 1.0, cfg.par)?;
+        let speed = SpeedMap::automatic(&warped, to_ref, mask, auto, cfg.par)?;
         let mut b = Self::from_field(forward, ch, &speed, cfg)?;
         b.registration = Some(reg);
         b.runs = mask_runs(mask, WARP_MARGIN);
@@ -213,7 +237,7 @@ impl TransitionBlender {
         if let Some(v) = field.iter().find(|v| !v.is_finite()) {
             return Err(BlendError::param("displacement field", v, "must be finite"));
         }
-        let inverse = inverse_field(&field, cfg.inverse_iterations)?;
+        let inverse = inverse_field(&field, cfg.inverse_iterations, cfg.par)?;
         let speed = speed.values().as_standard_layout().into_owned();
         let inv_duration = speed
             .iter()
@@ -228,6 +252,7 @@ impl TransitionBlender {
             inv_duration,
             runs: vec![vec![(0, w)]; h],
             dissolve: cfg.dissolve,
+            par: cfg.par,
             registration: None,
             kernel: Kernel::Best,
         })
@@ -384,24 +409,25 @@ impl TransitionBlender {
         if matches!(ch, 3 | 4) && self.kernel == Kernel::Best {
             if let Some(simd) = pulp::x86::V3::try_new() {
                 if ch == 3 {
-                    avx2_rows::<3>(simd, out_s, &ctx, runs);
+                    avx2_rows::<3>(simd, out_s, &ctx, runs, self.par);
                 } else {
-                    avx2_rows::<4>(simd, out_s, &ctx, runs);
+                    avx2_rows::<4>(simd, out_s, &ctx, runs, self.par);
                 }
                 return Ok(());
             }
         }
+        let par = self.par;
         match ch {
-            1 => for_rows(out_s, w, |r, row| {
+            1 => for_rows(par, out_s, w, |r, row| {
                 blend_row::<1, _>(&ctx, r, &runs[r], row, Portable);
             }),
-            3 => for_rows(out_s, w * 3, |r, row| {
+            3 => for_rows(par, out_s, w * 3, |r, row| {
                 blend_row::<3, _>(&ctx, r, &runs[r], row, Portable);
             }),
-            4 => for_rows(out_s, w * 4, |r, row| {
+            4 => for_rows(par, out_s, w * 4, |r, row| {
                 blend_row::<4, _>(&ctx, r, &runs[r], row, Portable);
             }),
-            _ => for_rows(out_s, w * self.channels, |r, row| {
+            _ => for_rows(par, out_s, w * self.channels, |r, row| {
                 blend_row_dyn(&ctx, self.channels, r, &runs[r], row);
             }),
         }
@@ -526,9 +552,10 @@ fn avx2_rows<const CH: usize>(
     out: &mut [f32],
     ctx: &RowCtx<'_>,
     runs: &[Vec<(usize, usize)>],
+    par: Par,
 ) {
     let taps = crate::taps::Avx2(simd);
-    for_rows(out, ctx.w * CH, |r, row| {
+    for_rows(par, out, ctx.w * CH, |r, row| {
         let op = Avx2Row::<CH> {
             ctx,
             r,
@@ -816,7 +843,8 @@ mod tests {
         let a = ProceduralTexture::new(seed, ch).render(w, h);
         let b = ProceduralTexture::new(seed + 1, ch).render(w, h);
         let field = SmoothField::random(w, 4.0, seed).dense(w, h);
-        let speed = SpeedMap::from_mask(&blob_mask(w, h, 0.3), 2.0).expect("valid mask");
+        let speed =
+            SpeedMap::from_mask(&blob_mask(w, h, 0.3), 2.0, Par::Rayon).expect("valid mask");
         let bl = TransitionBlender::from_field(field, ch, &speed, &TransitionConfig::default())
             .expect("valid");
         (a, b, bl)

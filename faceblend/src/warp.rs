@@ -13,13 +13,6 @@ use ndarray::{Array2, Array3, ArrayView3};
 
 use crate::error::{BlendError, Result};
 
-/// The parallelism of this crate's kernels: rayon's pool with the `rayon` feature.
-pub(crate) const PAR: Par = if cfg!(feature = "rayon") {
-    Par::Rayon
-} else {
-    Par::Seq
-};
-
 pub(crate) fn check_field(field: &Array3<f32>, width: usize, height: usize) -> Result<()> {
     let (h, w, k) = field.dim();
     if k != 2 {
@@ -55,7 +48,8 @@ fn check_image_pair(a: &ArrayView3<'_, f32>, b: &ArrayView3<'_, f32>, what: &str
 }
 
 /// Warps `src` by `scale · d`: `out(x) = src(x + scale·d(x))`, into a caller-owned buffer of
-/// `src`'s shape.
+/// `src`'s shape, in bands of rows on rayon's pool with [`Par::Rayon`] (the same bits either
+/// way).
 ///
 /// # Errors
 /// [`BlendError::Shape`] when the field or `out` does
@@ -65,6 +59,7 @@ pub fn warp_into(
     field: &Array3<f32>,
     scale: f32,
     out: &mut Array3<f32>,
+    par: Par,
 ) -> Result<()> {
     let (h, w, ch) = src.dim();
     check_image_pair(&src.view(), &out.view(), "warp output")?;
@@ -82,7 +77,7 @@ pub fn warp_into(
     let out_s = out.as_slice_mut().ok_or_else(|| {
         BlendError::param("out", "non-contiguous", "pass a standard-layout array")
     })?;
-    for_rows(out_s, w * ch, row);
+    facecore::par::for_rows(par, out_s, w * ch, row);
     Ok(())
 }
 
@@ -90,19 +85,20 @@ pub fn warp_into(
 ///
 /// # Errors
 /// As [`warp_into`].
-pub fn warp(src: &Array3<f32>, field: &Array3<f32>, scale: f32) -> Result<Array3<f32>> {
+pub fn warp(src: &Array3<f32>, field: &Array3<f32>, scale: f32, par: Par) -> Result<Array3<f32>> {
     let mut out = Array3::zeros(src.dim());
-    warp_into(src, field, scale, &mut out)?;
+    warp_into(src, field, scale, &mut out, par)?;
     Ok(out)
 }
 
 /// The inverse field `e` of `d` by fixed-point iteration: `e(x) = −d(x + e(x))`, so that
 /// `x ↦ x + e(x)` undoes `x ↦ x + d(x)`. Converges while `|∇d| < 1` (a smooth warp);
-/// `iterations` of 6–10 bring the error under 1% of `|d|` for `|∇d| ≤ 0.5`.
+/// `iterations` of 6–10 bring the error under 1% of `|d|` for `|∇d| ≤ 0.5`. Each iteration
+/// runs in bands of rows with [`Par::Rayon`], with the same bits as [`Par::Seq`].
 ///
 /// # Errors
 /// [`BlendError::Shape`] when `field` has not 2 channels.
-pub fn inverse_field(field: &Array3<f32>, iterations: usize) -> Result<Array3<f32>> {
+pub fn inverse_field(field: &Array3<f32>, iterations: usize, par: Par) -> Result<Array3<f32>> {
     let (h, w, _) = field.dim();
     check_field(field, w, h)?;
     let fld = contiguous(field);
@@ -123,7 +119,7 @@ pub fn inverse_field(field: &Array3<f32>, iterations: usize) -> Result<Array3<f3
                 }
             };
             let next_s = next.as_slice_mut().expect("owned arrays are contiguous");
-            for_rows(next_s, w * 2, row);
+            facecore::par::for_rows(par, next_s, w * 2, row);
         }
         std::mem::swap(&mut e, &mut next);
     }
@@ -131,7 +127,7 @@ pub fn inverse_field(field: &Array3<f32>, iterations: usize) -> Result<Array3<f3
 }
 
 /// Root-mean-square of `target(x) − source(x + scale·d(x))` over the texels where `mask` is true
-/// and all channels. `NaN` for an empty mask.
+/// and all channels (the warp with `par`, as [`warp`]). `NaN` for an empty mask.
 ///
 /// # Errors
 /// Size or channel mismatches between the inputs.
@@ -141,6 +137,7 @@ pub fn residual_rms(
     field: &Array3<f32>,
     scale: f32,
     mask: &Array2<bool>,
+    par: Par,
 ) -> Result<f64> {
     let (h, w, ch) = target.dim();
     check_image_pair(&target.view(), &source.view(), "residual source")?;
@@ -152,7 +149,7 @@ pub fn residual_rms(
             (mask.dim().1, mask.dim().0),
         ));
     }
-    let warped = warp(source, field, scale)?;
+    let warped = warp(source, field, scale, par)?;
     let mut se = 0.0f64;
     let mut n = 0usize;
     for ((r, c, k), &t) in target.indexed_iter() {
@@ -170,15 +167,6 @@ pub fn residual_rms(
     })
 }
 
-/// Runs `f(row, row_slice)` for each `row_len`-long row of `out` with this crate's
-/// parallelism ([`PAR`], see [`facecore::par::for_rows`]): the result does not depend on it.
-pub(crate) fn for_rows<F>(out: &mut [f32], row_len: usize, f: F)
-where
-    F: Fn(usize, &mut [f32]) + Sync + Send,
-{
-    facecore::par::for_rows(PAR, out, row_len, f);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -194,7 +182,7 @@ mod tests {
     fn zero_field_is_identity() {
         let img = ramp(12, 15);
         let field = Array3::zeros((12, 15, 2));
-        let out = warp(&img, &field, 1.0).expect("shapes match");
+        let out = warp(&img, &field, 1.0, Par::Rayon).expect("shapes match");
         for (a, b) in img.iter().zip(out.iter()) {
             assert_relative_eq!(a, b, epsilon = 1e-7);
         }
@@ -204,7 +192,7 @@ mod tests {
     fn constant_shift_samples_a_linear_ramp_exactly() {
         let img = ramp(20, 20);
         let field = Array3::from_shape_fn((20, 20, 2), |(_, _, k)| if k == 0 { 1.5 } else { -0.5 });
-        let out = warp(&img, &field, 1.0).expect("shapes match");
+        let out = warp(&img, &field, 1.0, Par::Rayon).expect("shapes match");
         for r in 2..18 {
             for c in 2..17 {
                 let expect = 0.01 * (c as f32 + 1.5) + 0.02 * (r as f32 - 0.5);
@@ -224,7 +212,7 @@ mod tests {
                 1.5 * (5.0 * x).cos()
             }
         });
-        let inv = inverse_field(&field, 10).expect("2 channels");
+        let inv = inverse_field(&field, 10, Par::Rayon).expect("2 channels");
         // x + e(x) + d(x + e(x)) = x.
         let fld = field.as_slice().expect("contiguous");
         let mut s = [0.0f32; 2];
@@ -243,6 +231,9 @@ mod tests {
     fn mismatched_sizes_are_typed_errors() {
         let img = ramp(10, 10);
         let field = Array3::zeros((10, 11, 2));
-        assert!(matches!(warp(&img, &field, 1.0), Err(BlendError::Shape(_))));
+        assert!(matches!(
+            warp(&img, &field, 1.0, Par::Rayon),
+            Err(BlendError::Shape(_))
+        ));
     }
 }

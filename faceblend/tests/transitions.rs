@@ -14,7 +14,7 @@ use faceblend::{
     BlendError, DissolveConfig, RegistrationConfig, SpeedMap, TransitionBlender, TransitionConfig,
     WarpRamp, check_window, dissolve_into, dissolve_weight, register, window_steps,
 };
-use facecore::{FrameRef, TransitionStep};
+use facecore::{FrameRef, Par, TransitionStep};
 use proptest::prelude::*;
 
 /// The default mesh (spacing 16 at 1024²) scaled to 256²: the test field is defined relative to
@@ -35,7 +35,7 @@ fn registration_recovers_an_8_texel_smooth_warp() {
         let pair = warped_pair(256, max_px, 3, seed);
         let reg = register(&pair.last, &pair.first, &pair.mask, &cfg_256()).expect("valid input");
         let truth = pair.field.dense(256, 256);
-        let est = reg.field();
+        let est = reg.field(Par::Rayon);
         let epe = mean_endpoint_error(&est, &truth, &pair.mask);
         let zero = mean_endpoint_error(&Array3::zeros(truth.dim()), &truth, &pair.mask);
         let r = &reg.report;
@@ -57,10 +57,24 @@ fn registration_recovers_an_8_texel_smooth_warp() {
             r.rms_before
         );
         // The colour residual (what the blend sees) is halved too.
-        let before = faceblend::warp::residual_rms(&pair.first, &pair.last, &est, 0.0, &pair.mask)
-            .expect("shapes");
-        let after = faceblend::warp::residual_rms(&pair.first, &pair.last, &est, 1.0, &pair.mask)
-            .expect("shapes");
+        let before = faceblend::warp::residual_rms(
+            &pair.first,
+            &pair.last,
+            &est,
+            0.0,
+            &pair.mask,
+            Par::Rayon,
+        )
+        .expect("shapes");
+        let after = faceblend::warp::residual_rms(
+            &pair.first,
+            &pair.last,
+            &est,
+            1.0,
+            &pair.mask,
+            Par::Rayon,
+        )
+        .expect("shapes");
         assert!(after <= 0.5 * before, "colour residual {after} vs {before}");
     }
 }
@@ -79,7 +93,7 @@ fn registration_recovers_global_affine_motion_plus_bumps() {
     let pair = affine_bump_pair(256, TAKE_SCALE, TAKE_ROTATION_DEG.to_radians(), 0.75, 3, 1);
     let reg = register(&pair.last, &pair.first, &pair.mask, &cfg_256()).expect("valid input");
     let truth = pair.field.dense(256, 256);
-    let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+    let epe = mean_endpoint_error(&reg.field(Par::Rayon), &truth, &pair.mask);
     let zero = mean_endpoint_error(&Array3::zeros(truth.dim()), &truth, &pair.mask);
     let r = &reg.report;
     eprintln!(
@@ -101,7 +115,7 @@ fn registration_recovers_a_pure_affine_field() {
     let pair = affine_bump_pair(256, TAKE_SCALE, TAKE_ROTATION_DEG.to_radians(), 0.0, 3, 5);
     let reg = register(&pair.last, &pair.first, &pair.mask, &cfg_256()).expect("valid input");
     let truth = pair.field.dense(256, 256);
-    let est = reg.field();
+    let est = reg.field(Par::Rayon);
     let epe = mean_endpoint_error(&est, &truth, &pair.mask);
     let worst = est
         .indexed_iter()
@@ -125,7 +139,7 @@ fn register_with_defaults<F: Displacement>(
     )
     .expect("valid input");
     let truth = pair.field.dense(n, n);
-    let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+    let epe = mean_endpoint_error(&reg.field(Par::Rayon), &truth, &pair.mask);
     (reg, truth, epe)
 }
 
@@ -250,7 +264,7 @@ proptest! {
         let shift = SmoothField::random(w, 3.0, seed);
         let (a, b) = (tex.render(w, h), tex.render_displaced(w, h, |x, y| shift.eval(x, y)));
         let field = SmoothField::random(w, 2.5, seed + 1).dense(w, h);
-        let speed = SpeedMap::from_mask(&blob_mask(w, h, 0.3), 3.0).expect("valid mask");
+        let speed = SpeedMap::from_mask(&blob_mask(w, h, 0.3), 3.0, Par::Rayon).expect("valid mask");
         let cfg = TransitionConfig::default();
         let full = TransitionBlender::from_field(field, ch, &speed, &cfg).expect("valid");
         let st = &window_steps(0, 1, 0, len, WarpRamp::Linear)[k % len];
@@ -315,7 +329,7 @@ proptest! {
     /// frames after; the weight is monotone in time.
     #[test]
     fn fast_and_slow_durations(len in 41usize..200, fast in 1.0f64..10.0, slow in 10.0f64..40.0) {
-        let cfg = DissolveConfig { fast_frames: fast, slow_frames: slow };
+        let cfg = DissolveConfig { fast_frames: fast, slow_frames: slow, ..DissolveConfig::default() };
         for (speed, dur) in [(1.0f32, fast), (0.0, slow)] {
             let alphas: Vec<f32> = (0..len)
                 .map(|k| dissolve_weight(speed, k as f64 / (len - 1) as f64, len, &cfg))
@@ -406,7 +420,7 @@ fn transition_per_frame_change_is_bounded() {
     let fast = Array2::from_shape_fn((n, n), |(r, c)| {
         (80..100).contains(&r) && (44..84).contains(&c)
     });
-    let speed = SpeedMap::from_mask(&fast, 4.0).expect("valid");
+    let speed = SpeedMap::from_mask(&fast, 4.0, Par::Rayon).expect("valid");
     let cfg = TransitionConfig {
         registration: cfg_256(),
         ..TransitionConfig::default()
@@ -449,13 +463,13 @@ fn speed_map_from_png_and_wrong_size() {
     let path = dir.path().join("speed.png");
     let img = Array3::from_shape_fn((20, 30, 3), |(r, _, _)| if r < 10 { 1.0f32 } else { 0.0 });
     facecore::image::save_png(&path, &img, facecore::image::BitDepth::Eight).expect("writable");
-    let map = SpeedMap::from_png(&path, 30, 20, 0.0).expect("right size");
+    let map = SpeedMap::from_png(&path, 30, 20, 0.0, Par::Rayon).expect("right size");
     assert_relative_eq!(map.values()[[0, 0]], 1.0, epsilon = 1e-3);
     assert_relative_eq!(map.values()[[19, 0]], 0.0, epsilon = 1e-3);
-    let blurred = SpeedMap::from_png(&path, 30, 20, 2.0).expect("right size");
+    let blurred = SpeedMap::from_png(&path, 30, 20, 2.0, Par::Rayon).expect("right size");
     assert!(blurred.values()[[9, 5]] < 0.9 && blurred.values()[[9, 5]] > 0.5);
     assert!(matches!(
-        SpeedMap::from_png(&path, 32, 20, 2.0),
+        SpeedMap::from_png(&path, 32, 20, 2.0, Par::Rayon),
         Err(BlendError::Shape(_))
     ));
 }
@@ -478,7 +492,7 @@ fn automatic_speed_map_marks_fine_detail_differences() {
         sigma: 2.0,
         ..Default::default()
     };
-    let map = SpeedMap::automatic(&base, &b, &mask, &cfg).expect("valid");
+    let map = SpeedMap::automatic(&base, &b, &mask, &cfg, Par::Rayon).expect("valid");
     assert!(
         map.values()[[30, 30]] > 0.9,
         "inside {}",
@@ -559,11 +573,11 @@ fn synthetic_actor_smile_to_talk_residual_halved() {
     let mask = Array2::from_elem((size, size), true);
     let reg = register(&t_last, &t_first, &mask, &cfg_256()).expect("valid input");
     let r = &reg.report;
-    let field = reg.field();
-    let before =
-        faceblend::warp::residual_rms(&t_first, &t_last, &field, 0.0, &mask).expect("shapes");
-    let after =
-        faceblend::warp::residual_rms(&t_first, &t_last, &field, 1.0, &mask).expect("shapes");
+    let field = reg.field(Par::Rayon);
+    let before = faceblend::warp::residual_rms(&t_first, &t_last, &field, 0.0, &mask, Par::Rayon)
+        .expect("shapes");
+    let after = faceblend::warp::residual_rms(&t_first, &t_last, &field, 1.0, &mask, Par::Rayon)
+        .expect("shapes");
     let max_d = field.iter().fold(0.0f32, |m, v| m.max(v.abs()));
     eprintln!(
         "synthetic smile→talk {size}²: grey rms {:.4} -> {:.4} ({:.0}%), colour rms {before:.4} -> {after:.4}, largest |d| {max_d:.2} texels, {} GN iterations",

@@ -10,6 +10,7 @@ use faceblend::{
     RegistrationConfig, SpeedMap, TransitionBlender, TransitionConfig, WarpRamp, register,
     window_steps,
 };
+use facecore::Par;
 
 /// User + system CPU time of this process in seconds (Linux `/proc/self/stat`, 100 Hz ticks).
 fn cpu_seconds() -> f64 {
@@ -65,7 +66,7 @@ fn main() {
                 let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
                 match reg {
                     Ok(reg) => {
-                        let epe = mean_endpoint_error(&reg.field(), &truth, &pair.mask);
+                        let epe = mean_endpoint_error(&reg.field(cfg.par), &truth, &pair.mask);
                         let r = &reg.report;
                         // A fingerprint of the solution, to see whether a change altered any bit.
                         let sum: f64 = reg.phi.iter().map(|p| p[0] + 2.0 * p[1]).sum();
@@ -87,7 +88,7 @@ fn main() {
         }
         _ => {
             let fast = blob_mask(n, n, 0.2);
-            let Ok(speed) = SpeedMap::from_mask(&fast, 15.0) else {
+            let Ok(speed) = SpeedMap::from_mask(&fast, 15.0, Par::Rayon) else {
                 return;
             };
             let Ok(blender) = TransitionBlender::new(

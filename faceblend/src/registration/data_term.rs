@@ -6,12 +6,11 @@
 //! texture contribute.
 
 use crate::control_mesh::{ControlMesh, MeshLocation};
+use facecore::Par;
 use facecore::image::{
     Plane, Sampler, fits_sampler, sample_clamped_f32, sample_first_clamped_f32,
     value_gradients_into,
 };
-
-use crate::warp::PAR;
 
 use super::solver::ACC;
 
@@ -33,6 +32,9 @@ pub(super) struct Level {
     /// [`ControlMesh::locate_units`] computes them), so a pass locates a texel without a
     /// float-to-integer conversion.
     pub(super) col_cells: Vec<(usize, f64)>,
+    /// Whether a pass runs its bands on rayon's pool (the same sums either way: each band is
+    /// summed on its own, the bands in order).
+    pub(super) par: Par,
 }
 
 /// Result of one pass over a level's texels.
@@ -196,13 +198,15 @@ impl Level {
             }
             (cost, count, acc)
         };
-        #[cfg(feature = "rayon")]
-        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = {
-            use rayon::prelude::*;
-            self.bands.par_iter().map(band).collect()
+        // Without the `rayon` feature `Par::Rayon` runs serially, as facecore's kernels do.
+        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = match self.par {
+            #[cfg(feature = "rayon")]
+            Par::Rayon => {
+                use rayon::prelude::*;
+                self.bands.par_iter().map(band).collect()
+            }
+            _ => self.bands.iter().map(band).collect(),
         };
-        #[cfg(not(feature = "rayon"))]
-        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = self.bands.iter().map(band).collect();
         let mut pass = Pass {
             cost: 0.0,
             count: 0,
@@ -237,17 +241,19 @@ impl Level {
     }
 }
 
-/// Level data for pyramid level `l` (planes already grey and normalised).
+/// Level data for pyramid level `l` (planes already grey and normalised), its kernels and
+/// passes with `par`.
 pub(super) fn build_level(
     last: &Plane,
     first: Vec<f32>,
     mask: Vec<bool>,
     level: usize,
     mesh: &ControlMesh,
+    par: Par,
 ) -> Level {
     let (w, h) = last.size();
     let mut src = Vec::new();
-    value_gradients_into(last, &mut src, PAR);
+    value_gradients_into(last, &mut src, par);
     let valid = mask.iter().filter(|&&v| v).count();
     let tgt = first;
     debug_assert_eq!(
@@ -288,6 +294,7 @@ pub(super) fn build_level(
                 (j, (u - j as f64).clamp(0.0, 1.0))
             })
             .collect(),
+        par,
     }
 }
 
