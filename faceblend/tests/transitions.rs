@@ -11,10 +11,11 @@ use faceblend::test_pair::{
     image_affine_bump_pair, mean_endpoint_error, warped_pair,
 };
 use faceblend::{
-    BlendError, DissolveConfig, RegistrationConfig, SpeedMap, TransitionBlender, TransitionConfig,
-    WarpRamp, check_window, dissolve_into, dissolve_weight, register, window_steps,
+    AutoSpeedConfig, BlendError, DissolveConfig, PackedClip, RegistrationConfig, SpeedMap,
+    TransitionBlender, TransitionConfig, WarpRamp, check_window, dissolve_into, dissolve_weight,
+    register, window_steps,
 };
-use facecore::{FrameRef, Par, TransitionStep};
+use facecore::{FrameRef, FrameSource, Par, TransitionStep};
 use proptest::prelude::*;
 
 /// The default mesh (spacing 16 at 1024²) scaled to 256²: the test field is defined relative to
@@ -243,6 +244,105 @@ fn serial_and_parallel_registrations_agree() {
 /// Bits of every value, for exact comparisons of whole frames.
 fn bits(a: &Array3<f32>) -> Vec<u32> {
     a.iter().map(|v| v.to_bits()).collect()
+}
+
+/// Everything [`seq_and_rayon_give_the_same_bits`] compares, as bits.
+struct Outputs {
+    phi: Vec<[u64; 2]>,
+    field: Vec<u32>,
+    blender_field: Vec<u32>,
+    inverse: Vec<u32>,
+    speed: Vec<u32>,
+    auto_speed: Vec<u32>,
+    frames: Vec<Vec<u32>>,
+    warped: Vec<u32>,
+    dissolved: Vec<u32>,
+    widened: Vec<u32>,
+}
+
+/// The parallelism is the caller's choice and never changes a result: a small masked pair
+/// registered and blended with `Par::Seq` and with `Par::Rayon` (on a pool of four threads, so
+/// the rows are split into bands on any machine) gives the same control-vertex displacements,
+/// dense field, inverse field, speed maps and frames, bit for bit; so do the free kernels
+/// (`warp_into`, `dissolve_into`) and a packed clip's widening.
+#[test]
+fn seq_and_rayon_give_the_same_bits() {
+    let pair = warped_pair(64, 2.0, 3, 7);
+    let run = |par: Par| -> Outputs {
+        let mut cfg = TransitionConfig::default().with_par(par);
+        cfg.registration.spacing = 4.0;
+        let speed = SpeedMap::from_mask(&blob_mask(64, 64, 0.3), 3.0, par).expect("valid mask");
+        let b = TransitionBlender::new(&pair.last, &pair.first, &pair.mask, &speed, &cfg)
+            .expect("valid");
+        let reg = b.registration().expect("registered");
+        let field = reg.field(par);
+        let mut warped = Array3::zeros(pair.last.dim());
+        faceblend::warp::warp_into(&pair.last, &field, 0.5, &mut warped, par).expect("shapes");
+        let auto_speed = SpeedMap::automatic(
+            &warped,
+            &pair.first,
+            &pair.mask,
+            &AutoSpeedConfig::default(),
+            par,
+        )
+        .expect("valid");
+        let frames = window_steps(0, 1, 0, 12, WarpRamp::Linear)
+            .iter()
+            .map(|st| bits(&b.blend(&pair.last, &pair.first, st).expect("shapes")))
+            .collect();
+        let mut dissolved = Array3::zeros(pair.last.dim());
+        dissolve_into(
+            &pair.last,
+            &pair.first,
+            &speed,
+            0.4,
+            12,
+            &cfg.dissolve,
+            &mut dissolved,
+        )
+        .expect("shapes");
+        let packed = PackedClip::pack(&vec![pair.last.clone()])
+            .expect("one frame")
+            .with_par(par);
+        let widened = packed.frame(0).expect("frame 0");
+        Outputs {
+            phi: reg
+                .phi
+                .iter()
+                .map(|p| [p[0].to_bits(), p[1].to_bits()])
+                .collect(),
+            field: bits(&field),
+            blender_field: bits(b.field()),
+            inverse: bits(b.inverse()),
+            speed: speed.values().iter().map(|v| v.to_bits()).collect(),
+            auto_speed: auto_speed.values().iter().map(|v| v.to_bits()).collect(),
+            frames,
+            warped: bits(&warped),
+            dissolved: bits(&dissolved),
+            widened: bits(&widened),
+        }
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(4)
+        .build()
+        .expect("pool");
+    let seq = run(Par::Seq);
+    let rayon = pool.install(|| run(Par::Rayon));
+    assert!(seq.phi.iter().any(|p| p[0] != 0), "the pair is registered");
+    // By name, so a failure says which output differs (not the values of all of them).
+    assert!(seq.phi == rayon.phi, "Φ");
+    assert!(seq.field == rayon.field, "dense field");
+    assert!(seq.blender_field == rayon.blender_field, "blender's field");
+    assert!(seq.inverse == rayon.inverse, "inverse field");
+    assert!(seq.speed == rayon.speed, "speed map");
+    assert!(seq.auto_speed == rayon.auto_speed, "automatic speed map");
+    for (k, (a, b)) in seq.frames.iter().zip(&rayon.frames).enumerate() {
+        assert!(a == b, "frame {k}");
+    }
+    assert!(seq.warped == rayon.warped, "warp_into");
+    assert!(seq.dissolved == rayon.dissolved, "dissolve_into");
+    assert!(seq.widened == rayon.widened, "packed frame");
+    assert_eq!(seq.frames.len(), 12);
 }
 
 proptest! {
