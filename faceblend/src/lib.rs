@@ -54,9 +54,23 @@
 //!   `T_first(x) ≈ T_last(x + d(x))`.
 //! - A validity mask is an `Array2<bool>` (rows × columns), true where the texture holds data.
 //!
+//! # Parallelism
+//! The caller chooses it, as in faer: every kernel that may run on several threads takes a
+//! [`facecore::Par`] — an argument of the free functions ([`warp::warp_into`],
+//! [`warp::inverse_field`], [`filters::blur_plane`], [`ControlMesh::dense_field`],
+//! [`Registration::field`], the [`SpeedMap`] constructors that blur), a field of the
+//! configurations ([`RegistrationConfig::par`], [`TransitionConfig::par`] for a
+//! [`TransitionBlender`]'s fields and frames, [`DissolveConfig::par`] for [`dissolve_into`];
+//! [`TransitionConfig::with_par`] sets all three), or of a [`PackedClip`]
+//! ([`PackedClip::with_par`]). `Par::Rayon` (every default) runs bands of rows on the current
+//! rayon pool — the global one, or one the caller installs with rayon's `ThreadPool::install`,
+//! as the [`SchedulePlayer`]'s background thread does; `Par::Seq` on the caller's thread. A
+//! result never depends on the choice: each row or band is computed the same way and combined
+//! in order (tests check `Par::Seq` = `Par::Rayon` bit for bit).
+//!
 //! # Features
-//! - `rayon` (default): rows of the registration, the fields and the blend in parallel. The
-//!   results do not depend on it (tests check serial = parallel).
+//! - `rayon` (default): makes `Par::Rayon` parallel. Without it `Par::Rayon` runs serially;
+//!   it does not choose the parallelism, the caller does.
 #![deny(missing_docs)]
 
 pub mod control_mesh;
