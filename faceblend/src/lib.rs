@@ -15,6 +15,7 @@
 //! window, reading one frame of each clip at a time.
 //! ```
 //! use faceblend::{SpeedMap, TransitionBlender, TransitionConfig, WarpRamp, test_pair, window_steps};
+//! use faceblend::facecore::Par;
 //!
 //! // Two 128² textures related by a smooth 3-texel warp (stand-ins for T_last and T_first).
 //! let pair = test_pair::warped_pair(128, 3.0, 3, 7);
@@ -22,7 +23,7 @@
 //! cfg.registration.spacing = 4.0; // 16 at 1024²
 //! // Fast dissolve in a "mouth" box, slow elsewhere.
 //! let fast = ndarray::Array2::from_shape_fn((128, 128), |(r, c)| (80..100).contains(&r) && (40..88).contains(&c));
-//! let speed = SpeedMap::from_mask(&fast, 3.0)?;
+//! let speed = SpeedMap::from_mask(&fast, 3.0, Par::Rayon)?;
 //! let blender = TransitionBlender::new(&pair.last, &pair.first, &pair.mask, &speed, &cfg)?;
 //! let report = blender.report().expect("registered");
 //! assert!(report.rms_after < 0.5 * report.rms_before);
@@ -53,9 +54,23 @@
 //!   `T_first(x) ≈ T_last(x + d(x))`.
 //! - A validity mask is an `Array2<bool>` (rows × columns), true where the texture holds data.
 //!
+//! # Parallelism
+//! The caller chooses it, as in faer: every kernel that may run on several threads takes a
+//! [`facecore::Par`] — an argument of the free functions ([`warp::warp_into`],
+//! [`warp::inverse_field`], [`filters::blur_plane`], [`ControlMesh::dense_field`],
+//! [`Registration::field`], the [`SpeedMap`] constructors that blur), a field of the
+//! configurations ([`RegistrationConfig::par`], [`TransitionConfig::par`] for a
+//! [`TransitionBlender`]'s fields and frames, [`DissolveConfig::par`] for [`dissolve_into`];
+//! [`TransitionConfig::with_par`] sets all three), or of a [`PackedClip`]
+//! ([`PackedClip::with_par`]). `Par::Rayon` (every default) runs bands of rows on the current
+//! rayon pool — the global one, or one the caller installs with rayon's `ThreadPool::install`,
+//! as the [`SchedulePlayer`]'s background thread does; `Par::Seq` on the caller's thread. A
+//! result never depends on the choice: each row or band is computed the same way and combined
+//! in order (tests check `Par::Seq` = `Par::Rayon` bit for bit).
+//!
 //! # Features
-//! - `rayon` (default): rows of the registration, the fields and the blend in parallel. The
-//!   results do not depend on it (tests check serial = parallel).
+//! - `rayon` (default): makes `Par::Rayon` parallel. Without it `Par::Rayon` runs serially;
+//!   it does not choose the parallelism, the caller does.
 #![deny(missing_docs)]
 
 pub mod control_mesh;

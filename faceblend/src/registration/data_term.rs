@@ -6,12 +6,11 @@
 //! texture contribute.
 
 use crate::control_mesh::{ControlMesh, MeshLocation};
+use facecore::Par;
 use facecore::image::{
     Plane, Sampler, fits_sampler, sample_clamped_f32, sample_first_clamped_f32,
     value_gradients_into,
 };
-
-use crate::warp::PAR;
 
 use super::solver::ACC;
 
@@ -36,6 +35,9 @@ pub(super) struct Level {
     /// [`ControlMesh::locate_units`] computes them), so a pass locates a texel without a
     /// float-to-integer conversion.
     pub(super) col_cells: Vec<(usize, f64)>,
+    /// Whether a pass runs its bands on rayon's pool (the same sums either way: each band is
+    /// summed on its own, the bands in order).
+    pub(super) par: Par,
 }
 
 /// Result of one pass over a level's texels.
@@ -215,13 +217,15 @@ impl Level {
             }
             (cost, count, acc)
         };
-        #[cfg(feature = "rayon")]
-        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = {
-            use rayon::prelude::*;
-            self.bands.par_iter().map(band).collect()
+        // Without the `rayon` feature `Par::Rayon` runs serially, as facecore's kernels do.
+        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = match self.par {
+            #[cfg(feature = "rayon")]
+            Par::Rayon => {
+                use rayon::prelude::*;
+                self.bands.par_iter().map(band).collect()
+            }
+            _ => self.bands.iter().map(band).collect(),
         };
-        #[cfg(not(feature = "rayon"))]
-        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = self.bands.iter().map(band).collect();
         let mut pass = Pass {
             cost: 0.0,
             count: 0,
@@ -256,17 +260,27 @@ impl Level {
     }
 }
 
-/// Level data for pyramid level `l` (planes already grey and normalised).
+/// Level data for pyramid level `l` (planes already grey and normalised), its kernels and
+/// passes with `par`.
 pub(super) fn build_level(
     last: &Plane,
     first: Vec<f32>,
     mask: Vec<bool>,
     level: usize,
     mesh: &ControlMesh,
+    par: Par,
 ) -> Level {
     let mut src = Vec::new();
-    value_gradients_into(last, &mut src, PAR);
-    level_of(last.size(), src, 3, first, mask, level, mesh)
+    value_gradients_into(last, &mut src, par);
+    level_of(
+        last.size(),
+        src,
+        3,
+        first,
+        mask,
+        LevelPlace { level, par },
+        mesh,
+    )
 }
 
 /// Level data at full resolution for the cost of a warp only ([`Level::pass`] without the
@@ -276,9 +290,17 @@ pub(super) fn build_cost_level(
     first: Vec<f32>,
     mask: Vec<bool>,
     mesh: &ControlMesh,
+    par: Par,
 ) -> Level {
     let size = last.size();
-    level_of(size, last.into_vec(), 1, first, mask, 0, mesh)
+    let at = LevelPlace { level: 0, par };
+    level_of(size, last.into_vec(), 1, first, mask, at, mesh)
+}
+
+/// Which pyramid level a [`Level`] is, and the parallelism of its passes.
+struct LevelPlace {
+    level: usize,
+    par: Par,
 }
 
 /// The level of `src` (`channels` values per texel) against `tgt`.
@@ -288,7 +310,7 @@ fn level_of(
     channels: usize,
     tgt: Vec<f32>,
     mask: Vec<bool>,
-    level: usize,
+    LevelPlace { level, par }: LevelPlace,
     mesh: &ControlMesh,
 ) -> Level {
     let valid = mask.iter().filter(|&&v| v).count();
@@ -331,6 +353,7 @@ fn level_of(
                 (j, (u - j as f64).clamp(0.0, 1.0))
             })
             .collect(),
+        par,
     }
 }
 
