@@ -5,8 +5,8 @@
 //! the system's idle priority: the two share the core's execution units, caches and memory
 //! bandwidth, which no scheduling priority apportions. A [`FrameGate`] lets the frame thread
 //! say "a frame is being made": while any [`GateHold`] lives, the background worker stops at
-//! its next *checkpoint* — the start of every band of texel rows in the registration's data
-//! term, every conjugate-gradient iteration, between the stages of a transition's set-up —
+//! its next *checkpoint* — every band of rows of facecore's kernels and of the registration's
+//! data term, every conjugate-gradient iteration, between the stages of a transition's set-up —
 //! and sleeps until the last hold is dropped. A checkpoint is an atomic load when the gate is
 //! open; at 1024² the worker reaches one within about a millisecond.
 //!
@@ -14,13 +14,13 @@
 //! it), so the blenders are the same bits. A thread that waits for the worker itself (a frame
 //! that needs a registration the worker is making) lets it through with [`FrameGate::bypass`].
 //!
-//! The checkpoints see the gate through a thread-local set on the worker's
-//! thread; the kernels' parallel loops run on that same thread (the worker's one-thread pool,
+//! The checkpoints are facecore's yield points ([`facecore::par::with_yield_hook`]; every band
+//! of rows of its kernels is one), installed on the worker's thread; the kernels' parallel
+//! loops run on that same thread (the worker's one-thread pool,
 //! [`crate::BackgroundPriority::Idle`] and [`crate::BackgroundPriority::Low`]). Work on any
 //! other thread — the caller's, rayon's global pool with
 //! [`crate::BackgroundPriority::Normal`] — never pauses.
 
-use std::cell::RefCell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 
@@ -127,34 +127,17 @@ impl Drop for GateHold {
     }
 }
 
-thread_local! {
-    /// The gate the checkpoints of this thread obey, if any.
-    static CURRENT: RefCell<Option<Arc<Inner>>> = const { RefCell::new(None) };
-}
-
-/// Runs `f` with the checkpoints of the calling thread obeying `gate` (restoring what they
-/// obeyed before afterwards).
+/// Runs `f` with the yield points of the calling thread ([`facecore::par::yield_point`]: every
+/// band of rows of facecore's kernels, and the checkpoints here) obeying `gate`.
 pub(crate) fn scoped<T>(gate: &FrameGate, f: impl FnOnce() -> T) -> T {
-    struct Restore(Option<Arc<Inner>>);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            let prev = self.0.take();
-            CURRENT.with(|c| *c.borrow_mut() = prev);
-        }
-    }
-    let prev = CURRENT.with(|c| c.borrow_mut().replace(Arc::clone(&gate.inner)));
-    let _restore = Restore(prev);
-    f()
+    let inner = Arc::clone(&gate.inner);
+    facecore::par::with_yield_hook(Arc::new(move || inner.wait_open()), f)
 }
 
 /// A point where background work may pause: returns at once outside [`scoped`] or while the
 /// gate is open, otherwise when it opens.
 pub(crate) fn checkpoint() {
-    CURRENT.with(|c| {
-        if let Some(inner) = c.borrow().as_ref() {
-            inner.wait_open();
-        }
-    });
+    facecore::par::yield_point();
 }
 
 #[cfg(test)]

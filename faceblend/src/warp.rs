@@ -3,9 +3,8 @@
 //!
 //! A *field* is an `Array3<f32>` of shape `(height, width, 2)` holding `[dx, dy]` in texels per
 //! texel (see [`ControlMesh::dense_field`](crate::ControlMesh::dense_field)). Sampling is
-//! bilinear with coordinates clamped into the texture (the border texels are replicated). The
-//! sampler here is a slice-based twin of `facecore::image::sample_bilinear_clamped` (same
-//! arithmetic, `f32` coordinates, no per-call shape checks): it sits in the per-frame hot loop.
+//! bilinear with coordinates clamped into the texture (the border texels are replicated), by
+//! facecore's [`sample_clamped_f32`] (`f32` coordinates, no per-call shape checks).
 
 use facecore::Par;
 use facecore::image::{contiguous, sample_clamped_f32};
