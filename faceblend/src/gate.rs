@@ -6,7 +6,7 @@
 //! bandwidth, which no scheduling priority apportions. A [`FrameGate`] lets the frame thread
 //! say "a frame is being made": while any [`GateHold`] lives, the background worker stops at
 //! its next *checkpoint* — every band of rows of facecore's kernels and of the registration's
-//! data term, every conjugate-gradient iteration, between the stages of a transition's set-up —
+//! data term, every conjugate-gradient iteration —
 //! and sleeps until the last hold is dropped. A checkpoint is an atomic load when the gate is
 //! open; at 1024² the worker reaches one within about a millisecond.
 //!
@@ -31,6 +31,13 @@ struct Counts {
     bypasses: usize,
 }
 
+impl Counts {
+    /// Whether a checkpoint pauses.
+    fn closed(&self) -> bool {
+        self.holds > 0 && self.bypasses == 0
+    }
+}
+
 #[derive(Debug, Default)]
 struct Inner {
     /// `holds > 0 && bypasses == 0`, read without the lock by every checkpoint.
@@ -48,7 +55,7 @@ impl Inner {
     fn update(&self, f: impl FnOnce(&mut Counts)) {
         let mut c = self.lock();
         f(&mut c);
-        let closed = c.holds > 0 && c.bypasses == 0;
+        let closed = c.closed();
         self.closed.store(closed, Ordering::Release);
         drop(c);
         if !closed {
@@ -61,7 +68,7 @@ impl Inner {
             return;
         }
         let mut c = self.lock();
-        while c.holds > 0 && c.bypasses == 0 {
+        while c.closed() {
             c = self.opened.wait(c).unwrap_or_else(PoisonError::into_inner);
         }
     }
@@ -128,16 +135,12 @@ impl Drop for GateHold {
 }
 
 /// Runs `f` with the yield points of the calling thread ([`facecore::par::yield_point`]: every
-/// band of rows of facecore's kernels, and the checkpoints here) obeying `gate`.
+/// band of rows of facecore's kernels, every band of the registration's data term and every
+/// conjugate-gradient iteration) obeying `gate`: a yield point returns at once while the gate
+/// is open, otherwise when it opens.
 pub(crate) fn scoped<T>(gate: &FrameGate, f: impl FnOnce() -> T) -> T {
     let inner = Arc::clone(&gate.inner);
     facecore::par::with_yield_hook(Arc::new(move || inner.wait_open()), f)
-}
-
-/// A point where background work may pause: returns at once outside [`scoped`] or while the
-/// gate is open, otherwise when it opens.
-pub(crate) fn checkpoint() {
-    facecore::par::yield_point();
 }
 
 #[cfg(test)]
@@ -151,16 +154,16 @@ mod tests {
         let gate = FrameGate::new();
         // Outside a scope a checkpoint never waits, held or not.
         let hold = gate.hold();
-        checkpoint();
+        facecore::par::yield_point();
         assert!(gate.is_closed());
 
         let passed = Arc::new(AtomicUsize::new(0));
         let (g, p) = (gate.clone(), Arc::clone(&passed));
         let worker = std::thread::spawn(move || {
             scoped(&g, || {
-                checkpoint();
+                facecore::par::yield_point();
                 p.fetch_add(1, Ordering::SeqCst);
-                checkpoint();
+                facecore::par::yield_point();
                 p.fetch_add(1, Ordering::SeqCst);
             });
         });

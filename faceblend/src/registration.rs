@@ -392,9 +392,7 @@ pub fn register(
     while levels > 1 && (w.min(h) >> (levels - 1)) < cfg.min_level_size {
         levels -= 1;
     }
-    crate::gate::checkpoint();
     let mut pyr_last = grey_pyramid(last, levels, cfg.par);
-    crate::gate::checkpoint();
     let mut pyr_first = grey_pyramid(first, levels, cfg.par);
     let levels = pyr_last.len().min(pyr_first.len());
     let mut masks = vec![mask0];
@@ -426,7 +424,6 @@ pub fn register(
             (mesh, phi) = refine(&mesh, &phi, spacing)?;
             sys = System::new(&mesh);
         }
-        crate::gate::checkpoint();
         let mut data = vec![0.0f64; sys.data_len()];
         let mut rhs = vec![0.0f64; sys.n];
         let mut delta = vec![0.0f64; sys.n];
@@ -563,7 +560,6 @@ pub fn register(
         if final_mesh.spacing() < mesh.spacing() {
             (mesh, phi) = refine(&mesh, &phi, final_mesh.spacing())?;
         }
-        crate::gate::checkpoint();
         let lv = build_cost_level(
             std::mem::take(&mut pyr_last[0]),
             std::mem::take(&mut pyr_first[0]).into_vec(),

@@ -194,12 +194,9 @@ impl SpeedMap {
                 .to_owned()
         };
         let ha = high_pass(&plane(a), cfg.high_pass_sigma, par);
-        crate::gate::checkpoint();
         let hb = high_pass(&plane(b), cfg.high_pass_sigma, par);
-        crate::gate::checkpoint();
         let d2 = (&ha - &hb).mapv(|v| v * v);
         let energy = blur_plane(&d2, cfg.energy_sigma, par);
-        crate::gate::checkpoint();
         let thr2 = (cfg.threshold * cfg.threshold) as f32;
         let mut binary = Array2::<bool>::from_elem((h, w), false);
         for ((r, c), e) in energy.indexed_iter() {

@@ -180,9 +180,7 @@ impl TransitionBlender {
         let (h, w, ch) = from_ref.dim();
         check_speed(speed, w, h)?;
         let reg = register(from_ref, to_ref, mask, &cfg.registration)?;
-        crate::gate::checkpoint();
         let forward = reg.field(cfg.par);
-        crate::gate::checkpoint();
         let mut b = Self::from_field(forward, ch, speed, cfg)?;
         b.registration = Some(reg);
         b.runs = mask_runs(mask, WARP_MARGIN);
@@ -205,13 +203,9 @@ impl TransitionBlender {
         check_inputs(from_ref, to_ref, mask)?;
         let (_, _, ch) = from_ref.dim();
         let reg = register(from_ref, to_ref, mask, &cfg.registration)?;
-        crate::gate::checkpoint();
         let forward = reg.field(cfg.par);
-        crate::gate::checkpoint();
         let warped = warp(from_ref, &forward, 1.0, cfg.par)?;
-        crate::gate::checkpoint();
         let speed = SpeedMap::automatic(&warped, to_ref, mask, auto, cfg.par)?;
-        crate::gate::checkpoint();
         let mut b = Self::from_field(forward, ch, &speed, cfg)?;
         b.registration = Some(reg);
         b.runs = mask_runs(mask, WARP_MARGIN);

@@ -104,7 +104,6 @@ pub fn inverse_field(field: &Array3<f32>, iterations: usize, par: Par) -> Result
     let mut e: Array3<f32> = field.mapv(|v| -v);
     let mut next = e.clone();
     for _ in 0..iterations {
-        crate::gate::checkpoint();
         {
             let cur = e.as_slice().expect("owned arrays are contiguous");
             let row = |r: usize, out_row: &mut [f32]| {

@@ -117,7 +117,7 @@ impl Level {
         let (w, h) = (self.w, self.h);
         let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<[f64; ACC]>) {
             // A band is at most a control-cell row of texels (16 rows at 1024²).
-            crate::gate::checkpoint();
+            facecore::par::yield_point();
             let mut acc = if normal_equations {
                 vec![[0.0f64; ACC]; 2 * cx]
             } else {

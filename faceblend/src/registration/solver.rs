@@ -229,7 +229,7 @@ impl System {
         let mut ap = vec![0.0; n];
         let mut rz = dot(&r, &z);
         for it in 0..max_it {
-            crate::gate::checkpoint();
+            facecore::par::yield_point();
             self.matvec(data, mu, &p, &mut ap);
             let pap = dot(&p, &ap);
             if pap <= 0.0 || !pap.is_finite() {
