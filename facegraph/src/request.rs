@@ -59,6 +59,17 @@ pub struct RequestItem {
     pub amount: Amount,
 }
 
+impl RequestItem {
+    /// `label` played once through (a label button's click).
+    #[must_use]
+    pub fn once(label: Label) -> Self {
+        RequestItem {
+            label,
+            amount: Amount::Once,
+        }
+    }
+}
+
 /// A sequence of request items, in playing order.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Request {

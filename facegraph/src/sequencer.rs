@@ -73,6 +73,12 @@ impl<'p, 'a> Sequencer<'p, 'a> {
         &self.rest
     }
 
+    /// The label playing at output frame `k`: the plan's, or the rest label past its end.
+    #[must_use]
+    pub fn label_at(&self, k: usize) -> &Label {
+        self.plan().label_at(k).unwrap_or(&self.rest)
+    }
+
     /// The labels of the motion graph (one button each).
     #[must_use]
     pub fn labels(&self) -> &'p [Label] {
@@ -214,10 +220,7 @@ mod tests {
     }
 
     fn item(l: &str) -> RequestItem {
-        RequestItem {
-            label: Label::new(l).expect("label"),
-            amount: Amount::Once,
-        }
+        RequestItem::once(Label::new(l).expect("label"))
     }
 
     /// The labels in the order they first play from frame `from` on.
@@ -264,6 +267,16 @@ mod tests {
         assert_eq!(
             order_from(seq.schedule(), 0),
             ["neutral", "smile", "neutral"]
+        );
+        let first_smile = labels(seq.schedule())
+            .iter()
+            .position(|l| l == "smile")
+            .expect("smile is planned");
+        assert_eq!(seq.label_at(first_smile).as_str(), "smile");
+        assert_eq!(
+            seq.label_at(usize::MAX).as_str(),
+            "neutral",
+            "past the plan: rest"
         );
         seq.enqueue(45, item("talk")).expect("queue");
         assert_eq!(seq.queue().len(), 1);

@@ -20,7 +20,7 @@ use facecore::ndarray::Array2;
 use facecore::render::OrbitView;
 use facecore::schedule::Schedule;
 use facecore::{Label, Pose, TexelMap, Texels, TriMesh};
-use facegraph::{Amount, Planner, Request, RequestItem, Sequencer, TimelineBlock};
+use facegraph::{Planner, Request, RequestItem, Sequencer, TimelineBlock};
 
 use crate::player::error::{PlayerError, Result};
 use crate::player::script::Action;
@@ -68,11 +68,7 @@ impl Content<PackedClip> {
             weights: actor
                 .clips
                 .iter()
-                .map(|c| {
-                    (c.first..=c.last)
-                        .map(|f| vec![actor.jaw_weight(f)])
-                        .collect()
-                })
+                .map(|c| (c.first..=c.last).map(|f| actor.blend_weights(f)).collect())
                 .collect(),
             texture_size,
         })
@@ -155,15 +151,7 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
         first: Option<&Request>,
         config: SessionConfig,
     ) -> Result<Self> {
-        if config.width == 0 || config.height == 0 || config.width > 8192 || config.height > 8192 {
-            return Err(PlayerError::InvalidSetting {
-                name: "view size",
-                message: format!(
-                    "{}x{}: use 1 to 8192 pixels a side",
-                    config.width, config.height
-                ),
-            });
-        }
+        facecore::render::check_render_size(config.width, config.height)?;
         let seq = Sequencer::new(planner, first)?;
         let mask: Array2<bool> =
             TexelMap::new(&content.mesh, content.texture_size, content.texture_size)?.valid_mask();
@@ -204,15 +192,15 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     pub fn apply(&mut self, action: &Action) -> Result<()> {
         let at = self.perf.next_at();
         let r = match action {
-            Action::Play(l) => self.label_item(l).and_then(|it| {
+            Action::Play(l) => label_item(l).and_then(|it| {
                 Ok(self
                     .seq
                     .play_next(at, &Request { items: vec![it] })
                     .map(|_| ())?)
             }),
-            Action::Queue(l) => self
-                .label_item(l)
-                .and_then(|it| Ok(self.seq.enqueue(at, it).map(|_| ())?)),
+            Action::Queue(l) => {
+                label_item(l).and_then(|it| Ok(self.seq.enqueue(at, it).map(|_| ())?))
+            }
             Action::Request(text) => Request::parse(text)
                 .map_err(PlayerError::from)
                 .and_then(|req| Ok(self.seq.play_next(at, &req).map(|_| ())?)),
@@ -268,13 +256,6 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
             Err(e) => self.message = Some(e.to_string()),
         }
         r
-    }
-
-    fn label_item(&self, l: &str) -> Result<RequestItem> {
-        Ok(RequestItem {
-            label: Label::new(l)?,
-            amount: Amount::Once,
-        })
     }
 
     /// Moves the head to output frame `k` (clamped to the schedule).
@@ -386,15 +367,10 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     /// The figures of the corner overlay.
     #[must_use]
     pub fn status(&self) -> Status {
-        let plan = self.seq.plan();
-        let label = plan
-            .label_at(self.perf.head())
-            .unwrap_or_else(|| self.seq.rest())
-            .clone();
         Status {
-            label,
+            label: self.seq.label_at(self.perf.head()).clone(),
             frame: self.perf.head(),
-            frames: plan.schedule.len(),
+            frames: self.seq.schedule().len(),
             frame_time_ms: self.frame_time_ms,
             fps: self.rate.fps(),
             playing: self.perf.playing(),
@@ -409,4 +385,9 @@ impl<'p, 'a, S: FrameTexels + Clone + Send + Sync + 'static> Session<'p, 'a, S> 
     pub fn timeline(&self, from: usize, to: usize) -> Vec<TimelineBlock> {
         self.seq.plan().timeline(from, to)
     }
+}
+
+/// A label button's request item: `l` once.
+fn label_item(l: &str) -> Result<RequestItem> {
+    Ok(RequestItem::once(Label::new(l)?))
 }
