@@ -6,7 +6,8 @@
 //! register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32]
 //!               [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N]
 //!               [--cg-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine]
-//!               [--min-level-spacing S] [--finest-level N] [--repeats N]
+//!               [--min-level-spacing S] [--finest-level N] [--mesh-levels N]
+//!               [--sparse-min-spacing S] [--repeats N]
 //! ```
 //!
 //! The options override [`RegistrationConfig`]'s defaults; `--repeats N` registers N times and
@@ -37,7 +38,7 @@ struct Args {
     cfg: RegistrationConfig,
 }
 
-const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine] [--min-level-spacing S] [--finest-level N] [--repeats N]";
+const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine] [--min-level-spacing S] [--finest-level N] [--mesh-levels N] [--sparse-min-spacing S] [--repeats N]";
 
 /// The value of option `name` as a number.
 fn number<T: std::str::FromStr>(name: &str, v: String) -> Result<T, String>
@@ -70,6 +71,8 @@ fn parse() -> Result<Args, String> {
             "--no-affine" => cfg.global_affine = false,
             "--min-level-spacing" => cfg.min_level_spacing = number(&a, value()?)?,
             "--finest-level" => cfg.finest_level = number(&a, value()?)?,
+            "--mesh-levels" => cfg.mesh_levels = number(&a, value()?)?,
+            "--sparse-min-spacing" => cfg.sparse_min_spacing = number(&a, value()?)?,
             "--repeats" => repeats = number(&a, value()?)?,
             "-h" | "--help" => return Err(USAGE.into()),
             _ if a.starts_with("--") => return Err(format!("unknown option {a}; {USAGE}")),

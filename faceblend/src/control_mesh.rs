@@ -323,19 +323,11 @@ impl ControlMesh {
         x: &[f64],
         mut f: impl FnMut(usize, usize, usize, [f64; 2]),
     ) {
-        let (rows, cols) = (self.rows, self.cols);
-        for &(di, dj) in &EDGE_DIRECTIONS {
-            let step = di * cols + dj;
-            for i in di..rows - di {
-                for j in dj..cols - dj {
-                    let v = i * cols + j;
-                    let (a, b) = (v - step, v + step);
-                    let s0 = x[2 * a] - 2.0 * x[2 * v] + x[2 * b];
-                    let s1 = x[2 * a + 1] - 2.0 * x[2 * v + 1] + x[2 * b + 1];
-                    f(a, v, b, [s0, s1]);
-                }
-            }
-        }
+        self.for_each_second_difference_of_vertices(|a, v, b| {
+            let s0 = x[2 * a] - 2.0 * x[2 * v] + x[2 * b];
+            let s1 = x[2 * a + 1] - 2.0 * x[2 * v + 1] + x[2 * b + 1];
+            f(a, v, b, [s0, s1]);
+        });
     }
 
     /// The bending energy `Σ_e Σ_v ‖Φ_{v−e} − 2 Φ_v + Φ_{v+e}‖²` of two interleaved components
@@ -375,13 +367,64 @@ impl ControlMesh {
         });
     }
 
+    /// `DᵀD` as a sparse `vertices × vertices` matrix (the same for both components), with
+    /// `D` the stacked second differences of [`ControlMesh::bending_energy2`]: a vertex couples
+    /// to itself, its edge neighbours and the vertices two edges away along an edge direction
+    /// ([`ControlMesh::far_neighbours`]).
+    #[must_use]
+    pub fn bending_matrix(&self) -> CsMat<f64> {
+        let n = self.vertex_count();
+        let mut tri = TriMat::with_capacity((n, n), 27 * n);
+        self.for_each_second_difference_of_vertices(|a, v, b| {
+            let (idx, c) = ([a, v, b], [1.0, -2.0, 1.0]);
+            for p in 0..3 {
+                for q in 0..3 {
+                    tri.add_triplet(idx[p], idx[q], c[p] * c[q]);
+                }
+            }
+        });
+        tri.to_csr()
+    }
+
+    /// The vertices two edges away from vertex `u` along an edge direction, in ascending
+    /// order (`None` where the mesh ends): the couplings of `DᵀD` outside the pattern of `L`.
+    #[must_use]
+    pub(crate) fn far_neighbours(&self, u: usize) -> [Option<usize>; 6] {
+        let (i, j) = ((u / self.cols) as isize, (u % self.cols) as isize);
+        // Ascending vertex order: rows first, then columns.
+        let offsets: [(isize, isize); 6] = [(-2, -2), (-2, 0), (0, -2), (0, 2), (2, 0), (2, 2)];
+        offsets.map(|(di, dj)| {
+            let (ni, nj) = (i + di, j + dj);
+            (ni >= 0 && nj >= 0 && (ni as usize) < self.rows && (nj as usize) < self.cols)
+                .then(|| ni as usize * self.cols + nj as usize)
+        })
+    }
+
+    /// `f(v − e, v, v + e)` for every vertex `v` and edge direction `e` whose second
+    /// difference exists (both neighbours along `e` do).
+    #[inline]
+    pub(crate) fn for_each_second_difference_of_vertices(
+        &self,
+        mut f: impl FnMut(usize, usize, usize),
+    ) {
+        let (rows, cols) = (self.rows, self.cols);
+        for &(di, dj) in &EDGE_DIRECTIONS {
+            let step = di * cols + dj;
+            for i in di..rows - di {
+                for j in dj..cols - dj {
+                    let v = i * cols + j;
+                    f(v - step, v, v + step);
+                }
+            }
+        }
+    }
+
     /// The diagonal of `DᵀD` per vertex (the same for both components): 4 for every second
     /// difference centred on the vertex, 1 for every one it ends.
     #[must_use]
     pub fn bending_diagonal(&self) -> Vec<f64> {
         let mut d = vec![0.0; self.vertex_count()];
-        let zero = vec![0.0; 2 * self.vertex_count()];
-        self.for_each_second_difference(&zero, |a, v, b, _| {
+        self.for_each_second_difference_of_vertices(|a, v, b| {
             d[a] += 1.0;
             d[v] += 4.0;
             d[b] += 1.0;
@@ -540,6 +583,14 @@ mod tests {
         let a: f64 = x.iter().zip(&z).map(|(p, q)| p * q).sum();
         let b: f64 = w.iter().zip(&y).map(|(p, q)| p * q).sum();
         assert_relative_eq!(a, b, max_relative = 1e-12);
+        // The assembled matrix is the operator, for each component apart.
+        let k = m.bending_matrix();
+        for (v, row) in k.outer_iterator().enumerate() {
+            for c in 0..2 {
+                let kx: f64 = row.iter().map(|(u, &a)| a * x[2 * u + c]).sum();
+                assert_relative_eq!(kx, y[2 * v + c], epsilon = 1e-9);
+            }
+        }
         let diag = m.bending_diagonal();
         for v in [0, 5, 17, m.vertex_count() - 1] {
             let mut e = vec![0.0; n];

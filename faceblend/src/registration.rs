@@ -44,22 +44,31 @@
 //! ∂d/∂Φ` (3 vertices × 2 components per texel, gathered per triangle by the data term's pass,
 //! `data_term.rs`) each step solves the sparse normal equations
 //! `(GᵀG + μ DᵀD ⊗ I₂) δ = Gᵀ r − μ (DᵀD ⊗ I₂) Φ` (`GᵀG` assembled in 2 × 2 vertex
-//! blocks on the mesh's edge pattern, fixed once; `DᵀD` applied as `Dᵀ (D x)`) by conjugate
-//! gradients with a Jacobi preconditioner; the system has `2 · (#control vertices)` unknowns.
-//! A step that raises `E` is halved once, then the level stops. Coarse to fine over a Gaussian
-//! pyramid; by default the control mesh is the same at every level (its vertices scaled with
-//! the level), so `Φ` carries over without interpolation
-//! ([`RegistrationConfig::min_level_spacing`] makes coarse levels' meshes coarser). Only texels valid in the mask whose warped
-//! position lands on a valid texel inside the texture contribute.
+//! blocks on the mesh's edge pattern, fixed once; `DᵀD`'s integer stencil added to them, and
+//! its couplings two edges apart kept beside them) by conjugate gradients with a block-Jacobi
+//! preconditioner (each vertex's 2 × 2 block); the system has `2 · (#control vertices)`
+//! unknowns. A step that raises `E` is halved once, then the level stops. Coarse to fine over
+//! a Gaussian pyramid: the global affine fit on the coarsest level, the mesh on the finest
+//! [`RegistrationConfig::mesh_levels`]. By default the control mesh is the same at every level
+//! (its vertices scaled with the level), so `Φ` carries over without interpolation
+//! ([`RegistrationConfig::min_level_spacing`] makes coarse levels' meshes coarser). Only texels
+//! valid in the mask whose warped position lands on a valid texel inside the texture
+//! contribute.
 //!
 //! **Cost.** The system has the same size at every level, so a coarse Gauss-Newton step costs
-//! little more than its solve, while a full-resolution step costs a pass over every texel
-//! (sample, Jacobian, 27 accumulations) on top. Most of the work therefore happens on the
+//! little more than its solve, while a full-resolution step costs a pass over the texels
+//! (sample, Jacobian, accumulations) on top. Most of the work therefore happens on the
 //! coarse levels ([`RegistrationConfig::iterations`]), the full-resolution level takes
 //! [`RegistrationConfig::fine_iterations`] steps (default 1), each solve is inexact
 //! ([`RegistrationConfig::cg_tolerance`]), the normal equations of a trial step are gathered
 //! only when another step may follow, and the residual of the zero warp is read off without
-//! interpolating.
+//! interpolating. A pass sums each texel row of a control triangle as moments of the row's
+//! barycentric coordinate and folds them into the triangle's normal equations once
+//! (`data_term.rs`); a pass for the cost alone samples the intensity plane, not the
+//! intensity-and-gradient one; levels with large control cells sum a checkerboard half of
+//! their texels ([`RegistrationConfig::sparse_min_spacing`]). Measured at 1024²
+//! (`register_pair`, the pairs of `benches/peer_pair.py`, `docs/performance.md`): 200 → 85 ms
+//! on the face texture's affine + bumps pair, end-point error 0.349 → 0.349 texel.
 //!
 //! Registration runs on grey images (Rec. 601 for colour), by default with each image's mean
 //! over the valid texels removed and `T_first` scaled to `T_last`'s standard deviation, so a
@@ -92,18 +101,41 @@ pub struct RegistrationConfig {
     /// (0.14 at 2.5, 0.17 at 5; DIS 0.19); the synthetic actor's smile → talk residual stays
     /// below half up to about 1.2 (49 % at 1).
     pub lambda: f64,
+    /// Pyramid levels on which the control mesh is registered, the finest ones (at most
+    /// [`RegistrationConfig::levels`]); the coarser levels serve only the global affine fit,
+    /// on the coarsest one. Default 3, so the affine fit runs on 1/8 of the full resolution and
+    /// the mesh from 1/4 on: on the 1024² pairs of `benches/peer_pair.py` a mesh on the 1/8
+    /// level (4 of 4) took a seventh of the time, mostly in its conjugate-gradient solves (four
+    /// texels per vertex leave the regulariser to decide), without making the result better
+    /// (face texture affine + bumps 0.349 → 0.345 texel with 3, `flow.py`'s pair 0.127 →
+    /// 0.120).
+    pub mesh_levels: usize,
+    /// Mesh spacing, in texels of a pyramid level, from which the level's data term sums
+    /// only half of the texels (those with `x + y` even, weighted twice): an unbiased estimate
+    /// of the sum from a checkerboard, as image registration often samples its metric (e.g.
+    /// elastix's sparse samplers). Default 8: at 1024² the full and half resolutions, where a
+    /// control cell still sums 128 and 32 texels, so the estimate is close while their passes
+    /// take half the time; on the 1024² pairs of `benches/peer_pair.py` the end-point error
+    /// moved by at most 0.004 texel (face texture affine + bumps 0.345 → 0.347, `flow.py`'s
+    /// pair 0.120 → 0.121). Coarser
+    /// levels, and meshes of 4 texels at 256², keep every texel: there a cell's 16 texels
+    /// are too few to halve (affine + bumps at 256² 0.034 → 0.041). `f64::INFINITY` keeps
+    /// every texel everywhere.
+    pub sparse_min_spacing: f64,
     /// Control-mesh spacing in texels of the full-resolution texture. Default 16 (65 × 65
     /// vertices at 1024²).
     pub spacing: f64,
     /// Pyramid levels (1 = full resolution only). Default 4, so an 8 texel displacement is
-    /// 1 texel at the coarsest level. Fewer are used when a level would be smaller than
+    /// 1 texel at the coarsest level, where the global affine fit runs. Fewer are used when a level would be smaller than
     /// [`RegistrationConfig::min_level_size`] or its mesh spacing under 1 texel.
     pub levels: usize,
     /// Gauss-Newton iterations per coarse level at most (the paper's solvers use < 10).
     /// Default 3: starting from the global affine fit and the coarser level's field, further
     /// steps change the end-point error on the 1024² pairs of `benches/peer_pair.py` by at most
     /// 0.005 texel (face texture affine + bumps 0.349 either way, `flow.py`'s pair 0.123 → 0.127
-    /// at 5 → 3) for about a tenth (face) to a fifth (`flow.py`) less CPU time.
+    /// at 5 → 3) for about a tenth (face) to a fifth (`flow.py`) less CPU time. 2 takes about
+    /// a tenth more off at 1024² (face texture 0.349 either way, `flow.py`'s pair 0.120 →
+    /// 0.132) but loses on the 256² affine + bumps test pair (0.034 → 0.039 texel).
     pub iterations: usize,
     /// Gauss-Newton iterations at full resolution (level 0) at most. Default 1: the coarse
     /// levels have already found the warp to a fraction of a texel (the mesh is the same at
@@ -175,6 +207,8 @@ impl Default for RegistrationConfig {
             lambda: 1.0,
             spacing: 16.0,
             levels: 4,
+            mesh_levels: 3,
+            sparse_min_spacing: 8.0,
             iterations: 3,
             fine_iterations: 1,
             step_tolerance: 0.01,
@@ -213,6 +247,20 @@ impl RegistrationConfig {
                 "levels",
                 self.levels,
                 "must be at least 1",
+            ));
+        }
+        if self.mesh_levels == 0 {
+            return Err(BlendError::param(
+                "mesh_levels",
+                self.mesh_levels,
+                "must be at least 1",
+            ));
+        }
+        if self.sparse_min_spacing.is_nan() || self.sparse_min_spacing <= 0.0 {
+            return Err(BlendError::param(
+                "sparse_min_spacing",
+                self.sparse_min_spacing,
+                "must be positive (infinity keeps every texel)",
             ));
         }
         check_positive("step_tolerance", self.step_tolerance, false)?;
@@ -280,7 +328,8 @@ pub struct RegistrationReport {
     /// Accepted Gauss-Newton steps of the global affine fit (0 without it).
     pub affine_iterations: usize,
     /// Residual RMS of the (grey, brightness-normalised) registration images at full
-    /// resolution with no warp.
+    /// resolution with no warp (over the checkerboard half of the texels when the full
+    /// resolution is sparse ([`RegistrationConfig::sparse_min_spacing`]) and registered).
     pub rms_before: f64,
     /// The same after the warp.
     pub rms_after: f64,
@@ -388,7 +437,13 @@ pub fn register(
 
     // How many levels: limited by the image size and by a mesh spacing of at least 1 texel.
     let max_by_spacing = cfg.spacing.log2().floor() as usize + 1;
-    let mut levels = cfg.levels.min(max_by_spacing).max(1);
+    // Levels above the mesh's serve only the affine fit.
+    let wanted = if cfg.global_affine {
+        cfg.levels
+    } else {
+        cfg.levels.min(cfg.mesh_levels)
+    };
+    let mut levels = wanted.min(max_by_spacing).max(1);
     while levels > 1 && (w.min(h) >> (levels - 1)) < cfg.min_level_size {
         levels -= 1;
     }
@@ -418,7 +473,33 @@ pub fn register(
     // Coarse levels stop at the finest level registered; the full-resolution level then only
     // gives the report's residuals.
     let finest = cfg.finest_level.min(levels - 1);
+    // The coarsest level of the mesh; coarser ones only give the affine fit its start.
+    let mesh_top = (cfg.mesh_levels.min(levels) - 1).max(finest);
+    // Each level is visited once: its planes and mask move into the level.
+    let mut take_level = |l: usize, mesh: &ControlMesh| {
+        build_level(
+            std::mem::take(&mut pyr_last[l]),
+            std::mem::take(&mut pyr_first[l]).into_vec(),
+            std::mem::take(&mut masks[l]),
+            (l, sparse_at(cfg, mesh, l)),
+            mesh,
+            cfg.par,
+        )
+    };
     for l in (finest..levels).rev() {
+        if l > mesh_top {
+            if l == levels - 1 && cfg.global_affine {
+                let lv = take_level(l, &mesh);
+                if lv.valid > 0 {
+                    let fit =
+                        fit_affine(&lv, &mesh, &sys, cfg.affine_iterations, cfg.step_tolerance);
+                    affine_iterations = fit.iterations;
+                    phi = AffineBasis::new(&mesh).field(&fit.params, 1.0);
+                    affine_fitted = true;
+                }
+            }
+            continue;
+        }
         let spacing = level_spacing(cfg, l);
         if spacing < mesh.spacing() {
             (mesh, phi) = refine(&mesh, &phi, spacing)?;
@@ -428,15 +509,7 @@ pub fn register(
         let mut rhs = vec![0.0f64; sys.n];
         let mut delta = vec![0.0f64; sys.n];
         let mut kphi = vec![0.0f64; sys.n];
-        // Each level is visited once: its target plane and mask move into the level.
-        let lv = build_level(
-            &pyr_last[l],
-            std::mem::take(&mut pyr_first[l]).into_vec(),
-            std::mem::take(&mut masks[l]),
-            l,
-            &mesh,
-            cfg.par,
-        );
+        let lv = take_level(l, &mesh);
         let scale = 1.0 / lv.inv_scale;
         // The same at every level (module docs): Φ and the data scale alike with the level.
         let mu = cfg.lambda * mesh.spacing() * mesh.spacing() * cfg.noise_level * cfg.noise_level;
@@ -615,6 +688,12 @@ fn level_spacing(cfg: &RegistrationConfig, l: usize) -> f64 {
         s *= 2.0;
     }
     s
+}
+
+/// Whether level `l` with `mesh` sums only a checkerboard of its texels
+/// ([`RegistrationConfig::sparse_min_spacing`]).
+fn sparse_at(cfg: &RegistrationConfig, mesh: &ControlMesh, l: usize) -> bool {
+    mesh.spacing() / 2f64.powi(l as i32) >= cfg.sparse_min_spacing
 }
 
 fn rms(p: &Pass) -> f64 {

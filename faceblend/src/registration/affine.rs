@@ -108,9 +108,7 @@ pub(super) fn fit_affine(
     let mut iterations = 0;
     for it in 0..max_iterations {
         sys.gather(&lv.bands, &cur.acc, &mut data, &mut rhs);
-        for (c, dc) in cols.iter().zip(dcols.iter_mut()) {
-            sys.matvec(&data, 0.0, c, dc);
-        }
+        sys.data_matvec(&data, &cols, &mut dcols);
         let h = Matrix6::from_fn(|a, b| dot(&cols[a], &dcols[b]));
         let h = 0.5 * (h + h.transpose());
         let g = Vector6::from_fn(|a, _| dot(&cols[a], &rhs));

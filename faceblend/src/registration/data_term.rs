@@ -5,7 +5,7 @@
 //! Only texels valid in the mask whose warped position lands on a valid texel inside the
 //! texture contribute.
 
-use crate::control_mesh::{ControlMesh, MeshLocation};
+use crate::control_mesh::ControlMesh;
 use facecore::Par;
 use facecore::image::{
     Plane, Sampler, fits_sampler, sample_clamped_f32, sample_first_clamped_f32,
@@ -20,11 +20,11 @@ pub(super) struct Level {
     pub(super) h: usize,
     /// Full-resolution texels per level texel.
     pub(super) inv_scale: f64,
-    /// `[I, ∂I/∂x, ∂I/∂y]` of `T_last` per texel, or `I` alone on a level made for its cost
-    /// only ([`build_cost_level`]).
+    /// `[I, ∂I/∂x, ∂I/∂y]` of `T_last` per texel, for the normal equations; empty on a level
+    /// made for its cost only ([`build_cost_level`]).
     pub(super) src: Vec<f32>,
-    /// Values per texel of `src`: 3, or 1 on a cost-only level.
-    pub(super) channels: usize,
+    /// `I` of `T_last` per texel: a pass for the cost alone samples this third of the memory.
+    pub(super) value: Vec<f32>,
     /// `T_first` per texel.
     pub(super) tgt: Vec<f32>,
     pub(super) mask: Vec<bool>,
@@ -35,6 +35,13 @@ pub(super) struct Level {
     /// [`ControlMesh::locate_units`] computes them), so a pass locates a texel without a
     /// float-to-integer conversion.
     pub(super) col_cells: Vec<(usize, f64)>,
+    /// Per control-cell column, its texel columns `[start, end)`.
+    pub(super) cell_cols: Vec<(usize, usize)>,
+    /// Texel column `x` as a float.
+    pub(super) col_x: Vec<f64>,
+    /// Whether a pass sums only the texels with `x + y` even, weighted twice (the data term's
+    /// unbiased estimate from half the texels; [`super::RegistrationConfig::sparse_min_spacing`]).
+    pub(super) sparse: bool,
     /// Whether a pass runs its bands on rayon's pool (the same sums either way: each band is
     /// summed on its own, the bands in order).
     pub(super) par: Par,
@@ -58,17 +65,17 @@ impl Level {
         normal_equations: bool,
     ) -> Pass {
         let (w, h) = (self.w, self.h);
-        if self.channels == 1 {
+        if !normal_equations || self.src.is_empty() {
             debug_assert!(!normal_equations, "a cost-only level has no gradients");
             let unused = |_: f32, _: f32| [0.0f32; 3];
             return if fits_sampler(w, h) {
-                let sm = Sampler::<1>::new(&self.src, w, h);
-                self.pass_with(mesh, phi_l, false, unused, |x, y| {
+                let sm = Sampler::<1>::new(&self.value, w, h);
+                self.pass_either(mesh, phi_l, false, unused, |x, y| {
                     sm.sample_first(&sm.cell(x, y))
                 })
             } else {
-                self.pass_with(mesh, phi_l, false, unused, |x, y| {
-                    sample_first_clamped_f32(&self.src, (w, h, 1), x, y)
+                self.pass_either(mesh, phi_l, false, unused, |x, y| {
+                    sample_first_clamped_f32(&self.value, (w, h, 1), x, y)
                 })
             };
         }
@@ -76,7 +83,7 @@ impl Level {
             // The sampler's cells: the same values as `sample_clamped_f32`'s, without its
             // per-call bounds and saturating conversions.
             let sm = Sampler::<3>::new(&self.src, w, h);
-            self.pass_with(
+            self.pass_either(
                 mesh,
                 phi_l,
                 normal_equations,
@@ -84,7 +91,7 @@ impl Level {
                 |x, y| sm.sample_first(&sm.cell(x, y)),
             )
         } else {
-            self.pass_with(
+            self.pass_either(
                 mesh,
                 phi_l,
                 normal_equations,
@@ -98,9 +105,9 @@ impl Level {
         }
     }
 
-    /// [`Level::pass`] with the samplers of `[I, ∂I/∂x, ∂I/∂y]` and of `I` alone.
-    #[allow(clippy::too_many_lines)]
-    fn pass_with<S3, S1>(
+    /// [`Level::pass_with`] compiled with and without the normal equations (the cost alone
+    /// then runs in a loop of its own, with registers to spare).
+    fn pass_either<S3, S1>(
         &self,
         mesh: &ControlMesh,
         phi_l: &[[f64; 2]],
@@ -112,105 +119,132 @@ impl Level {
         S3: Fn(f32, f32) -> [f32; 3] + Sync,
         S1: Fn(f32, f32) -> f32 + Sync,
     {
+        if normal_equations {
+            self.pass_with::<true, _, _>(mesh, phi_l, sample3, sample1)
+        } else {
+            self.pass_with::<false, _, _>(mesh, phi_l, sample3, sample1)
+        }
+    }
+
+    /// [`Level::pass`] with the samplers of `[I, ∂I/∂x, ∂I/∂y]` and of `I` alone, with the
+    /// normal equations when `NE`.
+    ///
+    /// A texel row of a control cell splits into a run of the cell's lower triangle
+    /// (`fx < fy`) and a run of its upper one (`fx ≥ fy`, `fx` rising along the row). Along a
+    /// run the row's `fy` is fixed, so every barycentric weight is `α + β fx` with the run's
+    /// constants `α, β`, and so is the displacement `d = d_α + fx d_β`. A run therefore sums
+    /// only the moments `Σ fxᵏ g_a g_b` (`k` ≤ 2) and `Σ fxᵏ g_a r` (`k` ≤ 1) of the gradient
+    /// `g` and residual `r`, 13 sums in registers, and adds them into the triangle's 27 normal
+    /// equations once at its end ([`fold_run`]): the same sums as per-texel products,
+    /// regrouped.
+    fn pass_with<const NE: bool, S3, S1>(
+        &self,
+        mesh: &ControlMesh,
+        phi_l: &[[f64; 2]],
+        sample3: S3,
+        sample1: S1,
+    ) -> Pass
+    where
+        S3: Fn(f32, f32) -> [f32; 3] + Sync,
+        S1: Fn(f32, f32) -> f32 + Sync,
+    {
         let cx = mesh.cols() - 1;
+        let cols = mesh.cols();
         let s = mesh.spacing();
         let (w, h) = (self.w, self.h);
+        // Hoisted integer-to-float conversions (`usize as f64` is several instructions on
+        // the baseline x86-64 target).
+        let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
+        // A sparse level's sums stand for twice as many texels.
+        let weight = if self.sparse { 2.0 } else { 1.0 };
         let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<[f64; ACC]>) {
             // A band is at most a control-cell row of texels (16 rows at 1024²).
             facecore::par::yield_point();
-            let mut acc = if normal_equations {
+            let mut acc = if NE {
                 vec![[0.0f64; ACC]; 2 * cx]
             } else {
                 Vec::new()
             };
-            let base = 2 * i * cx;
             let (mut cost, mut count) = (0.0f64, 0usize);
-            let mut smp = [0.0f32; 3];
-            let cols = mesh.cols();
-            // Hoisted integer-to-float conversions (`usize as f64` is several instructions on
-            // the baseline x86-64 target); the texel column as a float counts up exactly.
-            let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
             for y in y0..y1 {
                 let yf = y as f64;
-                let mut xf = -1.0f64;
                 let vu = ((yf + 0.5) * self.inv_scale - 0.5) / s;
                 // The row's cell row and fraction, as `ControlMesh::locate_units` has them.
                 let ci = (vu.max(0.0) as usize).min(mesh.rows() - 2);
                 debug_assert_eq!(ci, i, "texel row in its band's cell row");
                 let fy = (vu - ci as f64).clamp(0.0, 1.0);
-                for x in 0..w {
-                    xf += 1.0;
-                    let idx = y * w + x;
-                    if !self.mask[idx] {
-                        continue;
-                    }
-                    let (j, fx) = self.col_cells[x];
+                let row = y * w;
+                for (j, &(xs, xe)) in self.cell_cols.iter().enumerate() {
+                    // The lower triangle's run ends where `fx ≥ fy` starts.
+                    let split = xs + self.col_cells[xs..xe].partition_point(|c| c.1 < fy);
                     let v00 = ci * cols + j;
                     let v11 = v00 + cols + 1;
-                    let loc = if fx >= fy {
-                        MeshLocation {
-                            triangle: 2 * (ci * cx + j),
-                            vertices: [v00, v00 + 1, v11],
-                            weights: [1.0 - fx, fx - fy, fy],
+                    for (upper, x0, x1) in [(false, xs, split), (true, split, xe)] {
+                        if x0 == x1 {
+                            continue;
                         }
-                    } else {
-                        MeshLocation {
-                            triangle: 2 * (ci * cx + j) + 1,
-                            vertices: [v00, v00 + cols, v11],
-                            weights: [1.0 - fy, fy - fx, fx],
+                        // Weights `α + β fx`: upper `(1 − fx, fx − fy, fy)` on
+                        // `(v00, v00 + 1, v11)`, lower `(1 − fy, fy − fx, fx)` on
+                        // `(v00, v00 + cols, v11)`.
+                        let (tri, vs, alpha, beta) = if upper {
+                            (2 * j, [v00, v00 + 1, v11], [1.0, -fy, fy], [-1.0, 1.0, 0.0])
+                        } else {
+                            (
+                                2 * j + 1,
+                                [v00, v00 + cols, v11],
+                                [1.0 - fy, fy, 0.0],
+                                [0.0, -1.0, 1.0],
+                            )
+                        };
+                        let mut da = [0.0f64; 2];
+                        let mut db = [0.0f64; 2];
+                        for k in 0..3 {
+                            let p = phi_l[vs[k]];
+                            da[0] += alpha[k] * p[0];
+                            da[1] += alpha[k] * p[1];
+                            db[0] += beta[k] * p[0];
+                            db[1] += beta[k] * p[1];
                         }
-                    };
-                    let mut d = [0.0f64; 2];
-                    for k in 0..3 {
-                        d[0] += loc.weights[k] * phi_l[loc.vertices[k]][0];
-                        d[1] += loc.weights[k] * phi_l[loc.vertices[k]][1];
-                    }
-                    let px = xf + d[0];
-                    let py = yf + d[1];
-                    if !(px >= 0.0 && py >= 0.0 && px <= xmax && py <= ymax) {
-                        continue;
-                    }
-                    // Nearest texel: `round` of a non-negative value (a library call on the
-                    // baseline x86-64 target; adding ½ and truncating differs only within an
-                    // ulp of a half-integer). Through `i64`: one truncating conversion, where
-                    // `as usize` from a float is a two-way branch for values from 2⁶³ on; the
-                    // values are in `[0.5, side)`, so both give the same integer.
-                    let (rx, ry) = ((px + 0.5) as i64 as usize, (py + 0.5) as i64 as usize);
-                    let (rx, ry) = (rx.min(w - 1), ry.min(h - 1));
-                    if !self.mask[ry * w + rx] {
-                        continue;
-                    }
-                    if normal_equations {
-                        smp = sample3(px as f32, py as f32);
-                    } else {
-                        // The cost alone needs only the intensity, not its gradient.
-                        smp[0] = sample1(px as f32, py as f32);
-                    }
-                    let r = f64::from(self.tgt[idx] - smp[0]);
-                    cost += r * r;
-                    count += 1;
-                    if normal_equations {
-                        let (gx, gy) = (f64::from(smp[1]), f64::from(smp[2]));
-                        let wv = loc.weights;
-                        let g = [
-                            wv[0] * gx,
-                            wv[0] * gy,
-                            wv[1] * gx,
-                            wv[1] * gy,
-                            wv[2] * gx,
-                            wv[2] * gy,
-                        ];
-                        let t = loc.triangle - base;
-                        debug_assert!(t < 2 * cx, "texel in its band's cell row");
-                        // A fixed-size array: the 27 updates need no bounds checks.
-                        let a = &mut acc[t];
-                        let mut k = 0;
-                        for p in 0..6 {
-                            for q in p..6 {
-                                a[k] += g[p] * g[q];
-                                k += 1;
+                        let mut m = Moments::default();
+                        // A sparse level takes the texels with `x + y` even.
+                        let first = if self.sparse { x0 + (x0 + y) % 2 } else { x0 };
+                        for x in (first..x1).step_by(1 + usize::from(self.sparse)) {
+                            let idx = row + x;
+                            if !self.mask[idx] {
+                                continue;
                             }
-                            a[21 + p] += g[p] * r;
+                            let fx = self.col_cells[x].1;
+                            let px = self.col_x[x] + da[0] + fx * db[0];
+                            let py = yf + da[1] + fx * db[1];
+                            if !(px >= 0.0 && py >= 0.0 && px <= xmax && py <= ymax) {
+                                continue;
+                            }
+                            // Nearest texel: `round` of a non-negative value (a library call
+                            // on the baseline x86-64 target; adding ½ and truncating differs
+                            // only within an ulp of a half-integer). Through `i64`: one
+                            // truncating conversion, where `as usize` from a float is a
+                            // two-way branch for values from 2⁶³ on; the values are in
+                            // `[0.5, side)`, so both give the same integer.
+                            let rx = ((px + 0.5) as i64 as usize).min(w - 1);
+                            let ry = ((py + 0.5) as i64 as usize).min(h - 1);
+                            if !self.mask[ry * w + rx] {
+                                continue;
+                            }
+                            if NE {
+                                let smp = sample3(px as f32, py as f32);
+                                let r = f64::from(self.tgt[idx] - smp[0]);
+                                m.add(fx, f64::from(smp[1]), f64::from(smp[2]), r);
+                            } else {
+                                // The cost alone needs only the intensity, not its gradient.
+                                let r = f64::from(self.tgt[idx] - sample1(px as f32, py as f32));
+                                m.cost += r * r;
+                                m.count += 1;
+                            }
+                        }
+                        cost += m.cost;
+                        count += m.count;
+                        if NE && m.count > 0 {
+                            fold_run(&mut acc[tri], &m, alpha, beta, weight);
                         }
                     }
                 }
@@ -242,14 +276,19 @@ impl Level {
 
 impl Level {
     /// The cost of the zero warp: what [`Level::pass`] returns for `Φ = 0` (a texel centre is
-    /// sampled exactly), without locating or interpolating anything.
+    /// sampled exactly, over the same texels), without locating or interpolating anything.
     pub(super) fn identity_pass(&self) -> Pass {
         let (mut cost, mut count) = (0.0f64, 0usize);
-        for (idx, &m) in self.mask.iter().enumerate() {
-            if m {
-                let r = f64::from(self.tgt[idx] - self.src[self.channels * idx]);
-                cost += r * r;
-                count += 1;
+        let step = 1 + usize::from(self.sparse);
+        for y in 0..self.h {
+            // A sparse level's passes see the texels with `x + y` even.
+            let first = if self.sparse { y % 2 } else { 0 };
+            for idx in (y * self.w + first..(y + 1) * self.w).step_by(step) {
+                if self.mask[idx] {
+                    let r = f64::from(self.tgt[idx] - self.value[idx]);
+                    cost += r * r;
+                    count += 1;
+                }
             }
         }
         Pass {
@@ -260,27 +299,20 @@ impl Level {
     }
 }
 
-/// Level data for pyramid level `l` (planes already grey and normalised), its kernels and
-/// passes with `par`.
+/// Level data for pyramid level `level` (planes already grey and normalised), its kernels
+/// and passes with `par`, on every texel or (`sparse`) on half of them.
 pub(super) fn build_level(
-    last: &Plane,
+    last: Plane,
     first: Vec<f32>,
     mask: Vec<bool>,
-    level: usize,
+    (level, sparse): (usize, bool),
     mesh: &ControlMesh,
     par: Par,
 ) -> Level {
     let mut src = Vec::new();
-    value_gradients_into(last, &mut src, par);
-    level_of(
-        last.size(),
-        src,
-        3,
-        first,
-        mask,
-        LevelPlace { level, par },
-        mesh,
-    )
+    value_gradients_into(&last, &mut src, par);
+    let at = LevelPlace { level, sparse, par };
+    level_of(last.size(), src, last.into_vec(), first, mask, at, mesh)
 }
 
 /// Level data at full resolution for the cost of a warp only ([`Level::pass`] without the
@@ -293,31 +325,38 @@ pub(super) fn build_cost_level(
     par: Par,
 ) -> Level {
     let size = last.size();
-    let at = LevelPlace { level: 0, par };
-    level_of(size, last.into_vec(), 1, first, mask, at, mesh)
+    let at = LevelPlace {
+        level: 0,
+        sparse: false,
+        par,
+    };
+    level_of(size, Vec::new(), last.into_vec(), first, mask, at, mesh)
 }
 
-/// Which pyramid level a [`Level`] is, and the parallelism of its passes.
+/// Which pyramid level a [`Level`] is, whether it is sparse, and the parallelism of its
+/// passes.
 struct LevelPlace {
     level: usize,
+    sparse: bool,
     par: Par,
 }
 
-/// The level of `src` (`channels` values per texel) against `tgt`.
+/// The level of `src` (`[I, ∂I/∂x, ∂I/∂y]` per texel, or nothing) and `value` against `tgt`.
 fn level_of(
     (w, h): (usize, usize),
     src: Vec<f32>,
-    channels: usize,
+    value: Vec<f32>,
     tgt: Vec<f32>,
     mask: Vec<bool>,
-    LevelPlace { level, par }: LevelPlace,
+    LevelPlace { level, sparse, par }: LevelPlace,
     mesh: &ControlMesh,
 ) -> Level {
     let valid = mask.iter().filter(|&&v| v).count();
-    debug_assert_eq!(
-        (src.len(), tgt.len(), mask.len()),
-        (channels * w * h, w * h, w * h)
+    debug_assert!(
+        src.is_empty() || src.len() == 3 * w * h,
+        "[I, ∂I/∂x, ∂I/∂y] per texel"
     );
+    debug_assert_eq!((value.len(), tgt.len(), mask.len()), (w * h, w * h, w * h));
     let inv_scale = 2f64.powi(level as i32);
     let s = mesh.spacing();
     let cy = mesh.rows() - 1;
@@ -325,6 +364,21 @@ fn level_of(
         let v = ((y as f64 + 0.5) * inv_scale - 0.5) / s;
         (v.max(0.0) as usize).min(cy - 1)
     };
+    let col_cells: Vec<(usize, f64)> = (0..w)
+        .map(|x| {
+            let u = ((x as f64 + 0.5) * inv_scale - 0.5) / s;
+            let j = (u.max(0.0) as usize).min(mesh.cols() - 2);
+            (j, (u - j as f64).clamp(0.0, 1.0))
+        })
+        .collect();
+    // The cell column rises with the texel column, so each cell's columns are one range.
+    let mut cell_cols = vec![(0usize, 0usize); mesh.cols() - 1];
+    for (x, &(j, _)) in col_cells.iter().enumerate() {
+        if cell_cols[j].1 == 0 {
+            cell_cols[j].0 = x;
+        }
+        cell_cols[j].1 = x + 1;
+    }
     let mut bands = Vec::new();
     let mut y0 = 0;
     while y0 < h {
@@ -341,18 +395,15 @@ fn level_of(
         h,
         inv_scale,
         src,
-        channels,
+        value,
         tgt,
         mask,
         valid,
         bands,
-        col_cells: (0..w)
-            .map(|x| {
-                let u = ((x as f64 + 0.5) * inv_scale - 0.5) / s;
-                let j = (u.max(0.0) as usize).min(mesh.cols() - 2);
-                (j, (u - j as f64).clamp(0.0, 1.0))
-            })
-            .collect(),
+        cell_cols,
+        col_cells,
+        col_x: (0..w).map(|x| x as f64).collect(),
+        sparse,
         par,
     }
 }
@@ -364,5 +415,58 @@ pub(super) fn data_energy(p: &Pass, valid: usize) -> f64 {
         p.cost / p.count as f64 * valid as f64
     } else {
         f64::INFINITY
+    }
+}
+
+/// The sums of one run of texels of a triangle along a row (see [`Level::pass`]'s
+/// `pass_with`): cost, count and the moments of `fx` against the gradient products.
+#[derive(Default)]
+struct Moments {
+    cost: f64,
+    count: usize,
+    /// `Σ fxᵏ [gx², gx gy, gy²]` for `k` = 0, 1, 2.
+    gg: [[f64; 3]; 3],
+    /// `Σ fxᵏ [gx r, gy r]` for `k` = 0, 1.
+    gr: [[f64; 2]; 2],
+}
+
+impl Moments {
+    #[inline(always)]
+    fn add(&mut self, fx: f64, gx: f64, gy: f64, r: f64) {
+        self.cost += r * r;
+        self.count += 1;
+        let p = [gx * gx, gx * gy, gy * gy];
+        let q = [gx * r, gy * r];
+        for a in 0..3 {
+            self.gg[0][a] += p[a];
+            self.gg[1][a] += fx * p[a];
+            self.gg[2][a] += fx * fx * p[a];
+        }
+        for a in 0..2 {
+            self.gr[0][a] += q[a];
+            self.gr[1][a] += fx * q[a];
+        }
+    }
+}
+
+/// Adds `weight` times a run's moments into its triangle's normal equations (21 packed `GᵀG`
+/// entries, 6 `Gᵀr`): with weights `w_p = α_p + β_p fx`, `Σ w_p w_q g_a g_b = α_p α_q S₀ +
+/// (α_p β_q + β_p α_q) S₁ + β_p β_q S₂` and `Σ w_p g_a r = α_p R₀ + β_p R₁`.
+fn fold_run(acc: &mut [f64; ACC], m: &Moments, alpha: [f64; 3], beta: [f64; 3], weight: f64) {
+    // `gg`'s index of the gradient product `g_a g_b`.
+    const AB: [[usize; 2]; 2] = [[0, 1], [1, 2]];
+    let mut k = 0;
+    for pp in 0..6 {
+        let (p, a) = (pp / 2, pp % 2);
+        for qq in pp..6 {
+            let (q, b) = (qq / 2, qq % 2);
+            let c = AB[a][b];
+            acc[k] += weight
+                * (alpha[p] * alpha[q] * m.gg[0][c]
+                    + (alpha[p] * beta[q] + beta[p] * alpha[q]) * m.gg[1][c]
+                    + beta[p] * beta[q] * m.gg[2][c]);
+            k += 1;
+        }
+        acc[21 + pp] += weight * (alpha[p] * m.gr[0][a] + beta[p] * m.gr[1][a]);
     }
 }

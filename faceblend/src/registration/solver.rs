@@ -60,8 +60,60 @@ pub(super) struct System {
     diag_pos: Vec<usize>,
     /// `(DᵀD)_vv` per vertex, for the preconditioner.
     reg_diag: Vec<f64>,
+    /// `(DᵀD)_uv` of each block of the pattern (both components alike).
+    reg_near: Vec<f64>,
+    /// Per vertex, the range of its couplings to the vertices two edges away (`vertices + 1`
+    /// entries), which only `DᵀD` has.
+    fptr: Vec<usize>,
+    /// Column vertex of each such coupling.
+    fcol: Vec<u32>,
+    /// `(DᵀD)_uv` of each such coupling.
+    reg_far: Vec<f64>,
     /// The mesh, whose stencils apply `D` and `Dᵀ`.
     mesh: ControlMesh,
+}
+
+/// `A + μ DᵀD ⊗ I₂` with its values assembled for one solve: the data blocks with `μ DᵀD`
+/// added to their diagonals, and `μ DᵀD`'s couplings two edges away. The values are stored in
+/// `f32` (a relative change of 10⁻⁷ to a system solved to 10⁻²), so that they and the solve's
+/// vectors stay in a core's cache (1024²: 0.6 MB instead of 1.2 MB).
+struct Operator<'a> {
+    sys: &'a System,
+    near: Vec<f32>,
+    far: Vec<f32>,
+}
+
+impl Operator<'_> {
+    /// `y = (A + μ DᵀD ⊗ I₂) x`, gathered row by row.
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        let sys = self.sys;
+        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
+            // Four independent sums (the x and y columns of the blocks apart), so the adds do
+            // not wait on each other.
+            let (mut s0, mut s1, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0);
+            let (k0, k1) = (sys.bptr[u], sys.bptr[u + 1]);
+            // Zipped slices: one bounds check per block instead of four.
+            for (b, &v) in self.near[4 * k0..4 * k1]
+                .chunks_exact(4)
+                .zip(&sys.bcol[k0..k1])
+            {
+                let xv = &x[2 * v as usize..2 * v as usize + 2];
+                let (x0, x1) = (xv[0], xv[1]);
+                s0 += f64::from(b[0]) * x0;
+                t0 += f64::from(b[1]) * x1;
+                s1 += f64::from(b[2]) * x0;
+                t1 += f64::from(b[3]) * x1;
+            }
+            let (f0, f1) = (sys.fptr[u], sys.fptr[u + 1]);
+            for (&k, &v) in self.far[f0..f1].iter().zip(&sys.fcol[f0..f1]) {
+                let xv = &x[2 * v as usize..2 * v as usize + 2];
+                s0 += f64::from(k) * xv[0];
+                t1 += f64::from(k) * xv[1];
+            }
+            yu[0] = s0 + t0;
+            yu[1] = s1 + t1;
+        }
+    }
 }
 
 impl System {
@@ -84,10 +136,12 @@ impl System {
             .map(|t| {
                 let vs = mesh.triangle(t);
                 let mut pos = [0u32; 36];
-                for p in 0..6 {
-                    for q in 0..6 {
-                        let k = find(vs[p / 2], vs[q / 2]);
-                        pos[p * 6 + q] = (4 * k + 2 * (p % 2) + q % 2) as u32;
+                for pv in 0..3 {
+                    for qv in 0..3 {
+                        let k = find(vs[pv], vs[qv]);
+                        for (a, b) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                            pos[(2 * pv + a) * 6 + 2 * qv + b] = (4 * k + 2 * a + b) as u32;
+                        }
                     }
                 }
                 pos
@@ -96,6 +150,36 @@ impl System {
         let diag_pos = (0..2 * nv)
             .map(|i| 4 * find(i / 2, i / 2) + 3 * (i % 2))
             .collect();
+        // DᵀD: each second difference `(a, v, b)` with coefficients `(1, −2, 1)` adds their
+        // outer product; `(a, v)` and `(v, b)` are edge neighbours (the pattern), `(a, b)` two
+        // edges apart.
+        let mut reg_near = vec![0.0; bcol.len()];
+        let far_of = |u: usize| mesh.far_neighbours(u);
+        let mut fptr = Vec::with_capacity(nv + 1);
+        let mut fcol = Vec::with_capacity(6 * nv);
+        fptr.push(0);
+        for u in 0..nv {
+            fcol.extend(far_of(u).into_iter().flatten().map(|v| v as u32));
+            fptr.push(fcol.len());
+        }
+        let mut reg_far = vec![0.0; fcol.len()];
+        mesh.for_each_second_difference_of_vertices(|a, v, b| {
+            let (idx, c) = ([a, v, b], [1.0, -2.0, 1.0]);
+            for p in 0..3 {
+                for q in 0..3 {
+                    if p + q == 2 && p != 1 {
+                        // `(a, b)` or `(b, a)`: two edges apart.
+                        let (u, w) = (idx[p], idx[q]);
+                        let s = &fcol[fptr[u]..fptr[u + 1]];
+                        let k = s.binary_search(&(w as u32)).unwrap_or(0);
+                        debug_assert_eq!(s.get(k), Some(&(w as u32)), "far pair in the pattern");
+                        reg_far[fptr[u] + k] += c[p] * c[q];
+                    } else {
+                        reg_near[find(idx[p], idx[q])] += c[p] * c[q];
+                    }
+                }
+            }
+        });
         System {
             n: 2 * nv,
             bptr,
@@ -103,6 +187,10 @@ impl System {
             tri_pos,
             diag_pos,
             reg_diag,
+            reg_near,
+            fptr,
+            fcol,
+            reg_far,
             mesh: mesh.clone(),
         }
     }
@@ -167,26 +255,25 @@ impl System {
         self.mesh.apply_bending2(x, y);
     }
 
-    /// `y = (A + μ DᵀD ⊗ I₂) x` for the block values `data`. Serial: it takes a fraction of a
-    /// millisecond at 1024², less than waking a second thread on a loaded machine.
-    pub(super) fn matvec(&self, data: &[f64], mu: f64, x: &[f64], y: &mut [f64]) {
-        self.apply_reg(x, y);
-        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
-            // Four independent sums (the x and y columns of the blocks apart), so the adds
-            // do not wait on each other.
-            let (mut s0, mut s1, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0);
-            let (k0, k1) = (self.bptr[u], self.bptr[u + 1]);
-            // Zipped slices: one bounds check per block instead of four.
-            for (b, &v) in data[4 * k0..4 * k1].chunks_exact(4).zip(&self.bcol[k0..k1]) {
-                let xv = &x[2 * v as usize..2 * v as usize + 2];
-                let (x0, x1) = (xv[0], xv[1]);
-                s0 += b[0] * x0;
-                t0 += b[1] * x1;
-                s1 += b[2] * x0;
-                t1 += b[3] * x1;
-            }
-            yu[0] = (s0 + t0) + mu * yu[0];
-            yu[1] = (s1 + t1) + mu * yu[1];
+    /// `yₖ = A xₖ` for the data block values `data` alone (no regulariser), for each vector
+    /// `xₖ` of `xs`.
+    pub(super) fn data_matvec(&self, data: &[f64], xs: &[Vec<f64>], ys: &mut [Vec<f64>]) {
+        let op = self.operator(data, 0.0);
+        for (x, y) in xs.iter().zip(ys) {
+            op.apply(x, y);
+        }
+    }
+
+    /// The operator `A + μ DᵀD ⊗ I₂` of the data block values `data`.
+    fn operator(&self, data: &[f64], mu: f64) -> Operator<'_> {
+        let mut near = Vec::with_capacity(data.len());
+        for (b, &k) in data.chunks_exact(4).zip(&self.reg_near) {
+            near.extend([b[0] + mu * k, b[1], b[2], b[3] + mu * k].map(|v| v as f32));
+        }
+        Operator {
+            sys: self,
+            near,
+            far: self.reg_far.iter().map(|&k| (mu * k) as f32).collect(),
         }
     }
 
@@ -209,28 +296,46 @@ impl System {
         max_it: usize,
     ) -> usize {
         let n = self.n;
-        let diag: Vec<f64> = self
+        // Block-Jacobi: the inverse of each vertex's 2 × 2 diagonal block (the x–y coupling of
+        // its texels' gradients), or of its diagonal where the block is not definite.
+        let inv: Vec<[f64; 4]> = self
             .diag_pos
-            .iter()
+            .chunks_exact(2)
             .enumerate()
-            .map(|(i, &k)| {
-                let a = data[k] + mu * self.reg_diag[i / 2];
-                if a > 0.0 { 1.0 / a } else { 1.0 }
+            .map(|(u, pos)| {
+                let k = mu * self.reg_diag[u];
+                let b = &data[pos[0]..pos[0] + 4];
+                let (a00, a01, a10, a11) = (b[0] + k, b[1], b[2], b[3] + k);
+                let det = a00 * a11 - a01 * a10;
+                if a00 > 0.0 && a11 > 0.0 && det > 1e-12 * a00 * a11 {
+                    [a11 / det, -a01 / det, -a10 / det, a00 / det]
+                } else {
+                    let d = |a: f64| if a > 0.0 { 1.0 / a } else { 1.0 };
+                    [d(a00), 0.0, 0.0, d(a11)]
+                }
             })
             .collect();
+        let precondition = |r: &[f64], z: &mut [f64]| {
+            for ((zu, ru), m) in z.chunks_exact_mut(2).zip(r.chunks_exact(2)).zip(&inv) {
+                zu[0] = m[0] * ru[0] + m[1] * ru[1];
+                zu[1] = m[2] * ru[0] + m[3] * ru[1];
+            }
+        };
         x.iter_mut().for_each(|v| *v = 0.0);
         let mut r = b.to_vec();
         let bnorm = dot(b, b).sqrt();
         if bnorm == 0.0 {
             return 0;
         }
-        let mut z: Vec<f64> = r.iter().zip(&diag).map(|(a, d)| a * d).collect();
+        let mut z = vec![0.0; n];
+        precondition(&r, &mut z);
         let mut p = z.clone();
         let mut ap = vec![0.0; n];
         let mut rz = dot(&r, &z);
+        let op = self.operator(data, mu);
         for it in 0..max_it {
             facecore::par::yield_point();
-            self.matvec(data, mu, &p, &mut ap);
+            op.apply(&p, &mut ap);
             let pap = dot(&p, &ap);
             if pap <= 0.0 || !pap.is_finite() {
                 return it;
@@ -243,9 +348,7 @@ impl System {
             if dot(&r, &r).sqrt() <= tol * bnorm {
                 return it + 1;
             }
-            for i in 0..n {
-                z[i] = r[i] * diag[i];
-            }
+            precondition(&r, &mut z);
             let rz_new = dot(&r, &z);
             let beta = rz_new / rz;
             rz = rz_new;
