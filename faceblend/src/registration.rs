@@ -491,8 +491,12 @@ pub fn register(
             if l == levels - 1 && cfg.global_affine {
                 let lv = take_level(l, &mesh);
                 if lv.valid > 0 {
-                    let fit =
-                        fit_affine(&lv, &mesh, &sys, cfg.affine_iterations, cfg.step_tolerance);
+                    let fit = fit_affine(
+                        &lv,
+                        &AffineBasis::new(&mesh),
+                        cfg.affine_iterations,
+                        cfg.step_tolerance,
+                    );
                     affine_iterations = fit.iterations;
                     phi = AffineBasis::new(&mesh).field(&fit.params, 1.0);
                     affine_fitted = true;
@@ -537,7 +541,12 @@ pub fn register(
         }
         if cfg.global_affine && !affine_fitted {
             // No level before this one had data, so Φ is still zero here.
-            let fit = fit_affine(&lv, &mesh, &sys, cfg.affine_iterations, cfg.step_tolerance);
+            let fit = fit_affine(
+                &lv,
+                &AffineBasis::new(&mesh),
+                cfg.affine_iterations,
+                cfg.step_tolerance,
+            );
             affine_iterations = fit.iterations;
             phi_l = AffineBasis::new(&mesh).field(&fit.params, scale);
             affine_fitted = true;
@@ -572,8 +581,8 @@ pub fn register(
                 mu,
                 &rhs,
                 &mut delta,
-                cfg.cg_tolerance,
-                cfg.cg_max_iterations,
+                (cfg.cg_tolerance, cfg.cg_max_iterations),
+                cfg.par,
             );
             let max_step = delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             // Try the full step, then half of it.

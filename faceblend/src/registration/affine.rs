@@ -18,8 +18,8 @@ use nalgebra::{Matrix6, Vector6};
 
 use crate::control_mesh::ControlMesh;
 
-use super::data_term::{Level, data_energy};
-use super::solver::{System, dot};
+use super::data_term::{Level, Pass, data_energy};
+use super::solver::SYM;
 
 /// Relative ridge added to the 6 × 6 affine normal equations (times their mean diagonal), so
 /// a texture without structure in one direction still gives a definite system.
@@ -32,6 +32,9 @@ const AFFINE_RIDGE: f64 = 1e-6;
 pub(super) struct AffineBasis {
     /// `[ũ, ṽ, 1]` per vertex.
     coords: Vec<[f64; 3]>,
+    /// The centre `c` and radius `R`.
+    centre: [f64; 2],
+    radius: f64,
 }
 
 impl AffineBasis {
@@ -47,7 +50,16 @@ impl AffineBasis {
                 [(x - cx) / r, (y - cy) / r, 1.0]
             })
             .collect();
-        AffineBasis { coords }
+        AffineBasis {
+            coords,
+            centre: [cx, cy],
+            radius: r,
+        }
+    }
+
+    /// The centre `c` and radius `R` of the normalised coordinates.
+    pub(super) fn frame(&self) -> ([f64; 2], f64) {
+        (self.centre, self.radius)
     }
 
     /// The vertex displacements `Φ_A = B p` of parameters `p`, times `scale` (1 for
@@ -78,40 +90,29 @@ pub(super) struct AffineFit {
 /// update is below `step_tolerance` texels of the level).
 pub(super) fn fit_affine(
     lv: &Level,
-    mesh: &ControlMesh,
-    sys: &System,
+    basis: &AffineBasis,
     max_iterations: usize,
     step_tolerance: f64,
 ) -> AffineFit {
-    let basis = AffineBasis::new(mesh);
     let scale = 1.0 / lv.inv_scale;
+    let frame = basis.frame();
+    let energy = |cost: f64, count: usize| {
+        data_energy(
+            &Pass {
+                cost,
+                count,
+                acc: Vec::new(),
+            },
+            lv.valid,
+        )
+    };
     let mut p = [0.0f64; 6];
-    let mut phi_l = basis.field(&p, scale);
-    let mut cur = lv.pass(mesh, &phi_l, max_iterations > 0);
-    let mut e_cur = data_energy(&cur, lv.valid);
-    let n = sys.n;
-    let mut data = vec![0.0f64; sys.data_len()];
-    let mut rhs = vec![0.0f64; n];
-    // The columns of B in level texels per unit of each parameter, and D times them.
-    let cols: Vec<Vec<f64>> = (0..6)
-        .map(|a| {
-            let mut unit = [0.0; 6];
-            unit[a] = 1.0;
-            basis
-                .field(&unit, scale)
-                .iter()
-                .flat_map(|v| [v[0], v[1]])
-                .collect()
-        })
-        .collect();
-    let mut dcols = vec![vec![0.0f64; n]; 6];
+    let (c, n, mut acc) = lv.affine_pass(frame, &p, max_iterations > 0);
+    let mut e_cur = energy(c, n);
     let mut iterations = 0;
     for it in 0..max_iterations {
-        sys.gather(&lv.bands, &cur.acc, &mut data, &mut rhs);
-        sys.data_matvec(&data, &cols, &mut dcols);
-        let h = Matrix6::from_fn(|a, b| dot(&cols[a], &dcols[b]));
-        let h = 0.5 * (h + h.transpose());
-        let g = Vector6::from_fn(|a, _| dot(&cols[a], &rhs));
+        let h = Matrix6::from_fn(|a, b| acc[SYM[a][b]]);
+        let g = Vector6::from_fn(|a, _| acc[21 + a]);
         let ridge = AFFINE_RIDGE * h.trace() / 6.0;
         let Some(ch) = (h + Matrix6::identity() * ridge).cholesky() else {
             break;
@@ -121,13 +122,11 @@ pub(super) fn fit_affine(
         let mut accepted = false;
         for frac in [1.0, 0.5] {
             let trial: [f64; 6] = std::array::from_fn(|k| p[k] + frac * delta[k]);
-            let trial_phi = basis.field(&trial, scale);
-            let pass = lv.pass(mesh, &trial_phi, need_next);
-            let e = data_energy(&pass, lv.valid);
+            let (c, n, a) = lv.affine_pass(frame, &trial, need_next);
+            let e = energy(c, n);
             if e < e_cur {
                 p = trial;
-                phi_l = trial_phi;
-                cur = pass;
+                acc = a;
                 e_cur = e;
                 accepted = true;
                 break;
@@ -141,7 +140,6 @@ pub(super) fn fit_affine(
             break;
         }
     }
-    debug_assert_eq!(phi_l.len(), mesh.vertex_count());
     AffineFit {
         params: p,
         iterations,

@@ -134,8 +134,9 @@ impl Level {
     /// run the row's `fy` is fixed, so every barycentric weight is `α + β fx` with the run's
     /// constants `α, β`, and so is the displacement `d = d_α + fx d_β`. A run therefore sums
     /// only the moments `Σ fxᵏ g_a g_b` (`k` ≤ 2) and `Σ fxᵏ g_a r` (`k` ≤ 1) of the gradient
-    /// `g` and residual `r`, 13 sums in registers, and adds them into the triangle's 27 normal
-    /// equations once at its end ([`fold_run`]): the same sums as per-texel products,
+    /// `g` and residual `r`, 13 sums in registers, and adds them, times powers of `fy`, into
+    /// its triangle's 24 moments of the band ([`add_run`]); those go into the triangle's 27
+    /// normal equations once per band ([`fold_band`]). The same sums as per-texel products,
     /// regrouped.
     fn pass_with<const NE: bool, S3, S1>(
         &self,
@@ -160,11 +161,13 @@ impl Level {
         let band = |&(i, y0, y1): &(usize, usize, usize)| -> (f64, usize, Vec<[f64; ACC]>) {
             // A band is at most a control-cell row of texels (16 rows at 1024²).
             facecore::par::yield_point();
-            let mut acc = if NE {
-                vec![[0.0f64; ACC]; 2 * cx]
+            // Per triangle of the band's cell row, the moments of its runs (`BandMoments`).
+            let mut mom = if NE {
+                vec![[0.0f64; BAND_MOMENTS]; 2 * cx]
             } else {
                 Vec::new()
             };
+            let mut hit = vec![false; if NE { 2 * cx } else { 0 }];
             let (mut cost, mut count) = (0.0f64, 0usize);
             for y in y0..y1 {
                 let yf = y as f64;
@@ -216,18 +219,7 @@ impl Level {
                             let fx = self.col_cells[x].1;
                             let px = self.col_x[x] + da[0] + fx * db[0];
                             let py = yf + da[1] + fx * db[1];
-                            if !(px >= 0.0 && py >= 0.0 && px <= xmax && py <= ymax) {
-                                continue;
-                            }
-                            // Nearest texel: `round` of a non-negative value (a library call
-                            // on the baseline x86-64 target; adding ½ and truncating differs
-                            // only within an ulp of a half-integer). Through `i64`: one
-                            // truncating conversion, where `as usize` from a float is a
-                            // two-way branch for values from 2⁶³ on; the values are in
-                            // `[0.5, side)`, so both give the same integer.
-                            let rx = ((px + 0.5) as i64 as usize).min(w - 1);
-                            let ry = ((py + 0.5) as i64 as usize).min(h - 1);
-                            if !self.mask[ry * w + rx] {
+                            if !self.lands(px, py, xmax, ymax) {
                                 continue;
                             }
                             if NE {
@@ -244,8 +236,18 @@ impl Level {
                         cost += m.cost;
                         count += m.count;
                         if NE && m.count > 0 {
-                            fold_run(&mut acc[tri], &m, alpha, beta, weight);
+                            add_run(&mut mom[tri], &m, fy);
+                            hit[tri] = true;
                         }
+                    }
+                }
+            }
+            let mut acc = Vec::new();
+            if NE {
+                acc = vec![[0.0f64; ACC]; 2 * cx];
+                for (t, (a, m)) in acc.iter_mut().zip(&mom).enumerate() {
+                    if hit[t] {
+                        fold_band(a, m, t % 2 == 0, weight);
                     }
                 }
             }
@@ -275,6 +277,83 @@ impl Level {
 }
 
 impl Level {
+    /// Whether a texel warped to `(px, py)` counts: inside the texture (`[0, xmax] × [0,
+    /// ymax]`) and nearest to a valid texel.
+    #[inline(always)]
+    fn lands(&self, px: f64, py: f64, xmax: f64, ymax: f64) -> bool {
+        if !(px >= 0.0 && py >= 0.0 && px <= xmax && py <= ymax) {
+            return false;
+        }
+        // Nearest texel: `round` of a non-negative value (a library call on the baseline
+        // x86-64 target; adding ½ and truncating differs only within an ulp of a half-integer).
+        // Through `i64`: one truncating conversion, where `as usize` from a float is a two-way
+        // branch for values from 2⁶³ on; the values are in `[0.5, side)`, so both give the
+        // same integer.
+        let rx = ((px + 0.5) as i64 as usize).min(self.w - 1);
+        let ry = ((py + 0.5) as i64 as usize).min(self.h - 1);
+        self.mask[ry * self.w + rx]
+    }
+
+    /// Cost (and, when `normal_equations`, the 6 × 6 normal equations) of the affine warp
+    /// `d(x) = scale · (M (x̃ − c) / R + t)` of parameters `p = [m₀₀, m₀₁, t₀, m₁₀, m₁₁, t₁]`
+    /// over the level's valid texels, `x̃` a texel's full-resolution position and `(c, R) =
+    /// frame` (see `affine.rs`): per texel the Jacobian `J = scale · ∇I · ∂d/∂p`, 21 packed
+    /// `JᵀJ` entries then 6 `Jᵀr` in `acc`. The same texels, positions and samples as
+    /// [`Level::pass`] of the affine field's vertex displacements, without the mesh.
+    pub(super) fn affine_pass(
+        &self,
+        frame: ([f64; 2], f64),
+        p: &[f64; 6],
+        normal_equations: bool,
+    ) -> (f64, usize, [f64; ACC]) {
+        let ([cx, cy], radius) = frame;
+        let (w, h) = (self.w, self.h);
+        let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
+        let scale = 1.0 / self.inv_scale;
+        let (mut cost, mut count, mut acc) = (0.0f64, 0usize, [0.0f64; ACC]);
+        for y in 0..h {
+            facecore::par::yield_point();
+            let yf = y as f64;
+            let v = (((yf + 0.5) * self.inv_scale - 0.5) - cy) / radius;
+            for (x, &xf) in self.col_x.iter().enumerate() {
+                let idx = y * w + x;
+                if !self.mask[idx] {
+                    continue;
+                }
+                let u = (((xf + 0.5) * self.inv_scale - 0.5) - cx) / radius;
+                let px = xf + scale * (u * p[0] + v * p[1] + p[2]);
+                let py = yf + scale * (u * p[3] + v * p[4] + p[5]);
+                if !self.lands(px, py, xmax, ymax) {
+                    continue;
+                }
+                let (i, g) = if normal_equations {
+                    let mut o = [0.0f32; 3];
+                    sample_clamped_f32(&self.src, (w, h, 3), px as f32, py as f32, &mut o);
+                    (o[0], [f64::from(o[1]), f64::from(o[2])])
+                } else {
+                    let i = sample_first_clamped_f32(&self.value, (w, h, 1), px as f32, py as f32);
+                    (i, [0.0; 2])
+                };
+                let r = f64::from(self.tgt[idx] - i);
+                cost += r * r;
+                count += 1;
+                if normal_equations {
+                    let j = [u, v, 1.0, u, v, 1.0];
+                    let jac: [f64; 6] = std::array::from_fn(|k| scale * g[k / 3] * j[k]);
+                    let mut k = 0;
+                    for a in 0..6 {
+                        for b in a..6 {
+                            acc[k] += jac[a] * jac[b];
+                            k += 1;
+                        }
+                        acc[21 + a] += jac[a] * r;
+                    }
+                }
+            }
+        }
+        (cost, count, acc)
+    }
+
     /// The cost of the zero warp: what [`Level::pass`] returns for `Φ = 0` (a texel centre is
     /// sampled exactly, over the same texels), without locating or interpolating anything.
     pub(super) fn identity_pass(&self) -> Pass {
@@ -449,24 +528,241 @@ impl Moments {
     }
 }
 
-/// Adds `weight` times a run's moments into its triangle's normal equations (21 packed `GᵀG`
-/// entries, 6 `Gᵀr`): with weights `w_p = α_p + β_p fx`, `Σ w_p w_q g_a g_b = α_p α_q S₀ +
-/// (α_p β_q + β_p α_q) S₁ + β_p β_q S₂` and `Σ w_p g_a r = α_p R₀ + β_p R₁`.
-fn fold_run(acc: &mut [f64; ACC], m: &Moments, alpha: [f64; 3], beta: [f64; 3], weight: f64) {
-    // `gg`'s index of the gradient product `g_a g_b`.
-    const AB: [[usize; 2]; 2] = [[0, 1], [1, 2]];
+/// Values of a triangle's band moments: `Σ fyʲ fxᵏ [gx², gx gy, gy²]` for the six monomials
+/// `fyʲ fxᵏ` of degree ≤ 2 (in the order 1, fx, fy, fx², fx fy, fy²), then `Σ fyʲ fxᵏ [gx r,
+/// gy r]` for 1, fx, fy.
+const BAND_MOMENTS: usize = 24;
+
+/// Adds a run's moments (its row's `fy` fixed) into its triangle's band moments.
+#[inline]
+fn add_run(mom: &mut [f64; BAND_MOMENTS], m: &Moments, fy: f64) {
+    for c in 0..3 {
+        mom[c] += m.gg[0][c];
+        mom[3 + c] += m.gg[1][c];
+        mom[6 + c] += fy * m.gg[0][c];
+        mom[9 + c] += m.gg[2][c];
+        mom[12 + c] += fy * m.gg[1][c];
+        mom[15 + c] += fy * fy * m.gg[0][c];
+    }
+    for a in 0..2 {
+        mom[18 + a] += m.gr[0][a];
+        mom[20 + a] += m.gr[1][a];
+        mom[22 + a] += fy * m.gr[0][a];
+    }
+}
+
+/// Adds `weight` times a triangle's band moments into its normal equations (21 packed `GᵀG`
+/// entries, 6 `Gᵀr`). Its barycentric weights are `w_p = A_p + B_p fx + C_p fy`, upper
+/// `(1 − fx, fx − fy, fy)`, lower `(1 − fy, fy − fx, fx)`, so `Σ w_p w_q g_a g_b` is the
+/// products of the coefficients against the moments of the six monomials, and `Σ w_p g_a r`
+/// the coefficients against the three: the per-texel sums, regrouped.
+fn fold_band(acc: &mut [f64; ACC], mom: &[f64; BAND_MOMENTS], upper: bool, weight: f64) {
+    let (quad, lin) = if upper { &FOLD_UPPER } else { &FOLD_LOWER };
+    for (k, (a, coef)) in acc[..21].iter_mut().zip(quad).enumerate() {
+        let c = FOLD_PRODUCT[k];
+        let sum: f64 = coef
+            .iter()
+            .enumerate()
+            .map(|(m, w)| w * mom[3 * m + c])
+            .sum();
+        *a += weight * sum;
+    }
+    for (pp, (a, coef)) in acc[21..].iter_mut().zip(lin).enumerate() {
+        let c = pp % 2;
+        *a += weight * (coef[0] * mom[18 + c] + coef[1] * mom[20 + c] + coef[2] * mom[22 + c]);
+    }
+}
+
+/// Barycentric weights `w_p = A_p + B_p fx + C_p fy` of an upper triangle, `(1 − fx, fx − fy,
+/// fy)`, and of a lower one, `(1 − fy, fy − fx, fx)`, as `[A, B, C]`.
+const WEIGHTS_UPPER: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [-1.0, 1.0, 0.0], [0.0, -1.0, 1.0]];
+const WEIGHTS_LOWER: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, -1.0, 1.0], [-1.0, 1.0, 0.0]];
+
+/// Per packed `GᵀG` entry `(2p + a, 2q + b)`, the index of `g_a g_b` among a monomial's three.
+const FOLD_PRODUCT: [usize; 21] = {
+    let mut t = [0usize; 21];
     let mut k = 0;
-    for pp in 0..6 {
-        let (p, a) = (pp / 2, pp % 2);
-        for qq in pp..6 {
-            let (q, b) = (qq / 2, qq % 2);
-            let c = AB[a][b];
-            acc[k] += weight
-                * (alpha[p] * alpha[q] * m.gg[0][c]
-                    + (alpha[p] * beta[q] + beta[p] * alpha[q]) * m.gg[1][c]
-                    + beta[p] * beta[q] * m.gg[2][c]);
+    let mut pp = 0;
+    while pp < 6 {
+        let mut qq = pp;
+        while qq < 6 {
+            t[k] = pp % 2 + qq % 2;
             k += 1;
+            qq += 1;
         }
-        acc[21 + pp] += weight * (alpha[p] * m.gr[0][a] + beta[p] * m.gr[1][a]);
+        pp += 1;
+    }
+    t
+};
+
+/// The fold of a triangle with weights `wt` (`[A, B, C]`): per packed `GᵀG` entry the
+/// coefficients of the six monomials in `w_p w_q`, and per `Gᵀr` entry those of the three in
+/// `w_p`.
+const fn fold_table(wt: [[f64; 3]; 3]) -> ([[f64; 6]; 21], [[f64; 3]; 6]) {
+    let (a, b, c) = (wt[0], wt[1], wt[2]);
+    let mut quad = [[0.0f64; 6]; 21];
+    let mut lin = [[0.0f64; 3]; 6];
+    let mut k = 0;
+    let mut pp = 0;
+    while pp < 6 {
+        let p = pp / 2;
+        let mut qq = pp;
+        while qq < 6 {
+            let q = qq / 2;
+            quad[k] = [
+                a[p] * a[q],
+                a[p] * b[q] + b[p] * a[q],
+                a[p] * c[q] + c[p] * a[q],
+                b[p] * b[q],
+                b[p] * c[q] + c[p] * b[q],
+                c[p] * c[q],
+            ];
+            k += 1;
+            qq += 1;
+        }
+        lin[pp] = [a[p], b[p], c[p]];
+        pp += 1;
+    }
+    (quad, lin)
+}
+
+const FOLD_UPPER: ([[f64; 6]; 21], [[f64; 3]; 6]) = fold_table(WEIGHTS_UPPER);
+const FOLD_LOWER: ([[f64; 6]; 21], [[f64; 3]; 6]) = fold_table(WEIGHTS_LOWER);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::registration::solver::SYM;
+
+    /// A smooth, textured `w × h` plane with value `f(x, y)`.
+    fn plane(w: usize, h: usize, f: impl Fn(f64, f64) -> f64) -> Plane {
+        let v = (0..w * h)
+            .map(|i| f((i % w) as f64, (i / w) as f64) as f32)
+            .collect();
+        Plane::from_vec(w, h, v).expect("sized")
+    }
+
+    fn level(sparse: bool) -> (Level, ControlMesh) {
+        let (w, h) = (70, 52);
+        let mesh = ControlMesh::new(w, h, 8.0).expect("valid mesh");
+        let last = plane(w, h, |x, y| (x * 0.31).sin() * (y * 0.17).cos() + 0.01 * x);
+        let first = plane(w, h, |x, y| (x * 0.29 + 0.2).sin() * (y * 0.18).cos());
+        // Holes in the mask, so the warped-validity test matters.
+        let mask = (0..w * h).map(|i| (i * 7) % 23 != 0).collect();
+        let lv = build_level(last, first.into_vec(), mask, (0, sparse), &mesh, Par::Seq);
+        (lv, mesh)
+    }
+
+    /// A warp of up to about two texels.
+    fn phi(mesh: &ControlMesh) -> Vec<[f64; 2]> {
+        (0..mesh.vertex_count())
+            .map(|v| {
+                let (x, y) = mesh.position(v);
+                [1.5 * (x * 0.07).sin(), -1.2 * (y * 0.05 + x * 0.02).cos()]
+            })
+            .collect()
+    }
+
+    /// The pass's regrouped sums (run moments folded per band) equal the per-texel products
+    /// `G(x)ᵀG(x)` and `G(x)ᵀ r(x)` summed triangle by triangle, on every texel or on the
+    /// checkerboard of a sparse level (weighted twice); the cost pass gives the same cost.
+    #[test]
+    fn pass_sums_are_the_per_texel_normal_equations() {
+        for sparse in [false, true] {
+            let (lv, mesh) = level(sparse);
+            let phi = phi(&mesh);
+            let pass = lv.pass(&mesh, &phi, true);
+            let cx = mesh.cols() - 1;
+            let mut want = vec![[0.0f64; ACC]; mesh.triangle_count()];
+            let (mut cost, mut count) = (0.0, 0);
+            let (w, h) = (lv.w, lv.h);
+            for y in 0..h {
+                for x in 0..w {
+                    let idx = y * w + x;
+                    if !lv.mask[idx] || (sparse && (x + y) % 2 == 1) {
+                        continue;
+                    }
+                    let loc = mesh.locate(x as f64, y as f64);
+                    let d = mesh.displacement(&phi, x as f64, y as f64);
+                    let (px, py) = (x as f64 + d[0], y as f64 + d[1]);
+                    if !lv.lands(px, py, (w - 1) as f64, (h - 1) as f64) {
+                        continue;
+                    }
+                    let mut o = [0.0f32; 3];
+                    sample_clamped_f32(&lv.src, (w, h, 3), px as f32, py as f32, &mut o);
+                    let r = f64::from(lv.tgt[idx] - o[0]);
+                    cost += r * r;
+                    count += 1;
+                    let g: [f64; 6] =
+                        std::array::from_fn(|k| loc.weights[k / 2] * f64::from(o[1 + k % 2]));
+                    let a = &mut want[loc.triangle];
+                    for p in 0..6 {
+                        for q in p..6 {
+                            a[SYM[p][q]] += g[p] * g[q];
+                        }
+                        a[21 + p] += g[p] * r;
+                    }
+                }
+            }
+            let weight = if sparse { 2.0 } else { 1.0 };
+            assert_eq!(pass.count, count);
+            assert!((pass.cost - cost).abs() <= 1e-9 * cost.max(1.0));
+            let cost_only = lv.pass(&mesh, &phi, false);
+            assert_eq!(cost_only.count, count);
+            assert!((cost_only.cost - cost).abs() <= 1e-9 * cost.max(1.0));
+            let scale = want.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (&(i, _, _), acc) in lv.bands.iter().zip(&pass.acc) {
+                for (tl, a) in acc.iter().enumerate() {
+                    let t = 2 * i * cx + tl;
+                    for k in 0..ACC {
+                        let e = weight * want[t][k];
+                        assert!(
+                            (a[k] - e).abs() <= 1e-9 * scale,
+                            "sparse {sparse}, triangle {t}, entry {k}: {} against {e}",
+                            a[k]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The affine pass samples what the mesh pass does for the affine field's vertex
+    /// displacements, and its normal equations are the mesh's seen through `Φ = B p`.
+    #[test]
+    fn affine_pass_is_the_mesh_pass_of_the_affine_field() {
+        let (lv, mesh) = level(false);
+        let basis = super::super::affine::AffineBasis::new(&mesh);
+        let p = [1.2, -0.4, 0.7, 0.3, 0.9, -1.1];
+        let phi = basis.field(&p, 1.0);
+        let mesh_pass = lv.pass(&mesh, &phi, false);
+        let (cost, count, acc) = lv.affine_pass(basis.frame(), &p, true);
+        assert_eq!(count, mesh_pass.count);
+        assert!((cost - mesh_pass.cost).abs() <= 1e-6 * cost);
+        // Gᵀr seen through B: Σ_v B_vᵀ (Gᵀr)_v.
+        let ne = lv.pass(&mesh, &phi, true);
+        let cx = mesh.cols() - 1;
+        let mut btg = [0.0f64; 6];
+        for a in 0..6 {
+            let mut unit = [0.0; 6];
+            unit[a] = 1.0;
+            let col = basis.field(&unit, 1.0);
+            for (&(i, _, _), accs) in lv.bands.iter().zip(&ne.acc) {
+                for (tl, t_acc) in accs.iter().enumerate() {
+                    let vs = mesh.triangle(2 * i * cx + tl);
+                    for q in 0..6 {
+                        btg[a] += col[vs[q / 2]][q % 2] * t_acc[21 + q];
+                    }
+                }
+            }
+        }
+        for a in 0..6 {
+            assert!(
+                (acc[21 + a] - btg[a]).abs() <= 1e-6 * btg[a].abs().max(1.0),
+                "parameter {a}: {} against {}",
+                acc[21 + a],
+                btg[a]
+            );
+        }
     }
 }

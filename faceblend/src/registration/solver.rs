@@ -8,7 +8,11 @@
 //! [`System::damp`]. `GᵀG` lives in 2 × 2 vertex blocks on the mesh's edge pattern, fixed once
 //! per registration; the regulariser is applied matrix-free.
 
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Mutex, PoisonError, RwLock};
+
 use crate::control_mesh::ControlMesh;
+use facecore::Par;
 
 /// Damping floor of the Gauss-Newton step, relative to the mean data diagonal. 0.25 (until
 /// 2026-12-15) held the vertices of flat, textureless regions back so much that five steps a
@@ -74,44 +78,47 @@ pub(super) struct System {
 }
 
 /// `A + μ DᵀD ⊗ I₂` with its values assembled for one solve: the data blocks with `μ DᵀD`
-/// added to their diagonals, and `μ DᵀD`'s couplings two edges away. The values are stored in
-/// `f32` (a relative change of 10⁻⁷ to a system solved to 10⁻²), so that they and the solve's
-/// vectors stay in a core's cache (1024²: 0.6 MB instead of 1.2 MB).
+/// added to their diagonals, and `μ DᵀD`'s couplings two edges away.
 struct Operator<'a> {
     sys: &'a System,
-    near: Vec<f32>,
-    far: Vec<f32>,
+    /// Per block its columns `[[a₀₀, a₁₀], [a₀₁, a₁₁]]`.
+    near: Vec<[[f64; 2]; 2]>,
+    far: Vec<f64>,
 }
 
 impl Operator<'_> {
     /// `y = (A + μ DᵀD ⊗ I₂) x`, gathered row by row.
     fn apply(&self, x: &[f64], y: &mut [f64]) {
+        self.apply_rows(x, 0, y);
+    }
+
+    /// The rows of vertices `v0 ..` of [`Operator::apply`] into `y` (two values a vertex).
+    fn apply_rows(&self, x: &[f64], v0: usize, y: &mut [f64]) {
         let sys = self.sys;
-        for (u, yu) in y.chunks_exact_mut(2).enumerate() {
-            // Four independent sums (the x and y columns of the blocks apart), so the adds do
-            // not wait on each other.
-            let (mut s0, mut s1, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0);
+        for (dv, yu) in y.chunks_exact_mut(2).enumerate() {
+            let u = v0 + dv;
+            // The blocks' columns times `x_v`'s components, summed apart (`s` the first
+            // column's, `t` the second's), so the adds do not wait on each other and each pair
+            // is one vector operation.
+            let (mut s, mut t) = ([0.0f64; 2], [0.0f64; 2]);
             let (k0, k1) = (sys.bptr[u], sys.bptr[u + 1]);
-            // Zipped slices: one bounds check per block instead of four.
-            for (b, &v) in self.near[4 * k0..4 * k1]
-                .chunks_exact(4)
-                .zip(&sys.bcol[k0..k1])
-            {
-                let xv = &x[2 * v as usize..2 * v as usize + 2];
-                let (x0, x1) = (xv[0], xv[1]);
-                s0 += f64::from(b[0]) * x0;
-                t0 += f64::from(b[1]) * x1;
-                s1 += f64::from(b[2]) * x0;
-                t1 += f64::from(b[3]) * x1;
+            for (b, &v) in self.near[k0..k1].iter().zip(&sys.bcol[k0..k1]) {
+                let v = 2 * v as usize;
+                let xv = [x[v], x[v + 1]];
+                s[0] += b[0][0] * xv[0];
+                s[1] += b[0][1] * xv[0];
+                t[0] += b[1][0] * xv[1];
+                t[1] += b[1][1] * xv[1];
             }
             let (f0, f1) = (sys.fptr[u], sys.fptr[u + 1]);
             for (&k, &v) in self.far[f0..f1].iter().zip(&sys.fcol[f0..f1]) {
-                let xv = &x[2 * v as usize..2 * v as usize + 2];
-                s0 += f64::from(k) * xv[0];
-                t1 += f64::from(k) * xv[1];
+                let v = 2 * v as usize;
+                let xv = [x[v], x[v + 1]];
+                s[0] += k * xv[0];
+                t[1] += k * xv[1];
             }
-            yu[0] = s0 + t0;
-            yu[1] = s1 + t1;
+            yu[0] = s[0] + t[0];
+            yu[1] = s[1] + t[1];
         }
     }
 }
@@ -255,25 +262,17 @@ impl System {
         self.mesh.apply_bending2(x, y);
     }
 
-    /// `yₖ = A xₖ` for the data block values `data` alone (no regulariser), for each vector
-    /// `xₖ` of `xs`.
-    pub(super) fn data_matvec(&self, data: &[f64], xs: &[Vec<f64>], ys: &mut [Vec<f64>]) {
-        let op = self.operator(data, 0.0);
-        for (x, y) in xs.iter().zip(ys) {
-            op.apply(x, y);
-        }
-    }
-
     /// The operator `A + μ DᵀD ⊗ I₂` of the data block values `data`.
     fn operator(&self, data: &[f64], mu: f64) -> Operator<'_> {
-        let mut near = Vec::with_capacity(data.len());
-        for (b, &k) in data.chunks_exact(4).zip(&self.reg_near) {
-            near.extend([b[0] + mu * k, b[1], b[2], b[3] + mu * k].map(|v| v as f32));
-        }
+        let near = data
+            .chunks_exact(4)
+            .zip(&self.reg_near)
+            .map(|(b, &k)| [[b[0] + mu * k, b[2]], [b[1], b[3] + mu * k]])
+            .collect();
         Operator {
             sys: self,
             near,
-            far: self.reg_far.iter().map(|&k| (mu * k) as f32).collect(),
+            far: self.reg_far.iter().map(|&k| mu * k).collect(),
         }
     }
 
@@ -284,16 +283,18 @@ impl System {
         self.mesh.bending_energy2(tmp)
     }
 
-    /// Preconditioned conjugate gradients on `(A + μ DᵀD ⊗ I₂) x = b` from `x = 0`; returns
-    /// iterations.
+    /// Preconditioned conjugate gradients on `(A + μ DᵀD ⊗ I₂) x = b` from `x = 0`, to the
+    /// relative residual `tol` or `max_it` iterations; returns the iterations. With `par` =
+    /// [`Par::Rayon`] and two threads or more in rayon's pool, a helper thread shares the
+    /// products (`with_helper`).
     pub(super) fn solve(
         &self,
         data: &[f64],
         mu: f64,
         b: &[f64],
         x: &mut [f64],
-        tol: f64,
-        max_it: usize,
+        (tol, max_it): (f64, usize),
+        par: Par,
     ) -> usize {
         let n = self.n;
         // Block-Jacobi: the inverse of each vertex's 2 × 2 diagonal block (the x–y coupling of
@@ -321,48 +322,176 @@ impl System {
                 zu[1] = m[2] * ru[0] + m[3] * ru[1];
             }
         };
-        x.iter_mut().for_each(|v| *v = 0.0);
-        let mut r = b.to_vec();
-        let bnorm = dot(b, b).sqrt();
-        if bnorm == 0.0 {
-            return 0;
-        }
-        let mut z = vec![0.0; n];
-        precondition(&r, &mut z);
-        let mut p = z.clone();
-        let mut ap = vec![0.0; n];
-        let mut rz = dot(&r, &z);
         let op = self.operator(data, mu);
-        for it in 0..max_it {
-            facecore::par::yield_point();
-            op.apply(&p, &mut ap);
-            let pap = dot(&p, &ap);
-            if pap <= 0.0 || !pap.is_finite() {
-                return it;
-            }
-            let alpha = rz / pap;
-            for i in 0..n {
-                x[i] += alpha * p[i];
-                r[i] -= alpha * ap[i];
-            }
-            if dot(&r, &r).sqrt() <= tol * bnorm {
-                return it + 1;
-            }
-            precondition(&r, &mut z);
-            let rz_new = dot(&r, &z);
-            let beta = rz_new / rz;
-            rz = rz_new;
-            for i in 0..n {
-                p[i] = z[i] + beta * p[i];
-            }
+        if two_threads(par, n) {
+            let half = n / 4 * 2;
+            return with_helper(&op, half, |apply| {
+                cg(b, x, tol, max_it, &precondition, apply)
+            });
         }
-        max_it
+        cg(b, x, tol, max_it, &precondition, &mut |p, ap| {
+            op.apply(p, ap)
+        })
     }
 }
 
-/// `aᵀb`.
+/// Preconditioned conjugate gradients on `A x = b` from `x = 0`, with `apply(p, A p)` and
+/// `precondition(r, z)`; returns the iterations.
+fn cg(
+    b: &[f64],
+    x: &mut [f64],
+    tol: f64,
+    max_it: usize,
+    precondition: &dyn Fn(&[f64], &mut [f64]),
+    apply: &mut dyn FnMut(&mut Vec<f64>, &mut [f64]),
+) -> usize {
+    let n = b.len();
+    x.iter_mut().for_each(|v| *v = 0.0);
+    let mut r = b.to_vec();
+    let bnorm = dot(b, b).sqrt();
+    if bnorm == 0.0 {
+        return 0;
+    }
+    let mut z = vec![0.0; n];
+    precondition(&r, &mut z);
+    let mut p = z.clone();
+    let mut ap = vec![0.0; n];
+    let mut rz = dot(&r, &z);
+    for it in 0..max_it {
+        facecore::par::yield_point();
+        apply(&mut p, &mut ap);
+        let pap = dot(&p, &ap);
+        if pap <= 0.0 || !pap.is_finite() {
+            return it;
+        }
+        let alpha = rz / pap;
+        for ((xi, ri), (pi, api)) in x.iter_mut().zip(r.iter_mut()).zip(p.iter().zip(&ap)) {
+            *xi += alpha * pi;
+            *ri -= alpha * api;
+        }
+        if dot(&r, &r).sqrt() <= tol * bnorm {
+            return it + 1;
+        }
+        precondition(&r, &mut z);
+        let rz_new = dot(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for (pi, zi) in p.iter_mut().zip(&z) {
+            *pi = zi + beta * *pi;
+        }
+    }
+    max_it
+}
+
+/// Smallest system whose products a second thread shares: below it the hand-over costs
+/// about what it saves.
+const TWO_THREADS_MIN_UNKNOWNS: usize = 2048;
+
+/// Whether a solve of `n` unknowns with `par` shares its products with a second thread:
+/// with [`Par::Rayon`], when rayon's pool (the caller's, e.g. the player's one-thread pool)
+/// has two threads or more.
+fn two_threads(par: Par, n: usize) -> bool {
+    #[cfg(feature = "rayon")]
+    {
+        par == Par::Rayon && n >= TWO_THREADS_MIN_UNKNOWNS && rayon::current_num_threads() >= 2
+    }
+    #[cfg(not(feature = "rayon"))]
+    {
+        let _ = (par, n);
+        false
+    }
+}
+
+/// Runs `f` with an `apply(p, A p)` that computes the rows from unknown `half` on (a vertex
+/// boundary) on a helper thread of its own, beside the calling thread's rows before it.
+///
+/// A solve's products come one after another, each about 0.1 ms at 1024²: waking a pool's
+/// thread for each (a futex round trip and two context switches) took what the split saved,
+/// so the helper spins on an epoch counter for the solve's duration, falling back to yielding
+/// its core when a product is long in coming. Each row is summed by one thread, in the same
+/// order as serially, so the result is the same bit for bit.
+fn with_helper<T>(
+    op: &Operator<'_>,
+    half: usize,
+    f: impl FnOnce(&mut dyn FnMut(&mut Vec<f64>, &mut [f64])) -> T,
+) -> T {
+    let n = op.sys.n;
+    // `p` moves in and out of the slot (a pointer swap); the helper's rows come back in `hi`.
+    let slot = RwLock::new(Vec::new());
+    let hi = Mutex::new(vec![0.0; n - half]);
+    let (epoch, done, stop) = (AtomicU64::new(0), AtomicU64::new(0), AtomicBool::new(false));
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            let mut seen = 0;
+            loop {
+                spin_until(|| epoch.load(Ordering::Acquire) > seen || stop.load(Ordering::Acquire));
+                if epoch.load(Ordering::Acquire) == seen {
+                    break;
+                }
+                seen += 1;
+                {
+                    let p = slot.read().unwrap_or_else(PoisonError::into_inner);
+                    let mut h = hi.lock().unwrap_or_else(PoisonError::into_inner);
+                    op.apply_rows(&p, half / 2, &mut h);
+                }
+                done.store(seen, Ordering::Release);
+            }
+        });
+        let mut e = 0;
+        let mut apply = |p: &mut Vec<f64>, ap: &mut [f64]| {
+            std::mem::swap(
+                &mut *slot.write().unwrap_or_else(PoisonError::into_inner),
+                p,
+            );
+            e += 1;
+            epoch.store(e, Ordering::Release);
+            {
+                let pv = slot.read().unwrap_or_else(PoisonError::into_inner);
+                op.apply_rows(&pv, 0, &mut ap[..half]);
+            }
+            spin_until(|| done.load(Ordering::Acquire) == e);
+            ap[half..].copy_from_slice(&hi.lock().unwrap_or_else(PoisonError::into_inner));
+            std::mem::swap(
+                &mut *slot.write().unwrap_or_else(PoisonError::into_inner),
+                p,
+            );
+        };
+        let out = f(&mut apply);
+        stop.store(true, Ordering::Release);
+        out
+    })
+}
+
+/// Spins until `ready`, yielding the core after a while.
+fn spin_until(mut ready: impl FnMut() -> bool) {
+    let mut spins = 0u32;
+    while !ready() {
+        if spins < 1 << 14 {
+            std::hint::spin_loop();
+            spins += 1;
+        } else {
+            std::thread::yield_now();
+        }
+    }
+}
+
+/// `aᵀb`, in four interleaved partial sums (independent adds, which also vectorise), added
+/// in a fixed order.
 pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut s = [0.0f64; 4];
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            s[k] += x[k] * y[k];
+        }
+    }
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
 }
 
 #[cfg(test)]
@@ -379,5 +508,62 @@ mod tests {
             }
         }
         assert!(seen.iter().all(|&s| s));
+    }
+
+    /// A system of the size the registration solves at 1024² (65² vertices), with per-vertex
+    /// 2 × 2 data blocks `[[a, c], [c, b]]` (positive definite) and the bending regulariser.
+    fn test_system() -> (System, Vec<f64>, Vec<f64>) {
+        let mesh = ControlMesh::new(256, 256, 4.0).expect("valid mesh");
+        let sys = System::new(&mesh);
+        let mut data = vec![0.0; sys.data_len()];
+        for (i, &k) in sys.diag_pos.iter().enumerate().step_by(2) {
+            let v = (i / 2) as f64;
+            let (a, b) = (1.0 + (v * 0.37).sin().abs(), 0.5 + (v * 0.11).cos().abs());
+            data[k] = a;
+            data[k + 3] = b;
+            data[k + 1] = 0.3 * (a * b).sqrt();
+            data[k + 2] = data[k + 1];
+        }
+        let rhs = (0..sys.n)
+            .map(|i| ((i * 29 % 17) as f64 - 8.0) / 3.0)
+            .collect();
+        (sys, data, rhs)
+    }
+
+    /// The solve meets its tolerance on the operator it was given (checked by the operator
+    /// applied row by row on its own), and the two-thread products give the serial bits.
+    #[test]
+    fn solve_meets_its_tolerance_with_the_same_bits_on_two_threads() {
+        let (sys, data, b) = test_system();
+        assert!(
+            sys.n >= TWO_THREADS_MIN_UNKNOWNS,
+            "the two-thread path is taken"
+        );
+        let mu = 0.05;
+        let mut x_seq = vec![0.0; sys.n];
+        let it = sys.solve(&data, mu, &b, &mut x_seq, (1e-6, 2000), Par::Seq);
+        assert!(it < 2000, "converged in {it} iterations");
+        let mut ax = vec![0.0; sys.n];
+        sys.operator(&data, mu).apply(&x_seq, &mut ax);
+        let res: f64 = ax
+            .iter()
+            .zip(&b)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        assert!(res <= 1e-6 * dot(&b, &b).sqrt() * 1.0001, "residual {res}");
+        #[cfg(feature = "rayon")]
+        {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .expect("a pool");
+            let mut x_par = vec![0.0; sys.n];
+            let it_par =
+                pool.install(|| sys.solve(&data, mu, &b, &mut x_par, (1e-6, 2000), Par::Rayon));
+            assert_eq!(it_par, it);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&x_par), bits(&x_seq));
+        }
     }
 }
