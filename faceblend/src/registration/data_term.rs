@@ -20,10 +20,14 @@ pub(super) struct Level {
     pub(super) h: usize,
     /// Full-resolution texels per level texel.
     pub(super) inv_scale: f64,
-    /// `[I, ∂I/∂x, ∂I/∂y]` of `T_last` per texel, for the normal equations; empty on a level
-    /// made for its cost only ([`build_cost_level`]).
+    /// Whether passes may gather the normal equations (not on a level made for its cost
+    /// only, [`build_cost_level`]).
+    pub(super) gradients: bool,
+    /// `[I, ∂I/∂x, ∂I/∂y]` of `T_last` per texel, only on a level too large for facecore's
+    /// [`Sampler`]; otherwise the normal equations sample the value and its central
+    /// differences from `value` itself ([`Sampler::sample_value_gradient`], the same bits).
     pub(super) src: Vec<f32>,
-    /// `I` of `T_last` per texel: a pass for the cost alone samples this third of the memory.
+    /// `I` of `T_last` per texel.
     pub(super) value: Vec<f32>,
     /// `T_first` per texel.
     pub(super) tgt: Vec<f32>,
@@ -65,7 +69,7 @@ impl Level {
         normal_equations: bool,
     ) -> Pass {
         let (w, h) = (self.w, self.h);
-        if !normal_equations || self.src.is_empty() {
+        if !normal_equations || !self.gradients {
             debug_assert!(!normal_equations, "a cost-only level has no gradients");
             let unused = |_: f32, _: f32| [0.0f32; 3];
             return if fits_sampler(w, h) {
@@ -80,14 +84,14 @@ impl Level {
             };
         }
         if fits_sampler(w, h) {
-            // The sampler's cells: the same values as `sample_clamped_f32`'s, without its
-            // per-call bounds and saturating conversions.
-            let sm = Sampler::<3>::new(&self.src, w, h);
+            // The sampler's cells: the same values as `sample_clamped_f32`'s (of the gradient
+            // buffer), without its per-call bounds and saturating conversions.
+            let sm = Sampler::<1>::new(&self.value, w, h);
             self.pass_either(
                 mesh,
                 phi_l,
                 normal_equations,
-                |x, y| sm.sample_cell(&sm.cell(x, y)),
+                |x, y| sm.sample_value_gradient(&sm.cell(x, y)),
                 |x, y| sm.sample_first(&sm.cell(x, y)),
             )
         } else {
@@ -311,6 +315,7 @@ impl Level {
         let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
         let scale = 1.0 / self.inv_scale;
         let (mut cost, mut count, mut acc) = (0.0f64, 0usize, [0.0f64; ACC]);
+        let grad = fits_sampler(w, h).then(|| Sampler::<1>::new(&self.value, w, h));
         for y in 0..h {
             facecore::par::yield_point();
             let yf = y as f64;
@@ -327,8 +332,15 @@ impl Level {
                     continue;
                 }
                 let (i, g) = if normal_equations {
-                    let mut o = [0.0f32; 3];
-                    sample_clamped_f32(&self.src, (w, h, 3), px as f32, py as f32, &mut o);
+                    let o = match &grad {
+                        Some(sm) => sm.sample_value_gradient(&sm.cell(px as f32, py as f32)),
+                        None => {
+                            let mut o = [0.0f32; 3];
+                            let (x, y) = (px as f32, py as f32);
+                            sample_clamped_f32(&self.src, (w, h, 3), x, y, &mut o);
+                            o
+                        }
+                    };
                     (o[0], [f64::from(o[1]), f64::from(o[2])])
                 } else {
                     let i = sample_first_clamped_f32(&self.value, (w, h, 1), px as f32, py as f32);
@@ -389,8 +401,16 @@ pub(super) fn build_level(
     par: Par,
 ) -> Level {
     let mut src = Vec::new();
-    value_gradients_into(&last, &mut src, par);
-    let at = LevelPlace { level, sparse, par };
+    let (w, h) = last.size();
+    if !fits_sampler(w, h) {
+        value_gradients_into(&last, &mut src, par);
+    }
+    let at = LevelPlace {
+        level,
+        sparse,
+        gradients: true,
+        par,
+    };
     level_of(last.size(), src, last.into_vec(), first, mask, at, mesh)
 }
 
@@ -407,6 +427,7 @@ pub(super) fn build_cost_level(
     let at = LevelPlace {
         level: 0,
         sparse: false,
+        gradients: false,
         par,
     };
     level_of(size, Vec::new(), last.into_vec(), first, mask, at, mesh)
@@ -417,17 +438,24 @@ pub(super) fn build_cost_level(
 struct LevelPlace {
     level: usize,
     sparse: bool,
+    gradients: bool,
     par: Par,
 }
 
-/// The level of `src` (`[I, ∂I/∂x, ∂I/∂y]` per texel, or nothing) and `value` against `tgt`.
+/// The level of `value` (and `src`, `[I, ∂I/∂x, ∂I/∂y]` per texel, or nothing) against
+/// `tgt`.
 fn level_of(
     (w, h): (usize, usize),
     src: Vec<f32>,
     value: Vec<f32>,
     tgt: Vec<f32>,
     mask: Vec<bool>,
-    LevelPlace { level, sparse, par }: LevelPlace,
+    LevelPlace {
+        level,
+        sparse,
+        gradients,
+        par,
+    }: LevelPlace,
     mesh: &ControlMesh,
 ) -> Level {
     let valid = mask.iter().filter(|&&v| v).count();
@@ -473,6 +501,7 @@ fn level_of(
         w,
         h,
         inv_scale,
+        gradients,
         src,
         value,
         tgt,
@@ -676,6 +705,10 @@ mod tests {
             let mut want = vec![[0.0f64; ACC]; mesh.triangle_count()];
             let (mut cost, mut count) = (0.0, 0);
             let (w, h) = (lv.w, lv.h);
+            // The reference samples facecore's gradient buffer of the value plane.
+            let mut grads = Vec::new();
+            let value = Plane::from_vec(w, h, lv.value.clone()).expect("sized");
+            value_gradients_into(&value, &mut grads, Par::Seq);
             for y in 0..h {
                 for x in 0..w {
                     let idx = y * w + x;
@@ -689,7 +722,7 @@ mod tests {
                         continue;
                     }
                     let mut o = [0.0f32; 3];
-                    sample_clamped_f32(&lv.src, (w, h, 3), px as f32, py as f32, &mut o);
+                    sample_clamped_f32(&grads, (w, h, 3), px as f32, py as f32, &mut o);
                     let r = f64::from(lv.tgt[idx] - o[0]);
                     cost += r * r;
                     count += 1;
@@ -705,6 +738,7 @@ mod tests {
                 }
             }
             let weight = if sparse { 2.0 } else { 1.0 };
+            assert!(lv.src.is_empty(), "gradients sampled from the value plane");
             assert_eq!(pass.count, count);
             assert!((pass.cost - cost).abs() <= 1e-9 * cost.max(1.0));
             let cost_only = lv.pass(&mesh, &phi, false);

@@ -8,7 +8,9 @@
 //! [`System::damp`]. `GᵀG` lives in 2 × 2 vertex blocks on the mesh's edge pattern, fixed once
 //! per registration; the regulariser is applied matrix-free.
 
+#[cfg(feature = "rayon")]
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+#[cfg(feature = "rayon")]
 use std::sync::{Mutex, PoisonError, RwLock};
 
 use crate::control_mesh::ControlMesh;
@@ -323,6 +325,9 @@ impl System {
             }
         };
         let op = self.operator(data, mu);
+        #[cfg(not(feature = "rayon"))]
+        let _ = (par, n);
+        #[cfg(feature = "rayon")]
         if two_threads(par, n) {
             let half = n / 4 * 2;
             return with_helper(&op, half, |apply| {
@@ -385,31 +390,28 @@ fn cg(
 
 /// Smallest system whose products a second thread shares: below it the hand-over costs
 /// about what it saves.
+#[cfg(feature = "rayon")]
 const TWO_THREADS_MIN_UNKNOWNS: usize = 2048;
 
 /// Whether a solve of `n` unknowns with `par` shares its products with a second thread:
 /// with [`Par::Rayon`], when rayon's pool (the caller's, e.g. the player's one-thread pool)
 /// has two threads or more.
+#[cfg(feature = "rayon")]
 fn two_threads(par: Par, n: usize) -> bool {
-    #[cfg(feature = "rayon")]
-    {
-        par == Par::Rayon && n >= TWO_THREADS_MIN_UNKNOWNS && rayon::current_num_threads() >= 2
-    }
-    #[cfg(not(feature = "rayon"))]
-    {
-        let _ = (par, n);
-        false
-    }
+    par == Par::Rayon && n >= TWO_THREADS_MIN_UNKNOWNS && rayon::current_num_threads() >= 2
 }
 
-/// Runs `f` with an `apply(p, A p)` that computes the rows from unknown `half` on (a vertex
-/// boundary) on a helper thread of its own, beside the calling thread's rows before it.
+/// Runs `f` with an `apply(p, A p)` whose rows from unknown `half` on (a vertex boundary) a
+/// helper on rayon's pool may compute, beside the calling thread's rows before it.
 ///
 /// A solve's products come one after another, each about 0.1 ms at 1024²: waking a pool's
 /// thread for each (a futex round trip and two context switches) took what the split saved,
-/// so the helper spins on an epoch counter for the solve's duration, falling back to yielding
-/// its core when a product is long in coming. Each row is summed by one thread, in the same
-/// order as serially, so the result is the same bit for bit.
+/// so the helper is one job of the pool for the solve's duration, spinning on an epoch
+/// counter. Whoever claims a product's upper rows first computes them: when the pool's
+/// threads are busy elsewhere the caller does them itself, so the solve never waits on a
+/// helper that has not started. Each row is summed by one thread, in the same order as
+/// serially, so the result is the same bit for bit.
+#[cfg(feature = "rayon")]
 fn with_helper<T>(
     op: &Operator<'_>,
     half: usize,
@@ -419,22 +421,30 @@ fn with_helper<T>(
     // `p` moves in and out of the slot (a pointer swap); the helper's rows come back in `hi`.
     let slot = RwLock::new(Vec::new());
     let hi = Mutex::new(vec![0.0; n - half]);
-    let (epoch, done, stop) = (AtomicU64::new(0), AtomicU64::new(0), AtomicBool::new(false));
-    std::thread::scope(|sc| {
-        sc.spawn(|| {
+    // The product published, the last one whose upper rows were claimed, the last one whose
+    // upper rows the helper finished.
+    let (epoch, claim, done) = (AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0));
+    let stop = AtomicBool::new(false);
+    rayon::in_place_scope(|sc| {
+        sc.spawn(|_| {
             let mut seen = 0;
             loop {
                 spin_until(|| epoch.load(Ordering::Acquire) > seen || stop.load(Ordering::Acquire));
-                if epoch.load(Ordering::Acquire) == seen {
+                let e = epoch.load(Ordering::Acquire);
+                if e == seen {
                     break;
                 }
-                seen += 1;
+                seen = e;
+                if claim
+                    .compare_exchange(e - 1, e, Ordering::AcqRel, Ordering::Acquire)
+                    .is_ok()
                 {
                     let p = slot.read().unwrap_or_else(PoisonError::into_inner);
                     let mut h = hi.lock().unwrap_or_else(PoisonError::into_inner);
                     op.apply_rows(&p, half / 2, &mut h);
+                    drop((p, h));
+                    done.store(e, Ordering::Release);
                 }
-                done.store(seen, Ordering::Release);
             }
         });
         let mut e = 0;
@@ -447,10 +457,19 @@ fn with_helper<T>(
             epoch.store(e, Ordering::Release);
             {
                 let pv = slot.read().unwrap_or_else(PoisonError::into_inner);
-                op.apply_rows(&pv, 0, &mut ap[..half]);
+                let (lo, up) = ap.split_at_mut(half);
+                op.apply_rows(&pv, 0, lo);
+                if claim
+                    .compare_exchange(e - 1, e, Ordering::AcqRel, Ordering::Acquire)
+                    .is_ok()
+                {
+                    // The helper has not taken them: the caller's own.
+                    op.apply_rows(&pv, half / 2, up);
+                } else {
+                    spin_until(|| done.load(Ordering::Acquire) == e);
+                    up.copy_from_slice(&hi.lock().unwrap_or_else(PoisonError::into_inner));
+                }
             }
-            spin_until(|| done.load(Ordering::Acquire) == e);
-            ap[half..].copy_from_slice(&hi.lock().unwrap_or_else(PoisonError::into_inner));
             std::mem::swap(
                 &mut *slot.write().unwrap_or_else(PoisonError::into_inner),
                 p,
@@ -463,6 +482,7 @@ fn with_helper<T>(
 }
 
 /// Spins until `ready`, yielding the core after a while.
+#[cfg(feature = "rayon")]
 fn spin_until(mut ready: impl FnMut() -> bool) {
     let mut spins = 0u32;
     while !ready() {
@@ -535,10 +555,6 @@ mod tests {
     #[test]
     fn solve_meets_its_tolerance_with_the_same_bits_on_two_threads() {
         let (sys, data, b) = test_system();
-        assert!(
-            sys.n >= TWO_THREADS_MIN_UNKNOWNS,
-            "the two-thread path is taken"
-        );
         let mu = 0.05;
         let mut x_seq = vec![0.0; sys.n];
         let it = sys.solve(&data, mu, &b, &mut x_seq, (1e-6, 2000), Par::Seq);
@@ -554,6 +570,10 @@ mod tests {
         assert!(res <= 1e-6 * dot(&b, &b).sqrt() * 1.0001, "residual {res}");
         #[cfg(feature = "rayon")]
         {
+            assert!(
+                sys.n >= TWO_THREADS_MIN_UNKNOWNS,
+                "the two-thread path is taken"
+            );
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(2)
                 .build()

@@ -10,7 +10,7 @@ use crate::par::for_rows;
 /// the factor (one-sided at the borders, zero across a side of one texel). The one rule of
 /// every gradient here.
 #[inline(always)]
-fn taps(i: usize, n: usize) -> (usize, usize, f32) {
+pub(super) fn taps(i: usize, n: usize) -> (usize, usize, f32) {
     match (i, n) {
         (_, 1) => (0, 0, 0.0),
         (0, _) => (0, 1, 1.0),

@@ -539,10 +539,97 @@ impl<'a, const CH: usize> Sampler<'a, CH> {
     }
 }
 
+impl Sampler<'_, 1> {
+    /// `[I, ∂I/∂x, ∂I/∂y]` at cell `c` of a plane: what a 3-channel sampler of the plane's
+    /// [`super::value_gradients_into`] gives there, bit for bit, computed from the plane's own
+    /// texels (12 reads), so a caller that samples gradients at warped positions needs no
+    /// buffer three times the plane's size.
+    #[inline(always)]
+    #[must_use]
+    pub fn sample_value_gradient(&self, c: &Cell) -> [f32; 3] {
+        debug_assert!(c.x0 >= 0 && c.y0 >= 0);
+        let (w, h) = (self.w, self.y0max as usize + 2);
+        let (x0, y0) = (c.x0 as usize, c.y0 as usize);
+        let s = self.src;
+        let (gx, gy);
+        let (top, bot);
+        if x0 >= 1 && x0 + 2 < w && y0 >= 1 && y0 + 2 < h {
+            // Inside: every tap is the central difference of its neighbours.
+            let row = |y: usize| -> [f32; 4] {
+                let r = &s[y * w + x0 - 1..y * w + x0 + 3];
+                [r[0], r[1], r[2], r[3]]
+            };
+            let (r0, r1, r2, r3) = (row(y0 - 1), row(y0), row(y0 + 1), row(y0 + 2));
+            top = [r1[1], r1[2]];
+            bot = [r2[1], r2[2]];
+            gx = [
+                [(r1[2] - r1[0]) * 0.5, (r1[3] - r1[1]) * 0.5],
+                [(r2[2] - r2[0]) * 0.5, (r2[3] - r2[1]) * 0.5],
+            ];
+            gy = [
+                [(r2[1] - r0[1]) * 0.5, (r2[2] - r0[2]) * 0.5],
+                [(r3[1] - r1[1]) * 0.5, (r3[2] - r1[2]) * 0.5],
+            ];
+        } else {
+            let at = |x: usize, y: usize| s[y * w + x];
+            let dx = |x: usize, y: usize| {
+                let (l, r, f) = super::gradients::taps(x, w);
+                (at(r, y) - at(l, y)) * f
+            };
+            let dy = |x: usize, y: usize| {
+                let (u, d, f) = super::gradients::taps(y, h);
+                (at(x, d) - at(x, u)) * f
+            };
+            top = [at(x0, y0), at(x0 + 1, y0)];
+            bot = [at(x0, y0 + 1), at(x0 + 1, y0 + 1)];
+            gx = [
+                [dx(x0, y0), dx(x0 + 1, y0)],
+                [dx(x0, y0 + 1), dx(x0 + 1, y0 + 1)],
+            ];
+            gy = [
+                [dy(x0, y0), dy(x0 + 1, y0)],
+                [dy(x0, y0 + 1), dy(x0 + 1, y0 + 1)],
+            ];
+        }
+        [
+            weighted2(top, bot, c.fx, c.fy),
+            weighted2(gx[0], gx[1], c.fx, c.fy),
+            weighted2(gy[0], gy[1], c.fx, c.fy),
+        ]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use ndarray::Array3;
+
+    /// The plane's value and gradients at any point, border cells included, are those of the
+    /// 3-channel sampler of `value_gradients_into`'s buffer, bit for bit.
+    #[test]
+    fn value_gradient_samples_are_the_gradient_buffers() {
+        for (w, h) in [(9usize, 7usize), (2, 2), (2, 5), (31, 3)] {
+            let v: Vec<f32> = (0..w * h)
+                .map(|i| (((i * 37) % 29) as f32 / 7.0).sin() + (i % w) as f32 * 0.1)
+                .collect();
+            let plane = super::super::Plane::from_vec(w, h, v).expect("sized");
+            let mut buf = Vec::new();
+            super::super::value_gradients_into(&plane, &mut buf, crate::Par::Seq);
+            let s1 = Sampler::<1>::new(plane.as_slice(), w, h);
+            let s3 = Sampler::<3>::new(&buf, w, h);
+            for k in 0..400 {
+                let x = (k as f32 * 0.173) % (w as f32 + 1.0) - 0.5;
+                let y = (k as f32 * 0.291) % (h as f32 + 1.0) - 0.5;
+                let (c1, c3) = (s1.cell(x, y), s3.cell(x, y));
+                let (a, b) = (s1.sample_value_gradient(&c1), s3.sample_cell(&c3));
+                assert_eq!(
+                    a.map(f32::to_bits),
+                    b.map(f32::to_bits),
+                    "{w}×{h} at ({x}, {y})"
+                );
+            }
+        }
+    }
 
     fn image(h: usize, w: usize, ch: usize) -> Array3<f32> {
         Array3::from_shape_fn((h, w, ch), |(r, c, k)| {
