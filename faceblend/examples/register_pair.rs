@@ -5,7 +5,7 @@
 //! ```text
 //! register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32]
 //!               [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N]
-//!               [--cg-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine]
+//!               [--cg-tolerance T] [--energy-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine]
 //!               [--min-level-spacing S] [--finest-level N] [--mesh-levels N]
 //!               [--sparse-min-spacing S] [--repeats N]
 //! ```
@@ -38,7 +38,7 @@ struct Args {
     cfg: RegistrationConfig,
 }
 
-const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine] [--min-level-spacing S] [--finest-level N] [--mesh-levels N] [--sparse-min-spacing S] [--repeats N]";
+const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T] [--energy-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine] [--min-level-spacing S] [--finest-level N] [--mesh-levels N] [--sparse-min-spacing S] [--repeats N]";
 
 /// The value of option `name` as a number.
 fn number<T: std::str::FromStr>(name: &str, v: String) -> Result<T, String>
@@ -66,6 +66,7 @@ fn parse() -> Result<Args, String> {
             "--iterations" => cfg.iterations = number(&a, value()?)?,
             "--fine-iterations" => cfg.fine_iterations = number(&a, value()?)?,
             "--cg-tolerance" => cfg.cg_tolerance = number(&a, value()?)?,
+            "--energy-tolerance" => cfg.energy_tolerance = number(&a, value()?)?,
             "--cg-max-iterations" => cfg.cg_max_iterations = number(&a, value()?)?,
             "--noise-level" => cfg.noise_level = number(&a, value()?)?,
             "--no-affine" => cfg.global_affine = false,

@@ -4,31 +4,55 @@
 //! what is here is the registration's own use of them.
 
 use facecore::image::{Plane, PlanePyramid, grey_into};
+use facecore::par::for_rows;
 use facecore::{Image, Par};
 
-/// Grey version of an image, with its mean over the valid texels removed when `normalise`;
-/// returns the plane and its standard deviation over the valid texels.
-pub(crate) fn prepare_grey(img: &Image, mask: &[bool], normalise: bool, par: Par) -> (Plane, f64) {
+/// Grey version of an image, with its mean over the valid texels removed and its values then
+/// multiplied by `gain(std)` when `normalise`; returns the plane and its standard deviation
+/// over the valid texels (before the gain).
+///
+/// The sums run per row in parallel with `par`, then over the rows in order, so they do not
+/// depend on the thread count; the shift and gain are one pass, `(v − mean) · gain`.
+pub(crate) fn prepare_grey(
+    img: &Image,
+    mask: &[bool],
+    normalise: bool,
+    gain: impl Fn(f64) -> f32 + Sync,
+    par: Par,
+) -> (Plane, f64) {
     let mut g = Plane::default();
     grey_into(&img.view(), &mut g, par);
     debug_assert_eq!(g.as_slice().len(), mask.len());
-    let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
-    for (&v, &m) in g.as_slice().iter().zip(mask) {
-        if m {
-            s += f64::from(v);
-            s2 += f64::from(v) * f64::from(v);
-            n += 1;
+    let (w, h) = g.size();
+    // Per row: Σ v, Σ v², the count of valid texels.
+    let mut rows = vec![[0.0f64; 3]; h];
+    let values = g.as_slice();
+    for_rows(par, &mut rows, 1, |r, out| {
+        let (vs, ms) = (&values[r * w..(r + 1) * w], &mask[r * w..(r + 1) * w]);
+        let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
+        for (&v, &m) in vs.iter().zip(ms) {
+            if m {
+                s += f64::from(v);
+                s2 += f64::from(v) * f64::from(v);
+                n += 1;
+            }
         }
-    }
-    let mean = if n > 0 { s / n as f64 } else { 0.0 };
-    let std = if n > 0 {
-        (s2 / n as f64 - mean * mean).max(0.0).sqrt()
+        out[0] = [s, s2, n as f64];
+    });
+    let [s, s2, n] = rows
+        .iter()
+        .fold([0.0f64; 3], |a, r| [a[0] + r[0], a[1] + r[1], a[2] + r[2]]);
+    let mean = if n > 0.0 { s / n } else { 0.0 };
+    let std = if n > 0.0 {
+        (s2 / n - mean * mean).max(0.0).sqrt()
     } else {
         0.0
     };
     if normalise {
-        let m = mean as f32;
-        g.as_mut_slice().iter_mut().for_each(|v| *v -= m);
+        let (m, k) = (mean as f32, gain(std));
+        for_rows(par, g.as_mut_slice(), w, |_, row| {
+            row.iter_mut().for_each(|v| *v = (*v - m) * k);
+        });
     }
     (g, std)
 }

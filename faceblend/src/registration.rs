@@ -395,7 +395,10 @@ pub(crate) fn check_inputs(from: &Image, to: &Image, mask: &Array2<bool>) -> Res
             "at least 2×2 texels",
         ));
     }
-    let valid = mask.iter().filter(|&&m| m).count();
+    let valid = match mask.as_slice() {
+        Some(s) => s.iter().filter(|&&m| m).count(),
+        None => mask.iter().filter(|&&m| m).count(),
+    };
     if valid < MIN_VALID_TEXELS {
         return Err(BlendError::EmptyMask {
             width: w,
@@ -426,14 +429,21 @@ pub fn register(
     let (h, w, _) = from.dim();
     // Validates the spacing before any work.
     let final_mesh = ControlMesh::new(w, h, cfg.spacing)?;
-    let mask0: Vec<bool> = mask.iter().copied().collect();
-    let (last, std_last) = prepare_grey(from, &mask0, cfg.normalise_brightness, cfg.par);
-    let (mut first, std_first) = prepare_grey(to, &mask0, cfg.normalise_brightness, cfg.par);
-    if cfg.normalise_brightness && std_first > 0.0 && std_last > 0.0 {
-        // Contrast too: a lighting gain between the clips scales the texture's variations.
-        let k = (std_last / std_first) as f32;
-        first.as_mut_slice().iter_mut().for_each(|v| *v *= k);
-    }
+    let mask0: Vec<bool> = match mask.as_slice() {
+        Some(s) => s.to_vec(),
+        None => mask.iter().copied().collect(),
+    };
+    let normalise = cfg.normalise_brightness;
+    let (last, std_last) = prepare_grey(from, &mask0, normalise, |_| 1.0, cfg.par);
+    // Contrast too: a lighting gain between the clips scales the texture's variations.
+    let gain = |std_first: f64| {
+        if std_first > 0.0 && std_last > 0.0 {
+            (std_last / std_first) as f32
+        } else {
+            1.0
+        }
+    };
+    let (first, _) = prepare_grey(to, &mask0, normalise, gain, cfg.par);
 
     // How many levels: limited by the image size and by a mesh spacing of at least 1 texel.
     let max_by_spacing = cfg.spacing.log2().floor() as usize + 1;
