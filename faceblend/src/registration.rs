@@ -146,7 +146,12 @@ pub struct RegistrationConfig {
     /// Default 0.01.
     pub step_tolerance: f64,
     /// A level also stops when an accepted step lowers the energy by less than this fraction.
-    /// Default 1e-3.
+    /// Default 0.02: on the 1024² pairs of `benches/peer_pair.py` the step after one that
+    /// gained under 2 % gained under 1 % or was rejected whole and halved (the face texture's
+    /// affine + bumps pair, half resolution: 1.5 %, then neither the step nor its half lowered
+    /// the energy), so stopping there leaves the end-point errors as they were at 1e-3 (the
+    /// bumps pair 0.130 → 0.129 texel, the others to 0.0001) and saves a solve and two passes
+    /// on three pairs of four; the 256² test pairs do not change.
     pub energy_tolerance: f64,
     /// Relative residual at which the conjugate-gradient solve stops. Default 1e-2: an
     /// inexact Newton step (the next Gauss-Newton step corrects what it leaves), a third of the
@@ -212,7 +217,7 @@ impl Default for RegistrationConfig {
             iterations: 3,
             fine_iterations: 1,
             step_tolerance: 0.01,
-            energy_tolerance: 1e-3,
+            energy_tolerance: 2e-2,
             cg_tolerance: 1e-2,
             cg_max_iterations: 60,
             normalise_brightness: true,
