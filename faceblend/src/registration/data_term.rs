@@ -41,8 +41,8 @@ pub(super) struct Level {
     pub(super) col_cells: Vec<(usize, f64)>,
     /// Per control-cell column, its texel columns `[start, end)`.
     pub(super) cell_cols: Vec<(usize, usize)>,
-    /// Texel column `x` as a float.
-    pub(super) col_x: Vec<f64>,
+    /// Per texel column, its fraction `fx` (as in `col_cells`) and `x` as a float.
+    pub(super) col_fx: Vec<[f64; 2]>,
     /// Whether a pass sums only the texels with `x + y` even, weighted twice (the data term's
     /// unbiased estimate from half the texels; [`super::RegistrationConfig::sparse_min_spacing`]).
     pub(super) sparse: bool,
@@ -214,14 +214,16 @@ impl Level {
                         }
                         let mut m = Moments::default();
                         // A sparse level takes the texels with `x + y` even.
-                        let first = if self.sparse { x0 + (x0 + y) % 2 } else { x0 };
-                        for x in (first..x1).step_by(1 + usize::from(self.sparse)) {
+                        let step = 1 + usize::from(self.sparse);
+                        let mut x = if self.sparse { x0 + (x0 + y) % 2 } else { x0 };
+                        while x < x1 {
                             let idx = row + x;
+                            let [fx, xf] = self.col_fx[x];
+                            x += step;
                             if !self.mask[idx] {
                                 continue;
                             }
-                            let fx = self.col_cells[x].1;
-                            let px = self.col_x[x] + da[0] + fx * db[0];
+                            let px = xf + da[0] + fx * db[0];
                             let py = yf + da[1] + fx * db[1];
                             if !self.lands(px, py, xmax, ymax) {
                                 continue;
@@ -320,7 +322,7 @@ impl Level {
             facecore::par::yield_point();
             let yf = y as f64;
             let v = (((yf + 0.5) * self.inv_scale - 0.5) - cy) / radius;
-            for (x, &xf) in self.col_x.iter().enumerate() {
+            for (x, &[_, xf]) in self.col_fx.iter().enumerate() {
                 let idx = y * w + x;
                 if !self.mask[idx] {
                     continue;
@@ -486,6 +488,11 @@ fn level_of(
         }
         cell_cols[j].1 = x + 1;
     }
+    let col_fx = col_cells
+        .iter()
+        .enumerate()
+        .map(|(x, c)| [c.1, x as f64])
+        .collect();
     let mut bands = Vec::new();
     let mut y0 = 0;
     while y0 < h {
@@ -510,7 +517,7 @@ fn level_of(
         bands,
         cell_cols,
         col_cells,
-        col_x: (0..w).map(|x| x as f64).collect(),
+        col_fx,
         sparse,
         par,
     }
