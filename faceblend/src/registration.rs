@@ -46,8 +46,9 @@
 //! `(GᵀG + μ DᵀD ⊗ I₂) δ = Gᵀ r − μ (DᵀD ⊗ I₂) Φ` (`GᵀG` assembled in 2 × 2 vertex
 //! blocks on the mesh's edge pattern, fixed once; `DᵀD`'s integer stencil added to them, and
 //! its couplings two edges apart kept beside them) by conjugate gradients with a block-Jacobi
-//! preconditioner (each vertex's 2 × 2 block); the system has `2 · (#control vertices)`
-//! unknowns. A step that raises `E` is halved once, then the level stops. Coarse to fine over
+//! preconditioner (each vertex's 2 × 2 block), whose products a job on rayon's pool shares
+//! row by row with [`Par::Rayon`] (the same bits as serially); the system has
+//! `2 · (#control vertices)` unknowns. A step that raises `E` is halved once, then the level stops. Coarse to fine over
 //! a Gaussian pyramid: the global affine fit on the coarsest level, the mesh on the finest
 //! [`RegistrationConfig::mesh_levels`]. By default the control mesh is the same at every level
 //! (its vertices scaled with the level), so `Φ` carries over without interpolation
@@ -63,10 +64,11 @@
 //! ([`RegistrationConfig::cg_tolerance`]), the normal equations of a trial step are gathered
 //! only when another step may follow, and the residual of the zero warp is read off without
 //! interpolating. A pass sums each texel row of a control triangle as moments of the row's
-//! barycentric coordinate and folds them into the triangle's normal equations once
-//! (`data_term.rs`); a pass for the cost alone samples the intensity plane, not the
-//! intensity-and-gradient one; levels with large control cells sum a checkerboard half of
-//! their texels ([`RegistrationConfig::sparse_min_spacing`]). Measured at 1024²
+//! barycentric coordinate and folds them into the triangle's normal equations once per band
+//! of rows (`data_term.rs`); it samples the intensity and its central differences from the
+//! intensity plane itself; levels with large control cells sum a checkerboard half of their
+//! texels ([`RegistrationConfig::sparse_min_spacing`]); the affine fit sums its 6 × 6 system
+//! per texel; a level stops once a step gains little ([`RegistrationConfig::energy_tolerance`]). Measured at 1024²
 //! (`register_pair`, the pairs of `benches/peer_pair.py`, `docs/performance.md`): 200 → 85 ms
 //! on the face texture's affine + bumps pair, end-point error 0.349 → 0.349 texel.
 //!

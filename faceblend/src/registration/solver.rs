@@ -318,11 +318,31 @@ impl System {
                 }
             })
             .collect();
-        let precondition = |r: &[f64], z: &mut [f64]| {
-            for ((zu, ru), m) in z.chunks_exact_mut(2).zip(r.chunks_exact(2)).zip(&inv) {
+        // z = M⁻¹ r, returning rᵀz (the sums of `dot`, in its order, fused into the pass).
+        let precondition = |r: &[f64], z: &mut [f64]| -> f64 {
+            let block = |zu: &mut [f64], ru: &[f64], m: &[f64; 4]| {
                 zu[0] = m[0] * ru[0] + m[1] * ru[1];
                 zu[1] = m[2] * ru[0] + m[3] * ru[1];
+            };
+            let mut s = [0.0f64; 4];
+            let (zc, rc) = (z.chunks_exact_mut(4), r.chunks_exact(4));
+            let tail = rc.remainder();
+            let mut vs = inv.chunks_exact(2);
+            let mut zc = zc;
+            for ((zq, rq), m) in (&mut zc).zip(rc).zip(&mut vs) {
+                block(&mut zq[..2], &rq[..2], &m[0]);
+                block(&mut zq[2..], &rq[2..], &m[1]);
+                for k in 0..4 {
+                    s[k] += rq[k] * zq[k];
+                }
             }
+            let zt = zc.into_remainder();
+            let mut t = 0.0;
+            if let (Some(m), false) = (vs.remainder().first(), tail.is_empty()) {
+                block(zt, tail, m);
+                t = tail.iter().zip(zt.iter()).map(|(a, b)| a * b).sum();
+            }
+            (s[0] + s[1]) + (s[2] + s[3]) + t
         };
         let op = self.operator(data, mu);
         #[cfg(not(feature = "rayon"))]
@@ -347,7 +367,7 @@ fn cg(
     x: &mut [f64],
     tol: f64,
     max_it: usize,
-    precondition: &dyn Fn(&[f64], &mut [f64]),
+    precondition: &dyn Fn(&[f64], &mut [f64]) -> f64,
     apply: &mut dyn FnMut(&mut Vec<f64>, &mut [f64]),
 ) -> usize {
     let n = b.len();
@@ -358,10 +378,9 @@ fn cg(
         return 0;
     }
     let mut z = vec![0.0; n];
-    precondition(&r, &mut z);
+    let mut rz = precondition(&r, &mut z);
     let mut p = z.clone();
     let mut ap = vec![0.0; n];
-    let mut rz = dot(&r, &z);
     for it in 0..max_it {
         facecore::par::yield_point();
         apply(&mut p, &mut ap);
@@ -370,15 +389,29 @@ fn cg(
             return it;
         }
         let alpha = rz / pap;
-        for ((xi, ri), (pi, api)) in x.iter_mut().zip(r.iter_mut()).zip(p.iter().zip(&ap)) {
-            *xi += alpha * pi;
-            *ri -= alpha * api;
+        // x += α p, r −= α A p, and rᵀr in `dot`'s order, in one pass.
+        let mut s = [0.0f64; 4];
+        let mut xc = x.chunks_exact_mut(4);
+        let mut rc = r.chunks_exact_mut(4);
+        let (pc, ac) = (p.chunks_exact(4), ap.chunks_exact(4));
+        let (pt, at) = (pc.remainder(), ac.remainder());
+        for ((xq, rq), (pq, aq)) in (&mut xc).zip(&mut rc).zip(pc.zip(ac)) {
+            for k in 0..4 {
+                xq[k] += alpha * pq[k];
+                rq[k] -= alpha * aq[k];
+                s[k] += rq[k] * rq[k];
+            }
         }
-        if dot(&r, &r).sqrt() <= tol * bnorm {
+        let (xt, rt) = (xc.into_remainder(), rc.into_remainder());
+        for ((xi, ri), (pi, ai)) in xt.iter_mut().zip(rt.iter_mut()).zip(pt.iter().zip(at)) {
+            *xi += alpha * pi;
+            *ri -= alpha * ai;
+        }
+        let rr = (s[0] + s[1]) + (s[2] + s[3]) + rt.iter().map(|v| v * v).sum::<f64>();
+        if rr.sqrt() <= tol * bnorm {
             return it + 1;
         }
-        precondition(&r, &mut z);
-        let rz_new = dot(&r, &z);
+        let rz_new = precondition(&r, &mut z);
         let beta = rz_new / rz;
         rz = rz_new;
         for (pi, zi) in p.iter_mut().zip(&z) {
