@@ -486,6 +486,8 @@ pub fn register(
     let mut rms_before = f64::NAN;
     let mut rms_after = f64::NAN;
     let mut ebuf = Vec::with_capacity(2 * sys.n);
+    // The normal equations' buffers, kept from level to level.
+    let (mut data, mut rhs, mut delta, mut kphi) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
 
     // Coarse levels stop at the finest level registered; the full-resolution level then only
     // gives the report's residuals.
@@ -526,10 +528,11 @@ pub fn register(
             (mesh, phi) = refine(&mesh, &phi, spacing)?;
             sys = System::new(&mesh);
         }
-        let mut data = vec![0.0f64; sys.data_len()];
-        let mut rhs = vec![0.0f64; sys.n];
-        let mut delta = vec![0.0f64; sys.n];
-        let mut kphi = vec![0.0f64; sys.n];
+        // Every value is written before it is read (gather, solve, apply_reg).
+        data.resize(sys.data_len(), 0.0);
+        for v in [&mut rhs, &mut delta, &mut kphi] {
+            v.resize(sys.n, 0.0);
+        }
         let lv = take_level(l, &mesh);
         let scale = 1.0 / lv.inv_scale;
         // The same at every level (module docs): Φ and the data scale alike with the level.

@@ -9,9 +9,10 @@
 //! per registration; the regulariser is applied matrix-free.
 
 #[cfg(feature = "rayon")]
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::RwLock;
 #[cfg(feature = "rayon")]
-use std::sync::{Mutex, PoisonError, RwLock};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Mutex, PoisonError};
 
 use crate::control_mesh::ControlMesh;
 use facecore::Par;
@@ -77,6 +78,20 @@ pub(super) struct System {
     reg_far: Vec<f64>,
     /// The mesh, whose stencils apply `D` and `Dᵀ`.
     mesh: ControlMesh,
+    /// Taken by a solve and given back.
+    buffers: Mutex<SolveBuffers>,
+}
+
+/// The buffers of a solve, kept between the solves of a registration (a 1024² registration
+/// solves seven times; fresh buffers of this size come from the system, page by page, each
+/// time).
+#[derive(Default)]
+struct SolveBuffers {
+    near: Vec<[[f64; 2]; 2]>,
+    far: Vec<f64>,
+    inv: Vec<[f64; 4]>,
+    /// The conjugate-gradient vectors `r`, `z`, `p`, `A p`.
+    cg: [Vec<f64>; 4],
 }
 
 /// `A + μ DᵀD ⊗ I₂` with its values assembled for one solve: the data blocks with `μ DᵀD`
@@ -201,6 +216,7 @@ impl System {
             fcol,
             reg_far,
             mesh: mesh.clone(),
+            buffers: Mutex::default(),
         }
     }
 
@@ -265,16 +281,31 @@ impl System {
     }
 
     /// The operator `A + μ DᵀD ⊗ I₂` of the data block values `data`.
+    #[cfg(test)]
     fn operator(&self, data: &[f64], mu: f64) -> Operator<'_> {
-        let near = data
-            .chunks_exact(4)
-            .zip(&self.reg_near)
-            .map(|(b, &k)| [[b[0] + mu * k, b[2]], [b[1], b[3] + mu * k]])
-            .collect();
+        self.operator_in(data, mu, Vec::new(), Vec::new())
+    }
+
+    /// [`System::operator`] in the buffers `near` and `far`.
+    fn operator_in(
+        &self,
+        data: &[f64],
+        mu: f64,
+        mut near: Vec<[[f64; 2]; 2]>,
+        mut far: Vec<f64>,
+    ) -> Operator<'_> {
+        near.clear();
+        near.extend(
+            data.chunks_exact(4)
+                .zip(&self.reg_near)
+                .map(|(b, &k)| [[b[0] + mu * k, b[2]], [b[1], b[3] + mu * k]]),
+        );
+        far.clear();
+        far.extend(self.reg_far.iter().map(|&k| mu * k));
         Operator {
             sys: self,
             near,
-            far: self.reg_far.iter().map(|&k| mu * k).collect(),
+            far,
         }
     }
 
@@ -299,25 +330,24 @@ impl System {
         par: Par,
     ) -> usize {
         let n = self.n;
+        let mut bufs =
+            std::mem::take(&mut *self.buffers.lock().unwrap_or_else(PoisonError::into_inner));
         // Block-Jacobi: the inverse of each vertex's 2 × 2 diagonal block (the x–y coupling of
         // its texels' gradients), or of its diagonal where the block is not definite.
-        let inv: Vec<[f64; 4]> = self
-            .diag_pos
-            .chunks_exact(2)
-            .enumerate()
-            .map(|(u, pos)| {
-                let k = mu * self.reg_diag[u];
-                let b = &data[pos[0]..pos[0] + 4];
-                let (a00, a01, a10, a11) = (b[0] + k, b[1], b[2], b[3] + k);
-                let det = a00 * a11 - a01 * a10;
-                if a00 > 0.0 && a11 > 0.0 && det > 1e-12 * a00 * a11 {
-                    [a11 / det, -a01 / det, -a10 / det, a00 / det]
-                } else {
-                    let d = |a: f64| if a > 0.0 { 1.0 / a } else { 1.0 };
-                    [d(a00), 0.0, 0.0, d(a11)]
-                }
-            })
-            .collect();
+        let mut inv = std::mem::take(&mut bufs.inv);
+        inv.clear();
+        inv.extend(self.diag_pos.chunks_exact(2).enumerate().map(|(u, pos)| {
+            let k = mu * self.reg_diag[u];
+            let b = &data[pos[0]..pos[0] + 4];
+            let (a00, a01, a10, a11) = (b[0] + k, b[1], b[2], b[3] + k);
+            let det = a00 * a11 - a01 * a10;
+            if a00 > 0.0 && a11 > 0.0 && det > 1e-12 * a00 * a11 {
+                [a11 / det, -a01 / det, -a10 / det, a00 / det]
+            } else {
+                let d = |a: f64| if a > 0.0 { 1.0 / a } else { 1.0 };
+                [d(a00), 0.0, 0.0, d(a11)]
+            }
+        }));
         // z = M⁻¹ r, returning rᵀz (the sums of `dot`, in its order, fused into the pass).
         let precondition = |r: &[f64], z: &mut [f64]| -> f64 {
             let block = |zu: &mut [f64], ru: &[f64], m: &[f64; 4]| {
@@ -344,19 +374,34 @@ impl System {
             }
             (s[0] + s[1]) + (s[2] + s[3]) + t
         };
-        let op = self.operator(data, mu);
+        let op = self.operator_in(
+            data,
+            mu,
+            std::mem::take(&mut bufs.near),
+            std::mem::take(&mut bufs.far),
+        );
+        let vecs = &mut bufs.cg;
         #[cfg(not(feature = "rayon"))]
         let _ = (par, n);
         #[cfg(feature = "rayon")]
-        if two_threads(par, n) {
+        let its = if two_threads(par, n) {
             let half = n / 4 * 2;
-            return with_helper(&op, half, |apply| {
-                cg(b, x, tol, max_it, &precondition, apply)
-            });
-        }
-        cg(b, x, tol, max_it, &precondition, &mut |p, ap| {
+            with_helper(&op, half, |apply| {
+                cg(b, x, (tol, max_it), vecs, &precondition, apply)
+            })
+        } else {
+            cg(b, x, (tol, max_it), vecs, &precondition, &mut |p, ap| {
+                op.apply(p, ap)
+            })
+        };
+        #[cfg(not(feature = "rayon"))]
+        let its = cg(b, x, (tol, max_it), vecs, &precondition, &mut |p, ap| {
             op.apply(p, ap)
-        })
+        });
+        (bufs.near, bufs.far) = (op.near, op.far);
+        bufs.inv = inv;
+        *self.buffers.lock().unwrap_or_else(PoisonError::into_inner) = bufs;
+        its
     }
 }
 
@@ -365,26 +410,28 @@ impl System {
 fn cg(
     b: &[f64],
     x: &mut [f64],
-    tol: f64,
-    max_it: usize,
+    (tol, max_it): (f64, usize),
+    [r, z, p, ap]: &mut [Vec<f64>; 4],
     precondition: &dyn Fn(&[f64], &mut [f64]) -> f64,
     apply: &mut dyn FnMut(&mut Vec<f64>, &mut [f64]),
 ) -> usize {
     let n = b.len();
     x.iter_mut().for_each(|v| *v = 0.0);
-    let mut r = b.to_vec();
+    r.clear();
+    r.extend_from_slice(b);
     let bnorm = dot(b, b).sqrt();
     if bnorm == 0.0 {
         return 0;
     }
-    let mut z = vec![0.0; n];
-    let mut rz = precondition(&r, &mut z);
-    let mut p = z.clone();
-    let mut ap = vec![0.0; n];
+    z.resize(n, 0.0);
+    let mut rz = precondition(r, z);
+    p.clear();
+    p.extend_from_slice(z);
+    ap.resize(n, 0.0);
     for it in 0..max_it {
         facecore::par::yield_point();
-        apply(&mut p, &mut ap);
-        let pap = dot(&p, &ap);
+        apply(p, ap);
+        let pap = dot(p, ap);
         if pap <= 0.0 || !pap.is_finite() {
             return it;
         }
@@ -411,10 +458,10 @@ fn cg(
         if rr.sqrt() <= tol * bnorm {
             return it + 1;
         }
-        let rz_new = precondition(&r, &mut z);
+        let rz_new = precondition(r, z);
         let beta = rz_new / rz;
         rz = rz_new;
-        for (pi, zi) in p.iter_mut().zip(&z) {
+        for (pi, zi) in p.iter_mut().zip(z.iter()) {
             *pi = zi + beta * *pi;
         }
     }
