@@ -4,8 +4,10 @@
 //!
 //! ```text
 //! register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32]
-//!               [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N]
-//!               [--cg-tolerance T] [--energy-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine]
+//!               [--spacing S] [--lambda L] [--levels N] [--iterations N]
+//!               [--first-mesh-iterations N] [--fine-iterations N]
+//!               [--cg-tolerance T] [--energy-tolerance T] [--cg-max-iterations N]
+//!               [--noise-level S] [--no-affine]
 //!               [--min-level-spacing S] [--finest-level N] [--mesh-levels N]
 //!               [--sparse-min-spacing S] [--repeats N]
 //! ```
@@ -38,7 +40,7 @@ struct Args {
     cfg: RegistrationConfig,
 }
 
-const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--fine-iterations N] [--cg-tolerance T] [--energy-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine] [--min-level-spacing S] [--finest-level N] [--mesh-levels N] [--sparse-min-spacing S] [--repeats N]";
+const USAGE: &str = "usage: register_pair FIRST.png LAST.png [--truth TRUTH.f32] [--mask MASK.png] [--out FIELD.f32] [--spacing S] [--lambda L] [--levels N] [--iterations N] [--first-mesh-iterations N] [--fine-iterations N] [--cg-tolerance T] [--energy-tolerance T] [--cg-max-iterations N] [--noise-level S] [--no-affine] [--min-level-spacing S] [--finest-level N] [--mesh-levels N] [--sparse-min-spacing S] [--repeats N]";
 
 /// The value of option `name` as a number.
 fn number<T: std::str::FromStr>(name: &str, v: String) -> Result<T, String>
@@ -65,6 +67,7 @@ fn parse() -> Result<Args, String> {
             "--levels" => cfg.levels = number(&a, value()?)?,
             "--iterations" => cfg.iterations = number(&a, value()?)?,
             "--fine-iterations" => cfg.fine_iterations = number(&a, value()?)?,
+            "--first-mesh-iterations" => cfg.first_mesh_iterations = number(&a, value()?)?,
             "--cg-tolerance" => cfg.cg_tolerance = number(&a, value()?)?,
             "--energy-tolerance" => cfg.energy_tolerance = number(&a, value()?)?,
             "--cg-max-iterations" => cfg.cg_max_iterations = number(&a, value()?)?,

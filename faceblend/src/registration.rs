@@ -139,6 +139,13 @@ pub struct RegistrationConfig {
     /// a tenth more off at 1024² (face texture 0.349 either way, `flow.py`'s pair 0.120 →
     /// 0.132) but loses on the 256² affine + bumps test pair (0.034 → 0.039 texel).
     pub iterations: usize,
+    /// Gauss-Newton iterations at most on the coarsest level the mesh is registered on (when
+    /// it is not the full resolution), at most [`RegistrationConfig::iterations`]. Default 2:
+    /// that level starts from the affine fit and only gives the next level its start; a third
+    /// step there moved the end-point error by at most 0.003 texel on the 1024² pairs of
+    /// `benches/peer_pair.py` (`flow.py`'s 0.120 → 0.122 at 2, the face pairs to 0.0003) and
+    /// by at most 0.0006 on the 256² test pairs, for 5–7 % of a registration's time.
+    pub first_mesh_iterations: usize,
     /// Gauss-Newton iterations at full resolution (level 0) at most. Default 1: the coarse
     /// levels have already found the warp to a fraction of a texel (the mesh is the same at
     /// every level), a full-resolution pass costs as much as all coarser levels together, and
@@ -217,6 +224,7 @@ impl Default for RegistrationConfig {
             mesh_levels: 3,
             sparse_min_spacing: 8.0,
             iterations: 3,
+            first_mesh_iterations: 2,
             fine_iterations: 1,
             step_tolerance: 0.01,
             energy_tolerance: 2e-2,
@@ -576,6 +584,8 @@ pub fn register(
         };
         let max_iterations = if l == 0 {
             cfg.fine_iterations
+        } else if l == mesh_top {
+            cfg.first_mesh_iterations.min(cfg.iterations)
         } else {
             cfg.iterations
         };
