@@ -259,15 +259,7 @@ impl Level {
             }
             (cost, count, acc)
         };
-        // Without the `rayon` feature `Par::Rayon` runs serially, as facecore's kernels do.
-        let results: Vec<(f64, usize, Vec<[f64; ACC]>)> = match self.par {
-            #[cfg(feature = "rayon")]
-            Par::Rayon => {
-                use rayon::prelude::*;
-                self.bands.par_iter().map(band).collect()
-            }
-            _ => self.bands.iter().map(band).collect(),
-        };
+        let results = self.map_bands(band);
         let mut pass = Pass {
             cost: 0.0,
             count: 0,
@@ -283,6 +275,19 @@ impl Level {
 }
 
 impl Level {
+    /// `f` of each band of rows, in order; on rayon's pool with [`Par::Rayon`] (serially
+    /// without the `rayon` feature, as facecore's kernels do).
+    fn map_bands<T: Send>(&self, f: impl Fn(&(usize, usize, usize)) -> T + Sync + Send) -> Vec<T> {
+        match self.par {
+            #[cfg(feature = "rayon")]
+            Par::Rayon => {
+                use rayon::prelude::*;
+                self.bands.par_iter().map(f).collect()
+            }
+            _ => self.bands.iter().map(f).collect(),
+        }
+    }
+
     /// Whether a texel warped to `(px, py)` counts: inside the texture (`[0, xmax] × [0,
     /// ymax]`) and nearest to a valid texel.
     #[inline(always)]
@@ -316,56 +321,67 @@ impl Level {
         let (w, h) = (self.w, self.h);
         let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
         let scale = 1.0 / self.inv_scale;
-        let (mut cost, mut count, mut acc) = (0.0f64, 0usize, [0.0f64; ACC]);
         let grad = fits_sampler(w, h).then(|| Sampler::<1>::new(&self.value, w, h));
-        for y in 0..h {
+        // The sums of a band of rows (the mesh pass's bands), the bands summed in order, so
+        // the result does not depend on the thread count.
+        let band = |&(_, y0, y1): &(usize, usize, usize)| -> (f64, usize, [f64; ACC]) {
             facecore::par::yield_point();
-            let yf = y as f64;
-            let v = (((yf + 0.5) * self.inv_scale - 0.5) - cy) / radius;
-            for (x, &[_, xf]) in self.col_fx.iter().enumerate() {
-                let idx = y * w + x;
-                if !self.mask[idx] {
-                    continue;
-                }
-                let u = (((xf + 0.5) * self.inv_scale - 0.5) - cx) / radius;
-                let px = xf + scale * (u * p[0] + v * p[1] + p[2]);
-                let py = yf + scale * (u * p[3] + v * p[4] + p[5]);
-                if !self.lands(px, py, xmax, ymax) {
-                    continue;
-                }
-                let (i, g) = if normal_equations {
-                    let o = match &grad {
-                        Some(sm) => sm.sample_value_gradient(&sm.cell(px as f32, py as f32)),
-                        None => {
-                            let mut o = [0.0f32; 3];
-                            let (x, y) = (px as f32, py as f32);
-                            sample_clamped_f32(&self.src, (w, h, 3), x, y, &mut o);
-                            o
-                        }
+            let (mut cost, mut count, mut acc) = (0.0f64, 0usize, [0.0f64; ACC]);
+            for y in y0..y1 {
+                let yf = y as f64;
+                let v = (((yf + 0.5) * self.inv_scale - 0.5) - cy) / radius;
+                for (x, &[_, xf]) in self.col_fx.iter().enumerate() {
+                    let idx = y * w + x;
+                    if !self.mask[idx] {
+                        continue;
+                    }
+                    let u = (((xf + 0.5) * self.inv_scale - 0.5) - cx) / radius;
+                    let px = xf + scale * (u * p[0] + v * p[1] + p[2]);
+                    let py = yf + scale * (u * p[3] + v * p[4] + p[5]);
+                    if !self.lands(px, py, xmax, ymax) {
+                        continue;
+                    }
+                    let (i, g) = if normal_equations {
+                        let o = match &grad {
+                            Some(sm) => sm.sample_value_gradient(&sm.cell(px as f32, py as f32)),
+                            None => {
+                                let mut o = [0.0f32; 3];
+                                let (x, y) = (px as f32, py as f32);
+                                sample_clamped_f32(&self.src, (w, h, 3), x, y, &mut o);
+                                o
+                            }
+                        };
+                        (o[0], [f64::from(o[1]), f64::from(o[2])])
+                    } else {
+                        let i =
+                            sample_first_clamped_f32(&self.value, (w, h, 1), px as f32, py as f32);
+                        (i, [0.0; 2])
                     };
-                    (o[0], [f64::from(o[1]), f64::from(o[2])])
-                } else {
-                    let i = sample_first_clamped_f32(&self.value, (w, h, 1), px as f32, py as f32);
-                    (i, [0.0; 2])
-                };
-                let r = f64::from(self.tgt[idx] - i);
-                cost += r * r;
-                count += 1;
-                if normal_equations {
-                    let j = [u, v, 1.0, u, v, 1.0];
-                    let jac: [f64; 6] = std::array::from_fn(|k| scale * g[k / 3] * j[k]);
-                    let mut k = 0;
-                    for a in 0..6 {
-                        for b in a..6 {
-                            acc[k] += jac[a] * jac[b];
-                            k += 1;
+                    let r = f64::from(self.tgt[idx] - i);
+                    cost += r * r;
+                    count += 1;
+                    if normal_equations {
+                        let j = [u, v, 1.0, u, v, 1.0];
+                        let jac: [f64; 6] = std::array::from_fn(|k| scale * g[k / 3] * j[k]);
+                        let mut k = 0;
+                        for a in 0..6 {
+                            for b in a..6 {
+                                acc[k] += jac[a] * jac[b];
+                                k += 1;
+                            }
+                            acc[21 + a] += jac[a] * r;
                         }
-                        acc[21 + a] += jac[a] * r;
                     }
                 }
             }
-        }
-        (cost, count, acc)
+            (cost, count, acc)
+        };
+        self.map_bands(band)
+            .iter()
+            .fold((0.0, 0, [0.0; ACC]), |(c, n, mut a), (bc, bn, ba)| {
+                a.iter_mut().zip(ba).for_each(|(s, v)| *s += v);
+                (c + bc, n + bn, a)
+            })
     }
 
     /// The cost of the zero warp: what [`Level::pass`] returns for `Φ = 0` (a texel centre is
