@@ -157,12 +157,12 @@ def main():
     for job in a.jobs.split(","):
         argv, pairs = JOBS[job]
         doc = run_peer(a.peers, argv)
-        load = doc.get("contention", {}).get("other_procs_cores_avg")
+        other = doc.get("contention", {}).get("other_procs_cores_avg")
         for method, filt, field, scale, bench, ident, what in pairs:
             peer_s = pick(doc, method, filt)[field] * scale
             ours_s = run_ours(bench, ident, a.measurement_time)
             rows.append(f"| {what} | {method} | {fmt(peer_s)} | `{ident}` | {fmt(ours_s)} | "
-                        f"{peer_s / ours_s:.2f} | {load} |")
+                        f"{peer_s / ours_s:.2f} | {other} |")
             print(rows[-1], flush=True)
     table = "\n".join(rows)
     print(table)
