@@ -369,8 +369,7 @@ impl ControlMesh {
 
     /// `DᵀD` as a sparse `vertices × vertices` matrix (the same for both components), with
     /// `D` the stacked second differences of [`ControlMesh::bending_energy2`]: a vertex couples
-    /// to itself, its edge neighbours and the vertices two edges away along an edge direction
-    /// ([`ControlMesh::far_neighbours`]).
+    /// to itself, its edge neighbours and the vertices two edges away along an edge direction.
     #[must_use]
     pub fn bending_matrix(&self) -> CsMat<f64> {
         let n = self.vertex_count();

@@ -68,9 +68,11 @@
 //! of rows (`data_term.rs`); it samples the intensity and its central differences from the
 //! intensity plane itself; levels with large control cells sum a checkerboard half of their
 //! texels ([`RegistrationConfig::sparse_min_spacing`]); the affine fit sums its 6 × 6 system
-//! per texel; a level stops once a step gains little ([`RegistrationConfig::energy_tolerance`]). Measured at 1024²
-//! (`register_pair`, the pairs of `benches/peer_pair.py`, `docs/performance.md`): 200 → 85 ms
-//! on the face texture's affine + bumps pair, end-point error 0.349 → 0.349 texel.
+//! per texel; a level stops once a step gains little ([`RegistrationConfig::energy_tolerance`]).
+//! Measured at 1024² (`benches/register_side_by_side.py` on the pairs of `benches/peer_pair.py`,
+//! `docs/performance.md`): on the face texture's affine + bumps pair 217 ms against DIS
+//! medium's 99 ms before these, 90 ms against its 93 ms after, end-point error 0.349 → 0.348
+//! texel (DIS 0.388).
 //!
 //! Registration runs on grey images (Rec. 601 for colour), by default with each image's mean
 //! over the valid texels removed and `T_first` scaled to `T_last`'s standard deviation, so a
