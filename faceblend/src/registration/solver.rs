@@ -489,7 +489,8 @@ fn two_threads(par: Par, n: usize) -> bool {
 /// so the helper is one job of the pool for the solve's duration, spinning on an epoch
 /// counter. Whoever claims a product's upper rows first computes them: when the pool's
 /// threads are busy elsewhere the caller does them itself, so the solve never waits on a
-/// helper that has not started. Each row is summed by one thread, in the same order as
+/// helper that has not started, and a helper left waiting too long (its caller paused)
+/// leaves. Each row is summed by one thread, in the same order as
 /// serially, so the result is the same bit for bit.
 #[cfg(feature = "rayon")]
 fn with_helper<T>(
@@ -509,7 +510,10 @@ fn with_helper<T>(
         sc.spawn(|_| {
             let mut seen = 0;
             loop {
-                spin_until(|| epoch.load(Ordering::Acquire) > seen || stop.load(Ordering::Acquire));
+                let ready = || epoch.load(Ordering::Acquire) > seen || stop.load(Ordering::Acquire);
+                if !spin_until_or(HELPER_PATIENCE, ready) {
+                    break;
+                }
                 let e = epoch.load(Ordering::Acquire);
                 if e == seen {
                     break;
@@ -564,16 +568,34 @@ fn with_helper<T>(
 /// Spins until `ready`, yielding the core after a while.
 #[cfg(feature = "rayon")]
 fn spin_until(mut ready: impl FnMut() -> bool) {
-    let mut spins = 0u32;
+    while !spin_until_or(u32::MAX, &mut ready) {}
+}
+
+/// Spins until `ready` and returns true, yielding the core after a while; false after
+/// `patience` yields without it.
+#[cfg(feature = "rayon")]
+fn spin_until_or(patience: u32, mut ready: impl FnMut() -> bool) -> bool {
+    let (mut spins, mut yields) = (0u32, 0u32);
     while !ready() {
         if spins < 1 << 14 {
             std::hint::spin_loop();
             spins += 1;
-        } else {
+        } else if yields < patience {
             std::thread::yield_now();
+            yields += 1;
+        } else {
+            return false;
         }
     }
+    true
 }
+
+/// Yields the helper of a solve makes waiting for a product before it leaves (the caller then
+/// computes every row): a caller paused between products (e.g. by the player's frame gate,
+/// [`facecore::par::yield_point`]) does not keep a pool thread spinning. Products come every
+/// few tens of microseconds, inside the spinning phase.
+#[cfg(feature = "rayon")]
+const HELPER_PATIENCE: u32 = 1000;
 
 /// `aᵀb`, in four interleaved partial sums (independent adds, which also vectorise), added
 /// in a fixed order.
@@ -664,6 +686,27 @@ mod tests {
             assert_eq!(it_par, it);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&x_par), bits(&x_seq));
+            // A caller paused between products (as the player's gate pauses its worker): the
+            // helper gives up waiting and the caller computes every row from then on.
+            let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+            let c = std::sync::Arc::clone(&calls);
+            let hook: facecore::par::YieldHook = std::sync::Arc::new(move || {
+                if c.fetch_add(1, std::sync::atomic::Ordering::Relaxed) % 7 == 3 {
+                    std::thread::sleep(std::time::Duration::from_millis(3));
+                }
+            });
+            let mut x_paused = vec![0.0; sys.n];
+            let it_paused = pool.install(|| {
+                facecore::par::with_yield_hook(hook, || {
+                    sys.solve(&data, mu, &b, &mut x_paused, (1e-6, 2000), Par::Rayon)
+                })
+            });
+            assert!(
+                calls.load(std::sync::atomic::Ordering::Relaxed) > 7,
+                "paused"
+            );
+            assert_eq!(it_paused, it);
+            assert_eq!(bits(&x_paused), bits(&x_seq));
         }
     }
 }
