@@ -48,9 +48,9 @@
 //! its couplings two edges apart kept beside them) by conjugate gradients with a block-Jacobi
 //! preconditioner (each vertex's 2 × 2 block), whose products a job on rayon's pool shares
 //! row by row with [`Par::Rayon`] (the same bits as serially); the system has
-//! `2 · (#control vertices)` unknowns. A step that raises `E` is halved once, then the level stops. Coarse to fine over
-//! a Gaussian pyramid: the global affine fit on the coarsest level, the mesh on the finest
-//! [`RegistrationConfig::mesh_levels`]. By default the control mesh is the same at every level
+//! `2 · (#control vertices)` unknowns. A step that raises `E` is halved once, then the level
+//! stops. Coarse to fine over a Gaussian pyramid: the global affine fit on the coarsest level,
+//! the mesh on the finest [`RegistrationConfig::mesh_levels`]. By default the control mesh is the same at every level
 //! (its vertices scaled with the level), so `Φ` carries over without interpolation
 //! ([`RegistrationConfig::min_level_spacing`] makes coarse levels' meshes coarser). Only texels
 //! valid in the mask whose warped position lands on a valid texel inside the texture
@@ -121,17 +121,17 @@ pub struct RegistrationConfig {
     /// control cell still sums 128 and 32 texels, so the estimate is close while their passes
     /// take half the time; on the 1024² pairs of `benches/peer_pair.py` the end-point error
     /// moved by at most 0.004 texel (face texture affine + bumps 0.345 → 0.347, `flow.py`'s
-    /// pair 0.120 → 0.121). Coarser
-    /// levels, and meshes of 4 texels at 256², keep every texel: there a cell's 16 texels
-    /// are too few to halve (affine + bumps at 256² 0.034 → 0.041). `f64::INFINITY` keeps
+    /// pair 0.120 → 0.121). Coarser levels, and meshes of 4 texels at 256², keep every texel:
+    /// there a cell's 16 texels are too few to halve (affine + bumps at 256² 0.034 → 0.041). `f64::INFINITY` keeps
     /// every texel everywhere.
     pub sparse_min_spacing: f64,
     /// Control-mesh spacing in texels of the full-resolution texture. Default 16 (65 × 65
     /// vertices at 1024²).
     pub spacing: f64,
     /// Pyramid levels (1 = full resolution only). Default 4, so an 8 texel displacement is
-    /// 1 texel at the coarsest level, where the global affine fit runs. Fewer are used when a level would be smaller than
-    /// [`RegistrationConfig::min_level_size`] or its mesh spacing under 1 texel.
+    /// 1 texel at the coarsest level, where the global affine fit runs. Fewer are used when a
+    /// level would be smaller than [`RegistrationConfig::min_level_size`] or its mesh spacing
+    /// under 1 texel.
     pub levels: usize,
     /// Gauss-Newton iterations per coarse level at most (the paper's solvers use < 10).
     /// Default 3: starting from the global affine fit and the coarser level's field, further
@@ -520,14 +520,7 @@ pub fn register(
             if l == levels - 1 && cfg.global_affine {
                 let lv = take_level(l, &mesh);
                 if lv.valid > 0 {
-                    let fit = fit_affine(
-                        &lv,
-                        &AffineBasis::new(&mesh),
-                        cfg.affine_iterations,
-                        cfg.step_tolerance,
-                    );
-                    affine_iterations = fit.iterations;
-                    phi = AffineBasis::new(&mesh).field(&fit.params, 1.0);
+                    (affine_iterations, phi) = affine_start(&lv, &mesh, cfg, 1.0);
                     affine_fitted = true;
                 }
             }
@@ -571,14 +564,7 @@ pub fn register(
         }
         if cfg.global_affine && !affine_fitted {
             // No level before this one had data, so Φ is still zero here.
-            let fit = fit_affine(
-                &lv,
-                &AffineBasis::new(&mesh),
-                cfg.affine_iterations,
-                cfg.step_tolerance,
-            );
-            affine_iterations = fit.iterations;
-            phi_l = AffineBasis::new(&mesh).field(&fit.params, scale);
+            (affine_iterations, phi_l) = affine_start(&lv, &mesh, cfg, scale);
             affine_fitted = true;
         }
         let energy = |p: &Pass, phi_l: &[[f64; 2]], buf: &mut Vec<f64>| -> f64 {
@@ -696,6 +682,19 @@ pub fn register(
             rms_after,
         },
     })
+}
+
+/// The global affine fit on level `lv` (`affine.rs`): its accepted steps and its field as
+/// vertex displacements of `mesh`, times `scale` (1 for full-resolution texels).
+fn affine_start(
+    lv: &data_term::Level,
+    mesh: &ControlMesh,
+    cfg: &RegistrationConfig,
+    scale: f64,
+) -> (usize, Vec<[f64; 2]>) {
+    let basis = AffineBasis::new(mesh);
+    let fit = fit_affine(lv, &basis, cfg.affine_iterations, cfg.step_tolerance);
+    (fit.iterations, basis.field(&fit.params, scale))
 }
 
 /// `phi` on `mesh` moved onto the finer mesh of `spacing`: a finer mesh holds the coarser

@@ -69,69 +69,47 @@ impl Level {
         normal_equations: bool,
     ) -> Pass {
         let (w, h) = (self.w, self.h);
+        // The sampler's cells: the same values as `sample_clamped_f32`'s (of the gradient
+        // buffer, for the normal equations), without its per-call bounds and saturating
+        // conversions.
+        let sm = fits_sampler(w, h).then(|| Sampler::<1>::new(&self.value, w, h));
         if !normal_equations || !self.gradients {
             debug_assert!(!normal_equations, "a cost-only level has no gradients");
             let unused = |_: f32, _: f32| [0.0f32; 3];
-            return if fits_sampler(w, h) {
-                let sm = Sampler::<1>::new(&self.value, w, h);
-                self.pass_either(mesh, phi_l, false, unused, |x, y| {
+            return match sm {
+                Some(sm) => self.pass_with::<false, _, _>(mesh, phi_l, unused, |x, y| {
                     sm.sample_first(&sm.cell(x, y))
-                })
-            } else {
-                self.pass_either(mesh, phi_l, false, unused, |x, y| {
+                }),
+                None => self.pass_with::<false, _, _>(mesh, phi_l, unused, |x, y| {
                     sample_first_clamped_f32(&self.value, (w, h, 1), x, y)
-                })
+                }),
             };
         }
-        if fits_sampler(w, h) {
-            // The sampler's cells: the same values as `sample_clamped_f32`'s (of the gradient
-            // buffer), without its per-call bounds and saturating conversions.
-            let sm = Sampler::<1>::new(&self.value, w, h);
-            self.pass_either(
+        // With the normal equations a pass reads the value from the 3-channel sample.
+        let unused = |_: f32, _: f32| 0.0f32;
+        match sm {
+            Some(sm) => self.pass_with::<true, _, _>(
                 mesh,
                 phi_l,
-                normal_equations,
                 |x, y| sm.sample_value_gradient(&sm.cell(x, y)),
-                |x, y| sm.sample_first(&sm.cell(x, y)),
-            )
-        } else {
-            self.pass_either(
+                unused,
+            ),
+            None => self.pass_with::<true, _, _>(
                 mesh,
                 phi_l,
-                normal_equations,
                 |x, y| {
                     let mut o = [0.0f32; 3];
                     sample_clamped_f32(&self.src, (w, h, 3), x, y, &mut o);
                     o
                 },
-                |x, y| sample_first_clamped_f32(&self.src, (w, h, 3), x, y),
-            )
-        }
-    }
-
-    /// [`Level::pass_with`] compiled with and without the normal equations (the cost alone
-    /// then runs in a loop of its own, with registers to spare).
-    fn pass_either<S3, S1>(
-        &self,
-        mesh: &ControlMesh,
-        phi_l: &[[f64; 2]],
-        normal_equations: bool,
-        sample3: S3,
-        sample1: S1,
-    ) -> Pass
-    where
-        S3: Fn(f32, f32) -> [f32; 3] + Sync,
-        S1: Fn(f32, f32) -> f32 + Sync,
-    {
-        if normal_equations {
-            self.pass_with::<true, _, _>(mesh, phi_l, sample3, sample1)
-        } else {
-            self.pass_with::<false, _, _>(mesh, phi_l, sample3, sample1)
+                unused,
+            ),
         }
     }
 
     /// [`Level::pass`] with the samplers of `[I, ∂I/∂x, ∂I/∂y]` and of `I` alone, with the
-    /// normal equations when `NE`.
+    /// normal equations when `NE` (compiled apart, so the cost alone runs in a loop of its
+    /// own, with registers to spare).
     ///
     /// A texel row of a control cell splits into a run of the cell's lower triangle
     /// (`fx < fy`) and a run of its upper one (`fx ≥ fy`, `fx` rising along the row). Along a

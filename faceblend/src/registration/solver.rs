@@ -52,8 +52,8 @@ pub(super) const ACC: usize = 27;
 /// The matrix is `A + μ DᵀD ⊗ I₂`: the data part `A` (`GᵀG` plus the damping) is stored as
 /// 2 × 2 blocks, one per vertex and each of its (up to 6) triangle neighbours, in block rows by
 /// vertex (the value of scalar entry `(2u + a, 2v + b)` sits at `4k + 2a + b` for block `k`);
-/// the regulariser is applied as `Dᵀ (D x)`, one pass over the second differences, without
-/// storing `DᵀD`'s 13-block rows.
+/// `DᵀD` is kept as its values on that pattern and its couplings two edges apart, which a
+/// solve adds to the data blocks ([`Operator`]).
 pub(super) struct System {
     /// Unknowns, `2 · vertices`.
     pub(super) n: usize,
@@ -65,8 +65,6 @@ pub(super) struct System {
     tri_pos: Vec<[u32; 36]>,
     /// Value position of each unknown's diagonal entry.
     diag_pos: Vec<usize>,
-    /// `(DᵀD)_vv` per vertex, for the preconditioner.
-    reg_diag: Vec<f64>,
     /// `(DᵀD)_uv` of each block of the pattern (both components alike).
     reg_near: Vec<f64>,
     /// Per vertex, the range of its couplings to the vertices two edges away (`vertices + 1`
@@ -146,7 +144,6 @@ impl System {
         // Every vertex pair of a triangle is a vertex and one of its edge neighbours, which
         // is the pattern of L.
         let (bptr, bcol) = mesh.laplacian_pattern();
-        let reg_diag = mesh.bending_diagonal();
         let find = |u: usize, v: usize| -> usize {
             let s = &bcol[bptr[u]..bptr[u + 1]];
             let k = s.binary_search(&(v as u32)).unwrap_or(0);
@@ -210,7 +207,6 @@ impl System {
             bcol,
             tri_pos,
             diag_pos,
-            reg_diag,
             reg_near,
             fptr,
             fcol,
@@ -332,14 +328,19 @@ impl System {
         let n = self.n;
         let mut bufs =
             std::mem::take(&mut *self.buffers.lock().unwrap_or_else(PoisonError::into_inner));
-        // Block-Jacobi: the inverse of each vertex's 2 × 2 diagonal block (the x–y coupling of
-        // its texels' gradients), or of its diagonal where the block is not definite.
+        let op = self.operator_in(
+            data,
+            mu,
+            std::mem::take(&mut bufs.near),
+            std::mem::take(&mut bufs.far),
+        );
+        // Block-Jacobi: the inverse of each vertex's 2 × 2 diagonal block of the operator (the
+        // x–y coupling of its texels' gradients), or of its diagonal where the block is not
+        // definite.
         let mut inv = std::mem::take(&mut bufs.inv);
         inv.clear();
-        inv.extend(self.diag_pos.chunks_exact(2).enumerate().map(|(u, pos)| {
-            let k = mu * self.reg_diag[u];
-            let b = &data[pos[0]..pos[0] + 4];
-            let (a00, a01, a10, a11) = (b[0] + k, b[1], b[2], b[3] + k);
+        inv.extend(self.diag_pos.iter().step_by(2).map(|&k| {
+            let [[a00, a10], [a01, a11]] = op.near[k / 4];
             let det = a00 * a11 - a01 * a10;
             if a00 > 0.0 && a11 > 0.0 && det > 1e-12 * a00 * a11 {
                 [a11 / det, -a01 / det, -a10 / det, a00 / det]
@@ -374,30 +375,16 @@ impl System {
             }
             (s[0] + s[1]) + (s[2] + s[3]) + t
         };
-        let op = self.operator_in(
-            data,
-            mu,
-            std::mem::take(&mut bufs.near),
-            std::mem::take(&mut bufs.far),
-        );
         let vecs = &mut bufs.cg;
-        #[cfg(not(feature = "rayon"))]
-        let _ = (par, n);
-        #[cfg(feature = "rayon")]
-        let its = if two_threads(par, n) {
-            let half = n / 4 * 2;
-            with_helper(&op, half, |apply| {
+        let its = match helper_split(par, n) {
+            #[cfg(feature = "rayon")]
+            Some(half) => with_helper(&op, half, |apply| {
                 cg(b, x, (tol, max_it), vecs, &precondition, apply)
-            })
-        } else {
-            cg(b, x, (tol, max_it), vecs, &precondition, &mut |p, ap| {
+            }),
+            _ => cg(b, x, (tol, max_it), vecs, &precondition, &mut |p, ap| {
                 op.apply(p, ap)
-            })
+            }),
         };
-        #[cfg(not(feature = "rayon"))]
-        let its = cg(b, x, (tol, max_it), vecs, &precondition, &mut |p, ap| {
-            op.apply(p, ap)
-        });
         (bufs.near, bufs.far) = (op.near, op.far);
         bufs.inv = inv;
         *self.buffers.lock().unwrap_or_else(PoisonError::into_inner) = bufs;
@@ -473,12 +460,20 @@ fn cg(
 #[cfg(feature = "rayon")]
 const TWO_THREADS_MIN_UNKNOWNS: usize = 2048;
 
-/// Whether a solve of `n` unknowns with `par` shares its products with a second thread:
-/// with [`Par::Rayon`], when rayon's pool (the caller's, e.g. the player's one-thread pool)
-/// has two threads or more.
-#[cfg(feature = "rayon")]
-fn two_threads(par: Par, n: usize) -> bool {
-    par == Par::Rayon && n >= TWO_THREADS_MIN_UNKNOWNS && rayon::current_num_threads() >= 2
+/// Where a solve of `n` unknowns with `par` splits its products' rows with a second thread
+/// (a vertex boundary), if it does: with [`Par::Rayon`], when rayon's pool (the caller's, e.g.
+/// the player's one-thread pool) has two threads or more.
+fn helper_split(par: Par, n: usize) -> Option<usize> {
+    #[cfg(feature = "rayon")]
+    {
+        let two = par == Par::Rayon && n >= TWO_THREADS_MIN_UNKNOWNS;
+        (two && rayon::current_num_threads() >= 2).then_some(n / 4 * 2)
+    }
+    #[cfg(not(feature = "rayon"))]
+    {
+        let _ = (par, n);
+        None
+    }
 }
 
 /// Runs `f` with an `apply(p, A p)` whose rows from unknown `half` on (a vertex boundary) a
